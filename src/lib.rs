@@ -1,0 +1,11 @@
+//! sesc: whole-body centre of mass from a Kinect v1 skeleton and a Wii Balance Board, with a
+//! subject-specific statically equivalent serial chain (González et al., Sensors 2014).
+//!
+//! Data flows one way through the modules: `recording` (the versioned file format) →
+//! `signal` (CoP, 15 Hz resampling, zero-phase Butterworth) → `body` (segments, SESC regressor)
+//! → `posture` (static windows) → `identify` (SVD least squares and its quality report) →
+//! `validate`; `simulate` produces recordings with a known truth. See docs/ARCHITECTURE.md.
+
+pub mod recording;
+pub mod signal;
+pub mod simulate;

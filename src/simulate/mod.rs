@@ -1,0 +1,1 @@
+//! The simulated subject: the project's own test bench.
