@@ -9,3 +9,11 @@
 pub mod recording;
 pub mod signal;
 pub mod simulate;
+pub mod body;
+pub mod identify;
+pub mod literature;
+pub mod pipeline;
+pub mod posture;
+pub mod profile;
+pub mod settings;
+pub mod validate;

@@ -1,3 +1,19 @@
-fn main() {
-    println!("sesc: under construction");
+//! `sesc`: the command-line tool. Each subcommand lives in its own file under `src/cli/`.
+
+mod cli;
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let args = cli::Cli::parse();
+    cli::init_logging(args.verbose);
+    match cli::run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("sesc: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
 }

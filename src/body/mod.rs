@@ -1,0 +1,409 @@
+//! The 9-segment body model of `shared/docs/sesc-model.md` and the SESC equation.
+//!
+//! Everything here is in the board (world) frame, metres. A [`BodyPose`] holds what the SESC
+//! needs from a skeleton: the root origin `d1` (hip centre), the torso frame `A1` and the unit
+//! direction of each of the 8 limb segments. The SESC is linear in those, which is why the mean
+//! pose of a static posture gives exactly the mean regressor row.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+use crate::recording::{Joint, JOINT_COUNT};
+
+/// Joint positions in the board frame, indexed by [`Joint::index`].
+pub type JointPositions = [Option<Vector3<f64>>; JOINT_COUNT];
+
+/// The 8 limb segments, each represented by its unit direction proximal → distal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Limb {
+    UpperArmLeft,
+    UpperArmRight,
+    ForearmLeft,
+    ForearmRight,
+    ThighLeft,
+    ThighRight,
+    ShankLeft,
+    ShankRight,
+}
+
+impl Limb {
+    pub const ALL: [Limb; 8] = [
+        Limb::UpperArmLeft,
+        Limb::UpperArmRight,
+        Limb::ForearmLeft,
+        Limb::ForearmRight,
+        Limb::ThighLeft,
+        Limb::ThighRight,
+        Limb::ShankLeft,
+        Limb::ShankRight,
+    ];
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Limb::UpperArmLeft => "upper arm L",
+            Limb::UpperArmRight => "upper arm R",
+            Limb::ForearmLeft => "forearm L",
+            Limb::ForearmRight => "forearm R",
+            Limb::ThighLeft => "thigh L",
+            Limb::ThighRight => "thigh R",
+            Limb::ShankLeft => "shank L",
+            Limb::ShankRight => "shank R",
+        }
+    }
+
+    /// Proximal joint.
+    pub fn proximal(self) -> Joint {
+        match self {
+            Limb::UpperArmLeft => Joint::LeftShoulder,
+            Limb::UpperArmRight => Joint::RightShoulder,
+            Limb::ForearmLeft => Joint::LeftElbow,
+            Limb::ForearmRight => Joint::RightElbow,
+            Limb::ThighLeft => Joint::LeftHip,
+            Limb::ThighRight => Joint::RightHip,
+            Limb::ShankLeft => Joint::LeftKnee,
+            Limb::ShankRight => Joint::RightKnee,
+        }
+    }
+
+    /// Distal joints in order of preference: the wrist (ankle) where a tracker gives one, else
+    /// the hand (foot), as `sesc-model.md` says.
+    pub fn distal_candidates(self) -> &'static [Joint] {
+        match self {
+            Limb::UpperArmLeft => &[Joint::LeftElbow],
+            Limb::UpperArmRight => &[Joint::RightElbow],
+            Limb::ForearmLeft => &[Joint::LeftWrist, Joint::LeftHand],
+            Limb::ForearmRight => &[Joint::RightWrist, Joint::RightHand],
+            Limb::ThighLeft => &[Joint::LeftKnee],
+            Limb::ThighRight => &[Joint::RightKnee],
+            Limb::ShankLeft => &[Joint::LeftAnkle, Joint::LeftFoot],
+            Limb::ShankRight => &[Joint::RightAnkle, Joint::RightFoot],
+        }
+    }
+}
+
+/// Joints without which no pose can be computed.
+pub const REQUIRED_JOINTS: [Joint; 12] = [
+    Joint::LeftShoulder,
+    Joint::RightShoulder,
+    Joint::LeftHip,
+    Joint::RightHip,
+    Joint::LeftElbow,
+    Joint::RightElbow,
+    Joint::LeftHand,
+    Joint::RightHand,
+    Joint::LeftKnee,
+    Joint::RightKnee,
+    Joint::LeftFoot,
+    Joint::RightFoot,
+];
+
+/// Why a skeleton gives no pose.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PoseError {
+    #[error("joint {0} is missing")]
+    MissingJoint(&'static str),
+    #[error("segment {0} has zero length")]
+    DegenerateSegment(&'static str),
+}
+
+/// What the SESC needs from one skeleton, in the board frame.
+///
+/// For a single skeleton `torso_frame` is a rotation and the directions are unit vectors; the
+/// mean of several poses (a static posture) is kept as the plain elementwise mean, because the
+/// SESC regressor is linear in these quantities.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyPose {
+    /// `d1`: the hip centre, metres.
+    pub hip_centre_m: Vector3<f64>,
+    /// `A1`: columns x (to the right), y (anterior), z (up along the trunk).
+    pub torso_frame: Matrix3<f64>,
+    /// Unit direction of each limb, indexed by [`Limb::index`].
+    pub limb_directions: [Vector3<f64>; 8],
+}
+
+fn joint(joints: &JointPositions, j: Joint) -> Result<Vector3<f64>, PoseError> {
+    joints[j.index()].ok_or(PoseError::MissingJoint(j.name()))
+}
+
+fn unit(v: Vector3<f64>, what: &'static str) -> Result<Vector3<f64>, PoseError> {
+    let n = v.norm();
+    if n > 1e-9 && n.is_finite() {
+        Ok(v / n)
+    } else {
+        Err(PoseError::DegenerateSegment(what))
+    }
+}
+
+/// The distal joint a limb uses in this skeleton (wrist/ankle if present, else hand/foot).
+pub fn distal_joint(joints: &JointPositions, limb: Limb) -> Result<Vector3<f64>, PoseError> {
+    let candidates = limb.distal_candidates();
+    for j in candidates {
+        if let Some(p) = joints[j.index()] {
+            return Ok(p);
+        }
+    }
+    Err(PoseError::MissingJoint(candidates[candidates.len() - 1].name()))
+}
+
+impl BodyPose {
+    /// The pose of one skeleton given in the board frame.
+    pub fn from_joints(joints: &JointPositions) -> Result<BodyPose, PoseError> {
+        let ls = joint(joints, Joint::LeftShoulder)?;
+        let rs = joint(joints, Joint::RightShoulder)?;
+        let lh = joint(joints, Joint::LeftHip)?;
+        let rh = joint(joints, Joint::RightHip)?;
+        let hip_centre = (lh + rh) / 2.0;
+        let shoulder_centre = (ls + rs) / 2.0;
+        let x = unit((rs - ls) + (rh - lh), "torso (width)")?;
+        let up = shoulder_centre - hip_centre;
+        let z = unit(up - x * x.dot(&up), "torso (height)")?;
+        let y = z.cross(&x);
+        let torso_frame = Matrix3::from_columns(&[x, y, z]);
+        let mut limb_directions = [Vector3::zeros(); 8];
+        for limb in Limb::ALL {
+            let p = joint(joints, limb.proximal())?;
+            let d = distal_joint(joints, limb)?;
+            limb_directions[limb.index()] = unit(d - p, limb.name())?;
+        }
+        Ok(BodyPose {
+            hip_centre_m: hip_centre,
+            torso_frame,
+            limb_directions,
+        })
+    }
+
+    pub fn direction(&self, limb: Limb) -> Vector3<f64> {
+        self.limb_directions[limb.index()]
+    }
+
+    /// The elementwise mean of poses (see the type's note). `None` for an empty set.
+    pub fn mean<'a>(poses: impl IntoIterator<Item = &'a BodyPose>) -> Option<BodyPose> {
+        let mut n = 0usize;
+        let mut acc = BodyPose {
+            hip_centre_m: Vector3::zeros(),
+            torso_frame: Matrix3::zeros(),
+            limb_directions: [Vector3::zeros(); 8],
+        };
+        for p in poses {
+            n += 1;
+            acc.hip_centre_m += p.hip_centre_m;
+            acc.torso_frame += p.torso_frame;
+            for (a, d) in acc.limb_directions.iter_mut().zip(p.limb_directions.iter()) {
+                *a += d;
+            }
+        }
+        if n == 0 {
+            return None;
+        }
+        let k = 1.0 / n as f64;
+        acc.hip_centre_m *= k;
+        acc.torso_frame *= k;
+        for a in acc.limb_directions.iter_mut() {
+            *a *= k;
+        }
+        Some(acc)
+    }
+}
+
+/// Which SESC parametrisation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    /// 7 parameters: r1 (3), r2, r3, r6, r7, with left/right symmetry (the paper's model).
+    Reduced,
+    /// 11 parameters: r1 (3) and one per limb segment and side.
+    PerSide,
+}
+
+impl ModelKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Reduced => "reduced",
+            ModelKind::PerSide => "per-side",
+        }
+    }
+}
+
+/// A SESC structure: the parametrisation and whether the board-offset terms are included.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SescModel {
+    pub kind: ModelKind,
+    /// Two extra parameters `(ox, oy)` added to the CoM's ground projection.
+    pub board_offset: bool,
+}
+
+/// What one parameter stands for, for reports and for naming segments that lack excitation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ParameterInfo {
+    /// Short name as in the paper (`r1x`, `r2`, `r6L`, `ox`).
+    pub name: &'static str,
+    /// The body part it describes, in words.
+    pub segment: &'static str,
+}
+
+const REDUCED_PARAMETERS: [ParameterInfo; 7] = [
+    ParameterInfo { name: "r1x", segment: "torso (medio-lateral)" },
+    ParameterInfo { name: "r1y", segment: "torso (anterior)" },
+    ParameterInfo { name: "r1z", segment: "torso (along the trunk)" },
+    ParameterInfo { name: "r2", segment: "upper arms" },
+    ParameterInfo { name: "r3", segment: "forearms" },
+    ParameterInfo { name: "r6", segment: "thighs" },
+    ParameterInfo { name: "r7", segment: "shanks" },
+];
+
+const PER_SIDE_PARAMETERS: [ParameterInfo; 11] = [
+    ParameterInfo { name: "r1x", segment: "torso (medio-lateral)" },
+    ParameterInfo { name: "r1y", segment: "torso (anterior)" },
+    ParameterInfo { name: "r1z", segment: "torso (along the trunk)" },
+    ParameterInfo { name: "r2L", segment: "left upper arm" },
+    ParameterInfo { name: "r2R", segment: "right upper arm" },
+    ParameterInfo { name: "r3L", segment: "left forearm" },
+    ParameterInfo { name: "r3R", segment: "right forearm" },
+    ParameterInfo { name: "r6L", segment: "left thigh" },
+    ParameterInfo { name: "r6R", segment: "right thigh" },
+    ParameterInfo { name: "r7L", segment: "left shank" },
+    ParameterInfo { name: "r7R", segment: "right shank" },
+];
+
+const OFFSET_PARAMETERS: [ParameterInfo; 2] = [
+    ParameterInfo { name: "ox", segment: "board offset x" },
+    ParameterInfo { name: "oy", segment: "board offset y" },
+];
+
+impl SescModel {
+    pub const REDUCED: SescModel = SescModel {
+        kind: ModelKind::Reduced,
+        board_offset: false,
+    };
+
+    pub fn new(kind: ModelKind, board_offset: bool) -> SescModel {
+        SescModel { kind, board_offset }
+    }
+
+    /// The parameters in the order of the vector R.
+    pub fn parameters(&self) -> Vec<ParameterInfo> {
+        let mut v: Vec<ParameterInfo> = match self.kind {
+            ModelKind::Reduced => REDUCED_PARAMETERS.to_vec(),
+            ModelKind::PerSide => PER_SIDE_PARAMETERS.to_vec(),
+        };
+        if self.board_offset {
+            v.extend_from_slice(&OFFSET_PARAMETERS);
+        }
+        v
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        let base = match self.kind {
+            ModelKind::Reduced => 7,
+            ModelKind::PerSide => 11,
+        };
+        base + if self.board_offset { 2 } else { 0 }
+    }
+
+    /// `B` of `C = d1 + B·R` (3 × parameter_count), from a pose.
+    pub fn regressor(&self, pose: &BodyPose) -> DMatrix<f64> {
+        let c = self.parameter_count();
+        let mut b = DMatrix::zeros(3, c);
+        for col in 0..3 {
+            b.set_column(col, &pose.torso_frame.column(col));
+        }
+        let u = |l: Limb| pose.direction(l);
+        let limb_columns: Vec<Vector3<f64>> = match self.kind {
+            ModelKind::Reduced => vec![
+                u(Limb::UpperArmLeft) + u(Limb::UpperArmRight),
+                u(Limb::ForearmLeft) + u(Limb::ForearmRight),
+                u(Limb::ThighLeft) + u(Limb::ThighRight),
+                u(Limb::ShankLeft) + u(Limb::ShankRight),
+            ],
+            ModelKind::PerSide => Limb::ALL.iter().map(|&l| u(l)).collect(),
+        };
+        for (i, v) in limb_columns.iter().enumerate() {
+            b.set_column(3 + i, v);
+        }
+        if self.board_offset {
+            let o = 3 + limb_columns.len();
+            b[(0, o)] = 1.0;
+            b[(1, o + 1)] = 1.0;
+        }
+        b
+    }
+
+    /// The whole-body centre of mass, board frame, metres.
+    pub fn centre_of_mass(&self, pose: &BodyPose, parameters_m: &[f64]) -> Vector3<f64> {
+        let r = DVector::from_column_slice(parameters_m);
+        let bc = self.regressor(pose) * r;
+        pose.hip_centre_m + Vector3::new(bc[0], bc[1], bc[2])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn standing() -> JointPositions {
+        let mut j: JointPositions = [None; JOINT_COUNT];
+        let mut set = |k: Joint, x: f64, y: f64, z: f64| j[k.index()] = Some(Vector3::new(x, y, z));
+        set(Joint::LeftHip, -0.1, 0.0, 0.9);
+        set(Joint::RightHip, 0.1, 0.0, 0.9);
+        set(Joint::LeftShoulder, -0.2, 0.0, 1.4);
+        set(Joint::RightShoulder, 0.2, 0.0, 1.4);
+        set(Joint::LeftElbow, -0.2, 0.0, 1.1);
+        set(Joint::RightElbow, 0.2, 0.0, 1.1);
+        set(Joint::LeftHand, -0.2, 0.0, 0.85);
+        set(Joint::RightHand, 0.2, 0.3, 1.1);
+        set(Joint::LeftKnee, -0.1, 0.02, 0.5);
+        set(Joint::RightKnee, 0.1, 0.02, 0.5);
+        set(Joint::LeftFoot, -0.1, 0.0, 0.08);
+        set(Joint::RightFoot, 0.1, 0.0, 0.08);
+        j
+    }
+
+    #[test]
+    fn torso_frame_of_upright_subject_facing_y_is_identity() {
+        let pose = BodyPose::from_joints(&standing()).unwrap();
+        assert!((pose.torso_frame - Matrix3::identity()).norm() < 1e-12);
+        assert!((pose.hip_centre_m - Vector3::new(0.0, 0.0, 0.9)).norm() < 1e-12);
+        assert!((pose.direction(Limb::ForearmRight) - Vector3::new(0.0, 1.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn wrist_is_preferred_to_hand() {
+        let mut j = standing();
+        j[Joint::RightWrist.index()] = Some(Vector3::new(0.2, 0.0, 0.8));
+        let pose = BodyPose::from_joints(&j).unwrap();
+        assert!((pose.direction(Limb::ForearmRight) - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn missing_joint_is_named() {
+        let mut j = standing();
+        j[Joint::LeftKnee.index()] = None;
+        assert_eq!(
+            BodyPose::from_joints(&j),
+            Err(PoseError::MissingJoint("left_knee"))
+        );
+    }
+
+    #[test]
+    fn reduced_model_equals_per_side_with_equal_sides() {
+        let pose = BodyPose::from_joints(&standing()).unwrap();
+        let reduced = [0.01, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015];
+        let per_side = [0.01, 0.02, 0.23, 0.011, 0.011, 0.004, 0.004, 0.045, 0.045, 0.015, 0.015];
+        let a = SescModel::REDUCED.centre_of_mass(&pose, &reduced);
+        let b = SescModel::new(ModelKind::PerSide, false).centre_of_mass(&pose, &per_side);
+        assert!((a - b).norm() < 1e-15);
+    }
+
+    #[test]
+    fn board_offset_moves_only_the_ground_projection() {
+        let pose = BodyPose::from_joints(&standing()).unwrap();
+        let base = [0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0];
+        let with = [0.0, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0, 0.005, -0.01];
+        let a = SescModel::REDUCED.centre_of_mass(&pose, &base);
+        let b = SescModel::new(ModelKind::Reduced, true).centre_of_mass(&pose, &with);
+        assert!((b - a - Vector3::new(0.005, -0.01, 0.0)).norm() < 1e-15);
+    }
+}

@@ -1,0 +1,176 @@
+//! `sesc identify`: static postures from calibration recordings → the subject's SESC profile.
+
+use std::path::PathBuf;
+
+use sesc::body::{ModelKind, SescModel};
+use sesc::identify::{identify, QualityReport};
+use sesc::profile::{NamedParameter, Profile, ProfileSubject, PROFILE_FORMAT, PROFILE_VERSION};
+use sesc::recording::Subject;
+
+use super::table::{num, render};
+use super::{analyse, CliResult, SettingsArgs};
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = "The subject holds ~40 different still postures on the board, a few seconds \
+each (arms, trunk lean and twist, squats, one-leg stance). Every posture found is listed; \
+parameters flagged κ>10 are poorly identified (move that segment more), p>0.01 not significant.")]
+pub struct Args {
+    /// Calibration recordings (.jsonl or .jsonl.zst) of one subject.
+    #[arg(required = true, value_name = "CALIB")]
+    pub recordings: Vec<PathBuf>,
+    /// Where to write the profile (JSON).
+    #[arg(short, long, value_name = "PROFILE.json")]
+    pub output: PathBuf,
+    /// The SESC parametrisation: reduced (7 parameters, left/right symmetric) or per-side (11).
+    #[arg(long, value_enum, default_value = "reduced")]
+    pub model: ModelChoice,
+    /// Also identify a constant offset of the CoM's ground projection (absorbs camera-pose errors).
+    #[arg(long)]
+    pub board_offset: bool,
+    /// Print the quality report as JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+pub enum ModelChoice {
+    Reduced,
+    PerSide,
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    let settings = args.settings.load()?;
+    let kind = match args.model {
+        ModelChoice::Reduced => ModelKind::Reduced,
+        ModelChoice::PerSide => ModelKind::PerSide,
+    };
+    let model = SescModel::new(kind, args.board_offset);
+
+    let mut postures = Vec::new();
+    let mut subject: Option<Subject> = None;
+    let mut discarded = 0;
+    for path in &args.recordings {
+        let a = analyse(path, &settings)?;
+        let s = &a.processed.header.subject;
+        match &subject {
+            None => subject = Some(s.clone()),
+            Some(first) if first.id != s.id => {
+                tracing::warn!("{}: subject id {:?} differs from the first recording's {:?}", a.name, s.id, first.id);
+            }
+            Some(_) => {}
+        }
+        discarded += a.detection.discarded_unloaded;
+        for mut p in a.detection.postures {
+            p.index = postures.len();
+            postures.push(p);
+        }
+    }
+    let subject = subject.unwrap_or_default();
+    let identification = identify(&postures, model, &settings.identification, subject.height_m)
+        .map_err(|e| format!("{}: {e}", names(&args.recordings)))?;
+
+    let profile = Profile {
+        format: PROFILE_FORMAT.to_string(),
+        version: PROFILE_VERSION,
+        created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        software: format!("sesc {}", env!("CARGO_PKG_VERSION")),
+        subject: ProfileSubject::from(&subject),
+        model,
+        parameters: model
+            .parameters()
+            .iter()
+            .zip(&identification.parameters_m)
+            .map(|(info, v)| NamedParameter {
+                name: info.name.to_string(),
+                value_m: *v,
+            })
+            .collect(),
+        report: identification.report.clone(),
+        settings,
+        recordings: args.recordings.iter().map(|p| p.display().to_string()).collect(),
+    };
+    profile.write(&args.output)?;
+
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&identification.report)?);
+    } else {
+        print!("{}", report_table(&identification.report, discarded, &names(&args.recordings)));
+        println!("profile written to {}", args.output.display());
+    }
+    Ok(())
+}
+
+fn names(paths: &[PathBuf]) -> String {
+    paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+}
+
+/// The quality report as a therapist's assistant reads it.
+pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String {
+    let mut out = String::new();
+    out.push_str(&format!(
+        "SESC identification from {source}\n{} static postures used ({discarded} discarded: board unloaded)\n\n",
+        r.postures.len()
+    ));
+    let rows: Vec<Vec<String>> = r
+        .postures
+        .iter()
+        .map(|p| {
+            vec![
+                format!("{}", p.index + 1),
+                format!("{:.2}", p.t_start),
+                format!("{:.2}", p.t_end),
+                format!("{:.1}", p.mean_cop_mm[0]),
+                format!("{:.1}", p.mean_cop_mm[1]),
+                format!("{:.1}", p.mean_load_kg),
+                format!("{:.1}", p.residual_mm[0]),
+                format!("{:.1}", p.residual_mm[1]),
+            ]
+        })
+        .collect();
+    out.push_str(&render(
+        &["posture", "t start (s)", "t end (s)", "CoP x (mm)", "CoP y (mm)", "load (kg)", "resid x (mm)", "resid y (mm)"],
+        &rows,
+    ));
+    out.push_str(&format!(
+        "\nmodel {}{}: {} rows, rank {}, cond(D) = {:.2}, σρ² = {:.3e} m², residual rmse = {:.2} mm\n\n",
+        r.model.kind.name(),
+        if r.model.board_offset { " with board offset" } else { "" },
+        r.rows,
+        r.rank,
+        r.condition_number,
+        r.sigma_rho_sq_m2,
+        r.residual_rmse_mm
+    ));
+    let rows: Vec<Vec<String>> = r
+        .parameters
+        .iter()
+        .map(|p| {
+            let mut flags = Vec::new();
+            if p.poorly_identified {
+                flags.push("κ>10: poorly identified");
+            }
+            if p.not_significant {
+                flags.push("p>0.01: not significant");
+            }
+            vec![
+                p.name.clone(),
+                p.segment.clone(),
+                format!("{:.5}", p.value_m),
+                num(p.value_per_height, 4),
+                format!("{:.5}", p.std_m),
+                num(p.relative_std_percent, 1),
+                num(p.kappa, 2),
+                num(p.t, 1),
+                format!("{:.2e}", p.p),
+                flags.join(", "),
+            ]
+        })
+        .collect();
+    out.push_str(&render(
+        &["param", "segment", "value (m)", "/height", "std (m)", "rel std %", "κ", "t", "p", "flags"],
+        &rows,
+    ));
+    out
+}

@@ -1,0 +1,176 @@
+//! Argument parsing and the shared pieces of the subcommands.
+
+mod identify;
+mod replay;
+mod simulate;
+mod table;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use sesc::literature::{BodyMeasurements, LiteratureTable};
+use sesc::pipeline::{process_recording, ProcessedRecording};
+use sesc::posture::{find_static_postures, PostureDetection};
+use sesc::profile::{Estimator, Profile};
+use sesc::recording::Sex;
+use sesc::settings::AnalysisSettings;
+
+/// An error for the user: one message, printed as `sesc: error: …`.
+pub type CliResult<T> = Result<T, Box<dyn std::error::Error>>;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "sesc",
+    version,
+    about = "Whole-body centre of mass from a Kinect skeleton and a Wii Balance Board",
+    long_about = "Whole-body centre of mass (CoM) from a Kinect skeleton and a Wii Balance Board, \
+with a subject-specific statically equivalent serial chain (SESC, González et al. 2014).\n\n\
+A typical session:\n  \
+1. record ~40 still postures of the subject on the board (or `sesc simulate` one),\n  \
+2. `sesc identify calib.jsonl -o subject.json` finds the subject's SESC and shows its quality,\n  \
+3. `sesc validate other.jsonl --profile subject.json --model winter` checks it on other postures,\n  \
+4. `sesc replay session.jsonl --profile subject.json -o com.jsonl` gives the CoM at 15 Hz."
+)]
+pub struct Cli {
+    /// More log output (-v: debug, -vv: trace). RUST_LOG overrides.
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    pub verbose: u8,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Identify a subject's SESC from calibration recordings and write a profile.
+    Identify(identify::Args),
+    /// Compute the CoM at 15 Hz for every valid tick of a recording.
+    Replay(replay::Args),
+    /// Compare estimated CoM with the measured CoP on a recording's static postures.
+    Validate(validate::Args),
+    /// Write a synthetic session of a simulated subject (with its true CoM).
+    Simulate(simulate::Args),
+}
+
+/// Settings shared by the analysis commands.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SettingsArgs {
+    /// TOML settings file (signal, static_posture, identification, camera sections; see
+    /// config/sescd.toml). Defaults are the paper's.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+impl SettingsArgs {
+    pub fn load(&self) -> CliResult<AnalysisSettings> {
+        Ok(match &self.config {
+            Some(p) => AnalysisSettings::from_file(p)?,
+            None => AnalysisSettings::default(),
+        })
+    }
+}
+
+/// A literature model on the command line.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LiteratureChoice {
+    /// Winter's table (Dempster's data).
+    Winter,
+    /// de Leva's table for the subject's sex (from the recording's header).
+    Deleva,
+    /// de Leva's male table.
+    DelevaMale,
+    /// de Leva's female table.
+    DelevaFemale,
+}
+
+impl LiteratureChoice {
+    pub fn table(self, sex: Option<Sex>, recording: &str) -> CliResult<LiteratureTable> {
+        Ok(match self {
+            LiteratureChoice::Winter => LiteratureTable::Winter,
+            LiteratureChoice::DelevaMale => LiteratureTable::DeLevaMale,
+            LiteratureChoice::DelevaFemale => LiteratureTable::DeLevaFemale,
+            LiteratureChoice::Deleva => match sex {
+                Some(s) => LiteratureTable::de_leva(s),
+                None => {
+                    return Err(format!(
+                        "{recording}: --model deleva needs subject.sex in the header; \
+                         use --model deleva-male or --model deleva-female"
+                    )
+                    .into())
+                }
+            },
+        })
+    }
+}
+
+/// A recording processed and its static postures found.
+pub struct Analysed {
+    pub name: String,
+    pub processed: ProcessedRecording,
+    pub detection: PostureDetection,
+}
+
+pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> {
+    let processed = process_recording(path, settings)?;
+    let detection = find_static_postures(&processed.ticks, settings.signal.rate_hz, &settings.static_posture);
+    Ok(Analysed {
+        name: path.display().to_string(),
+        processed,
+        detection,
+    })
+}
+
+/// The estimators asked for: the profile's SESC first, then each literature model measured on
+/// this recording's skeletons.
+pub fn estimators(
+    analysed: &Analysed,
+    profile: Option<&Profile>,
+    models: &[LiteratureChoice],
+) -> CliResult<Vec<Estimator>> {
+    let mut out = Vec::new();
+    if let Some(p) = profile {
+        out.push(Estimator::from_profile(p));
+    }
+    if !models.is_empty() {
+        let header = &analysed.processed.header;
+        let skeletons = analysed.processed.ticks.iter().filter(|t| t.pose.is_some()).map(|t| &t.joints);
+        let body = BodyMeasurements::from_skeletons(skeletons).ok_or_else(|| {
+            format!("{}: no skeleton with every joint the model needs, cannot measure segment lengths", analysed.name)
+        })?;
+        for m in models {
+            let table = m.table(header.subject.sex, &analysed.name)?;
+            let e = Estimator::literature(table, &body, header.subject.height_m)
+                .map_err(|e| format!("{}: {e}", analysed.name))?;
+            out.push(e);
+        }
+    }
+    if out.is_empty() {
+        return Err("give --profile FILE or --model winter|deleva|deleva-male|deleva-female".into());
+    }
+    Ok(out)
+}
+
+pub fn init_logging(verbose: u8) {
+    let default = match verbose {
+        0 => "warn",
+        1 => "debug",
+        _ => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+pub fn run(cli: Cli) -> CliResult<()> {
+    match cli.command {
+        Command::Identify(a) => identify::run(a),
+        Command::Replay(a) => replay::run(a),
+        Command::Validate(a) => validate::run(a),
+        Command::Simulate(a) => simulate::run(a),
+    }
+}

@@ -1,0 +1,93 @@
+//! `sesc replay`: the offline pipeline, one JSON line of CoM per valid 15 Hz tick.
+
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use serde_json::json;
+
+use sesc::profile::Profile;
+
+use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Output, one line per tick where the skeleton is complete (board frame):\n  \
+{\"t\":12.4,\"com_m\":[x,y,z],\"com_board_mm\":[x,y],\"cop_board_mm\":[x,y] or null,\
+\"load_kg\":68.2 or null,\"static\":true,\"model\":\"sesc\"}\nSee docs/outputs.md.")]
+pub struct Args {
+    /// The recording (.jsonl or .jsonl.zst).
+    #[arg(value_name = "REC")]
+    pub recording: PathBuf,
+    /// The subject's profile from `sesc identify`.
+    #[arg(long, value_name = "PROFILE.json", conflicts_with = "model")]
+    pub profile: Option<PathBuf>,
+    /// A literature model instead of a profile.
+    #[arg(long, value_enum)]
+    pub model: Option<LiteratureChoice>,
+    /// Where to write the JSON lines ("-" for standard output).
+    #[arg(short, long, value_name = "OUT.jsonl")]
+    pub output: PathBuf,
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+}
+
+fn round(v: f64, digits: i32) -> f64 {
+    let f = 10f64.powi(digits);
+    (v * f).round() / f
+}
+
+pub fn run(args: Args) -> CliResult<()> {
+    let settings = args.settings.load()?;
+    let profile = args.profile.as_deref().map(Profile::read).transpose()?;
+    let a = analyse(&args.recording, &settings)?;
+    let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
+    let estimator = estimators(&a, profile.as_ref(), &models)?.remove(0);
+
+    // Ticks inside a static posture, for the `static` flag.
+    let mut is_static = vec![false; a.processed.ticks.len()];
+    if let Some(first) = a.processed.ticks.first() {
+        let rate = settings.signal.rate_hz;
+        for p in &a.detection.postures {
+            let i0 = ((p.t_start * rate).round() as i64 - first.k).max(0) as usize;
+            let i1 = ((p.t_end * rate).round() as i64 - first.k).max(0) as usize;
+            for s in is_static.iter_mut().take(i1 + 1).skip(i0) {
+                *s = true;
+            }
+        }
+    }
+
+    let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
+        Box::new(std::io::stdout().lock())
+    } else {
+        Box::new(std::fs::File::create(&args.output).map_err(|e| format!("{}: {e}", args.output.display()))?)
+    };
+    let mut out = BufWriter::new(sink);
+    let mut lines = 0u64;
+    for (tick, st) in a.processed.ticks.iter().zip(&is_static) {
+        let Some(pose) = &tick.pose else { continue };
+        let com = estimator.centre_of_mass(pose);
+        let line = json!({
+            "t": round(tick.t, 6),
+            "com_m": [round(com.x, 6), round(com.y, 6), round(com.z, 6)],
+            "com_board_mm": [round(com.x * 1000.0, 3), round(com.y * 1000.0, 3)],
+            "cop_board_mm": tick.cop_mm.map(|c| [round(c[0], 3), round(c[1], 3)]),
+            "load_kg": tick.load_kg.map(|l| round(l, 3)),
+            "static": st,
+            "model": estimator.name,
+        });
+        serde_json::to_writer(&mut out, &line)?;
+        out.write_all(b"\n")?;
+        lines += 1;
+    }
+    out.flush()?;
+    tracing::info!("{}: {} ticks written with {}", a.name, lines, estimator.label);
+    if args.output.as_os_str() != "-" {
+        eprintln!(
+            "{}: {lines} ticks of CoM ({}) written to {} ({} static postures)",
+            a.name,
+            estimator.label,
+            args.output.display(),
+            a.detection.postures.len()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,326 @@
+//! SESC identification: `D·R = Y` from static postures, solved with the SVD pseudo-inverse, and
+//! the quality report of the paper's section 2.4 (cond(D), σρ², covariance, relative standard
+//! deviations, κ, Student's t and p).
+//!
+//! `(DᵀD)⁻¹` is never formed: the solution and the covariance both come from the SVD
+//! `D = U·Σ·Vᵀ`, as `R = V·Σ⁻¹·Uᵀ·Y` and `C = σρ²·V·Σ⁻²·Vᵀ`.
+
+use nalgebra::{DMatrix, DVector};
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+use crate::body::SescModel;
+use crate::posture::StaticPosture;
+
+/// Limits of the identification; settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentificationSettings {
+    /// Fewer static postures are refused (the paper needs at least 11 independent ones).
+    pub min_postures: usize,
+    /// A configuration matrix with a larger condition number is refused as rank-deficient.
+    pub max_condition_number: f64,
+    /// κ above this flags a parameter as poorly identified (10 in the paper).
+    pub kappa_flag: f64,
+    /// p above this flags a parameter as not significant (0.01 in the paper).
+    pub p_value_flag: f64,
+}
+
+impl Default for IdentificationSettings {
+    fn default() -> Self {
+        IdentificationSettings {
+            min_postures: 11,
+            max_condition_number: 100.0,
+            kappa_flag: 10.0,
+            p_value_flag: 0.01,
+        }
+    }
+}
+
+/// Why an identification was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IdentificationError {
+    #[error("too few static postures: {found} found, at least {needed} needed")]
+    TooFewPostures { found: usize, needed: usize },
+    #[error(
+        "the postures do not excite every parameter: cond(D) = {condition_number:.3e} is above the limit {limit}; \
+         lacking excitation: {}", lacking.join(", ")
+    )]
+    RankDeficient {
+        condition_number: f64,
+        limit: f64,
+        /// Parameters (with their segment) that the postures leave undetermined.
+        lacking: Vec<String>,
+    },
+    #[error("the configuration matrix has {rows} rows for {columns} parameters: more rows are needed")]
+    TooFewRows { rows: usize, columns: usize },
+}
+
+/// A least-squares solution and its statistics (the paper's equations 16–22).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeastSquares {
+    pub x: DVector<f64>,
+    /// Descending.
+    pub singular_values: Vec<f64>,
+    pub condition_number: f64,
+    /// Numerical rank with numpy's default tolerance σmax·max(r, c)·ε.
+    pub rank: usize,
+    pub residual: DVector<f64>,
+    /// Degrees of freedom r − c.
+    pub degrees_of_freedom: usize,
+    /// σρ² = ‖Y − D·X‖² / (r − c).
+    pub sigma_rho_sq: f64,
+    pub covariance: DMatrix<f64>,
+    /// √C_jj.
+    pub std: Vec<f64>,
+    /// 100·σ_j/|X_j| (infinite for X_j = 0).
+    pub relative_std_percent: Vec<f64>,
+    /// relative std / its minimum.
+    pub kappa: Vec<f64>,
+    /// X_j/σ_j.
+    pub t: Vec<f64>,
+    /// Two-sided, Student's t with r − c degrees of freedom.
+    pub p: Vec<f64>,
+}
+
+/// Solves `D·X = Y` with the SVD and computes the statistics. Requires more rows than columns
+/// and full rank (the caller checks the condition number against its limit first).
+pub fn solve_least_squares(d: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSquares, IdentificationError> {
+    let (rows, cols) = d.shape();
+    if rows <= cols || cols == 0 {
+        return Err(IdentificationError::TooFewRows { rows, columns: cols });
+    }
+    let svd = d.clone().svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
+        unreachable!("svd computed with u and v")
+    };
+    let s = &svd.singular_values;
+    let s_max = s.iter().copied().fold(0.0, f64::max);
+    let s_min = s.iter().copied().fold(f64::INFINITY, f64::min);
+    let tol = s_max * rows.max(cols) as f64 * f64::EPSILON;
+    let rank = s.iter().filter(|&&v| v > tol).count();
+    let condition_number = if s_min > 0.0 { s_max / s_min } else { f64::INFINITY };
+    let mut singular_values: Vec<f64> = s.iter().copied().collect();
+    singular_values.sort_by(|a, b| b.total_cmp(a));
+
+    // X = V Σ⁺ Uᵀ Y, with Σ⁺ zeroing singular values under the rank tolerance.
+    let uty = u.transpose() * y;
+    let scaled = DVector::from_iterator(
+        s.len(),
+        uty.iter().zip(s.iter()).map(|(a, &sv)| if sv > tol { a / sv } else { 0.0 }),
+    );
+    let x = v_t.transpose() * scaled;
+    let residual = y - d * &x;
+    let dof = rows - cols;
+    let sigma_rho_sq = residual.norm_squared() / dof as f64;
+    // C = σρ² V Σ⁻² Vᵀ
+    let inv_sq = DVector::from_iterator(
+        s.len(),
+        s.iter().map(|&sv| if sv > tol { 1.0 / (sv * sv) } else { f64::INFINITY }),
+    );
+    let v = v_t.transpose();
+    let covariance = &v * DMatrix::from_diagonal(&inv_sq) * v.transpose() * sigma_rho_sq;
+    let std: Vec<f64> = (0..cols).map(|j| covariance[(j, j)].max(0.0).sqrt()).collect();
+    let relative_std_percent: Vec<f64> = (0..cols)
+        .map(|j| {
+            if x[j] != 0.0 {
+                100.0 * std[j] / x[j].abs()
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect();
+    let min_rel = relative_std_percent.iter().copied().fold(f64::INFINITY, f64::min);
+    let kappa: Vec<f64> = relative_std_percent.iter().map(|r| r / min_rel).collect();
+    let t: Vec<f64> = (0..cols).map(|j| x[j] / std[j]).collect();
+    let dist = StudentsT::new(0.0, 1.0, dof as f64).expect("dof > 0 checked above");
+    let p: Vec<f64> = t
+        .iter()
+        .map(|tj| {
+            if tj.is_finite() {
+                (2.0 * dist.sf(tj.abs())).min(1.0)
+            } else if tj.is_nan() {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Ok(LeastSquares {
+        x,
+        singular_values,
+        condition_number,
+        rank,
+        residual,
+        degrees_of_freedom: dof,
+        sigma_rho_sq,
+        covariance,
+        std,
+        relative_std_percent,
+        kappa,
+        t,
+        p,
+    })
+}
+
+/// Per-parameter line of the quality report.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ParameterReport {
+    pub name: String,
+    pub segment: String,
+    pub value_m: f64,
+    /// value / subject height, as the paper's Table 1 (None without a height).
+    pub value_per_height: Option<f64>,
+    pub std_m: f64,
+    /// None where the value is exactly 0.
+    pub relative_std_percent: Option<f64>,
+    pub kappa: Option<f64>,
+    pub t: Option<f64>,
+    pub p: f64,
+    /// κ above the limit.
+    pub poorly_identified: bool,
+    /// p above the limit.
+    pub not_significant: bool,
+}
+
+/// One posture used in the identification.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PostureUsed {
+    pub index: usize,
+    pub t_start: f64,
+    pub t_end: f64,
+    pub mean_cop_mm: [f64; 2],
+    pub mean_load_kg: f64,
+    /// CoP − estimated CoM projection after identification, mm.
+    pub residual_mm: [f64; 2],
+}
+
+/// The full quality report of an identification.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct QualityReport {
+    pub model: SescModel,
+    pub postures: Vec<PostureUsed>,
+    pub rows: usize,
+    pub condition_number: f64,
+    pub rank: usize,
+    pub degrees_of_freedom: usize,
+    /// σρ², m².
+    pub sigma_rho_sq_m2: f64,
+    /// √(‖Y − D·R‖² / r), mm.
+    pub residual_rmse_mm: f64,
+    pub parameters: Vec<ParameterReport>,
+}
+
+/// A successful identification.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Identification {
+    pub parameters_m: Vec<f64>,
+    pub report: QualityReport,
+}
+
+/// The configuration matrix D (2 rows per posture: x then y) and Y = CoP − d1, metres.
+pub fn configuration_matrix(postures: &[StaticPosture], model: &SescModel) -> (DMatrix<f64>, DVector<f64>) {
+    let c = model.parameter_count();
+    let mut d = DMatrix::zeros(2 * postures.len(), c);
+    let mut y = DVector::zeros(2 * postures.len());
+    for (i, p) in postures.iter().enumerate() {
+        let b = model.regressor(&p.mean_pose);
+        for axis in 0..2 {
+            d.set_row(2 * i + axis, &b.row(axis));
+            y[2 * i + axis] = p.mean_cop_mm[axis] / 1000.0 - p.mean_pose.hip_centre_m[axis];
+        }
+    }
+    (d, y)
+}
+
+/// The parameters a badly conditioned D leaves undetermined: the large components of the right
+/// singular vectors whose singular values are below σmax / limit.
+fn lacking_excitation(d: &DMatrix<f64>, model: &SescModel, limit: f64) -> Vec<String> {
+    let svd = d.clone().svd(false, true);
+    let Some(v_t) = svd.v_t else { return Vec::new() };
+    let s_max = svd.singular_values.iter().copied().fold(0.0, f64::max);
+    let info = model.parameters();
+    let mut names: Vec<String> = Vec::new();
+    for (i, &sv) in svd.singular_values.iter().enumerate() {
+        if sv * limit >= s_max {
+            continue;
+        }
+        for (j, p) in info.iter().enumerate() {
+            let label = format!("{} ({})", p.name, p.segment);
+            if v_t[(i, j)].abs() >= 0.3 && !names.contains(&label) {
+                names.push(label);
+            }
+        }
+    }
+    names
+}
+
+/// Identifies the SESC parameters of `model` from static postures.
+pub fn identify(
+    postures: &[StaticPosture],
+    model: SescModel,
+    settings: &IdentificationSettings,
+    height_m: Option<f64>,
+) -> Result<Identification, IdentificationError> {
+    let needed = settings.min_postures.max(model.parameter_count() / 2 + 1);
+    if postures.len() < needed {
+        return Err(IdentificationError::TooFewPostures {
+            found: postures.len(),
+            needed,
+        });
+    }
+    let (d, y) = configuration_matrix(postures, &model);
+    let ls = solve_least_squares(&d, &y)?;
+    if !(ls.condition_number <= settings.max_condition_number) {
+        return Err(IdentificationError::RankDeficient {
+            condition_number: ls.condition_number,
+            limit: settings.max_condition_number,
+            lacking: lacking_excitation(&d, &model, settings.max_condition_number),
+        });
+    }
+    let finite = |v: f64| if v.is_finite() { Some(v) } else { None };
+    let parameters = model
+        .parameters()
+        .iter()
+        .enumerate()
+        .map(|(j, info)| ParameterReport {
+            name: info.name.to_string(),
+            segment: info.segment.to_string(),
+            value_m: ls.x[j],
+            value_per_height: height_m.map(|h| ls.x[j] / h),
+            std_m: ls.std[j],
+            relative_std_percent: finite(ls.relative_std_percent[j]),
+            kappa: finite(ls.kappa[j]),
+            t: finite(ls.t[j]),
+            p: ls.p[j],
+            poorly_identified: !(ls.kappa[j] <= settings.kappa_flag),
+            not_significant: !(ls.p[j] <= settings.p_value_flag),
+        })
+        .collect();
+    let used = postures
+        .iter()
+        .enumerate()
+        .map(|(i, p)| PostureUsed {
+            index: p.index,
+            t_start: p.t_start,
+            t_end: p.t_end,
+            mean_cop_mm: p.mean_cop_mm,
+            mean_load_kg: p.mean_load_kg,
+            residual_mm: [ls.residual[2 * i] * 1000.0, ls.residual[2 * i + 1] * 1000.0],
+        })
+        .collect();
+    let report = QualityReport {
+        model,
+        postures: used,
+        rows: d.nrows(),
+        condition_number: ls.condition_number,
+        rank: ls.rank,
+        degrees_of_freedom: ls.degrees_of_freedom,
+        sigma_rho_sq_m2: ls.sigma_rho_sq,
+        residual_rmse_mm: (ls.residual.norm_squared() / d.nrows() as f64).sqrt() * 1000.0,
+        parameters,
+    };
+    Ok(Identification {
+        parameters_m: ls.x.iter().copied().collect(),
+        report,
+    })
+}

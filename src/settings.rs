@@ -1,0 +1,182 @@
+//! Analysis settings: the signal path, the static-posture detector, the identification limits
+//! and a fallback camera pose, read from TOML (`config/sescd.toml` documents every key).
+//!
+//! Unknown keys and values of the wrong type are errors that name the key and the line.
+
+use std::path::Path;
+
+use crate::identify::IdentificationSettings;
+use crate::posture::PostureSettings;
+use crate::recording::CameraPose;
+use crate::signal::SignalSettings;
+
+/// The camera pose to use when a recording's header has none.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSettings {
+    pub pose_in_board: Option<CameraPoseSetting>,
+}
+
+/// `p_board = rotation · p_camera + translation_m`, rotation row by row.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraPoseSetting {
+    pub rotation: [[f64; 3]; 3],
+    pub translation_m: [f64; 3],
+}
+
+impl From<CameraPoseSetting> for CameraPose {
+    fn from(c: CameraPoseSetting) -> CameraPose {
+        CameraPose {
+            rotation: c.rotation,
+            translation_m: c.translation_m,
+        }
+    }
+}
+
+/// Everything the offline analysis (and the daemon's pipeline) is configured by.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AnalysisSettings {
+    pub signal: SignalSettings,
+    pub static_posture: PostureSettings,
+    pub identification: IdentificationSettings,
+    pub camera: CameraSettings,
+}
+
+/// A settings file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SettingsError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+impl AnalysisSettings {
+    /// Reads and checks a TOML settings file.
+    pub fn from_file(path: &Path) -> Result<AnalysisSettings, SettingsError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SettingsError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// Parses TOML text; `name` is used in messages.
+    pub fn from_toml(text: &str, name: &str) -> Result<AnalysisSettings, SettingsError> {
+        let settings: AnalysisSettings = toml::from_str(text).map_err(|e| SettingsError::Invalid {
+            path: name.to_string(),
+            message: one_line(&e.to_string()),
+        })?;
+        settings.check().map_err(|message| SettingsError::Invalid {
+            path: name.to_string(),
+            message,
+        })?;
+        Ok(settings)
+    }
+
+    /// Range checks that serde cannot express; the message names the key.
+    pub fn check(&self) -> Result<(), String> {
+        let s = &self.signal;
+        let positive = [
+            ("signal.rate_hz", s.rate_hz),
+            ("signal.cutoff_hz", s.cutoff_hz),
+            ("signal.max_gap_s", s.max_gap_s),
+            ("signal.live_window_s", s.live_window_s),
+            ("static_posture.window_s", self.static_posture.window_s),
+            ("static_posture.cop_std_max_mm", self.static_posture.cop_std_max_mm),
+            ("static_posture.angle_std_max_deg", self.static_posture.angle_std_max_deg),
+            ("identification.max_condition_number", self.identification.max_condition_number),
+            ("identification.kappa_flag", self.identification.kappa_flag),
+            ("identification.p_value_flag", self.identification.p_value_flag),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} must be a positive number, got {v}"));
+            }
+        }
+        if !(s.cutoff_hz < s.rate_hz / 2.0) {
+            return Err(format!(
+                "signal.cutoff_hz ({}) must be below half of signal.rate_hz ({})",
+                s.cutoff_hz, s.rate_hz
+            ));
+        }
+        if !(s.min_load_kg.is_finite() && s.min_load_kg >= 0.0) {
+            return Err(format!("signal.min_load_kg must be ≥ 0, got {}", s.min_load_kg));
+        }
+        if !(self.static_posture.min_load_kg.is_finite() && self.static_posture.min_load_kg >= 0.0) {
+            return Err(format!(
+                "static_posture.min_load_kg must be ≥ 0, got {}",
+                self.static_posture.min_load_kg
+            ));
+        }
+        let window_ticks = (s.live_window_s * s.rate_hz).round() as usize;
+        if s.live_lag_ticks >= window_ticks {
+            return Err(format!(
+                "signal.live_lag_ticks ({}) must be smaller than the live window ({} ticks)",
+                s.live_lag_ticks, window_ticks
+            ));
+        }
+        if let Some(p) = &self.camera.pose_in_board {
+            check_rotation(&p.rotation).map_err(|m| format!("camera.pose_in_board.rotation {m}"))?;
+        }
+        Ok(())
+    }
+}
+
+/// A proper rotation: orthonormal rows within 1e-6 and determinant +1.
+pub fn check_rotation(r: &[[f64; 3]; 3]) -> Result<(), String> {
+    let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+    let err = (m * m.transpose() - nalgebra::Matrix3::identity()).abs().max();
+    if !(err < 1e-6) || !(m.determinant() > 0.0) {
+        return Err("is not a rotation (orthonormal with determinant +1)".to_string());
+    }
+    Ok(())
+}
+
+fn one_line(s: &str) -> String {
+    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid() {
+        AnalysisSettings::default().check().unwrap();
+        let s = AnalysisSettings::from_toml("", "empty.toml").unwrap();
+        assert_eq!(s, AnalysisSettings::default());
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = AnalysisSettings::from_toml("[signal]\nrate_hz = 15.0\ncutof_hz = 4.0\n", "a.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a.toml") && e.contains("cutof_hz"), "{e}");
+    }
+
+    #[test]
+    fn bad_value_is_named() {
+        let e = AnalysisSettings::from_toml("[signal]\ncutoff_hz = 9.0\n", "b.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("signal.cutoff_hz"), "{e}");
+        let e = AnalysisSettings::from_toml("[static_posture]\nwindow_s = \"long\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("window_s") && e.contains("line 2"), "{e}");
+    }
+
+    #[test]
+    fn camera_rotation_is_checked() {
+        let text = "[camera.pose_in_board]\nrotation = [[1,0,0],[0,1,0],[0,0,2]]\ntranslation_m = [0,2.8,0.8]\n";
+        let e = AnalysisSettings::from_toml(text, "d.toml").unwrap_err().to_string();
+        assert!(e.contains("camera.pose_in_board.rotation"), "{e}");
+    }
+}
