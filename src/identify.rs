@@ -324,3 +324,103 @@ pub fn identify(
         report,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::body::{BodyPose, Limb, ModelKind};
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Postures with the torso and legs moving; the arms optionally always hanging straight.
+    fn postures(n: usize, arms_move: bool, truth: &[f64]) -> Vec<StaticPosture> {
+        let model = SescModel::REDUCED;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        (0..n)
+            .map(|i| {
+                let a = i as f64;
+                let mut angle = |amp: f64| rng.random_range(-amp..amp);
+                let torso: Matrix3<f64> =
+                    Rotation3::from_euler_angles(angle(0.4), angle(0.3), angle(0.5)).into_inner();
+                let mut limb_directions = [Vector3::new(0.0, 0.0, -1.0); 8];
+                for l in Limb::ALL {
+                    let is_arm = matches!(
+                        l,
+                        Limb::UpperArmLeft | Limb::UpperArmRight | Limb::ForearmLeft | Limb::ForearmRight
+                    );
+                    if !is_arm || arms_move {
+                        limb_directions[l.index()] = Vector3::new(angle(1.2), angle(1.2), -1.0).normalize();
+                    }
+                }
+                let pose = BodyPose {
+                    hip_centre_m: Vector3::new(0.01 * a.sin(), 0.02 * a.cos(), 0.9),
+                    torso_frame: torso,
+                    limb_directions,
+                };
+                let com = model.centre_of_mass(&pose, truth);
+                StaticPosture {
+                    index: i,
+                    t_start: a * 5.0,
+                    t_end: a * 5.0 + 2.0,
+                    ticks: 30,
+                    mean_cop_mm: [com.x * 1000.0, com.y * 1000.0],
+                    mean_load_kg: 70.0,
+                    mean_pose: pose,
+                }
+            })
+            .collect()
+    }
+
+    const TRUTH: [f64; 7] = [0.004, 0.012, 0.23, 0.011, 0.0038, 0.045, 0.015];
+
+    #[test]
+    fn exact_postures_give_the_true_parameters() {
+        let p = postures(40, true, &TRUTH);
+        let id = identify(&p, SescModel::REDUCED, &IdentificationSettings::default(), Some(1.75)).unwrap();
+        for (got, want) in id.parameters_m.iter().zip(TRUTH) {
+            assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+        }
+        assert!(id.report.residual_rmse_mm < 1e-9);
+        assert_eq!(id.report.rank, 7);
+        assert_eq!(id.report.postures.len(), 40);
+        assert!((id.report.parameters[2].value_per_height.unwrap() - 0.23 / 1.75).abs() < 1e-12);
+    }
+
+    #[test]
+    fn too_few_postures_are_refused() {
+        let p = postures(8, true, &TRUTH);
+        let e = identify(&p, SescModel::REDUCED, &IdentificationSettings::default(), None).unwrap_err();
+        assert_eq!(e, IdentificationError::TooFewPostures { found: 8, needed: 11 });
+    }
+
+    #[test]
+    fn still_arms_are_named_as_lacking_excitation() {
+        let p = postures(40, false, &TRUTH);
+        let e = identify(&p, SescModel::REDUCED, &IdentificationSettings::default(), None).unwrap_err();
+        let IdentificationError::RankDeficient { lacking, .. } = &e else {
+            panic!("expected a rank-deficiency refusal, got {e}");
+        };
+        assert!(lacking.iter().any(|s| s.starts_with("r2 ")), "{lacking:?}");
+        assert!(lacking.iter().any(|s| s.starts_with("r3 ")), "{lacking:?}");
+        assert!(!lacking.iter().any(|s| s.starts_with("r6 ")), "{lacking:?}");
+        assert!(e.to_string().contains("upper arms"), "{e}");
+    }
+
+    #[test]
+    fn per_side_with_offset_recovers_an_asymmetric_subject() {
+        let model = SescModel::new(ModelKind::PerSide, true);
+        let truth = [0.004, 0.012, 0.23, 0.011, 0.009, 0.0038, 0.003, 0.045, 0.05, 0.015, 0.012, 0.006, -0.004];
+        let mut p = postures(40, true, &[0.0; 7]);
+        for q in p.iter_mut() {
+            let com = model.centre_of_mass(&q.mean_pose, &truth);
+            q.mean_cop_mm = [com.x * 1000.0, com.y * 1000.0];
+        }
+        let id = identify(&p, model, &IdentificationSettings::default(), None).unwrap();
+        for (got, want) in id.parameters_m.iter().zip(truth) {
+            assert!((got - want).abs() < 1e-10, "{got} vs {want}");
+        }
+        assert_eq!(id.report.parameters.len(), 13);
+        assert_eq!(id.report.parameters[11].name, "ox");
+    }
+}

@@ -14,7 +14,7 @@ use crate::recording::{
     CameraPose, Header, Joint, Mark, Record, RecordingError, RecordingReader, JOINT_COUNT,
 };
 use crate::settings::AnalysisSettings;
-use crate::signal::{centre_of_pressure, filtfilt_runs, total_load_kg, Butterworth2, GridResampler};
+use crate::signal::{centre_of_pressure, filtfilt_runs, total_load_kg, Butterworth2, GridResampler, SignalError};
 
 /// One 15 Hz tick of the processed series (board frame).
 #[derive(Debug, Clone, PartialEq)]
@@ -67,11 +67,11 @@ struct Channel<const N: usize> {
 }
 
 impl<const N: usize> Channel<N> {
-    fn new(settings: &AnalysisSettings) -> Self {
-        Channel {
-            resampler: GridResampler::new(settings.signal.rate_hz, settings.signal.max_gap_s),
+    fn new(settings: &AnalysisSettings) -> Result<Self, SignalError> {
+        Ok(Channel {
+            resampler: GridResampler::new(settings.signal.rate_hz, settings.signal.max_gap_s)?,
             out: Vec::new(),
-        }
+        })
     }
 
     fn push(&mut self, t: f64, v: [f64; N]) {
@@ -124,13 +124,16 @@ pub fn process_records(
         .or(settings.camera.pose_in_board.map(CameraPose::from))
         .ok_or_else(|| PipelineError::NoCameraPose(name.to_string()))?;
     let sig = &settings.signal;
-    let filter = Butterworth2::lowpass(sig.cutoff_hz, sig.rate_hz)
-        .map_err(|e| PipelineError::Settings(name.to_string(), e.to_string()))?;
+    let settings_error = |e: SignalError| PipelineError::Settings(name.to_string(), e.to_string());
+    let filter = sig.butterworth().map_err(settings_error)?;
     let spacing = header.board.sensor_spacing_mm;
 
-    let mut load: Channel<1> = Channel::new(settings);
-    let mut cop: Channel<2> = Channel::new(settings);
-    let mut joints: Vec<Channel<3>> = (0..JOINT_COUNT).map(|_| Channel::new(settings)).collect();
+    let mut load: Channel<1> = Channel::new(settings).map_err(settings_error)?;
+    let mut cop: Channel<2> = Channel::new(settings).map_err(settings_error)?;
+    let mut joints = (0..JOINT_COUNT)
+        .map(|_| Channel::<3>::new(settings))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(settings_error)?;
     let mut marks = Vec::new();
     let mut counts = RecordCounts::default();
 

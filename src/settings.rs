@@ -8,7 +8,7 @@ use std::path::Path;
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
 use crate::recording::CameraPose;
-use crate::signal::SignalSettings;
+use crate::signal::{SignalError, SignalSettings};
 
 /// The camera pose to use when a recording's header has none.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -81,12 +81,17 @@ impl AnalysisSettings {
 
     /// Range checks that serde cannot express; the message names the key.
     pub fn check(&self) -> Result<(), String> {
-        let s = &self.signal;
+        self.signal.validate().map_err(|e| {
+            let key = match e {
+                SignalError::InvalidCutoff { .. } => "signal.cutoff_hz",
+                SignalError::InvalidRate { .. } => "signal.rate_hz",
+                SignalError::InvalidMaxGap { .. } => "signal.max_gap_s",
+                SignalError::InvalidLiveWindow { .. } => "signal.live_window_s, signal.live_lag_ticks",
+                SignalError::InvalidMinLoad { .. } => "signal.min_load_kg",
+            };
+            format!("{key}: {e}")
+        })?;
         let positive = [
-            ("signal.rate_hz", s.rate_hz),
-            ("signal.cutoff_hz", s.cutoff_hz),
-            ("signal.max_gap_s", s.max_gap_s),
-            ("signal.live_window_s", s.live_window_s),
             ("static_posture.window_s", self.static_posture.window_s),
             ("static_posture.cop_std_max_mm", self.static_posture.cop_std_max_mm),
             ("static_posture.angle_std_max_deg", self.static_posture.angle_std_max_deg),
@@ -99,26 +104,10 @@ impl AnalysisSettings {
                 return Err(format!("{key} must be a positive number, got {v}"));
             }
         }
-        if !(s.cutoff_hz < s.rate_hz / 2.0) {
-            return Err(format!(
-                "signal.cutoff_hz ({}) must be below half of signal.rate_hz ({})",
-                s.cutoff_hz, s.rate_hz
-            ));
-        }
-        if !(s.min_load_kg.is_finite() && s.min_load_kg >= 0.0) {
-            return Err(format!("signal.min_load_kg must be ≥ 0, got {}", s.min_load_kg));
-        }
         if !(self.static_posture.min_load_kg.is_finite() && self.static_posture.min_load_kg >= 0.0) {
             return Err(format!(
                 "static_posture.min_load_kg must be ≥ 0, got {}",
                 self.static_posture.min_load_kg
-            ));
-        }
-        let window_ticks = (s.live_window_s * s.rate_hz).round() as usize;
-        if s.live_lag_ticks >= window_ticks {
-            return Err(format!(
-                "signal.live_lag_ticks ({}) must be smaller than the live window ({} ticks)",
-                s.live_lag_ticks, window_ticks
             ));
         }
         if let Some(p) = &self.camera.pose_in_board {
@@ -178,5 +167,26 @@ mod tests {
         let text = "[camera.pose_in_board]\nrotation = [[1,0,0],[0,1,0],[0,0,2]]\ntranslation_m = [0,2.8,0.8]\n";
         let e = AnalysisSettings::from_toml(text, "d.toml").unwrap_err().to_string();
         assert!(e.contains("camera.pose_in_board.rotation"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod shipped_config {
+    use super::*;
+
+    /// The shipped file documents the defaults: if one changes, both must.
+    #[test]
+    fn config_file_states_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sescd.toml");
+        let s = AnalysisSettings::from_file(&path).unwrap();
+        assert_eq!(s, AnalysisSettings::default());
+        let text = std::fs::read_to_string(&path).unwrap();
+        // The commented-out camera example must be valid too.
+        let uncommented = text
+            .replace("# [camera.pose_in_board]", "[camera.pose_in_board]")
+            .replace("# rotation =", "rotation =")
+            .replace("# translation_m =", "translation_m =");
+        let s = AnalysisSettings::from_toml(&uncommented, "uncommented").unwrap();
+        assert!(s.camera.pose_in_board.is_some());
     }
 }
