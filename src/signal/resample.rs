@@ -143,7 +143,8 @@ impl<const N: usize> GridResampler<N> {
         let Some((t_last, _)) = self.last else {
             return;
         };
-        if !(now_s - t_last > self.max_gap_s) {
+        let silent_s = now_s - t_last;
+        if silent_s.is_nan() || silent_s <= self.max_gap_s {
             return;
         }
         let end = self.first_tick_after(now_s, false); // first tick with t_k >= now
