@@ -69,8 +69,8 @@ impl<const N: usize> SlidingZeroPhase<N> {
         self.window_ticks
     }
 
-    /// Filters the current run and returns, for the `count` values starting `from` positions from
-    /// the oldest, their filtered values.
+    /// Filters the current run (each channel on its own) and calls `emit(position, value)` for
+    /// the `count` positions from `from` (0 = oldest in the buffer).
     fn filtered(&mut self, from: usize, count: usize, mut emit: impl FnMut(usize, [f64; N])) {
         let mut values = vec![[0.0; N]; count];
         for c in 0..N {
