@@ -347,6 +347,9 @@ impl Source {
 }
 
 /// Any record after the header.
+// A skeleton frame is ~1 kB inline; records are streamed one at a time, so the size costs
+// nothing, while boxing would add an allocation per frame.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Record {
     Board(BoardSample),
