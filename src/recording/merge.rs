@@ -1,0 +1,163 @@
+//! Ordering records by `t` across sources.
+//!
+//! A file holds records in arrival order, which across sources is only good to a few
+//! milliseconds. [`MergedRecords`] holds records in a min-heap keyed by `(t, arrival number)` and
+//! emits the smallest once the largest `t` seen is more than the reorder window past it, then
+//! drains at the end. Equal `t` keep arrival order, so each source's own order is kept (its `t`
+//! never decreases). Memory is bounded by the records inside one window.
+
+use super::error::RecordingError;
+use super::types::Record;
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+/// Default reorder window, seconds.
+pub const DEFAULT_REORDER_WINDOW_S: f64 = 1.0;
+
+struct Pending {
+    t: f64,
+    seq: u64,
+    record: Record,
+}
+
+impl PartialEq for Pending {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+impl Eq for Pending {}
+impl PartialOrd for Pending {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Pending {
+    /// Reversed, so that `BinaryHeap` (a max-heap) pops the smallest `(t, seq)`.
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .t
+            .total_cmp(&self.t)
+            .then_with(|| other.seq.cmp(&self.seq))
+    }
+}
+
+/// Records of `inner` in `t` order (see the module docs). Errors pass through in position:
+/// every record read before an error is emitted before it.
+pub struct MergedRecords<I: Iterator<Item = Result<Record, RecordingError>>> {
+    inner: I,
+    window: f64,
+    heap: BinaryHeap<Pending>,
+    seq: u64,
+    max_t: f64,
+    last_emitted: Option<f64>,
+    late: u64,
+    pending_error: Option<RecordingError>,
+    inner_done: bool,
+}
+
+impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
+    /// Merges with the default window ([`DEFAULT_REORDER_WINDOW_S`]).
+    pub fn new(inner: I) -> Self {
+        Self::with_window(inner, DEFAULT_REORDER_WINDOW_S)
+    }
+
+    /// Merges with a reorder window of `window_s` seconds (negative or NaN is taken as 0).
+    pub fn with_window(inner: I, window_s: f64) -> Self {
+        MergedRecords {
+            inner,
+            window: sanitize(window_s),
+            heap: BinaryHeap::new(),
+            seq: 0,
+            max_t: f64::NEG_INFINITY,
+            last_emitted: None,
+            late: 0,
+            pending_error: None,
+            inner_done: false,
+        }
+    }
+
+    /// Changes the reorder window (seconds); takes effect from the next record.
+    pub fn set_window(&mut self, window_s: f64) {
+        self.window = sanitize(window_s);
+    }
+
+    /// The reorder window, seconds.
+    pub fn window(&self) -> f64 {
+        self.window
+    }
+
+    /// Records emitted although older than one already emitted (disorder beyond the window).
+    pub fn late(&self) -> u64 {
+        self.late
+    }
+
+    /// Records held, waiting for the window to pass.
+    pub fn buffered(&self) -> usize {
+        self.heap.len()
+    }
+
+    /// The wrapped iterator (for a reader: its header and stats).
+    pub fn inner(&self) -> &I {
+        &self.inner
+    }
+
+    fn pop(&mut self) -> Option<Record> {
+        let p = self.heap.pop()?;
+        match self.last_emitted {
+            Some(last) if p.t < last => self.late += 1,
+            _ => self.last_emitted = Some(p.t),
+        }
+        Some(p.record)
+    }
+
+    fn ripe(&self) -> bool {
+        self.heap
+            .peek()
+            .is_some_and(|p| self.max_t - p.t > self.window)
+    }
+}
+
+fn sanitize(w: f64) -> f64 {
+    if w > 0.0 {
+        w
+    } else {
+        0.0
+    }
+}
+
+impl<I: Iterator<Item = Result<Record, RecordingError>>> Iterator for MergedRecords<I> {
+    type Item = Result<Record, RecordingError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if self.pending_error.is_some() || self.inner_done {
+                if let Some(r) = self.pop() {
+                    return Some(Ok(r));
+                }
+                if let Some(e) = self.pending_error.take() {
+                    return Some(Err(e));
+                }
+                if self.inner_done {
+                    return None;
+                }
+            }
+            if self.ripe() {
+                return self.pop().map(Ok);
+            }
+            match self.inner.next() {
+                Some(Ok(record)) => {
+                    let t = record.t();
+                    self.max_t = self.max_t.max(t);
+                    self.heap.push(Pending {
+                        t,
+                        seq: self.seq,
+                        record,
+                    });
+                    self.seq += 1;
+                }
+                Some(Err(e)) => self.pending_error = Some(e),
+                None => self.inner_done = true,
+            }
+        }
+    }
+}
