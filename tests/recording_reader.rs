@@ -779,6 +779,10 @@ fn a_truncated_zst_keeps_every_complete_line_with_one_warning() {
             // Cut so early that not even the header decoded.
             assert_eq!(e.kind(), ErrorKind::NoHeader, "cut {cut}: {e}");
             assert_eq!(cut, 40);
+            assert_eq!(
+                e.to_string(),
+                "mem.zst: the zstd stream ends before line 1 is complete: no header"
+            );
             continue;
         }
         let stats = stats.unwrap();

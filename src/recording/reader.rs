@@ -395,7 +395,7 @@ impl RecordingReader {
         tracing::warn!(
             file = %self.name,
             line = self.line_no,
-            "{}:{}: dropping the incomplete last line ({} bytes; the writer was stopped){}",
+            "{}:{}: dropping the incomplete last line ({} bytes; the writer was probably stopped mid-line){}",
             self.name,
             self.line_no,
             self.buf.len(),
@@ -488,7 +488,14 @@ impl RecordingReader {
         let blank_before = self.stats.blank_lines;
         let value = self.line_value(kind)?;
         let Some(value) = value else {
-            return Err(if self.line_no == 0 {
+            return Err(if self.line_no == 0 && self.stats.truncated_stream {
+                RecordingError::new(
+                    ErrorKind::NoHeader,
+                    &self.name,
+                    None,
+                    "the zstd stream ends before line 1 is complete: no header".to_string(),
+                )
+            } else if self.line_no == 0 {
                 RecordingError::new(
                     ErrorKind::NoHeader,
                     &self.name,
