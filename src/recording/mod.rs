@@ -8,9 +8,6 @@ mod error;
 mod json;
 mod merge;
 mod reader;
-// `Record::Skeleton` is ~1 KB against ~100 B for the others; boxing it would change the
-// shared types, and records are moved one at a time, so the size is accepted.
-#[allow(clippy::large_enum_variant)]
 mod types;
 mod writer;
 
