@@ -30,7 +30,8 @@ pub(crate) const R_KNEE: usize = Joint::RightKnee as usize;
 pub(crate) const R_FOOT: usize = Joint::RightFoot as usize;
 
 /// Joints rigidly fixed in the torso.
-pub(crate) const TORSO_JOINTS: [usize; 7] = [HEAD, NECK, TORSO, L_SHOULDER, R_SHOULDER, L_HIP, R_HIP];
+pub(crate) const TORSO_JOINTS: [usize; 7] =
+    [HEAD, NECK, TORSO, L_SHOULDER, R_SHOULDER, L_HIP, R_HIP];
 
 /// Subject stream of `subject_seed` that draws the body.
 const BODY_STREAM: u64 = 1;
@@ -197,7 +198,9 @@ impl Body {
     /// True per-side parameters (r1x, r1y, r1z, r2L, r2R, r3L, r3R, r6L, r6R, r7L, r7R).
     pub fn per_side_parameters(&self) -> [f64; 11] {
         let r = self.reduced_parameters();
-        [r[0], r[1], r[2], r[3], r[3], r[4], r[4], r[5], r[5], r[6], r[6]]
+        [
+            r[0], r[1], r[2], r[3], r[3], r[4], r[4], r[5], r[5], r[6], r[6],
+        ]
     }
 
     /// The whole-body CoM as the direct mass-weighted sum of the nine segments' CoMs.
@@ -235,7 +238,9 @@ pub(crate) fn torso_frame(j: &[V3; N_JOINTS]) -> (V3, Matrix3<f64>) {
 /// The reduced SESC: `C = d1 + A1·r1 + r2(u_uaL+u_uaR) + r3(u_faL+u_faR) + r6(u_thL+u_thR) +
 /// r7(u_shL+u_shR)`, everything computed from the joints.
 pub(crate) fn sesc_reduced(r: &[f64; 7], j: &[V3; N_JOINTS]) -> V3 {
-    let p = [r[0], r[1], r[2], r[3], r[3], r[4], r[4], r[5], r[5], r[6], r[6]];
+    let p = [
+        r[0], r[1], r[2], r[3], r[3], r[4], r[4], r[5], r[5], r[6], r[6],
+    ];
     sesc_per_side(&p, j)
 }
 

@@ -27,7 +27,7 @@ use crate::recording::{CameraPose, Header, Joint, Record, DEFAULT_SENSOR_SPACING
 
 pub use session::simulate;
 pub use truth::{
-    TrueCamera, TrueFeet, TrueLengths, TrueMasses, TrueComFractions, TruePosture, TrueSubject,
+    TrueCamera, TrueComFractions, TrueFeet, TrueLengths, TrueMasses, TruePosture, TrueSubject,
     TrueTracker, Truth, TRUTH_FORMAT, TRUTH_VERSION,
 };
 
@@ -160,7 +160,7 @@ impl NoiseConfig {
                 fraction_min: 0.4,
                 fraction_max: 0.8,
             }),
-            posture_error: Some(PostureError { sd_m: 0.02 }),
+            posture_error: Some(PostureError { sd_m: 0.03 }),
             frame_noise: Some(FrameNoise {
                 sd_x_m: 0.004,
                 sd_y_m: 0.004,
@@ -348,8 +348,14 @@ impl SimulationConfig {
             return bad("timing.hold_s must start at 1.5 s or more (a posture needs 1 s static)");
         }
         for (name, p) in [
-            ("timing.board_long_gap_probability", t.board_long_gap_probability),
-            ("timing.skeleton_double_probability", t.skeleton_double_probability),
+            (
+                "timing.board_long_gap_probability",
+                t.board_long_gap_probability,
+            ),
+            (
+                "timing.skeleton_double_probability",
+                t.skeleton_double_probability,
+            ),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return Err(SimulationError::InvalidConfig(format!(
@@ -373,7 +379,9 @@ impl SimulationConfig {
                 || d.limb_loss_mean_interval_s <= 0.0
                 || !(0.0 <= d.limb_loss_min_s && d.limb_loss_min_s <= d.limb_loss_max_s)
             {
-                return bad("noise.dropouts: probability in [0, 1), positive interval, 0 ≤ min ≤ max");
+                return bad(
+                    "noise.dropouts: probability in [0, 1), positive interval, 0 ≤ min ≤ max",
+                );
             }
         }
         if let Some(s) = &n.sway {
@@ -416,7 +424,10 @@ pub struct SimulatedSession {
 /// The simulator's own reference SESC: the CoM from the reduced parameters
 /// (r1x, r1y, r1z, r2, r3, r6, r7) and joints in the board frame keyed by canonical name.
 /// `None` if a needed joint is missing.
-pub fn sesc_com_reduced(params: &[f64; 7], joints: &BTreeMap<String, [f64; 3]>) -> Option<[f64; 3]> {
+pub fn sesc_com_reduced(
+    params: &[f64; 7],
+    joints: &BTreeMap<String, [f64; 3]>,
+) -> Option<[f64; 3]> {
     let j = joint_array(joints)?;
     let c = body::sesc_reduced(params, &j);
     Some([c.x, c.y, c.z])

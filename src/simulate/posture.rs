@@ -145,7 +145,10 @@ pub(crate) fn blend(a: &PostureSpec, b: &PostureSpec, tau: f64) -> PostureSpec {
         roll: lerp(a.roll, b.roll, main),
         yaw: lerp(a.yaw, b.yaw, main),
         squat: lerp(a.squat, b.squat, main),
-        arms: [a.arms[0].lerp(&b.arms[0], main), a.arms[1].lerp(&b.arms[1], main)],
+        arms: [
+            a.arms[0].lerp(&b.arms[0], main),
+            a.arms[1].lerp(&b.arms[1], main),
+        ],
         lift,
         legs,
         target: [
@@ -287,39 +290,42 @@ pub(crate) fn balanced_pose(body: &Body, feet: &Feet, spec: &PostureSpec) -> Res
     let reach = spec.squat * body.leg();
     let tc = rot * body.torso_com;
     let mut p = target - Vector2::new(tc.x, tc.y);
-    let mut last = f64::INFINITY;
+    let mut best: Option<(f64, Pose)> = None;
     for _ in 0..200 {
-        let mut z = f64::INFINITY;
-        for i in 0..2 {
-            let g = feet.ground[i];
-            let dx = p.x + hips[i].x - g.x;
-            let dy = p.y + hips[i].y - g.y;
-            let h2 = reach * reach - dx * dx - dy * dy;
-            if h2 <= 0.0 {
-                return Err(f64::INFINITY);
-            }
-            z = z.min(g.z + h2.sqrt() - hips[i].z);
-        }
+        let z = pelvis_height(p, &hips, feet, reach).ok_or(f64::INFINITY)?;
         let pose = build_pose(body, feet, spec, &rot, V3::new(p.x, p.y, z));
         let err = target - Vector2::new(pose.com.x, pose.com.y);
-        last = err.norm();
-        if last < BALANCE_TOL {
+        let e = err.norm();
+        if e < BALANCE_TOL {
             return Ok(pose);
+        }
+        if best.as_ref().is_none_or(|(b, _)| e < *b) {
+            best = Some((e, pose));
         }
         p += err / 0.8;
     }
-    if last < BALANCE_ACCEPT {
+    match best {
         // Rounding kept it from the tight tolerance; accept it.
-        let mut z = f64::INFINITY;
-        for i in 0..2 {
-            let g = feet.ground[i];
-            let dx = p.x + hips[i].x - g.x;
-            let dy = p.y + hips[i].y - g.y;
-            z = z.min(g.z + (reach * reach - dx * dx - dy * dy).sqrt() - hips[i].z);
-        }
-        return Ok(build_pose(body, feet, spec, &rot, V3::new(p.x, p.y, z)));
+        Some((e, pose)) if e < BALANCE_ACCEPT => Ok(pose),
+        Some((e, _)) => Err(e),
+        None => Err(f64::INFINITY),
     }
-    Err(last)
+}
+
+/// Height of the hip centre such that the most stretched leg's hip–foot distance is `reach`,
+/// for the pelvis at `p` (ground plane); `None` if a foot is out of reach horizontally.
+fn pelvis_height(p: Vector2<f64>, hips: &[V3; 2], feet: &Feet, reach: f64) -> Option<f64> {
+    let mut z = f64::INFINITY;
+    for (h, g) in hips.iter().zip(&feet.ground) {
+        let dx = p.x + h.x - g.x;
+        let dy = p.y + h.y - g.y;
+        let h2 = reach * reach - dx * dx - dy * dy;
+        if h2 <= 0.0 {
+            return None;
+        }
+        z = z.min(g.z + h2.sqrt() - h.z);
+    }
+    Some(z)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -548,9 +554,8 @@ fn sample_category(cat: usize, rng: &mut impl Rng, feet: &Feet) -> PostureSpec {
 /// Whether a balanced posture is physically plausible: feet down exactly on their marks, a raised
 /// foot clear of the board, hands and knees well above it, the CoM over the support.
 pub(crate) fn plausible(body: &Body, feet: &Feet, spec: &PostureSpec, pose: &Pose) -> bool {
-    let foot_idx = [L_FOOT, R_FOOT];
-    for i in 0..2 {
-        let f = pose.joints[foot_idx[i]];
+    for (i, idx) in [L_FOOT, R_FOOT].into_iter().enumerate() {
+        let f = pose.joints[idx];
         if spec.lift[i] == 0.0 {
             if (f - feet.ground[i]).norm() > 1e-9 {
                 return false;

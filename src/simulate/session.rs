@@ -131,7 +131,9 @@ impl SwayModel {
         let mut axis = |rms: f64| {
             let mut c: Vec<(f64, f64, f64)> = (0..s.components)
                 .map(|_| {
-                    let f = (s.f_min_hz.ln() + (s.f_max_hz.ln() - s.f_min_hz.ln()) * rng.random::<f64>()).exp();
+                    let f = (s.f_min_hz.ln()
+                        + (s.f_max_hz.ln() - s.f_min_hz.ln()) * rng.random::<f64>())
+                    .exp();
                     (1.0 / f, 2.0 * PI * f, 2.0 * PI * rng.random::<f64>())
                 })
                 .collect();
@@ -147,7 +149,8 @@ impl SwayModel {
     }
 
     fn rotation(&self, t: f64) -> Matrix3<f64> {
-        let sum = |c: &[(f64, f64, f64)]| c.iter().map(|(a, w, p)| a * (w * t + p).sin()).sum::<f64>();
+        let sum =
+            |c: &[(f64, f64, f64)]| c.iter().map(|(a, w, p)| a * (w * t + p).sin()).sum::<f64>();
         rot_x(sum(&self.ap)) * rot_y(sum(&self.ml))
     }
 }
@@ -223,9 +226,10 @@ pub fn simulate(config: &SimulationConfig) -> Result<SimulatedSession, Simulatio
     specs.push(last);
     poses.push(poses[0].clone());
     let timeline = Timeline::build(config, count);
-    let sway = noise.sway.as_ref().map(|s| {
-        SwayModel::generate(config.seed, s, (poses[0].com.z - body.foot_height).max(0.3))
-    });
+    let sway = noise
+        .sway
+        .as_ref()
+        .map(|s| SwayModel::generate(config.seed, s, (poses[0].com.z - body.foot_height).max(0.3)));
     let track = Track {
         body,
         feet,
@@ -281,7 +285,8 @@ pub fn simulate(config: &SimulationConfig) -> Result<SimulatedSession, Simulatio
             }
             records.push(Record::Board(BoardSample::new(t, kg)));
             let long = trng.random_bool(tc.board_long_gap_probability);
-            let step = (mean + normal(&mut trng) * tc.board_interval_sd_s).clamp(0.6 * mean, 1.6 * mean);
+            let step =
+                (mean + normal(&mut trng) * tc.board_interval_sd_s).clamp(0.6 * mean, 1.6 * mean);
             t += if long { 2.0 * mean } else { step };
         }
     }

@@ -1,5 +1,8 @@
 //! Unit tests of the simulator's internals (the public behaviour is tested in tests/simulate_*.rs).
 
+// Index loops read best in this numeric test code.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::Matrix3;
 use rand::Rng;
 
@@ -60,8 +63,14 @@ fn true_parameters_reproduce_the_direct_com_on_random_configurations() {
             let direct = body.direct_com(&j, &rot);
             let sesc = sesc_reduced(&r, &j);
             let side = sesc_per_side(&rs, &j);
-            assert!((direct - sesc).norm() < 1e-12, "reduced: {direct} vs {sesc}");
-            assert!((direct - side).norm() < 1e-12, "per side: {direct} vs {side}");
+            assert!(
+                (direct - sesc).norm() < 1e-12,
+                "reduced: {direct} vs {sesc}"
+            );
+            assert!(
+                (direct - side).norm() < 1e-12,
+                "per side: {direct} vs {side}"
+            );
         }
     }
 }
@@ -143,11 +152,12 @@ fn ik_reaches_the_target_with_exact_lengths_and_knee_forward() {
     let mut rng = stream_rng(4, 0);
     for _ in 0..100 {
         let hip = V3::new(0.1, 0.0, 0.9);
-        let target = hip + V3::new(
-            rng.random_range(-0.1..0.1),
-            rng.random_range(-0.15..0.15),
-            -rng.random_range(0.6..0.83),
-        );
+        let target = hip
+            + V3::new(
+                rng.random_range(-0.1..0.1),
+                rng.random_range(-0.15..0.15),
+                -rng.random_range(0.6..0.83),
+            );
         let (knee, foot) = two_link_ik(hip, target, 0.42, 0.42, V3::new(0.0, 1.0, 0.0));
         assert!((foot - target).norm() < 1e-12);
         assert!(((knee - hip).norm() - 0.42).abs() < 1e-12);
@@ -169,7 +179,9 @@ fn the_library_is_balanced_plausible_and_varied() {
         let mut single = 0;
         let mut squat = 0;
         for (spec, pose) in &lib {
-            let err = ((pose.com.x - spec.target[0]).powi(2) + (pose.com.y - spec.target[1]).powi(2)).sqrt();
+            let err = ((pose.com.x - spec.target[0]).powi(2)
+                + (pose.com.y - spec.target[1]).powi(2))
+            .sqrt();
             assert!(err < 1e-9, "{}: balance residual {err}", spec.label);
             assert!(plausible(&body, &feet, spec, pose), "{}", spec.label);
             if spec.lift != [0.0, 0.0] {
@@ -192,14 +204,25 @@ fn blending_is_continuous_and_ends_on_the_postures() {
         let (a, b) = (&w[0].0, &w[1].0);
         let start = blend(a, b, 0.0);
         let end = blend(a, b, 1.0);
-        assert_eq!((start.target, start.lift, start.pitch), (a.target, a.lift, a.pitch));
-        assert_eq!((end.target, end.lift, end.pitch), (b.target, b.lift, b.pitch));
+        assert_eq!(
+            (start.target, start.lift, start.pitch),
+            (a.target, a.lift, a.pitch)
+        );
+        assert_eq!(
+            (end.target, end.lift, end.pitch),
+            (b.target, b.lift, b.pitch)
+        );
         let mut prev = balanced_pose(&body, &feet, &start).unwrap();
         for i in 1..=50 {
             let s = blend(a, b, i as f64 / 50.0);
             let p = balanced_pose(&body, &feet, &s).unwrap();
             for k in 0..N_JOINTS {
-                assert!((p.joints[k] - prev.joints[k]).norm() < 0.1, "jump in {} → {}", a.label, b.label);
+                assert!(
+                    (p.joints[k] - prev.joints[k]).norm() < 0.1,
+                    "jump in {} → {}",
+                    a.label,
+                    b.label
+                );
             }
             prev = p;
         }

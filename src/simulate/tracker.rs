@@ -87,7 +87,9 @@ impl TrackerModel {
             let (u_rest, w_rest, w_col) = kind.rest();
             let u = frame.column(2).into_owned();
             let w = frame.column(w_col).into_owned();
-            let f = SVector::<f64, 6>::from_iterator((u - u_rest).iter().chain((w - w_rest).iter()).copied());
+            let f = SVector::<f64, 6>::from_iterator(
+                (u - u_rest).iter().chain((w - w_rest).iter()).copied(),
+            );
             p += self.posture_matrix[j] * f;
             let c = V3::from(camera.board_to_camera([p.x, p.y, p.z]));
             out[j] = c - c.normalize() * self.surface_offset[j];
@@ -137,7 +139,12 @@ pub(crate) fn segment_frames(j: &[V3; N_JOINTS]) -> [(Matrix3<f64>, SegmentKind)
     ] {
         out[d] = (limb(p, d, back), SegmentKind::Arm);
     }
-    for (p, d) in [(L_HIP, L_KNEE), (L_KNEE, L_FOOT), (R_HIP, R_KNEE), (R_KNEE, R_FOOT)] {
+    for (p, d) in [
+        (L_HIP, L_KNEE),
+        (L_KNEE, L_FOOT),
+        (R_HIP, R_KNEE),
+        (R_KNEE, R_FOOT),
+    ] {
         out[d] = (limb(p, d, right), SegmentKind::Leg);
     }
     out

@@ -190,11 +190,19 @@ impl Truth {
     }
 }
 
-pub(crate) fn joint_map(j: &[super::body::V3; N_JOINTS], only: Option<&[usize]>) -> BTreeMap<String, [f64; 3]> {
+pub(crate) fn joint_map(
+    j: &[super::body::V3; N_JOINTS],
+    only: Option<&[usize]>,
+) -> BTreeMap<String, [f64; 3]> {
     let all: Vec<usize> = (0..N_JOINTS).collect();
     only.unwrap_or(&all)
         .iter()
-        .map(|&i| (Joint::CANONICAL[i].name().to_string(), [j[i].x, j[i].y, j[i].z]))
+        .map(|&i| {
+            (
+                Joint::CANONICAL[i].name().to_string(),
+                [j[i].x, j[i].y, j[i].z],
+            )
+        })
         .collect()
 }
 
@@ -243,12 +251,17 @@ pub(crate) fn true_tracker(t: &TrackerModel) -> TrueTracker {
                 (name(i), [b.x, b.y, b.z])
             })
             .collect(),
-        surface_fraction: (0..N_JOINTS).map(|i| (name(i), t.surface_fraction[i])).collect(),
-        surface_offset_m: (0..N_JOINTS).map(|i| (name(i), t.surface_offset[i])).collect(),
+        surface_fraction: (0..N_JOINTS)
+            .map(|i| (name(i), t.surface_fraction[i]))
+            .collect(),
+        surface_offset_m: (0..N_JOINTS)
+            .map(|i| (name(i), t.surface_offset[i]))
+            .collect(),
         posture_matrix_m: (0..N_JOINTS)
             .map(|i| {
                 let m = &t.posture_matrix[i];
-                let rows: [[f64; 6]; 3] = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+                let rows: [[f64; 6]; 3] =
+                    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
                 (name(i), rows)
             })
             .collect(),
