@@ -71,7 +71,7 @@ pub struct SurfaceBias {
 pub struct PostureError {
     /// Standard deviation of the entries of each joint's 3×6 matrix M_j (m); the offset is
     /// M_j·[u − u_rest; w − w_rest] for the joint's segment frame axes u (along the segment / the
-    /// torso's up) and w (a second axis). Realistic: 0.02.
+    /// torso's up) and w (a second axis). Realistic: 0.03.
     pub sd_m: f64,
 }
 
