@@ -26,7 +26,11 @@ fn ten_minute_recording(dir: &std::path::Path) -> std::path::PathBuf {
     }
     w.finish().unwrap();
     let duration = session.records.last().unwrap().t();
-    eprintln!("bench recording: {:.0} s, {} records", duration, session.records.len());
+    eprintln!(
+        "bench recording: {:.0} s, {} records",
+        duration,
+        session.records.len()
+    );
     path
 }
 
@@ -79,11 +83,17 @@ fn benches(c: &mut Criterion) {
 
     // One live tick: every channel through the sliding zero-phase filter, then pose and CoM.
     let filter = settings.signal.butterworth().unwrap();
-    let mut joints: Vec<SlidingZeroPhase<3>> =
-        (0..JOINT_COUNT).map(|_| SlidingZeroPhase::new(filter, 30, 5).unwrap()).collect();
+    let mut joints: Vec<SlidingZeroPhase<3>> = (0..JOINT_COUNT)
+        .map(|_| SlidingZeroPhase::new(filter, 30, 5).unwrap())
+        .collect();
     let mut cop = SlidingZeroPhase::<2>::new(filter, 30, 5).unwrap();
     let mut load = SlidingZeroPhase::<1>::new(filter, 30, 5).unwrap();
-    let ticks: Vec<_> = p.ticks.iter().filter(|t| t.pose.is_some()).cloned().collect();
+    let ticks: Vec<_> = p
+        .ticks
+        .iter()
+        .filter(|t| t.pose.is_some())
+        .cloned()
+        .collect();
     let mut i = 0usize;
     let mut k = 0i64;
     let mut out3 = Vec::new();
@@ -98,15 +108,18 @@ fn benches(c: &mut Criterion) {
             for (j, f) in joints.iter_mut().enumerate() {
                 out3.clear();
                 f.push(k, t.joints[j].map(|v| [v.x, v.y, v.z]), &mut out3);
-                filtered[j] = out3.last().and_then(|(_, v)| v.map(nalgebra::Vector3::from));
+                filtered[j] = out3
+                    .last()
+                    .and_then(|(_, v)| v.map(nalgebra::Vector3::from));
             }
             out2.clear();
             cop.push(k, t.cop_mm, &mut out2);
             out1.clear();
             load.push(k, t.load_kg.map(|l| [l]), &mut out1);
-            let com = BodyPose::from_joints(&filtered)
-                .ok()
-                .map(|pose| SescModel::REDUCED.centre_of_mass(&pose, &[0.0, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015]));
+            let com = BodyPose::from_joints(&filtered).ok().map(|pose| {
+                SescModel::REDUCED
+                    .centre_of_mass(&pose, &[0.0, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015])
+            });
             black_box((com, out2.len(), out1.len()))
         })
     });

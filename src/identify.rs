@@ -51,7 +51,9 @@ pub enum IdentificationError {
         /// Parameters (with their segment) that the postures leave undetermined.
         lacking: Vec<String>,
     },
-    #[error("the configuration matrix has {rows} rows for {columns} parameters: more rows are needed")]
+    #[error(
+        "the configuration matrix has {rows} rows for {columns} parameters: more rows are needed"
+    )]
     TooFewRows { rows: usize, columns: usize },
 }
 
@@ -84,10 +86,16 @@ pub struct LeastSquares {
 
 /// Solves `D·X = Y` with the SVD and computes the statistics. Requires more rows than columns
 /// and full rank (the caller checks the condition number against its limit first).
-pub fn solve_least_squares(d: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSquares, IdentificationError> {
+pub fn solve_least_squares(
+    d: &DMatrix<f64>,
+    y: &DVector<f64>,
+) -> Result<LeastSquares, IdentificationError> {
     let (rows, cols) = d.shape();
     if rows <= cols || cols == 0 {
-        return Err(IdentificationError::TooFewRows { rows, columns: cols });
+        return Err(IdentificationError::TooFewRows {
+            rows,
+            columns: cols,
+        });
     }
     let svd = d.clone().svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
@@ -98,7 +106,11 @@ pub fn solve_least_squares(d: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSq
     let s_min = s.iter().copied().fold(f64::INFINITY, f64::min);
     let tol = s_max * rows.max(cols) as f64 * f64::EPSILON;
     let rank = s.iter().filter(|&&v| v > tol).count();
-    let condition_number = if s_min > 0.0 { s_max / s_min } else { f64::INFINITY };
+    let condition_number = if s_min > 0.0 {
+        s_max / s_min
+    } else {
+        f64::INFINITY
+    };
     let mut singular_values: Vec<f64> = s.iter().copied().collect();
     singular_values.sort_by(|a, b| b.total_cmp(a));
 
@@ -106,7 +118,9 @@ pub fn solve_least_squares(d: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSq
     let uty = u.transpose() * y;
     let scaled = DVector::from_iterator(
         s.len(),
-        uty.iter().zip(s.iter()).map(|(a, &sv)| if sv > tol { a / sv } else { 0.0 }),
+        uty.iter()
+            .zip(s.iter())
+            .map(|(a, &sv)| if sv > tol { a / sv } else { 0.0 }),
     );
     let x = v_t.transpose() * scaled;
     let residual = y - d * &x;
@@ -115,11 +129,19 @@ pub fn solve_least_squares(d: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSq
     // C = σρ² V Σ⁻² Vᵀ
     let inv_sq = DVector::from_iterator(
         s.len(),
-        s.iter().map(|&sv| if sv > tol { 1.0 / (sv * sv) } else { f64::INFINITY }),
+        s.iter().map(|&sv| {
+            if sv > tol {
+                1.0 / (sv * sv)
+            } else {
+                f64::INFINITY
+            }
+        }),
     );
     let v = v_t.transpose();
     let covariance = &v * DMatrix::from_diagonal(&inv_sq) * v.transpose() * sigma_rho_sq;
-    let std: Vec<f64> = (0..cols).map(|j| covariance[(j, j)].max(0.0).sqrt()).collect();
+    let std: Vec<f64> = (0..cols)
+        .map(|j| covariance[(j, j)].max(0.0).sqrt())
+        .collect();
     let relative_std_percent: Vec<f64> = (0..cols)
         .map(|j| {
             if x[j] != 0.0 {
@@ -129,7 +151,10 @@ pub fn solve_least_squares(d: &DMatrix<f64>, y: &DVector<f64>) -> Result<LeastSq
             }
         })
         .collect();
-    let min_rel = relative_std_percent.iter().copied().fold(f64::INFINITY, f64::min);
+    let min_rel = relative_std_percent
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     let kappa: Vec<f64> = relative_std_percent.iter().map(|r| r / min_rel).collect();
     let t: Vec<f64> = (0..cols).map(|j| x[j] / std[j]).collect();
     let dist = StudentsT::new(0.0, 1.0, dof as f64).expect("dof > 0 checked above");
@@ -218,7 +243,10 @@ pub struct Identification {
 }
 
 /// The configuration matrix D (2 rows per posture: x then y) and Y = CoP − d1, metres.
-pub fn configuration_matrix(postures: &[StaticPosture], model: &SescModel) -> (DMatrix<f64>, DVector<f64>) {
+pub fn configuration_matrix(
+    postures: &[StaticPosture],
+    model: &SescModel,
+) -> (DMatrix<f64>, DVector<f64>) {
     let c = model.parameter_count();
     let mut d = DMatrix::zeros(2 * postures.len(), c);
     let mut y = DVector::zeros(2 * postures.len());
@@ -236,7 +264,9 @@ pub fn configuration_matrix(postures: &[StaticPosture], model: &SescModel) -> (D
 /// singular vectors whose singular values are below σmax / limit.
 fn lacking_excitation(d: &DMatrix<f64>, model: &SescModel, limit: f64) -> Vec<String> {
     let svd = d.clone().svd(false, true);
-    let Some(v_t) = svd.v_t else { return Vec::new() };
+    let Some(v_t) = svd.v_t else {
+        return Vec::new();
+    };
     let s_max = svd.singular_values.iter().copied().fold(0.0, f64::max);
     let info = model.parameters();
     let mut names: Vec<String> = Vec::new();
@@ -270,7 +300,7 @@ pub fn identify(
     }
     let (d, y) = configuration_matrix(postures, &model);
     let ls = solve_least_squares(&d, &y)?;
-    if !(ls.condition_number <= settings.max_condition_number) {
+    if ls.condition_number.is_nan() || ls.condition_number > settings.max_condition_number {
         return Err(IdentificationError::RankDeficient {
             condition_number: ls.condition_number,
             limit: settings.max_condition_number,
@@ -292,8 +322,8 @@ pub fn identify(
             kappa: finite(ls.kappa[j]),
             t: finite(ls.t[j]),
             p: ls.p[j],
-            poorly_identified: !(ls.kappa[j] <= settings.kappa_flag),
-            not_significant: !(ls.p[j] <= settings.p_value_flag),
+            poorly_identified: ls.kappa[j].is_nan() || ls.kappa[j] > settings.kappa_flag,
+            not_significant: ls.p[j].is_nan() || ls.p[j] > settings.p_value_flag,
         })
         .collect();
     let used = postures
@@ -347,10 +377,14 @@ mod tests {
                 for l in Limb::ALL {
                     let is_arm = matches!(
                         l,
-                        Limb::UpperArmLeft | Limb::UpperArmRight | Limb::ForearmLeft | Limb::ForearmRight
+                        Limb::UpperArmLeft
+                            | Limb::UpperArmRight
+                            | Limb::ForearmLeft
+                            | Limb::ForearmRight
                     );
                     if !is_arm || arms_move {
-                        limb_directions[l.index()] = Vector3::new(angle(1.2), angle(1.2), -1.0).normalize();
+                        limb_directions[l.index()] =
+                            Vector3::new(angle(1.2), angle(1.2), -1.0).normalize();
                     }
                 }
                 let pose = BodyPose {
@@ -377,7 +411,13 @@ mod tests {
     #[test]
     fn exact_postures_give_the_true_parameters() {
         let p = postures(40, true, &TRUTH);
-        let id = identify(&p, SescModel::REDUCED, &IdentificationSettings::default(), Some(1.75)).unwrap();
+        let id = identify(
+            &p,
+            SescModel::REDUCED,
+            &IdentificationSettings::default(),
+            Some(1.75),
+        )
+        .unwrap();
         for (got, want) in id.parameters_m.iter().zip(TRUTH) {
             assert!((got - want).abs() < 1e-12, "{got} vs {want}");
         }
@@ -390,14 +430,32 @@ mod tests {
     #[test]
     fn too_few_postures_are_refused() {
         let p = postures(8, true, &TRUTH);
-        let e = identify(&p, SescModel::REDUCED, &IdentificationSettings::default(), None).unwrap_err();
-        assert_eq!(e, IdentificationError::TooFewPostures { found: 8, needed: 11 });
+        let e = identify(
+            &p,
+            SescModel::REDUCED,
+            &IdentificationSettings::default(),
+            None,
+        )
+        .unwrap_err();
+        assert_eq!(
+            e,
+            IdentificationError::TooFewPostures {
+                found: 8,
+                needed: 11
+            }
+        );
     }
 
     #[test]
     fn still_arms_are_named_as_lacking_excitation() {
         let p = postures(40, false, &TRUTH);
-        let e = identify(&p, SescModel::REDUCED, &IdentificationSettings::default(), None).unwrap_err();
+        let e = identify(
+            &p,
+            SescModel::REDUCED,
+            &IdentificationSettings::default(),
+            None,
+        )
+        .unwrap_err();
         let IdentificationError::RankDeficient { lacking, .. } = &e else {
             panic!("expected a rank-deficiency refusal, got {e}");
         };
@@ -410,7 +468,10 @@ mod tests {
     #[test]
     fn per_side_with_offset_recovers_an_asymmetric_subject() {
         let model = SescModel::new(ModelKind::PerSide, true);
-        let truth = [0.004, 0.012, 0.23, 0.011, 0.009, 0.0038, 0.003, 0.045, 0.05, 0.015, 0.012, 0.006, -0.004];
+        let truth = [
+            0.004, 0.012, 0.23, 0.011, 0.009, 0.0038, 0.003, 0.045, 0.05, 0.015, 0.012, 0.006,
+            -0.004,
+        ];
         let mut p = postures(40, true, &[0.0; 7]);
         for q in p.iter_mut() {
             let com = model.centre_of_mass(&q.mean_pose, &truth);

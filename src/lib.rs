@@ -6,14 +6,14 @@
 //! → `posture` (static windows) → `identify` (SVD least squares and its quality report) →
 //! `validate`; `simulate` produces recordings with a known truth. See docs/ARCHITECTURE.md.
 
-pub mod recording;
-pub mod signal;
-pub mod simulate;
 pub mod body;
 pub mod identify;
 pub mod literature;
 pub mod pipeline;
 pub mod posture;
 pub mod profile;
+pub mod recording;
 pub mod settings;
+pub mod signal;
+pub mod simulate;
 pub mod validate;

@@ -234,8 +234,18 @@ pub fn literature_parameters(
     out[1] = r1.y;
     out[2] = r1.z;
     let sides = [
-        (Limb::UpperArmLeft, Limb::ForearmLeft, Limb::ThighLeft, Limb::ShankLeft),
-        (Limb::UpperArmRight, Limb::ForearmRight, Limb::ThighRight, Limb::ShankRight),
+        (
+            Limb::UpperArmLeft,
+            Limb::ForearmLeft,
+            Limb::ThighLeft,
+            Limb::ShankLeft,
+        ),
+        (
+            Limb::UpperArmRight,
+            Limb::ForearmRight,
+            Limb::ThighRight,
+            Limb::ShankRight,
+        ),
     ];
     for (side, (ua, fa, th, sh)) in sides.into_iter().enumerate() {
         let l_fa = body.length(fa);
@@ -310,7 +320,12 @@ mod tests {
         let p = literature_parameters(LiteratureTable::DeLevaMale, &body, Some(1.0)).unwrap();
         let w = literature_parameters(LiteratureTable::Winter, &body, None).unwrap();
         for i in 2..11 {
-            assert!((p[i] - w[i]).abs() < 0.4 * w[i].abs(), "param {i}: {} vs {}", p[i], w[i]);
+            assert!(
+                (p[i] - w[i]).abs() < 0.4 * w[i].abs(),
+                "param {i}: {} vs {}",
+                p[i],
+                w[i]
+            );
         }
     }
 }

@@ -14,7 +14,9 @@ use crate::recording::{
     CameraPose, Header, Joint, Mark, Record, RecordingError, RecordingReader, JOINT_COUNT,
 };
 use crate::settings::AnalysisSettings;
-use crate::signal::{centre_of_pressure, filtfilt_runs, total_load_kg, Butterworth2, GridResampler, SignalError};
+use crate::signal::{
+    centre_of_pressure, filtfilt_runs, total_load_kg, Butterworth2, GridResampler, SignalError,
+};
 
 /// One 15 Hz tick of the processed series (board frame).
 #[derive(Debug, Clone, PartialEq)]
@@ -105,10 +107,18 @@ impl<const N: usize> Channel<N> {
 }
 
 /// Processes a recording file (plain or `.zst`).
-pub fn process_recording(path: &Path, settings: &AnalysisSettings) -> Result<ProcessedRecording, PipelineError> {
+pub fn process_recording(
+    path: &Path,
+    settings: &AnalysisSettings,
+) -> Result<ProcessedRecording, PipelineError> {
     let reader = RecordingReader::open(path)?;
     let header = reader.header().clone();
-    process_records(&path.display().to_string(), header, reader.merged(), settings)
+    process_records(
+        &path.display().to_string(),
+        header,
+        reader.merged(),
+        settings,
+    )
 }
 
 /// Processes records already merged by `t`.
@@ -166,12 +176,15 @@ pub fn process_records(
         .chain(std::iter::once(cop.k_range()))
         .chain(joints.iter().map(|c| c.k_range()))
         .flatten();
-    let (k0, k1) = ranges.fold((i64::MAX, i64::MIN), |(a, b), (lo, hi)| (a.min(lo), b.max(hi)));
+    let (k0, k1) = ranges.fold((i64::MAX, i64::MIN), |(a, b), (lo, hi)| {
+        (a.min(lo), b.max(hi))
+    });
     let mut ticks = Vec::new();
     if k0 <= k1 {
         let load_f = load.filtered(&filter, k0, k1);
         let cop_f = cop.filtered(&filter, k0, k1);
-        let joints_f: Vec<Vec<Option<[f64; 3]>>> = joints.iter().map(|c| c.filtered(&filter, k0, k1)).collect();
+        let joints_f: Vec<Vec<Option<[f64; 3]>>> =
+            joints.iter().map(|c| c.filtered(&filter, k0, k1)).collect();
         ticks.reserve((k1 - k0 + 1) as usize);
         for (i, k) in (k0..=k1).enumerate() {
             let mut jp: JointPositions = [None; JOINT_COUNT];

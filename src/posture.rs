@@ -116,7 +116,11 @@ fn window_is_static(window: &[Tick], settings: &PostureSettings) -> bool {
 }
 
 /// Finds the static postures of a dense, consecutive series of ticks.
-pub fn find_static_postures(ticks: &[Tick], rate_hz: f64, settings: &PostureSettings) -> PostureDetection {
+pub fn find_static_postures(
+    ticks: &[Tick],
+    rate_hz: f64,
+    settings: &PostureSettings,
+) -> PostureDetection {
     let w = window_ticks(settings, rate_hz);
     let mut out = PostureDetection::default();
     if ticks.len() < w {

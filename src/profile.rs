@@ -7,7 +7,9 @@ use nalgebra::Vector3;
 
 use crate::body::{BodyPose, ModelKind, SescModel};
 use crate::identify::QualityReport;
-use crate::literature::{literature_parameters, BodyMeasurements, LiteratureError, LiteratureTable};
+use crate::literature::{
+    literature_parameters, BodyMeasurements, LiteratureError, LiteratureTable,
+};
 use crate::recording::Subject;
 use crate::settings::AnalysisSettings;
 
@@ -65,7 +67,10 @@ pub struct Profile {
 #[derive(Debug, thiserror::Error)]
 pub enum ProfileError {
     #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: not a profile: {message}")]
     Invalid { path: String, message: String },
 }
@@ -104,13 +109,25 @@ impl Profile {
             serde_json::from_str(text).map_err(|e| invalid(format!("not JSON ({e})")))?;
         match value.get("format").and_then(|f| f.as_str()) {
             Some(PROFILE_FORMAT) => {}
-            Some(other) => return Err(invalid(format!("format is \"{other}\", expected \"{PROFILE_FORMAT}\""))),
+            Some(other) => {
+                return Err(invalid(format!(
+                    "format is \"{other}\", expected \"{PROFILE_FORMAT}\""
+                )))
+            }
             None => return Err(invalid("no \"format\" field".to_string())),
         }
         match value.get("version").and_then(|v| v.as_u64()) {
             Some(v) if v <= PROFILE_VERSION && v >= 1 => {}
-            Some(v) => return Err(invalid(format!("version {v} is newer than this sesc reads ({PROFILE_VERSION})"))),
-            None => return Err(invalid("\"version\" must be a positive integer".to_string())),
+            Some(v) => {
+                return Err(invalid(format!(
+                    "version {v} is newer than this sesc reads ({PROFILE_VERSION})"
+                )))
+            }
+            None => {
+                return Err(invalid(
+                    "\"version\" must be a positive integer".to_string(),
+                ))
+            }
         }
         let profile: Profile = serde_json::from_value(value).map_err(|e| invalid(e.to_string()))?;
         let expected = profile.model.parameter_count();
@@ -122,7 +139,10 @@ impl Profile {
             )));
         }
         if let Some(p) = profile.parameters.iter().find(|p| !p.value_m.is_finite()) {
-            return Err(invalid(format!("parameter {} is not a finite number", p.name)));
+            return Err(invalid(format!(
+                "parameter {} is not a finite number",
+                p.name
+            )));
         }
         Ok(profile)
     }
@@ -146,7 +166,11 @@ impl Estimator {
             label: format!(
                 "sesc ({}{})",
                 profile.model.kind.name(),
-                if profile.model.board_offset { " + offset" } else { "" }
+                if profile.model.board_offset {
+                    " + offset"
+                } else {
+                    ""
+                }
             ),
             model: profile.model,
             parameters_m: profile.parameters_m(),

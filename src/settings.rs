@@ -7,7 +7,7 @@ use std::path::Path;
 
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
-use crate::recording::CameraPose;
+use crate::recording::{rotation_defect, CameraPose};
 use crate::signal::{SignalError, SignalSettings};
 
 /// The camera pose to use when a recording's header has none.
@@ -68,10 +68,11 @@ impl AnalysisSettings {
 
     /// Parses TOML text; `name` is used in messages.
     pub fn from_toml(text: &str, name: &str) -> Result<AnalysisSettings, SettingsError> {
-        let settings: AnalysisSettings = toml::from_str(text).map_err(|e| SettingsError::Invalid {
-            path: name.to_string(),
-            message: one_line(&e.to_string()),
-        })?;
+        let settings: AnalysisSettings =
+            toml::from_str(text).map_err(|e| SettingsError::Invalid {
+                path: name.to_string(),
+                message: one_line(&e.to_string()),
+            })?;
         settings.check().map_err(|message| SettingsError::Invalid {
             path: name.to_string(),
             message,
@@ -86,49 +87,60 @@ impl AnalysisSettings {
                 SignalError::InvalidCutoff { .. } => "signal.cutoff_hz",
                 SignalError::InvalidRate { .. } => "signal.rate_hz",
                 SignalError::InvalidMaxGap { .. } => "signal.max_gap_s",
-                SignalError::InvalidLiveWindow { .. } => "signal.live_window_s, signal.live_lag_ticks",
+                SignalError::InvalidLiveWindow { .. } => {
+                    "signal.live_window_s, signal.live_lag_ticks"
+                }
                 SignalError::InvalidMinLoad { .. } => "signal.min_load_kg",
             };
             format!("{key}: {e}")
         })?;
         let positive = [
             ("static_posture.window_s", self.static_posture.window_s),
-            ("static_posture.cop_std_max_mm", self.static_posture.cop_std_max_mm),
-            ("static_posture.angle_std_max_deg", self.static_posture.angle_std_max_deg),
-            ("identification.max_condition_number", self.identification.max_condition_number),
+            (
+                "static_posture.cop_std_max_mm",
+                self.static_posture.cop_std_max_mm,
+            ),
+            (
+                "static_posture.angle_std_max_deg",
+                self.static_posture.angle_std_max_deg,
+            ),
+            (
+                "identification.max_condition_number",
+                self.identification.max_condition_number,
+            ),
             ("identification.kappa_flag", self.identification.kappa_flag),
-            ("identification.p_value_flag", self.identification.p_value_flag),
+            (
+                "identification.p_value_flag",
+                self.identification.p_value_flag,
+            ),
         ];
         for (key, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{key} must be a positive number, got {v}"));
             }
         }
-        if !(self.static_posture.min_load_kg.is_finite() && self.static_posture.min_load_kg >= 0.0) {
+        if !(self.static_posture.min_load_kg.is_finite() && self.static_posture.min_load_kg >= 0.0)
+        {
             return Err(format!(
                 "static_posture.min_load_kg must be ≥ 0, got {}",
                 self.static_posture.min_load_kg
             ));
         }
         if let Some(p) = &self.camera.pose_in_board {
-            check_rotation(&p.rotation).map_err(|m| format!("camera.pose_in_board.rotation {m}"))?;
+            if let Some(defect) = rotation_defect(&p.rotation) {
+                return Err(format!("camera.pose_in_board.rotation {defect}"));
+            }
         }
         Ok(())
     }
 }
 
-/// A proper rotation: orthonormal rows within 1e-6 and determinant +1.
-pub fn check_rotation(r: &[[f64; 3]; 3]) -> Result<(), String> {
-    let m = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
-    let err = (m * m.transpose() - nalgebra::Matrix3::identity()).abs().max();
-    if !(err < 1e-6) || !(m.determinant() > 0.0) {
-        return Err("is not a rotation (orthonormal with determinant +1)".to_string());
-    }
-    Ok(())
-}
-
 fn one_line(s: &str) -> String {
-    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+    s.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 #[cfg(test)]
@@ -165,7 +177,9 @@ mod tests {
     #[test]
     fn camera_rotation_is_checked() {
         let text = "[camera.pose_in_board]\nrotation = [[1,0,0],[0,1,0],[0,0,2]]\ntranslation_m = [0,2.8,0.8]\n";
-        let e = AnalysisSettings::from_toml(text, "d.toml").unwrap_err().to_string();
+        let e = AnalysisSettings::from_toml(text, "d.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("camera.pose_in_board.rotation"), "{e}");
     }
 }

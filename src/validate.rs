@@ -43,7 +43,11 @@ fn r_squared(measured: &[f64], estimated: &[f64]) -> Option<f64> {
     }
     let mean = measured.iter().sum::<f64>() / n as f64;
     let ss_tot: f64 = measured.iter().map(|m| (m - mean).powi(2)).sum();
-    let ss_res: f64 = measured.iter().zip(estimated).map(|(m, e)| (m - e).powi(2)).sum();
+    let ss_res: f64 = measured
+        .iter()
+        .zip(estimated)
+        .map(|(m, e)| (m - e).powi(2))
+        .sum();
     if ss_tot > 0.0 {
         Some(1.0 - ss_res / ss_tot)
     } else {

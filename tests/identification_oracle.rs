@@ -49,12 +49,24 @@ fn statistics_equal_numpy_and_statsmodels() {
         let ls = solve_least_squares(&d, &y).unwrap();
         assert_eq!(ls.rank, c.rank, "{}", c.name);
         assert_eq!(ls.degrees_of_freedom, c.rows - c.cols);
-        close("cond(D)", &c.name, ls.condition_number, c.condition_number, 1e-9);
+        close(
+            "cond(D)",
+            &c.name,
+            ls.condition_number,
+            c.condition_number,
+            1e-9,
+        );
         close("σρ²", &c.name, ls.sigma_rho_sq, c.sigma_rho_sq, 1e-9);
         for j in 0..c.cols {
             close(&format!("R[{j}]"), &c.name, ls.x[j], c.x[j], 1e-9);
             close(&format!("std[{j}]"), &c.name, ls.std[j], c.std[j], 1e-9);
-            close(&format!("rel std[{j}]"), &c.name, ls.relative_std_percent[j], c.relative_std_percent[j], 1e-9);
+            close(
+                &format!("rel std[{j}]"),
+                &c.name,
+                ls.relative_std_percent[j],
+                c.relative_std_percent[j],
+                1e-9,
+            );
             close(&format!("κ[{j}]"), &c.name, ls.kappa[j], c.kappa[j], 1e-9);
             close(&format!("t[{j}]"), &c.name, ls.t[j], c.t[j], 1e-9);
             close(&format!("p[{j}]"), &c.name, ls.p[j], c.p[j], 1e-9);

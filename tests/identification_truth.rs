@@ -22,8 +22,17 @@ fn session(seed: u64, subject_seed: u64, noise: NoiseConfig) -> SimulatedSession
     simulate(&c).unwrap()
 }
 
-fn analyse(s: &SimulatedSession, settings: &AnalysisSettings) -> (ProcessedRecording, PostureDetection) {
-    let p = process_records("sim", s.header.clone(), s.records.iter().cloned().map(Ok), settings).unwrap();
+fn analyse(
+    s: &SimulatedSession,
+    settings: &AnalysisSettings,
+) -> (ProcessedRecording, PostureDetection) {
+    let p = process_records(
+        "sim",
+        s.header.clone(),
+        s.records.iter().cloned().map(Ok),
+        settings,
+    )
+    .unwrap();
     let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
     (p, d)
 }
@@ -48,9 +57,19 @@ fn true_pose(joints: &BTreeMap<String, [f64; 3]>) -> BodyPose {
     BodyPose::from_joints(&jp).unwrap()
 }
 
-fn identify_session(s: &SimulatedSession, settings: &AnalysisSettings, model: SescModel) -> Identification {
+fn identify_session(
+    s: &SimulatedSession,
+    settings: &AnalysisSettings,
+    model: SescModel,
+) -> Identification {
     let (_, d) = analyse(s, settings);
-    identify(&d.postures, model, &IdentificationSettings::default(), s.header.subject.height_m).unwrap()
+    identify(
+        &d.postures,
+        model,
+        &IdentificationSettings::default(),
+        s.header.subject.height_m,
+    )
+    .unwrap()
 }
 
 fn max_com_error_mm(truth: &Truth, model: &SescModel, params: &[f64]) -> f64 {
@@ -69,12 +88,27 @@ fn noise_free_reduced_model_recovers_the_true_parameters_and_com() {
     for seed in [3, 8] {
         let s = session(seed, seed, NoiseConfig::none());
         let id = identify_session(&s, &noise_free_settings(), SescModel::REDUCED);
-        assert!(id.report.postures.len() >= 35, "{} postures", id.report.postures.len());
-        for (j, (got, want)) in id.parameters_m.iter().zip(s.truth.reduced_parameters_m).enumerate() {
-            assert!((got - want).abs() < 1e-5, "seed {seed} R[{j}]: {got} vs true {want}");
+        assert!(
+            id.report.postures.len() >= 35,
+            "{} postures",
+            id.report.postures.len()
+        );
+        for (j, (got, want)) in id
+            .parameters_m
+            .iter()
+            .zip(s.truth.reduced_parameters_m)
+            .enumerate()
+        {
+            assert!(
+                (got - want).abs() < 1e-5,
+                "seed {seed} R[{j}]: {got} vs true {want}"
+            );
         }
         let err = max_com_error_mm(&s.truth, &SescModel::REDUCED, &id.parameters_m);
-        assert!(err < 0.1, "seed {seed}: CoM error {err} mm on the true postures");
+        assert!(
+            err < 0.1,
+            "seed {seed}: CoM error {err} mm on the true postures"
+        );
     }
 }
 
@@ -83,11 +117,20 @@ fn noise_free_per_side_model_recovers_the_true_parameters() {
     let s = session(5, 5, NoiseConfig::none());
     let model = SescModel::new(ModelKind::PerSide, false);
     let id = identify_session(&s, &noise_free_settings(), model);
-    for (j, (got, want)) in id.parameters_m.iter().zip(s.truth.per_side_parameters_m).enumerate() {
+    for (j, (got, want)) in id
+        .parameters_m
+        .iter()
+        .zip(s.truth.per_side_parameters_m)
+        .enumerate()
+    {
         assert!((got - want).abs() < 2e-5, "R[{j}]: {got} vs true {want}");
     }
     let err = max_com_error_mm(&s.truth, &model, &id.parameters_m);
-    assert!(err < 0.1, "CoM error {err} mm, cond {}", id.report.condition_number);
+    assert!(
+        err < 0.1,
+        "CoM error {err} mm, cond {}",
+        id.report.condition_number
+    );
 }
 
 #[test]
@@ -98,12 +141,27 @@ fn with_realistic_noise_the_sesc_beats_the_literature_on_held_out_postures() {
         let held_out = session(200 + subject, subject, NoiseConfig::realistic());
         let id = identify_session(&calib, &settings, SescModel::REDUCED);
         let (p, d) = analyse(&held_out, &settings);
-        assert!(d.postures.len() >= 30, "{} held-out postures", d.postures.len());
-        let sesc = validate("sesc", &d.postures, |pose| SescModel::REDUCED.centre_of_mass(pose, &id.parameters_m));
-        let body = BodyMeasurements::from_skeletons(p.ticks.iter().filter(|t| t.pose.is_some()).map(|t| &t.joints))
-            .unwrap();
+        assert!(
+            d.postures.len() >= 30,
+            "{} held-out postures",
+            d.postures.len()
+        );
+        let sesc = validate("sesc", &d.postures, |pose| {
+            SescModel::REDUCED.centre_of_mass(pose, &id.parameters_m)
+        });
+        let body = BodyMeasurements::from_skeletons(
+            p.ticks
+                .iter()
+                .filter(|t| t.pose.is_some())
+                .map(|t| &t.joints),
+        )
+        .unwrap();
         let height = held_out.header.subject.height_m;
-        for table in [LiteratureTable::Winter, LiteratureTable::DeLevaMale, LiteratureTable::DeLevaFemale] {
+        for table in [
+            LiteratureTable::Winter,
+            LiteratureTable::DeLevaMale,
+            LiteratureTable::DeLevaFemale,
+        ] {
             let e = Estimator::literature(table, &body, height).unwrap();
             let lit = validate(e.name, &d.postures, |pose| e.centre_of_mass(pose));
             assert!(
@@ -114,7 +172,11 @@ fn with_realistic_noise_the_sesc_beats_the_literature_on_held_out_postures() {
                 lit.rmse_mm
             );
         }
-        assert!(sesc.rmse_mm < 15.0, "subject {subject}: SESC rmse {:.1} mm", sesc.rmse_mm);
+        assert!(
+            sesc.rmse_mm < 15.0,
+            "subject {subject}: SESC rmse {:.1} mm",
+            sesc.rmse_mm
+        );
         assert!(sesc.r2_ml.unwrap() > 0.8 && sesc.r2_ap.unwrap() > 0.5);
     }
 }
@@ -134,9 +196,18 @@ fn board_offset_terms_absorb_a_camera_pose_error() {
     let with_offset = identify_session(&calib, &settings, SescModel::new(ModelKind::Reduced, true));
     let (_, d) = analyse(&held_out, &settings);
     let m = SescModel::new(ModelKind::Reduced, true);
-    let a = validate("plain", &d.postures, |p| SescModel::REDUCED.centre_of_mass(p, &plain.parameters_m));
-    let b = validate("offset", &d.postures, |p| m.centre_of_mass(p, &with_offset.parameters_m));
-    assert!(b.rmse_mm < a.rmse_mm, "offset {:.2} mm vs plain {:.2} mm", b.rmse_mm, a.rmse_mm);
+    let a = validate("plain", &d.postures, |p| {
+        SescModel::REDUCED.centre_of_mass(p, &plain.parameters_m)
+    });
+    let b = validate("offset", &d.postures, |p| {
+        m.centre_of_mass(p, &with_offset.parameters_m)
+    });
+    assert!(
+        b.rmse_mm < a.rmse_mm,
+        "offset {:.2} mm vs plain {:.2} mm",
+        b.rmse_mm,
+        a.rmse_mm
+    );
     let oy = with_offset.parameters_m[8];
     assert!((oy + 0.03).abs() < 0.01, "oy = {oy}");
 }

@@ -145,7 +145,9 @@ pub fn distal_joint(joints: &JointPositions, limb: Limb) -> Result<Vector3<f64>,
             return Ok(p);
         }
     }
-    Err(PoseError::MissingJoint(candidates[candidates.len() - 1].name()))
+    Err(PoseError::MissingJoint(
+        candidates[candidates.len() - 1].name(),
+    ))
 }
 
 impl BodyPose {
@@ -245,32 +247,92 @@ pub struct ParameterInfo {
 }
 
 const REDUCED_PARAMETERS: [ParameterInfo; 7] = [
-    ParameterInfo { name: "r1x", segment: "torso (medio-lateral)" },
-    ParameterInfo { name: "r1y", segment: "torso (anterior)" },
-    ParameterInfo { name: "r1z", segment: "torso (along the trunk)" },
-    ParameterInfo { name: "r2", segment: "upper arms" },
-    ParameterInfo { name: "r3", segment: "forearms" },
-    ParameterInfo { name: "r6", segment: "thighs" },
-    ParameterInfo { name: "r7", segment: "shanks" },
+    ParameterInfo {
+        name: "r1x",
+        segment: "torso (medio-lateral)",
+    },
+    ParameterInfo {
+        name: "r1y",
+        segment: "torso (anterior)",
+    },
+    ParameterInfo {
+        name: "r1z",
+        segment: "torso (along the trunk)",
+    },
+    ParameterInfo {
+        name: "r2",
+        segment: "upper arms",
+    },
+    ParameterInfo {
+        name: "r3",
+        segment: "forearms",
+    },
+    ParameterInfo {
+        name: "r6",
+        segment: "thighs",
+    },
+    ParameterInfo {
+        name: "r7",
+        segment: "shanks",
+    },
 ];
 
 const PER_SIDE_PARAMETERS: [ParameterInfo; 11] = [
-    ParameterInfo { name: "r1x", segment: "torso (medio-lateral)" },
-    ParameterInfo { name: "r1y", segment: "torso (anterior)" },
-    ParameterInfo { name: "r1z", segment: "torso (along the trunk)" },
-    ParameterInfo { name: "r2L", segment: "left upper arm" },
-    ParameterInfo { name: "r2R", segment: "right upper arm" },
-    ParameterInfo { name: "r3L", segment: "left forearm" },
-    ParameterInfo { name: "r3R", segment: "right forearm" },
-    ParameterInfo { name: "r6L", segment: "left thigh" },
-    ParameterInfo { name: "r6R", segment: "right thigh" },
-    ParameterInfo { name: "r7L", segment: "left shank" },
-    ParameterInfo { name: "r7R", segment: "right shank" },
+    ParameterInfo {
+        name: "r1x",
+        segment: "torso (medio-lateral)",
+    },
+    ParameterInfo {
+        name: "r1y",
+        segment: "torso (anterior)",
+    },
+    ParameterInfo {
+        name: "r1z",
+        segment: "torso (along the trunk)",
+    },
+    ParameterInfo {
+        name: "r2L",
+        segment: "left upper arm",
+    },
+    ParameterInfo {
+        name: "r2R",
+        segment: "right upper arm",
+    },
+    ParameterInfo {
+        name: "r3L",
+        segment: "left forearm",
+    },
+    ParameterInfo {
+        name: "r3R",
+        segment: "right forearm",
+    },
+    ParameterInfo {
+        name: "r6L",
+        segment: "left thigh",
+    },
+    ParameterInfo {
+        name: "r6R",
+        segment: "right thigh",
+    },
+    ParameterInfo {
+        name: "r7L",
+        segment: "left shank",
+    },
+    ParameterInfo {
+        name: "r7R",
+        segment: "right shank",
+    },
 ];
 
 const OFFSET_PARAMETERS: [ParameterInfo; 2] = [
-    ParameterInfo { name: "ox", segment: "board offset x" },
-    ParameterInfo { name: "oy", segment: "board offset y" },
+    ParameterInfo {
+        name: "ox",
+        segment: "board offset x",
+    },
+    ParameterInfo {
+        name: "oy",
+        segment: "board offset y",
+    },
 ];
 
 impl SescModel {
@@ -391,7 +453,9 @@ mod tests {
     fn reduced_model_equals_per_side_with_equal_sides() {
         let pose = BodyPose::from_joints(&standing()).unwrap();
         let reduced = [0.01, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015];
-        let per_side = [0.01, 0.02, 0.23, 0.011, 0.011, 0.004, 0.004, 0.045, 0.045, 0.015, 0.015];
+        let per_side = [
+            0.01, 0.02, 0.23, 0.011, 0.011, 0.004, 0.004, 0.045, 0.045, 0.015, 0.015,
+        ];
         let a = SescModel::REDUCED.centre_of_mass(&pose, &reduced);
         let b = SescModel::new(ModelKind::PerSide, false).centre_of_mass(&pose, &per_side);
         assert!((a - b).norm() < 1e-15);

@@ -11,9 +11,11 @@ use super::table::{num, render};
 use super::{analyse, CliResult, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
-#[command(after_help = "The subject holds ~40 different still postures on the board, a few seconds \
+#[command(
+    after_help = "The subject holds ~40 different still postures on the board, a few seconds \
 each (arms, trunk lean and twist, squats, one-leg stance). Every posture found is listed; \
-parameters flagged κ>10 are poorly identified (move that segment more), p>0.01 not significant.")]
+parameters flagged κ>10 are poorly identified (move that segment more), p>0.01 not significant."
+)]
 pub struct Args {
     /// Calibration recordings (.jsonl or .jsonl.zst) of one subject.
     #[arg(required = true, value_name = "CALIB")]
@@ -57,7 +59,12 @@ pub fn run(args: Args) -> CliResult<()> {
         match &subject {
             None => subject = Some(s.clone()),
             Some(first) if first.id != s.id => {
-                tracing::warn!("{}: subject id {:?} differs from the first recording's {:?}", a.name, s.id, first.id);
+                tracing::warn!(
+                    "{}: subject id {:?} differs from the first recording's {:?}",
+                    a.name,
+                    s.id,
+                    first.id
+                );
             }
             Some(_) => {}
         }
@@ -89,21 +96,32 @@ pub fn run(args: Args) -> CliResult<()> {
             .collect(),
         report: identification.report.clone(),
         settings,
-        recordings: args.recordings.iter().map(|p| p.display().to_string()).collect(),
+        recordings: args
+            .recordings
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect(),
     };
     profile.write(&args.output)?;
 
     if args.json {
         println!("{}", serde_json::to_string_pretty(&identification.report)?);
     } else {
-        print!("{}", report_table(&identification.report, discarded, &names(&args.recordings)));
+        print!(
+            "{}",
+            report_table(&identification.report, discarded, &names(&args.recordings))
+        );
         println!("profile written to {}", args.output.display());
     }
     Ok(())
 }
 
 fn names(paths: &[PathBuf]) -> String {
-    paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The quality report as a therapist's assistant reads it.
@@ -130,7 +148,16 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
         })
         .collect();
     out.push_str(&render(
-        &["posture", "t start (s)", "t end (s)", "CoP x (mm)", "CoP y (mm)", "load (kg)", "resid x (mm)", "resid y (mm)"],
+        &[
+            "posture",
+            "t start (s)",
+            "t end (s)",
+            "CoP x (mm)",
+            "CoP y (mm)",
+            "load (kg)",
+            "resid x (mm)",
+            "resid y (mm)",
+        ],
         &rows,
     ));
     out.push_str(&format!(
@@ -169,7 +196,18 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
         })
         .collect();
     out.push_str(&render(
-        &["param", "segment", "value (m)", "/height", "std (m)", "rel std %", "κ", "t", "p", "flags"],
+        &[
+            "param",
+            "segment",
+            "value (m)",
+            "/height",
+            "std (m)",
+            "rel std %",
+            "κ",
+            "t",
+            "p",
+            "flags",
+        ],
         &rows,
     ));
     out

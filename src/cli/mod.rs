@@ -6,6 +6,7 @@ mod simulate;
 mod table;
 mod validate;
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -113,7 +114,11 @@ pub struct Analysed {
 
 pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> {
     let processed = process_recording(path, settings)?;
-    let detection = find_static_postures(&processed.ticks, settings.signal.rate_hz, &settings.static_posture);
+    let detection = find_static_postures(
+        &processed.ticks,
+        settings.signal.rate_hz,
+        &settings.static_posture,
+    );
     Ok(Analysed {
         name: path.display().to_string(),
         processed,
@@ -134,9 +139,17 @@ pub fn estimators(
     }
     if !models.is_empty() {
         let header = &analysed.processed.header;
-        let skeletons = analysed.processed.ticks.iter().filter(|t| t.pose.is_some()).map(|t| &t.joints);
+        let skeletons = analysed
+            .processed
+            .ticks
+            .iter()
+            .filter(|t| t.pose.is_some())
+            .map(|t| &t.joints);
         let body = BodyMeasurements::from_skeletons(skeletons).ok_or_else(|| {
-            format!("{}: no skeleton with every joint the model needs, cannot measure segment lengths", analysed.name)
+            format!(
+                "{}: no skeleton with every joint the model needs, cannot measure segment lengths",
+                analysed.name
+            )
         })?;
         for m in models {
             let table = m.table(header.subject.sex, &analysed.name)?;
@@ -146,7 +159,9 @@ pub fn estimators(
         }
     }
     if out.is_empty() {
-        return Err("give --profile FILE or --model winter|deleva|deleva-male|deleva-female".into());
+        return Err(
+            "give --profile FILE or --model winter|deleva|deleva-male|deleva-female".into(),
+        );
     }
     Ok(out)
 }
@@ -162,6 +177,7 @@ pub fn init_logging(verbose: u8) {
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .try_init();
 }

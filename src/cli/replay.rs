@@ -10,9 +10,11 @@ use sesc::profile::Profile;
 use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Output, one line per tick where the skeleton is complete (board frame):\n  \
+#[command(
+    after_help = "Output, one line per tick where the skeleton is complete (board frame):\n  \
 {\"t\":12.4,\"com_m\":[x,y,z],\"com_board_mm\":[x,y],\"cop_board_mm\":[x,y] or null,\
-\"load_kg\":68.2 or null,\"static\":true,\"model\":\"sesc\"}\nSee docs/outputs.md.")]
+\"load_kg\":68.2 or null,\"static\":true,\"model\":\"sesc\"}\nSee docs/outputs.md."
+)]
 pub struct Args {
     /// The recording (.jsonl or .jsonl.zst).
     #[arg(value_name = "REC")]
@@ -58,7 +60,10 @@ pub fn run(args: Args) -> CliResult<()> {
     let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
     } else {
-        Box::new(std::fs::File::create(&args.output).map_err(|e| format!("{}: {e}", args.output.display()))?)
+        Box::new(
+            std::fs::File::create(&args.output)
+                .map_err(|e| format!("{}: {e}", args.output.display()))?,
+        )
     };
     let mut out = BufWriter::new(sink);
     let mut lines = 0u64;
@@ -79,7 +84,12 @@ pub fn run(args: Args) -> CliResult<()> {
         lines += 1;
     }
     out.flush()?;
-    tracing::info!("{}: {} ticks written with {}", a.name, lines, estimator.label);
+    tracing::info!(
+        "{}: {} ticks written with {}",
+        a.name,
+        lines,
+        estimator.label
+    );
     if args.output.as_os_str() != "-" {
         eprintln!(
             "{}: {lines} ticks of CoM ({}) written to {} ({} static postures)",

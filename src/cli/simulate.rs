@@ -8,11 +8,13 @@ use sesc::simulate::{simulate, NoiseConfig, SimulationConfig};
 use super::CliResult;
 
 #[derive(clap::Args, Debug)]
-#[command(after_help = "The same --subject-seed gives the same person (body, mass distribution, \
+#[command(
+    after_help = "The same --subject-seed gives the same person (body, mass distribution, \
 tracker biases); --seed drives the postures, timing and noise. A calibration and a separate \
 validation session of one subject:\n  \
 sesc simulate --seed 1 -o calib.jsonl --truth truth.json\n  \
-sesc simulate --seed 2 --subject-seed 1 -o test.jsonl\nThe error model is in docs/simulator.md.")]
+sesc simulate --seed 2 --subject-seed 1 -o test.jsonl\nThe error model is in docs/simulator.md."
+)]
 pub struct Args {
     /// Seed of the session (postures, timing, noise).
     #[arg(long)]
@@ -57,7 +59,8 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     writer.finish()?;
     if let Some(path) = &args.truth {
-        std::fs::write(path, session.truth.to_json_string() + "\n").map_err(|e| format!("{}: {e}", path.display()))?;
+        std::fs::write(path, session.truth.to_json_string() + "\n")
+            .map_err(|e| format!("{}: {e}", path.display()))?;
     }
     let duration = session.records.last().map_or(0.0, |r| r.t());
     eprintln!(

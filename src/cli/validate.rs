@@ -9,9 +9,11 @@ use super::table::{num, render};
 use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Use a recording that was NOT used for the identification (the paper's \
+#[command(
+    after_help = "Use a recording that was NOT used for the identification (the paper's \
 cross-validation). Several models can be compared at once:\n  \
-sesc validate test.jsonl --profile subject.json --model winter --model deleva")]
+sesc validate test.jsonl --profile subject.json --model winter --model deleva"
+)]
 pub struct Args {
     /// The recording (.jsonl or .jsonl.zst).
     #[arg(value_name = "REC")]
@@ -34,7 +36,11 @@ pub fn run(args: Args) -> CliResult<()> {
     let profile = args.profile.as_deref().map(Profile::read).transpose()?;
     let a = analyse(&args.recording, &settings)?;
     if a.detection.postures.is_empty() {
-        return Err(format!("{}: no static posture found: nothing to validate on", a.name).into());
+        return Err(format!(
+            "{}: no static posture found: nothing to validate on",
+            a.name
+        )
+        .into());
     }
     let reports: Vec<(String, ValidationReport)> = estimators(&a, profile.as_ref(), &args.model)?
         .into_iter()
@@ -69,7 +75,18 @@ pub fn run(args: Args) -> CliResult<()> {
         .collect();
     print!(
         "{}",
-        render(&["model", "postures", "rmse (mm)", "AP (mm)", "ML (mm)", "R² AP", "R² ML"], &rows)
+        render(
+            &[
+                "model",
+                "postures",
+                "rmse (mm)",
+                "AP (mm)",
+                "ML (mm)",
+                "R² AP",
+                "R² ML"
+            ],
+            &rows
+        )
     );
     Ok(())
 }

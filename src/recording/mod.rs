@@ -21,7 +21,7 @@ pub use writer::{RecordingWriter, ZSTD_LEVEL};
 pub const ROTATION_TOLERANCE: f64 = 1e-6;
 
 /// Why `r` is not a proper rotation within [`ROTATION_TOLERANCE`], or `None` if it is.
-pub(crate) fn rotation_defect(r: &[[f64; 3]; 3]) -> Option<String> {
+pub fn rotation_defect(r: &[[f64; 3]; 3]) -> Option<String> {
     let mut worst: f64 = 0.0;
     for i in 0..3 {
         for j in 0..3 {

@@ -1,0 +1,316 @@
+//! The `sesc` binary run as a user runs it: simulate → identify → validate → replay, and the
+//! refusals a user sees (with file, line and reason).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn sesc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_sesc"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = sesc(args);
+    assert!(
+        out.status.success(),
+        "sesc {args:?} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let out = sesc(args);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "sesc {args:?} should fail with status 2"
+    );
+    String::from_utf8(out.stderr).unwrap()
+}
+
+fn p(dir: &Path, name: &str) -> String {
+    dir.join(name).display().to_string()
+}
+
+struct Sessions {
+    _dir: tempfile::TempDir,
+    dir: PathBuf,
+}
+
+fn sessions() -> Sessions {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_path_buf();
+    ok(&[
+        "simulate",
+        "--seed",
+        "1",
+        "-o",
+        &p(&d, "calib.jsonl.zst"),
+        "--truth",
+        &p(&d, "truth.json"),
+    ]);
+    ok(&[
+        "simulate",
+        "--seed",
+        "2",
+        "--subject-seed",
+        "1",
+        "-o",
+        &p(&d, "test.jsonl"),
+    ]);
+    Sessions { _dir: dir, dir: d }
+}
+
+#[test]
+fn a_whole_analysis_from_the_command_line() {
+    let s = sessions();
+    let d = &s.dir;
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("truth.json")).unwrap()).unwrap();
+    assert_eq!(truth["postures"].as_array().unwrap().len(), 40);
+
+    let table = ok(&[
+        "identify",
+        &p(d, "calib.jsonl.zst"),
+        "-o",
+        &p(d, "subject.json"),
+    ]);
+    assert!(
+        table.contains("cond(D)") && table.contains("r1z") && table.contains("profile written"),
+        "{table}"
+    );
+    let profile: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("subject.json")).unwrap()).unwrap();
+    assert_eq!(profile["format"], "sesc-profile");
+    assert_eq!(profile["parameters"].as_array().unwrap().len(), 7);
+    assert!(profile["report"]["postures"].as_array().unwrap().len() >= 30);
+
+    let report: serde_json::Value = serde_json::from_str(&ok(&[
+        "validate",
+        &p(d, "test.jsonl"),
+        "--profile",
+        &p(d, "subject.json"),
+        "--model",
+        "winter",
+        "--model",
+        "deleva",
+        "--json",
+    ]))
+    .unwrap();
+    let rmse = |i: usize| report[i]["rmse_mm"].as_f64().unwrap();
+    assert_eq!(report[0]["model"], "sesc");
+    assert_eq!(report[1]["model"], "winter");
+    assert_eq!(report[2]["model"], "deleva");
+    assert!(
+        rmse(0) * 2.0 < rmse(1) && rmse(0) * 2.0 < rmse(2),
+        "{report}"
+    );
+
+    let text = ok(&[
+        "validate",
+        &p(d, "test.jsonl"),
+        "--profile",
+        &p(d, "subject.json"),
+        "--model",
+        "winter",
+    ]);
+    assert!(
+        text.contains("sesc (reduced)") && text.contains("winter") && text.contains("R² AP"),
+        "{text}"
+    );
+
+    ok(&[
+        "replay",
+        &p(d, "test.jsonl"),
+        "--profile",
+        &p(d, "subject.json"),
+        "-o",
+        &p(d, "com.jsonl"),
+    ]);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(d.join("com.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // ~230 s at 15 Hz, minus the empty-board start and skeleton stalls
+    assert!(lines.len() > 2500, "{} lines", lines.len());
+    let mut prev = f64::NEG_INFINITY;
+    let mut statics = 0;
+    for l in &lines {
+        let t = l["t"].as_f64().unwrap();
+        assert!(t > prev);
+        prev = t;
+        assert_eq!(l["model"], "sesc");
+        assert_eq!(l["com_m"].as_array().unwrap().len(), 3);
+        let com_mm = l["com_board_mm"][0].as_f64().unwrap();
+        assert!((com_mm - l["com_m"][0].as_f64().unwrap() * 1000.0).abs() < 0.01);
+        if l["static"].as_bool().unwrap() {
+            statics += 1;
+            // a still subject: the CoM projection lies near the measured CoP
+            let cop = l["cop_board_mm"].as_array().unwrap();
+            let dx = com_mm - cop[0].as_f64().unwrap();
+            let dy = l["com_board_mm"][1].as_f64().unwrap() - cop[1].as_f64().unwrap();
+            assert!(dx.hypot(dy) < 40.0, "{l}");
+        }
+    }
+    assert!(statics > 1000, "{statics} static ticks");
+
+    // a literature model instead of a profile
+    ok(&[
+        "replay",
+        &p(d, "test.jsonl"),
+        "--model",
+        "winter",
+        "-o",
+        &p(d, "winter.jsonl"),
+    ]);
+    let first: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(d.join("winter.jsonl"))
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(first["model"], "winter");
+}
+
+#[test]
+fn refusals_name_the_file_the_line_and_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&[
+        "simulate",
+        "--seed",
+        "4",
+        "--postures",
+        "12",
+        "-o",
+        &p(d, "rec.jsonl"),
+    ]);
+    let text = std::fs::read_to_string(d.join("rec.jsonl")).unwrap();
+
+    // a broken line in the middle
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[100] = r#"{"type":"board","t":"soon","kg":[1,2,3,4]}"#;
+    std::fs::write(d.join("bad.jsonl"), lines.join("\n") + "\n").unwrap();
+    let e = fails(&["identify", &p(d, "bad.jsonl"), "-o", &p(d, "x.json")]);
+    assert!(e.contains("bad.jsonl:101") && e.contains("\"t\""), "{e}");
+    assert!(!d.join("x.json").exists());
+
+    // no camera pose anywhere
+    let mut header: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    header.as_object_mut().unwrap().remove("camera");
+    let rest: Vec<&str> = text.lines().skip(1).collect();
+    std::fs::write(
+        d.join("nocam.jsonl"),
+        format!("{header}\n{}\n", rest.join("\n")),
+    )
+    .unwrap();
+    let e = fails(&["validate", &p(d, "nocam.jsonl"), "--model", "winter"]);
+    assert!(
+        e.contains("nocam.jsonl") && e.contains("no camera pose"),
+        "{e}"
+    );
+    // ...which a settings file can give
+    std::fs::write(
+        d.join("cam.toml"),
+        "[camera.pose_in_board]\nrotation = [[1,0,0],[0,0,-1],[0,1,0]]\ntranslation_m = [0,2.8,0.8]\n",
+    )
+    .unwrap();
+    ok(&[
+        "validate",
+        &p(d, "nocam.jsonl"),
+        "--model",
+        "winter",
+        "--config",
+        &p(d, "cam.toml"),
+    ]);
+
+    // a settings file with a typo
+    std::fs::write(d.join("typo.toml"), "[static_posture]\ncop_std_mm = 2.0\n").unwrap();
+    let e = fails(&[
+        "identify",
+        &p(d, "rec.jsonl"),
+        "-o",
+        &p(d, "x.json"),
+        "--config",
+        &p(d, "typo.toml"),
+    ]);
+    assert!(e.contains("typo.toml") && e.contains("cop_std_mm"), "{e}");
+
+    // too few postures for an identification
+    ok(&[
+        "simulate",
+        "--seed",
+        "5",
+        "--postures",
+        "6",
+        "-o",
+        &p(d, "short.jsonl"),
+    ]);
+    let e = fails(&["identify", &p(d, "short.jsonl"), "-o", &p(d, "x.json")]);
+    assert!(e.contains("too few static postures"), "{e}");
+
+    // de Leva without the subject's sex
+    let mut header: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    header["subject"].as_object_mut().unwrap().remove("sex");
+    std::fs::write(
+        d.join("nosex.jsonl"),
+        format!("{header}\n{}\n", rest.join("\n")),
+    )
+    .unwrap();
+    let e = fails(&["validate", &p(d, "nosex.jsonl"), "--model", "deleva"]);
+    assert!(e.contains("deleva-male"), "{e}");
+
+    // a profile that is not one
+    std::fs::write(d.join("notprofile.json"), "{\"format\":\"something\"}").unwrap();
+    let e = fails(&[
+        "replay",
+        &p(d, "rec.jsonl"),
+        "--profile",
+        &p(d, "notprofile.json"),
+        "-o",
+        &p(d, "o.jsonl"),
+    ]);
+    assert!(e.contains("notprofile.json") && e.contains("format"), "{e}");
+}
+
+#[test]
+fn a_killed_writer_leaves_a_readable_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&[
+        "simulate",
+        "--seed",
+        "6",
+        "--postures",
+        "14",
+        "-o",
+        &p(d, "rec.jsonl"),
+    ]);
+    let text = std::fs::read_to_string(d.join("rec.jsonl")).unwrap();
+    // cut in the middle of a line near the end
+    let cut = &text[..text.len() - 30];
+    std::fs::write(d.join("cut.jsonl"), cut).unwrap();
+    let out = sesc(&["validate", &p(d, "cut.jsonl"), "--model", "winter"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr.matches("incomplete last line").count(),
+        1,
+        "one warning: {stderr}"
+    );
+    assert!(
+        !stderr.contains('\u{1b}'),
+        "no terminal colours when not on a terminal: {stderr}"
+    );
+}
