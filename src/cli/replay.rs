@@ -3,8 +3,6 @@
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use serde_json::json;
-
 use sesc::profile::Profile;
 
 use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
@@ -30,6 +28,19 @@ pub struct Args {
     pub output: PathBuf,
     #[command(flatten)]
     pub settings: SettingsArgs,
+}
+
+/// One output line, fields in the documented order.
+#[derive(serde::Serialize)]
+struct CentreOfMassLine {
+    t: f64,
+    com_m: [f64; 3],
+    com_board_mm: [f64; 2],
+    cop_board_mm: Option<[f64; 2]>,
+    load_kg: Option<f64>,
+    #[serde(rename = "static")]
+    is_static: bool,
+    model: &'static str,
 }
 
 fn round(v: f64, digits: i32) -> f64 {
@@ -70,15 +81,15 @@ pub fn run(args: Args) -> CliResult<()> {
     for (tick, st) in a.processed.ticks.iter().zip(&is_static) {
         let Some(pose) = &tick.pose else { continue };
         let com = estimator.centre_of_mass(pose);
-        let line = json!({
-            "t": round(tick.t, 6),
-            "com_m": [round(com.x, 6), round(com.y, 6), round(com.z, 6)],
-            "com_board_mm": [round(com.x * 1000.0, 3), round(com.y * 1000.0, 3)],
-            "cop_board_mm": tick.cop_mm.map(|c| [round(c[0], 3), round(c[1], 3)]),
-            "load_kg": tick.load_kg.map(|l| round(l, 3)),
-            "static": st,
-            "model": estimator.name,
-        });
+        let line = CentreOfMassLine {
+            t: round(tick.t, 6),
+            com_m: [round(com.x, 6), round(com.y, 6), round(com.z, 6)],
+            com_board_mm: [round(com.x * 1000.0, 3), round(com.y * 1000.0, 3)],
+            cop_board_mm: tick.cop_mm.map(|c| [round(c[0], 3), round(c[1], 3)]),
+            load_kg: tick.load_kg.map(|l| round(l, 3)),
+            is_static: *st,
+            model: estimator.name,
+        };
         serde_json::to_writer(&mut out, &line)?;
         out.write_all(b"\n")?;
         lines += 1;
