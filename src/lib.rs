@@ -7,11 +7,13 @@
 //! `validate`; `simulate` produces recordings with a known truth. See docs/ARCHITECTURE.md.
 
 pub mod body;
+pub mod daemon;
 pub mod identify;
 pub mod literature;
 pub mod pipeline;
 pub mod posture;
 pub mod profile;
+pub mod protocol;
 pub mod recording;
 pub mod settings;
 pub mod signal;

@@ -1,0 +1,4 @@
+//! The live daemon: sources, the 15 Hz pipeline and its state machine, the socket server, the
+//! store. See docs/ARCHITECTURE.md.
+
+pub mod interfaces;
