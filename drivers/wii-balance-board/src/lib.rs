@@ -7,3 +7,5 @@
 pub mod calibration;
 pub mod protocol;
 pub mod transport;
+pub mod emulator;
+pub mod session;
