@@ -9,3 +9,5 @@ pub mod protocol;
 pub mod transport;
 pub mod emulator;
 pub mod session;
+pub mod evdev_board;
+pub mod hidraw;
