@@ -171,7 +171,8 @@ impl Calibration {
 
     /// True when every sensor has 0 kg < 17 kg < 34 kg counts, as any sane board does.
     pub fn is_monotonic(&self) -> bool {
-        (0..SENSORS).all(|s| self.points[0][s] < self.points[1][s] && self.points[1][s] < self.points[2][s])
+        (0..SENSORS)
+            .all(|s| self.points[0][s] < self.points[1][s] && self.points[1][s] < self.points[2][s])
     }
 
     /// Slopes (kg per count) of the two segments of sensor `s`; a degenerate segment borrows the
@@ -263,6 +264,8 @@ impl Calibration {
 }
 
 #[cfg(test)]
+// Loops over the four sensors index several arrays at once.
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
 
@@ -300,7 +303,13 @@ mod tests {
     fn crc_mismatch_is_an_error() {
         // Any other tail fails (the doc's brute force found only 1A 01).
         let err = Calibration::parse(&TV1_BLOCK, &[0x19, 0x01]).unwrap_err();
-        assert!(matches!(err, CalibrationError::CrcMismatch { stored: 0x5E40_E9B6, .. }));
+        assert!(matches!(
+            err,
+            CalibrationError::CrcMismatch {
+                stored: 0x5E40_E9B6,
+                ..
+            }
+        ));
         // A block read one byte off (wjoy#35) fails too.
         let mut shifted = [0u8; 32];
         shifted[..31].copy_from_slice(&TV1_BLOCK[1..]);
@@ -321,17 +330,10 @@ mod tests {
 
     #[test]
     fn tv5_dolphin_default_crcs() {
-        let c2022 = Calibration::from_points(
-            [0x01, 0x69],
-            [[0; 4], [17000; 4], [34000; 4]],
-            0x19,
-        );
+        let c2022 = Calibration::from_points([0x01, 0x69], [[0; 4], [17000; 4], [34000; 4]], 0x19);
         assert_eq!(c2022.crc, 0x1325_BEFB);
-        let c2025 = Calibration::from_points(
-            [0x01, 0x69],
-            [[10000; 4], [11700; 4], [13400; 4]],
-            0x19,
-        );
+        let c2025 =
+            Calibration::from_points([0x01, 0x69], [[10000; 4], [11700; 4], [13400; 4]], 0x19);
         assert_eq!(c2025.crc, 0xDC71_0D7D);
     }
 
@@ -375,7 +377,10 @@ mod tests {
             let k = kernel[s] as f64 / 100.0;
             assert!(kg[s] >= k && kg[s] < k + 0.01, "s{s}: {} vs {k}", kg[s]);
         }
-        assert!(kg[1] > 34.0 && kg[2] > 34.0 && kg[3] > 34.0, "not clamped: {kg:?}");
+        assert!(
+            kg[1] > 34.0 && kg[2] > 34.0 && kg[3] > 34.0,
+            "not clamped: {kg:?}"
+        );
         // Below the 0 kg point: negative, same slope as the first segment (kernel clamps to 0).
         let below = cal.sensor_kg(0, 1987 - 100);
         assert!((below - (-100.0 * 17.0 / 1807.0)).abs() < 1e-9);

@@ -141,6 +141,7 @@ struct State {
     scheduled: Vec<(u64, Fault)>,
     outage: Option<Outage>,
     outages: u32,
+    silent: bool,
 }
 
 impl State {
@@ -224,9 +225,9 @@ impl State {
             Some(Outage::Forever) => Err(TransportError::Disconnected(
                 "emulated board is gone".into(),
             )),
-            Some(Outage::Until(t)) if now < t => Err(TransportError::Disconnected(
-                "emulated drop-out".into(),
-            )),
+            Some(Outage::Until(t)) if now < t => {
+                Err(TransportError::Disconnected("emulated drop-out".into()))
+            }
             Some(Outage::Until(_)) => {
                 self.outage = None;
                 Ok(())
@@ -257,7 +258,10 @@ impl State {
     }
 
     /// The next report if one is ready, else the instant to look again.
-    fn produce(&mut self, now: Instant) -> Result<Result<Vec<u8>, Option<Instant>>, TransportError> {
+    fn produce(
+        &mut self,
+        now: Instant,
+    ) -> Result<Result<Vec<u8>, Option<Instant>>, TransportError> {
         self.check_link(now)?;
         // Faults scheduled at this data report index.
         let due: Vec<Fault> = {
@@ -274,7 +278,7 @@ impl State {
         if let Some(r) = self.queue.pop_front() {
             return Ok(Ok(r));
         }
-        if !self.streaming() {
+        if !self.streaming() || self.silent {
             return Ok(Err(None));
         }
         match self.config.pacing {
@@ -372,7 +376,9 @@ impl State {
         while offset < u32::from(len) {
             let n = (u32::from(len) - offset).min(16);
             let start = (addr & 0xFF) + offset;
-            let data: Vec<u8> = (start..start + n).map(|a| self.read_byte(a as u8)).collect();
+            let data: Vec<u8> = (start..start + n)
+                .map(|a| self.read_byte(a as u8))
+                .collect();
             self.queue.push_back(
                 protocol::encode_read_reply(b, 0, ((lo + offset) & 0xFFFF) as u16, &data).to_vec(),
             );
@@ -427,6 +433,7 @@ impl EmulatedBoard {
             scheduled: Vec::new(),
             outage: None,
             outages: 0,
+            silent: false,
         };
         st.power_up();
         Self {
@@ -457,6 +464,12 @@ impl EmulatedBoard {
     /// Presses or releases the front button.
     pub fn set_button(&self, down: bool) {
         self.lock().button = down;
+    }
+
+    /// Stops (or resumes) data reports while still answering requests: the "connected but no
+    /// weights" failure users report (xwiimote#84).
+    pub fn set_silent(&self, silent: bool) {
+        self.lock().silent = silent;
     }
 
     /// Sets the battery bytes of status and 0x34 reports.

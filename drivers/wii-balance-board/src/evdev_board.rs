@@ -248,7 +248,10 @@ impl EvdevBoard {
             if now >= deadline {
                 return Ok(None);
             }
-            let ms = (deadline - now).as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
+            let ms = (deadline - now)
+                .as_micros()
+                .div_ceil(1000)
+                .min(i32::MAX as u128) as i32;
             let mut pfd = libc::pollfd {
                 fd: self.device.as_raw_fd(),
                 events: libc::POLLIN,
@@ -352,7 +355,10 @@ mod tests {
         let mut dec = EvdevDecoder::new([100; 4], false);
         assert!(dec.feed(ev(1, EV_ABS, ABS_HAT0X, 5)).is_none());
         assert_eq!(dec.state().0, [100; 4]);
-        assert!(matches!(dec.feed(ev(1, EV_SYN, SYN_REPORT, 0)), Some(Decoded::Frame(_))));
+        assert!(matches!(
+            dec.feed(ev(1, EV_SYN, SYN_REPORT, 0)),
+            Some(Decoded::Frame(_))
+        ));
         assert_eq!(dec.state().0, [5, 100, 100, 100]);
     }
 
@@ -372,7 +378,10 @@ mod tests {
         assert_eq!(out, vec![Decoded::Resync]);
         assert_eq!(dec.state(), ([100; 4], false), "partial frame discarded");
         dec.set_state([1, 2, 3, 4], true);
-        let out = run(&mut dec, &[ev(2, EV_ABS, ABS_HAT1Y, 40), ev(2, EV_SYN, SYN_REPORT, 0)]);
+        let out = run(
+            &mut dec,
+            &[ev(2, EV_ABS, ABS_HAT1Y, 40), ev(2, EV_SYN, SYN_REPORT, 0)],
+        );
         let Decoded::Frame(f) = out[0] else { panic!() };
         assert_eq!(f.centi_kg, [1, 2, 3, 40]);
         assert!(f.button);
@@ -395,7 +404,10 @@ mod tests {
         assert_eq!(f.centi_kg, [7; 4]);
         assert!(!f.button);
         // Autorepeat (value 2) keeps the button down.
-        let out = run(&mut dec, &[ev(2, EV_KEY, BTN_A, 2), ev(2, EV_SYN, SYN_REPORT, 0)]);
+        let out = run(
+            &mut dec,
+            &[ev(2, EV_KEY, BTN_A, 2), ev(2, EV_SYN, SYN_REPORT, 0)],
+        );
         let Decoded::Frame(f) = out[0] else { panic!() };
         assert!(f.button);
     }
@@ -414,6 +426,9 @@ mod tests {
 
     #[test]
     fn finding_without_a_board_is_a_disconnection() {
-        assert!(matches!(EvdevBoard::find(), Err(TransportError::Disconnected(_))));
+        assert!(matches!(
+            EvdevBoard::find(),
+            Err(TransportError::Disconnected(_))
+        ));
     }
 }

@@ -29,7 +29,9 @@ pub struct HidrawDeviceInfo {
 
 /// True when VID, PID and product string are a Balance Board's.
 pub fn is_board(vendor_id: u16, product_id: u16, product: Option<&str>) -> bool {
-    vendor_id == VENDOR_ID && product_id == PRODUCT_ID && product.map(str::trim) == Some(PRODUCT_NAME)
+    vendor_id == VENDOR_ID
+        && product_id == PRODUCT_ID
+        && product.map(str::trim) == Some(PRODUCT_NAME)
 }
 
 fn hid_err(e: hidapi::HidError) -> TransportError {
@@ -44,7 +46,10 @@ pub fn list_boards() -> Result<Vec<HidrawDeviceInfo>, TransportError> {
         .filter(|d| is_board(d.vendor_id(), d.product_id(), d.product_string()))
         .map(|d| HidrawDeviceInfo {
             path: d.path().to_string_lossy().into_owned(),
-            serial: d.serial_number().filter(|s| !s.is_empty()).map(str::to_owned),
+            serial: d
+                .serial_number()
+                .filter(|s| !s.is_empty())
+                .map(str::to_owned),
         })
         .collect())
 }
@@ -57,7 +62,9 @@ pub struct HidrawTransport {
 
 impl std::fmt::Debug for HidrawTransport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("HidrawTransport").field("info", &self.info).finish()
+        f.debug_struct("HidrawTransport")
+            .field("info", &self.info)
+            .finish()
     }
 }
 
@@ -79,7 +86,10 @@ impl HidrawTransport {
     pub fn open_first(path: Option<&str>) -> Result<Self, TransportError> {
         let boards = list_boards()?;
         if boards.len() > 1 && path.is_none() {
-            warn!(count = boards.len(), "several boards found; using the first");
+            warn!(
+                count = boards.len(),
+                "several boards found; using the first"
+            );
         }
         let info = boards
             .into_iter()
@@ -140,7 +150,10 @@ mod tests {
     #[test]
     fn identifies_boards_by_vid_pid_and_name() {
         assert!(is_board(0x057E, 0x0306, Some("Nintendo RVL-WBC-01")));
-        assert!(!is_board(0x057E, 0x0306, Some("Nintendo RVL-CNT-01")), "a Wii Remote");
+        assert!(
+            !is_board(0x057E, 0x0306, Some("Nintendo RVL-CNT-01")),
+            "a Wii Remote"
+        );
         assert!(!is_board(0x057E, 0x0306, None));
         assert!(!is_board(0x057E, 0x0330, Some("Nintendo RVL-WBC-01")));
         assert!(!is_board(0x1234, 0x0306, Some("Nintendo RVL-WBC-01")));

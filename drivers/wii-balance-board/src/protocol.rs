@@ -410,12 +410,7 @@ pub fn decode_input(buf: &[u8]) -> Result<InputReport, ProtocolError> {
 }
 
 /// Encodes a 0x34 report (used by the emulator and tests): the inverse of [`decode_data_34`].
-pub fn encode_data_34(
-    buttons: Buttons,
-    raw: [u16; 4],
-    temperature: u8,
-    battery: u8,
-) -> [u8; 22] {
+pub fn encode_data_34(buttons: Buttons, raw: [u16; 4], temperature: u8, battery: u8) -> [u8; 22] {
     let mut out = [0u8; 22];
     out[0] = in_id::DATA_34;
     out[1..3].copy_from_slice(&buttons.0.to_be_bytes());
@@ -487,7 +482,12 @@ mod tests {
 
     #[test]
     fn writes_into_calibration_are_refused() {
-        for (addr, len) in [(0xA4_0020, 1), (0xA4_0024, 16), (0xA4_006F, 1), (0xA4_0011, 16)] {
+        for (addr, len) in [
+            (0xA4_0020, 1),
+            (0xA4_0024, 16),
+            (0xA4_006F, 1),
+            (0xA4_0011, 16),
+        ] {
             let r = WriteRequest::new(addr, &vec![0; len]);
             assert!(
                 matches!(r, Err(ProtocolError::ProtectedAddress { .. })),
@@ -521,7 +521,10 @@ mod tests {
         let s = decode_status(&[0x20, 0x00, 0x00, 0x13, 0x00, 0x00, 0x10]).unwrap();
         assert_eq!(s.leds, 1);
         assert!(s.battery_low);
-        assert_eq!(encode_status(&s), [0x20, 0x00, 0x00, 0x13, 0x00, 0x00, 0x10]);
+        assert_eq!(
+            encode_status(&s),
+            [0x20, 0x00, 0x00, 0x13, 0x00, 0x00, 0x10]
+        );
     }
 
     #[test]

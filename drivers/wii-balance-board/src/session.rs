@@ -13,8 +13,8 @@ use tracing::{debug, warn};
 
 use crate::calibration::{Calibration, CalibrationError, Conversion};
 use crate::protocol::{
-    self, in_id, out_id, Buttons, DataReport, InputReport, ProtocolError, ReportMode,
-    StatusReport, WriteRequest,
+    self, in_id, out_id, Buttons, DataReport, InputReport, ProtocolError, ReportMode, StatusReport,
+    WriteRequest,
 };
 use crate::transport::{Transport, TransportError, MAX_REPORT};
 
@@ -471,7 +471,9 @@ impl<T: Transport> BoardSession<T> {
             if now >= deadline {
                 return Ok(None);
             }
-            if let Some(r) = self.poll(deadline - now)? {
+            // Short slices, so that gaps are noticed (DRM re-send, stall) while waiting.
+            let slice = (deadline - now).min(Duration::from_millis(20));
+            if let Some(r) = self.poll(slice)? {
                 return Ok(Some(r));
             }
         }

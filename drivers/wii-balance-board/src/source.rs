@@ -628,7 +628,12 @@ mod tests {
         let (tx, rx) = crossbeam_channel::bounded(3);
         let dropped = AtomicU64::new(0);
         for i in 0..10 {
-            assert!(send_drop_oldest(&tx, &rx, &dropped, BoardEvent::Rate { hz: f64::from(i) }));
+            assert!(send_drop_oldest(
+                &tx,
+                &rx,
+                &dropped,
+                BoardEvent::Rate { hz: f64::from(i) }
+            ));
         }
         assert_eq!(dropped.load(Ordering::SeqCst), 7);
         let left: Vec<_> = rx.try_iter().collect();
@@ -647,23 +652,38 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let drv = dir.path().join("wiimote");
         // No driver directory at all (module not loaded): hidraw.
-        assert_eq!(choose_transport(TransportChoice::Auto, &drv), TransportKind::Hidraw);
+        assert_eq!(
+            choose_transport(TransportChoice::Auto, &drv),
+            TransportKind::Hidraw
+        );
         std::fs::create_dir_all(&drv).unwrap();
         std::fs::write(drv.join("bind"), "").unwrap();
         std::fs::write(drv.join("unbind"), "").unwrap();
-        assert_eq!(choose_transport(TransportChoice::Auto, &drv), TransportKind::Hidraw);
+        assert_eq!(
+            choose_transport(TransportChoice::Auto, &drv),
+            TransportKind::Hidraw
+        );
         // A Wii Remote bound: still hidraw for the board.
         let remote = drv.join("0005:057E:0306.0001");
         std::fs::create_dir_all(&remote).unwrap();
         std::fs::write(remote.join("devtype"), "gen10\n").unwrap();
-        assert_eq!(choose_transport(TransportChoice::Auto, &drv), TransportKind::Hidraw);
+        assert_eq!(
+            choose_transport(TransportChoice::Auto, &drv),
+            TransportKind::Hidraw
+        );
         // The board bound: evdev.
         let board = drv.join("0005:057E:0306.0002");
         std::fs::create_dir_all(&board).unwrap();
         std::fs::write(board.join("devtype"), "balanceboard\n").unwrap();
-        assert_eq!(choose_transport(TransportChoice::Auto, &drv), TransportKind::Evdev);
+        assert_eq!(
+            choose_transport(TransportChoice::Auto, &drv),
+            TransportKind::Evdev
+        );
         // Forced choices ignore sysfs.
-        assert_eq!(choose_transport(TransportChoice::Hidraw, &drv), TransportKind::Hidraw);
+        assert_eq!(
+            choose_transport(TransportChoice::Hidraw, &drv),
+            TransportKind::Hidraw
+        );
         assert_eq!(
             choose_transport(TransportChoice::Evdev, &dir.path().join("nope")),
             TransportKind::Evdev

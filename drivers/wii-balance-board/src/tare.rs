@@ -177,11 +177,17 @@ impl MemoryTareStore {
 
 impl TareStore for MemoryTareStore {
     fn load(&mut self, address: &str) -> Result<Option<Tare>, TareError> {
-        let map = self.map.lock().map_err(|e| TareError::Store(e.to_string()))?;
+        let map = self
+            .map
+            .lock()
+            .map_err(|e| TareError::Store(e.to_string()))?;
         Ok(map.get(&normalize_address(address)).copied())
     }
     fn save(&mut self, address: &str, tare: &Tare) -> Result<(), TareError> {
-        let mut map = self.map.lock().map_err(|e| TareError::Store(e.to_string()))?;
+        let mut map = self
+            .map
+            .lock()
+            .map_err(|e| TareError::Store(e.to_string()))?;
         map.insert(normalize_address(address), *tare);
         Ok(())
     }
@@ -226,7 +232,11 @@ impl JsonTareStore {
 
 impl TareStore for JsonTareStore {
     fn load(&mut self, address: &str) -> Result<Option<Tare>, TareError> {
-        Ok(self.read()?.boards.get(&normalize_address(address)).copied())
+        Ok(self
+            .read()?
+            .boards
+            .get(&normalize_address(address))
+            .copied())
     }
 
     fn save(&mut self, address: &str, tare: &Tare) -> Result<(), TareError> {
@@ -247,10 +257,18 @@ impl TareStore for JsonTareStore {
 }
 
 #[cfg(test)]
+// Loops over the four sensors index several arrays at once.
+#[allow(clippy::needless_range_loop)]
 mod tests {
     use super::*;
 
-    fn feed(acc: &mut TareAccumulator, t0: Instant, hz: f64, secs: f64, kg: impl Fn(u32) -> [f64; 4]) -> Option<Result<Tare, TareError>> {
+    fn feed(
+        acc: &mut TareAccumulator,
+        t0: Instant,
+        hz: f64,
+        secs: f64,
+        kg: impl Fn(u32) -> [f64; 4],
+    ) -> Option<Result<Tare, TareError>> {
         let n = (hz * secs) as u32;
         for i in 0..=n + 1 {
             let at = t0 + Duration::from_secs_f64(f64::from(i) / hz);
@@ -265,7 +283,7 @@ mod tests {
     fn averages_two_seconds_of_the_empty_board() {
         let mut acc = TareAccumulator::new(TareConfig::default());
         let t0 = Instant::now();
-        let wobble = |i: u32| if i % 2 == 0 { 0.02 } else { -0.02 };
+        let wobble = |i: u32| if i.is_multiple_of(2) { 0.02 } else { -0.02 };
         let r = feed(&mut acc, t0, 100.0, 2.0, |i| {
             [0.5 + wobble(i), -1.25, 0.0, 2.0 - wobble(i)]
         })
@@ -274,7 +292,11 @@ mod tests {
         assert_eq!(r.samples, 200);
         let want = [0.5, -1.25, 0.0, 2.0];
         for s in 0..4 {
-            assert!((r.offsets_kg[s] - want[s]).abs() < 1e-9, "{:?}", r.offsets_kg);
+            assert!(
+                (r.offsets_kg[s] - want[s]).abs() < 1e-9,
+                "{:?}",
+                r.offsets_kg
+            );
         }
         assert_eq!(r.apply([0.5, -1.25, 0.0, 2.0]), [0.0; 4]);
     }
@@ -286,7 +308,10 @@ mod tests {
         let r = feed(&mut acc, t0, 100.0, 2.0, |_| [18.0; 4]).unwrap();
         assert!(matches!(r, Err(TareError::NotEmpty { .. })));
         let mut acc = TareAccumulator::new(TareConfig::default());
-        let r = feed(&mut acc, t0, 100.0, 2.0, |i| [if i % 50 < 25 { 2.0 } else { -2.0 }, 0.0, 0.0, 0.0]).unwrap();
+        let r = feed(&mut acc, t0, 100.0, 2.0, |i| {
+            [if i % 50 < 25 { 2.0 } else { -2.0 }, 0.0, 0.0, 0.0]
+        })
+        .unwrap();
         assert!(matches!(r, Err(TareError::Unsteady { .. })));
         let mut acc = TareAccumulator::new(TareConfig::default());
         let r = feed(&mut acc, t0, 5.0, 2.0, |_| [0.0; 4]).unwrap();
@@ -299,8 +324,16 @@ mod tests {
         let path = dir.path().join("sub/tare.json");
         let mut store = JsonTareStore::new(&path);
         assert_eq!(store.load("00:1f:c5:aa:bb:cc").unwrap(), None);
-        let a = Tare { offsets_kg: [0.1, 0.2, -0.3, 0.4], samples: 200, taken_unix_s: 5 };
-        let b = Tare { offsets_kg: [1.0; 4], samples: 180, taken_unix_s: 6 };
+        let a = Tare {
+            offsets_kg: [0.1, 0.2, -0.3, 0.4],
+            samples: 200,
+            taken_unix_s: 5,
+        };
+        let b = Tare {
+            offsets_kg: [1.0; 4],
+            samples: 180,
+            taken_unix_s: 6,
+        };
         store.save("00:1f:c5:aa:bb:cc", &a).unwrap();
         store.save("00:1F:C5:11:22:33", &b).unwrap();
         let mut again = JsonTareStore::new(&path);
