@@ -11,6 +11,54 @@
 //! - [`source`]: [`BoardSource`], the thread that owns the link and sends [`BoardEvent`]s.
 //!
 //! Sensor order is always the board's own: TR, BR, TL, BL ("bottom" = power-button edge).
+//!
+//! ```no_run
+//! use wii_balance_board::{
+//!     BoardEvent, BoardSource, JsonTareStore, SourceConfig, SystemConnector, TransportChoice,
+//! };
+//!
+//! let source = BoardSource::spawn(
+//!     SystemConnector::new(TransportChoice::Auto),
+//!     JsonTareStore::new("/var/lib/sesc/board-tare.json"),
+//!     SourceConfig::default(),
+//! )?;
+//! for ev in source.events() {
+//!     match ev {
+//!         BoardEvent::Sample(s) => println!("{:?} {:?}", s.at, s.kg),
+//!         BoardEvent::Connected { address, transport } => println!("{address} via {transport}"),
+//!         BoardEvent::Disconnected { reason } => println!("lost: {reason}"),
+//!         _ => {}
+//!     }
+//! }
+//! # Ok::<(), std::io::Error>(())
+//! ```
+//!
+//! The same with the emulator (what the tests do):
+//!
+//! ```
+//! use std::time::Duration;
+//! use wii_balance_board::emulator::{EmulatedBoard, EmulatorConfig};
+//! use wii_balance_board::source::emulator_connector;
+//! use wii_balance_board::{BoardEvent, BoardSource, MemoryTareStore, SessionConfig, SourceConfig};
+//!
+//! let board = EmulatedBoard::constant(EmulatorConfig::default(), [20.0, 19.0, 21.0, 18.0]);
+//! let config = SourceConfig { tare_on_start: false, ..SourceConfig::default() };
+//! let source = BoardSource::spawn(
+//!     emulator_connector(board, SessionConfig::default()),
+//!     MemoryTareStore::new(),
+//!     config,
+//! )?;
+//! let sample = source
+//!     .events()
+//!     .iter()
+//!     .find_map(|ev| match ev {
+//!         BoardEvent::Sample(s) => Some(s),
+//!         _ => None,
+//!     })
+//!     .unwrap();
+//! assert!((sample.kg[0] - 20.0).abs() < 0.01);
+//! # Ok::<(), std::io::Error>(())
+//! ```
 
 #![warn(missing_docs)]
 
