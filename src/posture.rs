@@ -9,6 +9,8 @@
 //! windows that follow one another form one posture; a posture whose mean load is below
 //! `min_load_kg` is discarded.
 
+use std::collections::VecDeque;
+
 use nalgebra::Vector3;
 
 use crate::body::{BodyPose, Limb};
@@ -83,9 +85,12 @@ pub fn window_ticks(settings: &PostureSettings, rate_hz: f64) -> usize {
     ((settings.window_s * rate_hz).round() as usize).max(2)
 }
 
-fn window_is_static(window: &[Tick], settings: &PostureSettings) -> bool {
-    let mut cops = Vec::with_capacity(window.len());
-    let mut dirs = Vec::with_capacity(window.len());
+fn window_is_static<'a>(
+    window: impl Iterator<Item = &'a Tick>,
+    settings: &PostureSettings,
+) -> bool {
+    let mut cops = Vec::with_capacity(16);
+    let mut dirs = Vec::with_capacity(16);
     for tick in window {
         match (tick.cop_mm, tick.load_kg, &tick.pose) {
             (Some(c), Some(_), Some(p)) => {
@@ -115,56 +120,295 @@ fn window_is_static(window: &[Tick], settings: &PostureSettings) -> bool {
     true
 }
 
-/// Finds the static postures of a dense, consecutive series of ticks.
+/// A posture being grown from overlapping static windows: tick indices `[start, end)`, the
+/// ticks up to `end` already summed.
+struct OpenPosture {
+    end: u64,
+    t_start: f64,
+    t_end: f64,
+    ticks: usize,
+    cop_sum: [f64; 2],
+    load_sum: f64,
+    pose_sum: BodyPose,
+}
+
+impl OpenPosture {
+    fn add(&mut self, tick: &Tick) {
+        let (Some(c), Some(l), Some(p)) = (tick.cop_mm, tick.load_kg, &tick.pose) else {
+            return; // cannot happen: every tick of a static window is valid
+        };
+        self.ticks += 1;
+        self.t_end = tick.t;
+        self.cop_sum[0] += c[0];
+        self.cop_sum[1] += c[1];
+        self.load_sum += l;
+        self.pose_sum.hip_centre_m += p.hip_centre_m;
+        self.pose_sum.torso_frame += p.torso_frame;
+        for (a, d) in self
+            .pose_sum
+            .limb_directions
+            .iter_mut()
+            .zip(p.limb_directions.iter())
+        {
+            *a += d;
+        }
+    }
+}
+
+/// The static-posture detector as a stream: push the 15 Hz ticks one by one (live or offline,
+/// the same code), get each posture once no later window can extend it.
+pub struct StaticPostureDetector {
+    settings: PostureSettings,
+    w: usize,
+    window: VecDeque<Tick>,
+    /// Index the next pushed tick gets.
+    next_index: u64,
+    last_k: Option<i64>,
+    open: Option<OpenPosture>,
+    emitted: usize,
+    discarded_unloaded: usize,
+}
+
+impl StaticPostureDetector {
+    pub fn new(settings: &PostureSettings, rate_hz: f64) -> StaticPostureDetector {
+        let w = window_ticks(settings, rate_hz);
+        StaticPostureDetector {
+            settings: settings.clone(),
+            w,
+            window: VecDeque::with_capacity(w + 1),
+            next_index: 0,
+            last_k: None,
+            open: None,
+            emitted: 0,
+            discarded_unloaded: 0,
+        }
+    }
+
+    /// Postures discarded so far because the board was unloaded.
+    pub fn discarded_unloaded(&self) -> usize {
+        self.discarded_unloaded
+    }
+
+    /// Whether the newest tick lies in a posture being grown.
+    pub fn holding_still(&self) -> bool {
+        self.open.as_ref().is_some_and(|o| o.end == self.next_index)
+    }
+
+    /// Feeds the next tick; returns the posture that this tick closed, if any. A tick that does
+    /// not follow the previous one (k jumps) starts afresh.
+    pub fn push(&mut self, tick: Tick) -> Option<StaticPosture> {
+        let mut closed = None;
+        if self.last_k.is_some_and(|k| tick.k != k + 1) {
+            closed = self.finish();
+            self.window.clear();
+        }
+        self.last_k = Some(tick.k);
+        let index = self.next_index;
+        self.next_index += 1;
+        self.window.push_back(tick);
+        if self.window.len() > self.w {
+            self.window.pop_front();
+        }
+        if self.window.len() < self.w {
+            return closed;
+        }
+        let start = index + 1 - self.w as u64;
+        if self.open.as_ref().is_some_and(|o| start >= o.end) {
+            closed = closed.or(self.close());
+        }
+        if window_is_static(self.window.iter(), &self.settings) {
+            let end = start + self.w as u64;
+            match self.open.as_mut() {
+                // overlapping the open posture: extend it by the window's new ticks
+                Some(open) => {
+                    for i in open.end..end {
+                        open.add(&self.window[(i - start) as usize]);
+                    }
+                    open.end = end;
+                }
+                None => {
+                    let zero = BodyPose {
+                        hip_centre_m: nalgebra::Vector3::zeros(),
+                        torso_frame: nalgebra::Matrix3::zeros(),
+                        limb_directions: [nalgebra::Vector3::zeros(); 8],
+                    };
+                    let mut open = OpenPosture {
+                        end,
+                        t_start: self.window[0].t,
+                        t_end: self.window[0].t,
+                        ticks: 0,
+                        cop_sum: [0.0; 2],
+                        load_sum: 0.0,
+                        pose_sum: zero,
+                    };
+                    for t in &self.window {
+                        open.add(t);
+                    }
+                    self.open = Some(open);
+                }
+            }
+        }
+        closed
+    }
+
+    /// Closes the posture still open (end of the stream).
+    pub fn finish(&mut self) -> Option<StaticPosture> {
+        self.close()
+    }
+
+    fn close(&mut self) -> Option<StaticPosture> {
+        let open = self.open.take()?;
+        let n = open.ticks as f64;
+        let load = open.load_sum / n;
+        if load < self.settings.min_load_kg {
+            self.discarded_unloaded += 1;
+            return None;
+        }
+        let k = 1.0 / n;
+        let mut mean_pose = open.pose_sum;
+        mean_pose.hip_centre_m *= k;
+        mean_pose.torso_frame *= k;
+        for d in mean_pose.limb_directions.iter_mut() {
+            *d *= k;
+        }
+        let posture = StaticPosture {
+            index: self.emitted,
+            t_start: open.t_start,
+            t_end: open.t_end,
+            ticks: open.ticks,
+            mean_cop_mm: [open.cop_sum[0] * k, open.cop_sum[1] * k],
+            mean_load_kg: load,
+            mean_pose,
+        };
+        self.emitted += 1;
+        Some(posture)
+    }
+}
+
+/// Finds the static postures of a series of consecutive ticks (the streaming detector run over
+/// the whole series).
 pub fn find_static_postures(
     ticks: &[Tick],
     rate_hz: f64,
     settings: &PostureSettings,
 ) -> PostureDetection {
-    let w = window_ticks(settings, rate_hz);
-    let mut out = PostureDetection::default();
-    if ticks.len() < w {
-        return out;
-    }
-    let starts: Vec<bool> = (0..=ticks.len() - w)
-        .map(|i| window_is_static(&ticks[i..i + w], settings))
+    let mut detector = StaticPostureDetector::new(settings, rate_hz);
+    let mut postures: Vec<StaticPosture> = ticks
+        .iter()
+        .filter_map(|t| detector.push(t.clone()))
         .collect();
-    // Union of overlapping static windows: a window that starts before the current span ends
-    // extends it.
-    let mut spans: Vec<(usize, usize)> = Vec::new();
-    for (i, _) in starts.iter().enumerate().filter(|(_, s)| **s) {
-        match spans.last_mut() {
-            Some((_, end)) if i < *end => *end = i + w,
-            _ => spans.push((i, i + w)),
+    postures.extend(detector.finish());
+    PostureDetection {
+        postures,
+        discarded_unloaded: detector.discarded_unloaded(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::body::JointPositions;
+    use crate::recording::JOINT_COUNT;
+    use rand::{Rng, SeedableRng};
+
+    fn pose(angle: f64) -> BodyPose {
+        let mut d = [Vector3::new(0.0, 0.0, -1.0); 8];
+        d[0] = Vector3::new(angle.sin(), 0.0, -angle.cos());
+        BodyPose {
+            hip_centre_m: Vector3::new(0.0, 0.0, 0.9),
+            torso_frame: nalgebra::Matrix3::identity(),
+            limb_directions: d,
         }
     }
-    for (first, end) in spans {
-        let span = &ticks[first..end];
-        let n = span.len() as f64;
-        let mut cop = [0.0; 2];
-        let mut load = 0.0;
-        for tick in span {
-            let c = tick.cop_mm.unwrap_or_default();
-            cop[0] += c[0] / n;
-            cop[1] += c[1] / n;
-            load += tick.load_kg.unwrap_or_default() / n;
-        }
-        if load < settings.min_load_kg {
-            out.discarded_unloaded += 1;
-            continue;
-        }
-        let Some(mean_pose) = BodyPose::mean(span.iter().filter_map(|t| t.pose.as_ref())) else {
-            continue;
-        };
-        out.postures.push(StaticPosture {
-            index: out.postures.len(),
-            t_start: span[0].t,
-            t_end: span[span.len() - 1].t,
-            ticks: span.len(),
-            mean_cop_mm: cop,
-            mean_load_kg: load,
-            mean_pose,
-        });
+
+    /// Holds with jumps between them, some invalid ticks, one unloaded stretch.
+    fn series(seed: u64) -> Vec<Tick> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut cop = [0.0, 0.0];
+        let mut angle = 0.0;
+        (0..900)
+            .map(|k| {
+                if rng.random_bool(0.03) {
+                    cop = [rng.random_range(-50.0..50.0), rng.random_range(-50.0..50.0)];
+                    angle = rng.random_range(-1.0..1.0);
+                }
+                let noise = rng.random_range(0.0..4.0);
+                let valid = !rng.random_bool(0.01);
+                let load = if (400..470).contains(&k) { 3.0 } else { 70.0 };
+                Tick {
+                    k,
+                    t: k as f64 / 15.0,
+                    load_kg: Some(load),
+                    cop_mm: valid.then_some([cop[0] + rng.random_range(-noise..noise), cop[1]]),
+                    joints: [None; JOINT_COUNT] as JointPositions,
+                    pose: Some(pose(angle + rng.random_range(-0.02..0.02))),
+                }
+            })
+            .collect()
     }
-    out
+
+    /// The definition, literally: every window evaluated, overlapping static windows united.
+    fn naive(ticks: &[Tick], s: &PostureSettings) -> (Vec<(f64, f64, usize, [f64; 2])>, usize) {
+        let w = window_ticks(s, 15.0);
+        let starts: Vec<bool> = (0..=ticks.len() - w)
+            .map(|i| window_is_static(ticks[i..i + w].iter(), s))
+            .collect();
+        let mut spans: Vec<(usize, usize)> = Vec::new();
+        for (i, _) in starts.iter().enumerate().filter(|(_, x)| **x) {
+            match spans.last_mut() {
+                Some((_, end)) if i < *end => *end = i + w,
+                _ => spans.push((i, i + w)),
+            }
+        }
+        let mut out = Vec::new();
+        let mut discarded = 0;
+        for (a, b) in spans {
+            let span = &ticks[a..b];
+            let n = span.len() as f64;
+            let load: f64 = span.iter().map(|t| t.load_kg.unwrap()).sum::<f64>() / n;
+            if load < s.min_load_kg {
+                discarded += 1;
+                continue;
+            }
+            let cx: f64 = span.iter().map(|t| t.cop_mm.unwrap()[0]).sum::<f64>() / n;
+            let cy: f64 = span.iter().map(|t| t.cop_mm.unwrap()[1]).sum::<f64>() / n;
+            out.push((span[0].t, span[span.len() - 1].t, span.len(), [cx, cy]));
+        }
+        (out, discarded)
+    }
+
+    #[test]
+    fn streaming_detector_equals_the_definition() {
+        let settings = PostureSettings::default();
+        for seed in 0..20 {
+            let ticks = series(seed);
+            let (want, discarded) = naive(&ticks, &settings);
+            let got = find_static_postures(&ticks, 15.0, &settings);
+            assert_eq!(got.discarded_unloaded, discarded, "seed {seed}");
+            assert_eq!(got.postures.len(), want.len(), "seed {seed}");
+            assert!(!want.is_empty());
+            for (g, w) in got.postures.iter().zip(&want) {
+                assert_eq!((g.t_start, g.t_end, g.ticks), (w.0, w.1, w.2), "seed {seed}");
+                assert!((g.mean_cop_mm[0] - w.3[0]).abs() < 1e-9 && (g.mean_cop_mm[1] - w.3[1]).abs() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn a_jump_in_k_closes_the_posture() {
+        let settings = PostureSettings::default();
+        let mut ticks = series(1);
+        for t in ticks.iter_mut() {
+            t.cop_mm = Some([1.0, 2.0]);
+            t.pose = Some(pose(0.1));
+            t.load_kg = Some(70.0);
+        }
+        for t in ticks.iter_mut().skip(100) {
+            t.k += 5;
+        }
+        let got = find_static_postures(&ticks[..200], 15.0, &settings);
+        assert_eq!(got.postures.len(), 2);
+        assert_eq!(got.postures[0].ticks, 100);
+        assert_eq!(got.postures[1].ticks, 100);
+    }
 }

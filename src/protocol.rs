@@ -336,18 +336,19 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
             }
         }),
         "set_model" => string_arg("model").and_then(|m| {
-            let model =
-                match m.as_str() {
-                    "sesc" => ModelName::Sesc,
-                    "winter" => ModelName::Winter,
-                    "deleva" => ModelName::Deleva,
-                    other => return Err(ProtocolError::new(
+            let model = match m.as_str() {
+                "sesc" => ModelName::Sesc,
+                "winter" => ModelName::Winter,
+                "deleva" => ModelName::Deleva,
+                other => {
+                    return Err(ProtocolError::new(
                         "bad_argument",
                         format!(
                             "set_model: unknown model \"{other}\"; models are sesc, winter, deleva"
                         ),
-                    )),
-                };
+                    ))
+                }
+            };
             Ok(Request::Command(Command::SetModel { model }))
         }),
         other => Err(ProtocolError::new(
