@@ -348,7 +348,10 @@ mod tests {
     }
 
     /// The definition, literally: every window evaluated, overlapping static windows united.
-    fn naive(ticks: &[Tick], s: &PostureSettings) -> (Vec<(f64, f64, usize, [f64; 2])>, usize) {
+    /// (t_start, t_end, ticks, mean CoP) of each posture.
+    type Span = (f64, f64, usize, [f64; 2]);
+
+    fn naive(ticks: &[Tick], s: &PostureSettings) -> (Vec<Span>, usize) {
         let w = window_ticks(s, 15.0);
         let starts: Vec<bool> = (0..=ticks.len() - w)
             .map(|i| window_is_static(ticks[i..i + w].iter(), s))
