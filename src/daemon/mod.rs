@@ -5,3 +5,4 @@ pub mod clock;
 pub mod interfaces;
 pub mod live;
 pub mod source;
+pub mod state;

@@ -1,0 +1,698 @@
+//! The identification state machine (docs/state-machine.md): idle → subject present →
+//! calibrating → identified → tracking → idle when the subject leaves.
+//!
+//! Pure logic over 15 Hz ticks and commands; what must reach the outside (messages, the store,
+//! session boundaries) comes out as [`Effect`]s, so tests can drive it without a socket or a
+//! database and the daemon interprets them.
+
+use serde_json::{json, Value};
+
+use crate::body::SescModel;
+use crate::identify::{configuration_matrix, identify, solve_least_squares, IdentificationError, IdentificationSettings};
+use crate::literature::{BodyMeasurements, LiteratureTable};
+use crate::pipeline::Tick;
+use crate::posture::{StaticPosture, StaticPostureDetector};
+use crate::profile::{Estimator, NamedParameter, Profile, ProfileSubject, PROFILE_FORMAT, PROFILE_VERSION};
+use crate::protocol::{Command, DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage};
+use crate::recording::{Sex, Subject};
+use crate::settings::AnalysisSettings;
+
+/// When someone counts as on the board, and as gone.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PresenceSettings {
+    /// Total load above which someone stands on the board.
+    pub min_load_kg: f64,
+    /// Load and a complete skeleton for this long: the subject is present.
+    pub enter_s: f64,
+    /// Load or skeleton missing for this long: the subject has left.
+    pub leave_s: f64,
+}
+
+impl Default for PresenceSettings {
+    fn default() -> Self {
+        PresenceSettings {
+            min_load_kg: 20.0,
+            enter_s: 1.0,
+            leave_s: 1.0,
+        }
+    }
+}
+
+/// How calibration runs and when its result is good enough.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CalibrationSettings {
+    /// Start calibrating when a subject without a profile steps on.
+    pub auto_start: bool,
+    /// The SESC to identify (reduced or per-side) and whether with board offsets.
+    pub model: SescModel,
+    /// Identification is first tried at this many postures...
+    pub min_postures: usize,
+    /// ...the subject is asked for this many (progress is reported against it)...
+    pub target_postures: usize,
+    /// ...and calibration gives up at this many, or after `max_duration_s`.
+    pub max_postures: usize,
+    pub max_duration_s: f64,
+    /// The quality gate: cond(D) and every κ at most these.
+    pub gate_max_condition_number: f64,
+    pub gate_max_kappa: f64,
+}
+
+impl Default for CalibrationSettings {
+    fn default() -> Self {
+        CalibrationSettings {
+            auto_start: true,
+            model: SescModel::REDUCED,
+            min_postures: 20,
+            target_postures: 40,
+            max_postures: 80,
+            max_duration_s: 900.0,
+            gate_max_condition_number: 30.0,
+            gate_max_kappa: 30.0,
+        }
+    }
+}
+
+/// What the state machine asks the daemon to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    Publish(ServerMessage),
+    /// A subject stepped on: open a session (and its recording, if configured).
+    SessionStarted { t: f64, subject: Option<String> },
+    /// The subject left: close the session with this summary.
+    SessionEnded { t: f64, summary: Value },
+    /// A calibration passed the quality gate: store this profile.
+    Identified { profile: Box<Profile> },
+    /// A note for the session's recording (`mark` record).
+    Mark { t: f64, label: String },
+}
+
+/// A calibration in progress.
+struct Calibration {
+    started_t: f64,
+    postures: Vec<StaticPosture>,
+    detector: StaticPostureDetector,
+}
+
+/// The running totals of a session, for its summary.
+#[derive(Default)]
+struct SessionStats {
+    started_t: f64,
+    ticks: u64,
+    com_ticks: u64,
+    cop_path_mm: f64,
+    last_cop: Option<[f64; 2]>,
+    com_sum_mm: [f64; 2],
+}
+
+/// The identification state machine of one board.
+pub struct StateMachine {
+    settings: AnalysisSettings,
+    presence: PresenceSettings,
+    calibration_settings: CalibrationSettings,
+    rate_hz: f64,
+    state: DaemonState,
+    subject: Option<String>,
+    subject_info: Subject,
+    profile: Option<Profile>,
+    requested_model: ModelName,
+    calibration: Option<Calibration>,
+    present_ticks: u64,
+    absent_ticks: u64,
+    measurements: Vec<crate::body::JointPositions>,
+    body: Option<BodyMeasurements>,
+    session: SessionStats,
+    last_t: f64,
+}
+
+/// What a posture's regressor column moves by (the std of its x, y entries over postures).
+fn excitation(postures: &[StaticPosture], model: &SescModel) -> Vec<f64> {
+    let (d, _) = configuration_matrix(postures, model);
+    (0..d.ncols())
+        .map(|j| {
+            let col = d.column(j);
+            let n = col.len().max(1) as f64;
+            let mean = col.iter().sum::<f64>() / n;
+            (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
+        })
+        .collect()
+}
+
+fn hint(parameter: &str) -> &'static str {
+    match parameter.trim_end_matches(['L', 'R']) {
+        "r1x" | "r1y" | "r1z" => "lean your trunk forward, back or sideways, or twist it",
+        "r2" => "move your upper arms: raise them forward, sideways or up",
+        "r3" => "bend your elbows and point your forearms in new directions",
+        "r6" => "move your thighs: squat, or lift one knee",
+        "r7" => "move your shanks: squat deeper, or stand on one leg with the other knee bent",
+        _ => "hold a new posture still",
+    }
+}
+
+impl StateMachine {
+    pub fn new(settings: AnalysisSettings, presence: PresenceSettings, calibration: CalibrationSettings) -> Self {
+        StateMachine {
+            rate_hz: settings.signal.rate_hz,
+            settings,
+            presence,
+            calibration_settings: calibration,
+            state: DaemonState::Idle,
+            subject: None,
+            subject_info: Subject::default(),
+            profile: None,
+            requested_model: ModelName::Sesc,
+            calibration: None,
+            present_ticks: 0,
+            absent_ticks: 0,
+            measurements: Vec::new(),
+            body: None,
+            session: SessionStats::default(),
+            last_t: 0.0,
+        }
+    }
+
+    pub fn state(&self) -> DaemonState {
+        self.state
+    }
+
+    pub fn subject(&self) -> Option<&str> {
+        self.subject.as_deref()
+    }
+
+    pub fn has_profile(&self) -> bool {
+        self.profile.is_some()
+    }
+
+    /// Who is (or will be) on the board, with their stored profile if any.
+    pub fn set_subject(&mut self, id: Option<String>, info: Subject, profile: Option<Profile>, effects: &mut Vec<Effect>) {
+        let changed = id != self.subject;
+        self.subject = id;
+        self.subject_info = info;
+        self.profile = profile;
+        if changed && self.state == DaemonState::Calibrating {
+            self.calibration = None;
+        }
+        if matches!(self.state, DaemonState::Tracking | DaemonState::Calibrating) && changed {
+            self.enter_tracking_or_calibration(self.last_t, effects);
+        }
+    }
+
+    fn model(&self) -> Option<ModelName> {
+        match self.state {
+            DaemonState::Idle | DaemonState::SubjectPresent => None,
+            _ => Some(self.effective_model()),
+        }
+    }
+
+    fn effective_model(&self) -> ModelName {
+        match self.requested_model {
+            ModelName::Sesc if self.profile.is_some() => ModelName::Sesc,
+            ModelName::Deleva if self.subject_info.sex.is_some() && self.subject_info.height_m.is_some() => {
+                ModelName::Deleva
+            }
+            _ => ModelName::Winter,
+        }
+    }
+
+    fn set_state(&mut self, t: f64, state: DaemonState, detail: Option<String>, effects: &mut Vec<Effect>) {
+        self.state = state;
+        effects.push(Effect::Mark {
+            t,
+            label: format!("state {:?}{}", state, detail.as_deref().map(|d| format!(": {d}")).unwrap_or_default()),
+        });
+        effects.push(Effect::Publish(ServerMessage::State {
+            t,
+            state,
+            subject: self.subject.clone(),
+            model: self.model(),
+            detail,
+        }));
+    }
+
+    fn enter_tracking_or_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
+        if self.profile.is_none() && self.calibration_settings.auto_start {
+            self.start_calibration(t, effects);
+        } else {
+            let detail = if self.profile.is_some() {
+                "tracking with the subject's SESC".to_string()
+            } else {
+                "no profile for this subject: literature model".to_string()
+            };
+            self.set_state(t, DaemonState::Tracking, Some(detail), effects);
+        }
+    }
+
+    fn start_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
+        self.calibration = Some(Calibration {
+            started_t: t,
+            postures: Vec::new(),
+            detector: StaticPostureDetector::new(&self.settings.static_posture, self.rate_hz),
+        });
+        let target = self.calibration_settings.target_postures;
+        self.set_state(
+            t,
+            DaemonState::Calibrating,
+            Some(format!("hold {target} different postures still, a few seconds each")),
+            effects,
+        );
+    }
+
+    /// The CoM estimator for the current model, where one can be built.
+    fn estimator(&mut self) -> Option<Estimator> {
+        match self.effective_model() {
+            ModelName::Sesc => self.profile.as_ref().map(Estimator::from_profile),
+            m => {
+                let body = self.body.as_ref()?;
+                let table = match (m, self.subject_info.sex) {
+                    (ModelName::Deleva, Some(Sex::Female)) => LiteratureTable::DeLevaFemale,
+                    (ModelName::Deleva, _) => LiteratureTable::DeLevaMale,
+                    _ => LiteratureTable::Winter,
+                };
+                Estimator::literature(table, body, self.subject_info.height_m).ok()
+            }
+        }
+    }
+
+    /// One filtered 15 Hz tick.
+    pub fn on_tick(&mut self, tick: &Tick, effects: &mut Vec<Effect>) {
+        self.last_t = tick.t;
+        effects.push(Effect::Publish(ServerMessage::Cop {
+            t: tick.t,
+            cop_board_mm: tick.cop_mm,
+            load_kg: tick.load_kg,
+        }));
+        let present_now = tick.pose.is_some() && tick.load_kg.is_some_and(|l| l >= self.presence.min_load_kg);
+        if present_now {
+            self.present_ticks += 1;
+            self.absent_ticks = 0;
+        } else {
+            self.absent_ticks += 1;
+            self.present_ticks = 0;
+        }
+        let enter = (self.presence.enter_s * self.rate_hz).round().max(1.0) as u64;
+        let leave = (self.presence.leave_s * self.rate_hz).round().max(1.0) as u64;
+
+        if self.state == DaemonState::Idle {
+            if self.present_ticks >= enter {
+                self.session = SessionStats {
+                    started_t: tick.t,
+                    ..SessionStats::default()
+                };
+                self.measurements.clear();
+                self.body = None;
+                effects.push(Effect::SessionStarted {
+                    t: tick.t,
+                    subject: self.subject.clone(),
+                });
+                self.set_state(tick.t, DaemonState::SubjectPresent, None, effects);
+                self.enter_tracking_or_calibration(tick.t, effects);
+            } else {
+                return;
+            }
+        } else if self.absent_ticks >= leave {
+            let detail = (self.state == DaemonState::Calibrating).then(|| {
+                let n = self.calibration.as_ref().map_or(0, |c| c.postures.len());
+                format!("the subject left: calibration interrupted after {n} postures")
+            });
+            self.calibration = None;
+            effects.push(Effect::SessionEnded {
+                t: tick.t,
+                summary: self.session_summary(tick.t),
+            });
+            self.set_state(tick.t, DaemonState::Idle, detail, effects);
+            return;
+        }
+
+        self.session.ticks += 1;
+        if let Some(c) = tick.cop_mm {
+            if let Some(p) = self.session.last_cop {
+                self.session.cop_path_mm += (c[0] - p[0]).hypot(c[1] - p[1]);
+            }
+            self.session.last_cop = Some(c);
+        }
+        if tick.pose.is_some() && self.measurements.len() < 150 {
+            self.measurements.push(tick.joints);
+            if self.measurements.len() % 30 == 0 {
+                self.body = BodyMeasurements::from_skeletons(self.measurements.iter());
+            }
+        }
+
+        if self.state == DaemonState::Calibrating {
+            self.calibrate(tick, effects);
+        }
+        if let (Some(pose), Some(e)) = (tick.pose.as_ref(), self.estimator()) {
+            let com = e.centre_of_mass(pose);
+            self.session.com_ticks += 1;
+            self.session.com_sum_mm[0] += com.x * 1000.0;
+            self.session.com_sum_mm[1] += com.y * 1000.0;
+            effects.push(Effect::Publish(ServerMessage::Com {
+                t: tick.t,
+                com_m: [com.x, com.y, com.z],
+                com_board_mm: [com.x * 1000.0, com.y * 1000.0],
+                model: self.effective_model(),
+                literature: self.effective_model() != ModelName::Sesc,
+                subject: self.subject.clone(),
+            }));
+        }
+    }
+
+    fn calibrate(&mut self, tick: &Tick, effects: &mut Vec<Effect>) {
+        let cs = self.calibration_settings.clone();
+        let Some(cal) = self.calibration.as_mut() else { return };
+        let Some(posture) = cal.detector.push(tick.clone()) else {
+            if tick.t - cal.started_t > cs.max_duration_s {
+                let n = cal.postures.len();
+                self.give_up(tick.t, format!("time limit of {:.0} s reached with {n} postures", cs.max_duration_s), effects);
+            }
+            return;
+        };
+        cal.postures.push(posture);
+        let accepted = cal.postures.len();
+        let p = &cal.postures[accepted - 1];
+        effects.push(Effect::Mark {
+            t: tick.t,
+            label: format!("posture {accepted} accepted ({:.2}–{:.2} s)", p.t_start, p.t_end),
+        });
+        effects.push(Effect::Publish(ServerMessage::Posture {
+            t: tick.t,
+            index: accepted - 1,
+            t_start: p.t_start,
+            t_end: p.t_end,
+            mean_cop_mm: p.mean_cop_mm,
+            mean_load_kg: p.mean_load_kg,
+            accepted,
+            target: cs.target_postures,
+        }));
+
+        // feedback: how well each parameter is excited and identified so far
+        let model = cs.model;
+        let exc = excitation(&cal.postures, &model);
+        let (d, y) = configuration_matrix(&cal.postures, &model);
+        let ls = solve_least_squares(&d, &y).ok();
+        let params = model.parameters();
+        let segments: Vec<SegmentQuality> = params
+            .iter()
+            .enumerate()
+            .map(|(j, info)| SegmentQuality {
+                parameter: info.name.to_string(),
+                segment: info.segment.to_string(),
+                excitation: exc[j],
+                kappa: ls.as_ref().map(|l| l.kappa[j]).filter(|k| k.is_finite()),
+            })
+            .collect();
+        let weakest = segments
+            .iter()
+            .filter(|s| !s.parameter.starts_with('o'))
+            .min_by(|a, b| a.excitation.total_cmp(&b.excitation));
+        let worst_kappa = segments
+            .iter()
+            .filter(|s| s.kappa.is_some_and(|k| k > cs.gate_max_kappa))
+            .max_by(|a, b| a.kappa.unwrap_or(0.0).total_cmp(&b.kappa.unwrap_or(0.0)));
+        let suggestion = match (weakest, worst_kappa) {
+            (Some(w), _) if w.excitation < 0.25 => Some(format!("{}: {}", w.segment, hint(&w.parameter))),
+            (_, Some(k)) => Some(format!("{}: {}", k.segment, hint(&k.parameter))),
+            _ => Some("hold a new posture still".to_string()),
+        };
+        effects.push(Effect::Publish(ServerMessage::Quality {
+            t: tick.t,
+            accepted,
+            target: cs.target_postures,
+            condition_number: ls.as_ref().map(|l| l.condition_number).filter(|c| c.is_finite()),
+            segments,
+            suggestion,
+        }));
+
+        if accepted < cs.min_postures {
+            return;
+        }
+        let id_settings = IdentificationSettings {
+            min_postures: cs.min_postures,
+            max_condition_number: cs.gate_max_condition_number,
+            ..self.settings.identification.clone()
+        };
+        let verdict = match identify(&cal.postures, model, &id_settings, self.subject_info.height_m) {
+            Ok(id) => {
+                let worst = id
+                    .report
+                    .parameters
+                    .iter()
+                    .filter(|p| p.kappa.is_none_or(|k| k > cs.gate_max_kappa))
+                    .map(|p| format!("κ({}) = {}", p.name, p.kappa.map_or("∞".to_string(), |k| format!("{k:.1}"))))
+                    .collect::<Vec<_>>();
+                if worst.is_empty() {
+                    Ok(id)
+                } else {
+                    Err(format!("{} above {}", worst.join(", "), cs.gate_max_kappa))
+                }
+            }
+            Err(IdentificationError::RankDeficient {
+                condition_number,
+                lacking,
+                ..
+            }) => Err(format!(
+                "cond(D) = {condition_number:.1} above {}; lacking excitation: {}",
+                cs.gate_max_condition_number,
+                lacking.join(", ")
+            )),
+            Err(e) => Err(e.to_string()),
+        };
+        match verdict {
+            Ok(id) => {
+                let profile = Profile {
+                    format: PROFILE_FORMAT.to_string(),
+                    version: PROFILE_VERSION,
+                    created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+                    software: format!("sescd {}", env!("CARGO_PKG_VERSION")),
+                    subject: ProfileSubject {
+                        id: self.subject.clone(),
+                        ..ProfileSubject::from(&self.subject_info)
+                    },
+                    model,
+                    parameters: params
+                        .iter()
+                        .zip(&id.parameters_m)
+                        .map(|(i, v)| NamedParameter {
+                            name: i.name.to_string(),
+                            value_m: *v,
+                        })
+                        .collect(),
+                    report: id.report.clone(),
+                    settings: self.settings.clone(),
+                    recordings: Vec::new(),
+                };
+                self.calibration = None;
+                self.profile = Some(profile.clone());
+                self.requested_model = ModelName::Sesc;
+                effects.push(Effect::Identified {
+                    profile: Box::new(profile),
+                });
+                let detail = format!(
+                    "{} postures, cond(D) = {:.1}, residual rmse = {:.1} mm",
+                    accepted, id.report.condition_number, id.report.residual_rmse_mm
+                );
+                self.set_state(tick.t, DaemonState::Identified, Some(detail), effects);
+                self.set_state(tick.t, DaemonState::Tracking, Some("tracking with the subject's SESC".to_string()), effects);
+            }
+            Err(why) if accepted >= cs.max_postures => {
+                self.give_up(tick.t, format!("{accepted} postures, the quality gate still fails: {why}"), effects)
+            }
+            Err(why) => tracing::debug!("calibration goes on ({accepted} postures): {why}"),
+        }
+    }
+
+    fn give_up(&mut self, t: f64, why: String, effects: &mut Vec<Effect>) {
+        self.calibration = None;
+        self.set_state(t, DaemonState::Tracking, Some(format!("calibration stopped: {why}; literature model")), effects);
+    }
+
+    fn session_summary(&self, t: f64) -> Value {
+        let s = &self.session;
+        let n = s.com_ticks.max(1) as f64;
+        json!({
+            "duration_s": t - s.started_t,
+            "ticks": s.ticks,
+            "com_ticks": s.com_ticks,
+            "mean_com_board_mm": [s.com_sum_mm[0] / n, s.com_sum_mm[1] / n],
+            "cop_path_mm": s.cop_path_mm,
+            "model": self.effective_model().name(),
+            "subject": self.subject,
+        })
+    }
+
+    /// A command from a client (those that need the store are handled by the daemon first).
+    pub fn on_command(&mut self, cmd: &Command, effects: &mut Vec<Effect>) -> Result<Value, ProtocolError> {
+        let t = self.last_t;
+        let present = !matches!(self.state, DaemonState::Idle);
+        match cmd {
+            Command::Status => Ok(self.status()),
+            Command::StartCalibration | Command::RestartCalibration => {
+                if !present {
+                    return Err(ProtocolError::new("wrong_state", "nobody is on the board"));
+                }
+                if matches!(cmd, Command::StartCalibration) && self.state == DaemonState::Calibrating {
+                    return Err(ProtocolError::new("wrong_state", "already calibrating (use restart_calibration)"));
+                }
+                self.start_calibration(t, effects);
+                Ok(self.status())
+            }
+            Command::CancelCalibration => {
+                if self.state != DaemonState::Calibrating {
+                    return Err(ProtocolError::new("wrong_state", "not calibrating"));
+                }
+                self.calibration = None;
+                self.set_state(t, DaemonState::Tracking, Some("calibration cancelled".to_string()), effects);
+                Ok(self.status())
+            }
+            Command::SetModel { model } => {
+                if *model == ModelName::Sesc && self.profile.is_none() {
+                    return Err(ProtocolError::new(
+                        "wrong_state",
+                        format!("no SESC profile for subject {:?}: calibrate first", self.subject),
+                    ));
+                }
+                self.requested_model = *model;
+                if self.state == DaemonState::Tracking {
+                    self.set_state(t, DaemonState::Tracking, Some(format!("model set to {}", model.name())), effects);
+                }
+                Ok(self.status())
+            }
+            Command::SelectSubject { .. } | Command::StartRecording | Command::StopRecording => {
+                Err(ProtocolError::new("internal", "handled by the daemon"))
+            }
+        }
+    }
+
+    pub fn status(&self) -> Value {
+        json!({
+            "state": self.state,
+            "subject": self.subject,
+            "model": self.model(),
+            "literature": self.model().is_some_and(|m| m != ModelName::Sesc),
+            "has_profile": self.profile.is_some(),
+            "postures_accepted": self.calibration.as_ref().map(|c| c.postures.len()),
+            "t": self.last_t,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::daemon::live::LiveSignalPath;
+    use crate::recording::Record;
+    use crate::simulate::{simulate, SimulationConfig};
+
+    /// A simulated session through the live path and the machine; returns the effects.
+    pub(crate) fn run_session(seed: u64, subject_seed: u64, machine: &mut StateMachine) -> Vec<Effect> {
+        let mut config = SimulationConfig::new(seed);
+        config.subject_seed = subject_seed;
+        let s = simulate(&config).unwrap();
+        let settings = AnalysisSettings::default();
+        let mut live =
+            LiveSignalPath::new(&settings, s.header.board.sensor_spacing_mm, s.header.camera.pose_in_board).unwrap();
+        let mut ticks = Vec::new();
+        let mut effects = Vec::new();
+        for r in &s.records {
+            match r {
+                Record::Board(b) => live.push_board(b),
+                Record::Skeleton(f) => {
+                    live.push_skeleton(f);
+                }
+                _ => {}
+            }
+            live.advance(r.t(), &mut ticks);
+            for t in ticks.drain(..) {
+                machine.on_tick(&t, &mut effects);
+            }
+        }
+        live.finish(&mut ticks);
+        for t in ticks.drain(..) {
+            machine.on_tick(&t, &mut effects);
+        }
+        effects
+    }
+
+    fn states(effects: &[Effect]) -> Vec<DaemonState> {
+        effects
+            .iter()
+            .filter_map(|e| match e {
+                Effect::Publish(ServerMessage::State { state, .. }) => Some(*state),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_calibration_session_goes_from_idle_to_tracking_and_back() {
+        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut e = Vec::new();
+        m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
+        let effects = run_session(1, 1, &mut m);
+        use DaemonState::*;
+        assert_eq!(states(&effects), [SubjectPresent, Calibrating, Identified, Tracking, Idle]);
+        let profile = effects
+            .iter()
+            .find_map(|e| match e {
+                Effect::Identified { profile } => Some(profile.clone()),
+                _ => None,
+            })
+            .unwrap();
+        assert!(profile.report.postures.len() >= 20);
+        assert!(profile.report.condition_number <= 30.0);
+        // postures and quality were published during calibration, with suggestions
+        let postures = effects.iter().filter(|e| matches!(e, Effect::Publish(ServerMessage::Posture { .. }))).count();
+        assert_eq!(postures, profile.report.postures.len());
+        assert!(effects.iter().any(|e| matches!(e,
+            Effect::Publish(ServerMessage::Quality { suggestion: Some(_), segments, .. }) if segments.len() == 7)));
+        // CoM streamed: literature while calibrating, the SESC afterwards
+        let coms: Vec<(ModelName, bool)> = effects
+            .iter()
+            .filter_map(|e| match e {
+                Effect::Publish(ServerMessage::Com { model, literature, .. }) => Some((*model, *literature)),
+                _ => None,
+            })
+            .collect();
+        assert!(coms.iter().any(|c| *c == (ModelName::Winter, true)));
+        assert!(coms.iter().any(|c| *c == (ModelName::Sesc, false)));
+        assert!(matches!(effects.first(), Some(Effect::Publish(ServerMessage::Cop { .. }))));
+        let ended = effects.iter().filter(|e| matches!(e, Effect::SessionEnded { .. })).count();
+        assert_eq!(ended, 1);
+    }
+
+    #[test]
+    fn with_a_stored_profile_the_subject_goes_straight_to_tracking() {
+        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let first = run_session(1, 1, &mut m);
+        let profile = first
+            .iter()
+            .find_map(|e| match e {
+                Effect::Identified { profile } => Some(*profile.clone()),
+                _ => None,
+            })
+            .unwrap();
+        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut e = Vec::new();
+        m.set_subject(Some("sim-1".into()), Subject::default(), Some(profile), &mut e);
+        let second = run_session(2, 1, &mut m);
+        use DaemonState::*;
+        assert_eq!(states(&second), [SubjectPresent, Tracking, Idle]);
+        assert!(second
+            .iter()
+            .all(|e| !matches!(e, Effect::Publish(ServerMessage::Com { literature: true, .. }))));
+    }
+
+    #[test]
+    fn commands_check_the_state() {
+        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut e = Vec::new();
+        assert_eq!(m.on_command(&Command::StartCalibration, &mut e).unwrap_err().code, "wrong_state");
+        assert_eq!(m.on_command(&Command::CancelCalibration, &mut e).unwrap_err().code, "wrong_state");
+        assert_eq!(
+            m.on_command(&Command::SetModel { model: ModelName::Sesc }, &mut e).unwrap_err().code,
+            "wrong_state"
+        );
+        assert!(m.on_command(&Command::SetModel { model: ModelName::Winter }, &mut e).is_ok());
+        assert_eq!(m.on_command(&Command::Status, &mut e).unwrap()["state"], "idle");
+    }
+}
