@@ -183,24 +183,3 @@ mod tests {
         assert!(e.contains("camera.pose_in_board.rotation"), "{e}");
     }
 }
-
-#[cfg(test)]
-mod shipped_config {
-    use super::*;
-
-    /// The shipped file documents the defaults: if one changes, both must.
-    #[test]
-    fn config_file_states_the_defaults() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sescd.toml");
-        let s = AnalysisSettings::from_file(&path).unwrap();
-        assert_eq!(s, AnalysisSettings::default());
-        let text = std::fs::read_to_string(&path).unwrap();
-        // The commented-out camera example must be valid too.
-        let uncommented = text
-            .replace("# [camera.pose_in_board]", "[camera.pose_in_board]")
-            .replace("# rotation =", "rotation =")
-            .replace("# translation_m =", "translation_m =");
-        let s = AnalysisSettings::from_toml(&uncommented, "uncommented").unwrap();
-        assert!(s.camera.pose_in_board.is_some());
-    }
-}

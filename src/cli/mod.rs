@@ -57,8 +57,8 @@ pub enum Command {
 /// Settings shared by the analysis commands.
 #[derive(clap::Args, Debug, Clone)]
 pub struct SettingsArgs {
-    /// TOML settings file (signal, static_posture, identification, camera sections; see
-    /// config/sescd.toml). Defaults are the paper's.
+    /// The daemon's TOML configuration (config/sescd.toml); its signal, static_posture,
+    /// identification and camera sections are used. Defaults are the paper's.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }
@@ -66,7 +66,7 @@ pub struct SettingsArgs {
 impl SettingsArgs {
     pub fn load(&self) -> CliResult<AnalysisSettings> {
         Ok(match &self.config {
-            Some(p) => AnalysisSettings::from_file(p)?,
+            Some(p) => sesc::daemon::config::DaemonConfig::from_file(p)?.analysis(),
             None => AnalysisSettings::default(),
         })
     }

@@ -2,6 +2,7 @@
 //! store. See docs/ARCHITECTURE.md.
 
 pub mod clock;
+pub mod config;
 pub mod interfaces;
 pub mod live;
 pub mod source;

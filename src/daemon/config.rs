@@ -1,0 +1,294 @@
+//! The daemon's configuration: `config/sescd.toml` documents every key and its default.
+//! Unknown keys and bad values are errors that name the key (and the line, from toml).
+//! The analysis sections (`signal`, `static_posture`, `identification`, `camera`) are the same
+//! as the offline commands read.
+
+use std::path::{Path, PathBuf};
+
+use crate::daemon::state::{CalibrationSettings, PresenceSettings};
+use crate::identify::IdentificationSettings;
+use crate::posture::PostureSettings;
+use crate::settings::{AnalysisSettings, CameraSettings, SettingsError};
+use crate::signal::SignalSettings;
+
+/// `[daemon]`
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonSection {
+    /// The store (sescd.sqlite), the board's tare and recordings live here.
+    pub state_dir: PathBuf,
+    /// The subject tracked until a client selects another (a recording's header may name one).
+    pub subject: Option<String>,
+    /// systemd watchdog pings come from the pipeline thread when WATCHDOG_USEC is set.
+    pub watchdog: bool,
+}
+
+impl Default for DaemonSection {
+    fn default() -> Self {
+        DaemonSection {
+            state_dir: PathBuf::from("/var/lib/sescd"),
+            subject: None,
+            watchdog: true,
+        }
+    }
+}
+
+/// `[socket]`
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SocketSection {
+    pub path: PathBuf,
+    /// File mode of the socket, octal digits as a string ("0660").
+    pub mode: String,
+    /// Messages queued per client before its oldest are dropped.
+    pub client_queue: usize,
+}
+
+impl Default for SocketSection {
+    fn default() -> Self {
+        SocketSection {
+            path: PathBuf::from("/run/sescd/sescd.sock"),
+            mode: "0660".to_string(),
+            client_queue: 1024,
+        }
+    }
+}
+
+impl SocketSection {
+    pub fn mode_bits(&self) -> Result<u32, String> {
+        u32::from_str_radix(self.mode.trim_start_matches("0o"), 8)
+            .ok()
+            .filter(|m| *m <= 0o777)
+            .ok_or_else(|| format!("socket.mode must be octal permission digits such as \"0660\", got {:?}", self.mode))
+    }
+}
+
+/// Where samples come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceKind {
+    /// The simulated subject (no device needed): calibration sessions, then tracking sessions.
+    Simulated,
+    /// A recording replayed into the pipeline.
+    Replay,
+    /// The devices: the Balance Board (and, with its driver, the Kinect).
+    Devices,
+}
+
+/// How the Balance Board is reached.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoardChoice {
+    /// evdev when the kernel's hid-wiimote owns the board, else hidraw.
+    Auto,
+    Hidraw,
+    Evdev,
+    /// No board.
+    None,
+}
+
+/// `[source]`
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceSection {
+    pub kind: SourceKind,
+    /// Replay: the recording.
+    pub replay_path: Option<PathBuf>,
+    /// Replay and simulation: 1.0 = real time, 4.0 = four times faster, 0 = as fast as possible.
+    pub speed: f64,
+    /// Replay: start again at the end.
+    pub repeat: bool,
+    /// Simulation: the subject, and the first session's seed (each next session adds one).
+    pub subject_seed: u64,
+    pub seed: u64,
+    /// Simulation: how many sessions to run (0 = forever).
+    pub sessions: u64,
+    /// Devices: the Balance Board.
+    pub board: BoardChoice,
+    /// Samples queued between the sources and the pipeline (oldest dropped when full).
+    pub channel_capacity: usize,
+}
+
+impl Default for SourceSection {
+    fn default() -> Self {
+        SourceSection {
+            kind: SourceKind::Simulated,
+            replay_path: None,
+            speed: 1.0,
+            repeat: false,
+            subject_seed: 1,
+            seed: 1,
+            sessions: 0,
+            board: BoardChoice::Auto,
+            channel_capacity: 4096,
+        }
+    }
+}
+
+/// `[recording]`
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordingSection {
+    /// Record every session's raw streams (also startable by the start_recording command).
+    pub sessions: bool,
+    /// Relative to `daemon.state_dir` unless absolute.
+    pub directory: PathBuf,
+    /// Flush the file this often, so a killed daemon leaves a file readable up to here.
+    pub flush_interval_s: f64,
+    /// Raw samples kept before a session starts, written at its beginning.
+    pub pre_roll_s: f64,
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        RecordingSection {
+            sessions: false,
+            directory: PathBuf::from("recordings"),
+            flush_interval_s: 1.0,
+            pre_roll_s: 3.0,
+        }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    pub daemon: DaemonSection,
+    pub socket: SocketSection,
+    pub source: SourceSection,
+    pub presence: PresenceSettings,
+    pub calibration: CalibrationSettings,
+    pub recording: RecordingSection,
+    pub signal: SignalSettings,
+    pub static_posture: PostureSettings,
+    pub identification: IdentificationSettings,
+    pub camera: CameraSettings,
+}
+
+impl DaemonConfig {
+    pub fn from_file(path: &Path) -> Result<DaemonConfig, SettingsError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SettingsError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    pub fn from_toml(text: &str, name: &str) -> Result<DaemonConfig, SettingsError> {
+        let invalid = |message: String| SettingsError::Invalid {
+            path: name.to_string(),
+            message,
+        };
+        let config: DaemonConfig = toml::from_str(text).map_err(|e| invalid(one_line(&e.to_string())))?;
+        config.check().map_err(invalid)?;
+        Ok(config)
+    }
+
+    /// The analysis part, as the offline commands use it.
+    pub fn analysis(&self) -> AnalysisSettings {
+        AnalysisSettings {
+            signal: self.signal,
+            static_posture: self.static_posture.clone(),
+            identification: self.identification.clone(),
+            camera: self.camera.clone(),
+        }
+    }
+
+    pub fn store_path(&self) -> PathBuf {
+        self.daemon.state_dir.join("sescd.sqlite")
+    }
+
+    pub fn recording_dir(&self) -> PathBuf {
+        self.daemon.state_dir.join(&self.recording.directory)
+    }
+
+    /// Checks that serde cannot express; messages name the key.
+    pub fn check(&self) -> Result<(), String> {
+        self.analysis().check()?;
+        self.socket.mode_bits()?;
+        if self.socket.client_queue == 0 {
+            return Err("socket.client_queue must be at least 1".to_string());
+        }
+        if self.source.channel_capacity == 0 {
+            return Err("source.channel_capacity must be at least 1".to_string());
+        }
+        if !(self.source.speed.is_finite() && self.source.speed >= 0.0) {
+            return Err(format!("source.speed must be ≥ 0 (0: as fast as possible), got {}", self.source.speed));
+        }
+        if self.source.kind == SourceKind::Replay && self.source.replay_path.is_none() {
+            return Err("source.kind = \"replay\" needs source.replay_path".to_string());
+        }
+        let p = &self.presence;
+        for (key, v) in [
+            ("presence.min_load_kg", p.min_load_kg),
+            ("presence.enter_s", p.enter_s),
+            ("presence.leave_s", p.leave_s),
+            ("calibration.max_duration_s", self.calibration.max_duration_s),
+            ("calibration.gate_max_condition_number", self.calibration.gate_max_condition_number),
+            ("calibration.gate_max_kappa", self.calibration.gate_max_kappa),
+            ("recording.flush_interval_s", self.recording.flush_interval_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key} must be a positive number, got {v}"));
+            }
+        }
+        if !(self.recording.pre_roll_s.is_finite() && self.recording.pre_roll_s >= 0.0) {
+            return Err(format!("recording.pre_roll_s must be ≥ 0, got {}", self.recording.pre_roll_s));
+        }
+        let c = &self.calibration;
+        let needed = c.model.parameter_count() / 2 + 1;
+        if c.min_postures < needed {
+            return Err(format!(
+                "calibration.min_postures must be at least {needed} for the {} model",
+                c.model.kind.name()
+            ));
+        }
+        if !(c.min_postures <= c.target_postures && c.target_postures <= c.max_postures) {
+            return Err(format!(
+                "calibration needs min_postures ≤ target_postures ≤ max_postures, got {} ≤ {} ≤ {}",
+                c.min_postures, c.target_postures, c.max_postures
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped file documents the defaults: if one changes, both must.
+    #[test]
+    fn the_shipped_config_states_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sescd.toml");
+        let c = DaemonConfig::from_file(&path).unwrap();
+        assert_eq!(c, DaemonConfig::default());
+        // the commented-out camera example is valid too
+        let text = std::fs::read_to_string(&path).unwrap();
+        let uncommented = text
+            .replace("# [camera.pose_in_board]", "[camera.pose_in_board]")
+            .replace("# rotation =", "rotation =")
+            .replace("# translation_m =", "translation_m =");
+        let c = DaemonConfig::from_toml(&uncommented, "uncommented").unwrap();
+        assert!(c.camera.pose_in_board.is_some());
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = DaemonConfig::from_toml("[socket]\nmode = \"rw\"\n", "a.toml").unwrap_err().to_string();
+        assert!(e.contains("a.toml") && e.contains("socket.mode"), "{e}");
+        let e = DaemonConfig::from_toml("[source]\nkind = \"replay\"\n", "b.toml").unwrap_err().to_string();
+        assert!(e.contains("source.replay_path"), "{e}");
+        let e = DaemonConfig::from_toml("[presence]\nmin_load = 3\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("min_load") && e.contains("line 2"), "{e}");
+        let e = DaemonConfig::from_toml("[calibration]\nmin_postures = 50\n", "d.toml").unwrap_err().to_string();
+        assert!(e.contains("target_postures"), "{e}");
+        let e = DaemonConfig::from_toml("[signal]\ncutoff_hz = 9.0\n", "e.toml").unwrap_err().to_string();
+        assert!(e.contains("signal.cutoff_hz"), "{e}");
+    }
+}
