@@ -4,12 +4,18 @@
 
 use serde_json::Value;
 
-use crate::protocol::{Command, ProtocolError, ServerMessage};
+use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
 
 /// Where the pipeline sends what it computes. Must never block: the pipeline thread runs the
 /// 15 Hz signal path and a slow consumer must not slow it.
 pub trait Publisher: Send + Sync {
     fn publish(&self, msg: &ServerMessage);
+
+    /// Whether anyone wants `stream` now (lets the pipeline skip building raw messages).
+    fn wants(&self, stream: Stream) -> bool {
+        let _ = stream;
+        true
+    }
 }
 
 /// A command from a client, with the way back for its reply.

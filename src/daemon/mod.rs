@@ -5,5 +5,7 @@ pub mod clock;
 pub mod config;
 pub mod interfaces;
 pub mod live;
+pub mod recorder;
 pub mod source;
+pub mod sources;
 pub mod state;

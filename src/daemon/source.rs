@@ -65,6 +65,12 @@ impl SampleSink {
         }
     }
 
+    /// Sends, waiting for room: for replays played as fast as possible, where dropping would
+    /// lose data and waiting costs nothing.
+    pub fn send_blocking(&self, event: SourceEvent) {
+        let _ = self.tx.send(event);
+    }
+
     /// Events dropped because the pipeline fell behind.
     pub fn dropped(&self) -> u64 {
         self.dropped.load(Ordering::Relaxed)

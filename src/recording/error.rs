@@ -71,7 +71,8 @@ impl RecordingError {
         }
     }
 
-    pub(crate) fn io(file: &str, line: Option<u64>, what: &str, e: std::io::Error) -> Self {
+    /// An I/O error on `file` while doing `what`.
+    pub fn io(file: &str, line: Option<u64>, what: &str, e: std::io::Error) -> Self {
         let message = format!("{what}: {e}");
         let mut err = RecordingError::new(ErrorKind::Io, file, line, message);
         err.source = Some(e);
