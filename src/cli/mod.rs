@@ -1,5 +1,6 @@
 //! Argument parsing and the shared pieces of the subcommands.
 
+mod daemon;
 mod identify;
 mod replay;
 mod simulate;
@@ -52,6 +53,11 @@ pub enum Command {
     Validate(validate::Args),
     /// Write a synthetic session of a simulated subject (with its true CoM).
     Simulate(simulate::Args),
+    /// Run the live daemon (sources, 15 Hz pipeline, identification state machine, socket).
+    Daemon(daemon::DaemonArgs),
+    /// Configuration files.
+    #[command(subcommand)]
+    Config(daemon::ConfigCommand),
 }
 
 /// Settings shared by the analysis commands.
@@ -188,5 +194,7 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Replay(a) => replay::run(a),
         Command::Validate(a) => validate::run(a),
         Command::Simulate(a) => simulate::run(a),
+        Command::Daemon(a) => daemon::run_daemon(a),
+        Command::Config(c) => daemon::run_config(c),
     }
 }

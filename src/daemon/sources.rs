@@ -2,16 +2,16 @@
 //! Board. Each runs on its own thread behind the [`Source`] trait.
 //!
 //! Replayed and simulated samples keep the times they were recorded with (their arrival stamps
-//! at recording time), moved onto the daemon's clock; the daemon then runs on a [`ManualClock`]
-//! that these sources advance, whatever the speed, so the signal path sees the session exactly
-//! as recorded. Device samples are stamped on arrival with the host's monotonic clock.
+//! at recording time), shifted to follow one another; the pipeline then runs on a clock that its
+//! own events advance, whatever the replay speed, so the signal path sees the session exactly as
+//! recorded. Device samples are stamped on arrival with the host's monotonic clock.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use wii_balance_board::{BoardEvent, BoardSource, Connector, JsonTareStore, SourceConfig};
 
-use crate::daemon::clock::{Clock, ManualClock, MonotonicClock};
+use crate::daemon::clock::MonotonicClock;
 use crate::daemon::source::{SampleSink, Source, SourceEvent, StopFlag};
 use crate::recording::{BoardSample, Header, Record, RecordingError, RecordingReader};
 use crate::simulate::{simulate, SimulationConfig};
@@ -30,18 +30,18 @@ fn sleep_until(due: Instant, stop: &StopFlag) -> bool {
     }
 }
 
-/// Plays records onto the daemon clock: record time `t` becomes `base + t − first_t`.
-/// `speed` 0 = as fast as the pipeline takes them (back-pressure instead of dropping).
-/// Returns false if stopped.
+/// Plays records: record time `t` becomes `base + t − first_t`. `speed` 0 = as fast as the
+/// pipeline takes them (back-pressure instead of dropping). Returns the last time sent, or None
+/// if stopped.
 fn play(
     name: &str,
     header: Header,
     records: impl Iterator<Item = Result<Record, RecordingError>>,
     speed: f64,
-    clock: &ManualClock,
+    base: f64,
     sink: &SampleSink,
     stop: &StopFlag,
-) -> bool {
+) -> Option<f64> {
     sink.send(SourceEvent::Header(Box::new(header)));
     sink.send(SourceEvent::Connected {
         source: name.to_string(),
@@ -51,12 +51,12 @@ fn play(
             "replaying as fast as possible".to_string()
         },
     });
-    let base = clock.now_s();
     let wall0 = Instant::now();
     let mut first_t: Option<f64> = None;
+    let mut last = base;
     for r in records {
         if stop.is_stopped() {
-            return false;
+            return None;
         }
         let r = match r {
             Ok(r) => r,
@@ -72,7 +72,7 @@ fn play(
         let t0 = *first_t.get_or_insert(r.t());
         let rel = (r.t() - t0).max(0.0);
         if speed > 0.0 && !sleep_until(wall0 + Duration::from_secs_f64(rel / speed), stop) {
-            return false;
+            return None;
         }
         let t = base + rel;
         let event = match r {
@@ -90,14 +90,14 @@ fn play(
             }
             Record::Mark(_) => continue,
         };
-        clock.advance_to(t);
+        last = last.max(t);
         if speed > 0.0 {
             sink.send(event);
         } else {
             sink.send_blocking(event);
         }
     }
-    true
+    Some(last)
 }
 
 /// A recording replayed into the pipeline.
@@ -105,7 +105,6 @@ pub struct ReplaySource {
     pub path: PathBuf,
     pub speed: f64,
     pub repeat: bool,
-    pub clock: ManualClock,
 }
 
 impl Source for ReplaySource {
@@ -114,6 +113,7 @@ impl Source for ReplaySource {
     }
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
+        let mut base = 0.0;
         loop {
             let reader = match RecordingReader::open(&self.path) {
                 Ok(r) => r,
@@ -127,12 +127,11 @@ impl Source for ReplaySource {
                 }
             };
             let header = reader.header().clone();
-            if !play("replay", header, reader.merged(), self.speed, &self.clock, &sink, &stop) {
+            let Some(last) = play("replay", header, reader.merged(), self.speed, base, &sink, &stop) else {
                 return;
-            }
-            // let the signal path see the silence after the end
-            self.clock.advance_to(self.clock.now_s() + 2.0);
-            sink.send(SourceEvent::Ended { source: "replay".into() });
+            };
+            send_ended(&sink, "replay", self.speed);
+            base = last + 3.0;
             if !self.repeat || stop.is_stopped() {
                 return;
             }
@@ -151,7 +150,16 @@ pub struct SimulatedSource {
     /// 0 = forever.
     pub sessions: u64,
     pub speed: f64,
-    pub clock: ManualClock,
+}
+
+/// The end of a stream: waits for the pipeline to take everything before it when unpaced.
+fn send_ended(sink: &SampleSink, name: &str, speed: f64) {
+    let e = SourceEvent::Ended { source: name.to_string() };
+    if speed > 0.0 {
+        sink.send(e);
+    } else {
+        sink.send_blocking(e);
+    }
 }
 
 impl Source for SimulatedSource {
@@ -161,6 +169,7 @@ impl Source for SimulatedSource {
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
         let mut n = 0u64;
+        let mut base = 0.0;
         while self.sessions == 0 || n < self.sessions {
             let mut config = SimulationConfig::new(self.seed + n);
             config.subject_seed = self.subject_seed;
@@ -172,22 +181,18 @@ impl Source for SimulatedSource {
                 }
             };
             let name = format!("simulated (subject {}, session seed {})", self.subject_seed, self.seed + n);
-            if !play(&name, session.header, session.records.into_iter().map(Ok), self.speed, &self.clock, &sink, &stop) {
+            let Some(last) = play(&name, session.header, session.records.into_iter().map(Ok), self.speed, base, &sink, &stop)
+            else {
                 return;
-            }
+            };
+            send_ended(&sink, &name, self.speed);
             n += 1;
             // a few seconds of empty board (at the same speed) before the next session
             let gap_s = 3.0;
-            let steps = 30;
-            for _ in 0..steps {
-                self.clock.advance_to(self.clock.now_s() + gap_s / steps as f64);
-                if self.speed > 0.0
-                    && !sleep_until(Instant::now() + Duration::from_secs_f64(gap_s / steps as f64 / self.speed), &stop)
-                {
-                    return;
-                }
+            if self.speed > 0.0 && !sleep_until(Instant::now() + Duration::from_secs_f64(gap_s / self.speed), &stop) {
+                return;
             }
-            sink.send(SourceEvent::Ended { source: name });
+            base = last + gap_s;
         }
     }
 }

@@ -1,0 +1,69 @@
+//! `sesc daemon` and `sesc config check`.
+
+use std::path::PathBuf;
+
+use sesc::daemon::run::{load_config, run, Overrides};
+
+use super::CliResult;
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Without --config the embedded defaults run the simulated subject (no device \
+needed). Under systemd: systemd/sescd.service, docs/install.md. Watch it with `sesc watch`.")]
+pub struct DaemonArgs {
+    /// The configuration file (config/sescd.toml documents every key).
+    #[arg(long, value_name = "PATH")]
+    pub config: Option<PathBuf>,
+    /// Override daemon.state_dir (the store, tare, recordings).
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+    /// Override server.socket.
+    #[arg(long, value_name = "PATH")]
+    pub socket: Option<PathBuf>,
+    /// Replay this recording instead of the configured source.
+    #[arg(long, value_name = "REC")]
+    pub replay: Option<PathBuf>,
+    /// Override source.speed (replay and simulation; 0 = as fast as possible).
+    #[arg(long)]
+    pub speed: Option<f64>,
+}
+
+impl DaemonArgs {
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            state_dir: self.state_dir.clone(),
+            socket: self.socket.clone(),
+            replay: self.replay.clone(),
+            speed: self.speed,
+        }
+    }
+}
+
+pub fn run_daemon(args: DaemonArgs) -> CliResult<()> {
+    run(args.config.as_deref(), &args.overrides())?;
+    Ok(())
+}
+
+#[derive(clap::Subcommand, Debug)]
+pub enum ConfigCommand {
+    /// Check a configuration file: unknown keys and bad values are reported with the key.
+    Check {
+        #[arg(value_name = "FILE")]
+        file: PathBuf,
+    },
+}
+
+pub fn run_config(cmd: ConfigCommand) -> CliResult<()> {
+    match cmd {
+        ConfigCommand::Check { file } => {
+            let c = load_config(Some(&file), &Overrides::default())?;
+            println!(
+                "{}: ok (source {:?}, socket {}, state {})",
+                file.display(),
+                c.source.kind,
+                c.server.socket.display(),
+                c.daemon.state_dir.display()
+            );
+            Ok(())
+        }
+    }
+}

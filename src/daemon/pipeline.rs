@@ -1,0 +1,529 @@
+//! The pipeline thread: source events in, the live signal path, the state machine, and what
+//! its effects ask for (messages to clients, the store, the session recording).
+//!
+//! One thread owns all of this, so nothing here needs a lock; clients reach it through the
+//! command channel, the sources through the event channel, both bounded.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{select, Receiver};
+use serde_json::{json, Value};
+
+use crate::daemon::clock::{Clock, ManualClock};
+use crate::daemon::config::DaemonConfig;
+use crate::daemon::interfaces::{CommandRequest, Publisher};
+use crate::daemon::live::LiveSignalPath;
+use crate::daemon::recorder::SessionRecorder;
+use crate::daemon::source::SourceEvent;
+use crate::daemon::state::{Effect, StateMachine};
+use crate::pipeline::Tick;
+use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
+use crate::recording::{Header, Subject};
+use crate::store::{Store, SubjectRecord};
+
+/// Messages from the daemon's main thread.
+#[derive(Debug)]
+pub enum Control {
+    /// Finish the session, flush the recording, close the store, return.
+    Stop,
+    /// SIGHUP: new settings for what can change while running.
+    Reload(Box<DaemonConfig>),
+}
+
+/// Counters for `status`.
+#[derive(Debug, Default, Clone, serde::Serialize)]
+pub struct PipelineCounters {
+    pub board_samples: u64,
+    pub skeleton_frames: u64,
+    pub accel_samples: u64,
+    pub ticks: u64,
+    pub skeletons_without_camera_pose: u64,
+}
+
+pub struct DaemonPipeline {
+    config: DaemonConfig,
+    clock: Arc<dyn Clock>,
+    /// Replays: the clock is the newest sample's time (queued samples must not look late).
+    event_clock: Option<ManualClock>,
+    signal: LiveSignalPath,
+    machine: StateMachine,
+    publisher: Arc<dyn Publisher>,
+    store: Option<Store>,
+    header: Header,
+    recorder: Option<SessionRecorder>,
+    /// Recording started by a command (kept across sessions until stop_recording).
+    recording_on_demand: bool,
+    pre_roll: VecDeque<SourceEvent>,
+    session_id: Option<i64>,
+    /// The subject chosen by a command: a recording's header does not override it.
+    subject_selected: bool,
+    counters: PipelineCounters,
+    ticks: Vec<Tick>,
+    effects: Vec<Effect>,
+    sources: Vec<(String, bool, String)>,
+}
+
+fn now_rfc3339() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
+
+fn raw_message(event: &SourceEvent) -> Option<ServerMessage> {
+    let (source, t, sample) = match event {
+        SourceEvent::Board(b) => ("board", b.t, json!({ "kg": b.kg })),
+        SourceEvent::Skeleton(s) => {
+            let joints: serde_json::Map<String, Value> = crate::recording::Joint::ALL
+                .iter()
+                .filter_map(|j| s.joint(*j).map(|p| (j.name().to_string(), json!(p))))
+                .collect();
+            ("skeleton", s.t, json!({ "joints": joints }))
+        }
+        SourceEvent::Accel(a) => ("accel", a.t, json!({ "mps2": a.mps2 })),
+        _ => return None,
+    };
+    Some(ServerMessage::Raw {
+        source: source.to_string(),
+        t,
+        sample,
+    })
+}
+
+impl DaemonPipeline {
+    /// A pipeline on the host's monotonic `clock` (devices), or with `clock = None` on a clock
+    /// its own sample events advance (replayed and simulated sources).
+    pub fn new(
+        config: DaemonConfig,
+        clock: Option<Arc<dyn Clock>>,
+        publisher: Arc<dyn Publisher>,
+        store: Option<Store>,
+    ) -> Result<DaemonPipeline, String> {
+        let (clock, event_clock): (Arc<dyn Clock>, Option<ManualClock>) = match clock {
+            Some(c) => (c, None),
+            None => {
+                let m = ManualClock::new();
+                (Arc::new(m.clone()), Some(m))
+            }
+        };
+        let analysis = config.analysis();
+        let camera = analysis.camera.pose_in_board.map(Into::into);
+        let header = Header {
+            camera: crate::recording::CameraInfo { pose_in_board: camera },
+            ..Header::new()
+        };
+        let signal = LiveSignalPath::new(&analysis, header.board.sensor_spacing_mm, camera).map_err(|e| e.to_string())?;
+        let machine = StateMachine::new(analysis, config.presence.clone(), config.calibration.clone());
+        let mut p = DaemonPipeline {
+            recording_on_demand: false,
+            config,
+            clock,
+            event_clock,
+            signal,
+            machine,
+            publisher,
+            store,
+            header,
+            recorder: None,
+            pre_roll: VecDeque::new(),
+            session_id: None,
+            subject_selected: false,
+            counters: PipelineCounters::default(),
+            ticks: Vec::new(),
+            effects: Vec::new(),
+            sources: Vec::new(),
+        };
+        if let Some(id) = p.config.daemon.subject.clone() {
+            p.select_subject(&id, None);
+        }
+        Ok(p)
+    }
+
+    pub fn state(&self) -> crate::protocol::DaemonState {
+        self.machine.state()
+    }
+
+    /// Looks the subject up in the store (profile, body data) and hands it to the machine;
+    /// `from_header` adds what a recording says about them.
+    fn select_subject(&mut self, id: &str, from_header: Option<&Subject>) {
+        let mut info = Subject {
+            id: Some(id.to_string()),
+            ..Subject::default()
+        };
+        let mut profile = None;
+        if let Some(store) = self.store.as_mut() {
+            if let Some(h) = from_header {
+                let now = now_rfc3339();
+                let record = SubjectRecord {
+                    id: id.to_string(),
+                    height_m: h.height_m,
+                    mass_kg: h.mass_kg,
+                    sex: h.sex,
+                    birth_year: h.birth_year,
+                    created_at: now.clone(),
+                    updated_at: now,
+                };
+                if let Err(e) = store.upsert_subject(&record) {
+                    tracing::error!("store: {e}");
+                }
+            }
+            match store.subject(id) {
+                Ok(Some(s)) => {
+                    info.height_m = s.height_m;
+                    info.mass_kg = s.mass_kg;
+                    info.sex = s.sex;
+                    info.birth_year = s.birth_year;
+                }
+                Ok(None) => {}
+                Err(e) => tracing::error!("store: {e}"),
+            }
+            match store.latest_profile(id) {
+                Ok(p) => profile = p.map(|(_, p)| p),
+                Err(e) => tracing::error!("store: {e}"),
+            }
+        } else if let Some(h) = from_header {
+            info = h.clone();
+            info.id = Some(id.to_string());
+        }
+        tracing::info!(
+            "subject {id}: {}",
+            if profile.is_some() { "stored SESC profile found" } else { "no profile yet" }
+        );
+        let mut effects = std::mem::take(&mut self.effects);
+        self.machine.set_subject(Some(id.to_string()), info, profile, &mut effects);
+        self.effects = effects;
+        self.apply_effects();
+    }
+
+    pub fn handle_event(&mut self, event: SourceEvent) {
+        if self.publisher.wants(Stream::Raw) {
+            if let Some(m) = raw_message(&event) {
+                self.publisher.publish(&m);
+            }
+        }
+        if let Some(c) = &self.event_clock {
+            match &event {
+                SourceEvent::Board(b) => c.advance_to(b.t),
+                SourceEvent::Skeleton(s) => c.advance_to(s.t),
+                SourceEvent::Accel(a) => c.advance_to(a.t),
+                _ => {}
+            }
+        }
+        match &event {
+            SourceEvent::Board(b) => {
+                self.counters.board_samples += 1;
+                self.signal.push_board(b);
+            }
+            SourceEvent::Skeleton(s) => {
+                self.counters.skeleton_frames += 1;
+                if !self.signal.push_skeleton(s) {
+                    self.counters.skeletons_without_camera_pose += 1;
+                    if self.counters.skeletons_without_camera_pose == 1 {
+                        tracing::warn!("skeletons ignored: no camera pose (set [camera.pose_in_board])");
+                    }
+                }
+            }
+            SourceEvent::Accel(_) => self.counters.accel_samples += 1,
+            SourceEvent::Header(h) => {
+                if let Some(pose) = h.camera.pose_in_board {
+                    self.signal.set_camera_pose(pose);
+                    self.header.camera.pose_in_board = Some(pose);
+                }
+                self.signal.set_sensor_spacing(h.board.sensor_spacing_mm);
+                self.header.board = h.board.clone();
+                if let (Some(id), false) = (h.subject.id.clone(), self.subject_selected) {
+                    if self.machine.subject() != Some(id.as_str()) {
+                        self.select_subject(&id, Some(&h.subject));
+                    }
+                }
+            }
+            SourceEvent::Connected { source, detail } => {
+                tracing::info!("{source}: connected ({detail})");
+                self.set_source(source, true, detail);
+            }
+            SourceEvent::Disconnected { source, reason } => {
+                tracing::warn!("{source}: disconnected ({reason})");
+                self.set_source(source, false, reason);
+            }
+            SourceEvent::Ended { source } => tracing::info!("{source}: ended"),
+        }
+        if matches!(event, SourceEvent::Board(_) | SourceEvent::Skeleton(_) | SourceEvent::Accel(_)) {
+            if let Some(r) = self.recorder.as_mut() {
+                r.write_event(&event);
+            } else {
+                self.keep_pre_roll(event);
+            }
+        }
+    }
+
+    fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
+        match self.sources.iter_mut().find(|s| s.0 == name) {
+            Some(s) => {
+                s.1 = connected;
+                s.2 = detail.to_string();
+            }
+            None => self.sources.push((name.to_string(), connected, detail.to_string())),
+        }
+    }
+
+    fn keep_pre_roll(&mut self, event: SourceEvent) {
+        let t = match &event {
+            SourceEvent::Board(b) => b.t,
+            SourceEvent::Skeleton(s) => s.t,
+            SourceEvent::Accel(a) => a.t,
+            _ => return,
+        };
+        self.pre_roll.push_back(event);
+        let horizon = t - self.config.recording.pre_roll_s;
+        while let Some(front) = self.pre_roll.front() {
+            let ft = match front {
+                SourceEvent::Board(b) => b.t,
+                SourceEvent::Skeleton(s) => s.t,
+                SourceEvent::Accel(a) => a.t,
+                _ => t,
+            };
+            if ft >= horizon {
+                break;
+            }
+            self.pre_roll.pop_front();
+        }
+    }
+
+    /// Runs the signal path up to the clock's now and the machine over the new ticks.
+    pub fn advance(&mut self) {
+        let now = self.clock.now_s();
+        self.signal.advance(now, &mut self.ticks);
+        self.process_ticks();
+        if let Some(r) = self.recorder.as_mut() {
+            r.maybe_flush(now);
+        }
+    }
+
+    /// Flushes the signal path (a replay ended and nothing more will come).
+    pub fn finish_signal(&mut self) {
+        self.signal.finish(&mut self.ticks);
+        self.process_ticks();
+    }
+
+    fn process_ticks(&mut self) {
+        let ticks = std::mem::take(&mut self.ticks);
+        let mut effects = std::mem::take(&mut self.effects);
+        for t in &ticks {
+            self.counters.ticks += 1;
+            self.machine.on_tick(t, &mut effects);
+        }
+        self.ticks = ticks;
+        self.ticks.clear();
+        self.effects = effects;
+        self.apply_effects();
+    }
+
+    fn start_recording(&mut self, t0_hint: f64) -> Result<std::path::PathBuf, String> {
+        if let Some(r) = &self.recorder {
+            return Ok(r.path().to_path_buf());
+        }
+        let t0 = self
+            .pre_roll
+            .front()
+            .map(|e| match e {
+                SourceEvent::Board(b) => b.t,
+                SourceEvent::Skeleton(s) => s.t,
+                SourceEvent::Accel(a) => a.t,
+                _ => t0_hint,
+            })
+            .unwrap_or(t0_hint)
+            .min(t0_hint);
+        let mut header = self.header.clone();
+        header.subject = Subject {
+            id: self.machine.subject().map(str::to_string),
+            ..Subject::default()
+        };
+        let mut r = SessionRecorder::start(
+            &self.config.recording_dir(),
+            self.machine.subject(),
+            &header,
+            t0,
+            self.config.recording.flush_interval_s,
+        )
+        .map_err(|e| e.to_string())?;
+        for e in self.pre_roll.drain(..) {
+            r.write_event(&e);
+        }
+        let path = r.path().to_path_buf();
+        self.recorder = Some(r);
+        Ok(path)
+    }
+
+    fn stop_recording(&mut self) -> Option<(std::path::PathBuf, u64)> {
+        self.recorder.take().map(|r| r.finish())
+    }
+
+    fn apply_effects(&mut self) {
+        let effects = std::mem::take(&mut self.effects);
+        for e in effects {
+            match e {
+                Effect::Publish(m) => self.publisher.publish(&m),
+                Effect::Mark { t, label } => {
+                    if let Some(r) = self.recorder.as_mut() {
+                        r.mark(t, &label);
+                    }
+                }
+                Effect::SessionStarted { t, subject } => {
+                    let recording = if self.config.recording.sessions || self.recording_on_demand {
+                        match self.start_recording(t) {
+                            Ok(p) => Some(p.display().to_string()),
+                            Err(e) => {
+                                tracing::error!("cannot record the session: {e}");
+                                None
+                            }
+                        }
+                    } else {
+                        self.recorder.as_ref().map(|r| r.path().display().to_string())
+                    };
+                    if let Some(store) = self.store.as_mut() {
+                        match store.start_session(subject.as_deref(), &now_rfc3339(), recording.as_deref()) {
+                            Ok(id) => self.session_id = Some(id),
+                            Err(e) => tracing::error!("store: {e}"),
+                        }
+                    }
+                }
+                Effect::SessionEnded { summary, .. } => self.end_session(summary),
+                Effect::Identified { mut profile } => {
+                    let recording = self.recorder.as_ref().map(|r| r.path().display().to_string());
+                    profile.recordings.extend(recording.clone());
+                    let subject = self.machine.subject().unwrap_or("unnamed").to_string();
+                    if let Some(store) = self.store.as_mut() {
+                        match store.add_identification(&subject, &profile, recording.as_deref()) {
+                            Ok(id) => tracing::info!("identification {id} of {subject} stored"),
+                            Err(e) => tracing::error!("store: the identification could not be stored: {e}"),
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn end_session(&mut self, mut summary: Value) {
+        if !self.recording_on_demand {
+            if let Some((path, records)) = self.stop_recording() {
+                summary["recording"] = json!(path.display().to_string());
+                summary["recorded_records"] = json!(records);
+            }
+        }
+        if let (Some(store), Some(id)) = (self.store.as_mut(), self.session_id.take()) {
+            if let Err(e) = store.end_session(id, &now_rfc3339(), &summary) {
+                tracing::error!("store: {e}");
+            }
+        }
+    }
+
+    pub fn handle_command(&mut self, req: CommandRequest) {
+        let result = self.command(&req.command);
+        let _ = req.reply.send(result);
+    }
+
+    fn command(&mut self, cmd: &Command) -> Result<Value, ProtocolError> {
+        match cmd {
+            Command::SelectSubject { subject } => {
+                self.subject_selected = true;
+                self.select_subject(subject, None);
+                Ok(self.status())
+            }
+            Command::StartRecording => {
+                self.recording_on_demand = true;
+                let now = self.clock.now_s();
+                self.start_recording(now)
+                    .map(|p| json!({ "recording": p.display().to_string() }))
+                    .map_err(|e| ProtocolError::new("internal", e))
+            }
+            Command::StopRecording => {
+                self.recording_on_demand = false;
+                match self.stop_recording() {
+                    Some((p, n)) => Ok(json!({ "recording": p.display().to_string(), "records": n })),
+                    None => Err(ProtocolError::new("wrong_state", "not recording")),
+                }
+            }
+            Command::Status => Ok(self.status()),
+            other => {
+                let mut effects = std::mem::take(&mut self.effects);
+                let r = self.machine.on_command(other, &mut effects);
+                self.effects = effects;
+                self.apply_effects();
+                r
+            }
+        }
+    }
+
+    pub fn status(&self) -> Value {
+        let mut s = self.machine.status();
+        s["recording"] = json!(self.recorder.as_ref().map(|r| r.path().display().to_string()));
+        s["counters"] = json!(self.counters);
+        s["sources"] = self
+            .sources
+            .iter()
+            .map(|(n, c, d)| json!({ "source": n, "connected": c, "detail": d }))
+            .collect();
+        s
+    }
+
+    fn reload(&mut self, config: DaemonConfig) {
+        // Only what is safe to change while running; sockets, sources and the signal path need
+        // a restart.
+        if config.socket != self.config.socket || config.source != self.config.source {
+            tracing::warn!("reload: [socket] and [source] changes take effect at the next restart");
+        }
+        if config.signal != self.config.signal {
+            tracing::warn!("reload: [signal] changes take effect at the next restart");
+        }
+        self.config.recording = config.recording;
+        self.config.presence = config.presence;
+        self.config.calibration = config.calibration;
+        tracing::info!("configuration reloaded");
+    }
+
+    /// Ends what is open: the session (stored as ended) and the recording.
+    pub fn shutdown(&mut self) {
+        if self.machine.state() != crate::protocol::DaemonState::Idle {
+            self.end_session(json!({ "ended_by": "daemon shutdown" }));
+        }
+        self.recording_on_demand = false;
+        self.stop_recording();
+        self.store = None;
+    }
+
+    /// The thread's loop: until `Control::Stop`. `alive` is called at least every second (the
+    /// systemd watchdog ping).
+    pub fn run(
+        mut self,
+        events: Receiver<SourceEvent>,
+        commands: Receiver<CommandRequest>,
+        control: Receiver<Control>,
+        mut alive: impl FnMut(),
+    ) {
+        let timer = crossbeam_channel::tick(Duration::from_millis(20));
+        let mut last_alive = Instant::now();
+        loop {
+            select! {
+                recv(events) -> e => match e {
+                    Ok(SourceEvent::Ended { source }) => {
+                        tracing::info!("{source}: ended");
+                        self.finish_signal();
+                    }
+                    Ok(e) => self.handle_event(e),
+                    Err(_) => {}
+                },
+                recv(commands) -> c => if let Ok(c) = c { self.handle_command(c) },
+                recv(control) -> c => match c {
+                    Ok(Control::Reload(cfg)) => self.reload(*cfg),
+                    Ok(Control::Stop) | Err(_) => break,
+                },
+                recv(timer) -> _ => {}
+            }
+            self.advance();
+            if last_alive.elapsed() >= Duration::from_millis(500) {
+                last_alive = Instant::now();
+                alive();
+            }
+        }
+        self.shutdown();
+    }
+}
