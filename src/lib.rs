@@ -18,4 +18,5 @@ pub mod recording;
 pub mod settings;
 pub mod signal;
 pub mod simulate;
+pub mod store;
 pub mod validate;
