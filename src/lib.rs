@@ -15,6 +15,7 @@ pub mod posture;
 pub mod profile;
 pub mod protocol;
 pub mod recording;
+pub mod server;
 pub mod settings;
 pub mod signal;
 pub mod simulate;

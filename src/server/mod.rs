@@ -1,0 +1,140 @@
+//! The daemon's local-socket server: JSON lines (protocol v1, [`crate::protocol`]) over a Unix
+//! domain socket. docs/protocol.md describes what a client sees.
+//!
+//! - [`Hub`]: the registry of clients; the pipeline thread publishes through it (it is the
+//!   pipeline's [`Publisher`](crate::daemon::interfaces::Publisher)). Each client has a bounded
+//!   queue that drops its oldest message when full, so a slow client never slows the pipeline
+//!   or the other clients.
+//! - [`bind`]: the socket file (stale ones replaced, live ones refused, mode set).
+//! - [`serve`]: the accept loop on a tokio runtime; commands go to the pipeline over a
+//!   crossbeam channel as [`CommandRequest`](crate::daemon::interfaces::CommandRequest)s.
+//!
+//! ```no_run
+//! # async fn run(commands: crossbeam_channel::Sender<sesc::daemon::interfaces::CommandRequest>)
+//! # -> std::io::Result<()> {
+//! use std::sync::Arc;
+//! use sesc::server::{bind, serve_with, Hub, ServerConfig};
+//!
+//! let config = ServerConfig::default();
+//! let hub = Arc::new(config.hub());
+//! // give Arc::clone(&hub) to the pipeline thread as its publisher
+//! let listener = bind(&config.socket, config.socket_mode)?;
+//! let (stop, shutdown) = tokio::sync::watch::channel(false);
+//! // on SIGTERM: stop.send(true)
+//! serve_with(listener, hub, commands, shutdown, config.serve_options()).await?;
+//! # drop(stop); Ok(()) }
+//! ```
+
+mod connection;
+mod hub;
+mod socket;
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+pub use connection::{serve, serve_with, ServeOptions};
+pub use hub::{Hub, DEFAULT_QUEUE_CAPACITY};
+pub use socket::{bind, DEFAULT_SOCKET, DEFAULT_SOCKET_MODE};
+
+/// The server's part of the daemon's configuration (a `[server]` table; every key optional).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServerConfig {
+    /// The socket file.
+    pub socket: PathBuf,
+    /// Its file mode (TOML: `socket_mode = 0o660`).
+    pub socket_mode: u32,
+    /// Messages queued per client before the oldest are dropped.
+    pub queue_capacity: usize,
+    /// Connections beyond this are refused with a `bye`.
+    pub max_clients: usize,
+    /// A command the pipeline does not answer within this gets the error `timeout`.
+    pub command_timeout_s: f64,
+    /// A client that accepts no bytes for this long is disconnected.
+    pub write_timeout_s: f64,
+}
+
+impl Default for ServerConfig {
+    fn default() -> ServerConfig {
+        let o = ServeOptions::default();
+        ServerConfig {
+            socket: PathBuf::from(DEFAULT_SOCKET),
+            socket_mode: DEFAULT_SOCKET_MODE,
+            queue_capacity: DEFAULT_QUEUE_CAPACITY,
+            max_clients: o.max_clients,
+            command_timeout_s: o.command_timeout.as_secs_f64(),
+            write_timeout_s: o.write_timeout.as_secs_f64(),
+        }
+    }
+}
+
+impl ServerConfig {
+    /// Checks the values; the message names the key.
+    pub fn check(&self) -> Result<(), String> {
+        if self.socket.as_os_str().is_empty() {
+            return Err("server.socket: empty path".into());
+        }
+        if self.socket_mode > 0o777 {
+            return Err(format!(
+                "server.socket_mode: {:o} is not a file mode (0o000 to 0o777)",
+                self.socket_mode
+            ));
+        }
+        if self.queue_capacity == 0 {
+            return Err("server.queue_capacity: must be at least 1".into());
+        }
+        if self.max_clients == 0 {
+            return Err("server.max_clients: must be at least 1".into());
+        }
+        for (key, v) in [
+            ("command_timeout_s", self.command_timeout_s),
+            ("write_timeout_s", self.write_timeout_s),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v < 86_400.0) {
+                return Err(format!(
+                    "server.{key}: {v} is not a duration in seconds (0 < s < 86400)"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// A hub with this queue capacity.
+    pub fn hub(&self) -> Hub {
+        Hub::new(self.queue_capacity)
+    }
+
+    /// The options for [`serve_with`]; out-of-range durations (see [`check`](Self::check))
+    /// fall back to the defaults.
+    pub fn serve_options(&self) -> ServeOptions {
+        let d = ServeOptions::default();
+        let secs = |v: f64, default: Duration| Duration::try_from_secs_f64(v).unwrap_or(default);
+        ServeOptions {
+            command_timeout: secs(self.command_timeout_s, d.command_timeout),
+            write_timeout: secs(self.write_timeout_s, d.write_timeout),
+            max_clients: self.max_clients.max(1),
+            shutdown_grace: d.shutdown_grace,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_defaults_and_checks() {
+        let c: ServerConfig = toml::from_str("socket_mode = 0o600\nqueue_capacity = 16").unwrap();
+        assert_eq!(c.socket_mode, 0o600);
+        assert_eq!(c.queue_capacity, 16);
+        assert_eq!(c.socket, PathBuf::from(DEFAULT_SOCKET));
+        assert!(c.check().is_ok());
+        assert_eq!(c.serve_options().command_timeout, Duration::from_secs(2));
+        assert!(toml::from_str::<ServerConfig>("queue = 3").is_err());
+        let bad = ServerConfig {
+            write_timeout_s: -1.0,
+            ..ServerConfig::default()
+        };
+        assert!(bad.check().unwrap_err().contains("write_timeout_s"));
+    }
+}
