@@ -5,6 +5,7 @@ mod replay;
 mod simulate;
 mod table;
 mod validate;
+mod watch;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -52,6 +53,10 @@ pub enum Command {
     Validate(validate::Args),
     /// Write a synthetic session of a simulated subject (with its true CoM).
     Simulate(simulate::Args),
+    /// Follow the running daemon: its CoM, state, postures and calibration quality, live.
+    Watch(watch::WatchArgs),
+    /// Send one command to the running daemon and print its reply.
+    Ctl(watch::CtlArgs),
 }
 
 /// Settings shared by the analysis commands.
@@ -188,5 +193,7 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Replay(a) => replay::run(a),
         Command::Validate(a) => validate::run(a),
         Command::Simulate(a) => simulate::run(a),
+        Command::Watch(a) => watch::run_watch(a),
+        Command::Ctl(a) => watch::run_ctl(a),
     }
 }

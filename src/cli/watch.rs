@@ -1,0 +1,430 @@
+//! `sesc watch` and `sesc ctl`: clients of the daemon's socket (docs/protocol.md).
+
+use std::io::{self, BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::Value;
+
+use sesc::protocol::{ServerMessage, Stream, PROTOCOL_NAME, PROTOCOL_VERSION};
+use sesc::server::DEFAULT_SOCKET;
+
+use super::CliResult;
+
+/// The environment variable naming the daemon's socket.
+const SOCKET_ENV: &str = "SESC_SOCKET";
+
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "The socket is --socket, else $SESC_SOCKET, else /run/sescd/sescd.sock.\n\
+Lines (human form):\n  \
+com    t=12.400 s  sesc    CoM x=  +12.3 y=  -45.6 mm  p017\n  \
+state  t=12.400 s  tracking  subject p017, model sesc\n\
+--json prints every line the daemon sends, as sent (hello, replies, messages, dropped, bye). \
+See docs/protocol.md."
+)]
+pub struct WatchArgs {
+    /// The daemon's socket.
+    #[arg(long, value_name = "PATH")]
+    pub socket: Option<PathBuf>,
+    /// Streams to subscribe to, comma-separated: com, cop, state, posture, quality, raw.
+    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_stream,
+          default_value = "com,state,posture,quality")]
+    pub streams: Vec<Stream>,
+    /// Print the raw JSON lines instead of the human form.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A command for `sesc ctl`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CtlCommand {
+    /// The daemon's state, subject, model and counters.
+    #[value(name = "status")]
+    Status,
+    #[value(name = "start_calibration")]
+    StartCalibration,
+    #[value(name = "cancel_calibration")]
+    CancelCalibration,
+    #[value(name = "restart_calibration")]
+    RestartCalibration,
+    /// ARG: the subject's id.
+    #[value(name = "select_subject")]
+    SelectSubject,
+    /// ARG: sesc, winter or deleva.
+    #[value(name = "set_model")]
+    SetModel,
+    #[value(name = "start_recording")]
+    StartRecording,
+    #[value(name = "stop_recording")]
+    StopRecording,
+}
+
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Examples:\n  sesc ctl status\n  sesc ctl select_subject p017\n  \
+sesc ctl set_model winter\nThe reply's result is printed as JSON; an error reply is reported and \
+the exit status is 2."
+)]
+pub struct CtlArgs {
+    /// The daemon's socket.
+    #[arg(long, value_name = "PATH")]
+    pub socket: Option<PathBuf>,
+    /// Print the reply line as sent.
+    #[arg(long)]
+    pub json: bool,
+    /// The command.
+    #[arg(value_enum)]
+    pub command: CtlCommand,
+    /// Its argument (select_subject: the subject's id; set_model: sesc, winter or deleva).
+    pub arg: Option<String>,
+}
+
+fn parse_stream(s: &str) -> Result<Stream, String> {
+    Stream::from_name(s.trim()).ok_or_else(|| {
+        format!("unknown stream \"{s}\"; streams are com, cop, state, posture, quality, raw")
+    })
+}
+
+fn socket_path(arg: Option<PathBuf>) -> PathBuf {
+    arg.or_else(|| std::env::var_os(SOCKET_ENV).map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_SOCKET))
+}
+
+/// A connection after the hello.
+struct Connection {
+    reader: BufReader<UnixStream>,
+    writer: UnixStream,
+    path: PathBuf,
+    line: String,
+}
+
+impl Connection {
+    fn open(path: &Path) -> CliResult<(Connection, String, ServerMessage)> {
+        let stream = UnixStream::connect(path).map_err(|e| -> Box<dyn std::error::Error> {
+            match e.kind() {
+                io::ErrorKind::NotFound | io::ErrorKind::ConnectionRefused => format!(
+                    "no daemon listening on {}: is sescd running?",
+                    path.display()
+                )
+                .into(),
+                io::ErrorKind::PermissionDenied => format!(
+                    "{}: permission denied (the socket is for its owner and group)",
+                    path.display()
+                )
+                .into(),
+                _ => format!("{}: cannot connect: {e}", path.display()).into(),
+            }
+        })?;
+        let writer = stream.try_clone()?;
+        let mut c = Connection {
+            reader: BufReader::new(stream),
+            writer,
+            path: path.to_path_buf(),
+            line: String::new(),
+        };
+        let Some((raw, first)) = c.next()? else {
+            return Err(format!("{}: the daemon closed the connection", path.display()).into());
+        };
+        match &first {
+            ServerMessage::Hello {
+                protocol, version, ..
+            } if protocol == PROTOCOL_NAME && *version == PROTOCOL_VERSION => {}
+            ServerMessage::Hello {
+                protocol, version, ..
+            } => {
+                return Err(format!(
+                    "{}: the daemon speaks {protocol} v{version}, this sesc speaks \
+                     {PROTOCOL_NAME} v{PROTOCOL_VERSION}",
+                    path.display()
+                )
+                .into())
+            }
+            ServerMessage::Bye { reason } => {
+                return Err(format!(
+                    "{}: the daemon refused the connection: {reason}",
+                    path.display()
+                )
+                .into())
+            }
+            other => {
+                return Err(format!(
+                    "{}: expected a hello first, got {}",
+                    path.display(),
+                    other.to_line()
+                )
+                .into())
+            }
+        }
+        Ok((c, raw, first))
+    }
+
+    /// The next line, raw and parsed; None at the end. Lines of an unknown type (a newer
+    /// daemon) are skipped.
+    fn next(&mut self) -> CliResult<Option<(String, ServerMessage)>> {
+        loop {
+            self.line.clear();
+            let n = match self.reader.read_line(&mut self.line) {
+                Ok(n) => n,
+                Err(e) if e.kind() == io::ErrorKind::ConnectionReset => 0,
+                Err(e) => return Err(format!("{}: {e}", self.path.display()).into()),
+            };
+            if n == 0 {
+                return Ok(None);
+            }
+            let raw = self.line.trim_end_matches(['\n', '\r']).to_string();
+            match serde_json::from_str::<ServerMessage>(&raw) {
+                Ok(m) => return Ok(Some((raw, m))),
+                Err(e) => tracing::debug!("skipping a line this sesc does not know ({e}): {raw}"),
+            }
+        }
+    }
+
+    fn send(&mut self, request: &Value) -> CliResult<()> {
+        let mut line = request.to_string();
+        line.push('\n');
+        self.writer
+            .write_all(line.as_bytes())
+            .map_err(|e| format!("{}: {e}", self.path.display()).into())
+    }
+}
+
+/// Writes one line to stdout; a closed pipe (`| head`) ends quietly.
+fn emit(out: &mut impl Write, line: &str) -> io::Result<bool> {
+    match writeln!(out, "{line}").and_then(|()| out.flush()) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(false),
+        Err(e) => Err(e),
+    }
+}
+
+fn opt<T: std::fmt::Display>(v: &Option<T>) -> String {
+    v.as_ref().map_or("-".to_string(), |v| v.to_string())
+}
+
+/// The human form of one message (None: nothing to show).
+fn human(m: &ServerMessage) -> Option<String> {
+    Some(match m {
+        ServerMessage::Hello {
+            protocol,
+            version,
+            daemon,
+            streams,
+            state,
+        } => {
+            let streams: Vec<&str> = streams.iter().map(|s| s.name()).collect();
+            format!(
+                "connected to sescd {daemon} ({protocol} protocol v{version}), state {}; \
+                 streams {}",
+                json_name(state),
+                streams.join(", ")
+            )
+        }
+        ServerMessage::Com {
+            t,
+            com_board_mm,
+            model,
+            literature,
+            subject,
+            ..
+        } => format!(
+            "com    t={t:.3} s  {:<7} CoM x={:+7.1} y={:+7.1} mm{}{}",
+            model.name(),
+            com_board_mm[0],
+            com_board_mm[1],
+            if *literature { "  [literature]" } else { "" },
+            subject
+                .as_ref()
+                .map_or(String::new(), |s| format!("  {s}")),
+        ),
+        ServerMessage::Cop {
+            t,
+            cop_board_mm,
+            load_kg,
+        } => format!(
+            "cop    t={t:.3} s  CoP {}  load {} kg",
+            cop_board_mm.map_or("-".to_string(), |c| format!(
+                "x={:+7.1} y={:+7.1} mm",
+                c[0], c[1]
+            )),
+            load_kg.map_or("-".to_string(), |l| format!("{l:.1}")),
+        ),
+        ServerMessage::State {
+            t,
+            state,
+            subject,
+            model,
+            detail,
+        } => format!(
+            "state  t={t:.3} s  {}  subject {}, model {}{}",
+            json_name(state),
+            opt(subject),
+            model.map_or("-", |m| m.name()),
+            detail.as_ref().map_or(String::new(), |d| format!(": {d}")),
+        ),
+        ServerMessage::Posture {
+            t,
+            index,
+            mean_cop_mm,
+            mean_load_kg,
+            accepted,
+            target,
+            ..
+        } => format!(
+            "posture t={t:.3} s  #{index} accepted ({accepted}/{target})  CoP x={:+.1} y={:+.1} mm, \
+             load {mean_load_kg:.1} kg",
+            mean_cop_mm[0], mean_cop_mm[1]
+        ),
+        ServerMessage::Quality {
+            t,
+            accepted,
+            target,
+            condition_number,
+            suggestion,
+            ..
+        } => format!(
+            "quality t={t:.3} s  {accepted}/{target} postures, cond {}{}",
+            condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
+            suggestion
+                .as_ref()
+                .map_or(String::new(), |s| format!("; next: {s}")),
+        ),
+        ServerMessage::Raw { source, t, .. } => format!("raw    t={t:.3} s  {source}"),
+        ServerMessage::Dropped { count } => {
+            format!("(dropped {count} messages: this client reads too slowly)")
+        }
+        ServerMessage::Reply {
+            ok: false, error, ..
+        } => format!(
+            "error: {}",
+            error
+                .as_ref()
+                .map_or("?".to_string(), |e| format!("{}: {}", e.code, e.message))
+        ),
+        ServerMessage::Reply { .. } => return None,
+        ServerMessage::Bye { reason } => format!("daemon closed the connection: {reason}"),
+    })
+}
+
+/// A unit enum's wire name (`subject_present`).
+fn json_name<T: serde::Serialize>(v: &T) -> String {
+    match serde_json::to_value(v) {
+        Ok(Value::String(s)) => s,
+        _ => "?".to_string(),
+    }
+}
+
+pub fn run_watch(args: WatchArgs) -> CliResult<()> {
+    let path = socket_path(args.socket);
+    let (mut conn, raw, hello) = Connection::open(&path)?;
+    let stdout = io::stdout();
+    let mut out = stdout.lock();
+    let show = |out: &mut io::StdoutLock, raw: &str, m: &ServerMessage| -> io::Result<bool> {
+        if args.json {
+            emit(out, raw)
+        } else {
+            human(m).map_or(Ok(true), |l| emit(out, &l))
+        }
+    };
+    if !show(&mut out, &raw, &hello)? {
+        return Ok(());
+    }
+    let mut streams = args.streams.clone();
+    streams.sort();
+    streams.dedup();
+    let names: Vec<&str> = streams.iter().map(|s| s.name()).collect();
+    conn.send(&serde_json::json!({"id": 1, "cmd": "subscribe", "streams": names}))?;
+    while let Some((raw, m)) = conn.next()? {
+        if let ServerMessage::Reply {
+            id,
+            ok: false,
+            error,
+            ..
+        } = &m
+        {
+            if *id == Value::from(1) {
+                let e = error
+                    .as_ref()
+                    .map_or("?".to_string(), |e| e.message.clone());
+                return Err(format!("{}: subscribe refused: {e}", path.display()).into());
+            }
+        }
+        if !show(&mut out, &raw, &m)? {
+            return Ok(());
+        }
+        if matches!(m, ServerMessage::Bye { .. }) {
+            break;
+        }
+    }
+    Ok(())
+}
+
+pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
+    use CtlCommand as C;
+    let (name, key) = match args.command {
+        C::Status => ("status", None),
+        C::StartCalibration => ("start_calibration", None),
+        C::CancelCalibration => ("cancel_calibration", None),
+        C::RestartCalibration => ("restart_calibration", None),
+        C::SelectSubject => ("select_subject", Some("subject")),
+        C::SetModel => ("set_model", Some("model")),
+        C::StartRecording => ("start_recording", None),
+        C::StopRecording => ("stop_recording", None),
+    };
+    let mut request = serde_json::json!({"id": 1, "cmd": name});
+    match (key, args.arg) {
+        (Some(k), Some(v)) => {
+            request[k] = Value::from(v);
+        }
+        (Some(k), None) => return Err(format!("{name} needs an argument ({k})").into()),
+        (None, Some(v)) => return Err(format!("{name} takes no argument (got \"{v}\")").into()),
+        (None, None) => {}
+    }
+    let path = socket_path(args.socket);
+    let (mut conn, _, _) = Connection::open(&path)?;
+    conn.reader
+        .get_ref()
+        .set_read_timeout(Some(Duration::from_secs(10)))?;
+    conn.send(&request)?;
+    while let Some((raw, m)) = conn.next()? {
+        match m {
+            ServerMessage::Reply {
+                id,
+                ok,
+                result,
+                error,
+                ..
+            } if id == Value::from(1) => {
+                let mut out = io::stdout().lock();
+                if args.json {
+                    emit(&mut out, &raw)?;
+                } else if ok {
+                    let shown = match result {
+                        None | Some(Value::Null) => "ok".to_string(),
+                        Some(v) => serde_json::to_string_pretty(&v)?,
+                    };
+                    emit(&mut out, &shown)?;
+                }
+                return match (ok, error) {
+                    (true, _) => Ok(()),
+                    (false, Some(e)) => Err(format!("{name}: {}: {}", e.code, e.message).into()),
+                    (false, None) => Err(format!("{name}: refused").into()),
+                };
+            }
+            ServerMessage::Bye { reason } => {
+                return Err(format!(
+                    "{}: the daemon closed the connection: {reason}",
+                    path.display()
+                )
+                .into())
+            }
+            _ => {}
+        }
+    }
+    Err(format!(
+        "{}: the daemon closed the connection without a reply",
+        path.display()
+    )
+    .into())
+}
