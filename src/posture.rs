@@ -391,8 +391,15 @@ mod tests {
             assert_eq!(got.postures.len(), want.len(), "seed {seed}");
             assert!(!want.is_empty());
             for (g, w) in got.postures.iter().zip(&want) {
-                assert_eq!((g.t_start, g.t_end, g.ticks), (w.0, w.1, w.2), "seed {seed}");
-                assert!((g.mean_cop_mm[0] - w.3[0]).abs() < 1e-9 && (g.mean_cop_mm[1] - w.3[1]).abs() < 1e-9);
+                assert_eq!(
+                    (g.t_start, g.t_end, g.ticks),
+                    (w.0, w.1, w.2),
+                    "seed {seed}"
+                );
+                assert!(
+                    (g.mean_cop_mm[0] - w.3[0]).abs() < 1e-9
+                        && (g.mean_cop_mm[1] - w.3[1]).abs() < 1e-9
+                );
             }
         }
     }

@@ -7,8 +7,10 @@ use sesc::daemon::run::{load_config, run, Overrides};
 use super::CliResult;
 
 #[derive(clap::Args, Debug)]
-#[command(after_help = "Without --config the embedded defaults run the simulated subject (no device \
-needed). Under systemd: systemd/sescd.service, docs/install.md. Watch it with `sesc watch`.")]
+#[command(
+    after_help = "Without --config the embedded defaults run the simulated subject (no device \
+needed). Under systemd: systemd/sescd.service, docs/install.md. Watch it with `sesc watch`."
+)]
 pub struct DaemonArgs {
     /// The configuration file (config/sescd.toml documents every key).
     #[arg(long, value_name = "PATH")]

@@ -6,6 +6,7 @@ mod replay;
 mod simulate;
 mod table;
 mod validate;
+mod watch;
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -58,6 +59,10 @@ pub enum Command {
     /// Configuration files.
     #[command(subcommand)]
     Config(daemon::ConfigCommand),
+    /// Follow the running daemon: its CoM, state, postures and calibration quality, live.
+    Watch(watch::WatchArgs),
+    /// Send one command to the running daemon and print its reply.
+    Ctl(watch::CtlArgs),
 }
 
 /// Settings shared by the analysis commands.
@@ -196,5 +201,7 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Daemon(a) => daemon::run_daemon(a),
         Command::Config(c) => daemon::run_config(c),
+        Command::Watch(a) => watch::run_watch(a),
+        Command::Ctl(a) => watch::run_ctl(a),
     }
 }

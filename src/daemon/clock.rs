@@ -18,7 +18,9 @@ pub struct MonotonicClock {
 
 impl MonotonicClock {
     pub fn new() -> MonotonicClock {
-        MonotonicClock { origin: Instant::now() }
+        MonotonicClock {
+            origin: Instant::now(),
+        }
     }
 
     /// Seconds from the origin to `at` (a driver's arrival stamp); 0 for instants before it.
@@ -54,7 +56,10 @@ impl ManualClock {
     pub fn advance_to(&self, t: f64) {
         let mut cur = self.bits.load(Ordering::Acquire);
         while f64::from_bits(cur) < t {
-            match self.bits.compare_exchange(cur, t.to_bits(), Ordering::AcqRel, Ordering::Acquire) {
+            match self
+                .bits
+                .compare_exchange(cur, t.to_bits(), Ordering::AcqRel, Ordering::Acquire)
+            {
                 Ok(_) => break,
                 Err(actual) => cur = actual,
             }

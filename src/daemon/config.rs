@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use crate::daemon::state::{CalibrationSettings, PresenceSettings};
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
+use crate::server::ServerConfig;
 use crate::settings::{AnalysisSettings, CameraSettings, SettingsError};
 use crate::signal::SignalSettings;
 
@@ -30,36 +31,6 @@ impl Default for DaemonSection {
             subject: None,
             watchdog: true,
         }
-    }
-}
-
-/// `[socket]`
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SocketSection {
-    pub path: PathBuf,
-    /// File mode of the socket, octal digits as a string ("0660").
-    pub mode: String,
-    /// Messages queued per client before its oldest are dropped.
-    pub client_queue: usize,
-}
-
-impl Default for SocketSection {
-    fn default() -> Self {
-        SocketSection {
-            path: PathBuf::from("/run/sescd/sescd.sock"),
-            mode: "0660".to_string(),
-            client_queue: 1024,
-        }
-    }
-}
-
-impl SocketSection {
-    pub fn mode_bits(&self) -> Result<u32, String> {
-        u32::from_str_radix(self.mode.trim_start_matches("0o"), 8)
-            .ok()
-            .filter(|m| *m <= 0o777)
-            .ok_or_else(|| format!("socket.mode must be octal permission digits such as \"0660\", got {:?}", self.mode))
     }
 }
 
@@ -107,6 +78,8 @@ pub struct SourceSection {
     pub board: BoardChoice,
     /// Samples queued between the sources and the pipeline (oldest dropped when full).
     pub channel_capacity: usize,
+    /// Replay and simulation: wait this long before the first sample (lets clients connect).
+    pub start_delay_s: f64,
 }
 
 impl Default for SourceSection {
@@ -121,6 +94,7 @@ impl Default for SourceSection {
             sessions: 0,
             board: BoardChoice::Auto,
             channel_capacity: 4096,
+            start_delay_s: 0.0,
         }
     }
 }
@@ -155,7 +129,7 @@ impl Default for RecordingSection {
 #[serde(deny_unknown_fields, default)]
 pub struct DaemonConfig {
     pub daemon: DaemonSection,
-    pub socket: SocketSection,
+    pub server: ServerConfig,
     pub source: SourceSection,
     pub presence: PresenceSettings,
     pub calibration: CalibrationSettings,
@@ -180,7 +154,8 @@ impl DaemonConfig {
             path: name.to_string(),
             message,
         };
-        let config: DaemonConfig = toml::from_str(text).map_err(|e| invalid(one_line(&e.to_string())))?;
+        let config: DaemonConfig =
+            toml::from_str(text).map_err(|e| invalid(one_line(&e.to_string())))?;
         config.check().map_err(invalid)?;
         Ok(config)
     }
@@ -206,15 +181,21 @@ impl DaemonConfig {
     /// Checks that serde cannot express; messages name the key.
     pub fn check(&self) -> Result<(), String> {
         self.analysis().check()?;
-        self.socket.mode_bits()?;
-        if self.socket.client_queue == 0 {
-            return Err("socket.client_queue must be at least 1".to_string());
-        }
+        self.server.check()?;
         if self.source.channel_capacity == 0 {
             return Err("source.channel_capacity must be at least 1".to_string());
         }
         if !(self.source.speed.is_finite() && self.source.speed >= 0.0) {
-            return Err(format!("source.speed must be ≥ 0 (0: as fast as possible), got {}", self.source.speed));
+            return Err(format!(
+                "source.speed must be ≥ 0 (0: as fast as possible), got {}",
+                self.source.speed
+            ));
+        }
+        if !(self.source.start_delay_s.is_finite() && self.source.start_delay_s >= 0.0) {
+            return Err(format!(
+                "source.start_delay_s must be ≥ 0, got {}",
+                self.source.start_delay_s
+            ));
         }
         if self.source.kind == SourceKind::Replay && self.source.replay_path.is_none() {
             return Err("source.kind = \"replay\" needs source.replay_path".to_string());
@@ -224,17 +205,32 @@ impl DaemonConfig {
             ("presence.min_load_kg", p.min_load_kg),
             ("presence.enter_s", p.enter_s),
             ("presence.leave_s", p.leave_s),
-            ("calibration.max_duration_s", self.calibration.max_duration_s),
-            ("calibration.gate_max_condition_number", self.calibration.gate_max_condition_number),
-            ("calibration.gate_max_kappa", self.calibration.gate_max_kappa),
-            ("recording.flush_interval_s", self.recording.flush_interval_s),
+            (
+                "calibration.max_duration_s",
+                self.calibration.max_duration_s,
+            ),
+            (
+                "calibration.gate_max_condition_number",
+                self.calibration.gate_max_condition_number,
+            ),
+            (
+                "calibration.gate_max_kappa",
+                self.calibration.gate_max_kappa,
+            ),
+            (
+                "recording.flush_interval_s",
+                self.recording.flush_interval_s,
+            ),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{key} must be a positive number, got {v}"));
             }
         }
         if !(self.recording.pre_roll_s.is_finite() && self.recording.pre_roll_s >= 0.0) {
-            return Err(format!("recording.pre_roll_s must be ≥ 0, got {}", self.recording.pre_roll_s));
+            return Err(format!(
+                "recording.pre_roll_s must be ≥ 0, got {}",
+                self.recording.pre_roll_s
+            ));
         }
         let c = &self.calibration;
         let needed = c.model.parameter_count() / 2 + 1;
@@ -255,7 +251,11 @@ impl DaemonConfig {
 }
 
 fn one_line(s: &str) -> String {
-    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(" ")
+    s.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 #[cfg(test)]
@@ -280,15 +280,28 @@ mod tests {
 
     #[test]
     fn errors_name_the_key() {
-        let e = DaemonConfig::from_toml("[socket]\nmode = \"rw\"\n", "a.toml").unwrap_err().to_string();
-        assert!(e.contains("a.toml") && e.contains("socket.mode"), "{e}");
-        let e = DaemonConfig::from_toml("[source]\nkind = \"replay\"\n", "b.toml").unwrap_err().to_string();
+        let e = DaemonConfig::from_toml("[server]\nsocket_mode = 0o1777\n", "a.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("a.toml") && e.contains("server.socket_mode"),
+            "{e}"
+        );
+        let e = DaemonConfig::from_toml("[source]\nkind = \"replay\"\n", "b.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("source.replay_path"), "{e}");
-        let e = DaemonConfig::from_toml("[presence]\nmin_load = 3\n", "c.toml").unwrap_err().to_string();
+        let e = DaemonConfig::from_toml("[presence]\nmin_load = 3\n", "c.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("min_load") && e.contains("line 2"), "{e}");
-        let e = DaemonConfig::from_toml("[calibration]\nmin_postures = 50\n", "d.toml").unwrap_err().to_string();
+        let e = DaemonConfig::from_toml("[calibration]\nmin_postures = 50\n", "d.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("target_postures"), "{e}");
-        let e = DaemonConfig::from_toml("[signal]\ncutoff_hz = 9.0\n", "e.toml").unwrap_err().to_string();
+        let e = DaemonConfig::from_toml("[signal]\ncutoff_hz = 9.0\n", "e.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("signal.cutoff_hz"), "{e}");
     }
 }

@@ -9,7 +9,9 @@ use crate::body::{BodyPose, JointPositions};
 use crate::pipeline::Tick;
 use crate::recording::{BoardSample, CameraPose, SkeletonFrame, JOINT_COUNT};
 use crate::settings::AnalysisSettings;
-use crate::signal::{centre_of_pressure, total_load_kg, GridResampler, SignalError, SlidingZeroPhase};
+use crate::signal::{
+    centre_of_pressure, total_load_kg, GridResampler, SignalError, SlidingZeroPhase,
+};
 
 /// One channel group: its resampler, the values it gave ticks not fed yet, its live filter.
 struct Channel<const N: usize> {
@@ -27,7 +29,11 @@ impl<const N: usize> Channel<N> {
             resampler: GridResampler::new(s.rate_hz, s.max_gap_s)?,
             first_tick: None,
             values: BTreeMap::new(),
-            filter: SlidingZeroPhase::new(s.butterworth()?, s.live_window_ticks(), s.live_lag_ticks)?,
+            filter: SlidingZeroPhase::new(
+                s.butterworth()?,
+                s.live_window_ticks(),
+                s.live_lag_ticks,
+            )?,
             scratch: Vec::new(),
         })
     }
@@ -41,7 +47,10 @@ impl<const N: usize> Channel<N> {
     fn push(&mut self, t: f64, v: [f64; N]) {
         self.resampler.push(t, v, &mut self.scratch);
         if self.first_tick.is_none() {
-            self.first_tick = self.resampler.next_tick().map(|n| n - self.scratch.len() as i64);
+            self.first_tick = self
+                .resampler
+                .next_tick()
+                .map(|n| n - self.scratch.len() as i64);
         }
         self.collect();
     }
@@ -68,7 +77,11 @@ impl<const N: usize> Channel<N> {
     fn feed(&mut self, k: i64, out: &mut Vec<(i64, Option<[f64; N]>)>) {
         let v = self.values.remove(&k).flatten();
         // values for ticks already fed (a late source) are of no use any more
-        while self.values.first_key_value().is_some_and(|(&key, _)| key < k) {
+        while self
+            .values
+            .first_key_value()
+            .is_some_and(|(&key, _)| key < k)
+        {
             self.values.pop_first();
         }
         self.filter.push(k, v, out);
@@ -103,7 +116,11 @@ pub struct LiveSignalPath {
 const CHANNELS: usize = 2 + JOINT_COUNT;
 
 impl LiveSignalPath {
-    pub fn new(settings: &AnalysisSettings, spacing_mm: [f64; 2], camera: Option<CameraPose>) -> Result<Self, SignalError> {
+    pub fn new(
+        settings: &AnalysisSettings,
+        spacing_mm: [f64; 2],
+        camera: Option<CameraPose>,
+    ) -> Result<Self, SignalError> {
         settings.signal.validate()?;
         Ok(LiveSignalPath {
             rate_hz: settings.signal.rate_hz,
@@ -114,7 +131,9 @@ impl LiveSignalPath {
             camera,
             load: Channel::new(settings)?,
             cop: Channel::new(settings)?,
-            joints: (0..JOINT_COUNT).map(|_| Channel::new(settings)).collect::<Result<_, _>>()?,
+            joints: (0..JOINT_COUNT)
+                .map(|_| Channel::new(settings))
+                .collect::<Result<_, _>>()?,
             next_feed: None,
             partial: BTreeMap::new(),
         })
@@ -142,7 +161,9 @@ impl LiveSignalPath {
 
     /// Skeletons are ignored until a camera pose is known (they cannot be put in the board frame).
     pub fn push_skeleton(&mut self, s: &SkeletonFrame) -> bool {
-        let Some(pose) = self.camera else { return false };
+        let Some(pose) = self.camera else {
+            return false;
+        };
         self.latest_t = self.latest_t.max(s.t);
         for (j, p) in s.joints.iter().enumerate() {
             if let Some(p) = p {
@@ -172,10 +193,12 @@ impl LiveSignalPath {
         let mut o2 = Vec::new();
         let mut o3 = Vec::new();
         loop {
-            let all_reached =
-                self.load.reached(k) && self.cop.reached(k) && self.joints.iter().all(|j| j.reached(k));
-            let someone_there =
-                self.load.ahead_of(k) || self.cop.ahead_of(k) || self.joints.iter().any(|j| j.ahead_of(k));
+            let all_reached = self.load.reached(k)
+                && self.cop.reached(k)
+                && self.joints.iter().all(|j| j.reached(k));
+            let someone_there = self.load.ahead_of(k)
+                || self.cop.ahead_of(k)
+                || self.joints.iter().any(|j| j.ahead_of(k));
             if !(all_reached && someone_there) {
                 break;
             }
@@ -275,8 +298,19 @@ mod tests {
         config.postures = 6;
         let s = simulate(&config).unwrap();
         let settings = AnalysisSettings::default();
-        let offline = process_records("sim", s.header.clone(), s.records.iter().cloned().map(Ok), &settings).unwrap();
-        let mut live = LiveSignalPath::new(&settings, s.header.board.sensor_spacing_mm, s.header.camera.pose_in_board).unwrap();
+        let offline = process_records(
+            "sim",
+            s.header.clone(),
+            s.records.iter().cloned().map(Ok),
+            &settings,
+        )
+        .unwrap();
+        let mut live = LiveSignalPath::new(
+            &settings,
+            s.header.board.sensor_spacing_mm,
+            s.header.camera.pose_in_board,
+        )
+        .unwrap();
         let mut ticks = Vec::new();
         for r in &s.records {
             match r {
@@ -308,7 +342,10 @@ mod tests {
                 }
             }
         }
-        eprintln!("live vs offline: CoP {worst_cop:.3} mm, joints {:.3} mm", worst_joint * 1000.0);
+        eprintln!(
+            "live vs offline: CoP {worst_cop:.3} mm, joints {:.3} mm",
+            worst_joint * 1000.0
+        );
         assert!(worst_cop < 1.0, "CoP differs by {worst_cop} mm");
         assert!(worst_joint < 0.002, "a joint differs by {worst_joint} m");
     }

@@ -108,11 +108,18 @@ impl DaemonPipeline {
         let analysis = config.analysis();
         let camera = analysis.camera.pose_in_board.map(Into::into);
         let header = Header {
-            camera: crate::recording::CameraInfo { pose_in_board: camera },
+            camera: crate::recording::CameraInfo {
+                pose_in_board: camera,
+            },
             ..Header::new()
         };
-        let signal = LiveSignalPath::new(&analysis, header.board.sensor_spacing_mm, camera).map_err(|e| e.to_string())?;
-        let machine = StateMachine::new(analysis, config.presence.clone(), config.calibration.clone());
+        let signal = LiveSignalPath::new(&analysis, header.board.sensor_spacing_mm, camera)
+            .map_err(|e| e.to_string())?;
+        let machine = StateMachine::new(
+            analysis,
+            config.presence.clone(),
+            config.calibration.clone(),
+        );
         let mut p = DaemonPipeline {
             recording_on_demand: false,
             config,
@@ -186,10 +193,15 @@ impl DaemonPipeline {
         }
         tracing::info!(
             "subject {id}: {}",
-            if profile.is_some() { "stored SESC profile found" } else { "no profile yet" }
+            if profile.is_some() {
+                "stored SESC profile found"
+            } else {
+                "no profile yet"
+            }
         );
         let mut effects = std::mem::take(&mut self.effects);
-        self.machine.set_subject(Some(id.to_string()), info, profile, &mut effects);
+        self.machine
+            .set_subject(Some(id.to_string()), info, profile, &mut effects);
         self.effects = effects;
         self.apply_effects();
     }
@@ -218,7 +230,9 @@ impl DaemonPipeline {
                 if !self.signal.push_skeleton(s) {
                     self.counters.skeletons_without_camera_pose += 1;
                     if self.counters.skeletons_without_camera_pose == 1 {
-                        tracing::warn!("skeletons ignored: no camera pose (set [camera.pose_in_board])");
+                        tracing::warn!(
+                            "skeletons ignored: no camera pose (set [camera.pose_in_board])"
+                        );
                     }
                 }
             }
@@ -244,9 +258,15 @@ impl DaemonPipeline {
                 tracing::warn!("{source}: disconnected ({reason})");
                 self.set_source(source, false, reason);
             }
-            SourceEvent::Ended { source } => tracing::info!("{source}: ended"),
+            SourceEvent::Ended { source } => {
+                tracing::info!("{source}: ended");
+                self.set_source(source, false, "ended");
+            }
         }
-        if matches!(event, SourceEvent::Board(_) | SourceEvent::Skeleton(_) | SourceEvent::Accel(_)) {
+        if matches!(
+            event,
+            SourceEvent::Board(_) | SourceEvent::Skeleton(_) | SourceEvent::Accel(_)
+        ) {
             if let Some(r) = self.recorder.as_mut() {
                 r.write_event(&event);
             } else {
@@ -261,7 +281,9 @@ impl DaemonPipeline {
                 s.1 = connected;
                 s.2 = detail.to_string();
             }
-            None => self.sources.push((name.to_string(), connected, detail.to_string())),
+            None => self
+                .sources
+                .push((name.to_string(), connected, detail.to_string())),
         }
     }
 
@@ -377,10 +399,16 @@ impl DaemonPipeline {
                             }
                         }
                     } else {
-                        self.recorder.as_ref().map(|r| r.path().display().to_string())
+                        self.recorder
+                            .as_ref()
+                            .map(|r| r.path().display().to_string())
                     };
                     if let Some(store) = self.store.as_mut() {
-                        match store.start_session(subject.as_deref(), &now_rfc3339(), recording.as_deref()) {
+                        match store.start_session(
+                            subject.as_deref(),
+                            &now_rfc3339(),
+                            recording.as_deref(),
+                        ) {
                             Ok(id) => self.session_id = Some(id),
                             Err(e) => tracing::error!("store: {e}"),
                         }
@@ -388,13 +416,18 @@ impl DaemonPipeline {
                 }
                 Effect::SessionEnded { summary, .. } => self.end_session(summary),
                 Effect::Identified { mut profile } => {
-                    let recording = self.recorder.as_ref().map(|r| r.path().display().to_string());
+                    let recording = self
+                        .recorder
+                        .as_ref()
+                        .map(|r| r.path().display().to_string());
                     profile.recordings.extend(recording.clone());
                     let subject = self.machine.subject().unwrap_or("unnamed").to_string();
                     if let Some(store) = self.store.as_mut() {
                         match store.add_identification(&subject, &profile, recording.as_deref()) {
                             Ok(id) => tracing::info!("identification {id} of {subject} stored"),
-                            Err(e) => tracing::error!("store: the identification could not be stored: {e}"),
+                            Err(e) => tracing::error!(
+                                "store: the identification could not be stored: {e}"
+                            ),
                         }
                     }
                 }
@@ -438,7 +471,9 @@ impl DaemonPipeline {
             Command::StopRecording => {
                 self.recording_on_demand = false;
                 match self.stop_recording() {
-                    Some((p, n)) => Ok(json!({ "recording": p.display().to_string(), "records": n })),
+                    Some((p, n)) => {
+                        Ok(json!({ "recording": p.display().to_string(), "records": n }))
+                    }
                     None => Err(ProtocolError::new("wrong_state", "not recording")),
                 }
             }
@@ -455,7 +490,10 @@ impl DaemonPipeline {
 
     pub fn status(&self) -> Value {
         let mut s = self.machine.status();
-        s["recording"] = json!(self.recorder.as_ref().map(|r| r.path().display().to_string()));
+        s["recording"] = json!(self
+            .recorder
+            .as_ref()
+            .map(|r| r.path().display().to_string()));
         s["counters"] = json!(self.counters);
         s["sources"] = self
             .sources
@@ -468,8 +506,8 @@ impl DaemonPipeline {
     fn reload(&mut self, config: DaemonConfig) {
         // Only what is safe to change while running; sockets, sources and the signal path need
         // a restart.
-        if config.socket != self.config.socket || config.source != self.config.source {
-            tracing::warn!("reload: [socket] and [source] changes take effect at the next restart");
+        if config.server != self.config.server || config.source != self.config.source {
+            tracing::warn!("reload: [server] and [source] changes take effect at the next restart");
         }
         if config.signal != self.config.signal {
             tracing::warn!("reload: [signal] changes take effect at the next restart");
@@ -504,8 +542,8 @@ impl DaemonPipeline {
         loop {
             select! {
                 recv(events) -> e => match e {
-                    Ok(SourceEvent::Ended { source }) => {
-                        tracing::info!("{source}: ended");
+                    Ok(e @ SourceEvent::Ended { .. }) => {
+                        self.handle_event(e);
                         self.finish_signal();
                     }
                     Ok(e) => self.handle_event(e),

@@ -34,7 +34,13 @@ fn file_name(subject: Option<&str>) -> String {
     let who: String = subject
         .unwrap_or("")
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .take(64)
         .collect();
     if who.is_empty() {
@@ -53,11 +59,18 @@ impl SessionRecorder {
         t0: f64,
         flush_interval_s: f64,
     ) -> Result<SessionRecorder, RecordingError> {
-        std::fs::create_dir_all(dir)
-            .map_err(|e| RecordingError::io(&dir.display().to_string(), None, "cannot create the directory", e))?;
+        std::fs::create_dir_all(dir).map_err(|e| {
+            RecordingError::io(
+                &dir.display().to_string(),
+                None,
+                "cannot create the directory",
+                e,
+            )
+        })?;
         let path = dir.join(file_name(subject));
         let mut header = header.clone();
-        header.started_at = Some(humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string());
+        header.started_at =
+            Some(humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string());
         let writer = RecordingWriter::create(&path, &header)?;
         tracing::info!("recording the session to {}", path.display());
         Ok(SessionRecorder {

@@ -41,11 +41,19 @@ pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, S
     if let Some(s) = o.speed {
         c.source.speed = s;
     }
-    c.check().map_err(|e| format!("{}: {e}", path.map_or("defaults".to_string(), |p| p.display().to_string())))?;
+    c.check().map_err(|e| {
+        format!(
+            "{}: {e}",
+            path.map_or("defaults".to_string(), |p| p.display().to_string())
+        )
+    })?;
     Ok(c)
 }
 
-fn sources(config: &DaemonConfig, mono: MonotonicClock) -> (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>) {
+fn sources(
+    config: &DaemonConfig,
+    mono: MonotonicClock,
+) -> (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>) {
     let s = &config.source;
     match s.kind {
         SourceKind::Simulated => (
@@ -54,6 +62,7 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> (Vec<Box<dyn Source>>
                 seed: s.seed,
                 sessions: s.sessions,
                 speed: s.speed,
+                start_delay_s: s.start_delay_s,
             })],
             None,
         ),
@@ -62,6 +71,7 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> (Vec<Box<dyn Source>>
                 path: s.replay_path.clone().unwrap_or_default(),
                 speed: s.speed,
                 repeat: s.repeat,
+                start_delay_s: s.start_delay_s,
             })],
             None,
         ),
@@ -90,7 +100,7 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> (Vec<Box<dyn Source>>
 }
 
 fn notify(state: &[sd_notify::NotifyState]) {
-    if let Err(e) = sd_notify::notify(false, state) {
+    if let Err(e) = sd_notify::notify(state) {
         tracing::debug!("sd_notify: {e}");
     }
 }
@@ -112,8 +122,7 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();
     let pipeline = DaemonPipeline::new(config.clone(), clock, hub.clone(), Some(store))?;
 
-    let mut watchdog_usec = 0u64;
-    let watchdog = config.daemon.watchdog && sd_notify::watchdog_enabled(false, &mut watchdog_usec);
+    let watchdog = config.daemon.watchdog && sd_notify::watchdog_enabled().is_some();
     let pipeline_thread = std::thread::Builder::new()
         .name("pipeline".into())
         .spawn(move || {
@@ -147,13 +156,22 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
     let served: Result<(), String> = runtime.block_on(async move {
         use tokio::signal::unix::{signal, SignalKind};
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
-        let mut server = tokio::spawn(server::serve_with(listener, hub, cmd_tx, shutdown_rx, options));
+        let mut server = tokio::spawn(server::serve_with(
+            listener,
+            hub,
+            cmd_tx,
+            shutdown_rx,
+            options,
+        ));
         let mut term = signal(SignalKind::terminate()).map_err(|e| e.to_string())?;
         let mut int = signal(SignalKind::interrupt()).map_err(|e| e.to_string())?;
         let mut hup = signal(SignalKind::hangup()).map_err(|e| e.to_string())?;
         tracing::info!("sescd listening on {}", socket.display());
         eprintln!("sescd: listening on {}", socket.display());
-        notify(&[sd_notify::NotifyState::Ready, sd_notify::NotifyState::Status("listening")]);
+        notify(&[
+            sd_notify::NotifyState::Ready,
+            sd_notify::NotifyState::Status("listening"),
+        ]);
         let mut result = Ok(());
         loop {
             tokio::select! {

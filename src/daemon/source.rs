@@ -16,13 +16,21 @@ pub enum SourceEvent {
     Skeleton(SkeletonFrame),
     Accel(AccelSample),
     /// The device (or recording) is streaming.
-    Connected { source: String, detail: String },
+    Connected {
+        source: String,
+        detail: String,
+    },
     /// It stopped; a device source retries by itself.
-    Disconnected { source: String, reason: String },
+    Disconnected {
+        source: String,
+        reason: String,
+    },
     /// What a recording's header says about the session (subject, board, camera).
     Header(Box<Header>),
     /// A replayed recording or a simulated session reached its end.
-    Ended { source: String },
+    Ended {
+        source: String,
+    },
 }
 
 /// The sending half handed to a source: never blocks.
@@ -101,7 +109,11 @@ pub trait Source: Send {
 }
 
 /// Starts a source on its own named thread.
-pub fn spawn_source(source: Box<dyn Source>, sink: SampleSink, stop: StopFlag) -> std::io::Result<std::thread::JoinHandle<()>> {
+pub fn spawn_source(
+    source: Box<dyn Source>,
+    sink: SampleSink,
+    stop: StopFlag,
+) -> std::io::Result<std::thread::JoinHandle<()>> {
     let name = source.name();
     std::thread::Builder::new()
         .name(format!("source-{name}"))
@@ -116,7 +128,9 @@ mod tests {
     fn a_full_channel_drops_the_oldest() {
         let (sink, rx) = SampleSink::channel(3);
         for i in 0..10 {
-            sink.send(SourceEvent::Ended { source: i.to_string() });
+            sink.send(SourceEvent::Ended {
+                source: i.to_string(),
+            });
         }
         assert_eq!(sink.dropped(), 7);
         let left: Vec<String> = rx

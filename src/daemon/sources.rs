@@ -105,6 +105,7 @@ pub struct ReplaySource {
     pub path: PathBuf,
     pub speed: f64,
     pub repeat: bool,
+    pub start_delay_s: f64,
 }
 
 impl Source for ReplaySource {
@@ -113,6 +114,12 @@ impl Source for ReplaySource {
     }
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
+        if !sleep_until(
+            Instant::now() + Duration::from_secs_f64(self.start_delay_s),
+            &stop,
+        ) {
+            return;
+        }
         let mut base = 0.0;
         loop {
             let reader = match RecordingReader::open(&self.path) {
@@ -127,7 +134,15 @@ impl Source for ReplaySource {
                 }
             };
             let header = reader.header().clone();
-            let Some(last) = play("replay", header, reader.merged(), self.speed, base, &sink, &stop) else {
+            let Some(last) = play(
+                "replay",
+                header,
+                reader.merged(),
+                self.speed,
+                base,
+                &sink,
+                &stop,
+            ) else {
                 return;
             };
             send_ended(&sink, "replay", self.speed);
@@ -150,11 +165,14 @@ pub struct SimulatedSource {
     /// 0 = forever.
     pub sessions: u64,
     pub speed: f64,
+    pub start_delay_s: f64,
 }
 
 /// The end of a stream: waits for the pipeline to take everything before it when unpaced.
 fn send_ended(sink: &SampleSink, name: &str, speed: f64) {
-    let e = SourceEvent::Ended { source: name.to_string() };
+    let e = SourceEvent::Ended {
+        source: name.to_string(),
+    };
     if speed > 0.0 {
         sink.send(e);
     } else {
@@ -168,6 +186,12 @@ impl Source for SimulatedSource {
     }
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
+        if !sleep_until(
+            Instant::now() + Duration::from_secs_f64(self.start_delay_s),
+            &stop,
+        ) {
+            return;
+        }
         let mut n = 0u64;
         let mut base = 0.0;
         while self.sessions == 0 || n < self.sessions {
@@ -180,16 +204,32 @@ impl Source for SimulatedSource {
                     return;
                 }
             };
-            let name = format!("simulated (subject {}, session seed {})", self.subject_seed, self.seed + n);
-            let Some(last) = play(&name, session.header, session.records.into_iter().map(Ok), self.speed, base, &sink, &stop)
-            else {
+            let name = format!(
+                "simulated (subject {}, session seed {})",
+                self.subject_seed,
+                self.seed + n
+            );
+            let Some(last) = play(
+                &name,
+                session.header,
+                session.records.into_iter().map(Ok),
+                self.speed,
+                base,
+                &sink,
+                &stop,
+            ) else {
                 return;
             };
             send_ended(&sink, &name, self.speed);
             n += 1;
             // a few seconds of empty board (at the same speed) before the next session
             let gap_s = 3.0;
-            if self.speed > 0.0 && !sleep_until(Instant::now() + Duration::from_secs_f64(gap_s / self.speed), &stop) {
+            if self.speed > 0.0
+                && !sleep_until(
+                    Instant::now() + Duration::from_secs_f64(gap_s / self.speed),
+                    &stop,
+                )
+            {
                 return;
             }
             base = last + gap_s;
@@ -213,7 +253,11 @@ impl<C: Connector + 'static> Source for BoardDeviceSource<C> {
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
         let this = *self;
-        let board = match BoardSource::spawn(this.connector, JsonTareStore::new(this.tare_path), this.config) {
+        let board = match BoardSource::spawn(
+            this.connector,
+            JsonTareStore::new(this.tare_path),
+            this.config,
+        ) {
             Ok(b) => b,
             Err(e) => {
                 tracing::error!("board: cannot start the driver thread: {e}");
@@ -242,10 +286,15 @@ impl<C: Connector + 'static> Source for BoardDeviceSource<C> {
                     reason,
                 }),
                 BoardEvent::Rate { hz } => tracing::debug!("board: {hz:.1} samples/s"),
-                BoardEvent::Tared { address, offsets_kg } => {
+                BoardEvent::Tared {
+                    address,
+                    offsets_kg,
+                } => {
                     tracing::info!("board {address}: tare {offsets_kg:?} kg")
                 }
-                BoardEvent::TareRejected { reason } => tracing::warn!("board: tare refused: {reason}"),
+                BoardEvent::TareRejected { reason } => {
+                    tracing::warn!("board: tare refused: {reason}")
+                }
             }
         }
         board.stop();

@@ -8,12 +8,19 @@
 use serde_json::{json, Value};
 
 use crate::body::SescModel;
-use crate::identify::{configuration_matrix, identify, solve_least_squares, IdentificationError, IdentificationSettings};
+use crate::identify::{
+    configuration_matrix, identify, solve_least_squares, IdentificationError,
+    IdentificationSettings,
+};
 use crate::literature::{BodyMeasurements, LiteratureTable};
 use crate::pipeline::Tick;
 use crate::posture::{StaticPosture, StaticPostureDetector};
-use crate::profile::{Estimator, NamedParameter, Profile, ProfileSubject, PROFILE_FORMAT, PROFILE_VERSION};
-use crate::protocol::{Command, DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage};
+use crate::profile::{
+    Estimator, NamedParameter, Profile, ProfileSubject, PROFILE_FORMAT, PROFILE_VERSION,
+};
+use crate::protocol::{
+    Command, DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage,
+};
 use crate::recording::{Sex, Subject};
 use crate::settings::AnalysisSettings;
 
@@ -79,13 +86,24 @@ impl Default for CalibrationSettings {
 pub enum Effect {
     Publish(ServerMessage),
     /// A subject stepped on: open a session (and its recording, if configured).
-    SessionStarted { t: f64, subject: Option<String> },
+    SessionStarted {
+        t: f64,
+        subject: Option<String>,
+    },
     /// The subject left: close the session with this summary.
-    SessionEnded { t: f64, summary: Value },
+    SessionEnded {
+        t: f64,
+        summary: Value,
+    },
     /// A calibration passed the quality gate: store this profile.
-    Identified { profile: Box<Profile> },
+    Identified {
+        profile: Box<Profile>,
+    },
     /// A note for the session's recording (`mark` record).
-    Mark { t: f64, label: String },
+    Mark {
+        t: f64,
+        label: String,
+    },
 }
 
 /// A calibration in progress.
@@ -151,7 +169,11 @@ fn hint(parameter: &str) -> &'static str {
 }
 
 impl StateMachine {
-    pub fn new(settings: AnalysisSettings, presence: PresenceSettings, calibration: CalibrationSettings) -> Self {
+    pub fn new(
+        settings: AnalysisSettings,
+        presence: PresenceSettings,
+        calibration: CalibrationSettings,
+    ) -> Self {
         StateMachine {
             rate_hz: settings.signal.rate_hz,
             settings,
@@ -185,7 +207,13 @@ impl StateMachine {
     }
 
     /// Who is (or will be) on the board, with their stored profile if any.
-    pub fn set_subject(&mut self, id: Option<String>, info: Subject, profile: Option<Profile>, effects: &mut Vec<Effect>) {
+    pub fn set_subject(
+        &mut self,
+        id: Option<String>,
+        info: Subject,
+        profile: Option<Profile>,
+        effects: &mut Vec<Effect>,
+    ) {
         let changed = id != self.subject;
         self.subject = id;
         self.subject_info = info;
@@ -208,18 +236,33 @@ impl StateMachine {
     fn effective_model(&self) -> ModelName {
         match self.requested_model {
             ModelName::Sesc if self.profile.is_some() => ModelName::Sesc,
-            ModelName::Deleva if self.subject_info.sex.is_some() && self.subject_info.height_m.is_some() => {
+            ModelName::Deleva
+                if self.subject_info.sex.is_some() && self.subject_info.height_m.is_some() =>
+            {
                 ModelName::Deleva
             }
             _ => ModelName::Winter,
         }
     }
 
-    fn set_state(&mut self, t: f64, state: DaemonState, detail: Option<String>, effects: &mut Vec<Effect>) {
+    fn set_state(
+        &mut self,
+        t: f64,
+        state: DaemonState,
+        detail: Option<String>,
+        effects: &mut Vec<Effect>,
+    ) {
         self.state = state;
         effects.push(Effect::Mark {
             t,
-            label: format!("state {:?}{}", state, detail.as_deref().map(|d| format!(": {d}")).unwrap_or_default()),
+            label: format!(
+                "state {:?}{}",
+                state,
+                detail
+                    .as_deref()
+                    .map(|d| format!(": {d}"))
+                    .unwrap_or_default()
+            ),
         });
         effects.push(Effect::Publish(ServerMessage::State {
             t,
@@ -253,7 +296,9 @@ impl StateMachine {
         self.set_state(
             t,
             DaemonState::Calibrating,
-            Some(format!("hold {target} different postures still, a few seconds each")),
+            Some(format!(
+                "hold {target} different postures still, a few seconds each"
+            )),
             effects,
         );
     }
@@ -282,7 +327,8 @@ impl StateMachine {
             cop_board_mm: tick.cop_mm,
             load_kg: tick.load_kg,
         }));
-        let present_now = tick.pose.is_some() && tick.load_kg.is_some_and(|l| l >= self.presence.min_load_kg);
+        let present_now =
+            tick.pose.is_some() && tick.load_kg.is_some_and(|l| l >= self.presence.min_load_kg);
         if present_now {
             self.present_ticks += 1;
             self.absent_ticks = 0;
@@ -359,11 +405,20 @@ impl StateMachine {
 
     fn calibrate(&mut self, tick: &Tick, effects: &mut Vec<Effect>) {
         let cs = self.calibration_settings.clone();
-        let Some(cal) = self.calibration.as_mut() else { return };
+        let Some(cal) = self.calibration.as_mut() else {
+            return;
+        };
         let Some(posture) = cal.detector.push(tick.clone()) else {
             if tick.t - cal.started_t > cs.max_duration_s {
                 let n = cal.postures.len();
-                self.give_up(tick.t, format!("time limit of {:.0} s reached with {n} postures", cs.max_duration_s), effects);
+                self.give_up(
+                    tick.t,
+                    format!(
+                        "time limit of {:.0} s reached with {n} postures",
+                        cs.max_duration_s
+                    ),
+                    effects,
+                );
             }
             return;
         };
@@ -372,7 +427,10 @@ impl StateMachine {
         let p = &cal.postures[accepted - 1];
         effects.push(Effect::Mark {
             t: tick.t,
-            label: format!("posture {accepted} accepted ({:.2}–{:.2} s)", p.t_start, p.t_end),
+            label: format!(
+                "posture {accepted} accepted ({:.2}–{:.2} s)",
+                p.t_start, p.t_end
+            ),
         });
         effects.push(Effect::Publish(ServerMessage::Posture {
             t: tick.t,
@@ -410,7 +468,9 @@ impl StateMachine {
             .filter(|s| s.kappa.is_some_and(|k| k > cs.gate_max_kappa))
             .max_by(|a, b| a.kappa.unwrap_or(0.0).total_cmp(&b.kappa.unwrap_or(0.0)));
         let suggestion = match (weakest, worst_kappa) {
-            (Some(w), _) if w.excitation < 0.25 => Some(format!("{}: {}", w.segment, hint(&w.parameter))),
+            (Some(w), _) if w.excitation < 0.25 => {
+                Some(format!("{}: {}", w.segment, hint(&w.parameter)))
+            }
             (_, Some(k)) => Some(format!("{}: {}", k.segment, hint(&k.parameter))),
             _ => Some("hold a new posture still".to_string()),
         };
@@ -418,7 +478,10 @@ impl StateMachine {
             t: tick.t,
             accepted,
             target: cs.target_postures,
-            condition_number: ls.as_ref().map(|l| l.condition_number).filter(|c| c.is_finite()),
+            condition_number: ls
+                .as_ref()
+                .map(|l| l.condition_number)
+                .filter(|c| c.is_finite()),
             segments,
             suggestion,
         }));
@@ -431,14 +494,25 @@ impl StateMachine {
             max_condition_number: cs.gate_max_condition_number,
             ..self.settings.identification.clone()
         };
-        let verdict = match identify(&cal.postures, model, &id_settings, self.subject_info.height_m) {
+        let verdict = match identify(
+            &cal.postures,
+            model,
+            &id_settings,
+            self.subject_info.height_m,
+        ) {
             Ok(id) => {
                 let worst = id
                     .report
                     .parameters
                     .iter()
                     .filter(|p| p.kappa.is_none_or(|k| k > cs.gate_max_kappa))
-                    .map(|p| format!("κ({}) = {}", p.name, p.kappa.map_or("∞".to_string(), |k| format!("{k:.1}"))))
+                    .map(|p| {
+                        format!(
+                            "κ({}) = {}",
+                            p.name,
+                            p.kappa.map_or("∞".to_string(), |k| format!("{k:.1}"))
+                        )
+                    })
                     .collect::<Vec<_>>();
                 if worst.is_empty() {
                     Ok(id)
@@ -462,7 +536,8 @@ impl StateMachine {
                 let profile = Profile {
                     format: PROFILE_FORMAT.to_string(),
                     version: PROFILE_VERSION,
-                    created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+                    created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+                        .to_string(),
                     software: format!("sescd {}", env!("CARGO_PKG_VERSION")),
                     subject: ProfileSubject {
                         id: self.subject.clone(),
@@ -492,18 +567,30 @@ impl StateMachine {
                     accepted, id.report.condition_number, id.report.residual_rmse_mm
                 );
                 self.set_state(tick.t, DaemonState::Identified, Some(detail), effects);
-                self.set_state(tick.t, DaemonState::Tracking, Some("tracking with the subject's SESC".to_string()), effects);
+                self.set_state(
+                    tick.t,
+                    DaemonState::Tracking,
+                    Some("tracking with the subject's SESC".to_string()),
+                    effects,
+                );
             }
-            Err(why) if accepted >= cs.max_postures => {
-                self.give_up(tick.t, format!("{accepted} postures, the quality gate still fails: {why}"), effects)
-            }
+            Err(why) if accepted >= cs.max_postures => self.give_up(
+                tick.t,
+                format!("{accepted} postures, the quality gate still fails: {why}"),
+                effects,
+            ),
             Err(why) => tracing::debug!("calibration goes on ({accepted} postures): {why}"),
         }
     }
 
     fn give_up(&mut self, t: f64, why: String, effects: &mut Vec<Effect>) {
         self.calibration = None;
-        self.set_state(t, DaemonState::Tracking, Some(format!("calibration stopped: {why}; literature model")), effects);
+        self.set_state(
+            t,
+            DaemonState::Tracking,
+            Some(format!("calibration stopped: {why}; literature model")),
+            effects,
+        );
     }
 
     fn session_summary(&self, t: f64) -> Value {
@@ -521,7 +608,11 @@ impl StateMachine {
     }
 
     /// A command from a client (those that need the store are handled by the daemon first).
-    pub fn on_command(&mut self, cmd: &Command, effects: &mut Vec<Effect>) -> Result<Value, ProtocolError> {
+    pub fn on_command(
+        &mut self,
+        cmd: &Command,
+        effects: &mut Vec<Effect>,
+    ) -> Result<Value, ProtocolError> {
         let t = self.last_t;
         let present = !matches!(self.state, DaemonState::Idle);
         match cmd {
@@ -530,8 +621,13 @@ impl StateMachine {
                 if !present {
                     return Err(ProtocolError::new("wrong_state", "nobody is on the board"));
                 }
-                if matches!(cmd, Command::StartCalibration) && self.state == DaemonState::Calibrating {
-                    return Err(ProtocolError::new("wrong_state", "already calibrating (use restart_calibration)"));
+                if matches!(cmd, Command::StartCalibration)
+                    && self.state == DaemonState::Calibrating
+                {
+                    return Err(ProtocolError::new(
+                        "wrong_state",
+                        "already calibrating (use restart_calibration)",
+                    ));
                 }
                 self.start_calibration(t, effects);
                 Ok(self.status())
@@ -541,19 +637,32 @@ impl StateMachine {
                     return Err(ProtocolError::new("wrong_state", "not calibrating"));
                 }
                 self.calibration = None;
-                self.set_state(t, DaemonState::Tracking, Some("calibration cancelled".to_string()), effects);
+                self.set_state(
+                    t,
+                    DaemonState::Tracking,
+                    Some("calibration cancelled".to_string()),
+                    effects,
+                );
                 Ok(self.status())
             }
             Command::SetModel { model } => {
                 if *model == ModelName::Sesc && self.profile.is_none() {
                     return Err(ProtocolError::new(
                         "wrong_state",
-                        format!("no SESC profile for subject {:?}: calibrate first", self.subject),
+                        format!(
+                            "no SESC profile for subject {:?}: calibrate first",
+                            self.subject
+                        ),
                     ));
                 }
                 self.requested_model = *model;
                 if self.state == DaemonState::Tracking {
-                    self.set_state(t, DaemonState::Tracking, Some(format!("model set to {}", model.name())), effects);
+                    self.set_state(
+                        t,
+                        DaemonState::Tracking,
+                        Some(format!("model set to {}", model.name())),
+                        effects,
+                    );
                 }
                 Ok(self.status())
             }
@@ -584,13 +693,21 @@ mod tests {
     use crate::simulate::{simulate, SimulationConfig};
 
     /// A simulated session through the live path and the machine; returns the effects.
-    pub(crate) fn run_session(seed: u64, subject_seed: u64, machine: &mut StateMachine) -> Vec<Effect> {
+    pub(crate) fn run_session(
+        seed: u64,
+        subject_seed: u64,
+        machine: &mut StateMachine,
+    ) -> Vec<Effect> {
         let mut config = SimulationConfig::new(seed);
         config.subject_seed = subject_seed;
         let s = simulate(&config).unwrap();
         let settings = AnalysisSettings::default();
-        let mut live =
-            LiveSignalPath::new(&settings, s.header.board.sensor_spacing_mm, s.header.camera.pose_in_board).unwrap();
+        let mut live = LiveSignalPath::new(
+            &settings,
+            s.header.board.sensor_spacing_mm,
+            s.header.camera.pose_in_board,
+        )
+        .unwrap();
         let mut ticks = Vec::new();
         let mut effects = Vec::new();
         for r in &s.records {
@@ -625,12 +742,19 @@ mod tests {
 
     #[test]
     fn a_calibration_session_goes_from_idle_to_tracking_and_back() {
-        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut m = StateMachine::new(
+            AnalysisSettings::default(),
+            PresenceSettings::default(),
+            CalibrationSettings::default(),
+        );
         let mut e = Vec::new();
         m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
         let effects = run_session(1, 1, &mut m);
         use DaemonState::*;
-        assert_eq!(states(&effects), [SubjectPresent, Calibrating, Identified, Tracking, Idle]);
+        assert_eq!(
+            states(&effects),
+            [SubjectPresent, Calibrating, Identified, Tracking, Idle]
+        );
         let profile = effects
             .iter()
             .find_map(|e| match e {
@@ -641,7 +765,10 @@ mod tests {
         assert!(profile.report.postures.len() >= 20);
         assert!(profile.report.condition_number <= 30.0);
         // postures and quality were published during calibration, with suggestions
-        let postures = effects.iter().filter(|e| matches!(e, Effect::Publish(ServerMessage::Posture { .. }))).count();
+        let postures = effects
+            .iter()
+            .filter(|e| matches!(e, Effect::Publish(ServerMessage::Posture { .. })))
+            .count();
         assert_eq!(postures, profile.report.postures.len());
         assert!(effects.iter().any(|e| matches!(e,
             Effect::Publish(ServerMessage::Quality { suggestion: Some(_), segments, .. }) if segments.len() == 7)));
@@ -649,20 +776,32 @@ mod tests {
         let coms: Vec<(ModelName, bool)> = effects
             .iter()
             .filter_map(|e| match e {
-                Effect::Publish(ServerMessage::Com { model, literature, .. }) => Some((*model, *literature)),
+                Effect::Publish(ServerMessage::Com {
+                    model, literature, ..
+                }) => Some((*model, *literature)),
                 _ => None,
             })
             .collect();
         assert!(coms.iter().any(|c| *c == (ModelName::Winter, true)));
         assert!(coms.iter().any(|c| *c == (ModelName::Sesc, false)));
-        assert!(matches!(effects.first(), Some(Effect::Publish(ServerMessage::Cop { .. }))));
-        let ended = effects.iter().filter(|e| matches!(e, Effect::SessionEnded { .. })).count();
+        assert!(matches!(
+            effects.first(),
+            Some(Effect::Publish(ServerMessage::Cop { .. }))
+        ));
+        let ended = effects
+            .iter()
+            .filter(|e| matches!(e, Effect::SessionEnded { .. }))
+            .count();
         assert_eq!(ended, 1);
     }
 
     #[test]
     fn with_a_stored_profile_the_subject_goes_straight_to_tracking() {
-        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut m = StateMachine::new(
+            AnalysisSettings::default(),
+            PresenceSettings::default(),
+            CalibrationSettings::default(),
+        );
         let first = run_session(1, 1, &mut m);
         let profile = first
             .iter()
@@ -671,28 +810,72 @@ mod tests {
                 _ => None,
             })
             .unwrap();
-        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut m = StateMachine::new(
+            AnalysisSettings::default(),
+            PresenceSettings::default(),
+            CalibrationSettings::default(),
+        );
         let mut e = Vec::new();
-        m.set_subject(Some("sim-1".into()), Subject::default(), Some(profile), &mut e);
+        m.set_subject(
+            Some("sim-1".into()),
+            Subject::default(),
+            Some(profile),
+            &mut e,
+        );
         let second = run_session(2, 1, &mut m);
         use DaemonState::*;
         assert_eq!(states(&second), [SubjectPresent, Tracking, Idle]);
-        assert!(second
-            .iter()
-            .all(|e| !matches!(e, Effect::Publish(ServerMessage::Com { literature: true, .. }))));
+        assert!(second.iter().all(|e| !matches!(
+            e,
+            Effect::Publish(ServerMessage::Com {
+                literature: true,
+                ..
+            })
+        )));
     }
 
     #[test]
     fn commands_check_the_state() {
-        let mut m = StateMachine::new(AnalysisSettings::default(), PresenceSettings::default(), CalibrationSettings::default());
+        let mut m = StateMachine::new(
+            AnalysisSettings::default(),
+            PresenceSettings::default(),
+            CalibrationSettings::default(),
+        );
         let mut e = Vec::new();
-        assert_eq!(m.on_command(&Command::StartCalibration, &mut e).unwrap_err().code, "wrong_state");
-        assert_eq!(m.on_command(&Command::CancelCalibration, &mut e).unwrap_err().code, "wrong_state");
         assert_eq!(
-            m.on_command(&Command::SetModel { model: ModelName::Sesc }, &mut e).unwrap_err().code,
+            m.on_command(&Command::StartCalibration, &mut e)
+                .unwrap_err()
+                .code,
             "wrong_state"
         );
-        assert!(m.on_command(&Command::SetModel { model: ModelName::Winter }, &mut e).is_ok());
-        assert_eq!(m.on_command(&Command::Status, &mut e).unwrap()["state"], "idle");
+        assert_eq!(
+            m.on_command(&Command::CancelCalibration, &mut e)
+                .unwrap_err()
+                .code,
+            "wrong_state"
+        );
+        assert_eq!(
+            m.on_command(
+                &Command::SetModel {
+                    model: ModelName::Sesc
+                },
+                &mut e
+            )
+            .unwrap_err()
+            .code,
+            "wrong_state"
+        );
+        assert!(m
+            .on_command(
+                &Command::SetModel {
+                    model: ModelName::Winter
+                },
+                &mut e
+            )
+            .is_ok());
+        assert_eq!(
+            m.on_command(&Command::Status, &mut e).unwrap()["state"],
+            "idle"
+        );
     }
 }
