@@ -50,10 +50,10 @@ pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, S
     Ok(c)
 }
 
-fn sources(
-    config: &DaemonConfig,
-    mono: MonotonicClock,
-) -> (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>) {
+/// The configured sources, and the clock the pipeline runs on (None: the events' own times).
+type Sources = (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>);
+
+fn sources(config: &DaemonConfig, mono: MonotonicClock) -> Sources {
     let s = &config.source;
     match s.kind {
         SourceKind::Simulated => (

@@ -10,6 +10,9 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use crate::recording::{AccelSample, BoardSample, Header, SkeletonFrame};
 
 /// What a source sends. Sample times are seconds on the pipeline's clock (stamped on arrival).
+// Skeleton frames are ~1 kB inline; events move through the channel one at a time, boxing
+// would cost an allocation per frame.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum SourceEvent {
     Board(BoardSample),

@@ -379,7 +379,7 @@ impl StateMachine {
         }
         if tick.pose.is_some() && self.measurements.len() < 150 {
             self.measurements.push(tick.joints);
-            if self.measurements.len() % 30 == 0 {
+            if self.measurements.len().is_multiple_of(30) {
                 self.body = BodyMeasurements::from_skeletons(self.measurements.iter());
             }
         }
@@ -782,8 +782,8 @@ mod tests {
                 _ => None,
             })
             .collect();
-        assert!(coms.iter().any(|c| *c == (ModelName::Winter, true)));
-        assert!(coms.iter().any(|c| *c == (ModelName::Sesc, false)));
+        assert!(coms.contains(&(ModelName::Winter, true)));
+        assert!(coms.contains(&(ModelName::Sesc, false)));
         assert!(matches!(
             effects.first(),
             Some(Effect::Publish(ServerMessage::Cop { .. }))

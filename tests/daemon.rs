@@ -1,0 +1,418 @@
+//! The daemon as it runs: the real binary, a real Unix socket, a real SQLite store, in temporary
+//! directories, fed by replayed simulated recordings.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+use sesc::recording::RecordingReader;
+use sesc::store::Store;
+
+fn sesc() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sesc"))
+}
+
+fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
+    let path = dir.join(name);
+    let out = sesc()
+        .args([
+            "simulate",
+            "--seed",
+            &seed.to_string(),
+            "--subject-seed",
+            &subject_seed.to_string(),
+        ])
+        .args(["--postures", &postures.to_string(), "-o"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    path
+}
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    state_dir: PathBuf,
+}
+
+impl Daemon {
+    /// Starts `sesc daemon` replaying `recording` with extra TOML lines in [source] and [recording].
+    fn start(dir: &Path, recording: &Path, speed: f64, record_sessions: bool) -> Daemon {
+        let socket = dir.join("sescd.sock");
+        let state_dir = dir.join("state");
+        let config = dir.join("sescd.toml");
+        // a socket left by a killed daemon: wait for the new one, not the stale file
+        let _ = std::fs::remove_file(&socket);
+        std::fs::write(
+            &config,
+            format!(
+                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
+                 [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = {speed}\nstart_delay_s = 0.5\n\
+                 [recording]\nsessions = {record_sessions}\nflush_interval_s = 0.2\n",
+                state_dir, socket, recording
+            ),
+        )
+        .unwrap();
+        let child = sesc()
+            .args(["daemon", "--config"])
+            .arg(&config)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while !socket.exists() {
+            assert!(
+                Instant::now() < deadline,
+                "the daemon did not create its socket"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Daemon {
+            child,
+            socket,
+            state_dir,
+        }
+    }
+
+    fn connect(&self) -> Client {
+        Client::connect(&self.socket)
+    }
+
+    fn signal(&self, sig: &str) {
+        let ok = Command::new("kill")
+            .args(["-s", sig, &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success());
+    }
+
+    /// Waits for the process to exit; its exit code.
+    fn wait(mut self, limit: Duration) -> (Option<i32>, Duration) {
+        let start = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return (status.code(), start.elapsed());
+            }
+            if start.elapsed() > limit {
+                let _ = self.child.kill();
+                panic!("the daemon did not exit within {limit:?}");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+struct Client {
+    stream: UnixStream,
+    reader: BufReader<UnixStream>,
+    next_id: u64,
+}
+
+impl Client {
+    fn connect(socket: &Path) -> Client {
+        let stream = UnixStream::connect(socket).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(30)))
+            .unwrap();
+        let reader = BufReader::new(stream.try_clone().unwrap());
+        let mut c = Client {
+            stream,
+            reader,
+            next_id: 1,
+        };
+        let hello = c.recv().expect("hello");
+        assert_eq!(hello["type"], "hello");
+        assert_eq!(hello["version"], 1);
+        c
+    }
+
+    fn recv(&mut self) -> Option<Value> {
+        let mut line = String::new();
+        match self.reader.read_line(&mut line) {
+            Ok(0) | Err(_) => None,
+            Ok(_) => Some(
+                serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad line {line:?}: {e}")),
+            ),
+        }
+    }
+
+    fn send_raw(&mut self, bytes: &[u8]) {
+        self.stream.write_all(bytes).unwrap();
+    }
+
+    /// Sends a request and returns its reply (stream messages before it are returned too).
+    fn request(&mut self, mut req: Value) -> (Value, Vec<Value>) {
+        let id = self.next_id;
+        self.next_id += 1;
+        req["id"] = json!(id);
+        self.send_raw(format!("{req}\n").as_bytes());
+        let mut others = Vec::new();
+        loop {
+            let m = self.recv().expect("connection closed before the reply");
+            if m["type"] == "reply" && m["id"] == json!(id) {
+                return (m, others);
+            }
+            others.push(m);
+        }
+    }
+
+    fn subscribe(&mut self, streams: &[&str]) -> Vec<Value> {
+        let (r, others) = self.request(json!({"cmd": "subscribe", "streams": streams}));
+        assert_eq!(r["ok"], true, "{r}");
+        others
+    }
+
+    /// Reads until `stop` says so; everything read.
+    fn read_until(&mut self, mut stop: impl FnMut(&Value) -> bool) -> Vec<Value> {
+        let mut all = Vec::new();
+        while let Some(m) = self.recv() {
+            let done = stop(&m);
+            all.push(m);
+            if done {
+                break;
+            }
+        }
+        all
+    }
+}
+
+fn states(messages: &[Value]) -> Vec<String> {
+    messages
+        .iter()
+        .filter(|m| m["type"] == "state")
+        .map(|m| m["state"].as_str().unwrap().to_string())
+        .collect()
+}
+
+#[test]
+fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let calib = simulate(dir.path(), "calib.jsonl", 1, 1, 40);
+    let second = simulate(dir.path(), "second.jsonl", 2, 1, 8);
+
+    // first run: calibration from a replayed recording, as fast as possible
+    let daemon = Daemon::start(dir.path(), &calib, 0.0, false);
+    let mut client = daemon.connect();
+    let mut seen = client.subscribe(&["state", "posture", "quality"]);
+    seen.extend(client.read_until(|m| m["type"] == "state" && m["state"] == "idle"));
+    assert_eq!(
+        states(&seen),
+        [
+            "subject_present",
+            "calibrating",
+            "identified",
+            "tracking",
+            "idle"
+        ]
+    );
+    let postures = seen.iter().filter(|m| m["type"] == "posture").count();
+    assert!(postures >= 20, "{postures} postures");
+    let quality = seen
+        .iter()
+        .filter(|m| m["type"] == "quality")
+        .last()
+        .unwrap();
+    assert_eq!(quality["segments"].as_array().unwrap().len(), 7);
+    let (status, _) = client.request(json!({"cmd": "status"}));
+    assert_eq!(status["result"]["has_profile"], true);
+    daemon.signal("TERM");
+    let state_dir = daemon.state_dir.clone();
+    let (code, took) = daemon.wait(Duration::from_secs(5));
+    assert_eq!(code, Some(0));
+    assert!(took < Duration::from_secs(2), "SIGTERM took {took:?}");
+
+    let store = Store::open(&state_dir.join("sescd.sqlite")).unwrap();
+    let (_, profile) = store
+        .latest_profile("sim-1")
+        .unwrap()
+        .expect("a stored profile");
+    assert_eq!(profile.parameters.len(), 7);
+    let sessions = store.sessions(Some("sim-1")).unwrap();
+    assert_eq!(sessions.len(), 1);
+    assert!(sessions[0].ended_at.is_some());
+    drop(store);
+
+    // second run of the same subject, same store: straight to tracking with the SESC
+    let daemon = Daemon::start(dir.path(), &second, 0.0, false);
+    let mut client = daemon.connect();
+    let mut seen = client.subscribe(&["state", "com"]);
+    seen.extend(client.read_until(|m| m["type"] == "state" && m["state"] == "idle"));
+    assert_eq!(states(&seen), ["subject_present", "tracking", "idle"]);
+    let coms: Vec<&Value> = seen.iter().filter(|m| m["type"] == "com").collect();
+    assert!(coms.len() > 300, "{} com messages", coms.len());
+    assert!(coms
+        .iter()
+        .all(|c| c["model"] == "sesc" && c["literature"] == false));
+}
+
+#[test]
+fn bad_and_stuck_clients_do_not_disturb_a_good_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = simulate(dir.path(), "session.jsonl", 3, 2, 10);
+    // speed 6: ~60 s of session in ~10 s, com at 90 messages/s
+    let daemon = Daemon::start(dir.path(), &session, 6.0, false);
+    let mut good = daemon.connect();
+    // a client that subscribes to everything and never reads
+    let mut stuck = daemon.connect();
+    stuck.send_raw(
+        b"{\"id\":1,\"cmd\":\"subscribe\",\"streams\":[\"com\",\"cop\",\"raw\",\"state\"]}\n",
+    );
+    // a client that sends garbage, gets error replies and stays connected
+    let mut noisy = daemon.connect();
+    let (r, _) = noisy.request(json!({"cmd": "fly"}));
+    assert_eq!(r["ok"], false);
+    assert_eq!(r["error"]["code"], "unknown_command");
+    noisy.send_raw(b"this is not json\n");
+    let bad = noisy.recv().unwrap();
+    assert_eq!(bad["type"], "reply");
+    assert_eq!(bad["error"]["code"], "bad_request");
+    let (r, _) = noisy.request(json!({"cmd": "set_model", "model": "sesc"}));
+    assert_eq!(
+        r["error"]["code"], "wrong_state",
+        "no profile for this subject yet: {r}"
+    );
+    // and one that sends an oversized line: only it is closed
+    let mut huge = daemon.connect();
+    huge.send_raw(&vec![b'x'; 100_000]);
+    huge.send_raw(b"\n");
+    let last = huge.read_until(|_| false);
+    assert!(
+        last.iter()
+            .all(|m| m["type"] == "bye" || m["type"] == "reply"),
+        "{last:?}"
+    );
+
+    let mut seen = good.subscribe(&["com", "state"]);
+    seen.extend(good.read_until(|m| m["type"] == "state" && m["state"] == "idle"));
+    assert!(
+        !seen.iter().any(|m| m["type"] == "dropped"),
+        "the good client lost messages"
+    );
+    let ticks: Vec<f64> = seen
+        .iter()
+        .filter(|m| m["type"] == "com")
+        .map(|m| m["t"].as_f64().unwrap())
+        .collect();
+    assert!(ticks.len() > 500, "{} ticks", ticks.len());
+    // every tick, in order: consecutive 15 Hz ticks (the skeleton has stalls, which are gaps)
+    let steps: Vec<i64> = ticks
+        .windows(2)
+        .map(|w| ((w[1] - w[0]) * 15.0).round() as i64)
+        .collect();
+    assert!(steps.iter().all(|&s| s >= 1), "ticks out of order");
+    let consecutive = steps.iter().filter(|&&s| s == 1).count();
+    assert!(
+        consecutive as f64 > 0.97 * steps.len() as f64,
+        "{consecutive} of {}",
+        steps.len()
+    );
+    // the noisy client still works
+    let (r, _) = noisy.request(json!({"cmd": "status"}));
+    assert_eq!(r["ok"], true);
+    // the stuck client, reading at last, is told what it lost
+    let mut dropped = 0;
+    while let Some(m) = stuck.recv() {
+        if m["type"] == "dropped" {
+            dropped += m["count"].as_u64().unwrap();
+            break;
+        }
+    }
+    assert!(
+        dropped > 0,
+        "the stuck client should have lost its oldest messages"
+    );
+}
+
+#[test]
+fn sigkill_mid_session_leaves_the_store_and_the_recording_readable() {
+    let dir = tempfile::tempdir().unwrap();
+    let calib = simulate(dir.path(), "calib.jsonl", 1, 1, 40);
+    let session = simulate(dir.path(), "session.jsonl", 4, 1, 12);
+    // a profile first
+    let daemon = Daemon::start(dir.path(), &calib, 0.0, false);
+    let mut c = daemon.connect();
+    c.subscribe(&["state"]);
+    c.read_until(|m| m["type"] == "state" && m["state"] == "idle");
+    daemon.signal("TERM");
+    let state_dir = daemon.state_dir.clone();
+    assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
+
+    // a recorded tracking session, killed in the middle
+    let mut daemon = Daemon::start(dir.path(), &session, 4.0, true);
+    let mut c = daemon.connect();
+    c.subscribe(&["state"]);
+    c.read_until(|m| m["type"] == "state" && m["state"] == "tracking");
+    std::thread::sleep(Duration::from_millis(1500));
+    daemon.child.kill().unwrap(); // SIGKILL
+    let _ = daemon.child.wait();
+    drop(daemon);
+
+    let store = Store::open(&state_dir.join("sescd.sqlite")).unwrap();
+    assert_eq!(store.integrity_check().unwrap(), "ok");
+    assert!(
+        store.latest_profile("sim-1").unwrap().is_some(),
+        "the profile survived"
+    );
+    let sessions = store.sessions(Some("sim-1")).unwrap();
+    assert_eq!(sessions.len(), 2);
+    assert!(sessions[0].ended_at.is_some());
+    assert!(
+        sessions[1].interrupted(),
+        "the killed session is marked: {:?}",
+        sessions[1]
+    );
+    let recording = sessions[1]
+        .recording
+        .clone()
+        .expect("the session was recorded");
+    drop(store);
+    let reader = RecordingReader::open(Path::new(&recording)).unwrap();
+    let records = reader.filter(|r| r.is_ok()).count();
+    assert!(records > 1000, "{records} records readable");
+
+    // restart: the profile is there and the subject is tracked with it at once
+    let daemon = Daemon::start(dir.path(), &session, 0.0, false);
+    let mut c = daemon.connect();
+    let mut seen = c.subscribe(&["state"]);
+    seen.extend(c.read_until(|m| m["type"] == "state" && m["state"] == "tracking"));
+    assert_eq!(states(&seen), ["subject_present", "tracking"]);
+}
+
+#[test]
+fn the_config_check_names_bad_keys() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[presence]\nmin_load_kg = 20.0\nenter = 2\n").unwrap();
+    let out = sesc().args(["config", "check"]).arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("bad.toml") && e.contains("enter"), "{e}");
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sescd.toml");
+    let out = sesc()
+        .args(["config", "check"])
+        .arg(&shipped)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
