@@ -143,6 +143,12 @@ async fn shutdown_requested(shutdown: &mut watch::Receiver<bool>) {
     let _ = shutdown.wait_for(|stop| *stop).await;
 }
 
+/// Whether shutdown was asked for (or can no longer be), without waiting: the tokio cooperative
+/// budget can make `wait_for` pending even when it would be ready.
+fn stopping(shutdown: &watch::Receiver<bool>) -> bool {
+    *shutdown.borrow() || shutdown.has_changed().is_err()
+}
+
 async fn refuse(mut stream: UnixStream, reason: String) {
     let mut line = ServerMessage::Bye { reason }.to_line();
     line.push('\n');
@@ -150,9 +156,23 @@ async fn refuse(mut stream: UnixStream, reason: String) {
     let _ = stream.shutdown().await;
 }
 
+/// The writer task dies with its connection (aborted at the end of the shutdown grace).
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
+}
+
 /// What the reader hands to the writer.
 enum Control {
     Line(String),
+    /// Applied by the writer just before it writes the reply: once the client reads the reply
+    /// the change is in effect, messages of an added stream come after the reply, and nothing
+    /// of a removed stream follows it.
+    Subscribe(Value, Vec<Stream>),
+    Unsubscribe(Value, Vec<Stream>),
     Bye(String),
 }
 
@@ -176,17 +196,17 @@ async fn connection(
     .to_line();
     let (rd, wr) = stream.into_split();
     let (control_tx, control_rx) = mpsc::channel(CONTROL_CAPACITY);
-    let writer = tokio::spawn(write_loop(
+    let mut writer = AbortOnDrop(tokio::spawn(write_loop(
         wr,
         hello,
         Arc::clone(&client),
         control_rx,
         shutdown.clone(),
         options.write_timeout,
-    ));
+    )));
     read_loop(rd, &client, &control_tx, &commands, shutdown, &options).await;
     drop(control_tx);
-    let _ = writer.await;
+    let _ = (&mut writer.0).await;
     tracing::debug!("client {} disconnected", client.id);
     drop(registration);
 }
@@ -238,7 +258,7 @@ async fn read_loop(
         let handled = tokio::select! {
             biased;
             _ = shutdown_requested(&mut shutdown) => return,
-            h = handle_line(line, client, out, commands, options) => h,
+            h = handle_line(line, out, commands, options) => h,
         };
         if handled.is_err() {
             return;
@@ -297,7 +317,6 @@ fn streams_result(streams: &[Stream]) -> Value {
 /// Answers one request. Err: the writer is gone.
 async fn handle_line(
     line: &str,
-    client: &Client,
     out: &mpsc::Sender<Control>,
     commands: &Sender<CommandRequest>,
     options: &ServeOptions,
@@ -306,17 +325,14 @@ async fn handle_line(
     let send = |s: String| async move { out.send(Control::Line(s)).await.map_err(|_| ()) };
     match request {
         Err(e) => send(reply_err(id, e)).await,
-        Ok(Request::Subscribe(streams)) => {
-            // The reply is queued before the first message of a new stream can be.
-            send(reply_ok(id, streams_result(&client.with_added(&streams)))).await?;
-            client.subscribe(&streams);
-            Ok(())
-        }
-        Ok(Request::Unsubscribe(streams)) => {
-            // After the reply, nothing of these streams follows.
-            let now = client.unsubscribe(&streams);
-            send(reply_ok(id, streams_result(&now))).await
-        }
+        Ok(Request::Subscribe(streams)) => out
+            .send(Control::Subscribe(id, streams))
+            .await
+            .map_err(|_| ()),
+        Ok(Request::Unsubscribe(streams)) => out
+            .send(Control::Unsubscribe(id, streams))
+            .await
+            .map_err(|_| ()),
         Ok(Request::Command(command)) => {
             let (tx, rx) = oneshot::channel();
             let reply = match commands.try_send(CommandRequest { command, reply: tx }) {
@@ -377,6 +393,17 @@ async fn flush(wr: &mut OwnedWriteHalf, buf: &mut Vec<u8>, limit: Duration, id: 
     }
 }
 
+/// Moves the client's queue into `buf`, after a dropped notice if messages were lost.
+fn drain(client: &Client, batch: &mut VecDeque<Queued>, buf: &mut Vec<u8>) {
+    let dropped = client.take(batch);
+    if dropped > 0 {
+        push_line(buf, &ServerMessage::Dropped { count: dropped }.to_line());
+    }
+    for q in batch.drain(..) {
+        push_line(buf, &q.line);
+    }
+}
+
 async fn write_loop(
     mut wr: OwnedWriteHalf,
     hello: String,
@@ -395,20 +422,27 @@ async fn write_loop(
         tokio::select! {
             biased;
             _ = shutdown_requested(&mut shutdown) => break Some("daemon shutting down".to_string()),
-            c = control.recv() => match c {
-                Some(Control::Line(line)) => push_line(&mut buf, &line),
-                Some(Control::Bye(reason)) => break Some(reason),
-                None => break None,
-            },
-            _ = client.queued() => {
-                let dropped = client.take(&mut batch);
-                if dropped > 0 {
-                    push_line(&mut buf, &ServerMessage::Dropped { count: dropped }.to_line());
-                }
-                for q in batch.drain(..) {
-                    push_line(&mut buf, &q.line);
+            c = control.recv() => {
+                // The reader is gone: the client closed, or (the reader saw it first) shutdown.
+                let Some(c) = c else {
+                    break stopping(&shutdown).then(|| "daemon shutting down".to_string());
+                };
+                // Everything queued before the request was answered goes out before its reply.
+                drain(&client, &mut batch, &mut buf);
+                match c {
+                    Control::Line(line) => push_line(&mut buf, &line),
+                    Control::Subscribe(id, streams) => {
+                        let now = client.subscribe(&streams);
+                        push_line(&mut buf, &reply_ok(id, streams_result(&now)));
+                    }
+                    Control::Unsubscribe(id, streams) => {
+                        let now = client.unsubscribe(&streams);
+                        push_line(&mut buf, &reply_ok(id, streams_result(&now)));
+                    }
+                    Control::Bye(reason) => break Some(reason),
                 }
             }
+            _ = client.queued() => drain(&client, &mut batch, &mut buf),
         }
         if !buf.is_empty() && !flush(&mut wr, &mut buf, write_timeout, client.id).await {
             return;

@@ -63,17 +63,6 @@ pub(crate) struct Client {
 }
 
 impl Client {
-    /// The subscription list `subscribe(streams)` would give, without applying it (so the reply
-    /// can be queued before the first message of a new stream).
-    pub(crate) fn with_added(&self, streams: &[Stream]) -> Vec<Stream> {
-        let mask = streams
-            .iter()
-            .fold(self.subscriptions.load(Ordering::Acquire), |m, s| {
-                m | bit(*s)
-            });
-        streams_of(mask)
-    }
-
     pub(crate) fn subscribe(&self, streams: &[Stream]) -> Vec<Stream> {
         let mut outbox = lock(&self.outbox);
         for s in streams {
