@@ -343,7 +343,7 @@ pub fn run_watch(args: WatchArgs) -> CliResult<()> {
             ..
         } = &m
         {
-            if *id == Value::from(1) {
+            if *id == 1 {
                 let e = error
                     .as_ref()
                     .map_or("?".to_string(), |e| e.message.clone());
@@ -395,7 +395,7 @@ pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
                 result,
                 error,
                 ..
-            } if id == Value::from(1) => {
+            } if id == 1 => {
                 let mut out = io::stdout().lock();
                 if args.json {
                     emit(&mut out, &raw)?;

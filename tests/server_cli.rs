@@ -1,0 +1,244 @@
+//! `sesc watch` and `sesc ctl` (the real binary) against a test server.
+
+mod server_support;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+use server_support::{com, TestServer};
+use sesc::daemon::interfaces::Publisher;
+use sesc::protocol::{DaemonState, ServerMessage};
+
+fn sesc() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_sesc"));
+    c.env_remove("SESC_SOCKET");
+    c
+}
+
+/// The child's stdout, line by line, on a channel.
+fn lines_of(child: &mut Child) -> mpsc::Receiver<String> {
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines() {
+            if tx.send(line.unwrap()).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn wait_exit(child: &mut Child) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        if t0.elapsed() > Duration::from_secs(10) {
+            child.kill().unwrap();
+            panic!("sesc watch did not exit after the daemon's bye");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// Publishes Com at ~200 Hz (t = 0, 1, …) until stopped.
+fn ticking(server: &TestServer) -> (Arc<AtomicBool>, JoinHandle<()>) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let hub = Arc::clone(&server.hub);
+    let s = Arc::clone(&stop);
+    let h = std::thread::spawn(move || {
+        let mut t = 0.0;
+        while !s.load(Ordering::Relaxed) {
+            hub.publish(&com(t));
+            t += 1.0;
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    });
+    (stop, h)
+}
+
+#[test]
+fn watch_json_prints_the_daemons_lines_and_exits_on_bye() {
+    let mut server = TestServer::start();
+    let (stop, ticker) = ticking(&server);
+    let mut child = sesc()
+        .args(["watch", "--json", "--streams", "com", "--socket"])
+        .arg(&server.path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rx = lines_of(&mut child);
+    let mut lines: Vec<Value> = Vec::new();
+    while lines.iter().filter(|l| l["type"] == "com").count() < 5 {
+        let line = rx
+            .recv_timeout(Duration::from_secs(10))
+            .expect("sesc watch printed nothing");
+        lines.push(serde_json::from_str(&line).expect("--json prints JSON lines"));
+    }
+    server.shutdown().0.unwrap();
+    stop.store(true, Ordering::Relaxed);
+    ticker.join().unwrap();
+    let status = wait_exit(&mut child);
+    lines.extend(
+        rx.iter()
+            .map(|l| serde_json::from_str::<Value>(&l).unwrap()),
+    );
+    assert!(status.success(), "{status:?}");
+
+    assert_eq!(lines[0]["type"], "hello");
+    assert_eq!(lines[0]["version"], 1);
+    assert_eq!(lines[1]["type"], "reply");
+    assert_eq!(lines[1]["result"]["streams"], serde_json::json!(["com"]));
+    let last = lines.last().unwrap();
+    assert_eq!(last["type"], "bye");
+    assert_eq!(last["reason"], "daemon shutting down");
+    let ts: Vec<f64> = lines
+        .iter()
+        .filter(|l| l["type"] == "com")
+        .map(|l| l["t"].as_f64().unwrap())
+        .collect();
+    assert!(ts.windows(2).all(|w| w[1] == w[0] + 1.0), "{ts:?}");
+    assert!(lines.iter().all(|l| l["type"] != "state"));
+}
+
+#[test]
+fn watch_prints_a_human_line_per_message_using_sesc_socket() {
+    let mut server = TestServer::start();
+    server.publish(&ServerMessage::State {
+        t: 0.0,
+        state: DaemonState::Tracking,
+        subject: Some("p017".into()),
+        model: None,
+        detail: None,
+    });
+    let mut child = sesc()
+        .arg("watch")
+        .env("SESC_SOCKET", &server.path)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rx = lines_of(&mut child);
+    let hello = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(hello.starts_with("connected to sescd"), "{hello}");
+    assert!(hello.contains("state tracking"), "{hello}");
+    // The default streams include com and state; wait for the subscription to take.
+    let (stop, ticker) = ticking(&server);
+    let com_line = loop {
+        let l = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+        if l.starts_with("com") {
+            break l;
+        }
+    };
+    stop.store(true, Ordering::Relaxed);
+    ticker.join().unwrap();
+    assert!(
+        com_line.contains("CoM x=  +10.0 y=  -20.0 mm"),
+        "{com_line}"
+    );
+    assert!(
+        com_line.contains("sesc") && com_line.contains("p017"),
+        "{com_line}"
+    );
+    server.publish(&ServerMessage::State {
+        t: 9.5,
+        state: DaemonState::Calibrating,
+        subject: Some("p017".into()),
+        model: None,
+        detail: Some("asked by a client".into()),
+    });
+    let state_line = loop {
+        let l = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+        if l.starts_with("state") {
+            break l;
+        }
+    };
+    assert!(
+        state_line.contains("t=9.500 s  calibrating  subject p017")
+            && state_line.ends_with(": asked by a client"),
+        "{state_line}"
+    );
+    server.shutdown().0.unwrap();
+    assert!(wait_exit(&mut child).success());
+    let rest: Vec<String> = rx.iter().collect();
+    assert_eq!(
+        rest.last().map(String::as_str),
+        Some("daemon closed the connection: daemon shutting down")
+    );
+}
+
+#[test]
+fn watch_and_ctl_say_when_no_daemon_listens() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("sescd.sock");
+    let stale = dir.path().join("stale.sock");
+    drop(std::os::unix::net::UnixListener::bind(&stale).unwrap());
+    for (args, path) in [
+        (vec!["watch", "--socket"], &missing),
+        (vec!["watch", "--socket"], &stale),
+        (vec!["ctl", "status", "--socket"], &missing),
+    ] {
+        let out = sesc().args(&args).arg(path).output().unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8(out.stderr).unwrap();
+        assert!(
+            err.contains(&format!(
+                "no daemon listening on {}: is sescd running?",
+                path.display()
+            )),
+            "{err}"
+        );
+    }
+}
+
+fn ctl(server: &TestServer, args: &[&str]) -> Output {
+    sesc()
+        .arg("ctl")
+        .args(args)
+        .arg("--socket")
+        .arg(&server.path)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn ctl_sends_one_command_and_prints_the_reply() {
+    let server = TestServer::start();
+    let out = ctl(&server, &["status"]);
+    assert!(out.status.success(), "{out:?}");
+    let result: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(result["state"], "idle");
+
+    let out = ctl(&server, &["select_subject", "p017"]);
+    assert!(out.status.success(), "{out:?}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"p017\""));
+
+    let out = ctl(&server, &["--json", "set_model", "deleva"]);
+    let reply: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(reply["type"], "reply");
+    assert_eq!(reply["result"]["model"], "deleva");
+
+    let out = ctl(&server, &["start_calibration"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        err.contains("wrong_state: start_calibration: nobody on the board"),
+        "{err}"
+    );
+
+    let out = ctl(&server, &["set_model"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs an argument"));
+    let out = ctl(&server, &["set_model", "magic"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad_argument"));
+}
