@@ -19,8 +19,8 @@ const SOCKET_ENV: &str = "SESC_SOCKET";
 #[command(
     after_help = "The socket is --socket, else $SESC_SOCKET, else /run/sescd/sescd.sock.\n\
 Lines (human form):\n  \
-com    t=12.400 s  sesc    CoM x=  +12.3 y=  -45.6 mm  p017\n  \
-state  t=12.400 s  tracking  subject p017, model sesc\n\
+com     t=12.400 s  sesc    CoM x=  +12.3 y=  -45.6 mm  p017\n  \
+state   t=12.400 s  tracking  subject p017, model sesc\n\
 --json prints every line the daemon sends, as sent (hello, replies, messages, dropped, bye). \
 See docs/protocol.md."
 )]
@@ -229,7 +229,7 @@ fn human(m: &ServerMessage) -> Option<String> {
             subject,
             ..
         } => format!(
-            "com    t={t:.3} s  {:<7} CoM x={:+7.1} y={:+7.1} mm{}{}",
+            "com     t={t:.3} s  {:<7} CoM x={:+7.1} y={:+7.1} mm{}{}",
             model.name(),
             com_board_mm[0],
             com_board_mm[1],
@@ -243,7 +243,7 @@ fn human(m: &ServerMessage) -> Option<String> {
             cop_board_mm,
             load_kg,
         } => format!(
-            "cop    t={t:.3} s  CoP {}  load {} kg",
+            "cop     t={t:.3} s  CoP {}  load {} kg",
             cop_board_mm.map_or("-".to_string(), |c| format!(
                 "x={:+7.1} y={:+7.1} mm",
                 c[0], c[1]
@@ -257,7 +257,7 @@ fn human(m: &ServerMessage) -> Option<String> {
             model,
             detail,
         } => format!(
-            "state  t={t:.3} s  {}  subject {}, model {}{}",
+            "state   t={t:.3} s  {}  subject {}, model {}{}",
             json_name(state),
             opt(subject),
             model.map_or("-", |m| m.name()),
@@ -290,7 +290,7 @@ fn human(m: &ServerMessage) -> Option<String> {
                 .as_ref()
                 .map_or(String::new(), |s| format!("; next: {s}")),
         ),
-        ServerMessage::Raw { source, t, .. } => format!("raw    t={t:.3} s  {source}"),
+        ServerMessage::Raw { source, t, .. } => format!("raw     t={t:.3} s  {source}"),
         ServerMessage::Dropped { count } => {
             format!("(dropped {count} messages: this client reads too slowly)")
         }
