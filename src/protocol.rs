@@ -215,7 +215,9 @@ impl ServerMessage {
 /// An error reply's body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProtocolError {
-    /// `bad_request`, `unknown_command`, `bad_argument`, `wrong_state`, `internal`.
+    /// `bad_request`, `unknown_command`, `bad_argument`, `wrong_state`, `internal`; from the
+    /// server itself also `busy` (the pipeline's command queue is full) and `timeout` (no answer
+    /// in time). docs/protocol.md lists them.
     pub code: String,
     pub message: String,
 }
@@ -336,18 +338,19 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
             }
         }),
         "set_model" => string_arg("model").and_then(|m| {
-            let model =
-                match m.as_str() {
-                    "sesc" => ModelName::Sesc,
-                    "winter" => ModelName::Winter,
-                    "deleva" => ModelName::Deleva,
-                    other => return Err(ProtocolError::new(
+            let model = match m.as_str() {
+                "sesc" => ModelName::Sesc,
+                "winter" => ModelName::Winter,
+                "deleva" => ModelName::Deleva,
+                other => {
+                    return Err(ProtocolError::new(
                         "bad_argument",
                         format!(
                             "set_model: unknown model \"{other}\"; models are sesc, winter, deleva"
                         ),
-                    )),
-                };
+                    ))
+                }
+            };
             Ok(Request::Command(Command::SetModel { model }))
         }),
         other => Err(ProtocolError::new(
