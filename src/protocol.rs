@@ -215,7 +215,9 @@ impl ServerMessage {
 /// An error reply's body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ProtocolError {
-    /// `bad_request`, `unknown_command`, `bad_argument`, `wrong_state`, `internal`.
+    /// `bad_request`, `unknown_command`, `bad_argument`, `wrong_state`, `internal`; from the
+    /// server itself also `busy` (the pipeline's command queue is full) and `timeout` (no answer
+    /// in time). docs/protocol.md lists them.
     pub code: String,
     pub message: String,
 }
