@@ -224,11 +224,7 @@ fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profi
     );
     let postures = seen.iter().filter(|m| m["type"] == "posture").count();
     assert!(postures >= 20, "{postures} postures");
-    let quality = seen
-        .iter()
-        .filter(|m| m["type"] == "quality")
-        .last()
-        .unwrap();
+    let quality = seen.iter().rfind(|m| m["type"] == "quality").unwrap();
     assert_eq!(quality["segments"].as_array().unwrap().len(), 7);
     let (status, _) = client.request(json!({"cmd": "status"}));
     assert_eq!(status["result"]["has_profile"], true);
