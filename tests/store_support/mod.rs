@@ -30,7 +30,7 @@ pub fn profile(seed: u64, kind: ModelKind, board_offset: bool) -> Profile {
             id: Some(format!("subject-{seed}")),
             height_m: Some(1.60 + s * 0.001),
             mass_kg: Some(60.0 + s * 0.1),
-            sex: Some(if seed % 2 == 0 { "f" } else { "m" }.to_string()),
+            sex: Some(if seed.is_multiple_of(2) { "f" } else { "m" }.to_string()),
         },
         model,
         parameters: infos
