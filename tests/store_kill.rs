@@ -45,12 +45,12 @@ fn step(round: u64, k: u64) -> Step {
         subject: (k % 5 != 4).then(|| format!("s{}", k % 3)),
         tag: format!("r{round}-k{k}"),
         seed: round * 1_000_000 + k,
-        kind: if k % 2 == 0 {
+        kind: if k.is_multiple_of(2) {
             ModelKind::Reduced
         } else {
             ModelKind::PerSide
         },
-        board_offset: k % 3 == 0,
+        board_offset: k.is_multiple_of(3),
     }
 }
 
