@@ -314,3 +314,59 @@ fn a_killed_writer_leaves_a_readable_recording() {
         "no terminal colours when not on a terminal: {stderr}"
     );
 }
+
+#[test]
+fn record_from_the_emulated_board_through_the_driver() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let rec = p(d, "board.jsonl");
+    let out = sesc(&[
+        "record",
+        "--board",
+        "--emulate",
+        "--seconds",
+        "1.5",
+        "-o",
+        &rec,
+        "--tare",
+        &p(d, "tare.json"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reader = sesc::recording::RecordingReader::open(std::path::Path::new(&rec)).unwrap();
+    let mut n = 0;
+    let mut last_t = -1.0;
+    for r in reader {
+        let sesc::recording::Record::Board(b) = r.unwrap() else {
+            panic!("only board records")
+        };
+        assert!(b.t > last_t);
+        last_t = b.t;
+        // the emulator holds 17.5 kg on each sensor; the driver converts its raw counts back
+        for kg in b.kg {
+            assert!((kg - 17.5).abs() < 0.02, "{kg}");
+        }
+        assert!(b.raw.is_some());
+        n += 1;
+    }
+    // ~100 reports per second
+    assert!((120..=180).contains(&n), "{n} samples in 1.5 s");
+
+    // no board here: a clear error, no empty file left behind
+    let none = p(d, "none.jsonl");
+    let e = fails(&[
+        "record",
+        "--board",
+        "--seconds",
+        "1",
+        "--connect-timeout",
+        "1",
+        "-o",
+        &none,
+    ]);
+    assert!(e.contains("no Balance Board"), "{e}");
+    assert!(!d.join("none.jsonl").exists());
+}

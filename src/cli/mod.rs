@@ -1,6 +1,7 @@
 //! Argument parsing and the shared pieces of the subcommands.
 
 mod daemon;
+mod devices;
 mod identify;
 mod replay;
 mod simulate;
@@ -59,6 +60,10 @@ pub enum Command {
     /// Configuration files.
     #[command(subcommand)]
     Config(daemon::ConfigCommand),
+    /// The boards and cameras found, and their state.
+    Devices,
+    /// Record a live session from the devices in the recording format.
+    Record(devices::RecordArgs),
     /// Follow the running daemon: its CoM, state, postures and calibration quality, live.
     Watch(watch::WatchArgs),
     /// Send one command to the running daemon and print its reply.
@@ -201,6 +206,8 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Simulate(a) => simulate::run(a),
         Command::Daemon(a) => daemon::run_daemon(a),
         Command::Config(c) => daemon::run_config(c),
+        Command::Devices => devices::run_devices(),
+        Command::Record(a) => devices::run_record(a),
         Command::Watch(a) => watch::run_watch(a),
         Command::Ctl(a) => watch::run_ctl(a),
     }
