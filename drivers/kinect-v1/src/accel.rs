@@ -79,7 +79,11 @@ pub fn counts_to_mps2(c: [i16; 3]) -> [f64; 3] {
 
 /// m/s² in freenect's axes → raw counts (rounded, saturating).
 pub fn mps2_to_counts(a: [f64; 3]) -> [i16; 3] {
-    a.map(|v| (v / GRAVITY * COUNTS_PER_G).round().clamp(-32768.0, 32767.0) as i16)
+    a.map(|v| {
+        (v / GRAVITY * COUNTS_PER_G)
+            .round()
+            .clamp(-32768.0, 32767.0) as i16
+    })
 }
 
 #[cfg(test)]

@@ -138,12 +138,17 @@ impl std::fmt::Display for DisconnectReason {
 #[derive(Debug, Clone)]
 pub enum Event {
     /// The device was opened and depth streaming started (also after a reconnection).
-    Connected { backend: Backend, attempt: u64 },
+    Connected {
+        backend: Backend,
+        attempt: u64,
+    },
     DepthFrame(DepthFrame),
     Accel(AccelSample),
     /// The camera is not available; the driver keeps retrying with backoff. Sent once per
     /// transition, not once per failed retry.
-    Disconnected { reason: DisconnectReason },
+    Disconnected {
+        reason: DisconnectReason,
+    },
     /// fakenect reached the end of its recording (`process_events` returned −1). Debian 0.5.3
     /// plays once and its state cannot be rewound in-process, so the driver thread ends after
     /// this event and the channel closes.
@@ -287,6 +292,12 @@ impl Kinect {
         &self.stats
     }
 
+    /// Whether the driver thread is still running (it ends after [`Event::EndOfStream`] or
+    /// [`Kinect::shutdown`]).
+    pub fn is_running(&self) -> bool {
+        self.thread.as_ref().is_some_and(|t| !t.is_finished())
+    }
+
     /// Tilt the motor (libfreenect clamps to ±31°).
     pub fn set_tilt_degs(&self, degs: f64) -> Result<(), Error> {
         self.command(|r| Command::Tilt(degs, r))
@@ -296,7 +307,10 @@ impl Kinect {
         self.command(|r| Command::Led(led, r))
     }
 
-    fn command(&self, make: impl FnOnce(Sender<Result<(), Error>>) -> Command) -> Result<(), Error> {
+    fn command(
+        &self,
+        make: impl FnOnce(Sender<Result<(), Error>>) -> Command,
+    ) -> Result<(), Error> {
         let (rtx, rrx) = bounded(1);
         self.commands
             .send(make(rtx))
@@ -589,7 +603,10 @@ impl Pump {
         }
         let dev = session.dev;
         let mode = unsafe {
-            ffi::freenect_find_depth_mode(ffi::FREENECT_RESOLUTION_MEDIUM, ffi::FREENECT_DEPTH_11BIT)
+            ffi::freenect_find_depth_mode(
+                ffi::FREENECT_RESOLUTION_MEDIUM,
+                ffi::FREENECT_DEPTH_11BIT,
+            )
         };
         if mode.is_valid == 0 || mode.bytes as usize != FRAME_BYTES {
             return Err(DisconnectReason::OpenFailed {

@@ -155,10 +155,19 @@ mod tests {
     fn struct_layouts_match_the_c_header() {
         assert_eq!(std::mem::size_of::<freenect_frame_mode>(), 24);
         assert_eq!(std::mem::size_of::<freenect_raw_tilt_state>(), 12);
-        assert_eq!(std::mem::offset_of!(freenect_raw_tilt_state, accelerometer_y), 2);
-        assert_eq!(std::mem::offset_of!(freenect_raw_tilt_state, accelerometer_z), 4);
+        assert_eq!(
+            std::mem::offset_of!(freenect_raw_tilt_state, accelerometer_y),
+            2
+        );
+        assert_eq!(
+            std::mem::offset_of!(freenect_raw_tilt_state, accelerometer_z),
+            4
+        );
         assert_eq!(std::mem::offset_of!(freenect_raw_tilt_state, tilt_angle), 6);
-        assert_eq!(std::mem::offset_of!(freenect_raw_tilt_state, tilt_status), 8);
+        assert_eq!(
+            std::mem::offset_of!(freenect_raw_tilt_state, tilt_status),
+            8
+        );
         assert_eq!(std::mem::offset_of!(freenect_frame_mode, bytes), 12);
         assert_eq!(std::mem::offset_of!(freenect_frame_mode, width), 16);
         assert_eq!(std::mem::offset_of!(freenect_frame_mode, is_valid), 23);

@@ -305,7 +305,11 @@ struct Bounded {
 
 fn body_prims(p: &Pose, s: &BodyShape, up: [f64; 3]) -> Vec<Prim> {
     use Joint::*;
-    let cap = |a: Joint, b: Joint, r: f64| Prim::Capsule { a: p[a], b: p[b], r };
+    let cap = |a: Joint, b: Joint, r: f64| Prim::Capsule {
+        a: p[a],
+        b: p[b],
+        r,
+    };
     let ball = |c: [f64; 3], r: f64| Prim::Capsule { a: c, b: c, r };
     let pelvis = scale(add(p[LeftHip], p[RightHip]), 0.5);
     let lateral = normalize(reject(sub(p[RightHip], p[LeftHip]), up));
