@@ -1,17 +1,45 @@
 #!/usr/bin/env bash
-# The whole analysis on a simulated subject, with no device attached: a calibration session,
-# identification of the subject's SESC, validation on a separate session against the literature
-# models, and the 15 Hz CoM of that session. Output files go to the folder given (demo-out).
+# The daemon on a simulated subject (no device needed): a calibration session, then a second
+# session tracked at once with the stored profile, followed live with `sesc watch`; then the
+# offline analysis: identification and validation against the literature models.
+# Files go to demo-out/ (the store, the session recordings, the offline outputs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-OUT=${1:-demo-out}
+OUT=demo-out
 cargo build --release --quiet
 SESC=target/release/sesc
+rm -rf "$OUT"
 mkdir -p "$OUT"
 run() { echo; echo "\$ ${*/#target\/release\//}"; "$@"; }
-run $SESC simulate --seed 1 -o "$OUT/calib.jsonl.zst" --truth "$OUT/calib-truth.json"
-run $SESC simulate --seed 2 --subject-seed 1 -o "$OUT/session.jsonl.zst" --truth "$OUT/session-truth.json"
-run $SESC identify "$OUT/calib.jsonl.zst" -o "$OUT/subject.json"
-run $SESC validate "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" --model winter --model deleva
-run $SESC replay "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" -o "$OUT/com.jsonl"
+
+echo "== the daemon, live (config/demo.toml: simulated subject at 12x real time)"
+"$SESC" daemon --config config/demo.toml > "$OUT/daemon.log" 2>&1 &
+DAEMON=$!
+trap 'kill "$DAEMON" 2>/dev/null || true' EXIT
+for _ in $(seq 100); do [ -S "$OUT/sescd.sock" ] && break; sleep 0.1; done
+echo "\$ sesc watch --socket $OUT/sescd.sock --streams state,quality"
+exec 3< <("$SESC" watch --socket "$OUT/sescd.sock" --streams state,quality)
+WATCH=$!
+idles=0
+# until the second session has ended (the subject left twice)
+while IFS= read -r line <&3; do
+    echo "$line"
+    case "$line" in
+        *" idle "*|*" idle") idles=$((idles + 1)); if [ "$idles" -ge 2 ]; then break; fi ;;
+    esac
+done
+kill "$WATCH" 2>/dev/null || true
+exec 3<&-
+run "$SESC" ctl --socket "$OUT/sescd.sock" status
+kill -TERM "$DAEMON"
+wait "$DAEMON" && echo "sescd stopped cleanly (SIGTERM, exit 0)"
+trap - EXIT
+echo "session recordings:"; ls -1 "$OUT/state/recordings"
+
+echo; echo "== the offline analysis"
+run "$SESC" simulate --seed 1 -o "$OUT/calib.jsonl.zst" --truth "$OUT/calib-truth.json"
+run "$SESC" simulate --seed 2 --subject-seed 1 -o "$OUT/session.jsonl.zst" --truth "$OUT/session-truth.json"
+run "$SESC" identify "$OUT/calib.jsonl.zst" -o "$OUT/subject.json"
+run "$SESC" validate "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" --model winter --model deleva
+run "$SESC" replay "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" -o "$OUT/com.jsonl"
 echo; echo "first CoM lines of $OUT/com.jsonl:"; head -n 3 "$OUT/com.jsonl"

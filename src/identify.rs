@@ -8,7 +8,7 @@
 use nalgebra::{DMatrix, DVector};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use crate::body::SescModel;
+use crate::body::{ParameterInfo, SescModel};
 use crate::posture::StaticPosture;
 
 /// Limits of the identification; settings.
@@ -261,27 +261,28 @@ pub fn configuration_matrix(
 }
 
 /// The parameters a badly conditioned D leaves undetermined: the large components of the right
-/// singular vectors whose singular values are below σmax / limit.
-fn lacking_excitation(d: &DMatrix<f64>, model: &SescModel, limit: f64) -> Vec<String> {
+/// singular vectors whose singular values are below σmax / limit, weakest first.
+pub fn lacking_excitation(d: &DMatrix<f64>, model: &SescModel, limit: f64) -> Vec<ParameterInfo> {
     let svd = d.clone().svd(false, true);
     let Some(v_t) = svd.v_t else {
         return Vec::new();
     };
     let s_max = svd.singular_values.iter().copied().fold(0.0, f64::max);
     let info = model.parameters();
-    let mut names: Vec<String> = Vec::new();
-    for (i, &sv) in svd.singular_values.iter().enumerate() {
-        if sv * limit >= s_max {
+    let mut order: Vec<usize> = (0..svd.singular_values.len()).collect();
+    order.sort_by(|&a, &b| svd.singular_values[a].total_cmp(&svd.singular_values[b]));
+    let mut found: Vec<ParameterInfo> = Vec::new();
+    for i in order {
+        if svd.singular_values[i] * limit >= s_max {
             continue;
         }
         for (j, p) in info.iter().enumerate() {
-            let label = format!("{} ({})", p.name, p.segment);
-            if v_t[(i, j)].abs() >= 0.3 && !names.contains(&label) {
-                names.push(label);
+            if v_t[(i, j)].abs() >= 0.3 && !found.contains(p) {
+                found.push(*p);
             }
         }
     }
-    names
+    found
 }
 
 /// Identifies the SESC parameters of `model` from static postures.
@@ -304,7 +305,10 @@ pub fn identify(
         return Err(IdentificationError::RankDeficient {
             condition_number: ls.condition_number,
             limit: settings.max_condition_number,
-            lacking: lacking_excitation(&d, &model, settings.max_condition_number),
+            lacking: lacking_excitation(&d, &model, settings.max_condition_number)
+                .iter()
+                .map(|p| format!("{} ({})", p.name, p.segment))
+                .collect(),
         });
     }
     let finite = |v: f64| if v.is_finite() { Some(v) } else { None };

@@ -9,7 +9,7 @@ use serde_json::{json, Value};
 
 use crate::body::SescModel;
 use crate::identify::{
-    configuration_matrix, identify, solve_least_squares, IdentificationError,
+    configuration_matrix, identify, lacking_excitation, solve_least_squares, IdentificationError,
     IdentificationSettings,
 };
 use crate::literature::{BodyMeasurements, LiteratureTable};
@@ -459,21 +459,33 @@ impl StateMachine {
                 kappa: ls.as_ref().map(|l| l.kappa[j]).filter(|k| k.is_finite()),
             })
             .collect();
-        let weakest = segments
-            .iter()
-            .filter(|s| !s.parameter.starts_with('o'))
-            .min_by(|a, b| a.excitation.total_cmp(&b.excitation));
-        let worst_kappa = segments
-            .iter()
+        // What to do next: the worst-identified parameter once κ exists, before that the
+        // segment that has not moved at all.
+        let body_parts = || segments.iter().filter(|s| !s.parameter.starts_with('o'));
+        let worst_kappa = body_parts()
             .filter(|s| s.kappa.is_some_and(|k| k > cs.gate_max_kappa))
             .max_by(|a, b| a.kappa.unwrap_or(0.0).total_cmp(&b.kappa.unwrap_or(0.0)));
-        let suggestion = match (weakest, worst_kappa) {
-            (Some(w), _) if w.excitation < 0.25 => {
-                Some(format!("{}: {}", w.segment, hint(&w.parameter)))
+        let still = body_parts()
+            .filter(|s| s.excitation < 0.1)
+            .min_by(|a, b| a.excitation.total_cmp(&b.excitation));
+        let ill_conditioned = ls
+            .as_ref()
+            .filter(|l| l.condition_number > cs.gate_max_condition_number)
+            .and_then(|_| {
+                lacking_excitation(&d, &model, cs.gate_max_condition_number)
+                    .into_iter()
+                    .next()
+            });
+        let suggestion = match (worst_kappa, still, ls.is_some()) {
+            _ if ill_conditioned.is_some() => {
+                let p = ill_conditioned.unwrap_or(params[0]);
+                format!("{}: {}", p.segment, hint(p.name))
             }
-            (_, Some(k)) => Some(format!("{}: {}", k.segment, hint(&k.parameter))),
-            _ => Some("hold a new posture still".to_string()),
+            (Some(k), _, _) => format!("{}: {}", k.segment, hint(&k.parameter)),
+            (None, Some(w), false) => format!("{}: {}", w.segment, hint(&w.parameter)),
+            _ => "hold a new, different posture still".to_string(),
         };
+        let suggestion = Some(suggestion);
         effects.push(Effect::Publish(ServerMessage::Quality {
             t: tick.t,
             accepted,
