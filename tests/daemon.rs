@@ -412,3 +412,77 @@ fn the_config_check_names_bad_keys() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn devices_mode_streams_the_emulated_board_through_the_driver() {
+    // source.kind = "devices" with the driver's emulated board: real driver code, real
+    // daemon, real socket; no skeleton, so the state stays idle while the CoP streams.
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("sescd.sock");
+    let config = dir.path().join("sescd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\n",
+            dir.path().join("state"),
+            socket
+        ),
+    )
+    .unwrap();
+    let child = sesc()
+        .args(["daemon", "--config"])
+        .arg(&config)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while !socket.exists() {
+        assert!(Instant::now() < deadline, "no socket");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let daemon = Daemon {
+        child,
+        socket: socket.clone(),
+        state_dir: dir.path().join("state"),
+    };
+    let mut c = daemon.connect();
+    c.subscribe(&["cop"]);
+    // the simulated board starts empty (~2 s) then the subject's ~91 kg: wait for a load
+    let cops =
+        c.read_until(|m| m["type"] == "cop" && m["load_kg"].as_f64().is_some_and(|l| l > 50.0));
+    let loaded = cops.last().unwrap();
+    let cop = loaded["cop_board_mm"]
+        .as_array()
+        .expect("a CoP once loaded");
+    assert!(
+        cop[0].as_f64().unwrap().abs() < 150.0 && cop[1].as_f64().unwrap().abs() < 100.0,
+        "{loaded}"
+    );
+    // ticks are 1/15 s apart on the daemon's monotonic clock
+    let more = c.read_until({
+        let mut n = 0;
+        move |m| {
+            n += (m["type"] == "cop") as usize;
+            n >= 30
+        }
+    });
+    let ts: Vec<f64> = more
+        .iter()
+        .filter(|m| m["type"] == "cop")
+        .map(|m| m["t"].as_f64().unwrap())
+        .collect();
+    for w in ts.windows(2) {
+        assert!(((w[1] - w[0]) * 15.0 - 1.0).abs() < 1e-6, "{ts:?}");
+    }
+    let (status, _) = c.request(json!({"cmd": "status"}));
+    let sources = status["result"]["sources"].as_array().unwrap();
+    assert!(
+        sources
+            .iter()
+            .any(|s| s["source"] == "board" && s["connected"] == true),
+        "{status}"
+    );
+    assert_eq!(status["result"]["state"], "idle");
+    daemon.signal("TERM");
+    assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
+}

@@ -54,6 +54,9 @@ pub enum BoardChoice {
     Auto,
     Hidraw,
     Evdev,
+    /// The emulated board (the driver's own emulator behind the same driver code), loaded
+    /// with the board records of a simulated session (`source.seed`, `source.subject_seed`).
+    Emulated,
     /// No board.
     None,
 }

@@ -81,8 +81,25 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> Sources {
                 BoardChoice::Auto => Some(wii_balance_board::TransportChoice::Auto),
                 BoardChoice::Hidraw => Some(wii_balance_board::TransportChoice::Hidraw),
                 BoardChoice::Evdev => Some(wii_balance_board::TransportChoice::Evdev),
-                BoardChoice::None => None,
+                BoardChoice::Emulated | BoardChoice::None => None,
             };
+            if s.board == BoardChoice::Emulated {
+                match emulated_board(s.seed, s.subject_seed) {
+                    Ok(board) => v.push(Box::new(BoardDeviceSource {
+                        connector: wii_balance_board::source::emulator_connector(
+                            board,
+                            wii_balance_board::SessionConfig::default(),
+                        ),
+                        tare_path: config.daemon.state_dir.join("board-tare.json"),
+                        clock: mono,
+                        config: wii_balance_board::SourceConfig {
+                            tare_on_start: false,
+                            ..wii_balance_board::SourceConfig::default()
+                        },
+                    })),
+                    Err(e) => tracing::error!("emulated board: {e}"),
+                }
+            }
             if let Some(choice) = choice {
                 v.push(Box::new(BoardDeviceSource {
                     connector: wii_balance_board::SystemConnector::new(choice),
@@ -97,6 +114,42 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> Sources {
             (v, Some(Arc::new(mono)))
         }
     }
+}
+
+/// An emulated Balance Board whose loads follow a simulated session's board records (looping).
+pub fn emulated_board(
+    seed: u64,
+    subject_seed: u64,
+) -> Result<wii_balance_board::EmulatedBoard, String> {
+    let mut config = crate::simulate::SimulationConfig::new(seed);
+    config.subject_seed = subject_seed;
+    let session = crate::simulate::simulate(&config).map_err(|e| e.to_string())?;
+    let loads: Vec<(f64, [f64; 4])> = session
+        .records
+        .iter()
+        .filter_map(|r| match r {
+            crate::recording::Record::Board(b) => Some((b.t, b.kg)),
+            _ => None,
+        })
+        .collect();
+    if loads.is_empty() {
+        return Err("the simulated session has no board records".to_string());
+    }
+    let duration = loads[loads.len() - 1].0.max(1.0);
+    let mut i = 0usize;
+    Ok(wii_balance_board::EmulatedBoard::new(
+        wii_balance_board::EmulatorConfig::default(),
+        move |_, since_start| {
+            let t = since_start.as_secs_f64() % duration;
+            if t < loads[i].0 {
+                i = 0;
+            }
+            while i + 1 < loads.len() && loads[i + 1].0 <= t {
+                i += 1;
+            }
+            loads[i].1
+        },
+    ))
 }
 
 fn notify(state: &[sd_notify::NotifyState]) {
