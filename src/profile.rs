@@ -76,6 +76,37 @@ pub enum ProfileError {
 }
 
 impl Profile {
+    /// A profile of this format version for an identification, created now.
+    pub fn new(
+        software: &str,
+        subject: ProfileSubject,
+        identification: &crate::identify::Identification,
+        settings: AnalysisSettings,
+        recordings: Vec<String>,
+    ) -> Profile {
+        let model = identification.report.model;
+        Profile {
+            format: PROFILE_FORMAT.to_string(),
+            version: PROFILE_VERSION,
+            created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+            software: software.to_string(),
+            subject,
+            model,
+            parameters: model
+                .parameters()
+                .iter()
+                .zip(&identification.parameters_m)
+                .map(|(info, v)| NamedParameter {
+                    name: info.name.to_string(),
+                    value_m: *v,
+                })
+                .collect(),
+            report: identification.report.clone(),
+            settings,
+            recordings,
+        }
+    }
+
     pub fn parameters_m(&self) -> Vec<f64> {
         self.parameters.iter().map(|p| p.value_m).collect()
     }

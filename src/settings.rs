@@ -1,9 +1,6 @@
 //! Analysis settings: the signal path, the static-posture detector, the identification limits
-//! and a fallback camera pose, read from TOML (`config/sescd.toml` documents every key).
-//!
-//! Unknown keys and values of the wrong type are errors that name the key and the line.
-
-use std::path::Path;
+//! and a fallback camera pose: the sections of `config/sescd.toml` that the offline commands
+//! share with the daemon (read by `daemon::config::DaemonConfig`).
 
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
@@ -57,29 +54,6 @@ pub enum SettingsError {
 }
 
 impl AnalysisSettings {
-    /// Reads and checks a TOML settings file.
-    pub fn from_file(path: &Path) -> Result<AnalysisSettings, SettingsError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SettingsError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_toml(&text, &path.display().to_string())
-    }
-
-    /// Parses TOML text; `name` is used in messages.
-    pub fn from_toml(text: &str, name: &str) -> Result<AnalysisSettings, SettingsError> {
-        let settings: AnalysisSettings =
-            toml::from_str(text).map_err(|e| SettingsError::Invalid {
-                path: name.to_string(),
-                message: one_line(&e.to_string()),
-            })?;
-        settings.check().map_err(|message| SettingsError::Invalid {
-            path: name.to_string(),
-            message,
-        })?;
-        Ok(settings)
-    }
-
     /// Range checks that serde cannot express; the message names the key.
     pub fn check(&self) -> Result<(), String> {
         self.signal.validate().map_err(|e| {
@@ -135,51 +109,27 @@ impl AnalysisSettings {
     }
 }
 
-fn one_line(s: &str) -> String {
-    s.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn defaults_are_valid() {
+    fn defaults_are_valid_and_bad_values_name_the_key() {
         AnalysisSettings::default().check().unwrap();
-        let s = AnalysisSettings::from_toml("", "empty.toml").unwrap();
-        assert_eq!(s, AnalysisSettings::default());
-    }
-
-    #[test]
-    fn unknown_key_is_named() {
-        let e = AnalysisSettings::from_toml("[signal]\nrate_hz = 15.0\ncutof_hz = 4.0\n", "a.toml")
+        let mut s = AnalysisSettings::default();
+        s.signal.cutoff_hz = 9.0;
+        assert!(s.check().unwrap_err().contains("signal.cutoff_hz"));
+        let mut s = AnalysisSettings::default();
+        s.static_posture.window_s = -1.0;
+        assert!(s.check().unwrap_err().contains("static_posture.window_s"));
+        let mut s = AnalysisSettings::default();
+        s.camera.pose_in_board = Some(CameraPoseSetting {
+            rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]],
+            translation_m: [0.0, 2.8, 0.8],
+        });
+        assert!(s
+            .check()
             .unwrap_err()
-            .to_string();
-        assert!(e.contains("a.toml") && e.contains("cutof_hz"), "{e}");
-    }
-
-    #[test]
-    fn bad_value_is_named() {
-        let e = AnalysisSettings::from_toml("[signal]\ncutoff_hz = 9.0\n", "b.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("signal.cutoff_hz"), "{e}");
-        let e = AnalysisSettings::from_toml("[static_posture]\nwindow_s = \"long\"\n", "c.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("window_s") && e.contains("line 2"), "{e}");
-    }
-
-    #[test]
-    fn camera_rotation_is_checked() {
-        let text = "[camera.pose_in_board]\nrotation = [[1,0,0],[0,1,0],[0,0,2]]\ntranslation_m = [0,2.8,0.8]\n";
-        let e = AnalysisSettings::from_toml(text, "d.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("camera.pose_in_board.rotation"), "{e}");
+            .contains("camera.pose_in_board.rotation"));
     }
 }

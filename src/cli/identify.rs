@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{identify, QualityReport};
-use sesc::profile::{NamedParameter, Profile, ProfileSubject, PROFILE_FORMAT, PROFILE_VERSION};
+use sesc::profile::{Profile, ProfileSubject};
 use sesc::recording::Subject;
 
 use super::table::{num, render};
@@ -78,30 +78,16 @@ pub fn run(args: Args) -> CliResult<()> {
     let identification = identify(&postures, model, &settings.identification, subject.height_m)
         .map_err(|e| format!("{}: {e}", names(&args.recordings)))?;
 
-    let profile = Profile {
-        format: PROFILE_FORMAT.to_string(),
-        version: PROFILE_VERSION,
-        created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
-        software: format!("sesc {}", env!("CARGO_PKG_VERSION")),
-        subject: ProfileSubject::from(&subject),
-        model,
-        parameters: model
-            .parameters()
-            .iter()
-            .zip(&identification.parameters_m)
-            .map(|(info, v)| NamedParameter {
-                name: info.name.to_string(),
-                value_m: *v,
-            })
-            .collect(),
-        report: identification.report.clone(),
+    let profile = Profile::new(
+        &format!("sesc {}", env!("CARGO_PKG_VERSION")),
+        ProfileSubject::from(&subject),
+        &identification,
         settings,
-        recordings: args
-            .recordings
+        args.recordings
             .iter()
             .map(|p| p.display().to_string())
             .collect(),
-    };
+    );
     profile.write(&args.output)?;
 
     if args.json {

@@ -284,11 +284,41 @@ impl LiveSignalPath {
     }
 }
 
+/// Test support: a session's records through the live path, each finished tick to `each`.
+#[cfg(test)]
+pub(crate) fn run_live(
+    header: &crate::recording::Header,
+    records: &[crate::recording::Record],
+    settings: &AnalysisSettings,
+    mut each: impl FnMut(Tick),
+) {
+    use crate::recording::Record;
+    let mut live = LiveSignalPath::new(
+        settings,
+        header.board.sensor_spacing_mm,
+        header.camera.pose_in_board,
+    )
+    .expect("valid settings");
+    let mut ticks = Vec::new();
+    for r in records {
+        match r {
+            Record::Board(b) => live.push_board(b),
+            Record::Skeleton(f) => {
+                live.push_skeleton(f);
+            }
+            _ => {}
+        }
+        live.advance(r.t(), &mut ticks);
+        ticks.drain(..).for_each(&mut each);
+    }
+    live.finish(&mut ticks);
+    ticks.drain(..).for_each(&mut each);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::pipeline::process_records;
-    use crate::recording::Record;
     use crate::simulate::{simulate, SimulationConfig};
 
     /// The live path gives the offline path's ticks, with the live filter's small difference.
@@ -305,24 +335,8 @@ mod tests {
             &settings,
         )
         .unwrap();
-        let mut live = LiveSignalPath::new(
-            &settings,
-            s.header.board.sensor_spacing_mm,
-            s.header.camera.pose_in_board,
-        )
-        .unwrap();
         let mut ticks = Vec::new();
-        for r in &s.records {
-            match r {
-                Record::Board(b) => live.push_board(b),
-                Record::Skeleton(f) => {
-                    live.push_skeleton(f);
-                }
-                _ => {}
-            }
-            live.advance(r.t(), &mut ticks);
-        }
-        live.finish(&mut ticks);
+        run_live(&s.header, &s.records, &settings, |t| ticks.push(t));
         // the live path also declares the silent end of the stream invalid
         assert!(ticks.len() >= offline.ticks.len());
         for t in &ticks[offline.ticks.len()..] {

@@ -15,9 +15,7 @@ use crate::identify::{
 use crate::literature::{BodyMeasurements, LiteratureTable};
 use crate::pipeline::Tick;
 use crate::posture::{StaticPosture, StaticPostureDetector};
-use crate::profile::{
-    Estimator, NamedParameter, Profile, ProfileSubject, PROFILE_FORMAT, PROFILE_VERSION,
-};
+use crate::profile::{Estimator, Profile, ProfileSubject};
 use crate::protocol::{
     Command, DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage,
 };
@@ -545,29 +543,16 @@ impl StateMachine {
         };
         match verdict {
             Ok(id) => {
-                let profile = Profile {
-                    format: PROFILE_FORMAT.to_string(),
-                    version: PROFILE_VERSION,
-                    created_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-                        .to_string(),
-                    software: format!("sescd {}", env!("CARGO_PKG_VERSION")),
-                    subject: ProfileSubject {
+                let profile = Profile::new(
+                    &format!("sescd {}", env!("CARGO_PKG_VERSION")),
+                    ProfileSubject {
                         id: self.subject.clone(),
                         ..ProfileSubject::from(&self.subject_info)
                     },
-                    model,
-                    parameters: params
-                        .iter()
-                        .zip(&id.parameters_m)
-                        .map(|(i, v)| NamedParameter {
-                            name: i.name.to_string(),
-                            value_m: *v,
-                        })
-                        .collect(),
-                    report: id.report.clone(),
-                    settings: self.settings.clone(),
-                    recordings: Vec::new(),
-                };
+                    &id,
+                    self.settings.clone(),
+                    Vec::new(),
+                );
                 self.calibration = None;
                 self.profile = Some(profile.clone());
                 self.requested_model = ModelName::Sesc;
@@ -700,8 +685,7 @@ impl StateMachine {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::daemon::live::LiveSignalPath;
-    use crate::recording::Record;
+    use crate::daemon::live::run_live;
     use crate::simulate::{simulate, SimulationConfig};
 
     /// A simulated session through the live path and the machine; returns the effects.
@@ -713,32 +697,10 @@ mod tests {
         let mut config = SimulationConfig::new(seed);
         config.subject_seed = subject_seed;
         let s = simulate(&config).unwrap();
-        let settings = AnalysisSettings::default();
-        let mut live = LiveSignalPath::new(
-            &settings,
-            s.header.board.sensor_spacing_mm,
-            s.header.camera.pose_in_board,
-        )
-        .unwrap();
-        let mut ticks = Vec::new();
         let mut effects = Vec::new();
-        for r in &s.records {
-            match r {
-                Record::Board(b) => live.push_board(b),
-                Record::Skeleton(f) => {
-                    live.push_skeleton(f);
-                }
-                _ => {}
-            }
-            live.advance(r.t(), &mut ticks);
-            for t in ticks.drain(..) {
-                machine.on_tick(&t, &mut effects);
-            }
-        }
-        live.finish(&mut ticks);
-        for t in ticks.drain(..) {
-            machine.on_tick(&t, &mut effects);
-        }
+        run_live(&s.header, &s.records, &AnalysisSettings::default(), |t| {
+            machine.on_tick(&t, &mut effects)
+        });
         effects
     }
 
