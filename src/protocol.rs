@@ -248,6 +248,8 @@ pub enum Command {
     },
     StartRecording,
     StopRecording,
+    /// Zero the Balance Board from a 2 s average of the empty board.
+    Tare,
 }
 
 /// A parsed client request.
@@ -327,6 +329,7 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
         "restart_calibration" => Ok(Request::Command(Command::RestartCalibration)),
         "start_recording" => Ok(Request::Command(Command::StartRecording)),
         "stop_recording" => Ok(Request::Command(Command::StopRecording)),
+        "tare" => Ok(Request::Command(Command::Tare)),
         "select_subject" => string_arg("subject").and_then(|s| {
             if s.is_empty() || s.len() > 128 {
                 Err(ProtocolError::new(

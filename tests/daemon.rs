@@ -483,6 +483,23 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
         "{status}"
     );
     assert_eq!(status["result"]["state"], "idle");
+    // the emulated board has nobody on it yet or again; a tare request reaches the driver
+    let (r, _) = c.request(json!({"cmd": "tare"}));
+    assert_eq!(r["ok"], true, "{r}");
+    // the driver answers: tared, or refused because the simulated subject stands on it
+    let deadline = Instant::now() + Duration::from_secs(8);
+    loop {
+        let (status, _) = c.request(json!({"cmd": "status"}));
+        let detail = status["result"]["sources"][0]["detail"]
+            .as_str()
+            .unwrap_or("")
+            .to_string();
+        if detail.contains("tare") {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no tare outcome: {status}");
+        std::thread::sleep(Duration::from_millis(200));
+    }
     daemon.signal("TERM");
     assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
 }

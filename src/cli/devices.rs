@@ -132,6 +132,7 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
                 tare_on_start: false,
                 ..config
             },
+            tare: Default::default(),
         })
     } else {
         Box::new(BoardDeviceSource {
@@ -139,6 +140,7 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
             tare_path: args.tare.clone(),
             clock,
             config,
+            tare: Default::default(),
         })
     };
     let thread = spawn_source(source, sink, stop.clone())?;

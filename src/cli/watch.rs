@@ -59,6 +59,9 @@ pub enum CtlCommand {
     StartRecording,
     #[value(name = "stop_recording")]
     StopRecording,
+    /// Zero the Balance Board (it must be empty for 2 s).
+    #[value(name = "tare")]
+    Tare,
 }
 
 #[derive(clap::Args, Debug)]
@@ -371,6 +374,7 @@ pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
         C::SetModel => ("set_model", Some("model")),
         C::StartRecording => ("start_recording", None),
         C::StopRecording => ("stop_recording", None),
+        C::Tare => ("tare", None),
     };
     let mut request = serde_json::json!({"id": 1, "cmd": name});
     match (key, args.arg) {

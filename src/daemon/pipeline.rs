@@ -16,7 +16,7 @@ use crate::daemon::config::DaemonConfig;
 use crate::daemon::interfaces::{CommandRequest, Publisher};
 use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
-use crate::daemon::source::SourceEvent;
+use crate::daemon::source::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
 use crate::pipeline::Tick;
 use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
@@ -63,6 +63,8 @@ pub struct DaemonPipeline {
     ticks: Vec<Tick>,
     effects: Vec<Effect>,
     sources: Vec<(String, bool, String)>,
+    /// The board source's tare request, when a board is configured.
+    tare: Option<TareRequest>,
 }
 
 fn now_rfc3339() -> String {
@@ -138,11 +140,17 @@ impl DaemonPipeline {
             ticks: Vec::new(),
             effects: Vec::new(),
             sources: Vec::new(),
+            tare: None,
         };
         if let Some(id) = p.config.daemon.subject.clone() {
             p.select_subject(&id, None);
         }
         Ok(p)
+    }
+
+    /// Lets the `tare` command reach the board source.
+    pub fn set_tare_request(&mut self, tare: TareRequest) {
+        self.tare = Some(tare);
     }
 
     pub fn state(&self) -> crate::protocol::DaemonState {
@@ -478,6 +486,22 @@ impl DaemonPipeline {
                 }
             }
             Command::Status => Ok(self.status()),
+            Command::Tare => match (&self.tare, self.machine.state()) {
+                (None, _) => Err(ProtocolError::new(
+                    "wrong_state",
+                    "no Balance Board is configured",
+                )),
+                (Some(_), s) if s != crate::protocol::DaemonState::Idle => Err(ProtocolError::new(
+                    "wrong_state",
+                    "someone is on the board: the tare needs it empty for 2 s",
+                )),
+                (Some(t), _) => {
+                    t.request();
+                    Ok(
+                        json!({ "tare": "requested: keep the board empty for 2 s (see status.sources)" }),
+                    )
+                }
+            },
             other => {
                 let mut effects = std::mem::take(&mut self.effects);
                 let r = self.machine.on_command(other, &mut effects);

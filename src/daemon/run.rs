@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use crate::daemon::clock::{Clock, MonotonicClock};
 use crate::daemon::config::{BoardChoice, DaemonConfig, SourceKind};
 use crate::daemon::pipeline::{Control, DaemonPipeline};
-use crate::daemon::source::{spawn_source, SampleSink, Source, StopFlag};
+use crate::daemon::source::{spawn_source, SampleSink, Source, StopFlag, TareRequest};
 use crate::daemon::sources::{BoardDeviceSource, ReplaySource, SimulatedSource};
 use crate::server;
 use crate::store::Store;
@@ -53,7 +53,7 @@ pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, S
 /// The configured sources, and the clock the pipeline runs on (None: the events' own times).
 type Sources = (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>);
 
-fn sources(config: &DaemonConfig, mono: MonotonicClock) -> Sources {
+fn sources(config: &DaemonConfig, mono: MonotonicClock, tare: &TareRequest) -> Sources {
     let s = &config.source;
     match s.kind {
         SourceKind::Simulated => (
@@ -96,6 +96,7 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> Sources {
                             tare_on_start: false,
                             ..wii_balance_board::SourceConfig::default()
                         },
+                        tare: tare.clone(),
                     })),
                     Err(e) => tracing::error!("emulated board: {e}"),
                 }
@@ -106,6 +107,7 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock) -> Sources {
                     tare_path: config.daemon.state_dir.join("board-tare.json"),
                     clock: mono,
                     config: wii_balance_board::SourceConfig::default(),
+                    tare: tare.clone(),
                 }));
             }
             if v.is_empty() {
@@ -169,11 +171,15 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
         .map_err(|e| format!("{}: {e}", config.server.socket.display()))?;
 
     let mono = MonotonicClock::new();
-    let (sources, clock) = sources(&config, mono);
+    let tare = TareRequest::default();
+    let (sources, clock) = sources(&config, mono, &tare);
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();
-    let pipeline = DaemonPipeline::new(config.clone(), clock, hub.clone(), Some(store))?;
+    let mut pipeline = DaemonPipeline::new(config.clone(), clock, hub.clone(), Some(store))?;
+    if config.source.kind == SourceKind::Devices && config.source.board != BoardChoice::None {
+        pipeline.set_tare_request(tare);
+    }
 
     let watchdog = config.daemon.watchdog && sd_notify::watchdog_enabled().is_some();
     let pipeline_thread = std::thread::Builder::new()

@@ -104,6 +104,20 @@ impl StopFlag {
     }
 }
 
+/// A request from the pipeline to a device source (the Balance Board's tare).
+#[derive(Debug, Clone, Default)]
+pub struct TareRequest(Arc<AtomicBool>);
+
+impl TareRequest {
+    pub fn request(&self) {
+        self.0.store(true, Ordering::Release);
+    }
+    /// True once per request.
+    pub fn take(&self) -> bool {
+        self.0.swap(false, Ordering::AcqRel)
+    }
+}
+
 /// A source of samples. `run` is called on its own thread and returns when the source ends or
 /// `stop` is set.
 pub trait Source: Send {

@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 use wii_balance_board::{BoardEvent, BoardSource, Connector, JsonTareStore, SourceConfig};
 
 use crate::daemon::clock::MonotonicClock;
-use crate::daemon::source::{SampleSink, Source, SourceEvent, StopFlag};
+use crate::daemon::source::{SampleSink, Source, SourceEvent, StopFlag, TareRequest};
 use crate::recording::{BoardSample, Header, Record, RecordingError, RecordingReader};
 use crate::simulate::{simulate, SimulationConfig};
 
@@ -244,6 +244,8 @@ pub struct BoardDeviceSource<C: Connector + 'static> {
     pub tare_path: PathBuf,
     pub clock: MonotonicClock,
     pub config: SourceConfig,
+    /// Set by the pipeline's `tare` command.
+    pub tare: TareRequest,
 }
 
 impl<C: Connector + 'static> Source for BoardDeviceSource<C> {
@@ -265,6 +267,9 @@ impl<C: Connector + 'static> Source for BoardDeviceSource<C> {
             }
         };
         while !stop.is_stopped() {
+            if this.tare.take() {
+                board.request_tare();
+            }
             let Ok(event) = board.events().recv_timeout(Duration::from_millis(100)) else {
                 continue;
             };
@@ -290,10 +295,18 @@ impl<C: Connector + 'static> Source for BoardDeviceSource<C> {
                     address,
                     offsets_kg,
                 } => {
-                    tracing::info!("board {address}: tare {offsets_kg:?} kg")
+                    tracing::info!("board {address}: tare {offsets_kg:?} kg");
+                    sink.send(SourceEvent::Connected {
+                        source: "board".into(),
+                        detail: format!("{address}: tared, offsets {offsets_kg:.3?} kg"),
+                    });
                 }
                 BoardEvent::TareRejected { reason } => {
-                    tracing::warn!("board: tare refused: {reason}")
+                    tracing::warn!("board: tare refused: {reason}");
+                    sink.send(SourceEvent::Connected {
+                        source: "board".into(),
+                        detail: format!("tare refused: {reason}"),
+                    });
                 }
             }
         }

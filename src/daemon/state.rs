@@ -663,9 +663,10 @@ impl StateMachine {
                 }
                 Ok(self.status())
             }
-            Command::SelectSubject { .. } | Command::StartRecording | Command::StopRecording => {
-                Err(ProtocolError::new("internal", "handled by the daemon"))
-            }
+            Command::SelectSubject { .. }
+            | Command::StartRecording
+            | Command::StopRecording
+            | Command::Tare => Err(ProtocolError::new("internal", "handled by the daemon")),
         }
     }
 

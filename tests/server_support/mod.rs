@@ -51,7 +51,7 @@ pub fn fake_pipeline(rx: crossbeam_channel::Receiver<CommandRequest>) {
                 drop(reply);
                 continue;
             }
-            Command::StartRecording | Command::StopRecording => Ok(Value::Null),
+            Command::StartRecording | Command::StopRecording | Command::Tare => Ok(Value::Null),
         };
         let _ = reply.send(answer);
     }
