@@ -18,8 +18,9 @@
 //! follows other rules (expiry on the pipeline's 20 ms timer, early flush of a run).
 //!
 //! Reported: processing + delivery = client read instant − that arrival, and its two halves
-//! (arrival → `publish` of the com message on the pipeline thread; publish → line read by the
-//! client). Separately, the inherent signal-path delay: arrival − t_k (the lag plus the wait for
+//! (arrival → the pipeline thread hands the com message to the hub: the pipeline's work;
+//! hand-over → line read by the client: serialisation, queue, writer task, socket, client
+//! thread). Separately, the inherent signal-path delay: arrival − t_k (the lag plus the wait for
 //! the next sample on the slowest channel), which no amount of speed removes.
 //!
 //! Environment: `SESC_BENCH_CLIENTS` (default "1,10,100"), `SESC_BENCH_POSTURES` (default 15:
@@ -45,7 +46,7 @@ use sesc::signal::{centre_of_pressure, tick_time, SignalSettings};
 use sesc::simulate::{simulate, SimulatedSession, SimulationConfig};
 use sesc::store::Store;
 
-/// The hub, with the instant each com message was published (on the pipeline thread).
+/// The real hub, with the instant each com message was handed to it (on the pipeline thread).
 struct TimedHub {
     hub: Arc<Hub>,
     clock: MonotonicClock,
@@ -54,13 +55,15 @@ struct TimedHub {
 }
 
 impl Publisher for TimedHub {
+    /// Stamped when the pipeline hands the message over, before the hub serialises and queues
+    /// it: a client's writer can be woken and read the line before `Hub::publish` returns.
     fn publish(&self, msg: &ServerMessage) {
-        self.hub.publish(msg);
         if let ServerMessage::Com { t, .. } = msg {
             let now = self.clock.now_s();
             let k = (t * self.rate_hz).round() as i64;
             self.published.lock().unwrap().push((k, now));
         }
+        self.hub.publish(msg);
     }
 
     fn wants(&self, stream: Stream) -> bool {
