@@ -241,6 +241,15 @@ impl Publisher for Hub {
             }
         }
     }
+
+    /// Whether any client is subscribed to `stream` (the pipeline skips building raw messages
+    /// nobody wants).
+    fn wants(&self, stream: Stream) -> bool {
+        let clients = self.clients.read().unwrap_or_else(PoisonError::into_inner);
+        clients
+            .iter()
+            .any(|c| c.subscriptions.load(Ordering::Acquire) & bit(stream) != 0)
+    }
 }
 
 /// A client's place in the hub; leaving the hub when dropped.
