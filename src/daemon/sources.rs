@@ -30,6 +30,14 @@ fn sleep_until(due: Instant, stop: &StopFlag) -> bool {
     }
 }
 
+/// Sleeps `seconds` (the configured start delay), unless stopped first.
+fn sleep_for(seconds: f64, stop: &StopFlag) -> bool {
+    sleep_until(
+        Instant::now() + Duration::from_secs_f64(seconds.max(0.0)),
+        stop,
+    )
+}
+
 /// Plays records: record time `t` becomes `base + t − first_t`. `speed` 0 = as fast as the
 /// pipeline takes them (back-pressure instead of dropping). Returns the last time sent, or None
 /// if stopped.
@@ -114,10 +122,7 @@ impl Source for ReplaySource {
     }
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
-        if !sleep_until(
-            Instant::now() + Duration::from_secs_f64(self.start_delay_s),
-            &stop,
-        ) {
+        if !sleep_for(self.start_delay_s, &stop) {
             return;
         }
         let mut base = 0.0;
@@ -186,10 +191,7 @@ impl Source for SimulatedSource {
     }
 
     fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag) {
-        if !sleep_until(
-            Instant::now() + Duration::from_secs_f64(self.start_delay_s),
-            &stop,
-        ) {
+        if !sleep_for(self.start_delay_s, &stop) {
             return;
         }
         let mut n = 0u64;
