@@ -325,8 +325,12 @@ impl StateMachine {
             cop_board_mm: tick.cop_mm,
             load_kg: tick.load_kg,
         }));
-        let present_now =
-            tick.pose.is_some() && tick.load_kg.is_some_and(|l| l >= self.presence.min_load_kg);
+        // On the board with a skeleton; or, with a stored SESC and no board at all (no load
+        // samples), the skeleton alone: the Kinect alone is enough to track.
+        let board_missing = tick.load_kg.is_none();
+        let present_now = tick.pose.is_some()
+            && (tick.load_kg.is_some_and(|l| l >= self.presence.min_load_kg)
+                || (board_missing && self.profile.is_some()));
         if present_now {
             self.present_ticks += 1;
             self.absent_ticks = 0;
@@ -807,6 +811,59 @@ mod tests {
                 ..
             })
         )));
+    }
+
+    #[test]
+    fn with_a_profile_the_skeleton_alone_is_enough_to_track() {
+        let mut m = StateMachine::new(
+            AnalysisSettings::default(),
+            PresenceSettings::default(),
+            CalibrationSettings::default(),
+        );
+        let first = run_session(1, 1, &mut m);
+        let profile = first
+            .iter()
+            .find_map(|e| match e {
+                Effect::Identified { profile } => Some(*profile.clone()),
+                _ => None,
+            })
+            .unwrap();
+        let mut config = SimulationConfig::new(2);
+        config.subject_seed = 1;
+        config.postures = 6;
+        let mut s = simulate(&config).unwrap();
+        s.records
+            .retain(|r| !matches!(r, crate::recording::Record::Board(_)));
+        for with_profile in [true, false] {
+            let mut m = StateMachine::new(
+                AnalysisSettings::default(),
+                PresenceSettings::default(),
+                CalibrationSettings::default(),
+            );
+            let mut effects = Vec::new();
+            m.set_subject(
+                Some("sim-1".into()),
+                Subject::default(),
+                with_profile.then(|| profile.clone()),
+                &mut effects,
+            );
+            run_live(&s.header, &s.records, &AnalysisSettings::default(), |t| {
+                m.on_tick(&t, &mut effects)
+            });
+            let coms = effects
+                .iter()
+                .filter(|e| matches!(e, Effect::Publish(ServerMessage::Com { .. })))
+                .count();
+            if with_profile {
+                use DaemonState::*;
+                assert_eq!(states(&effects), [SubjectPresent, Tracking, Idle]);
+                assert!(coms > 300, "{coms}");
+            } else {
+                // without a profile nothing can be done without the board
+                assert!(states(&effects).is_empty());
+                assert_eq!(coms, 0);
+            }
+        }
     }
 
     #[test]
