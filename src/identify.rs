@@ -55,6 +55,8 @@ pub enum IdentificationError {
         "the configuration matrix has {rows} rows for {columns} parameters: more rows are needed"
     )]
     TooFewRows { rows: usize, columns: usize },
+    #[error("the least-squares solution failed: {0}")]
+    Numerical(String),
 }
 
 /// A least-squares solution and its statistics (the paper's equations 16–22).
@@ -99,7 +101,7 @@ pub fn solve_least_squares(
     }
     let svd = d.clone().svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
-        unreachable!("svd computed with u and v")
+        return Err(IdentificationError::Numerical("the SVD gave no singular vectors".to_string()));
     };
     let s = &svd.singular_values;
     let s_max = s.iter().copied().fold(0.0, f64::max);
