@@ -101,7 +101,9 @@ pub fn solve_least_squares(
     }
     let svd = d.clone().svd(true, true);
     let (Some(u), Some(v_t)) = (svd.u.as_ref(), svd.v_t.as_ref()) else {
-        return Err(IdentificationError::Numerical("the SVD gave no singular vectors".to_string()));
+        return Err(IdentificationError::Numerical(
+            "the SVD gave no singular vectors".to_string(),
+        ));
     };
     let s = &svd.singular_values;
     let s_max = s.iter().copied().fold(0.0, f64::max);
