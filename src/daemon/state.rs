@@ -774,21 +774,29 @@ mod tests {
         assert_eq!(ended, 1);
     }
 
-    #[test]
-    fn with_a_stored_profile_the_subject_goes_straight_to_tracking() {
-        let mut m = StateMachine::new(
+    fn machine() -> StateMachine {
+        StateMachine::new(
             AnalysisSettings::default(),
             PresenceSettings::default(),
             CalibrationSettings::default(),
-        );
-        let first = run_session(1, 1, &mut m);
-        let profile = first
+        )
+    }
+
+    /// The profile a calibration session of simulated subject 1 gives.
+    fn calibrated_profile() -> Profile {
+        let effects = run_session(1, 1, &mut machine());
+        effects
             .iter()
             .find_map(|e| match e {
                 Effect::Identified { profile } => Some(*profile.clone()),
                 _ => None,
             })
-            .unwrap();
+            .expect("the calibration session passes the quality gate")
+    }
+
+    #[test]
+    fn with_a_stored_profile_the_subject_goes_straight_to_tracking() {
+        let profile = calibrated_profile();
         let mut m = StateMachine::new(
             AnalysisSettings::default(),
             PresenceSettings::default(),
@@ -815,19 +823,7 @@ mod tests {
 
     #[test]
     fn with_a_profile_the_skeleton_alone_is_enough_to_track() {
-        let mut m = StateMachine::new(
-            AnalysisSettings::default(),
-            PresenceSettings::default(),
-            CalibrationSettings::default(),
-        );
-        let first = run_session(1, 1, &mut m);
-        let profile = first
-            .iter()
-            .find_map(|e| match e {
-                Effect::Identified { profile } => Some(*profile.clone()),
-                _ => None,
-            })
-            .unwrap();
+        let profile = calibrated_profile();
         let mut config = SimulationConfig::new(2);
         config.subject_seed = 1;
         config.postures = 6;
