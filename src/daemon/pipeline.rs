@@ -220,13 +220,8 @@ impl DaemonPipeline {
                 self.publisher.publish(&m);
             }
         }
-        if let Some(c) = &self.event_clock {
-            match &event {
-                SourceEvent::Board(b) => c.advance_to(b.t),
-                SourceEvent::Skeleton(s) => c.advance_to(s.t),
-                SourceEvent::Accel(a) => c.advance_to(a.t),
-                _ => {}
-            }
+        if let (Some(c), Some(t)) = (&self.event_clock, event.sample_t()) {
+            c.advance_to(t);
         }
         match &event {
             SourceEvent::Board(b) => {
@@ -271,10 +266,7 @@ impl DaemonPipeline {
                 self.set_source(source, false, "ended");
             }
         }
-        if matches!(
-            event,
-            SourceEvent::Board(_) | SourceEvent::Skeleton(_) | SourceEvent::Accel(_)
-        ) {
+        if event.sample_t().is_some() {
             if let Some(r) = self.recorder.as_mut() {
                 r.write_event(&event);
             } else {
@@ -296,24 +288,15 @@ impl DaemonPipeline {
     }
 
     fn keep_pre_roll(&mut self, event: SourceEvent) {
-        let t = match &event {
-            SourceEvent::Board(b) => b.t,
-            SourceEvent::Skeleton(s) => s.t,
-            SourceEvent::Accel(a) => a.t,
-            _ => return,
-        };
+        let Some(t) = event.sample_t() else { return };
         self.pre_roll.push_back(event);
         let horizon = t - self.config.recording.pre_roll_s;
-        while let Some(front) = self.pre_roll.front() {
-            let ft = match front {
-                SourceEvent::Board(b) => b.t,
-                SourceEvent::Skeleton(s) => s.t,
-                SourceEvent::Accel(a) => a.t,
-                _ => t,
-            };
-            if ft >= horizon {
-                break;
-            }
+        while self
+            .pre_roll
+            .front()
+            .and_then(SourceEvent::sample_t)
+            .is_some_and(|ft| ft < horizon)
+        {
             self.pre_roll.pop_front();
         }
     }
@@ -354,12 +337,7 @@ impl DaemonPipeline {
         let t0 = self
             .pre_roll
             .front()
-            .map(|e| match e {
-                SourceEvent::Board(b) => b.t,
-                SourceEvent::Skeleton(s) => s.t,
-                SourceEvent::Accel(a) => a.t,
-                _ => t0_hint,
-            })
+            .and_then(SourceEvent::sample_t)
             .unwrap_or(t0_hint)
             .min(t0_hint);
         let mut header = self.header.clone();

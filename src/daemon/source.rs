@@ -36,6 +36,18 @@ pub enum SourceEvent {
     },
 }
 
+impl SourceEvent {
+    /// The time of a sample (board, skeleton, accel); None for the other events.
+    pub fn sample_t(&self) -> Option<f64> {
+        match self {
+            SourceEvent::Board(b) => Some(b.t),
+            SourceEvent::Skeleton(s) => Some(s.t),
+            SourceEvent::Accel(a) => Some(a.t),
+            _ => None,
+        }
+    }
+}
+
 /// The sending half handed to a source: never blocks.
 #[derive(Clone)]
 pub struct SampleSink {
