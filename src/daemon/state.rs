@@ -721,11 +721,7 @@ mod tests {
 
     #[test]
     fn a_calibration_session_goes_from_idle_to_tracking_and_back() {
-        let mut m = StateMachine::new(
-            AnalysisSettings::default(),
-            PresenceSettings::default(),
-            CalibrationSettings::default(),
-        );
+        let mut m = machine();
         let mut e = Vec::new();
         m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
         let effects = run_session(1, 1, &mut m);
@@ -797,11 +793,7 @@ mod tests {
     #[test]
     fn with_a_stored_profile_the_subject_goes_straight_to_tracking() {
         let profile = calibrated_profile();
-        let mut m = StateMachine::new(
-            AnalysisSettings::default(),
-            PresenceSettings::default(),
-            CalibrationSettings::default(),
-        );
+        let mut m = machine();
         let mut e = Vec::new();
         m.set_subject(
             Some("sim-1".into()),
@@ -831,11 +823,7 @@ mod tests {
         s.records
             .retain(|r| !matches!(r, crate::recording::Record::Board(_)));
         for with_profile in [true, false] {
-            let mut m = StateMachine::new(
-                AnalysisSettings::default(),
-                PresenceSettings::default(),
-                CalibrationSettings::default(),
-            );
+            let mut m = machine();
             let mut effects = Vec::new();
             m.set_subject(
                 Some("sim-1".into()),
@@ -864,11 +852,7 @@ mod tests {
 
     #[test]
     fn commands_check_the_state() {
-        let mut m = StateMachine::new(
-            AnalysisSettings::default(),
-            PresenceSettings::default(),
-            CalibrationSettings::default(),
-        );
+        let mut m = machine();
         let mut e = Vec::new();
         assert_eq!(
             m.on_command(&Command::StartCalibration, &mut e)
