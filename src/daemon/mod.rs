@@ -8,6 +8,7 @@ pub mod live;
 pub mod pipeline;
 pub mod recorder;
 pub mod run;
+pub mod skeleton;
 pub mod source;
 pub mod sources;
 pub mod state;

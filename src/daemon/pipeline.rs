@@ -16,6 +16,7 @@ use crate::daemon::config::DaemonConfig;
 use crate::daemon::interfaces::{CommandRequest, Publisher};
 use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
+use crate::daemon::skeleton::CameraPoseEstimate;
 use crate::daemon::source::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
 use crate::pipeline::Tick;
@@ -65,6 +66,8 @@ pub struct DaemonPipeline {
     sources: Vec<(String, bool, String)>,
     /// The board source's tare request, when a board is configured.
     tare: Option<TareRequest>,
+    /// The configuration or a recording gave the camera pose (estimates are then ignored).
+    camera_pose_given: bool,
 }
 
 fn now_rfc3339() -> String {
@@ -141,6 +144,7 @@ impl DaemonPipeline {
             effects: Vec::new(),
             sources: Vec::new(),
             tare: None,
+            camera_pose_given: camera.is_some(),
         };
         if let Some(id) = p.config.daemon.subject.clone() {
             p.select_subject(&id, None);
@@ -240,8 +244,10 @@ impl DaemonPipeline {
                 }
             }
             SourceEvent::Accel(_) => self.counters.accel_samples += 1,
+            SourceEvent::CameraPose(c) => self.estimated_camera_pose(c),
             SourceEvent::Header(h) => {
                 if let Some(pose) = h.camera.pose_in_board {
+                    self.camera_pose_given = true;
                     self.signal.set_camera_pose(pose);
                     self.header.camera.pose_in_board = Some(pose);
                 }
@@ -273,6 +279,26 @@ impl DaemonPipeline {
                 self.keep_pre_roll(event);
             }
         }
+    }
+
+    /// A pose worked out from the scene is used unless the configuration (or a recording's
+    /// header) gave one: a measured pose beats an estimate.
+    fn estimated_camera_pose(&mut self, c: &CameraPoseEstimate) {
+        if self.camera_pose_given {
+            tracing::debug!("camera pose estimate ignored: the configuration gives one");
+            return;
+        }
+        if self.header.camera.pose_in_board.is_none() {
+            tracing::info!(
+                "camera pose from the scene: {:.2} m above the floor, pitch {:.1}°, roll {:.1}°, board {}",
+                c.height_above_floor_m,
+                c.pitch_degs,
+                c.roll_degs,
+                if c.board_found { "found" } else { "not found (placement from settings)" }
+            );
+        }
+        self.signal.set_camera_pose(c.pose);
+        self.header.camera.pose_in_board = Some(c.pose);
     }
 
     fn set_source(&mut self, name: &str, connected: bool, detail: &str) {

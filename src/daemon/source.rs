@@ -7,6 +7,7 @@ use std::sync::Arc;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
+use crate::daemon::skeleton::CameraPoseEstimate;
 use crate::recording::{AccelSample, BoardSample, Header, SkeletonFrame};
 
 /// What a source sends. Sample times are seconds on the pipeline's clock (stamped on arrival).
@@ -30,6 +31,8 @@ pub enum SourceEvent {
     },
     /// What a recording's header says about the session (subject, board, camera).
     Header(Box<Header>),
+    /// The camera's pose as a skeleton source worked it out from the scene.
+    CameraPose(CameraPoseEstimate),
     /// A replayed recording or a simulated session reached its end.
     Ended {
         source: String,
