@@ -9,6 +9,7 @@
 pub mod accel;
 pub mod depth;
 mod device;
+pub mod fakenect_dir;
 pub mod ffi;
 pub mod render;
 
