@@ -71,7 +71,41 @@ pub fn run_devices() -> CliResult<()> {
         Err(e) => println!("  evdev: no board ({e})"),
     }
     println!("Kinect v1");
-    println!("  not supported yet: its driver is the next step (docs/devices.md)");
+    println!(
+        "  libfreenect: {}",
+        match kinect_v1::backend() {
+            kinect_v1::Backend::Hardware => "the USB library".to_string(),
+            kinect_v1::Backend::Fakenect => format!(
+                "the fake library, playing {}",
+                std::env::var("FAKENECT_PATH")
+                    .unwrap_or_else(|_| "nothing (FAKENECT_PATH unset)".into())
+            ),
+        }
+    );
+    let usb = kinect_v1::list_usb_cameras(std::path::Path::new("/sys/bus/usb/devices"));
+    if usb.is_empty() && kinect_v1::backend() == kinect_v1::Backend::Hardware {
+        println!("  usb: no camera (045e:02ae) on the bus");
+    }
+    for c in &usb {
+        println!(
+            "  usb: camera 045e:{:04x} at {} ({}{})",
+            c.product,
+            c.bus_path,
+            c.node
+                .as_ref()
+                .map(|n| n.display().to_string())
+                .unwrap_or_default(),
+            if c.accessible {
+                ", accessible"
+            } else {
+                ", NOT accessible: install systemd/61-sesc-kinect.rules (docs/devices.md)"
+            }
+        );
+    }
+    match kinect_v1::count_devices() {
+        Ok(n) => println!("  libfreenect sees {n} camera(s)"),
+        Err(e) => println!("  libfreenect: {e}"),
+    }
     Ok(())
 }
 

@@ -3,6 +3,7 @@
 mod daemon;
 mod devices;
 mod identify;
+mod kinect;
 mod replay;
 mod simulate;
 mod table;
@@ -68,6 +69,8 @@ pub enum Command {
     Watch(watch::WatchArgs),
     /// Send one command to the running daemon and print its reply.
     Ctl(watch::CtlArgs),
+    /// Write a synthetic Kinect depth recording (fakenect format) of a posed body.
+    RenderFakenect(kinect::RenderArgs),
 }
 
 /// Settings shared by the analysis commands.
@@ -210,5 +213,6 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Record(a) => devices::run_record(a),
         Command::Watch(a) => watch::run_watch(a),
         Command::Ctl(a) => watch::run_ctl(a),
+        Command::RenderFakenect(a) => kinect::run_render(a),
     }
 }

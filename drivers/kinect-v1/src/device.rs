@@ -754,3 +754,114 @@ impl Pump {
         }
     }
 }
+
+/// Microsoft's USB vendor id and the Kinect v1 camera's product ids: 02ae (model 1414, in the
+/// udev rule) and 02bf (libfreenect's `PID_K4W_CAMERA`, Kinect for Windows; untested here).
+pub const USB_VENDOR: u16 = 0x045e;
+pub const USB_CAMERA_PRODUCTS: [u16; 2] = [0x02ae, 0x02bf];
+
+/// A Kinect camera seen on the USB bus (sysfs), whether or not libfreenect can open it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UsbCamera {
+    /// The sysfs device directory name (`1-1.2`).
+    pub bus_path: String,
+    pub product: u16,
+    /// Its device node (`/dev/bus/usb/001/005`) and whether this process may open it.
+    pub node: Option<PathBuf>,
+    pub accessible: bool,
+}
+
+/// Kinect cameras under `sysfs_usb` (normally `/sys/bus/usb/devices`). Needs no library and no
+/// permission: it explains an empty `freenect_num_devices` (no camera, or no access).
+pub fn list_usb_cameras(sysfs_usb: &std::path::Path) -> Vec<UsbCamera> {
+    let Ok(entries) = std::fs::read_dir(sysfs_usb) else {
+        return Vec::new();
+    };
+    let read_hex = |p: PathBuf| -> Option<u16> {
+        u16::from_str_radix(std::fs::read_to_string(p).ok()?.trim(), 16).ok()
+    };
+    let read_num =
+        |p: PathBuf| -> Option<u32> { std::fs::read_to_string(p).ok()?.trim().parse().ok() };
+    let mut found: Vec<UsbCamera> = entries
+        .flatten()
+        .filter_map(|e| {
+            let dir = e.path();
+            if read_hex(dir.join("idVendor"))? != USB_VENDOR {
+                return None;
+            }
+            let product = read_hex(dir.join("idProduct"))?;
+            if !USB_CAMERA_PRODUCTS.contains(&product) {
+                return None;
+            }
+            let node = match (read_num(dir.join("busnum")), read_num(dir.join("devnum"))) {
+                (Some(b), Some(d)) => Some(PathBuf::from(format!("/dev/bus/usb/{b:03}/{d:03}"))),
+                _ => None,
+            };
+            let accessible = node.as_ref().is_some_and(|n| {
+                std::fs::OpenOptions::new()
+                    .read(true)
+                    .write(true)
+                    .open(n)
+                    .is_ok()
+            });
+            Some(UsbCamera {
+                bus_path: e.file_name().to_string_lossy().into_owned(),
+                product,
+                node,
+                accessible,
+            })
+        })
+        .collect();
+    found.sort_by(|a, b| a.bus_path.cmp(&b.bus_path));
+    found
+}
+
+/// How many cameras libfreenect sees (opens and closes a context). Under the fake library
+/// without `$FAKENECT_PATH` it returns 0 instead of calling it, since fakenect would `exit(1)`.
+pub fn count_devices() -> Result<u32, Error> {
+    if backend() == Backend::Fakenect && std::env::var_os("FAKENECT_PATH").is_none() {
+        return Ok(0);
+    }
+    let mut ctx = ptr::null_mut();
+    let rc = unsafe { ffi::freenect_init(&mut ctx, ptr::null_mut()) };
+    if rc < 0 || ctx.is_null() {
+        return Err(Error::Freenect {
+            call: "freenect_init",
+            code: rc,
+        });
+    }
+    unsafe { ffi::freenect_set_log_level(ctx, ffi::FREENECT_LOG_WARNING) };
+    let n = unsafe { ffi::freenect_num_devices(ctx) };
+    unsafe { ffi::freenect_shutdown(ctx) };
+    Ok(n.max(0) as u32)
+}
+
+#[cfg(test)]
+mod usb_tests {
+    use super::*;
+
+    #[test]
+    fn finds_cameras_in_a_sysfs_tree() {
+        let d = tempfile::tempdir().unwrap();
+        let dev = |name: &str, vendor: &str, product: &str| {
+            let p = d.path().join(name);
+            std::fs::create_dir_all(&p).unwrap();
+            std::fs::write(p.join("idVendor"), format!("{vendor}\n")).unwrap();
+            std::fs::write(p.join("idProduct"), format!("{product}\n")).unwrap();
+            std::fs::write(p.join("busnum"), "1\n").unwrap();
+            std::fs::write(p.join("devnum"), "7\n").unwrap();
+        };
+        dev("1-1.2", "045e", "02ae");
+        dev("1-1.1", "045e", "02b0"); // the motor: not a camera
+        dev("2-1", "1d6b", "0002");
+        let cams = list_usb_cameras(d.path());
+        assert_eq!(cams.len(), 1);
+        assert_eq!(cams[0].bus_path, "1-1.2");
+        assert_eq!(cams[0].product, 0x02ae);
+        assert_eq!(
+            cams[0].node.as_deref(),
+            Some(std::path::Path::new("/dev/bus/usb/001/007"))
+        );
+        assert!(list_usb_cameras(&d.path().join("missing")).is_empty());
+    }
+}

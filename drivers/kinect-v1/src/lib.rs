@@ -16,7 +16,7 @@ pub mod render;
 pub use accel::AxisMap;
 pub use depth::Intrinsics;
 pub use device::{
-    backend, AccelSample, Backend, Config, DepthFrame, DisconnectReason, Error, Event, Kinect, Led,
-    Stats, TiltStatus,
+    backend, count_devices, list_usb_cameras, AccelSample, Backend, Config, DepthFrame,
+    DisconnectReason, Error, Event, Kinect, Led, Stats, TiltStatus, UsbCamera,
 };
 pub use render::{render_fakenect_dir, Joint, Pose, RenderOptions, RenderedRecording};
