@@ -14,6 +14,7 @@
 //!
 //! Frames and units: shared/docs/recording-format.md (camera frame, +y up, metres).
 
+pub mod forest;
 pub mod image;
 pub mod parts;
 
