@@ -16,6 +16,8 @@
 
 pub mod image;
 pub mod parts;
+pub mod scene;
+pub mod segment;
 
 pub use kinect_v1::render::Joint;
 pub use kinect_v1::Intrinsics;

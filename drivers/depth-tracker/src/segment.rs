@@ -1,0 +1,682 @@
+//! The person: floor and board removed, connected components on the image grid split at depth
+//! discontinuities, the component standing on the board kept; everything else becomes
+//! [`BACKGROUND_MM`] for the forest.
+
+use kinect_v1::Intrinsics;
+
+use crate::image::{DepthImage, BACKGROUND_MM};
+use crate::scene::{depth_step_m, SceneEstimate, BOARD_TOP_M};
+
+/// Segmentation settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentSettings {
+    /// Points lower than `floor_tolerance_m + floor_tolerance_per_m2 · z²` are floor.
+    pub floor_tolerance_m: f64,
+    pub floor_tolerance_per_m2: f64,
+    /// The board's box grown by this on every side (m) is removed.
+    pub board_margin_m: f64,
+    /// ... and its top by this (m) plus `floor_tolerance_per_m2 · z²` (the soles of the feet
+    /// go with it, about 2 cm).
+    pub board_top_margin_m: f64,
+    /// With a board, keep `|z − z_board| ≤ depth_range_m` (m).
+    pub depth_range_m: f64,
+    /// Without a board, keep `min_depth_m..=max_depth_m`.
+    pub min_depth_m: f64,
+    pub max_depth_m: f64,
+    /// Neighbours join when their depths differ by less than
+    /// `edge_threshold_mm + edge_steps · depth step(z)` (the quantisation step grows as z²).
+    pub edge_threshold_mm: f64,
+    pub edge_steps: f64,
+    /// Pixels lower than the board top + this (m) are the component's "feet"...
+    pub feet_band_m: f64,
+    /// ...and at least `feet_on_board_fraction` of them must lie within the board's footprint
+    /// grown by `footprint_margin_m` for the component to stand on the board.
+    pub footprint_margin_m: f64,
+    pub feet_on_board_fraction: f64,
+    /// Without a board: the component's lowest point must be within this of the floor (m).
+    pub floor_touch_m: f64,
+    /// Smaller components are ignored.
+    pub min_pixels: usize,
+}
+
+impl Default for SegmentSettings {
+    fn default() -> Self {
+        SegmentSettings {
+            floor_tolerance_m: 0.02,
+            floor_tolerance_per_m2: 0.002,
+            board_margin_m: 0.03,
+            board_top_margin_m: 0.015,
+            depth_range_m: 1.0,
+            min_depth_m: 0.5,
+            max_depth_m: 4.5,
+            edge_threshold_mm: 30.0,
+            edge_steps: 2.5,
+            feet_band_m: 0.15,
+            footprint_margin_m: 0.06,
+            feet_on_board_fraction: 0.5,
+            floor_touch_m: 0.15,
+            min_pixels: 500,
+        }
+    }
+}
+
+/// Inclusive pixel bounding box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PixelBox {
+    pub u_min: u32,
+    pub v_min: u32,
+    pub u_max: u32,
+    pub v_max: u32,
+}
+
+/// The segmented person.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PersonSegment {
+    pub width: usize,
+    pub height: usize,
+    /// Pixel indices `v·width + u`, increasing.
+    pub pixels: Vec<u32>,
+    /// The image (mm) with [`BACKGROUND_MM`] everywhere except the person.
+    pub forest_input: Vec<u16>,
+    pub bbox: PixelBox,
+    pub pixel_count: usize,
+    /// Lowest person point above the floor (m).
+    pub lowest_height_above_floor_m: f64,
+    /// The same above the board top (measured top height, or the nominal 53 mm without board).
+    pub lowest_height_above_board_top_m: f64,
+    /// True when picked as the component standing on the board.
+    pub on_board: bool,
+    /// Candidate components seen (at least `min_pixels`).
+    pub components: usize,
+}
+
+/// Why no person was found.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SegmentError {
+    #[error("image is {got} pixels, {width}×{height} expected")]
+    SizeMismatch {
+        got: usize,
+        width: usize,
+        height: usize,
+    },
+    #[error("no person: {components} components of at least {min_pixels} px, none standing on the board or the floor")]
+    NoPerson {
+        components: usize,
+        min_pixels: usize,
+    },
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Comp {
+    count: u32,
+    u_min: u32,
+    v_min: u32,
+    u_max: u32,
+    v_max: u32,
+    min_h: f32,
+    feet: u32,
+    feet_on_board: u32,
+}
+
+const NONE: u32 = u32::MAX;
+
+/// Segmenter with scratch space reused between frames.
+#[derive(Debug, Clone, Default)]
+pub struct Segmenter {
+    intrinsics: Option<Intrinsics>,
+    width: usize,
+    height: usize,
+    /// Per pixel: x/z and y/z of its ray.
+    ray_x: Vec<f32>,
+    ray_y: Vec<f32>,
+    /// Per pixel: height above the floor (m), kept pixels only.
+    height_m: Vec<f32>,
+    /// Per pixel: provisional label, then component id (`NONE` = dropped).
+    labels: Vec<u32>,
+    parent: Vec<u32>,
+    comp_of: Vec<u32>,
+    comps: Vec<Comp>,
+}
+
+fn find(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let p = parent[parent[x as usize] as usize];
+        parent[x as usize] = p;
+        x = p;
+    }
+    x
+}
+
+impl Segmenter {
+    pub fn new() -> Segmenter {
+        Segmenter::default()
+    }
+
+    fn prepare(&mut self, intrinsics: &Intrinsics, width: usize, height: usize) {
+        if self.intrinsics.as_ref() == Some(intrinsics)
+            && self.width == width
+            && self.height == height
+        {
+            return;
+        }
+        self.intrinsics = Some(*intrinsics);
+        self.width = width;
+        self.height = height;
+        let n = width * height;
+        self.ray_x.clear();
+        self.ray_y.clear();
+        for v in 0..height {
+            for u in 0..width {
+                let r = intrinsics.ray(u as f64, v as f64);
+                self.ray_x.push(r[0] as f32);
+                self.ray_y.push(r[1] as f32);
+            }
+        }
+        self.height_m.resize(n, 0.0);
+        self.labels.resize(n, NONE);
+    }
+
+    /// Segments one frame into a new [`PersonSegment`].
+    pub fn segment(
+        &mut self,
+        image: &DepthImage,
+        intrinsics: &Intrinsics,
+        scene: &SceneEstimate,
+        settings: &SegmentSettings,
+    ) -> Result<PersonSegment, SegmentError> {
+        let mut out = PersonSegment::default();
+        self.segment_into(image, intrinsics, scene, settings, &mut out)?;
+        Ok(out)
+    }
+
+    /// Segments one frame into `out`, reusing its buffers.
+    pub fn segment_into(
+        &mut self,
+        image: &DepthImage,
+        intrinsics: &Intrinsics,
+        scene: &SceneEstimate,
+        settings: &SegmentSettings,
+        out: &mut PersonSegment,
+    ) -> Result<(), SegmentError> {
+        let (w, h) = (image.width, image.height);
+        if image.mm.len() != w * h {
+            return Err(SegmentError::SizeMismatch {
+                got: image.mm.len(),
+                width: w,
+                height: h,
+            });
+        }
+        self.prepare(intrinsics, w, h);
+        let floor = &scene.floor;
+        let n = floor.normal.map(|c| c as f32);
+        let off = floor.offset_m as f32;
+        let board = scene.board.as_ref();
+        let top = board.map_or(BOARD_TOP_M, |b| b.top_height_m) as f32;
+        let (z_lo_mm, z_hi_mm) = match board {
+            Some(b) => (
+                ((b.center_m[2] - settings.depth_range_m) * 1000.0).max(1.0),
+                (b.center_m[2] + settings.depth_range_m) * 1000.0,
+            ),
+            None => (
+                (settings.min_depth_m * 1000.0).max(1.0),
+                settings.max_depth_m * 1000.0,
+            ),
+        };
+        let (z_lo_mm, z_hi_mm) = (z_lo_mm as f32, z_hi_mm as f32);
+        let ftol0 = settings.floor_tolerance_m as f32;
+        let ftol2 = settings.floor_tolerance_per_m2 as f32;
+        // board box in camera coordinates: centre (on the top), axes
+        let (bc, bx, by) = match board {
+            Some(b) => (
+                b.center_m.map(|c| c as f32),
+                b.x_axis.map(|c| c as f32),
+                b.y_axis.map(|c| c as f32),
+            ),
+            None => ([0.0; 3], [0.0; 3], [0.0; 3]),
+        };
+        let (half_l, half_w) = match board {
+            Some(_) => (
+                (crate::scene::BOARD_LENGTH_M / 2.0 + settings.board_margin_m) as f32,
+                (crate::scene::BOARD_WIDTH_M / 2.0 + settings.board_margin_m) as f32,
+            ),
+            None => (0.0, 0.0),
+        };
+        let (foot_l, foot_w) = (
+            (crate::scene::BOARD_LENGTH_M / 2.0 + settings.footprint_margin_m) as f32,
+            (crate::scene::BOARD_WIDTH_M / 2.0 + settings.footprint_margin_m) as f32,
+        );
+        let top_margin = settings.board_top_margin_m as f32;
+        let feet_h = top + settings.feet_band_m as f32;
+        let edge0 = settings.edge_threshold_mm as f32;
+        let edge_k = (settings.edge_steps * depth_step_m(1.0) * 1000.0) as f32 / 1e6; // per mm²
+
+        // pass 1: keep, label provisionally
+        self.parent.clear();
+        let mm = &image.mm;
+        for v in 0..h {
+            let row = v * w;
+            for u in 0..w {
+                let i = row + u;
+                self.labels[i] = NONE;
+                let zmm = mm[i];
+                let zf = zmm as f32;
+                if zmm == 0 || zf < z_lo_mm || zf > z_hi_mm {
+                    continue;
+                }
+                let z = zf * 0.001;
+                let p = [self.ray_x[i] * z, self.ray_y[i] * z, z];
+                let hgt = n[0] * p[0] + n[1] * p[1] + n[2] * p[2] - off;
+                if hgt < ftol0 + ftol2 * z * z {
+                    continue;
+                }
+                if board.is_some() && hgt < top + top_margin + ftol2 * z * z {
+                    let d = [p[0] - bc[0], p[1] - bc[1], p[2] - bc[2]];
+                    let lx = d[0] * bx[0] + d[1] * bx[1] + d[2] * bx[2];
+                    let ly = d[0] * by[0] + d[1] * by[1] + d[2] * by[2];
+                    if lx.abs() < half_l && ly.abs() < half_w {
+                        continue;
+                    }
+                }
+                self.height_m[i] = hgt;
+                let thr = edge0 + edge_k * zf * zf;
+                let left = if u > 0 { self.labels[i - 1] } else { NONE };
+                let up = if v > 0 { self.labels[i - w] } else { NONE };
+                let join_left = left != NONE && (zf - mm[i - 1] as f32).abs() < thr;
+                let join_up = up != NONE && (zf - mm[i - w] as f32).abs() < thr;
+                self.labels[i] = match (join_left, join_up) {
+                    (false, false) => {
+                        let l = self.parent.len() as u32;
+                        self.parent.push(l);
+                        l
+                    }
+                    (true, false) => left,
+                    (false, true) => up,
+                    (true, true) => {
+                        let (a, b) = (find(&mut self.parent, left), find(&mut self.parent, up));
+                        if a != b {
+                            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                            self.parent[hi as usize] = lo;
+                        }
+                        left
+                    }
+                };
+            }
+        }
+
+        // pass 2: component statistics
+        self.comp_of.clear();
+        self.comp_of.resize(self.parent.len(), NONE);
+        self.comps.clear();
+        for v in 0..h {
+            let row = v * w;
+            for u in 0..w {
+                let i = row + u;
+                let l = self.labels[i];
+                if l == NONE {
+                    continue;
+                }
+                let r = find(&mut self.parent, l);
+                let mut c = self.comp_of[r as usize];
+                if c == NONE {
+                    c = self.comps.len() as u32;
+                    self.comp_of[r as usize] = c;
+                    self.comps.push(Comp {
+                        u_min: u32::MAX,
+                        v_min: u32::MAX,
+                        min_h: f32::INFINITY,
+                        ..Comp::default()
+                    });
+                }
+                self.labels[i] = c;
+                let s = &mut self.comps[c as usize];
+                s.count += 1;
+                s.u_min = s.u_min.min(u as u32);
+                s.u_max = s.u_max.max(u as u32);
+                s.v_min = s.v_min.min(v as u32);
+                s.v_max = s.v_max.max(v as u32);
+                let hgt = self.height_m[i];
+                s.min_h = s.min_h.min(hgt);
+                if board.is_some() && hgt < feet_h {
+                    s.feet += 1;
+                    let z = mm[i] as f32 * 0.001;
+                    let p = [self.ray_x[i] * z, self.ray_y[i] * z, z];
+                    let d = [p[0] - bc[0], p[1] - bc[1], p[2] - bc[2]];
+                    let lx = d[0] * bx[0] + d[1] * bx[1] + d[2] * bx[2];
+                    let ly = d[0] * by[0] + d[1] * by[1] + d[2] * by[2];
+                    if lx.abs() < foot_l && ly.abs() < foot_w {
+                        s.feet_on_board += 1;
+                    }
+                }
+            }
+        }
+
+        // pick
+        let min_px = settings.min_pixels as u32;
+        let candidates = self.comps.iter().filter(|c| c.count >= min_px).count();
+        let frac = settings.feet_on_board_fraction as f32;
+        let pick_by = |c: &Comp| -> bool {
+            if c.count < min_px {
+                return false;
+            }
+            if board.is_some() {
+                c.feet > 0
+                    && c.feet_on_board as f32 >= frac * c.feet as f32
+                    && c.feet_on_board >= 20
+            } else {
+                (c.min_h as f64) < settings.floor_touch_m
+            }
+        };
+        let chosen = self
+            .comps
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| pick_by(c))
+            .max_by_key(|(_, c)| c.count)
+            .map(|(i, _)| i as u32);
+        let Some(chosen) = chosen else {
+            return Err(SegmentError::NoPerson {
+                components: candidates,
+                min_pixels: settings.min_pixels,
+            });
+        };
+        let c = self.comps[chosen as usize];
+
+        // pass 3: output
+        out.width = w;
+        out.height = h;
+        out.pixels.clear();
+        out.pixels.reserve(c.count as usize);
+        out.forest_input.clear();
+        out.forest_input.resize(w * h, BACKGROUND_MM);
+        for (i, &l) in self.labels.iter().enumerate() {
+            if l == chosen {
+                out.pixels.push(i as u32);
+                out.forest_input[i] = mm[i];
+            }
+        }
+        out.bbox = PixelBox {
+            u_min: c.u_min,
+            v_min: c.v_min,
+            u_max: c.u_max,
+            v_max: c.v_max,
+        };
+        out.pixel_count = c.count as usize;
+        out.lowest_height_above_floor_m = c.min_h as f64;
+        out.lowest_height_above_board_top_m = c.min_h as f64 - top as f64;
+        out.on_board = board.is_some();
+        out.components = candidates;
+        Ok(())
+    }
+}
+
+/// Segments one frame (allocates its scratch; use a [`Segmenter`] per stream instead).
+pub fn segment_person(
+    image: &DepthImage,
+    intrinsics: &Intrinsics,
+    scene: &SceneEstimate,
+    settings: &SegmentSettings,
+) -> Result<PersonSegment, SegmentError> {
+    Segmenter::new().segment(image, intrinsics, scene, settings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::test_support::*;
+    use crate::scene::{
+        camera_pose_in_board, fit_board, fit_floor, up_from_gravity, BoardSettings, FloorSettings,
+        PlacementFallback,
+    };
+    use kinect_v1::render::{render_depth_m, Pose, RenderOptions, Scene, SceneChoice};
+
+    const K: Intrinsics = Intrinsics::BURRUS_DEPTH;
+
+    fn estimate(img: &DepthImage, o: &RenderOptions) -> SceneEstimate {
+        let up = up_from_gravity(o.gravity_mps2);
+        let floor = fit_floor(img, &K, up, &FloorSettings::default()).unwrap();
+        let board = fit_board(img, &K, &floor, &BoardSettings::default());
+        SceneEstimate {
+            floor,
+            board,
+            camera: camera_pose_in_board(&floor, board.as_ref(), PlacementFallback::default()),
+            accel_up: up,
+            fitted_at_frame: 0,
+        }
+    }
+
+    /// Per pixel, the true depth of the body alone / the board alone / the floor alone.
+    fn layers(pose: &Pose, o: &RenderOptions) -> [Vec<Option<f64>>; 3] {
+        let t = truth(pose, o);
+        let alone = |scene| render_depth_m(pose, &RenderOptions { scene, ..o.clone() });
+        // a far-away pose keeps the body out of the board and floor layers
+        let away = |scene| {
+            render_depth_m(
+                &pose.translated([0.0, 0.0, -100.0]),
+                &RenderOptions { scene, ..o.clone() },
+            )
+        };
+        [
+            alone(SceneChoice::BodyOnly),
+            away(SceneChoice::Fixed(Scene {
+                floor: None,
+                board: t.board,
+            })),
+            away(SceneChoice::Fixed(Scene {
+                floor: t.floor,
+                board: None,
+            })),
+        ]
+    }
+
+    fn iou(seg: &PersonSegment, truth: &[bool]) -> f64 {
+        let mut mine = vec![false; truth.len()];
+        for &i in &seg.pixels {
+            mine[i as usize] = true;
+        }
+        let inter = mine.iter().zip(truth).filter(|(a, b)| **a && **b).count();
+        let union = mine.iter().zip(truth).filter(|(a, b)| **a || **b).count();
+        inter as f64 / union.max(1) as f64
+    }
+
+    /// (IoU, person pixels that are truly board, truly floor).
+    fn run(pitch: f64, roll: f64, height: f64, noise: bool) -> (f64, usize, usize) {
+        let pose = standing(2.5, height, pitch, roll);
+        let o = options(pitch, roll, noise);
+        let img = render(&pose, &o);
+        let scene = estimate(&img, &o);
+        assert!(scene.board.is_some());
+        let seg = segment_person(&img, &K, &scene, &SegmentSettings::default()).unwrap();
+        let [body, board, floor] = layers(&pose, &o);
+        let nearest = |i: usize, layer: &[Option<f64>]| {
+            layer[i].is_some_and(|d| {
+                [&body, &board, &floor]
+                    .iter()
+                    .all(|l| l[i].is_none_or(|e| d <= e))
+            })
+        };
+        let truth: Vec<bool> = (0..img.mm.len())
+            .map(|i| nearest(i, &body) && img.mm[i] != 0)
+            .collect();
+        let on_board = seg
+            .pixels
+            .iter()
+            .filter(|&&i| nearest(i as usize, &board))
+            .count();
+        let on_floor = seg
+            .pixels
+            .iter()
+            .filter(|&&i| nearest(i as usize, &floor))
+            .count();
+        let j = iou(&seg, &truth);
+        eprintln!(
+            "segment pitch {pitch} roll {roll} h {height} noise {noise}: IoU {j:.4}, {} px (truth {}), board px {on_board}, floor px {on_floor}, lowest {:.3} m above the top, {} comps",
+            seg.pixel_count,
+            truth.iter().filter(|t| **t).count(),
+            seg.lowest_height_above_board_top_m,
+            seg.components
+        );
+        assert_eq!(seg.pixel_count, seg.pixels.len());
+        assert!(seg.on_board);
+        for &i in &seg.pixels {
+            assert_eq!(seg.forest_input[i as usize], img.mm[i as usize]);
+        }
+        let kept = seg
+            .forest_input
+            .iter()
+            .filter(|&&m| m != BACKGROUND_MM)
+            .count();
+        assert_eq!(kept, seg.pixel_count);
+        (j, on_board, on_floor)
+    }
+
+    #[test]
+    fn person_matches_the_body_only_render() {
+        for (pitch, roll, height) in [(0.0, 0.0, 0.8), (12.0, 0.0, 1.5), (14.0, 2.0, 1.4)] {
+            let (j, b, f) = run(pitch, roll, height, false);
+            assert!(j >= 0.95, "IoU {j}");
+            assert_eq!((b, f), (0, 0), "board / floor pixels in the person");
+            let (j, b, f) = run(pitch, roll, height, true);
+            assert!(j >= 0.93, "IoU with noise {j}");
+            assert_eq!(b, 0, "board pixels in the person (noise)");
+            assert!(f < 50, "floor pixels in the person (noise): {f}");
+        }
+    }
+
+    #[test]
+    fn a_second_body_is_not_picked() {
+        let pose = standing(2.5, 0.8, 0.0, 0.0);
+        let o = options(0.0, 0.0, true);
+        let img = render(&pose, &o);
+        let body_only = RenderOptions {
+            scene: SceneChoice::BodyOnly,
+            ..o.clone()
+        };
+        let truth: Vec<bool> = render(&pose, &body_only)
+            .mm
+            .iter()
+            .map(|&m| m != 0)
+            .collect();
+        // another person standing on the floor to the side and behind, and one in front
+        for d in [[0.9, -0.053, 0.4], [-0.8, -0.053, -0.6]] {
+            let other = render(&pose.translated(d), &body_only);
+            let both = merge(&img, &other);
+            let scene = estimate(&both, &o);
+            let seg = segment_person(&both, &K, &scene, &SegmentSettings::default()).unwrap();
+            let mine = vec![false; truth.len()];
+            let mut mine = mine;
+            for &i in &seg.pixels {
+                mine[i as usize] = true;
+            }
+            let stolen = other
+                .mm
+                .iter()
+                .enumerate()
+                .filter(|(i, &m)| m != 0 && mine[*i] && !truth[*i])
+                .count();
+            let j = iou(&seg, &truth);
+            eprintln!(
+                "second body at {d:?}: IoU {j:.4}, {stolen} of its pixels taken, {} comps",
+                seg.components
+            );
+            assert!(stolen < 20);
+            assert!(j > 0.85, "IoU {j}");
+        }
+    }
+
+    #[test]
+    fn without_a_board_the_person_on_the_floor() {
+        let pose = standing(2.5, 0.8, 0.0, 0.0);
+        let o = options(0.0, 0.0, true);
+        let floor_only = RenderOptions {
+            scene: SceneChoice::Fixed(Scene {
+                floor: truth(&pose, &o).floor,
+                board: None,
+            }),
+            ..o.clone()
+        };
+        let pose = pose.translated([0.0, -0.053, 0.0]);
+        let img = render(&pose, &floor_only);
+        let scene = estimate(&img, &o);
+        assert!(scene.board.is_none());
+        let seg = segment_person(&img, &K, &scene, &SegmentSettings::default()).unwrap();
+        let truth: Vec<bool> = render(
+            &pose,
+            &RenderOptions {
+                scene: SceneChoice::BodyOnly,
+                ..o.clone()
+            },
+        )
+        .mm
+        .iter()
+        .map(|&m| m != 0)
+        .collect();
+        let j = iou(&seg, &truth);
+        eprintln!("no board: IoU {j:.4}");
+        assert!(!seg.on_board && j > 0.93);
+    }
+
+    #[test]
+    fn segmenter_reuses_its_buffers() {
+        let pose = standing(2.5, 0.8, 0.0, 0.0);
+        let o = options(0.0, 0.0, true);
+        let img = render(&pose, &o);
+        let scene = estimate(&img, &o);
+        let mut s = Segmenter::new();
+        let mut out = PersonSegment::default();
+        s.segment_into(&img, &K, &scene, &SegmentSettings::default(), &mut out)
+            .unwrap();
+        let first = out.clone();
+        let other = render(&pose.translated([0.1, 0.0, 0.1]), &o);
+        s.segment_into(&other, &K, &scene, &SegmentSettings::default(), &mut out)
+            .unwrap();
+        assert_ne!(first.pixels, out.pixels);
+        s.segment_into(&img, &K, &scene, &SegmentSettings::default(), &mut out)
+            .unwrap();
+        assert_eq!(first, out);
+    }
+
+    #[test]
+    fn junk_frames_do_not_panic() {
+        let pose = standing(2.5, 0.8, 0.0, 0.0);
+        let o = options(0.0, 0.0, false);
+        let scene = estimate(&render(&pose, &o), &o);
+        let mut no_board = scene;
+        no_board.board = None;
+        let mut state = 99u64;
+        let noise: Vec<u16> = (0..640 * 480)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state % 2048) as u16
+            })
+            .collect();
+        let frames = [
+            to_image(&vec![0u16; 640 * 480]),
+            to_image(&vec![2047u16; 640 * 480]),
+            to_image(&noise),
+            DepthImage {
+                width: 640,
+                height: 480,
+                mm: vec![u16::MAX; 640 * 480],
+            },
+        ];
+        let mut s = Segmenter::new();
+        for img in &frames {
+            for sc in [&scene, &no_board] {
+                let _ = s.segment(img, &K, sc, &SegmentSettings::default());
+            }
+        }
+        let zero = s.segment(&frames[0], &K, &scene, &SegmentSettings::default());
+        assert!(matches!(zero, Err(SegmentError::NoPerson { .. })));
+        let bad = DepthImage {
+            width: 640,
+            height: 480,
+            mm: vec![0; 10],
+        };
+        assert!(matches!(
+            s.segment(&bad, &K, &scene, &SegmentSettings::default()),
+            Err(SegmentError::SizeMismatch { .. })
+        ));
+    }
+}
