@@ -453,7 +453,8 @@ pub struct BoardFit {
     pub y_axis: V3,
     /// The floor normal (board +z).
     pub normal: V3,
-    /// Angle (degrees) from the camera's +x projected on the floor to `x_axis`, about up.
+    /// Angle (degrees) from the camera's +x projected on the floor to `x_axis`, about up
+    /// (positive = counter-clockwise seen from above).
     pub heading_degs: f64,
     /// Extents of the visible top along x and y (m); the feet and the legs' shadow hide part.
     pub visible_length_m: f64,
@@ -533,9 +534,16 @@ fn bin_extremes(points: &[(f64, f64)], bin: f64, max: bool, min_count: usize) ->
 ///    removes the depth noise (it is mostly along the ray) and keeps only the pixel's size;
 /// 3. heading: PCA of those points on the floor, then refined by a line through the front
 ///    edge (per-bin front-most points);
-/// 4. centre: across, the median front edge minus half the known width; along, the middle of
-///    the two median end edges (or one end and the known length when the other is cut off by
-///    the image border).
+/// 4. centre: across, the front edge minus half the known width, the front edge being the
+///    median position of the front face's points (heights 8 mm to top − 12 mm, between the
+///    ends; the top's front-most points if fewer than 30); along, the middle of the two median
+///    end edges (or one end and the known length when the other is cut off by the image
+///    border).
+///
+/// Measured on renders with the person standing on it (tests `board_under_the_person`,
+/// `board_turned_and_off_centre`; 2.0–3.2 m, camera 0.8–1.8 m high, pitch 0–15°, with and
+/// without noise σ 0.5 raw and 1 % dropout): centre within 10 mm (≤ 6 mm at 2.0–2.5 m; the
+/// error is across the board, from the front face's depth quantisation), heading within 1°.
 pub fn fit_board(
     image: &DepthImage,
     intrinsics: &Intrinsics,
@@ -1345,6 +1353,9 @@ mod tests {
             check_board(0.0, 0.0, 0.8, 2.5, noise);
             check_board(12.0, 0.0, 1.5, 2.5, noise);
             check_board(10.0, 1.5, 1.2, 2.2, noise);
+            check_board(0.0, 0.0, 0.8, 3.2, noise);
+            check_board(8.0, 0.0, 1.0, 2.0, noise);
+            check_board(15.0, -1.0, 1.8, 3.0, noise);
         }
     }
 

@@ -479,8 +479,8 @@ mod tests {
     }
 
     /// (IoU, person pixels that are truly board, truly floor).
-    fn run(pitch: f64, roll: f64, height: f64, noise: bool) -> (f64, usize, usize) {
-        let pose = standing(2.5, height, pitch, roll);
+    fn run(pitch: f64, roll: f64, height: f64, dist: f64, noise: bool) -> (f64, usize, usize) {
+        let pose = standing(dist, height, pitch, roll);
         let o = options(pitch, roll, noise);
         let img = render(&pose, &o);
         let scene = estimate(&img, &o);
@@ -509,7 +509,7 @@ mod tests {
             .count();
         let j = iou(&seg, &truth);
         eprintln!(
-            "segment pitch {pitch} roll {roll} h {height} noise {noise}: IoU {j:.4}, {} px (truth {}), board px {on_board}, floor px {on_floor}, lowest {:.3} m above the top, {} comps",
+            "segment pitch {pitch} roll {roll} h {height} d {dist} noise {noise}: IoU {j:.4}, {} px (truth {}), board px {on_board}, floor px {on_floor}, lowest {:.3} m above the top, {} comps",
             seg.pixel_count,
             truth.iter().filter(|t| **t).count(),
             seg.lowest_height_above_board_top_m,
@@ -531,11 +531,18 @@ mod tests {
 
     #[test]
     fn person_matches_the_body_only_render() {
-        for (pitch, roll, height) in [(0.0, 0.0, 0.8), (12.0, 0.0, 1.5), (14.0, 2.0, 1.4)] {
-            let (j, b, f) = run(pitch, roll, height, false);
+        for (pitch, roll, height, dist) in [
+            (0.0, 0.0, 0.8, 2.5),
+            (12.0, 0.0, 1.5, 2.5),
+            (14.0, 2.0, 1.4, 2.5),
+            (0.0, 0.0, 0.8, 3.2),
+            (8.0, 0.0, 1.0, 2.0),
+            (15.0, -1.0, 1.8, 3.0),
+        ] {
+            let (j, b, f) = run(pitch, roll, height, dist, false);
             assert!(j >= 0.95, "IoU {j}");
             assert_eq!((b, f), (0, 0), "board / floor pixels in the person");
-            let (j, b, f) = run(pitch, roll, height, true);
+            let (j, b, f) = run(pitch, roll, height, dist, true);
             assert!(j >= 0.93, "IoU with noise {j}");
             assert_eq!(b, 0, "board pixels in the person (noise)");
             assert!(f < 50, "floor pixels in the person (noise): {f}");
