@@ -17,6 +17,8 @@
 pub mod forest;
 pub mod image;
 pub mod parts;
+pub mod scene;
+pub mod segment;
 
 pub use kinect_v1::render::Joint;
 pub use kinect_v1::Intrinsics;
