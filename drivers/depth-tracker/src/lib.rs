@@ -14,8 +14,11 @@
 //!
 //! Frames and units: shared/docs/recording-format.md (camera frame, +y up, metres).
 
+pub mod fit;
 pub mod image;
+pub mod joints;
 pub mod parts;
+pub mod truth;
 
 pub use kinect_v1::render::Joint;
 pub use kinect_v1::Intrinsics;

@@ -1,0 +1,555 @@
+//! Part centres → raw joint estimates (doc kinect-v1.md §5.2 "PCL RDF" row, §6 steps 6–7).
+//!
+//! Per part group a robust 3D centre of the labelled surface points, each point weighted by
+//! z² (a pixel's surface area grows with depth², so the weight is that area up to a constant).
+//! The centre is a Gaussian mean-shift mode seeded at the densest voxel (the median of a
+//! part with scattered mislabels lands between clusters; the densest voxel does not), or the
+//! coordinate-wise weighted median ([`CentreMethod`]). The surface centre is then pushed along
+//! the viewing ray (away from the camera) by about the limb radius, and moved by a per-joint
+//! offset in the body frame ([`JointOffset`]), calibrated on renders of the capsule body.
+
+use kinect_v1::render::Joint;
+
+use crate::parts::{BodyPart, PART_COUNT};
+
+/// Small vector helpers on `[f64; 3]`.
+pub(crate) mod v3 {
+    pub fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+    }
+    pub fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+    }
+    pub fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
+        [a[0] * s, a[1] * s, a[2] * s]
+    }
+    pub fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    }
+    pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    }
+    pub fn norm(a: [f64; 3]) -> f64 {
+        dot(a, a).sqrt()
+    }
+    pub fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+        norm(sub(a, b))
+    }
+    /// `a / |a|`, or `a` unchanged when it is (nearly) zero.
+    pub fn normalize(a: [f64; 3]) -> [f64; 3] {
+        let n = norm(a);
+        if n > 1e-12 {
+            scale(a, 1.0 / n)
+        } else {
+            a
+        }
+    }
+    pub fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        scale(add(a, b), 0.5)
+    }
+    pub fn finite(a: [f64; 3]) -> bool {
+        a.iter().all(|c| c.is_finite())
+    }
+}
+
+use v3::{add, dist, dot, mid, norm, normalize, scale, sub};
+
+/// One person pixel: its camera-frame point and its body-part label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LabelledPoint {
+    pub point_m: [f32; 3],
+    pub part: BodyPart,
+}
+
+/// How a part's centre is found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CentreMethod {
+    /// Gaussian mean shift from the densest voxel (the default: robust to mislabels).
+    MeanShift,
+    /// Coordinate-wise z²-weighted median.
+    Median,
+}
+
+/// A robust centre of a group of labelled points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartCentre {
+    pub centre_m: [f64; 3],
+    /// Summed pixel footprint (m²): Σ z²/(fx·fy); depth-independent "how much was seen".
+    pub area_m2: f64,
+    /// Share of the weight within `outlier_radius_m` of the centre.
+    pub agreement: f64,
+    pub count: usize,
+}
+
+/// Surface centre → joint centre: `depth_push_m` along the viewing ray, then `body_m` in the
+/// body frame as [outward (towards the joint's own side; 0 for midline joints), up, forward].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointOffset {
+    pub depth_push_m: f64,
+    pub body_m: [f64; 3],
+}
+
+const fn off(depth_push_m: f64, body_m: [f64; 3]) -> JointOffset {
+    JointOffset {
+        depth_push_m,
+        body_m,
+    }
+}
+
+/// Default offsets, `Joint::ALL` order. `depth_push_m` is the mean depth of a limb's visible
+/// surface behind its axis: π/4·r for a capsule seen side-on, 2/3·r for a sphere, with the
+/// renderer's radii (head 0.10, trunk 0.13, upper arm 0.045, forearm 0.038, hand 0.05, thigh
+/// 0.075, shank 0.055, foot 0.04). `body_m` is the mean residual (truth − pushed centre, L/R
+/// averaged) measured with oracle labels on `Pose::standing(2.5, 0.8)` without noise (test
+/// `print_offset_calibration`); it is what the surface centre of a zone misses by construction
+/// (hips centred on the belly above the hip joints, feet centred ahead of the ankle, the neck
+/// zone above the neck joint, shoulders from the top of the upper arm).
+pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
+    off(0.067, [0.0, -0.019, -0.015]),   // head
+    off(0.10, [0.0, -0.075, -0.008]),    // neck
+    off(0.0, [0.0, 0.0, 0.0]),           // torso (from shoulders and hips)
+    off(0.035, [0.0, 0.066, 0.002]),     // left shoulder
+    off(0.032, [0.002, -0.008, -0.007]), // left elbow
+    off(0.033, [0.0, 0.003, -0.002]),    // left hand
+    off(0.035, [0.0, 0.066, 0.002]),     // right shoulder
+    off(0.032, [0.002, -0.008, -0.007]), // right elbow
+    off(0.033, [0.0, 0.003, -0.002]),    // right hand
+    off(0.10, [0.018, -0.081, -0.003]),  // left hip
+    off(0.051, [0.0, 0.0, -0.009]),      // left knee
+    off(0.031, [0.0, -0.001, -0.156]),   // left foot
+    off(0.10, [0.018, -0.081, -0.003]),  // right hip
+    off(0.051, [0.0, 0.0, -0.009]),      // right knee
+    off(0.031, [0.0, -0.001, -0.156]),   // right foot
+];
+
+/// Settings of the joint stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointConfig {
+    pub method: CentreMethod,
+    /// Mean-shift bandwidth for limb parts (m); the face uses 1.6×, hips and chest 2×.
+    pub kernel_m: f64,
+    pub max_iterations: usize,
+    /// Mean shift runs on at most this many points per group (an even stride), for speed.
+    pub max_points: usize,
+    /// Focal lengths (px) for the pixel footprint z²/(fx·fy).
+    pub focal_px: [f64; 2],
+    /// A joint whose parts cover less than this (m²) is absent (≈ 23 px at 2.5 m).
+    pub min_area_m2: f64,
+    /// Area (m²) at which the count part of the confidence saturates.
+    pub full_area_m2: f64,
+    /// Points farther than this from their part's centre count as disagreeing (mislabels).
+    pub outlier_radius_m: f64,
+    /// Shoulders: the share of the upper arm's points nearest the neck that are averaged.
+    pub shoulder_share: f64,
+    pub offsets: [JointOffset; 15],
+}
+
+impl Default for JointConfig {
+    fn default() -> Self {
+        JointConfig {
+            method: CentreMethod::MeanShift,
+            kernel_m: 0.05,
+            max_iterations: 20,
+            max_points: 1500,
+            focal_px: [
+                crate::Intrinsics::BURRUS_DEPTH.fx,
+                crate::Intrinsics::BURRUS_DEPTH.fy,
+            ],
+            min_area_m2: 4e-4,
+            full_area_m2: 4e-3,
+            outlier_radius_m: 0.25,
+            shoulder_share: 0.25,
+            offsets: DEFAULT_OFFSETS,
+        }
+    }
+}
+
+impl JointConfig {
+    /// The same settings with every offset zero: the raw surface centres (for comparison).
+    pub fn without_offsets(&self) -> JointConfig {
+        JointConfig {
+            offsets: [off(0.0, [0.0; 3]); 15],
+            ..self.clone()
+        }
+    }
+}
+
+/// One joint's raw estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointEstimate {
+    pub position_m: [f64; 3],
+    /// In [0, 1]: the seen area relative to `full_area_m2`, times the agreement.
+    pub confidence: f64,
+}
+
+/// The stage's output: joints in `Joint::ALL` order and the part centres they came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RawJoints {
+    pub joints: [Option<JointEstimate>; 15],
+    pub parts: [Option<PartCentre>; PART_COUNT],
+}
+
+/// A point with its z² weight.
+#[derive(Clone, Copy)]
+struct Wp {
+    p: [f64; 3],
+    w: f64,
+}
+
+fn weighted_median(values: &mut [(f64, f64)]) -> f64 {
+    values.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = values.iter().map(|v| v.1).sum();
+    let mut acc = 0.0;
+    for v in values.iter() {
+        acc += v.1;
+        if acc >= total / 2.0 {
+            return v.0;
+        }
+    }
+    values.last().map_or(0.0, |v| v.0)
+}
+
+fn median_centre(pts: &[Wp]) -> [f64; 3] {
+    let mut buf: Vec<(f64, f64)> = Vec::with_capacity(pts.len());
+    let mut c = [0.0; 3];
+    for (k, ck) in c.iter_mut().enumerate() {
+        buf.clear();
+        buf.extend(pts.iter().map(|q| (q.p[k], q.w)));
+        *ck = weighted_median(&mut buf);
+    }
+    c
+}
+
+/// Centre of the densest voxel neighbourhood (3×3×3 cells of side `cell_m`).
+fn densest_seed(pts: &[Wp], cell_m: f64) -> [f64; 3] {
+    use std::collections::HashMap;
+    let key = |p: [f64; 3]| p.map(|c| (c / cell_m).floor() as i32);
+    let mut cells: HashMap<[i32; 3], (f64, [f64; 3])> = HashMap::with_capacity(pts.len() / 4);
+    for q in pts {
+        let e = cells.entry(key(q.p)).or_insert((0.0, [0.0; 3]));
+        e.0 += q.w;
+        e.1 = add(e.1, scale(q.p, q.w));
+    }
+    let mut best = (f64::NEG_INFINITY, [0.0; 3]);
+    for k in cells.keys() {
+        let (mut w, mut s) = (0.0, [0.0; 3]);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(c) = cells.get(&[k[0] + dx, k[1] + dy, k[2] + dz]) {
+                        w += c.0;
+                        s = add(s, c.1);
+                    }
+                }
+            }
+        }
+        if w > best.0 {
+            best = (w, scale(s, 1.0 / w));
+        }
+    }
+    best.1
+}
+
+fn mean_shift(pts: &[Wp], seed: [f64; 3], h_m: f64, iterations: usize) -> [f64; 3] {
+    let mut c = seed;
+    let inv = -0.5 / (h_m * h_m);
+    let cut2 = 9.0 * h_m * h_m;
+    for _ in 0..iterations {
+        let (mut w, mut s) = (0.0, [0.0; 3]);
+        for q in pts {
+            let d = sub(q.p, c);
+            let d2 = dot(d, d);
+            if d2 < cut2 {
+                let k = q.w * (d2 * inv).exp();
+                w += k;
+                s = add(s, scale(q.p, k));
+            }
+        }
+        if w <= 0.0 {
+            break;
+        }
+        let next = scale(s, 1.0 / w);
+        let step = dist(next, c);
+        c = next;
+        if step < 2e-4 {
+            break;
+        }
+    }
+    c
+}
+
+/// Robust centre of one group of points (`None` when empty).
+fn group_centre(all: &[Wp], config: &JointConfig, kernel_m: f64) -> Option<PartCentre> {
+    if all.is_empty() {
+        return None;
+    }
+    let stride = all.len().div_ceil(config.max_points.max(1));
+    let sub_pts: Vec<Wp> = all.iter().step_by(stride).copied().collect();
+    let centre_m = match config.method {
+        CentreMethod::Median => median_centre(&sub_pts),
+        CentreMethod::MeanShift => {
+            let seed = densest_seed(&sub_pts, kernel_m);
+            mean_shift(&sub_pts, seed, kernel_m, config.max_iterations)
+        }
+    };
+    let fxfy = config.focal_px[0] * config.focal_px[1];
+    let total: f64 = all.iter().map(|q| q.w).sum();
+    let r2 = config.outlier_radius_m * config.outlier_radius_m;
+    let near: f64 = all
+        .iter()
+        .filter(|q| dot(sub(q.p, centre_m), sub(q.p, centre_m)) < r2)
+        .map(|q| q.w)
+        .sum();
+    Some(PartCentre {
+        centre_m,
+        area_m2: total / fxfy,
+        agreement: if total > 0.0 { near / total } else { 0.0 },
+        count: all.len(),
+    })
+}
+
+fn kernel_for(part: BodyPart, kernel_m: f64) -> f64 {
+    use BodyPart as B;
+    match part {
+        p if p.is_face() => 1.6 * kernel_m,
+        B::LeftHip | B::RightHip | B::LeftChest | B::RightChest | B::Neck => 2.0 * kernel_m,
+        _ => kernel_m,
+    }
+}
+
+/// Buckets finite points with z > 0 by part, each weighted by z².
+fn buckets(points: &[LabelledPoint]) -> Vec<Vec<Wp>> {
+    let mut b: Vec<Vec<Wp>> = vec![Vec::new(); PART_COUNT];
+    for lp in points {
+        let p = lp.point_m.map(f64::from);
+        if v3::finite(p) && p[2] > 0.0 {
+            b[lp.part as usize].push(Wp { p, w: p[2] * p[2] });
+        }
+    }
+    b
+}
+
+/// Robust centre of every part that has points.
+pub fn part_centres(points: &[LabelledPoint], config: &JointConfig) -> [Option<PartCentre>; 25] {
+    let b = buckets(points);
+    std::array::from_fn(|i| {
+        group_centre(&b[i], config, kernel_for(BodyPart::ALL[i], config.kernel_m))
+    })
+}
+
+/// The body frame (unit vectors): up (pelvis → chest), lateral (subject's left → right),
+/// forward (the subject's front, up × lateral). Falls back to the camera's +y / +x.
+fn body_frame(parts: &[Option<PartCentre>; 25], head: Option<[f64; 3]>) -> [[f64; 3]; 3] {
+    use BodyPart as B;
+    let c = |p: B| parts[p as usize].map(|c| c.centre_m);
+    let avg = |xs: &[Option<[f64; 3]>]| {
+        let v: Vec<[f64; 3]> = xs.iter().flatten().copied().collect();
+        (!v.is_empty()).then(|| {
+            scale(
+                v.iter().fold([0.0; 3], |a, b| add(a, *b)),
+                1.0 / v.len() as f64,
+            )
+        })
+    };
+    let upper = avg(&[c(B::LeftChest), c(B::RightChest), c(B::Neck), head]);
+    let lower = avg(&[c(B::LeftHip), c(B::RightHip)]);
+    let mut up = match (upper, lower) {
+        (Some(u), Some(l)) if dist(u, l) > 0.05 => normalize(sub(u, l)),
+        _ => [0.0, 1.0, 0.0],
+    };
+    if up[1] < 0.0 {
+        up = [0.0, 1.0, 0.0];
+    }
+    let right = avg(&[c(B::RightChest), c(B::RightHip)]);
+    let left = avg(&[c(B::LeftChest), c(B::LeftHip)]);
+    let lat = match (left, right) {
+        (Some(l), Some(r)) => sub(r, l),
+        _ => [1.0, 0.0, 0.0],
+    };
+    let mut lateral = sub(lat, scale(up, dot(lat, up)));
+    if norm(lateral) < 0.02 {
+        lateral = sub([1.0, 0.0, 0.0], scale(up, up[0]));
+    }
+    let lateral = normalize(lateral);
+    [up, lateral, v3::cross(up, lateral)]
+}
+
+fn count_confidence(c: &PartCentre, config: &JointConfig) -> f64 {
+    let span = (config.full_area_m2 - config.min_area_m2).max(1e-12);
+    ((c.area_m2 - config.min_area_m2) / span).clamp(0.0, 1.0) * 0.9 + 0.1
+}
+
+/// Part centres and raw joint estimates of one frame. Empty input, NaN points or missing
+/// parts give absent joints, never a panic.
+pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoints {
+    use BodyPart as B;
+    let b = buckets(points);
+    let parts: [Option<PartCentre>; 25] = std::array::from_fn(|i| {
+        group_centre(&b[i], config, kernel_for(BodyPart::ALL[i], config.kernel_m))
+    });
+    let face: Vec<Wp> = BodyPart::ALL
+        .iter()
+        .filter(|p| p.is_face())
+        .flat_map(|p| b[*p as usize].iter().copied())
+        .collect();
+    let head_c = group_centre(&face, config, 1.6 * config.kernel_m);
+    let frame = body_frame(&parts, head_c.map(|c| c.centre_m));
+    let [up, lateral, forward] = frame;
+
+    let place = |j: Joint, c: &PartCentre, side: f64| -> Option<JointEstimate> {
+        if c.area_m2 < config.min_area_m2 || !v3::finite(c.centre_m) {
+            return None;
+        }
+        let o = config.offsets[j as usize];
+        let ray = normalize(c.centre_m);
+        let mut p = add(c.centre_m, scale(ray, o.depth_push_m));
+        p = add(p, scale(lateral, side * o.body_m[0]));
+        p = add(p, scale(up, o.body_m[1]));
+        p = add(p, scale(forward, o.body_m[2]));
+        Some(JointEstimate {
+            position_m: p,
+            confidence: (count_confidence(c, config) * c.agreement).clamp(0.0, 1.0),
+        })
+    };
+    let from_part =
+        |j: Joint, part: B, side: f64| parts[part as usize].and_then(|c| place(j, &c, side));
+
+    let mut joints: [Option<JointEstimate>; 15] = [None; 15];
+    joints[Joint::Head as usize] = head_c.and_then(|c| place(Joint::Head, &c, 0.0));
+    joints[Joint::Neck as usize] = from_part(Joint::Neck, B::Neck, 0.0);
+    let table = [
+        (Joint::LeftElbow, B::LeftElbow, -1.0),
+        (Joint::RightElbow, B::RightElbow, 1.0),
+        (Joint::LeftHand, B::LeftHand, -1.0),
+        (Joint::RightHand, B::RightHand, 1.0),
+        (Joint::LeftHip, B::LeftHip, -1.0),
+        (Joint::RightHip, B::RightHip, 1.0),
+        (Joint::LeftKnee, B::LeftKnee, -1.0),
+        (Joint::RightKnee, B::RightKnee, 1.0),
+        (Joint::LeftFoot, B::LeftFoot, -1.0),
+        (Joint::RightFoot, B::RightFoot, 1.0),
+    ];
+    for (j, part, side) in table {
+        joints[j as usize] = from_part(j, part, side);
+    }
+
+    // Shoulders: the upper arm's points nearest the neck (the arm/chest boundary).
+    let neck_ref = parts[B::Neck as usize].map(|c| c.centre_m).or_else(|| {
+        match (parts[B::LeftChest as usize], parts[B::RightChest as usize]) {
+            (Some(l), Some(r)) => Some(add(mid(l.centre_m, r.centre_m), scale(up, 0.15))),
+            _ => None,
+        }
+    });
+    for (j, arm, side) in [
+        (Joint::LeftShoulder, B::LeftUpperArm, -1.0),
+        (Joint::RightShoulder, B::RightUpperArm, 1.0),
+    ] {
+        let (Some(arm_c), Some(neck)) = (parts[arm as usize], neck_ref) else {
+            continue;
+        };
+        let r2 = config.outlier_radius_m * config.outlier_radius_m * 0.64;
+        let mut near: Vec<(f64, Wp)> = b[arm as usize]
+            .iter()
+            .filter(|q| dot(sub(q.p, arm_c.centre_m), sub(q.p, arm_c.centre_m)) < r2)
+            .map(|q| (dist(q.p, neck), *q))
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let total: f64 = near.iter().map(|q| q.1.w).sum();
+        let (mut w, mut s) = (0.0, [0.0; 3]);
+        for (_, q) in &near {
+            if w >= total * config.shoulder_share {
+                break;
+            }
+            w += q.w;
+            s = add(s, scale(q.p, q.w));
+        }
+        if w > 0.0 {
+            let c = PartCentre {
+                centre_m: scale(s, 1.0 / w),
+                ..arm_c
+            };
+            joints[j as usize] = place(j, &c, side);
+        }
+    }
+
+    // Torso: midway between the shoulders' and the hips' centres.
+    let pair = |a: Joint, b: Joint| match (joints[a as usize], joints[b as usize]) {
+        (Some(x), Some(y)) => Some((
+            mid(x.position_m, y.position_m),
+            x.confidence.min(y.confidence),
+        )),
+        _ => None,
+    };
+    if let (Some(s), Some(h)) = (
+        pair(Joint::LeftShoulder, Joint::RightShoulder),
+        pair(Joint::LeftHip, Joint::RightHip),
+    ) {
+        joints[Joint::Torso as usize] = Some(JointEstimate {
+            position_m: mid(s.0, h.0),
+            confidence: s.1.min(h.1),
+        });
+    }
+    RawJoints { joints, parts }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::truth::{render_oracle_frame, to_labelled_points};
+    use kinect_v1::render::{Pose, RenderOptions, SceneChoice};
+
+    pub(crate) fn options(noise: bool) -> RenderOptions {
+        RenderOptions {
+            scene: SceneChoice::BodyOnly,
+            noise_sigma_raw: if noise { 0.5 } else { 0.0 },
+            dropout: if noise { 0.03 } else { 0.0 },
+            ..Default::default()
+        }
+    }
+
+    pub(crate) fn frame(pose: &Pose, noise: bool, index: u64) -> Vec<LabelledPoint> {
+        to_labelled_points(&render_oracle_frame(pose, &options(noise), index))
+    }
+
+    /// Prints truth − pushed centre in the body frame [outward, up, forward], L/R averaged:
+    /// the source of `DEFAULT_OFFSETS[..].body_m`.
+    #[test]
+    fn print_offset_calibration() {
+        let pose = Pose::standing(2.5, 0.8);
+        let pts = frame(&pose, false, 0);
+        let mut cfg = JointConfig::default();
+        for o in &mut cfg.offsets {
+            o.body_m = [0.0; 3];
+        }
+        let raw = estimate_joints(&pts, &cfg);
+        let [up, lateral, forward] = body_frame(&raw.parts, None);
+        eprintln!("frame up {up:?} lateral {lateral:?} forward {forward:?}");
+        for j in Joint::ALL {
+            let Some(e) = raw.joints[j as usize] else {
+                eprintln!("{:>15} absent", j.name());
+                continue;
+            };
+            let d = sub(pose[j], e.position_m);
+            let side = if j.name().starts_with("left") {
+                -1.0
+            } else if j.name().starts_with("right") {
+                1.0
+            } else {
+                0.0
+            };
+            eprintln!(
+                "{:>15} out {:+.4} up {:+.4} fwd {:+.4}  |d| {:.4} conf {:.2}",
+                j.name(),
+                side * dot(d, lateral),
+                dot(d, up),
+                dot(d, forward),
+                norm(d),
+                e.confidence
+            );
+        }
+    }
+}
