@@ -62,7 +62,7 @@ impl Default for FitConfig {
             elbow_flexion_max_deg: 150.0,
             head_max_tilt_deg: 60.0,
             thigh_max_elevation_deg: 0.0,
-            accel_psd: 0.5,
+            accel_psd: 0.2,
             measurement_sigma_m: 0.02,
             bridge_s: 0.2,
             bridge_decay: 0.7,
@@ -442,6 +442,16 @@ impl SkeletonFitter {
             }
             let len = self.lengths[class as usize].unwrap_or(n);
             let mut dir = scale(d, 1.0 / n);
+            if class == BoneClass::HalfPelvis {
+                // both hips at once, symmetric about the pelvis, so that the pelvis stays
+                // their midpoint and torso–pelvis keeps its length
+                if b == lh {
+                    let u = normalize(sub(x[rh], x[lh]));
+                    x[lh] = sub(x[a], scale(u, len));
+                    x[rh] = add(x[a], scale(u, len));
+                }
+                continue;
+            }
             match class {
                 BoneClass::NeckHead => {
                     dir = clamp_elevation(dir, up, deg(c.head_max_tilt_deg).cos(), 1.0, forward)
@@ -520,4 +530,555 @@ fn limit_flexion(a: [f64; 3], b: [f64; 3], towards: [f64; 3], min: f64, max: f64
     }
     // same plane; a sign change means the limb crosses straight, i.e. use −e
     at_angle(a, scale(e, sign * clamped.signum()), clamped.abs())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::joints::tests::frame;
+    use crate::joints::{estimate_joints, JointConfig, LabelledPoint};
+    use crate::parts::BodyPart;
+    use kinect_v1::render::Pose;
+
+    const DT: f64 = 1.0 / 30.0;
+
+    /// Camera height for a subject at `d` m: a level Kinect sees the whole body only from
+    /// about 2.3 m (vertical half-FOV 22°); at 2.0 m it is raised to 1.0 m and the feet leave
+    /// the image.
+    fn cam_h(d: f64) -> f64 {
+        if d < 2.3 {
+            1.0
+        } else {
+            0.85
+        }
+    }
+
+    fn standing(d: f64) -> Pose {
+        Pose::standing(d, cam_h(d))
+    }
+
+    fn arms_forward(d: f64) -> Pose {
+        let mut p = standing(d);
+        for (s, e, h) in [
+            (Joint::LeftShoulder, Joint::LeftElbow, Joint::LeftHand),
+            (Joint::RightShoulder, Joint::RightElbow, Joint::RightHand),
+        ] {
+            let up = normalize([0.0, -0.707, -0.707]);
+            let fore = normalize([0.0, -0.5, -0.866]);
+            p[e] = add(p[s], scale(up, 0.293));
+            p[h] = add(p[e], scale(fore, 0.274));
+        }
+        p
+    }
+
+    fn knee_bent(d: f64) -> Pose {
+        let mut p = standing(d);
+        p[Joint::LeftKnee] = add(p[Joint::LeftHip], scale([0.0, -0.8, -0.6], 0.42));
+        p[Joint::LeftFoot] = add(p[Joint::LeftKnee], [0.0, -0.46, 0.0]);
+        p
+    }
+
+    fn err(a: [f64; 3], b: [f64; 3]) -> f64 {
+        norm(sub(a, b))
+    }
+
+    struct Case {
+        name: String,
+        fit_err: [f64; 15],
+        raw_err: [f64; 15],
+        surface_err: [f64; 15],
+    }
+
+    /// Renders `frames` distinct frames of `pose`, labels them (optionally corrupts a share of
+    /// the labels), runs joints + fit over 2.5 s cycling them; per-joint errors of the last
+    /// fitted frame and the mean raw errors with and without offsets.
+    fn run(name: &str, pose: &Pose, noise: bool, corrupt: f64, frames: u64) -> Case {
+        let full_view = pose[Joint::Head][2] > 2.3;
+        let cfg = JointConfig::default();
+        let bare = cfg.without_offsets();
+        let inputs: Vec<Vec<LabelledPoint>> = (0..frames)
+            .map(|i| corrupted(frame(pose, noise, i), corrupt, i + 11))
+            .collect();
+        let mut fitter = SkeletonFitter::new(FitConfig::default());
+        let mut raw_err = [0.0; 15];
+        let mut surface_err = [0.0; 15];
+        let raws: Vec<_> = inputs.iter().map(|f| estimate_joints(f, &cfg)).collect();
+        for (k, f) in inputs.iter().enumerate() {
+            let r = &raws[k];
+            let s = estimate_joints(f, &bare);
+            for j in 0..15 {
+                let t = pose.joints[j];
+                raw_err[j] +=
+                    r.joints[j].map_or(f64::NAN, |e| err(e.position_m, t)) / frames as f64;
+                surface_err[j] +=
+                    s.joints[j].map_or(f64::NAN, |e| err(e.position_m, t)) / frames as f64;
+            }
+        }
+        let mut last = SkeletonEstimate::EMPTY;
+        for k in 0..75 {
+            last = fitter.update(&raws[k % raws.len()], k as f64 * DT);
+        }
+        assert!(
+            fitter.is_calibrated() || !full_view,
+            "{name}: not calibrated {:?} {:?}",
+            fitter.bone_lengths(),
+            raws[0].joints
+        );
+        let fit_err =
+            std::array::from_fn(|j| last.joints[j].map_or(f64::NAN, |p| err(p, pose.joints[j])));
+        Case {
+            name: name.to_string(),
+            fit_err,
+            raw_err,
+            surface_err,
+        }
+    }
+
+    /// Replaces a share of the labels by uniformly random ones (simulated forest errors).
+    fn corrupted(mut pts: Vec<LabelledPoint>, share: f64, seed: u64) -> Vec<LabelledPoint> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        for p in &mut pts {
+            if (next() % 10_000) as f64 / 10_000.0 < share {
+                p.part = BodyPart::ALL[(next() % 25) as usize];
+            }
+        }
+        pts
+    }
+
+    fn table(cases: &[Case]) {
+        let mut s = format!("{:<28}", "case (cm) fit/raw/surface");
+        for j in Joint::ALL {
+            s += &format!(" {:>8}", &j.name()[..j.name().len().min(8)]);
+        }
+        s += "     mean      max\n";
+        for c in cases {
+            for (label, e) in [
+                ("fit", &c.fit_err),
+                ("raw", &c.raw_err),
+                ("surface", &c.surface_err),
+            ] {
+                s += &format!("{:<28}", format!("{} {}", c.name, label));
+                for v in e {
+                    s += &format!(" {:>8.1}", v * 100.0);
+                }
+                s += &format!(" {:>8.2} {:>8.1}\n", mean(e) * 100.0, max(e) * 100.0);
+            }
+        }
+        eprintln!("{s}");
+    }
+
+    /// Mean and max over the joints that were estimated (NaN = absent).
+    fn mean(e: &[f64; 15]) -> f64 {
+        let v: Vec<f64> = e.iter().copied().filter(|x| x.is_finite()).collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    }
+    fn max(e: &[f64; 15]) -> f64 {
+        e.iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn oracle_labels_give_joints_within_bounds() {
+        let mut cases = Vec::new();
+        for d in [2.0, 2.5, 3.0] {
+            for noise in [false, true] {
+                let frames = if noise { 4 } else { 1 };
+                let tag =
+                    |n: &str| format!("{n} {d:.1}m {}", if noise { "noisy" } else { "clean" });
+                cases.push(run(&tag("standing"), &standing(d), noise, 0.0, frames));
+                cases.push(run(&tag("arms fwd"), &arms_forward(d), noise, 0.0, frames));
+                cases.push(run(&tag("knee bent"), &knee_bent(d), noise, 0.0, frames));
+            }
+        }
+        table(&cases);
+        for c in &cases {
+            if c.name.contains("2.0m") {
+                // feet out of view: absent, not wrong
+                for j in Joint::ALL {
+                    let foot = matches!(j, Joint::LeftFoot | Joint::RightFoot);
+                    assert_eq!(
+                        c.fit_err[j as usize].is_finite(),
+                        !foot,
+                        "{}: {j:?}",
+                        c.name
+                    );
+                }
+            } else {
+                assert!(
+                    c.fit_err.iter().all(|e| e.is_finite()),
+                    "{}: joint missing",
+                    c.name
+                );
+            }
+            assert!(
+                max(&c.fit_err) < 0.08,
+                "{}: max {}",
+                c.name,
+                max(&c.fit_err)
+            );
+            assert!(
+                mean(&c.fit_err) < 0.03,
+                "{}: mean {}",
+                c.name,
+                mean(&c.fit_err)
+            );
+            assert!(
+                mean(&c.raw_err) < mean(&c.surface_err) - 0.02,
+                "{}: offsets do not help: {} vs {}",
+                c.name,
+                mean(&c.raw_err),
+                mean(&c.surface_err)
+            );
+        }
+    }
+
+    #[test]
+    fn corrupted_labels_stay_within_bound() {
+        let cases = [
+            run("standing 2.5m 20%", &standing(2.5), true, 0.2, 4),
+            run("arms fwd 2.5m 20%", &arms_forward(2.5), true, 0.2, 4),
+        ];
+        table(&cases);
+        for c in &cases {
+            assert!(
+                c.fit_err.iter().all(|e| e.is_finite()),
+                "{}: joint missing",
+                c.name
+            );
+            assert!(
+                max(&c.fit_err) < 0.12,
+                "{}: max {}",
+                c.name,
+                max(&c.fit_err)
+            );
+            assert!(
+                mean(&c.fit_err) < 0.05,
+                "{}: mean {}",
+                c.name,
+                mean(&c.fit_err)
+            );
+        }
+    }
+
+    /// Raw joints straight from a pose, confidence 1, plus Gaussian noise of `sigma_m`.
+    fn raw_from_pose(pose: &Pose, sigma_m: f64, seed: &mut u64) -> [Option<JointEstimate>; 15] {
+        let mut gauss = || {
+            let mut u = || {
+                *seed ^= *seed << 13;
+                *seed ^= *seed >> 7;
+                *seed ^= *seed << 17;
+                ((*seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            };
+            let (a, b) = (u(), u());
+            (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+        };
+        std::array::from_fn(|j| {
+            let p = pose.joints[j];
+            Some(JointEstimate {
+                position_m: [
+                    p[0] + sigma_m * gauss(),
+                    p[1] + sigma_m * gauss(),
+                    p[2] + sigma_m * gauss(),
+                ],
+                confidence: 1.0,
+            })
+        })
+    }
+
+    fn bone_len(e: &SkeletonEstimate, a: usize, b: usize) -> f64 {
+        let node = |n: usize| {
+            if n == PELVIS {
+                mid(
+                    e.joints[Joint::LeftHip as usize].unwrap(),
+                    e.joints[Joint::RightHip as usize].unwrap(),
+                )
+            } else {
+                e.joints[n].unwrap()
+            }
+        };
+        norm(sub(node(b), node(a)))
+    }
+
+    #[test]
+    fn bone_lengths_are_fixed_after_warm_up() {
+        let pose = standing(2.5);
+        let mut seed = 7;
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        for k in 0..59 {
+            f.update_joints(&raw_from_pose(&pose, 0.01, &mut seed), k as f64 * DT);
+            assert!(!f.is_calibrated(), "calibrated before 2 s at frame {k}");
+        }
+        f.update_joints(&raw_from_pose(&pose, 0.01, &mut seed), 60.0 * DT);
+        assert!(f.is_calibrated());
+        let lengths = f.bone_lengths().map(Option::unwrap);
+        // medians of noisy samples are near the true lengths
+        let truth = |a: Joint, b: Joint| norm(sub(pose[b], pose[a]));
+        assert!(
+            (lengths[BoneClass::Thigh as usize] - truth(Joint::LeftHip, Joint::LeftKnee)).abs()
+                < 0.01
+        );
+        assert!(
+            (lengths[BoneClass::UpperArm as usize] - truth(Joint::LeftShoulder, Joint::LeftElbow))
+                .abs()
+                < 0.01
+        );
+        // a knee bend and a different person-size input: lengths in the output stay exact
+        let mut moved = knee_bent(2.5);
+        moved[Joint::RightHand] = add(moved[Joint::RightHand], [0.05, 0.1, -0.1]);
+        for k in 61..120 {
+            let p = if k % 2 == 0 { &pose } else { &moved };
+            let e = f.update_joints(&raw_from_pose(p, 0.02, &mut seed), k as f64 * DT);
+            assert_eq!(f.bone_lengths().map(Option::unwrap), lengths);
+            for (a, b, class) in BONES {
+                let l = bone_len(&e, a, b);
+                assert!(
+                    (l - lengths[class as usize]).abs() < 1e-9,
+                    "{class:?}: {l} vs {}",
+                    lengths[class as usize]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn missing_joint_is_bridged_then_dropped() {
+        let pose = standing(2.5);
+        let mut seed = 3;
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        let mut t = 0.0;
+        for _ in 0..70 {
+            f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), t);
+            t += DT;
+        }
+        let hand = Joint::LeftHand as usize;
+        let mut confs = Vec::new();
+        let mut present = 0;
+        for _ in 0..12 {
+            let mut raw = raw_from_pose(&pose, 0.005, &mut seed);
+            raw[hand] = None;
+            let e = f.update_joints(&raw, t);
+            t += DT;
+            if let Some(p) = e.joints[hand] {
+                assert!(
+                    norm(sub(p, pose[Joint::LeftHand])) < 0.03,
+                    "bridged hand drifted"
+                );
+                present += 1;
+                confs.push(e.confidence[hand]);
+            } else {
+                assert_eq!(e.confidence[hand], 0.0);
+            }
+        }
+        // 0.2 s at 30 fps: six frames bridged, then dropped
+        assert!((3..=7).contains(&present), "bridged {present} frames");
+        assert!(
+            confs.windows(2).all(|w| w[1] < w[0]),
+            "confidence decays: {confs:?}"
+        );
+        // it comes back with the measurement
+        let e = f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), t);
+        assert!(e.joints[hand].is_some());
+    }
+
+    fn knee_flexion_deg(e: &SkeletonEstimate, hip: Joint, knee: Joint, foot: Joint) -> f64 {
+        let j = |x: Joint| e.joints[x as usize].unwrap();
+        let thigh = normalize(sub(j(knee), j(hip)));
+        let shank = normalize(sub(j(foot), j(knee)));
+        let theta = dot(thigh, shank).clamp(-1.0, 1.0).acos().to_degrees();
+        // the subject's front is −z here: a shank turned to −z is hyper-extended
+        let perp = sub(shank, scale(thigh, dot(thigh, shank)));
+        if perp[2] < 0.0 {
+            -theta
+        } else {
+            theta
+        }
+    }
+
+    #[test]
+    fn limits_clamp_a_hyper_extended_knee_and_a_low_head() {
+        let pose = standing(2.5);
+        let mut bad = pose;
+        // thigh straight down, shank 25° forward (towards the camera) of it
+        bad[Joint::LeftKnee] = add(bad[Joint::LeftHip], [0.0, -0.42, 0.0]);
+        let shank = [
+            0.0,
+            -(25f64.to_radians().cos()),
+            -(25f64.to_radians().sin()),
+        ];
+        bad[Joint::LeftFoot] = add(bad[Joint::LeftKnee], scale(shank, 0.46));
+        // the knee lifted above the hip, the head below the neck
+        bad[Joint::RightKnee] = add(bad[Joint::RightHip], [0.0, 0.1, -0.41]);
+        bad[Joint::Head] = add(bad[Joint::Neck], [0.0, -0.05, -0.16]);
+        let mut seed = 5;
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        let mut e = SkeletonEstimate::EMPTY;
+        for k in 0..30 {
+            e = f.update_joints(&raw_from_pose(&bad, 0.0, &mut seed), k as f64 * DT);
+        }
+        let flex = knee_flexion_deg(&e, Joint::LeftHip, Joint::LeftKnee, Joint::LeftFoot);
+        assert!((flex - -5.0).abs() < 0.5, "left knee flexion {flex}°");
+        let j = |x: Joint| e.joints[x as usize].unwrap();
+        assert!(j(Joint::RightKnee)[1] <= j(Joint::RightHip)[1] + 1e-9);
+        let head = normalize(sub(j(Joint::Head), j(Joint::Neck)));
+        assert!(head[1] >= 60f64.to_radians().cos() - 1e-9, "head {head:?}");
+        // the normal stance is left alone (knee flexion ≈ 5°, inside the range)
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        for k in 0..30 {
+            e = f.update_joints(&raw_from_pose(&pose, 0.0, &mut seed), k as f64 * DT);
+        }
+        for j in Joint::ALL {
+            assert!(
+                norm(sub(e.joints[j as usize].unwrap(), pose[j])) < 1e-6,
+                "{j:?} moved"
+            );
+        }
+    }
+
+    #[test]
+    fn smoothing_reduces_jitter_on_a_static_pose() {
+        let pose = standing(2.5);
+        let inputs: Vec<_> = (0..8)
+            .map(|i| estimate_joints(&frame(&pose, true, i), &JointConfig::default()))
+            .collect();
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        let (mut raw_hist, mut fit_hist) = (Vec::new(), Vec::new());
+        let mut seed = 9;
+        for k in 0..150 {
+            // the rendered frames' noise plus 1 cm of per-frame jitter, as from the forest
+            let mut raw = inputs[k % inputs.len()].joints;
+            let jitter = raw_from_pose(&pose, 0.01, &mut seed);
+            for j in 0..15 {
+                if let (Some(r), Some(n)) = (raw[j].as_mut(), jitter[j]) {
+                    r.position_m = add(r.position_m, sub(n.position_m, pose.joints[j]));
+                }
+            }
+            let e = f.update_joints(&raw, k as f64 * DT);
+            if k >= 60 {
+                raw_hist.push(raw.map(|r| r.unwrap().position_m));
+                fit_hist.push(e.joints.map(|p| p.unwrap()));
+            }
+        }
+        let std = |h: &[[[f64; 3]; 15]]| {
+            let n = h.len() as f64;
+            let mut total = 0.0;
+            for j in 0..15 {
+                let m = scale(h.iter().fold([0.0; 3], |a, f| add(a, f[j])), 1.0 / n);
+                total += (h
+                    .iter()
+                    .map(|f| dot(sub(f[j], m), sub(f[j], m)))
+                    .sum::<f64>()
+                    / n)
+                    .sqrt();
+            }
+            total / 15.0
+        };
+        let (before, after) = (std(&raw_hist), std(&fit_hist));
+        eprintln!(
+            "jitter (mean per-joint 3D std): raw {:.2} mm, fitted {:.2} mm",
+            before * 1e3,
+            after * 1e3
+        );
+        assert!(after < 0.5 * before, "raw {before}, fitted {after}");
+    }
+
+    #[test]
+    fn person_leaving_resets() {
+        let pose = standing(2.5);
+        let mut seed = 1;
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        for k in 0..70 {
+            f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), k as f64 * DT);
+        }
+        assert!(f.is_calibrated());
+        // empty frames (nobody) for 1.5 s, then the person again
+        for k in 70..115 {
+            let e = f.update_joints(&[None; 15], k as f64 * DT);
+            if k > 80 {
+                assert_eq!(e.joints, [None; 15]);
+            }
+        }
+        let e = f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), 115.0 * DT);
+        assert!(
+            !f.is_calibrated(),
+            "bone lengths survived the person leaving"
+        );
+        assert!(e.joints.iter().all(|j| j.is_some()));
+        // a gap in the frames themselves also resets
+        let mut f2 = f.clone();
+        for k in 0..70 {
+            f2.update_joints(
+                &raw_from_pose(&pose, 0.005, &mut seed),
+                10.0 + k as f64 * DT,
+            );
+        }
+        assert!(f2.is_calibrated());
+        f2.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), 20.0);
+        assert!(!f2.is_calibrated());
+    }
+
+    #[test]
+    fn nothing_panics_on_degenerate_input() {
+        let cfg = JointConfig::default();
+        let mut f = SkeletonFitter::new(FitConfig::default());
+        let empty = estimate_joints(&[], &cfg);
+        assert!(empty.joints.iter().all(|j| j.is_none()));
+        f.update(&empty, 0.0);
+        let nan = vec![
+            LabelledPoint {
+                point_m: [f32::NAN, 0.0, 2.0],
+                part: BodyPart::LeftHand,
+            };
+            100
+        ];
+        let r = estimate_joints(&nan, &cfg);
+        assert!(r.joints.iter().all(|j| j.is_none()));
+        f.update(&r, 0.1);
+        let pose = standing(2.5);
+        let mut one: Vec<LabelledPoint> = frame(&pose, false, 0);
+        for p in &mut one {
+            p.part = BodyPart::RightChest;
+        }
+        one.push(LabelledPoint {
+            point_m: [f32::INFINITY, f32::NAN, -1.0],
+            part: BodyPart::Neck,
+        });
+        let r = estimate_joints(&one, &cfg);
+        assert!(r.joints.iter().all(|j| j.is_none()), "{:?}", r.joints);
+        f.update(&r, 0.2);
+        // all points at one spot, degenerate bones, NaN times
+        let same = vec![
+            LabelledPoint {
+                point_m: [0.0, 0.0, 2.0],
+                part: BodyPart::LeftElbow,
+            };
+            50
+        ];
+        let r = estimate_joints(&same, &cfg);
+        f.update(&r, 0.3);
+        let mut coincident = [Some(JointEstimate {
+            position_m: [0.0, 0.0, 2.0],
+            confidence: 1.0,
+        }); 15];
+        for k in 0..80 {
+            f.update_joints(&coincident, 0.4 + k as f64 * DT);
+        }
+        coincident[3] = Some(JointEstimate {
+            position_m: [f64::NAN; 3],
+            confidence: f64::NAN,
+        });
+        let e = f.update_joints(&coincident, 4.0);
+        assert!(e.joints.iter().flatten().all(|p| finite(*p)));
+        assert_eq!(
+            f.update_joints(&coincident, f64::NAN),
+            SkeletonEstimate::EMPTY
+        );
+    }
 }

@@ -87,6 +87,8 @@ pub struct PartCentre {
 
 /// Surface centre → joint centre: `depth_push_m` along the viewing ray, then `body_m` in the
 /// body frame as [outward (towards the joint's own side; 0 for midline joints), up, forward].
+/// For the shoulders "up" is along the upper arm towards the shoulder (an extrapolation past
+/// the arm's proximal points), so that it follows a raised arm.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointOffset {
     pub depth_push_m: f64,
@@ -112,10 +114,10 @@ pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
     off(0.067, [0.0, -0.019, -0.015]),   // head
     off(0.10, [0.0, -0.075, -0.008]),    // neck
     off(0.0, [0.0, 0.0, 0.0]),           // torso (from shoulders and hips)
-    off(0.035, [0.0, 0.066, 0.002]),     // left shoulder
+    off(0.035, [0.018, 0.069, -0.005]),  // left shoulder
     off(0.032, [0.002, -0.008, -0.007]), // left elbow
     off(0.033, [0.0, 0.003, -0.002]),    // left hand
-    off(0.035, [0.0, 0.066, 0.002]),     // right shoulder
+    off(0.035, [0.018, 0.069, -0.005]),  // right shoulder
     off(0.032, [0.002, -0.008, -0.007]), // right elbow
     off(0.033, [0.0, 0.003, -0.002]),    // right hand
     off(0.10, [0.018, -0.081, -0.003]),  // left hip
@@ -400,7 +402,7 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
     let frame = body_frame(&parts, head_c.map(|c| c.centre_m));
     let [up, lateral, forward] = frame;
 
-    let place = |j: Joint, c: &PartCentre, side: f64| -> Option<JointEstimate> {
+    let place = |j: Joint, c: &PartCentre, side: f64, up: [f64; 3]| -> Option<JointEstimate> {
         if c.area_m2 < config.min_area_m2 || !v3::finite(c.centre_m) {
             return None;
         }
@@ -416,10 +418,10 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
         })
     };
     let from_part =
-        |j: Joint, part: B, side: f64| parts[part as usize].and_then(|c| place(j, &c, side));
+        |j: Joint, part: B, side: f64| parts[part as usize].and_then(|c| place(j, &c, side, up));
 
     let mut joints: [Option<JointEstimate>; 15] = [None; 15];
-    joints[Joint::Head as usize] = head_c.and_then(|c| place(Joint::Head, &c, 0.0));
+    joints[Joint::Head as usize] = head_c.and_then(|c| place(Joint::Head, &c, 0.0, up));
     joints[Joint::Neck as usize] = from_part(Joint::Neck, B::Neck, 0.0);
     let table = [
         (Joint::LeftElbow, B::LeftElbow, -1.0),
@@ -472,7 +474,9 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
                 centre_m: scale(s, 1.0 / w),
                 ..arm_c
             };
-            joints[j as usize] = place(j, &c, side);
+            // the shoulder's "up" offset runs along the upper arm, towards its proximal end
+            let axis = normalize(sub(c.centre_m, arm_c.centre_m));
+            joints[j as usize] = place(j, &c, side, axis);
         }
     }
 
@@ -522,8 +526,11 @@ pub(crate) mod tests {
         let pose = Pose::standing(2.5, 0.8);
         let pts = frame(&pose, false, 0);
         let mut cfg = JointConfig::default();
-        for o in &mut cfg.offsets {
-            o.body_m = [0.0; 3];
+        for (j, o) in cfg.offsets.iter_mut().enumerate() {
+            // shoulders keep their along-arm offset: the residual printed is what remains
+            if j != Joint::LeftShoulder as usize && j != Joint::RightShoulder as usize {
+                o.body_m = [0.0; 3];
+            }
         }
         let raw = estimate_joints(&pts, &cfg);
         let [up, lateral, forward] = body_frame(&raw.parts, None);
