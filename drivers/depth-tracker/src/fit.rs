@@ -533,7 +533,7 @@ fn limit_flexion(a: [f64; 3], b: [f64; 3], towards: [f64; 3], min: f64, max: f64
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::joints::tests::frame;
     use crate::joints::{estimate_joints, JointConfig, LabelledPoint};
@@ -635,7 +635,11 @@ mod tests {
     }
 
     /// Replaces a share of the labels by uniformly random ones (simulated forest errors).
-    fn corrupted(mut pts: Vec<LabelledPoint>, share: f64, seed: u64) -> Vec<LabelledPoint> {
+    pub(crate) fn corrupted(
+        mut pts: Vec<LabelledPoint>,
+        share: f64,
+        seed: u64,
+    ) -> Vec<LabelledPoint> {
         let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
         let mut next = || {
             s ^= s << 13;
@@ -719,13 +723,13 @@ mod tests {
                 );
             }
             assert!(
-                max(&c.fit_err) < 0.08,
+                max(&c.fit_err) < 0.04,
                 "{}: max {}",
                 c.name,
                 max(&c.fit_err)
             );
             assert!(
-                mean(&c.fit_err) < 0.03,
+                mean(&c.fit_err) < 0.015,
                 "{}: mean {}",
                 c.name,
                 mean(&c.fit_err)
@@ -745,6 +749,7 @@ mod tests {
         let cases = [
             run("standing 2.5m 20%", &standing(2.5), true, 0.2, 4),
             run("arms fwd 2.5m 20%", &arms_forward(2.5), true, 0.2, 4),
+            run("knee bent 3.0m 20%", &knee_bent(3.0), true, 0.2, 4),
         ];
         table(&cases);
         for c in &cases {
@@ -754,13 +759,13 @@ mod tests {
                 c.name
             );
             assert!(
-                max(&c.fit_err) < 0.12,
+                max(&c.fit_err) < 0.08,
                 "{}: max {}",
                 c.name,
                 max(&c.fit_err)
             );
             assert!(
-                mean(&c.fit_err) < 0.05,
+                mean(&c.fit_err) < 0.02,
                 "{}: mean {}",
                 c.name,
                 mean(&c.fit_err)

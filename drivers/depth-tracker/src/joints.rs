@@ -156,7 +156,7 @@ impl Default for JointConfig {
             method: CentreMethod::MeanShift,
             kernel_m: 0.05,
             max_iterations: 20,
-            max_points: 1500,
+            max_points: 400,
             focal_px: [
                 crate::Intrinsics::BURRUS_DEPTH.fx,
                 crate::Intrinsics::BURRUS_DEPTH.fy,
@@ -226,11 +226,46 @@ fn median_centre(pts: &[Wp]) -> [f64; 3] {
     c
 }
 
+/// A cheap multiplicative hash for voxel keys (SipHash dominated the stage's time).
+#[derive(Clone, Copy, Default)]
+struct CellHash;
+
+#[derive(Default)]
+struct CellHasher(u64);
+
+impl std::hash::BuildHasher for CellHash {
+    type Hasher = CellHasher;
+    fn build_hasher(&self) -> CellHasher {
+        CellHasher(0)
+    }
+}
+
+impl std::hash::Hasher for CellHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.write_u64(u64::from(*b));
+        }
+    }
+    fn write_i32(&mut self, i: i32) {
+        self.write_u64(i as u32 as u64);
+    }
+    fn write_u64(&mut self, i: u64) {
+        self.0 = (self.0.rotate_left(5) ^ i).wrapping_mul(0x51_7C_C1_B7_27_22_0A_95);
+    }
+    fn write_usize(&mut self, i: usize) {
+        self.write_u64(i as u64);
+    }
+}
+
 /// Centre of the densest voxel neighbourhood (3×3×3 cells of side `cell_m`).
 fn densest_seed(pts: &[Wp], cell_m: f64) -> [f64; 3] {
     use std::collections::HashMap;
     let key = |p: [f64; 3]| p.map(|c| (c / cell_m).floor() as i32);
-    let mut cells: HashMap<[i32; 3], (f64, [f64; 3])> = HashMap::with_capacity(pts.len() / 4);
+    let mut cells: HashMap<[i32; 3], (f64, [f64; 3]), CellHash> =
+        HashMap::with_capacity_and_hasher(pts.len() / 4, CellHash);
     for q in pts {
         let e = cells.entry(key(q.p)).or_insert((0.0, [0.0; 3]));
         e.0 += q.w;
@@ -277,7 +312,7 @@ fn mean_shift(pts: &[Wp], seed: [f64; 3], h_m: f64, iterations: usize) -> [f64; 
         let next = scale(s, 1.0 / w);
         let step = dist(next, c);
         c = next;
-        if step < 2e-4 {
+        if step < 5e-4 {
             break;
         }
     }
@@ -558,5 +593,51 @@ pub(crate) mod tests {
                 e.confidence
             );
         }
+    }
+
+    fn mean_err(pose: &Pose, frames: &[Vec<LabelledPoint>], cfg: &JointConfig) -> f64 {
+        let (mut sum, mut n) = (0.0, 0);
+        for f in frames {
+            for (j, e) in estimate_joints(f, cfg).joints.iter().enumerate() {
+                if let Some(e) = e {
+                    sum += dist(e.position_m, pose.joints[j]);
+                    n += 1;
+                }
+            }
+        }
+        sum / n.max(1) as f64
+    }
+
+    /// Mean shift (densest-voxel seed) against the weighted median, with and without 20 %
+    /// mislabels; the mean-shift default must be no worse on clean labels and better on bad.
+    #[test]
+    fn mean_shift_beats_median_with_mislabels() {
+        let pose = Pose::standing(3.0, 0.85);
+        let clean: Vec<_> = (0..3).map(|i| frame(&pose, true, i)).collect();
+        let bad: Vec<_> = clean
+            .iter()
+            .enumerate()
+            .map(|(i, f)| crate::fit::tests::corrupted(f.clone(), 0.2, 40 + i as u64))
+            .collect();
+        let ms = JointConfig::default();
+        let med = JointConfig {
+            method: CentreMethod::Median,
+            ..JointConfig::default()
+        };
+        let r = [
+            mean_err(&pose, &clean, &ms),
+            mean_err(&pose, &clean, &med),
+            mean_err(&pose, &bad, &ms),
+            mean_err(&pose, &bad, &med),
+        ];
+        eprintln!(
+            "mean raw joint error (cm): clean mean-shift {:.2} median {:.2}; 20% mislabelled mean-shift {:.2} median {:.2}",
+            r[0] * 100.0,
+            r[1] * 100.0,
+            r[2] * 100.0,
+            r[3] * 100.0
+        );
+        assert!(r[0] < r[1] + 0.005);
+        assert!(r[2] < r[3]);
     }
 }
