@@ -14,11 +14,14 @@
 //!
 //! Frames and units: shared/docs/recording-format.md (camera frame, +y up, metres).
 
+pub mod fit;
 pub mod forest;
 pub mod image;
+pub mod joints;
 pub mod parts;
 pub mod scene;
 pub mod segment;
+pub mod truth;
 
 pub use kinect_v1::render::Joint;
 pub use kinect_v1::Intrinsics;
