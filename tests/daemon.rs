@@ -423,7 +423,7 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\n",
+            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\nskeleton = \"none\"\n",
             dir.path().join("state"),
             socket
         ),

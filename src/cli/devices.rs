@@ -5,6 +5,8 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use sesc::daemon::clock::MonotonicClock;
+use sesc::daemon::kinect::KinectSkeletonSource;
+use sesc::daemon::skeleton::SkeletonSourceTask;
 use sesc::daemon::source::{spawn_source, SampleSink, SourceEvent, StopFlag};
 use sesc::daemon::sources::BoardDeviceSource;
 use sesc::recording::{Header, Record, RecordingWriter};
@@ -111,14 +113,25 @@ pub fn run_devices() -> CliResult<()> {
 
 #[derive(clap::Args, Debug)]
 #[command(
-    after_help = "Example: sesc record --board --seconds 30 -o stand.jsonl, then \
-sesc replay stand.jsonl --model winter -o com.jsonl (a skeleton source is needed for the CoM). \
---emulate records from the built-in emulated board through the same driver code."
+    after_help = "Example: sesc record --board --kinect --seconds 30 -o stand.jsonl, then \
+sesc replay stand.jsonl --model winter -o com.jsonl. \
+--emulate records from the built-in emulated board through the same driver code; \
+fakenect DIR sesc record --kinect ... plays a fakenect recording through the real Kinect driver."
 )]
 pub struct RecordArgs {
     /// Record the Wii Balance Board.
     #[arg(long)]
     pub board: bool,
+    /// Record the Kinect: skeletons from the built-in depth tracker, and the accelerometer.
+    /// Under Debian's fake library (`fakenect DIR sesc record --kinect ...`) it plays DIR.
+    #[arg(long)]
+    pub kinect: bool,
+    /// The daemon's configuration, for its [kinect] section (forest_dir, accel_axes, tracker).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The forest's directory (overrides kinect.forest_dir).
+    #[arg(long, value_name = "DIR")]
+    pub forest: Option<PathBuf>,
     /// How long.
     #[arg(long, default_value_t = 30.0)]
     pub seconds: f64,
@@ -146,8 +159,8 @@ pub struct RecordArgs {
 }
 
 pub fn run_record(args: RecordArgs) -> CliResult<()> {
-    if !args.board {
-        return Err("choose a device: --board (the Kinect needs its driver first)".into());
+    if !args.board && !args.kinect {
+        return Err("choose the devices: --board, --kinect, or both".into());
     }
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         return Err("--seconds must be positive".into());
@@ -155,80 +168,176 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
     let clock = MonotonicClock::new();
     let (sink, events) = SampleSink::channel(8192);
     let stop = StopFlag::new();
-    let config = SourceConfig::default();
-    let source: Box<dyn sesc::daemon::source::Source> = if args.emulate {
-        let board = EmulatedBoard::constant(EmulatorConfig::default(), [17.5; 4]);
-        Box::new(BoardDeviceSource {
-            connector: emulator_connector(board, SessionConfig::default()),
-            tare_path: args.tare.clone(),
-            clock,
-            config: SourceConfig {
-                tare_on_start: false,
-                ..config
-            },
-            tare: Default::default(),
-        })
-    } else {
-        Box::new(BoardDeviceSource {
-            connector: SystemConnector::new(args.transport.into()),
-            tare_path: args.tare.clone(),
-            clock,
-            config,
-            tare: Default::default(),
-        })
-    };
-    let thread = spawn_source(source, sink, stop.clone())?;
+    let mut sources: Vec<Box<dyn sesc::daemon::source::Source>> = Vec::new();
+    if args.board {
+        let config = SourceConfig::default();
+        sources.push(if args.emulate {
+            let board = EmulatedBoard::constant(EmulatorConfig::default(), [17.5; 4]);
+            Box::new(BoardDeviceSource {
+                connector: emulator_connector(board, SessionConfig::default()),
+                tare_path: args.tare.clone(),
+                clock,
+                config: SourceConfig {
+                    tare_on_start: false,
+                    ..config
+                },
+                tare: Default::default(),
+            })
+        } else {
+            Box::new(BoardDeviceSource {
+                connector: SystemConnector::new(args.transport.into()),
+                tare_path: args.tare.clone(),
+                clock,
+                config,
+                tare: Default::default(),
+            })
+        });
+    }
+    if args.kinect {
+        let mut settings = match &args.config {
+            Some(p) => sesc::daemon::run::load_config(Some(p), &Default::default())?.kinect,
+            None => sesc::daemon::kinect::KinectSettings::default(),
+        };
+        if let Some(f) = &args.forest {
+            settings.forest_dir = f.clone();
+        }
+        settings.check()?;
+        let forest = std::sync::Arc::new(settings.load_forest()?);
+        sources.push(Box::new(SkeletonSourceTask::new(
+            KinectSkeletonSource::new(settings, forest, clock),
+        )));
+    }
+    let mut threads = Vec::new();
+    for s in sources {
+        threads.push(spawn_source(s, sink.clone(), stop.clone())?);
+    }
+    drop(sink);
 
     let mut header = Header::new();
     header.subject.id = args.subject.clone();
     header.subject.height_m = args.height_m;
-    let mut writer = RecordingWriter::create(&args.output, &header)?;
     let start = Instant::now();
-    // recording starts at the first sample; until then the connection timeout runs
+    // Recording starts once every device has sent a sample (and the Kinect's scene gave the
+    // camera pose, or 3 s passed): until then the connection timeout runs.
+    let mut board_seen = !args.board;
+    let mut kinect_seen: Option<Instant> = (!args.kinect).then(Instant::now);
+    let mut pose_known = !args.kinect;
+    let mut writer: Option<RecordingWriter> = None;
     let mut recording_since: Option<Instant> = None;
     let mut first_t: Option<f64> = None;
     let mut last_reason = String::from("no answer");
-    let mut samples = 0u64;
+    let mut counts = [0u64; 3];
+    let mut ended = false;
     let result: CliResult<()> = loop {
         match recording_since {
-            Some(since) if since.elapsed().as_secs_f64() >= args.seconds => break Ok(()),
+            Some(since) if since.elapsed().as_secs_f64() >= args.seconds || ended => break Ok(()),
+            None if ended => {
+                break Err(format!("the devices ended before recording: {last_reason}").into())
+            }
             None if start.elapsed().as_secs_f64() > args.connect_timeout => {
                 break Err(format!(
-                    "no Balance Board within {} s: {last_reason}",
+                    "not every device answered within {} s: {last_reason}",
                     args.connect_timeout
                 )
                 .into())
             }
             _ => {}
         }
-        match events.recv_timeout(Duration::from_millis(100)) {
-            Ok(SourceEvent::Board(mut b)) => {
-                recording_since.get_or_insert_with(Instant::now);
-                let t0 = *first_t.get_or_insert(b.t);
-                b.t -= t0;
-                writer.write(&Record::Board(b))?;
-                samples += 1;
+        let event = match events.recv_timeout(Duration::from_millis(100)) {
+            Ok(e) => e,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => continue,
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
+                ended = true;
+                continue;
             }
-            Ok(SourceEvent::Connected { detail, .. }) => eprintln!("board connected: {detail}"),
-            Ok(SourceEvent::Disconnected { reason, .. }) => {
-                eprintln!("board: {reason}");
-                last_reason = reason;
+        };
+        match &event {
+            SourceEvent::Board(_) => board_seen = true,
+            SourceEvent::Skeleton(_) | SourceEvent::Accel(_) => {
+                kinect_seen.get_or_insert_with(Instant::now);
             }
-            _ => {}
+            SourceEvent::CameraPose(c) => {
+                if writer.is_none() {
+                    header.camera.pose_in_board = Some(c.pose);
+                    pose_known = true;
+                    eprintln!(
+                        "camera: {:.2} m above the floor, pitch {:.1}°, roll {:.1}°, board {}",
+                        c.height_above_floor_m,
+                        c.pitch_degs,
+                        c.roll_degs,
+                        if c.board_found { "found" } else { "not found" }
+                    );
+                }
+            }
+            SourceEvent::Connected { source, detail } => eprintln!("{source} connected: {detail}"),
+            SourceEvent::Disconnected { source, reason } => {
+                eprintln!("{source}: {reason}");
+                last_reason = format!("{source}: {reason}");
+            }
+            SourceEvent::Ended { source } => {
+                eprintln!("{source}: end of stream");
+                ended = true;
+            }
+            SourceEvent::Header(_) => {}
         }
+        let ready = board_seen
+            && kinect_seen.is_some_and(|k| pose_known || k.elapsed() > Duration::from_secs(3));
+        if writer.is_none() && ready {
+            writer = Some(RecordingWriter::create(&args.output, &header)?);
+            recording_since = Some(Instant::now());
+        }
+        let (Some(w), Some(t)) = (writer.as_mut(), event.sample_t()) else {
+            continue;
+        };
+        let t0 = *first_t.get_or_insert(t);
+        let record = match event {
+            SourceEvent::Board(mut b) => {
+                b.t -= t0;
+                counts[0] += 1;
+                Record::Board(b)
+            }
+            SourceEvent::Skeleton(mut s) => {
+                s.t -= t0;
+                counts[1] += 1;
+                Record::Skeleton(s)
+            }
+            SourceEvent::Accel(mut a) => {
+                a.t -= t0;
+                counts[2] += 1;
+                Record::Accel(a)
+            }
+            _ => continue,
+        };
+        // a record stamped before the first one (another source's queue) starts at 0
+        w.write(&clamp_t(record))?;
     };
     stop.stop();
-    let _ = thread.join();
-    writer.finish()?;
-    if samples == 0 {
-        // nothing was recorded: leave no empty file behind
-        let _ = std::fs::remove_file(&args.output);
+    for t in threads {
+        let _ = t.join();
+    }
+    if let Some(w) = writer {
+        w.finish()?;
     }
     result?;
+    let secs = recording_since
+        .map(|s| s.elapsed().as_secs_f64())
+        .unwrap_or(0.0);
     eprintln!(
-        "{samples} board samples ({:.1} per second) written to {}",
-        samples as f64 / args.seconds,
+        "{} board samples, {} skeletons, {} accelerometer readings in {secs:.1} s, written to {}",
+        counts[0],
+        counts[1],
+        counts[2],
         args.output.display()
     );
     Ok(())
+}
+
+fn clamp_t(mut r: Record) -> Record {
+    match &mut r {
+        Record::Board(b) => b.t = b.t.max(0.0),
+        Record::Skeleton(s) => s.t = s.t.max(0.0),
+        Record::Accel(a) => a.t = a.t.max(0.0),
+        Record::Mark(m) => m.t = m.t.max(0.0),
+    }
+    r
 }

@@ -218,3 +218,152 @@ pub fn run_render(args: RenderArgs) -> CliResult<()> {
     );
     Ok(())
 }
+
+#[derive(clap::Args, Debug)]
+#[command(after_help = "Example:\n  \
+sesc render-fakenect depth/ --scenario sway --seconds 5 && sesc track depth/ -o skel.jsonl\n\
+When DIR holds the renderer's sesc-truth.json, the per-joint error against it is printed.\n\
+The camera pose in the header is the one worked out from the scene (gravity, floor, board).")]
+pub struct TrackArgs {
+    /// The fakenect recording directory (INDEX.txt and its files).
+    #[arg(value_name = "FAKENECT_DIR")]
+    pub input: PathBuf,
+    /// The recording to write: skeleton and accel records (.jsonl or .jsonl.zst).
+    #[arg(short, long, value_name = "REC")]
+    pub output: PathBuf,
+    /// The daemon's configuration: its [kinect] section (forest_dir, accel_axes, tracker).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// The forest's directory (overrides kinect.forest_dir).
+    #[arg(long, value_name = "DIR")]
+    pub forest: Option<PathBuf>,
+}
+
+/// Per-joint errors against the renderer's truth.
+#[derive(Default)]
+struct JointErrors {
+    sum_sq: [f64; 15],
+    max: [f64; 15],
+    n: [usize; 15],
+    missing: [usize; 15],
+}
+
+pub fn run_track(args: TrackArgs) -> CliResult<()> {
+    use depth_tracker::Tracker;
+    use kinect_v1::fakenect_dir::{FakenectDir, FakenectRecord};
+    use kinect_v1::render::RenderedRecording;
+    use sesc::daemon::kinect::{camera_estimate, skeleton_frame};
+    use sesc::recording::{AccelSample, Header, RecordingWriter};
+
+    let mut settings = match &args.config {
+        Some(p) => {
+            sesc::daemon::run::load_config(Some(p), &Default::default())
+                .map_err(|e| e.to_string())?
+                .kinect
+        }
+        None => sesc::daemon::kinect::KinectSettings::default(),
+    };
+    if let Some(f) = &args.forest {
+        settings.forest_dir = f.clone();
+    }
+    settings.check()?;
+    let started = std::time::Instant::now();
+    let forest = std::sync::Arc::new(settings.load_forest()?);
+    eprintln!("forest loaded in {:.1} s", started.elapsed().as_secs_f64());
+    let truth: Option<RenderedRecording> = std::fs::read(args.input.join(TRUTH_FILE))
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    let dir = FakenectDir::open(&args.input, settings.axis_map())?;
+    let mut tracker = Tracker::new(forest, settings.tracker.clone());
+    let mut records: Vec<Record> = Vec::new();
+    let mut camera = None;
+    let mut t0: Option<f64> = None;
+    let mut frames = 0usize;
+    let mut tracked = 0usize;
+    let mut errors = JointErrors::default();
+    let track_started = std::time::Instant::now();
+    for r in dir {
+        let r = r?;
+        let t = r.time_s() - *t0.get_or_insert(r.time_s());
+        match r {
+            FakenectRecord::Accel { mps2, .. } => {
+                tracker.push_accel(mps2);
+                records.push(Record::Accel(AccelSample {
+                    t,
+                    mps2,
+                    device_t: None,
+                }));
+            }
+            FakenectRecord::Depth { raw, timestamp, .. } => {
+                let out = tracker.track(&raw, t);
+                if let Some(c) = &out.camera {
+                    camera = Some(camera_estimate(c));
+                }
+                if let Some(s) = &out.skeleton {
+                    let mut f = skeleton_frame(t, s);
+                    f.device_t = Some(timestamp as f64);
+                    if let Some(truth) = truth.as_ref().and_then(|tr| tr.frames.get(frames)) {
+                        for (i, j) in kinect_v1::render::Joint::ALL.iter().enumerate() {
+                            match (f.joints[i], truth.joints.get(j.name())) {
+                                (Some(p), Some(q)) => {
+                                    let d = ((p[0] - q[0]).powi(2)
+                                        + (p[1] - q[1]).powi(2)
+                                        + (p[2] - q[2]).powi(2))
+                                    .sqrt();
+                                    errors.sum_sq[i] += d * d;
+                                    errors.max[i] = errors.max[i].max(d);
+                                    errors.n[i] += 1;
+                                }
+                                _ => errors.missing[i] += 1,
+                            }
+                        }
+                    }
+                    records.push(Record::Skeleton(f));
+                    tracked += 1;
+                }
+                frames += 1;
+            }
+            FakenectRecord::Rgb { .. } => {}
+        }
+    }
+    let elapsed = track_started.elapsed().as_secs_f64();
+    let mut header = Header::new();
+    if let Some(c) = &camera {
+        header.camera.pose_in_board = Some(c.pose);
+    }
+    let mut w = RecordingWriter::create(&args.output, &header)?;
+    for r in &records {
+        w.write(r)?;
+    }
+    w.finish()?;
+    eprintln!(
+        "{}: {tracked} skeletons from {frames} depth frames ({:.1} frames/s), written to {}",
+        args.input.display(),
+        frames as f64 / elapsed.max(1e-9),
+        args.output.display()
+    );
+    match &camera {
+        Some(c) => eprintln!(
+            "camera: {:.3} m above the floor, pitch {:.1}°, roll {:.1}°, board {}",
+            c.height_above_floor_m,
+            c.pitch_degs,
+            c.roll_degs,
+            if c.board_found { "found" } else { "not found" }
+        ),
+        None => eprintln!("camera: no floor found, the header has no camera pose"),
+    }
+    if truth.is_some() {
+        println!("joint            rms_mm  max_mm  missing");
+        for (i, j) in kinect_v1::render::Joint::ALL.iter().enumerate() {
+            let rms = (errors.sum_sq[i] / errors.n[i].max(1) as f64).sqrt() * 1000.0;
+            println!(
+                "{:<16} {:>6.1} {:>7.1} {:>8}",
+                j.name(),
+                rms,
+                errors.max[i] * 1000.0,
+                errors.missing[i]
+            );
+        }
+    }
+    Ok(())
+}

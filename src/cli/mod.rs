@@ -71,6 +71,8 @@ pub enum Command {
     Ctl(watch::CtlArgs),
     /// Write a synthetic Kinect depth recording (fakenect format) of a posed body.
     RenderFakenect(kinect::RenderArgs),
+    /// Run the built-in depth tracker on a fakenect recording and write skeleton records.
+    Track(kinect::TrackArgs),
 }
 
 /// Settings shared by the analysis commands.
@@ -214,5 +216,6 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Watch(a) => watch::run_watch(a),
         Command::Ctl(a) => watch::run_ctl(a),
         Command::RenderFakenect(a) => kinect::run_render(a),
+        Command::Track(a) => kinect::run_track(a),
     }
 }

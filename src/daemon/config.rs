@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::daemon::kinect::KinectSettings;
 use crate::daemon::state::{CalibrationSettings, PresenceSettings};
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
@@ -61,6 +62,20 @@ pub enum BoardChoice {
     None,
 }
 
+/// Where skeletons come from when `source.kind = "devices"` (docs/devices.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SkeletonChoice {
+    /// The Kinect v1 through libfreenect and the built-in depth tracker ([kinect]).
+    Kinect,
+    /// An external body tracker over a socket ([bridge], docs/bridge.md).
+    Bridge,
+    /// The skeleton stream of `source.skeleton_recording`, played in real time.
+    Recording,
+    /// No skeleton (the board alone: CoP, presence; no CoM).
+    None,
+}
+
 /// `[source]`
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -79,6 +94,10 @@ pub struct SourceSection {
     pub sessions: u64,
     /// Devices: the Balance Board.
     pub board: BoardChoice,
+    /// Devices: the skeleton.
+    pub skeleton: SkeletonChoice,
+    /// Devices with `skeleton = "recording"`: the recording whose skeletons are played.
+    pub skeleton_recording: Option<PathBuf>,
     /// Samples queued between the sources and the pipeline (oldest dropped when full).
     pub channel_capacity: usize,
     /// Replay and simulation: wait this long before the first sample (lets clients connect).
@@ -96,6 +115,8 @@ impl Default for SourceSection {
             seed: 1,
             sessions: 0,
             board: BoardChoice::Auto,
+            skeleton: SkeletonChoice::Kinect,
+            skeleton_recording: None,
             channel_capacity: 4096,
             start_delay_s: 0.0,
         }
@@ -141,6 +162,7 @@ pub struct DaemonConfig {
     pub static_posture: PostureSettings,
     pub identification: IdentificationSettings,
     pub camera: CameraSettings,
+    pub kinect: KinectSettings,
 }
 
 impl DaemonConfig {
@@ -203,6 +225,15 @@ impl DaemonConfig {
         if self.source.kind == SourceKind::Replay && self.source.replay_path.is_none() {
             return Err("source.kind = \"replay\" needs source.replay_path".to_string());
         }
+        if self.source.kind == SourceKind::Devices
+            && self.source.skeleton == SkeletonChoice::Recording
+            && self.source.skeleton_recording.is_none()
+        {
+            return Err(
+                "source.skeleton = \"recording\" needs source.skeleton_recording".to_string(),
+            );
+        }
+        self.kinect.check()?;
         let p = &self.presence;
         for (key, v) in [
             ("presence.min_load_kg", p.min_load_kg),

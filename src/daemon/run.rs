@@ -6,8 +6,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::daemon::clock::{Clock, MonotonicClock};
-use crate::daemon::config::{BoardChoice, DaemonConfig, SourceKind};
+use crate::daemon::config::{BoardChoice, DaemonConfig, SkeletonChoice, SourceKind};
+use crate::daemon::kinect::KinectSkeletonSource;
 use crate::daemon::pipeline::{Control, DaemonPipeline};
+use crate::daemon::skeleton::{RecordingSkeletonSource, SkeletonSourceTask};
 use crate::daemon::source::{spawn_source, SampleSink, Source, StopFlag, TareRequest};
 use crate::daemon::sources::{BoardDeviceSource, ReplaySource, SimulatedSource};
 use crate::server;
@@ -53,10 +55,14 @@ pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, S
 /// The configured sources, and the clock the pipeline runs on (None: the events' own times).
 type Sources = (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>);
 
-fn sources(config: &DaemonConfig, mono: MonotonicClock, tare: &TareRequest) -> Sources {
+fn sources(
+    config: &DaemonConfig,
+    mono: MonotonicClock,
+    tare: &TareRequest,
+) -> Result<Sources, String> {
     let s = &config.source;
     match s.kind {
-        SourceKind::Simulated => (
+        SourceKind::Simulated => Ok((
             vec![Box::new(SimulatedSource {
                 subject_seed: s.subject_seed,
                 seed: s.seed,
@@ -65,8 +71,8 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock, tare: &TareRequest) -> S
                 start_delay_s: s.start_delay_s,
             })],
             None,
-        ),
-        SourceKind::Replay => (
+        )),
+        SourceKind::Replay => Ok((
             vec![Box::new(ReplaySource {
                 path: s.replay_path.clone().unwrap_or_default(),
                 speed: s.speed,
@@ -74,7 +80,7 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock, tare: &TareRequest) -> S
                 start_delay_s: s.start_delay_s,
             })],
             None,
-        ),
+        )),
         SourceKind::Devices => {
             let mut v: Vec<Box<dyn Source>> = Vec::new();
             let choice = match s.board {
@@ -110,12 +116,52 @@ fn sources(config: &DaemonConfig, mono: MonotonicClock, tare: &TareRequest) -> S
                     tare: tare.clone(),
                 }));
             }
+            match skeleton_source(config, mono) {
+                Ok(Some(src)) => v.push(src),
+                Ok(None) => {}
+                Err(e) => return Err(e),
+            }
             if v.is_empty() {
                 tracing::warn!("source.kind = \"devices\" but no device is configured");
             }
-            (v, Some(Arc::new(mono)))
+            Ok((v, Some(Arc::new(mono))))
         }
     }
+}
+
+/// The configured skeleton source (devices mode). The Kinect's forest is loaded here, before
+/// any thread starts, so a missing forest stops the daemon with a message that says where to
+/// get it instead of running without skeletons.
+fn skeleton_source(
+    config: &DaemonConfig,
+    mono: MonotonicClock,
+) -> Result<Option<Box<dyn Source>>, String> {
+    let s = &config.source;
+    Ok(match s.skeleton {
+        SkeletonChoice::None => None,
+        SkeletonChoice::Kinect => {
+            let started = std::time::Instant::now();
+            let forest = Arc::new(config.kinect.load_forest()?);
+            tracing::info!(
+                "kinect: forest loaded from {} in {:.1} s",
+                config.kinect.forest_dir.display(),
+                started.elapsed().as_secs_f64()
+            );
+            Some(Box::new(SkeletonSourceTask::new(
+                KinectSkeletonSource::new(config.kinect.clone(), forest, mono),
+            )))
+        }
+        SkeletonChoice::Recording => Some(Box::new(SkeletonSourceTask::new(
+            RecordingSkeletonSource::new(
+                s.skeleton_recording.clone().unwrap_or_default(),
+                mono,
+                s.repeat,
+            ),
+        ))),
+        SkeletonChoice::Bridge => {
+            return Err("source.skeleton = \"bridge\": not wired yet".into());
+        }
+    })
 }
 
 /// An emulated Balance Board whose loads follow a simulated session's board records (looping).
@@ -172,7 +218,7 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
 
     let mono = MonotonicClock::new();
     let tare = TareRequest::default();
-    let (sources, clock) = sources(&config, mono, &tare);
+    let (sources, clock) = sources(&config, mono, &tare)?;
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();

@@ -30,6 +30,8 @@ pub struct CameraPoseEstimate {
 }
 
 /// What a skeleton source yields. Times are seconds on the daemon's clock.
+// Frames are ~1 kB inline, as in SourceEvent: boxing would cost an allocation per frame.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum SkeletonEvent {
     Skeleton(SkeletonFrame),

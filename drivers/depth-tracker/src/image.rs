@@ -43,6 +43,19 @@ impl DepthImage {
         }
     }
 
+    /// [`DepthImage::from_raw`] into an existing image, reusing its buffer.
+    pub fn fill_from_raw(&mut self, raw: &[u16], table: &[u16]) {
+        self.width = WIDTH;
+        self.height = HEIGHT;
+        self.mm.clear();
+        self.mm.extend(
+            raw.iter()
+                .map(|&r| table.get(r as usize).copied().unwrap_or(0)),
+        );
+        // a short frame (a driver bug) is padded with "no return" rather than trusted
+        self.mm.resize(WIDTH * HEIGHT, 0);
+    }
+
     /// Depth (mm, 0 = none) at column `u`, row `v`.
     pub fn at(&self, u: usize, v: usize) -> u16 {
         self.mm[v * self.width + u]

@@ -21,7 +21,10 @@ pub mod joints;
 pub mod parts;
 pub mod scene;
 pub mod segment;
+pub mod tracker;
 pub mod truth;
 
+pub use forest::Forest;
 pub use kinect_v1::render::Joint;
 pub use kinect_v1::Intrinsics;
+pub use tracker::{FrameStatus, TrackedFrame, Tracker, TrackerSettings};

@@ -1,0 +1,325 @@
+//! The whole tracker: one depth frame in, the 15 canonical joints out, stage after stage
+//! (image → scene → segment → forest → joints → fit). The daemon's Kinect source and
+//! `sesc track` both run this, so live and offline tracking are the same code.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use kinect_v1::Intrinsics;
+use serde::{Deserialize, Serialize};
+
+use crate::fit::{FitConfig, SkeletonEstimate, SkeletonFitter};
+use crate::forest::Forest;
+use crate::image::{raw_to_mm_table, DepthImage};
+use crate::joints::{estimate_joints, JointConfig, LabelledPoint};
+use crate::parts::BodyPart;
+use crate::scene::{CameraPoseInBoard, SceneEstimator, SceneSettings};
+use crate::segment::{PersonSegment, SegmentSettings, Segmenter};
+
+/// The tracker's settings a user may want to change (`[kinect.tracker]` in the daemon's
+/// configuration); every finer parameter keeps the defaults its module documents.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerSettings {
+    /// Label every n-th pixel of the person in u and v (1 = all; 2 = a quarter of the work).
+    pub forest_stride: usize,
+    /// Refit the floor and the board every this many frames.
+    pub scene_refit_every_frames: u64,
+    /// Without a board found, the board frame's origin is this far ahead of the camera (m).
+    pub fallback_board_distance_m: f64,
+    /// Bone lengths are the medians over this long from the first confident frames (s), then
+    /// held fixed.
+    pub bone_warmup_s: f64,
+    /// A person smaller than this (pixels) is not tracked.
+    pub min_person_pixels: usize,
+}
+
+impl Default for TrackerSettings {
+    fn default() -> Self {
+        TrackerSettings {
+            forest_stride: 2,
+            scene_refit_every_frames: SceneSettings::default().refit_every_frames,
+            fallback_board_distance_m: 2.5,
+            bone_warmup_s: FitConfig::default().warmup_s,
+            min_person_pixels: SegmentSettings::default().min_pixels,
+        }
+    }
+}
+
+impl TrackerSettings {
+    /// Checks what serde cannot; the message names the key.
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=8).contains(&self.forest_stride) {
+            return Err(format!(
+                "forest_stride: must be 1 to 8, got {}",
+                self.forest_stride
+            ));
+        }
+        if self.scene_refit_every_frames == 0 {
+            return Err("scene_refit_every_frames: must be at least 1".into());
+        }
+        for (key, v) in [
+            ("fallback_board_distance_m", self.fallback_board_distance_m),
+            ("bone_warmup_s", self.bone_warmup_s),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key}: must be a positive number, got {v}"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why a frame gave no skeleton.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FrameStatus {
+    Tracked,
+    /// No floor yet (the scene is needed to find the person).
+    NoScene(String),
+    NoPerson(String),
+}
+
+/// Time spent in each stage of the last frame (ms).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    pub convert_ms: f64,
+    pub scene_ms: f64,
+    pub segment_ms: f64,
+    pub forest_ms: f64,
+    pub joints_ms: f64,
+}
+
+/// What one frame gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackedFrame {
+    pub skeleton: Option<SkeletonEstimate>,
+    /// The camera's pose, when a scene fit changed it (and on the first fit).
+    pub camera: Option<CameraPoseInBoard>,
+    pub status: FrameStatus,
+    pub person_pixels: usize,
+    pub labelled_pixels: usize,
+    pub times: StageTimes,
+}
+
+/// One tracker per camera.
+pub struct Tracker {
+    forest: Arc<Forest>,
+    settings: TrackerSettings,
+    intrinsics: Intrinsics,
+    table: Vec<u16>,
+    image: DepthImage,
+    scene: SceneEstimator,
+    segment_settings: SegmentSettings,
+    segmenter: Segmenter,
+    person: PersonSegment,
+    joint_config: JointConfig,
+    fit_config: FitConfig,
+    /// Made on the first scene fit, with the floor's normal as its "up".
+    fitter: Option<SkeletonFitter>,
+    kept: Vec<u32>,
+    labels: Vec<BodyPart>,
+    points: Vec<LabelledPoint>,
+    announced: Option<CameraPoseInBoard>,
+}
+
+/// Poses that differ by less than this are not announced again (m, and rotation entries).
+const POSE_CHANGE: f64 = 0.005;
+
+fn pose_changed(a: &CameraPoseInBoard, b: &CameraPoseInBoard) -> bool {
+    let dt = (0..3).any(|i| (a.translation_m[i] - b.translation_m[i]).abs() > POSE_CHANGE);
+    let dr =
+        (0..3).any(|i| (0..3).any(|j| (a.rotation[i][j] - b.rotation[i][j]).abs() > POSE_CHANGE));
+    dt || dr
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1000.0
+}
+
+impl Tracker {
+    /// A tracker with the Kinect's intrinsics (the driver's depth model).
+    pub fn new(forest: Arc<Forest>, settings: TrackerSettings) -> Tracker {
+        Self::with_intrinsics(forest, settings, Intrinsics::BURRUS_DEPTH)
+    }
+
+    pub fn with_intrinsics(
+        forest: Arc<Forest>,
+        settings: TrackerSettings,
+        intrinsics: Intrinsics,
+    ) -> Tracker {
+        let defaults = SceneSettings::default();
+        let scene = SceneSettings {
+            refit_every_frames: settings.scene_refit_every_frames,
+            fallback: crate::scene::PlacementFallback {
+                board_distance_m: settings.fallback_board_distance_m,
+                ..defaults.fallback
+            },
+            ..defaults
+        };
+        let segment_settings = SegmentSettings {
+            min_pixels: settings.min_person_pixels,
+            ..SegmentSettings::default()
+        };
+        let fit = FitConfig {
+            warmup_s: settings.bone_warmup_s,
+            ..FitConfig::default()
+        };
+        let joint_config = JointConfig {
+            focal_px: [intrinsics.fx, intrinsics.fy],
+            ..JointConfig::default()
+        };
+        Tracker {
+            forest,
+            settings,
+            intrinsics,
+            table: raw_to_mm_table(),
+            image: DepthImage {
+                width: 0,
+                height: 0,
+                mm: Vec::new(),
+            },
+            scene: SceneEstimator::new(intrinsics, scene),
+            segment_settings,
+            segmenter: Segmenter::new(),
+            person: PersonSegment::default(),
+            joint_config,
+            fit_config: fit,
+            fitter: None,
+            kept: Vec::new(),
+            labels: Vec::new(),
+            points: Vec::new(),
+            announced: None,
+        }
+    }
+
+    pub fn settings(&self) -> &TrackerSettings {
+        &self.settings
+    }
+
+    /// One accelerometer sample (m/s², camera frame, pointing down).
+    pub fn push_accel(&mut self, mps2: [f64; 3]) {
+        self.scene.push_accel(mps2);
+    }
+
+    /// The current scene (floor, board, camera pose), once fitted.
+    pub fn scene(&self) -> Option<&crate::scene::SceneEstimate> {
+        self.scene.estimate()
+    }
+
+    /// Tracks one 640×480 11-bit frame taken at `t_s` (seconds, any monotonic origin).
+    pub fn track(&mut self, raw: &[u16], t_s: f64) -> TrackedFrame {
+        let mut times = StageTimes::default();
+        let t = Instant::now();
+        DepthImage::fill_from_raw(&mut self.image, raw, &self.table);
+        times.convert_ms = ms_since(t);
+
+        let t = Instant::now();
+        let estimate = self.scene.push_depth(&self.image).copied();
+        times.scene_ms = ms_since(t);
+        let Some(scene) = estimate else {
+            let why = self
+                .scene
+                .last_error()
+                .map(|e| e.to_string())
+                .unwrap_or_else(|| "no scene fit yet".into());
+            return self.empty(FrameStatus::NoScene(why), times, None, t_s);
+        };
+        let camera = match &self.announced {
+            Some(a) if !pose_changed(a, &scene.camera) => None,
+            _ => {
+                self.announced = Some(scene.camera);
+                Some(scene.camera)
+            }
+        };
+        let fit_config = &self.fit_config;
+        let fitter = self.fitter.get_or_insert_with(|| {
+            SkeletonFitter::new(FitConfig {
+                up: scene.floor.normal,
+                ..fit_config.clone()
+            })
+        });
+
+        let t = Instant::now();
+        let seg = self.segmenter.segment_into(
+            &self.image,
+            &self.intrinsics,
+            &scene,
+            &self.segment_settings,
+            &mut self.person,
+        );
+        times.segment_ms = ms_since(t);
+        if let Err(e) = seg {
+            return self.empty(FrameStatus::NoPerson(e.to_string()), times, camera, t_s);
+        }
+
+        let t = Instant::now();
+        let (w, h) = (self.image.width, self.image.height);
+        crate::forest::keep_every(
+            &self.person.pixels,
+            w,
+            self.settings.forest_stride,
+            &mut self.kept,
+        );
+        self.forest.label_pixels_strided(
+            &self.person.forest_input,
+            w,
+            h,
+            &self.kept,
+            self.settings.forest_stride,
+            &mut self.labels,
+        );
+        times.forest_ms = ms_since(t);
+
+        let t = Instant::now();
+        self.points.clear();
+        for (&i, &part) in self.kept.iter().zip(&self.labels) {
+            if let Some(p) = self.image.point(&self.intrinsics, i as usize) {
+                self.points.push(LabelledPoint {
+                    point_m: p.map(|c| c as f32),
+                    part,
+                });
+            }
+        }
+        let raw_joints = estimate_joints(&self.points, &self.joint_config);
+        let skeleton = fitter.update(&raw_joints, t_s);
+        times.joints_ms = ms_since(t);
+        TrackedFrame {
+            skeleton: skeleton
+                .joints
+                .iter()
+                .any(Option::is_some)
+                .then_some(skeleton),
+            camera,
+            status: FrameStatus::Tracked,
+            person_pixels: self.person.pixels.len(),
+            labelled_pixels: self.kept.len(),
+            times,
+        }
+    }
+
+    fn empty(
+        &mut self,
+        status: FrameStatus,
+        times: StageTimes,
+        camera: Option<CameraPoseInBoard>,
+        t_s: f64,
+    ) -> TrackedFrame {
+        // the fitter bridges short gaps and resets after long ones
+        let bridged = match self.fitter.as_mut() {
+            Some(f) => f.update_joints(&[None; 15], t_s),
+            None => SkeletonEstimate::EMPTY,
+        };
+        TrackedFrame {
+            skeleton: bridged
+                .joints
+                .iter()
+                .any(Option::is_some)
+                .then_some(bridged),
+            camera,
+            status,
+            person_pixels: 0,
+            labelled_pixels: 0,
+            times,
+        }
+    }
+}

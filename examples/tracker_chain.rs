@@ -1,0 +1,216 @@
+//! The whole chain on rendered depth, measured: a simulated subject's sessions (exact joints;
+//! board, accelerometer and sway errors on) → each skeleton posed as a capsule body and
+//! ray-cast to Kinect depth with noise → the built-in depth tracker (forest, joints, fit) →
+//! the offline signal path → SESC identified on a calibration session → validated on a
+//! held-out session. Beside it: the same chain fed the true joints, and the literature models
+//! on the tracked joints. The figures in docs/tracker.md come from this program:
+//!
+//! ```text
+//! cargo run --release --example tracker_chain -- [FOREST_DIR] [CALIB_POSTURES] [HELD_OUT_POSTURES]
+//! ```
+
+use std::sync::Arc;
+
+use depth_tracker::{Forest, Tracker, TrackerSettings};
+use kinect_v1::render::{render_raw, Pose, RenderOptions};
+use sesc::body::SescModel;
+use sesc::daemon::kinect::skeleton_frame;
+use sesc::identify::{identify, IdentificationSettings};
+use sesc::literature::{BodyMeasurements, LiteratureTable};
+use sesc::pipeline::process_records;
+use sesc::posture::find_static_postures;
+use sesc::profile::Estimator;
+use sesc::recording::Record;
+use sesc::settings::AnalysisSettings;
+use sesc::simulate::{simulate, NoiseConfig, SimulatedSession, SimulationConfig};
+use sesc::validate::{validate, ValidationReport};
+
+const GRAVITY_MPS2: f64 = 9.80665;
+
+/// Errors of the board, the accelerometer and the subject's sway; none on the joints (the
+/// depth tracker brings its own).
+fn depth_chain_noise() -> NoiseConfig {
+    NoiseConfig {
+        segment_bias: None,
+        surface_bias: None,
+        posture_error: None,
+        frame_noise: None,
+        dropouts: None,
+        ..NoiseConfig::realistic()
+    }
+}
+
+fn session(seed: u64, postures: usize) -> SimulatedSession {
+    let mut c = SimulationConfig::new(seed);
+    c.subject_seed = 1;
+    c.postures = postures;
+    c.noise = depth_chain_noise();
+    simulate(&c).expect("simulation")
+}
+
+/// The session with every other skeleton frame (15 Hz, the pipeline's rate) replaced by what
+/// the tracker sees in its rendered depth image; also the per-joint errors (m) of the tracker.
+fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> (SimulatedSession, Vec<Vec<f64>>) {
+    let camera = s.header.camera.pose_in_board.expect("camera pose");
+    let options = RenderOptions {
+        noise_sigma_raw: 0.5,
+        dropout: 0.02,
+        gravity_mps2: [0, 1, 2].map(|i| -GRAVITY_MPS2 * camera.rotation[2][i]),
+        ..RenderOptions::default()
+    };
+    let mut tracker = Tracker::new(forest.clone(), TrackerSettings::default());
+    tracker.push_accel(options.gravity_mps2);
+    let mut out = SimulatedSession {
+        header: s.header.clone(),
+        records: Vec::with_capacity(s.records.len()),
+        truth: s.truth.clone(),
+    };
+    let mut errors = vec![Vec::new(); 15];
+    let mut k = 0u64;
+    for r in &s.records {
+        match r {
+            Record::Skeleton(f) => {
+                k += 1;
+                if k % 2 == 1 || !f.joints[..15].iter().all(Option::is_some) {
+                    continue;
+                }
+                let mut pose = Pose {
+                    joints: [[0.0; 3]; 15],
+                };
+                for j in 0..15 {
+                    pose.joints[j] = f.joints[j].unwrap_or_default();
+                }
+                let raw = render_raw(&pose, &options, k);
+                let t = tracker.track(&raw, f.t);
+                if let Some(est) = &t.skeleton {
+                    let frame = skeleton_frame(f.t, est);
+                    for (j, e) in errors.iter_mut().enumerate() {
+                        if let Some(p) = frame.joints[j] {
+                            let q = pose.joints[j];
+                            e.push(
+                                ((p[0] - q[0]).powi(2)
+                                    + (p[1] - q[1]).powi(2)
+                                    + (p[2] - q[2]).powi(2))
+                                .sqrt(),
+                            );
+                        }
+                    }
+                    out.records.push(Record::Skeleton(frame));
+                }
+            }
+            other => out.records.push(other.clone()),
+        }
+    }
+    (out, errors)
+}
+
+fn report(name: &str, r: &ValidationReport) {
+    println!(
+        "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} |",
+        r.postures,
+        r.rmse_mm,
+        r.ap_rmse_mm,
+        r.ml_rmse_mm,
+        r.r2_ap.unwrap_or(f64::NAN),
+        r.r2_ml.unwrap_or(f64::NAN)
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let forest_dir = args
+        .get(1)
+        .map(std::path::PathBuf::from)
+        .or_else(depth_tracker::forest::locate_shared_forest)
+        .expect("give the forest's directory");
+    let calib_postures: usize = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(30);
+    let held_out_postures: usize = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(15);
+    let forest = Arc::new(Forest::load_dir(&forest_dir).expect("forest"));
+    let settings = AnalysisSettings::default();
+    let calib = session(11, calib_postures);
+    let held_out = session(12, held_out_postures);
+    let started = std::time::Instant::now();
+    let (calib_tracked, calib_err) = tracked(&calib, &forest);
+    let (held_tracked, held_err) = tracked(&held_out, &forest);
+    eprintln!(
+        "rendered and tracked in {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+
+    println!("Per-joint error of the tracker on the held-out session (every tracked frame):\n");
+    println!("| joint | frames | mean mm | rms mm | p95 mm |");
+    println!("|---|---|---|---|---|");
+    for (j, e) in kinect_v1::render::Joint::ALL.iter().zip(&held_err) {
+        let mut v = e.clone();
+        v.sort_by(f64::total_cmp);
+        let n = v.len().max(1) as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let rms = (v.iter().map(|x| x * x).sum::<f64>() / n).sqrt();
+        let p95 = v
+            .get(((v.len() as f64) * 0.95) as usize)
+            .copied()
+            .unwrap_or(f64::NAN);
+        println!(
+            "| {} | {} | {:.0} | {:.0} | {:.0} |",
+            j.name(),
+            v.len(),
+            mean * 1000.0,
+            rms * 1000.0,
+            p95 * 1000.0
+        );
+    }
+    let _ = calib_err;
+
+    println!("\nCoM error on the held-out session's static postures:\n");
+    println!("| chain | postures | rmse mm | AP mm | ML mm | R² AP | R² ML |");
+    println!("|---|---|---|---|---|---|---|");
+    for (label, c, h) in [
+        ("true joints", &calib, &held_out),
+        ("depth tracker", &calib_tracked, &held_tracked),
+    ] {
+        let analyse = |s: &SimulatedSession| {
+            let p = process_records(
+                "chain",
+                s.header.clone(),
+                s.records.iter().cloned().map(Ok),
+                &settings,
+            )
+            .expect("processing");
+            let d =
+                find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
+            (p, d)
+        };
+        let (_, dc) = analyse(c);
+        let (ph, dh) = analyse(h);
+        match identify(
+            &dc.postures,
+            SescModel::REDUCED,
+            &IdentificationSettings::default(),
+            c.header.subject.height_m,
+        ) {
+            Ok(id) => {
+                let r = validate("sesc", &dh.postures, |pose| {
+                    SescModel::REDUCED.centre_of_mass(pose, &id.parameters_m)
+                });
+                report(
+                    &format!("{label}: SESC ({} calibration postures)", dc.postures.len()),
+                    &r,
+                );
+            }
+            Err(e) => println!("| {label}: SESC | identification failed: {e} | | | | | |"),
+        }
+        if let Some(body) = BodyMeasurements::from_skeletons(
+            ph.ticks
+                .iter()
+                .filter(|t| t.pose.is_some())
+                .map(|t| &t.joints),
+        ) {
+            for table in [LiteratureTable::Winter, LiteratureTable::DeLevaMale] {
+                let e = Estimator::literature(table, &body, h.header.subject.height_m)
+                    .expect("literature model");
+                let r = validate(e.name, &dh.postures, |pose| e.centre_of_mass(pose));
+                report(&format!("{label}: {}", table.name()), &r);
+            }
+        }
+    }
+}

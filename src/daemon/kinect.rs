@@ -1,0 +1,240 @@
+//! The Kinect v1 as a skeleton source: the driver's depth frames through the built-in depth
+//! tracker (drivers/depth-tracker), the accelerometer passed on as `accel` records, and the
+//! camera's pose worked out from the scene (gravity, floor, board) announced to the pipeline.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use depth_tracker::{Forest, Tracker, TrackerSettings};
+use kinect_v1::{AxisMap, Event, Kinect};
+
+use crate::daemon::clock::MonotonicClock;
+use crate::daemon::skeleton::{CameraPoseEstimate, SkeletonEvent, SkeletonSource};
+use crate::recording::{AccelSample, CameraPose, SkeletonFrame};
+
+/// How the accelerometer's axes map to the camera frame (kinect_v1::accel; unverified on
+/// hardware, hence a setting).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AccelAxes {
+    Identity,
+    Negated,
+}
+
+/// `[kinect]`
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KinectSettings {
+    /// libfreenect's device index.
+    pub device_index: u32,
+    /// The directory holding the PCL forest's three trees (docs/tracker.md: where to get
+    /// them, their licence and checksums). The repository ships no copy.
+    pub forest_dir: PathBuf,
+    /// The accelerometer's axes (see docs/devices.md; identity until a unit says otherwise).
+    pub accel_axes: AccelAxes,
+    /// Read the accelerometer after every N-th frame (a blocking USB transfer each).
+    pub accel_every_frames: u32,
+    /// Depth frames queued between the driver and the tracker (oldest dropped).
+    pub queue_frames: usize,
+    /// The tracker's own settings.
+    pub tracker: TrackerSettings,
+}
+
+impl Default for KinectSettings {
+    fn default() -> Self {
+        KinectSettings {
+            device_index: 0,
+            forest_dir: PathBuf::from("/usr/local/share/sesc/pcl-people-forest"),
+            accel_axes: AccelAxes::Identity,
+            accel_every_frames: 3,
+            queue_frames: 4,
+            tracker: TrackerSettings::default(),
+        }
+    }
+}
+
+impl KinectSettings {
+    pub fn axis_map(&self) -> AxisMap {
+        match self.accel_axes {
+            AccelAxes::Identity => AxisMap::IDENTITY,
+            AccelAxes::Negated => AxisMap::NEGATED,
+        }
+    }
+
+    pub fn check(&self) -> Result<(), String> {
+        if self.queue_frames == 0 {
+            return Err("kinect.queue_frames: must be at least 1".into());
+        }
+        self.tracker
+            .check()
+            .map_err(|e| format!("kinect.tracker.{e}"))
+    }
+
+    /// Loads the forest from `forest_dir`, with an error that says where to get it.
+    pub fn load_forest(&self) -> Result<Forest, String> {
+        let forest = Forest::load_dir(&self.forest_dir).map_err(|e| {
+            format!(
+                "kinect.forest_dir = {}: {e} (the PCL body-part forest is not shipped with sesc: \
+                 docs/tracker.md says where to get its three trees)",
+                self.forest_dir.display()
+            )
+        })?;
+        Ok(forest)
+    }
+}
+
+/// The tracker's camera estimate in the recording's terms.
+pub fn camera_estimate(c: &depth_tracker::scene::CameraPoseInBoard) -> CameraPoseEstimate {
+    CameraPoseEstimate {
+        pose: CameraPose {
+            rotation: c.rotation,
+            translation_m: c.translation_m,
+        },
+        height_above_floor_m: c.height_above_floor_m,
+        pitch_degs: c.pitch_degs,
+        roll_degs: c.roll_degs,
+        board_found: c.board_found,
+    }
+}
+
+/// The tracker's skeleton as a recording frame (the 15 canonical joints, camera frame).
+pub fn skeleton_frame(t: f64, e: &depth_tracker::fit::SkeletonEstimate) -> SkeletonFrame {
+    let mut s = SkeletonFrame::empty(t);
+    for i in 0..15 {
+        if let Some(p) = e.joints[i] {
+            s.joints[i] = Some(p);
+            s.confidence[i] = Some(e.confidence[i].clamp(0.0, 1.0));
+        }
+    }
+    s
+}
+
+/// A Kinect through libfreenect and the built-in tracker.
+pub struct KinectSkeletonSource {
+    settings: KinectSettings,
+    forest: Arc<Forest>,
+    clock: MonotonicClock,
+    kinect: Option<Kinect>,
+    tracker: Tracker,
+    ended: bool,
+}
+
+impl KinectSkeletonSource {
+    pub fn new(
+        settings: KinectSettings,
+        forest: Arc<Forest>,
+        clock: MonotonicClock,
+    ) -> KinectSkeletonSource {
+        let tracker = Tracker::new(forest.clone(), settings.tracker.clone());
+        KinectSkeletonSource {
+            settings,
+            forest,
+            clock,
+            kinect: None,
+            tracker,
+            ended: false,
+        }
+    }
+
+    fn handle(&mut self, event: Event, out: &mut Vec<SkeletonEvent>) {
+        match event {
+            Event::Connected { backend, attempt } => {
+                // a new connection may be a camera moved: start the scene over
+                self.tracker = Tracker::new(self.forest.clone(), self.settings.tracker.clone());
+                out.push(SkeletonEvent::Connected(format!(
+                    "Kinect {} ({backend:?}, connection {attempt})",
+                    self.settings.device_index
+                )))
+            }
+            Event::Disconnected { reason } => {
+                out.push(SkeletonEvent::Disconnected(reason.to_string()))
+            }
+            Event::EndOfStream => {
+                out.push(SkeletonEvent::Ended);
+                self.ended = true;
+            }
+            Event::Accel(a) => {
+                if let Some(mps2) = a.mps2 {
+                    self.tracker.push_accel(mps2);
+                    out.push(SkeletonEvent::Accel(AccelSample {
+                        t: self.clock.seconds_at(a.host_time),
+                        mps2,
+                        device_t: None,
+                    }));
+                }
+            }
+            Event::DepthFrame(f) => {
+                let t = self.clock.seconds_at(f.host_time);
+                let tracked = self.tracker.track(&f.raw, t);
+                if let Some(c) = &tracked.camera {
+                    out.push(SkeletonEvent::CameraPose(camera_estimate(c)));
+                }
+                if let Some(s) = &tracked.skeleton {
+                    let mut frame = skeleton_frame(t, s);
+                    // the device's frame counter ticks at 60 kHz... unverified; keep it raw
+                    frame.device_t = Some(f.device_timestamp as f64);
+                    out.push(SkeletonEvent::Skeleton(frame));
+                }
+            }
+        }
+    }
+}
+
+impl SkeletonSource for KinectSkeletonSource {
+    fn name(&self) -> String {
+        "kinect".into()
+    }
+
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool {
+        if self.ended {
+            return false;
+        }
+        if self.kinect.is_none() {
+            let config = kinect_v1::Config {
+                index: self.settings.device_index,
+                queue_capacity: self.settings.queue_frames,
+                accel_every_frames: self.settings.accel_every_frames,
+                accel_axes: self.settings.axis_map(),
+                ..kinect_v1::Config::default()
+            };
+            match Kinect::open_with(config) {
+                Ok(k) => self.kinect = Some(k),
+                Err(e) => {
+                    out.push(SkeletonEvent::Disconnected(format!(
+                        "cannot start the Kinect driver: {e}"
+                    )));
+                    std::thread::sleep(timeout);
+                    return true;
+                }
+            }
+        }
+        let Some(k) = self.kinect.as_ref() else {
+            return true;
+        };
+        let first = match k.events().recv_timeout(timeout) {
+            Ok(e) => e,
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => return true,
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
+                out.push(SkeletonEvent::Ended);
+                self.ended = true;
+                return false;
+            }
+        };
+        // whatever else is queued, without waiting (a backlog of frames is tracked in order)
+        let mut events = vec![first];
+        events.extend(k.events().try_iter());
+        for e in events {
+            self.handle(e, out);
+        }
+        !self.ended
+    }
+
+    fn close(&mut self) {
+        if let Some(k) = self.kinect.take() {
+            if let Err(e) = k.shutdown() {
+                tracing::warn!("kinect: {e}");
+            }
+        }
+    }
+}
