@@ -189,9 +189,12 @@ pub struct FloorSettings {
     pub tolerance_per_m2: f64,
     /// Fewer inliers (of the subsampled points) than this: no floor.
     pub min_inliers: usize,
-    /// Among planes with at least this fraction of the best inlier count, the lowest wins (a
-    /// large table or the board top never beats the floor under it).
+    /// A plane at least `lower_plane_gap_m` below the one with most inliers, within
+    /// `parallel_degs` of it, with at least this fraction of its inliers and about as flat,
+    /// wins: the floor under a large table or stage.
     pub lowest_plane_fraction: f64,
+    pub parallel_degs: f64,
+    pub lower_plane_gap_m: f64,
     pub min_range_m: f64,
     pub max_range_m: f64,
     /// Least-squares passes (inliers re-selected with the refined plane each time).
@@ -210,6 +213,8 @@ impl Default for FloorSettings {
             tolerance_per_m2: 0.0015,
             min_inliers: 400,
             lowest_plane_fraction: 0.6,
+            parallel_degs: 2.0,
+            lower_plane_gap_m: 0.04,
             min_range_m: 0.4,
             max_range_m: 6.0,
             refine_passes: 3,
@@ -273,7 +278,8 @@ fn fit_plane_weighted(points: &[(V3, f64)]) -> Option<(V3, f64)> {
 }
 
 /// Fits the floor on `image`. `up_prior` is the accelerometer's up (or `None`: the camera's +y
-/// with the wider cone). Returns the lowest large plane near up, refined by least squares.
+/// with the wider cone). Returns the plane near up with most inliers, or a large parallel one
+/// below it, refined by weighted least squares.
 pub fn fit_floor(
     image: &DepthImage,
     intrinsics: &Intrinsics,
@@ -339,51 +345,72 @@ pub fn fit_floor(
             cone_degs,
         });
     }
-    let floor_count = (best as f64 * settings.lowest_plane_fraction).ceil() as usize;
-    let (_, mut n, mut d) = hypotheses
+    let refine = |mut n: V3, mut d: f64| -> FloorPlane {
+        let mut inliers: Vec<(V3, f64)> = Vec::with_capacity(best * 2);
+        let mut rms = f64::INFINITY;
+        for _ in 0..settings.refine_passes.max(1) {
+            inliers.clear();
+            // Tukey's biweight on top of 1/tol²: points at the edge of the band (a wall's
+            // foot, the board's front face) pull less
+            inliers.extend(points.iter().filter_map(|p| {
+                let t = tol(p);
+                let r = (dot(n, *p) - d) / t;
+                (r.abs() < 1.0).then(|| (*p, (1.0 - r * r).powi(2) / (t * t)))
+            }));
+            let Some((n2, d2)) = fit_plane_weighted(&inliers) else {
+                break;
+            };
+            (n, d) = if dot(n2, prior) < 0.0 {
+                (scale(n2, -1.0), -d2)
+            } else {
+                (n2, d2)
+            };
+            let ss: f64 = inliers.iter().map(|(p, _)| (dot(n, *p) - d).powi(2)).sum();
+            rms = (ss / inliers.len().max(1) as f64).sqrt();
+        }
+        FloorPlane {
+            normal: n,
+            offset_m: d,
+            inliers: inliers.len(),
+            rms_m: rms,
+        }
+    };
+    let (_, n0, d0) = *hypotheses
         .iter()
-        .filter(|h| h.0 >= floor_count)
-        .min_by(|a, b| a.2.total_cmp(&b.2))
-        .copied()
-        .expect("the best hypothesis qualifies");
-
-    let mut inliers: Vec<(V3, f64)> = Vec::with_capacity(best * 2);
-    let mut rms = 0.0;
-    for _ in 0..settings.refine_passes.max(1) {
-        inliers.clear();
-        // Tukey's biweight on top of 1/tol²: points at the edge of the band (a wall's foot,
-        // the board's front face) pull less
-        inliers.extend(points.iter().filter_map(|p| {
-            let t = tol(p);
-            let r = (dot(n, *p) - d) / t;
-            (r.abs() < 1.0).then(|| (*p, (1.0 - r * r).powi(2) / (t * t)))
-        }));
-        let Some((n2, d2)) = fit_plane_weighted(&inliers) else {
-            break;
-        };
-        let (n2, d2) = if dot(n2, prior) < 0.0 {
-            (scale(n2, -1.0), -d2)
-        } else {
-            (n2, d2)
-        };
-        n = n2;
-        d = d2;
-        let ss: f64 = inliers.iter().map(|(p, _)| (dot(n, *p) - d).powi(2)).sum();
-        rms = (ss / inliers.len().max(1) as f64).sqrt();
+        .max_by_key(|h| h.0)
+        .expect("best > 0 means a hypothesis");
+    let mut floor = refine(n0, d0);
+    // A distinct lower plane parallel to the best one (the floor under a large table or a
+    // stage) wins if it is nearly as large and as flat. Only parallel ones: a slanted
+    // hypothesis through the floor also has a low offset.
+    let floor_count = (best as f64 * settings.lowest_plane_fraction).ceil() as usize;
+    let lower: Vec<(V3, f64)> = hypotheses
+        .iter()
+        .filter(|h| {
+            h.0 >= floor_count
+                && angle_degs(h.1, floor.normal) < settings.parallel_degs
+                && h.2 < floor.offset_m - settings.lower_plane_gap_m
+        })
+        .map(|h| (h.1, h.2))
+        .collect();
+    if let Some(&(n1, d1)) = lower.iter().min_by(|a, b| a.1.total_cmp(&b.1)) {
+        let low = refine(n1, d1);
+        if low.inliers >= floor_count
+            && low.rms_m <= 1.5 * floor.rms_m + 0.003
+            && angle_degs(low.normal, floor.normal) < settings.parallel_degs
+            && low.offset_m < floor.offset_m - settings.lower_plane_gap_m
+        {
+            floor = low;
+        }
     }
-    if inliers.len() < needed {
+    if floor.inliers < needed {
         return Err(SceneError::NoFloor {
-            best_inliers: inliers.len(),
+            best_inliers: floor.inliers,
             needed,
             cone_degs,
         });
     }
-    Ok(FloorPlane {
-        normal: n,
-        offset_m: d,
-        inliers: inliers.len(),
-        rms_m: rms,
-    })
+    Ok(floor)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1317,6 +1344,60 @@ mod tests {
         assert!(angle_degs(f.normal, [0.0, 1.0, 0.0]) < 0.3);
     }
 
+    fn with_stage(pose: &Pose, o: &RenderOptions, center: V3, half: V3) -> DepthImage {
+        use kinect_v1::render::OrientedBox;
+        let only = RenderOptions {
+            scene: SceneChoice::Fixed(Scene {
+                floor: None,
+                board: Some(OrientedBox {
+                    center,
+                    axes: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                    half,
+                }),
+            }),
+            ..o.clone()
+        };
+        merge(
+            &render(pose, o),
+            &render(&pose.translated([0.0, 0.0, -100.0]), &only),
+        )
+    }
+
+    #[test]
+    fn a_raised_stage_does_not_beat_the_floor() {
+        let pose = standing(2.5, 0.8, 0.0, 0.0);
+        let o = options(0.0, 0.0, true);
+        // a 20 cm high stage beside the subject
+        let img = with_stage(&pose, &o, [1.4, -0.7, 2.8], [0.9, 0.1, 2.0]);
+        let f = fit_floor(&img, &K, Some([0.0, 1.0, 0.0]), &FloorSettings::default()).unwrap();
+        assert!((f.camera_height_m() - 0.8).abs() < 0.01, "{f:?}");
+        assert!(angle_degs(f.normal, [0.0, 1.0, 0.0]) < 0.3);
+        let b = fit_board(&img, &K, &f, &BoardSettings::default()).unwrap();
+        let t = truth(&pose, &o);
+        assert!(norm(sub(b.center_m, top_center(&t))) < 0.02);
+        // a stage holding more points than the floor: the lower plane still wins
+        let empty = pose.translated([0.0, 0.0, -100.0]);
+        let img = with_stage(&empty, &o, [-1.2, -0.7, 3.5], [1.4, 0.1, 2.5]);
+        let greedy = FloorSettings {
+            lowest_plane_fraction: f64::INFINITY,
+            ..FloorSettings::default()
+        };
+        let top = fit_floor(&img, &K, Some([0.0, 1.0, 0.0]), &greedy).unwrap();
+        let f = fit_floor(&img, &K, Some([0.0, 1.0, 0.0]), &FloorSettings::default()).unwrap();
+        eprintln!(
+            "stage: most inliers {:.3} m ({}), chosen {:.3} m ({})",
+            top.camera_height_m(),
+            top.inliers,
+            f.camera_height_m(),
+            f.inliers
+        );
+        assert!(
+            (top.camera_height_m() - 0.6).abs() < 0.01,
+            "the stage has most"
+        );
+        assert!((f.camera_height_m() - 0.8).abs() < 0.01);
+    }
+
     fn check_board(pitch: f64, roll: f64, height: f64, dist: f64, noise: bool) -> (f64, f64) {
         let pose = standing(dist, height, pitch, roll);
         let o = options(pitch, roll, noise);
@@ -1512,6 +1593,19 @@ mod tests {
         assert!(est.last_error().is_some());
         let e2 = *est.refit(&img).unwrap();
         assert_eq!(e2.floor, e.floor);
+        // the board hidden on one refit (a floor-only frame of the same room): the previous
+        // board is kept because the floor did not move
+        let floor_only = RenderOptions {
+            scene: SceneChoice::Fixed(Scene {
+                floor: truth(&pose, &o).floor,
+                board: None,
+            }),
+            ..o.clone()
+        };
+        let bare = render(&pose.translated([0.0, 0.0, -100.0]), &floor_only);
+        let e3 = *est.refit(&bare).unwrap();
+        assert_eq!(e3.board, e.board);
+        assert!(e3.camera.board_found);
     }
 
     #[test]
