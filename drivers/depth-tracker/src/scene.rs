@@ -1276,18 +1276,23 @@ mod tests {
 
     #[test]
     fn accelerometer_bias_is_corrected() {
-        let (pitch, height) = (12.0, 1.5);
-        let pose = standing(2.5, height, pitch, 0.0);
-        let o = options(pitch, 0.0, true);
-        let img = render(&pose, &o);
-        let truth = up_from_pitch_roll_degs(pitch, 0.0);
-        let biased = up_from_pitch_roll_degs(pitch + 1.5, 1.3); // ≈ 2° off
-        let bias = angle_degs(truth, biased);
-        let f = fit_floor(&img, &K, Some(biased), &FloorSettings::default()).unwrap();
-        let err = angle_degs(truth, f.normal);
-        eprintln!("accel bias {bias:.2}° → floor normal error {err:.3}°");
-        assert!(bias > 1.9);
-        assert!(err < 0.5 && err < bias);
+        for (pitch, height, bias_pitch, bias_roll) in [
+            (12.0, 1.5, 2.0, 0.0),
+            (0.0, 0.8, 0.0, -2.0),
+            (10.0, 1.2, 1.5, 1.33),
+        ] {
+            let pose = standing(2.5, height, pitch, 0.0);
+            let o = options(pitch, 0.0, true);
+            let img = render(&pose, &o);
+            let truth = up_from_pitch_roll_degs(pitch, 0.0);
+            let biased = up_from_pitch_roll_degs(pitch + bias_pitch, bias_roll);
+            let bias = angle_degs(truth, biased);
+            let f = fit_floor(&img, &K, Some(biased), &FloorSettings::default()).unwrap();
+            let err = angle_degs(truth, f.normal);
+            eprintln!("accel bias {bias:.2}° → floor normal error {err:.3}°");
+            assert!(bias > 1.9);
+            assert!(err < 0.5 && err < bias);
+        }
     }
 
     #[test]

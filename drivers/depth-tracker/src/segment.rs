@@ -543,7 +543,7 @@ mod tests {
             assert!(j >= 0.95, "IoU {j}");
             assert_eq!((b, f), (0, 0), "board / floor pixels in the person");
             let (j, b, f) = run(pitch, roll, height, dist, true);
-            assert!(j >= 0.93, "IoU with noise {j}");
+            assert!(j >= 0.98, "IoU with noise {j}");
             assert_eq!(b, 0, "board pixels in the person (noise)");
             assert!(f < 50, "floor pixels in the person (noise): {f}");
         }
