@@ -723,13 +723,13 @@ pub(crate) mod tests {
                 );
             }
             assert!(
-                max(&c.fit_err) < 0.04,
+                max(&c.fit_err) < 0.035,
                 "{}: max {}",
                 c.name,
                 max(&c.fit_err)
             );
             assert!(
-                mean(&c.fit_err) < 0.015,
+                mean(&c.fit_err) < 0.01,
                 "{}: mean {}",
                 c.name,
                 mean(&c.fit_err)
@@ -759,13 +759,13 @@ pub(crate) mod tests {
                 c.name
             );
             assert!(
-                max(&c.fit_err) < 0.08,
+                max(&c.fit_err) < 0.05,
                 "{}: max {}",
                 c.name,
                 max(&c.fit_err)
             );
             assert!(
-                mean(&c.fit_err) < 0.02,
+                mean(&c.fit_err) < 0.012,
                 "{}: mean {}",
                 c.name,
                 mean(&c.fit_err)

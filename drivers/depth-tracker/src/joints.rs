@@ -109,22 +109,23 @@ const fn off(depth_push_m: f64, body_m: [f64; 3]) -> JointOffset {
 /// averaged) measured with oracle labels on `Pose::standing(2.5, 0.8)` without noise (test
 /// `print_offset_calibration`); it is what the surface centre of a zone misses by construction
 /// (hips centred on the belly above the hip joints, feet centred ahead of the ankle, the neck
-/// zone above the neck joint, shoulders from the top of the upper arm).
+/// zone above the neck joint, shoulders from the top of the upper arm; for the torso, which is
+/// placed midway between shoulders and hips, only up and forward are used).
 pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
     off(0.067, [0.0, -0.019, -0.015]),   // head
     off(0.10, [0.0, -0.075, -0.008]),    // neck
-    off(0.0, [0.0, 0.0, 0.0]),           // torso (from shoulders and hips)
-    off(0.035, [0.018, 0.069, -0.005]),  // left shoulder
-    off(0.032, [0.002, -0.008, -0.007]), // left elbow
+    off(0.0, [0.0, 0.01, 0.0]),          // torso: 1 cm above mid-shoulders/hips (the body's)
+    off(0.035, [0.018, 0.073, -0.005]),  // left shoulder
+    off(0.032, [0.002, -0.003, -0.007]), // left elbow
     off(0.033, [0.0, 0.003, -0.002]),    // left hand
-    off(0.035, [0.018, 0.069, -0.005]),  // right shoulder
-    off(0.032, [0.002, -0.008, -0.007]), // right elbow
+    off(0.035, [0.018, 0.073, -0.005]),  // right shoulder
+    off(0.032, [0.002, -0.003, -0.007]), // right elbow
     off(0.033, [0.0, 0.003, -0.002]),    // right hand
     off(0.10, [0.018, -0.081, -0.003]),  // left hip
-    off(0.051, [0.0, 0.0, -0.009]),      // left knee
+    off(0.051, [0.002, -0.009, -0.009]), // left knee
     off(0.031, [0.0, -0.001, -0.156]),   // left foot
     off(0.10, [0.018, -0.081, -0.003]),  // right hip
-    off(0.051, [0.0, 0.0, -0.009]),      // right knee
+    off(0.051, [0.002, -0.009, -0.009]), // right knee
     off(0.031, [0.0, -0.001, -0.156]),   // right foot
 ];
 
@@ -437,13 +438,44 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
     let frame = body_frame(&parts, head_c.map(|c| c.centre_m));
     let [up, lateral, forward] = frame;
 
-    let place = |j: Joint, c: &PartCentre, side: f64, up: [f64; 3]| -> Option<JointEstimate> {
+    // The axis of the limb through a joint, from the centres of the parts either side.
+    let centre = |p: B| parts[p as usize].map(|c| c.centre_m);
+    let limb_axis = |j: Joint| -> Option<[f64; 3]> {
+        let (a, b) = match j {
+            Joint::LeftElbow => (B::LeftUpperArm, B::LeftForearm),
+            Joint::RightElbow => (B::RightUpperArm, B::RightForearm),
+            Joint::LeftKnee => (B::LeftThigh, B::LeftShank),
+            Joint::RightKnee => (B::RightThigh, B::RightShank),
+            _ => return None,
+        };
+        Some(normalize(sub(centre(b)?, centre(a)?)))
+    };
+    let place = |j: Joint,
+                 c: &PartCentre,
+                 side: f64,
+                 up: [f64; 3],
+                 axis: Option<[f64; 3]>|
+     -> Option<JointEstimate> {
         if c.area_m2 < config.min_area_m2 || !v3::finite(c.centre_m) {
             return None;
         }
         let o = config.offsets[j as usize];
         let ray = normalize(c.centre_m);
-        let mut p = add(c.centre_m, scale(ray, o.depth_push_m));
+        // A limb's visible surface lies off its axis towards the camera, perpendicular to the
+        // axis: push along the ray's component normal to the limb (just the ray for a limb
+        // seen side-on or when the axis is unknown or nearly along the ray).
+        let push = match axis {
+            Some(a) if v3::finite(a) => {
+                let perp = sub(ray, scale(a, dot(ray, a)));
+                if norm(perp) > 0.3 {
+                    normalize(perp)
+                } else {
+                    ray
+                }
+            }
+            _ => ray,
+        };
+        let mut p = add(c.centre_m, scale(push, o.depth_push_m));
         p = add(p, scale(lateral, side * o.body_m[0]));
         p = add(p, scale(up, o.body_m[1]));
         p = add(p, scale(forward, o.body_m[2]));
@@ -452,11 +484,12 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
             confidence: (count_confidence(c, config) * c.agreement).clamp(0.0, 1.0),
         })
     };
-    let from_part =
-        |j: Joint, part: B, side: f64| parts[part as usize].and_then(|c| place(j, &c, side, up));
+    let from_part = |j: Joint, part: B, side: f64| {
+        parts[part as usize].and_then(|c| place(j, &c, side, up, limb_axis(j)))
+    };
 
     let mut joints: [Option<JointEstimate>; 15] = [None; 15];
-    joints[Joint::Head as usize] = head_c.and_then(|c| place(Joint::Head, &c, 0.0, up));
+    joints[Joint::Head as usize] = head_c.and_then(|c| place(Joint::Head, &c, 0.0, up, None));
     joints[Joint::Neck as usize] = from_part(Joint::Neck, B::Neck, 0.0);
     let table = [
         (Joint::LeftElbow, B::LeftElbow, -1.0),
@@ -511,7 +544,7 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
             };
             // the shoulder's "up" offset runs along the upper arm, towards its proximal end
             let axis = normalize(sub(c.centre_m, arm_c.centre_m));
-            joints[j as usize] = place(j, &c, side, axis);
+            joints[j as usize] = place(j, &c, side, axis, Some(axis));
         }
     }
 
@@ -528,7 +561,10 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
         pair(Joint::LeftHip, Joint::RightHip),
     ) {
         joints[Joint::Torso as usize] = Some(JointEstimate {
-            position_m: mid(s.0, h.0),
+            position_m: {
+                let o = config.offsets[Joint::Torso as usize].body_m;
+                add(add(mid(s.0, h.0), scale(up, o[1])), scale(forward, o[2]))
+            },
             confidence: s.1.min(h.1),
         });
     }
@@ -556,6 +592,26 @@ pub(crate) mod tests {
 
     /// Prints truth − pushed centre in the body frame [outward, up, forward], L/R averaged:
     /// the source of `DEFAULT_OFFSETS[..].body_m`.
+    /// Arms raised forward-down 45°: the push perpendicular to the limb keeps the shoulder
+    /// and elbow within 1.5 cm (pushing along the ray left the elbow 3.5 cm off).
+    #[test]
+    fn limb_push_follows_a_raised_arm() {
+        let mut pose = Pose::standing(2.5, 0.85);
+        for (s, e, h) in [
+            (Joint::LeftShoulder, Joint::LeftElbow, Joint::LeftHand),
+            (Joint::RightShoulder, Joint::RightElbow, Joint::RightHand),
+        ] {
+            pose[e] = add(pose[s], scale(normalize([0.0, -0.707, -0.707]), 0.293));
+            pose[h] = add(pose[e], scale(normalize([0.0, -0.5, -0.866]), 0.274));
+        }
+        let raw = estimate_joints(&frame(&pose, false, 0), &JointConfig::default());
+        for j in [Joint::LeftShoulder, Joint::LeftElbow] {
+            let e = raw.joints[j as usize].unwrap();
+            let d = sub(pose[j], e.position_m);
+            assert!(norm(d) < 0.015, "{j:?}: truth − estimate {d:?}");
+        }
+    }
+
     #[test]
     fn print_offset_calibration() {
         let pose = Pose::standing(2.5, 0.8);
