@@ -46,8 +46,11 @@ pub struct FitConfig {
     pub bridge_decay: f64,
     /// No joint at all for longer than this: the person has gone, everything resets.
     pub reset_gap_s: f64,
-    /// A measurement this far from the prediction restarts that joint's filter.
-    pub jump_m: f64,
+    /// Outlier gate: a measurement this far from the prediction is treated as missing
+    /// (a mislabelled blob seldom lasts), …
+    pub gate_m: f64,
+    /// …unless this many come in a row: then the joint really moved and its filter restarts.
+    pub gate_frames: u32,
 }
 
 impl Default for FitConfig {
@@ -67,7 +70,8 @@ impl Default for FitConfig {
             bridge_s: 0.2,
             bridge_decay: 0.7,
             reset_gap_s: 1.0,
-            jump_m: 0.5,
+            gate_m: 0.15,
+            gate_frames: 3,
         }
     }
 }
@@ -140,6 +144,7 @@ struct JointFilter {
     confidence: f64,
     missing_frames: u32,
     missing_s: f64,
+    outliers: u32,
 }
 
 impl JointFilter {
@@ -152,6 +157,7 @@ impl JointFilter {
             confidence,
             missing_frames: 0,
             missing_s: 0.0,
+            outliers: 0,
         };
     }
 
@@ -178,13 +184,21 @@ impl JointFilter {
             pxv + dt * pvv + q * dt * dt / 2.0,
             pvv + q * dt,
         ];
+        let meas = match meas {
+            Some(m) if norm(sub(m.position_m, self.x)) > c.gate_m => {
+                self.outliers += 1;
+                if self.outliers >= c.gate_frames {
+                    self.start(m.position_m, m.confidence, r_of(m.confidence));
+                    return Some((self.x, self.confidence));
+                }
+                None
+            }
+            other => other,
+        };
         match meas {
             Some(m) => {
                 let r = r_of(m.confidence);
-                if norm(sub(m.position_m, self.x)) > c.jump_m {
-                    self.start(m.position_m, m.confidence, r);
-                    return Some((self.x, self.confidence));
-                }
+                self.outliers = 0;
                 let [pxx, pxv, pvv] = self.p;
                 let s = pxx + r;
                 let (kx, kv) = (pxx / s, pxv / s);
@@ -593,11 +607,23 @@ pub(crate) mod tests {
     /// the labels), runs joints + fit over 2.5 s cycling them; per-joint errors of the last
     /// fitted frame and the mean raw errors with and without offsets.
     fn run(name: &str, pose: &Pose, noise: bool, corrupt: f64, frames: u64) -> Case {
+        run_with(name, pose, noise, frames, |f, i| {
+            corrupted(f, corrupt, i + 11)
+        })
+    }
+
+    fn run_with(
+        name: &str,
+        pose: &Pose,
+        noise: bool,
+        frames: u64,
+        corrupt: impl Fn(Vec<LabelledPoint>, u64) -> Vec<LabelledPoint>,
+    ) -> Case {
         let full_view = pose[Joint::Head][2] > 2.3;
         let cfg = JointConfig::default();
         let bare = cfg.without_offsets();
         let inputs: Vec<Vec<LabelledPoint>> = (0..frames)
-            .map(|i| corrupted(frame(pose, noise, i), corrupt, i + 11))
+            .map(|i| corrupt(frame(pose, noise, i), i))
             .collect();
         let mut fitter = SkeletonFitter::new(FitConfig::default());
         let mut raw_err = [0.0; 15];
@@ -651,6 +677,33 @@ pub(crate) mod tests {
             if (next() % 10_000) as f64 / 10_000.0 < share {
                 p.part = BodyPart::ALL[(next() % 25) as usize];
             }
+        }
+        pts
+    }
+
+    /// Forest-like errors: whole blobs (radius 6 cm) relabelled as one random part, until
+    /// `share` of the points are wrong.
+    fn blob_corrupted(mut pts: Vec<LabelledPoint>, share: f64, seed: u64) -> Vec<LabelledPoint> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        };
+        let orig: Vec<BodyPart> = pts.iter().map(|p| p.part).collect();
+        let target = (share * pts.len() as f64) as usize;
+        let mut wrong = 0;
+        while wrong < target && !pts.is_empty() {
+            let c = pts[(next() % pts.len() as u64) as usize].point_m;
+            let label = BodyPart::ALL[(next() % 25) as usize];
+            for p in pts.iter_mut() {
+                let d2: f32 = (0..3).map(|i| (p.point_m[i] - c[i]).powi(2)).sum();
+                if d2 < 0.06 * 0.06 {
+                    p.part = label;
+                }
+            }
+            wrong = pts.iter().zip(&orig).filter(|(p, o)| p.part != **o).count();
         }
         pts
     }
@@ -752,6 +805,26 @@ pub(crate) mod tests {
             run("knee bent 3.0m 20%", &knee_bent(3.0), true, 0.2, 4),
         ];
         table(&cases);
+        // Blobs of wrong labels (a blob bigger than a part wins its mean-shift seed): measured
+        // and reported with a loose bound; this is the stage's weak spot (shoulders and
+        // elbows 20–35 cm off, mean 4–9 cm), mitigated only by the fitter's outlier gate.
+        let blobs: Vec<Case> = [("standing", standing(2.5)), ("arms fwd", arms_forward(2.5))]
+            .iter()
+            .map(|(n, pose)| {
+                run_with(&format!("{n} 2.5m 20% blobs"), pose, true, 4, |f, i| {
+                    blob_corrupted(f, 0.2, 100 + i)
+                })
+            })
+            .collect();
+        table(&blobs);
+        for c in &blobs {
+            assert!(
+                mean(&c.fit_err) < 0.12,
+                "{}: mean {}",
+                c.name,
+                mean(&c.fit_err)
+            );
+        }
         for c in &cases {
             assert!(
                 c.fit_err.iter().all(|e| e.is_finite()),
