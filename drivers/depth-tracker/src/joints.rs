@@ -4,9 +4,17 @@
 //! z² (a pixel's surface area grows with depth², so the weight is that area up to a constant).
 //! The centre is a Gaussian mean-shift mode seeded at the densest voxel (the median of a
 //! part with scattered mislabels lands between clusters; the densest voxel does not), or the
-//! coordinate-wise weighted median ([`CentreMethod`]). The surface centre is then pushed along
-//! the viewing ray (away from the camera) by about the limb radius, and moved by a per-joint
+//! coordinate-wise weighted median ([`CentreMethod`]). The surface centre is then pushed away
+//! from the camera by about the limb radius (along the viewing ray, or for elbows, knees and
+//! shoulders along the ray's component normal to the limb axis), and moved by a per-joint
 //! offset in the body frame ([`JointOffset`]), calibrated on renders of the capsule body.
+//!
+//! Joints from parts: head = the four face parts together; neck = Neck; shoulders = the
+//! quarter of the upper arm's points nearest the neck, extrapolated along the arm; elbows,
+//! hands, hips, knees, feet = their parts; torso = midway between the shoulders' and the hips'
+//! centres. Measured on oracle labels (fit.rs tests): mean 0.2–0.7 cm, max 2.7 cm (the hip of
+//! a raised thigh); with 20 % uniformly random labels about the same; with 20 % of the labels
+//! wrong in 6 cm blobs much worse (a blob larger than a part captures its centre).
 
 use kinect_v1::render::Joint;
 
@@ -624,6 +632,7 @@ pub(crate) mod tests {
             }
         }
         let raw = estimate_joints(&pts, &cfg);
+        assert!(raw.joints.iter().all(|j| j.is_some()));
         let [up, lateral, forward] = body_frame(&raw.parts, None);
         eprintln!("frame up {up:?} lateral {lateral:?} forward {forward:?}");
         for j in Joint::ALL {
