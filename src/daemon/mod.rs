@@ -1,6 +1,7 @@
 //! The live daemon: sources, the 15 Hz pipeline and its state machine, the socket server, the
 //! store. See docs/ARCHITECTURE.md.
 
+pub mod bridge;
 pub mod clock;
 pub mod config;
 pub mod interfaces;

@@ -1,0 +1,1862 @@
+//! The external-tracker bridge: a [`SkeletonSource`] fed by any body tracker (NiTE/OpenNI2,
+//! Kinect v2, Azure Kinect Body Tracking, MediaPipe lifted with depth, one's own) as JSON lines
+//! over a Unix socket or a loopback UDP socket. docs/bridge.md is the wire format (version 1).
+//!
+//! The bridge converts each tracker's joint names, units and axes to the recording's canonical
+//! joints in the camera frame in metres, stamps every frame on arrival with the daemon's clock
+//! and keeps the tracker's own time in `device_t`. Bad input is counted and logged (rate
+//! limited) and never costs the good part of a line: an unknown joint or a non-finite
+//! coordinate drops that joint only.
+//!
+//! The socket work runs on a small current-thread tokio runtime owned by the source, driven only
+//! inside [`BridgeSource::poll`]; the decoding ([`BridgeCore`]) is plain code, tested without
+//! sockets.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::{Map, Value};
+use tokio::io::AsyncReadExt;
+use tokio::sync::mpsc;
+
+use crate::daemon::clock::Clock;
+use crate::daemon::skeleton::{SkeletonEvent, SkeletonSource};
+use crate::recording::{Joint, SkeletonFrame};
+
+/// The wire format's version; a `hello` with a newer one is refused.
+pub const WIRE_VERSION: u64 = 1;
+/// Where the bridge listens unless configured otherwise.
+pub const DEFAULT_LISTEN: &str = "unix:/run/sesc/tracker.sock";
+/// Owner and group may connect.
+pub const DEFAULT_SOCKET_MODE: u32 = 0o660;
+
+/// Bad lines logged one by one per sender before the rest are only counted and summarised.
+const LOGGED_BAD_LINES: u32 = 5;
+/// How often the count of unlogged bad lines is logged.
+const BAD_SUMMARY_INTERVAL_S: f64 = 10.0;
+/// UDP senders remembered at once; the longest silent is forgotten first.
+const MAX_UDP_SENDERS: usize = 64;
+/// Frames checked for a subject facing away before the mirroring warning is decided.
+const FACING_CHECK_FRAMES: u32 = 15;
+/// Inputs queued between the socket tasks and the decoder.
+const INPUT_CAPACITY: usize = 256;
+/// A tracker name longer than this is cut (it is logged and shown in status).
+const MAX_TRACKER_NAME: usize = 64;
+
+// ---------------------------------------------------------------------------------------------
+// Settings
+
+/// The bridge's part of the daemon's configuration (the `[bridge]` table; every key optional).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeSettings {
+    /// `unix:/path/to.sock` or `udp:127.0.0.1:7789` (loopback addresses only).
+    pub listen: String,
+    /// File mode of the Unix socket (TOML: `socket_mode = 0o660`).
+    pub socket_mode: u32,
+    /// Joint names of a sender that says nothing else (`canonical`, `nite2`, `kinect_v2`,
+    /// `azure_kinect`, `mediapipe`).
+    pub mapping: Mapping,
+    /// Units of a sender that says nothing else; `native` = the mapping's own (docs/bridge.md).
+    pub units: Units,
+    /// Axes of a sender that says nothing else; `native` = the mapping's own.
+    pub axes: Axes,
+    /// Relabel left joints as right and right as left (a tracker naming sides from the
+    /// camera's view instead of the subject's).
+    pub swap_left_right: bool,
+    /// A longer line is refused (counted) and the connection carries on after it.
+    pub max_line_bytes: usize,
+    /// Unix clients at once; more are refused (closed at once).
+    pub max_clients: usize,
+    /// No frame from any sender for this long gives `Disconnected`.
+    pub silence_timeout_s: f64,
+}
+
+impl Default for BridgeSettings {
+    fn default() -> Self {
+        BridgeSettings {
+            listen: DEFAULT_LISTEN.to_string(),
+            socket_mode: DEFAULT_SOCKET_MODE,
+            mapping: Mapping::Canonical,
+            units: Units::Native,
+            axes: Axes::Native,
+            swap_left_right: false,
+            max_line_bytes: 64 * 1024,
+            max_clients: 8,
+            silence_timeout_s: 1.0,
+        }
+    }
+}
+
+impl BridgeSettings {
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<Listen, BridgeError> {
+        let listen = Listen::parse(&self.listen)?;
+        if !(256..=16 * 1024 * 1024).contains(&self.max_line_bytes) {
+            return Err(BridgeError::Setting(format!(
+                "bridge.max_line_bytes = {}: must be 256 ..= 16777216",
+                self.max_line_bytes
+            )));
+        }
+        if self.max_clients == 0 {
+            return Err(BridgeError::Setting(
+                "bridge.max_clients = 0: at least one client must be allowed".into(),
+            ));
+        }
+        if !(self.silence_timeout_s.is_finite() && self.silence_timeout_s > 0.0) {
+            return Err(BridgeError::Setting(format!(
+                "bridge.silence_timeout_s = {}: must be a positive number of seconds",
+                self.silence_timeout_s
+            )));
+        }
+        if self.socket_mode > 0o777 {
+            return Err(BridgeError::Setting(format!(
+                "bridge.socket_mode = {:o}: not a file mode",
+                self.socket_mode
+            )));
+        }
+        Ok(listen)
+    }
+}
+
+/// Where the bridge listens.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Listen {
+    Unix(PathBuf),
+    /// Always a loopback address ([`Listen::parse`] refuses others).
+    Udp(SocketAddr),
+}
+
+impl Listen {
+    /// Parses `unix:/path` or `udp:<loopback ip>:<port>`. A UDP address off the loopback is
+    /// refused: the daemon must not take skeletons from the network.
+    pub fn parse(s: &str) -> Result<Listen, BridgeError> {
+        let bad = |why: String| BridgeError::Listen(format!("bridge.listen = {s:?}: {why}"));
+        if let Some(path) = s.strip_prefix("unix:") {
+            if path.is_empty() {
+                return Err(bad("no socket path after `unix:`".into()));
+            }
+            return Ok(Listen::Unix(PathBuf::from(path)));
+        }
+        if let Some(addr) = s.strip_prefix("udp:") {
+            let addr: SocketAddr = addr.parse().map_err(|_| {
+                bad("expected `udp:<ip>:<port>` with a numeric IP (127.0.0.1 or [::1])".into())
+            })?;
+            if !addr.ip().is_loopback() {
+                return Err(bad(format!(
+                    "{} is not a loopback address: the bridge only listens on 127.0.0.1 or ::1, \
+                     the daemon must not take skeletons from the network",
+                    addr.ip()
+                )));
+            }
+            return Ok(Listen::Udp(addr));
+        }
+        Err(bad(
+            "expected `unix:/path/to.sock` or `udp:127.0.0.1:<port>`".into(),
+        ))
+    }
+}
+
+impl fmt::Display for Listen {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Listen::Unix(p) => write!(f, "unix:{}", p.display()),
+            Listen::Udp(a) => write!(f, "udp:{a}"),
+        }
+    }
+}
+
+/// Why the bridge cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("{0}")]
+    Listen(String),
+    #[error("{0}")]
+    Setting(String),
+    #[error("bridge: {what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+// ---------------------------------------------------------------------------------------------
+// Conventions: joint names, units, axes
+
+/// A tracker's joint naming (docs/bridge.md has the tables).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mapping {
+    /// The recording's names (`left_shoulder`).
+    Canonical,
+    /// NiTE2 `nite::JointType` (`LEFT_SHOULDER`, or `JOINT_LEFT_SHOULDER`).
+    Nite2,
+    /// Kinect for Windows SDK 2.0 `JointType` (`ShoulderLeft`).
+    KinectV2,
+    /// Azure Kinect Body Tracking `k4abt_joint_id_t` (`SHOULDER_LEFT`, or with `K4ABT_JOINT_`).
+    AzureKinect,
+    /// MediaPipe Pose landmarks by index (`"11"`) or name (`left_shoulder`).
+    Mediapipe,
+}
+
+impl Mapping {
+    pub const ALL: [Mapping; 5] = [
+        Mapping::Canonical,
+        Mapping::Nite2,
+        Mapping::KinectV2,
+        Mapping::AzureKinect,
+        Mapping::Mediapipe,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Mapping::Canonical => "canonical",
+            Mapping::Nite2 => "nite2",
+            Mapping::KinectV2 => "kinect_v2",
+            Mapping::AzureKinect => "azure_kinect",
+            Mapping::Mediapipe => "mediapipe",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Mapping> {
+        Mapping::ALL.iter().copied().find(|m| m.name() == s)
+    }
+
+    /// The units the tracker itself reports in.
+    pub fn native_units(self) -> Units {
+        match self {
+            Mapping::Nite2 | Mapping::AzureKinect => Units::Mm,
+            Mapping::Canonical | Mapping::KinectV2 | Mapping::Mediapipe => Units::M,
+        }
+    }
+
+    /// The axes the tracker itself reports in. NiTE2: OpenNI2's default mirrored depth stream
+    /// (docs/bridge.md); MediaPipe: the image convention the client lifted the landmarks in.
+    pub fn native_axes(self) -> Axes {
+        match self {
+            Mapping::Canonical | Mapping::Nite2 | Mapping::KinectV2 => Axes::Camera,
+            Mapping::AzureKinect | Mapping::Mediapipe => Axes::XRightYDown,
+        }
+    }
+}
+
+/// Length units of the coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Units {
+    /// The mapping's own ([`Mapping::native_units`]).
+    Native,
+    M,
+    Cm,
+    Mm,
+}
+
+impl Units {
+    pub const ALL: [Units; 4] = [Units::Native, Units::M, Units::Cm, Units::Mm];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Units::Native => "native",
+            Units::M => "m",
+            Units::Cm => "cm",
+            Units::Mm => "mm",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Units> {
+        Units::ALL.iter().copied().find(|u| u.name() == s)
+    }
+
+    /// Metres per unit; `Native` resolves through the mapping.
+    pub fn metres_per_unit(self, mapping: Mapping) -> f64 {
+        match self {
+            Units::Native => mapping.native_units().metres_per_unit(mapping),
+            Units::M => 1.0,
+            Units::Cm => 0.01,
+            Units::Mm => 0.001,
+        }
+    }
+}
+
+/// Axis conventions. Ours (`camera`): +z along the optical axis into the scene, +y up,
+/// +x = y × z (the subject's right for a subject facing the sensor).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Axes {
+    /// The mapping's own ([`Mapping::native_axes`]).
+    Native,
+    /// Ours: `(x, y, z)` unchanged.
+    Camera,
+    /// Image convention (Azure Kinect, OpenCV): x right, y down, z forward → `(−x, −y, z)`.
+    XRightYDown,
+    /// x right, y up, z forward (a mirrored x, left-handed) → `(−x, y, z)`.
+    XRightYUp,
+}
+
+impl Axes {
+    pub const ALL: [Axes; 4] = [
+        Axes::Native,
+        Axes::Camera,
+        Axes::XRightYDown,
+        Axes::XRightYUp,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Axes::Native => "native",
+            Axes::Camera => "camera",
+            Axes::XRightYDown => "x_right_y_down",
+            Axes::XRightYUp => "x_right_y_up",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Axes> {
+        Axes::ALL.iter().copied().find(|a| a.name() == s)
+    }
+
+    /// A point in these axes, in our camera frame; `Native` resolves through the mapping.
+    pub fn to_camera(self, mapping: Mapping, p: [f64; 3]) -> [f64; 3] {
+        match self {
+            Axes::Native => mapping.native_axes().to_camera(mapping, p),
+            Axes::Camera => p,
+            Axes::XRightYDown => [-p[0], -p[1], p[2]],
+            Axes::XRightYUp => [-p[0], p[1], p[2]],
+        }
+    }
+}
+
+/// Points some trackers give that are no joint of ours but derive one (MediaPipe's head).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Aux {
+    Nose,
+    LeftEar,
+    RightEar,
+}
+
+const AUX_COUNT: usize = 3;
+
+/// What a tracker's joint name stands for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Target {
+    Joint(Joint),
+    Aux(Aux),
+    /// A name of the scheme that we have no use for (eyes, finger tips): skipped, not counted.
+    Ignored,
+}
+
+const NITE2: [(&str, Joint); 15] = [
+    ("HEAD", Joint::Head),
+    ("NECK", Joint::Neck),
+    ("TORSO", Joint::Torso),
+    ("LEFT_SHOULDER", Joint::LeftShoulder),
+    ("LEFT_ELBOW", Joint::LeftElbow),
+    ("LEFT_HAND", Joint::LeftHand),
+    ("RIGHT_SHOULDER", Joint::RightShoulder),
+    ("RIGHT_ELBOW", Joint::RightElbow),
+    ("RIGHT_HAND", Joint::RightHand),
+    ("LEFT_HIP", Joint::LeftHip),
+    ("LEFT_KNEE", Joint::LeftKnee),
+    ("LEFT_FOOT", Joint::LeftFoot),
+    ("RIGHT_HIP", Joint::RightHip),
+    ("RIGHT_KNEE", Joint::RightKnee),
+    ("RIGHT_FOOT", Joint::RightFoot),
+];
+
+const KINECT_V2: [(&str, Target); 25] = [
+    ("SpineBase", Target::Joint(Joint::Pelvis)),
+    ("SpineMid", Target::Joint(Joint::Torso)),
+    // The head-side neck point; our neck (NiTE's, between the shoulders) is SpineShoulder.
+    ("Neck", Target::Ignored),
+    ("Head", Target::Joint(Joint::Head)),
+    ("ShoulderLeft", Target::Joint(Joint::LeftShoulder)),
+    ("ElbowLeft", Target::Joint(Joint::LeftElbow)),
+    ("WristLeft", Target::Joint(Joint::LeftWrist)),
+    ("HandLeft", Target::Joint(Joint::LeftHand)),
+    ("ShoulderRight", Target::Joint(Joint::RightShoulder)),
+    ("ElbowRight", Target::Joint(Joint::RightElbow)),
+    ("WristRight", Target::Joint(Joint::RightWrist)),
+    ("HandRight", Target::Joint(Joint::RightHand)),
+    ("HipLeft", Target::Joint(Joint::LeftHip)),
+    ("KneeLeft", Target::Joint(Joint::LeftKnee)),
+    ("AnkleLeft", Target::Joint(Joint::LeftAnkle)),
+    ("FootLeft", Target::Joint(Joint::LeftFoot)),
+    ("HipRight", Target::Joint(Joint::RightHip)),
+    ("KneeRight", Target::Joint(Joint::RightKnee)),
+    ("AnkleRight", Target::Joint(Joint::RightAnkle)),
+    ("FootRight", Target::Joint(Joint::RightFoot)),
+    ("SpineShoulder", Target::Joint(Joint::Neck)),
+    ("HandTipLeft", Target::Ignored),
+    ("ThumbLeft", Target::Ignored),
+    ("HandTipRight", Target::Ignored),
+    ("ThumbRight", Target::Ignored),
+];
+
+const AZURE_KINECT: [(&str, Target); 32] = [
+    ("PELVIS", Target::Joint(Joint::Pelvis)),
+    // At the navel, below the trunk's middle: torso is derived from shoulders and hips.
+    ("SPINE_NAVEL", Target::Ignored),
+    ("SPINE_CHEST", Target::Joint(Joint::SpineChest)),
+    ("NECK", Target::Joint(Joint::Neck)),
+    ("CLAVICLE_LEFT", Target::Ignored),
+    ("SHOULDER_LEFT", Target::Joint(Joint::LeftShoulder)),
+    ("ELBOW_LEFT", Target::Joint(Joint::LeftElbow)),
+    ("WRIST_LEFT", Target::Joint(Joint::LeftWrist)),
+    ("HAND_LEFT", Target::Joint(Joint::LeftHand)),
+    ("HANDTIP_LEFT", Target::Ignored),
+    ("THUMB_LEFT", Target::Ignored),
+    ("CLAVICLE_RIGHT", Target::Ignored),
+    ("SHOULDER_RIGHT", Target::Joint(Joint::RightShoulder)),
+    ("ELBOW_RIGHT", Target::Joint(Joint::RightElbow)),
+    ("WRIST_RIGHT", Target::Joint(Joint::RightWrist)),
+    ("HAND_RIGHT", Target::Joint(Joint::RightHand)),
+    ("HANDTIP_RIGHT", Target::Ignored),
+    ("THUMB_RIGHT", Target::Ignored),
+    ("HIP_LEFT", Target::Joint(Joint::LeftHip)),
+    ("KNEE_LEFT", Target::Joint(Joint::LeftKnee)),
+    ("ANKLE_LEFT", Target::Joint(Joint::LeftAnkle)),
+    ("FOOT_LEFT", Target::Joint(Joint::LeftFoot)),
+    ("HIP_RIGHT", Target::Joint(Joint::RightHip)),
+    ("KNEE_RIGHT", Target::Joint(Joint::RightKnee)),
+    ("ANKLE_RIGHT", Target::Joint(Joint::RightAnkle)),
+    ("FOOT_RIGHT", Target::Joint(Joint::RightFoot)),
+    ("HEAD", Target::Joint(Joint::Head)),
+    ("NOSE", Target::Ignored),
+    ("EYE_LEFT", Target::Ignored),
+    ("EAR_LEFT", Target::Ignored),
+    ("EYE_RIGHT", Target::Ignored),
+    ("EAR_RIGHT", Target::Ignored),
+];
+
+/// MediaPipe Pose's 33 landmarks in index order. Hands and feet are derived (from the wrists
+/// and ankles); fingers, heels and toes are not used.
+const MEDIAPIPE: [(&str, Target); 33] = [
+    ("nose", Target::Aux(Aux::Nose)),
+    ("left_eye_inner", Target::Ignored),
+    ("left_eye", Target::Ignored),
+    ("left_eye_outer", Target::Ignored),
+    ("right_eye_inner", Target::Ignored),
+    ("right_eye", Target::Ignored),
+    ("right_eye_outer", Target::Ignored),
+    ("left_ear", Target::Aux(Aux::LeftEar)),
+    ("right_ear", Target::Aux(Aux::RightEar)),
+    ("mouth_left", Target::Ignored),
+    ("mouth_right", Target::Ignored),
+    ("left_shoulder", Target::Joint(Joint::LeftShoulder)),
+    ("right_shoulder", Target::Joint(Joint::RightShoulder)),
+    ("left_elbow", Target::Joint(Joint::LeftElbow)),
+    ("right_elbow", Target::Joint(Joint::RightElbow)),
+    ("left_wrist", Target::Joint(Joint::LeftWrist)),
+    ("right_wrist", Target::Joint(Joint::RightWrist)),
+    ("left_pinky", Target::Ignored),
+    ("right_pinky", Target::Ignored),
+    ("left_index", Target::Ignored),
+    ("right_index", Target::Ignored),
+    ("left_thumb", Target::Ignored),
+    ("right_thumb", Target::Ignored),
+    ("left_hip", Target::Joint(Joint::LeftHip)),
+    ("right_hip", Target::Joint(Joint::RightHip)),
+    ("left_knee", Target::Joint(Joint::LeftKnee)),
+    ("right_knee", Target::Joint(Joint::RightKnee)),
+    ("left_ankle", Target::Joint(Joint::LeftAnkle)),
+    ("right_ankle", Target::Joint(Joint::RightAnkle)),
+    ("left_heel", Target::Ignored),
+    ("right_heel", Target::Ignored),
+    ("left_foot_index", Target::Ignored),
+    ("right_foot_index", Target::Ignored),
+];
+
+/// What `name` stands for in `mapping`; None for a name the scheme does not have.
+fn lookup(mapping: Mapping, name: &str) -> Option<Target> {
+    match mapping {
+        Mapping::Canonical => Joint::from_name(name).map(Target::Joint),
+        Mapping::Nite2 => {
+            let name = name.strip_prefix("JOINT_").unwrap_or(name);
+            NITE2
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, j)| Target::Joint(*j))
+        }
+        Mapping::KinectV2 => {
+            let name = name.strip_prefix("JointType_").unwrap_or(name);
+            KINECT_V2.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+        }
+        Mapping::AzureKinect => {
+            let name = name.strip_prefix("K4ABT_JOINT_").unwrap_or(name);
+            AZURE_KINECT
+                .iter()
+                .find(|(n, _)| *n == name)
+                .map(|(_, t)| *t)
+        }
+        Mapping::Mediapipe => match name.parse::<usize>() {
+            Ok(i) if name.bytes().all(|b| b.is_ascii_digit()) => MEDIAPIPE.get(i).map(|(_, t)| *t),
+            _ => MEDIAPIPE.iter().find(|(n, _)| *n == name).map(|(_, t)| *t),
+        },
+    }
+}
+
+/// The other side's joint (left ↔ right); the midline joints are their own.
+fn mirror_joint(j: Joint) -> Joint {
+    use Joint::*;
+    match j {
+        LeftShoulder => RightShoulder,
+        RightShoulder => LeftShoulder,
+        LeftElbow => RightElbow,
+        RightElbow => LeftElbow,
+        LeftHand => RightHand,
+        RightHand => LeftHand,
+        LeftHip => RightHip,
+        RightHip => LeftHip,
+        LeftKnee => RightKnee,
+        RightKnee => LeftKnee,
+        LeftFoot => RightFoot,
+        RightFoot => LeftFoot,
+        LeftWrist => RightWrist,
+        RightWrist => LeftWrist,
+        LeftAnkle => RightAnkle,
+        RightAnkle => LeftAnkle,
+        Head | Neck | Torso | Pelvis | SpineChest => j,
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Wire messages
+
+/// Why a line, or a part of one, was refused. Counted under [`BadReason::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum BadReason {
+    // whole lines
+    NotUtf8,
+    NotJson,
+    NotObject,
+    TooLong,
+    MissingType,
+    UnknownType,
+    UnsupportedVersion,
+    UnknownMapping,
+    UnknownUnits,
+    UnknownAxes,
+    BadField,
+    NotLoopback,
+    // parts of a line (the rest of the line is kept)
+    UnknownJoint,
+    BadCoordinate,
+    BadConfidence,
+    BadTime,
+}
+
+impl BadReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            BadReason::NotUtf8 => "not_utf8",
+            BadReason::NotJson => "not_json",
+            BadReason::NotObject => "not_object",
+            BadReason::TooLong => "too_long",
+            BadReason::MissingType => "missing_type",
+            BadReason::UnknownType => "unknown_type",
+            BadReason::UnsupportedVersion => "unsupported_version",
+            BadReason::UnknownMapping => "unknown_mapping",
+            BadReason::UnknownUnits => "unknown_units",
+            BadReason::UnknownAxes => "unknown_axes",
+            BadReason::BadField => "bad_field",
+            BadReason::NotLoopback => "not_loopback",
+            BadReason::UnknownJoint => "unknown_joint",
+            BadReason::BadCoordinate => "bad_coordinate",
+            BadReason::BadConfidence => "bad_confidence",
+            BadReason::BadTime => "bad_time",
+        }
+    }
+}
+
+/// A refused line (or part of one) and what was wrong.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BadLine {
+    pub reason: BadReason,
+    pub detail: String,
+}
+
+impl BadLine {
+    fn new(reason: BadReason, detail: impl Into<String>) -> BadLine {
+        BadLine {
+            reason,
+            detail: detail.into(),
+        }
+    }
+}
+
+/// Per-sender or per-message choices; None = not said.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Conventions {
+    pub mapping: Option<Mapping>,
+    pub units: Option<Units>,
+    pub axes: Option<Axes>,
+    pub swap_left_right: Option<bool>,
+}
+
+impl Conventions {
+    /// `self` where said, else `fallback`.
+    fn or(&self, fallback: &Conventions) -> Conventions {
+        Conventions {
+            mapping: self.mapping.or(fallback.mapping),
+            units: self.units.or(fallback.units),
+            axes: self.axes.or(fallback.axes),
+            swap_left_right: self.swap_left_right.or(fallback.swap_left_right),
+        }
+    }
+}
+
+/// One joint's value as sent.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Coordinate {
+    Point([f64; 3]),
+    /// `null`: the tracker lost the joint (not an error).
+    Lost,
+    /// Not three finite numbers (why).
+    Bad(String),
+}
+
+/// A parsed `skeleton` message, names still the tracker's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SkeletonMessage {
+    pub device_t: Option<f64>,
+    pub joints: Vec<(String, Coordinate)>,
+    /// Confidences as sent (checked when the frame is built).
+    pub confidence: Vec<(String, Value)>,
+    pub conventions: Conventions,
+    /// Parts of the line already refused (a bad `t`).
+    pub issues: Vec<BadLine>,
+}
+
+/// A parsed line.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Message {
+    Hello {
+        tracker: Option<String>,
+        conventions: Conventions,
+    },
+    Skeleton(SkeletonMessage),
+}
+
+/// Writes bare `NaN`/`Infinity`/`-Infinity` (Python's `json.dumps` default) as strings, so the
+/// line parses and only the joints that carry them are refused.
+fn quote_non_finite(line: &str) -> std::borrow::Cow<'_, str> {
+    if !line.contains("NaN") && !line.contains("Infinity") {
+        return std::borrow::Cow::Borrowed(line);
+    }
+    let b = line.as_bytes();
+    let mut out = String::with_capacity(line.len() + 8);
+    let mut in_string = false;
+    let mut i = 0;
+    let mut start = 0;
+    while i < b.len() {
+        let c = b[i];
+        if in_string {
+            match c {
+                b'\\' => i += 1,
+                b'"' => in_string = false,
+                _ => {}
+            }
+            i += 1;
+            continue;
+        }
+        if c == b'"' {
+            in_string = true;
+            i += 1;
+            continue;
+        }
+        let token = ["-Infinity", "Infinity", "NaN"]
+            .into_iter()
+            .find(|t| b[i..].starts_with(t.as_bytes()));
+        if let Some(t) = token {
+            // the tokens are ASCII: i and i + len are char boundaries
+            out.push_str(&line[start..i]);
+            out.push('"');
+            out.push_str(t);
+            out.push('"');
+            i += t.len();
+            start = i;
+        } else {
+            i += 1;
+        }
+    }
+    out.push_str(&line[start.min(line.len())..]);
+    std::borrow::Cow::Owned(out)
+}
+
+/// A short, printable excerpt of a line for the logs.
+fn excerpt(s: &str) -> String {
+    let mut e: String = s.chars().take(80).flat_map(char::escape_debug).collect();
+    if s.chars().count() > 80 {
+        e.push('…');
+    }
+    e
+}
+
+fn name_field<T>(
+    obj: &Map<String, Value>,
+    key: &str,
+    parse: fn(&str) -> Option<T>,
+    reason: BadReason,
+    known: &str,
+) -> Result<Option<T>, BadLine> {
+    match obj.get(key) {
+        None | Some(Value::Null) => Ok(None),
+        Some(Value::String(s)) => parse(s).map(Some).ok_or_else(|| {
+            BadLine::new(reason, format!("{key} {:?} unknown ({known})", excerpt(s)))
+        }),
+        Some(v) => Err(BadLine::new(
+            BadReason::BadField,
+            format!("{key} must be a string, not {}", type_name(v)),
+        )),
+    }
+}
+
+fn type_name(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
+fn conventions(obj: &Map<String, Value>) -> Result<Conventions, BadLine> {
+    let swap_left_right = match obj.get("swap_left_right") {
+        None | Some(Value::Null) => None,
+        Some(Value::Bool(b)) => Some(*b),
+        Some(v) => {
+            return Err(BadLine::new(
+                BadReason::BadField,
+                format!(
+                    "swap_left_right must be true or false, not {}",
+                    type_name(v)
+                ),
+            ))
+        }
+    };
+    Ok(Conventions {
+        mapping: name_field(
+            obj,
+            "mapping",
+            Mapping::from_name,
+            BadReason::UnknownMapping,
+            "canonical, nite2, kinect_v2, azure_kinect, mediapipe",
+        )?,
+        units: name_field(
+            obj,
+            "units",
+            Units::from_name,
+            BadReason::UnknownUnits,
+            "native, m, cm, mm",
+        )?,
+        axes: name_field(
+            obj,
+            "axes",
+            Axes::from_name,
+            BadReason::UnknownAxes,
+            "native, camera, x_right_y_down, x_right_y_up",
+        )?,
+        swap_left_right,
+    })
+}
+
+fn coordinate(v: &Value) -> Coordinate {
+    match v {
+        Value::Null => Coordinate::Lost,
+        Value::Array(a) if a.len() == 3 => {
+            let mut p = [0.0; 3];
+            for (k, c) in a.iter().enumerate() {
+                match c.as_f64() {
+                    Some(x) if x.is_finite() => p[k] = x,
+                    _ => {
+                        return Coordinate::Bad(format!(
+                            "coordinate {k} is not a finite number ({})",
+                            excerpt(&c.to_string())
+                        ))
+                    }
+                }
+            }
+            Coordinate::Point(p)
+        }
+        Value::Array(a) => Coordinate::Bad(format!("{} coordinates, expected 3", a.len())),
+        v => Coordinate::Bad(format!("expected [x, y, z], got {}", type_name(v))),
+    }
+}
+
+/// Parses one line (without its newline). Never panics.
+pub fn parse_line(line: &[u8]) -> Result<Message, BadLine> {
+    let line = std::str::from_utf8(line)
+        .map_err(|e| BadLine::new(BadReason::NotUtf8, format!("not UTF-8 ({e})")))?;
+    let text = quote_non_finite(line);
+    let value: Value = serde_json::from_str(&text).map_err(|e| {
+        BadLine::new(
+            BadReason::NotJson,
+            format!("not JSON ({e}): {}", excerpt(line)),
+        )
+    })?;
+    let Value::Object(obj) = value else {
+        return Err(BadLine::new(
+            BadReason::NotObject,
+            format!("a line must be a JSON object, not {}", type_name(&value)),
+        ));
+    };
+    let kind = match obj.get("type") {
+        None => return Err(BadLine::new(BadReason::MissingType, "no \"type\"")),
+        Some(Value::String(s)) => s.as_str(),
+        Some(v) => {
+            return Err(BadLine::new(
+                BadReason::MissingType,
+                format!("\"type\" must be a string, not {}", type_name(v)),
+            ))
+        }
+    };
+    match kind {
+        "hello" => {
+            match obj.get("version") {
+                None => {}
+                Some(v) => match v.as_u64() {
+                    Some(n) if n <= WIRE_VERSION => {}
+                    _ => {
+                        return Err(BadLine::new(
+                            BadReason::UnsupportedVersion,
+                            format!(
+                                "hello version {} unsupported: this daemon speaks version {WIRE_VERSION}",
+                                excerpt(&v.to_string())
+                            ),
+                        ))
+                    }
+                },
+            }
+            let tracker = match obj.get("tracker") {
+                None | Some(Value::Null) => None,
+                Some(Value::String(s)) => Some(
+                    s.chars()
+                        .filter(|c| !c.is_control())
+                        .take(MAX_TRACKER_NAME)
+                        .collect::<String>(),
+                ),
+                Some(v) => {
+                    return Err(BadLine::new(
+                        BadReason::BadField,
+                        format!("tracker must be a string, not {}", type_name(v)),
+                    ))
+                }
+            };
+            Ok(Message::Hello {
+                tracker,
+                conventions: conventions(&obj)?,
+            })
+        }
+        "skeleton" => {
+            let conventions = conventions(&obj)?;
+            let joints = match obj.get("joints") {
+                Some(Value::Object(j)) => j
+                    .iter()
+                    .map(|(name, v)| (name.clone(), coordinate(v)))
+                    .collect(),
+                None => return Err(BadLine::new(BadReason::BadField, "no \"joints\" object")),
+                Some(v) => {
+                    return Err(BadLine::new(
+                        BadReason::BadField,
+                        format!("joints must be an object, not {}", type_name(v)),
+                    ))
+                }
+            };
+            let mut issues = Vec::new();
+            let device_t = match obj.get("t") {
+                None | Some(Value::Null) => None,
+                Some(v) => match v.as_f64() {
+                    Some(t) if t.is_finite() => Some(t),
+                    _ => {
+                        issues.push(BadLine::new(
+                            BadReason::BadTime,
+                            format!(
+                                "t is not a finite number ({}): the frame is kept without it",
+                                excerpt(&v.to_string())
+                            ),
+                        ));
+                        None
+                    }
+                },
+            };
+            let confidence = match obj.get("confidence") {
+                None | Some(Value::Null) => Vec::new(),
+                Some(Value::Object(c)) => c.iter().map(|(k, v)| (k.clone(), v.clone())).collect(),
+                Some(v) => {
+                    issues.push(BadLine::new(
+                        BadReason::BadConfidence,
+                        format!("confidence must be an object, not {}", type_name(v)),
+                    ));
+                    Vec::new()
+                }
+            };
+            Ok(Message::Skeleton(SkeletonMessage {
+                device_t,
+                joints,
+                confidence,
+                conventions,
+                issues,
+            }))
+        }
+        other => Err(BadLine::new(
+            BadReason::UnknownType,
+            format!("unknown type {:?} (hello, skeleton)", excerpt(other)),
+        )),
+    }
+}
+
+/// Fully resolved conventions of one message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Resolved {
+    mapping: Mapping,
+    metres_per_unit: f64,
+    axes: Axes,
+    swap: bool,
+}
+
+fn mid(a: Option<[f64; 3]>, b: Option<[f64; 3]>) -> Option<[f64; 3]> {
+    let (a, b) = (a?, b?);
+    Some([
+        (a[0] + b[0]) / 2.0,
+        (a[1] + b[1]) / 2.0,
+        (a[2] + b[2]) / 2.0,
+    ])
+}
+
+/// Builds the frame: names mapped, units and axes converted, sides swapped if asked, missing
+/// canonical joints derived. Refused parts go to `issues`.
+fn build_frame(
+    msg: &SkeletonMessage,
+    conv: Resolved,
+    t: f64,
+    issues: &mut Vec<BadLine>,
+) -> SkeletonFrame {
+    let mut frame = SkeletonFrame::empty(t);
+    frame.device_t = msg.device_t;
+    let mut aux: [Option<[f64; 3]>; AUX_COUNT] = [None; AUX_COUNT];
+    let side = |j: Joint| if conv.swap { mirror_joint(j) } else { j };
+    for (name, value) in &msg.joints {
+        let target = match lookup(conv.mapping, name) {
+            None => {
+                issues.push(BadLine::new(
+                    BadReason::UnknownJoint,
+                    format!(
+                        "joint {:?} unknown in mapping {}",
+                        excerpt(name),
+                        conv.mapping.name()
+                    ),
+                ));
+                continue;
+            }
+            Some(Target::Ignored) => continue,
+            Some(t) => t,
+        };
+        let p = match value {
+            Coordinate::Lost => continue,
+            Coordinate::Bad(why) => {
+                issues.push(BadLine::new(
+                    BadReason::BadCoordinate,
+                    format!("joint {:?} dropped: {why}", excerpt(name)),
+                ));
+                continue;
+            }
+            Coordinate::Point(p) => {
+                let s = conv.metres_per_unit;
+                conv.axes
+                    .to_camera(conv.mapping, [p[0] * s, p[1] * s, p[2] * s])
+            }
+        };
+        match target {
+            Target::Joint(j) => frame.set_joint(side(j), p),
+            Target::Aux(a) => aux[a as usize] = Some(p),
+            Target::Ignored => {}
+        }
+    }
+    for (name, v) in &msg.confidence {
+        let Some(Target::Joint(j)) = lookup(conv.mapping, name) else {
+            // confidences of unknown or unused names are not worth a count of their own
+            continue;
+        };
+        match v.as_f64() {
+            Some(c) if (0.0..=1.0).contains(&c) => frame.confidence[side(j).index()] = Some(c),
+            _ => issues.push(BadLine::new(
+                BadReason::BadConfidence,
+                format!(
+                    "confidence of {:?} is not a number in 0..1 ({})",
+                    excerpt(name),
+                    excerpt(&v.to_string())
+                ),
+            )),
+        }
+    }
+    // a confidence without its joint says nothing
+    for j in Joint::ALL {
+        if frame.joints[j.index()].is_none() {
+            frame.confidence[j.index()] = None;
+        }
+    }
+    derive_missing(&mut frame, &aux);
+    frame
+}
+
+/// Fills canonical joints the tracker does not give from those it does; the extras (wrists,
+/// ankles, pelvis, spine_chest) are never invented. A derived joint's confidence is the lowest
+/// of its sources' where all of them have one.
+fn derive_missing(frame: &mut SkeletonFrame, aux: &[Option<[f64; 3]>; AUX_COUNT]) {
+    fn fill(frame: &mut SkeletonFrame, j: Joint, p: Option<[f64; 3]>, from: &[Joint]) {
+        if frame.joint(j).is_some() {
+            return;
+        }
+        if let Some(p) = p {
+            frame.set_joint(j, p);
+            let c: Option<Vec<f64>> = from.iter().map(|s| frame.confidence[s.index()]).collect();
+            frame.confidence[j.index()] = c.and_then(|c| c.into_iter().reduce(f64::min));
+        }
+    }
+    use Joint::*;
+    let head =
+        mid(aux[Aux::LeftEar as usize], aux[Aux::RightEar as usize]).or(aux[Aux::Nose as usize]);
+    fill(frame, Head, head, &[]);
+    let shoulders = mid(frame.joint(LeftShoulder), frame.joint(RightShoulder));
+    let hips = mid(frame.joint(LeftHip), frame.joint(RightHip));
+    fill(frame, Neck, shoulders, &[LeftShoulder, RightShoulder]);
+    fill(
+        frame,
+        Torso,
+        mid(shoulders, hips),
+        &[LeftShoulder, RightShoulder, LeftHip, RightHip],
+    );
+    for (hand, wrist) in [(LeftHand, LeftWrist), (RightHand, RightWrist)] {
+        let p = frame.joint(wrist);
+        fill(frame, hand, p, &[wrist]);
+    }
+    for (foot, ankle) in [(LeftFoot, LeftAnkle), (RightFoot, RightAnkle)] {
+        let p = frame.joint(ankle);
+        fill(frame, foot, p, &[ankle]);
+    }
+}
+
+/// Whether the subject seems to face away from the camera (None: too few joints to tell).
+/// Trackers see subjects from the front, so this usually means swapped sides or a mirrored x.
+fn faces_away(frame: &SkeletonFrame) -> Option<bool> {
+    use Joint::*;
+    let (ls, rs) = (frame.joint(LeftShoulder)?, frame.joint(RightShoulder)?);
+    let (lh, rh) = (frame.joint(LeftHip)?, frame.joint(RightHip)?);
+    let sub = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+    let right = {
+        let (a, b) = (sub(rs, ls), sub(rh, lh));
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+    };
+    let up = sub(mid(Some(ls), Some(rs))?, mid(Some(lh), Some(rh))?);
+    // forward = up × right; facing the camera means forward along −z
+    let f = [
+        up[1] * right[2] - up[2] * right[1],
+        up[2] * right[0] - up[0] * right[2],
+        up[0] * right[1] - up[1] * right[0],
+    ];
+    let n = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+    if !(n > 1e-9) {
+        return None;
+    }
+    Some(f[2] / n > 0.5)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Line framing
+
+/// Splits a byte stream into lines of at most `max` bytes. A longer line is reported once and
+/// skipped up to its newline, so the stream carries on after it; memory stays bounded.
+#[derive(Debug)]
+pub struct LineFramer {
+    buf: Vec<u8>,
+    max: usize,
+    /// Bytes of an overlong line skipped so far (None: not skipping).
+    skipping: Option<usize>,
+}
+
+/// One framed line.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Framed {
+    /// A line without its `\n` (and `\r`).
+    Line(Vec<u8>),
+    /// A line longer than the limit (its length so far, in bytes): refused.
+    TooLong(usize),
+}
+
+impl LineFramer {
+    pub fn new(max: usize) -> LineFramer {
+        LineFramer {
+            buf: Vec::new(),
+            max: max.max(1),
+            skipping: None,
+        }
+    }
+
+    pub fn push(&mut self, mut data: &[u8], out: &mut Vec<Framed>) {
+        while !data.is_empty() {
+            let nl = data.iter().position(|&b| b == b'\n');
+            let (chunk, rest, ended) = match nl {
+                Some(i) => (&data[..i], &data[i + 1..], true),
+                None => (data, &data[data.len()..], false),
+            };
+            data = rest;
+            if let Some(skipped) = self.skipping.as_mut() {
+                *skipped += chunk.len();
+                if ended {
+                    self.skipping = None;
+                }
+                continue;
+            }
+            if self.buf.len() + chunk.len() > self.max {
+                out.push(Framed::TooLong(self.buf.len() + chunk.len()));
+                self.buf.clear();
+                if !ended {
+                    self.skipping = Some(0);
+                }
+                continue;
+            }
+            self.buf.extend_from_slice(chunk);
+            if ended {
+                let mut line = std::mem::take(&mut self.buf);
+                if line.last() == Some(&b'\r') {
+                    line.pop();
+                }
+                out.push(Framed::Line(line));
+            }
+        }
+    }
+
+    /// The end of the stream: a last line without a newline is still a line.
+    pub fn finish(&mut self, out: &mut Vec<Framed>) {
+        if self.skipping.take().is_none() && !self.buf.is_empty() {
+            let mut line = std::mem::take(&mut self.buf);
+            if line.last() == Some(&b'\r') {
+                line.pop();
+            }
+            out.push(Framed::Line(line));
+        }
+        self.buf.clear();
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Decoding (no sockets)
+
+/// What the bridge counted, for status (`BridgeSource::stats_handle`).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct BridgeStats {
+    /// Frames emitted.
+    pub frames: u64,
+    /// Lines read (blank ones not counted).
+    pub lines: u64,
+    /// Lines refused whole, by reason ([`BadReason::name`]).
+    pub bad_lines: BTreeMap<&'static str, u64>,
+    /// Parts of kept lines refused (joints, confidences, times), by reason.
+    pub dropped: BTreeMap<&'static str, u64>,
+    /// Unix clients connected now plus UDP senders remembered.
+    pub senders: usize,
+    /// Senders that sent a frame within the silence timeout.
+    pub streaming: usize,
+    /// Unix clients refused (over `max_clients`).
+    pub refused_clients: u64,
+    /// Frames in which the subject seemed to face away from the camera.
+    pub facing_away_frames: u64,
+}
+
+/// Who sent a line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SenderKey {
+    /// A Unix-socket connection, numbered from 1 in accept order.
+    Unix(u64),
+    Udp(SocketAddr),
+}
+
+#[derive(Debug)]
+struct Sender {
+    desc: String,
+    tracker: Option<String>,
+    hello: Conventions,
+    framer: LineFramer,
+    line_no: u64,
+    streaming: bool,
+    last_frame_t: f64,
+    last_input_t: f64,
+    logged_bad: u32,
+    unlogged_bad: u64,
+    last_summary_t: f64,
+    facing_checked: u32,
+    facing_away: u32,
+    warned_facing: bool,
+    warned_range: bool,
+}
+
+impl Sender {
+    fn new(desc: String, max_line_bytes: usize, now: f64) -> Sender {
+        Sender {
+            desc,
+            tracker: None,
+            hello: Conventions::default(),
+            framer: LineFramer::new(max_line_bytes),
+            line_no: 0,
+            streaming: false,
+            last_frame_t: now,
+            last_input_t: now,
+            logged_bad: 0,
+            unlogged_bad: 0,
+            last_summary_t: now,
+            facing_checked: 0,
+            facing_away: 0,
+            warned_facing: false,
+            warned_range: false,
+        }
+    }
+
+    fn who(&self) -> String {
+        match &self.tracker {
+            Some(t) => format!("{t} over {}", self.desc),
+            None => format!("a tracker over {}", self.desc),
+        }
+    }
+
+    fn flush_summary(&mut self, now: f64) {
+        if self.unlogged_bad > 0 {
+            tracing::warn!(
+                "bridge: {}: {} more bad lines or parts (see status for the reasons)",
+                self.desc,
+                self.unlogged_bad
+            );
+            self.unlogged_bad = 0;
+        }
+        self.last_summary_t = now;
+    }
+}
+
+/// The bridge's decoding and bookkeeping: senders, their defaults and line buffers, the
+/// counts, `Connected`/`Disconnected`. Fed by [`BridgeSource`] (or tests) with bytes.
+#[derive(Debug)]
+pub struct BridgeCore {
+    settings: BridgeSettings,
+    /// The listening address for messages (`unix:/run/sesc/tracker.sock`).
+    listen: String,
+    senders: HashMap<SenderKey, Sender>,
+    stats: BridgeStats,
+    connected: bool,
+}
+
+impl BridgeCore {
+    pub fn new(settings: BridgeSettings, listen: &Listen) -> BridgeCore {
+        BridgeCore {
+            settings,
+            listen: listen.to_string(),
+            senders: HashMap::new(),
+            stats: BridgeStats::default(),
+            connected: false,
+        }
+    }
+
+    pub fn stats(&self) -> &BridgeStats {
+        &self.stats
+    }
+
+    /// Whether a sender streams now (a frame within the silence timeout).
+    pub fn is_connected(&self) -> bool {
+        self.connected
+    }
+
+    fn desc(&self, key: SenderKey) -> String {
+        match key {
+            SenderKey::Unix(id) => format!("{} (client {id})", self.listen),
+            SenderKey::Udp(peer) => format!("{} from {peer}", self.listen),
+        }
+    }
+
+    /// A Unix client connected.
+    pub fn opened(&mut self, key: SenderKey, now: f64) {
+        let s = Sender::new(self.desc(key), self.settings.max_line_bytes, now);
+        tracing::debug!("bridge: {} connected", s.desc);
+        self.senders.insert(key, s);
+        self.update_counts();
+    }
+
+    /// Bytes from a Unix client (any split of its stream).
+    pub fn data(&mut self, key: SenderKey, bytes: &[u8], now: f64, out: &mut Vec<SkeletonEvent>) {
+        let Some(mut s) = self.senders.remove(&key) else {
+            return;
+        };
+        s.last_input_t = now;
+        let mut framed = Vec::new();
+        s.framer.push(bytes, &mut framed);
+        for f in framed {
+            self.framed(&mut s, f, now, out);
+        }
+        self.senders.insert(key, s);
+        self.update_counts();
+    }
+
+    /// A Unix client closed (or its read failed: `error`).
+    pub fn closed(
+        &mut self,
+        key: SenderKey,
+        error: Option<&str>,
+        now: f64,
+        out: &mut Vec<SkeletonEvent>,
+    ) {
+        let Some(mut s) = self.senders.remove(&key) else {
+            return;
+        };
+        let mut framed = Vec::new();
+        s.framer.finish(&mut framed);
+        for f in framed {
+            self.framed(&mut s, f, now, out);
+        }
+        s.flush_summary(now);
+        match error {
+            Some(e) => tracing::info!("bridge: {}: read failed: {e}", s.who()),
+            None => tracing::debug!("bridge: {} closed the connection", s.who()),
+        }
+        if s.streaming {
+            let reason = match error {
+                Some(e) => format!("{}: read failed: {e}", s.who()),
+                None => format!("{} closed the connection", s.who()),
+            };
+            self.stop_streaming(&mut s, reason, out);
+        }
+        self.update_counts();
+    }
+
+    /// One UDP datagram: one or more lines.
+    pub fn datagram(
+        &mut self,
+        peer: SocketAddr,
+        bytes: &[u8],
+        now: f64,
+        out: &mut Vec<SkeletonEvent>,
+    ) {
+        if !peer.ip().is_loopback() {
+            // cannot happen on a loopback socket; refused anyway
+            *self
+                .stats
+                .bad_lines
+                .entry(BadReason::NotLoopback.name())
+                .or_default() += 1;
+            tracing::warn!("bridge: datagram from {peer} refused: not from this machine");
+            return;
+        }
+        let key = SenderKey::Udp(peer);
+        let mut s = match self.senders.remove(&key) {
+            Some(s) => s,
+            None => {
+                self.forget_old_udp_senders();
+                let s = Sender::new(self.desc(key), self.settings.max_line_bytes, now);
+                tracing::debug!("bridge: new sender {}", s.desc);
+                s
+            }
+        };
+        s.last_input_t = now;
+        let mut lines: Vec<&[u8]> = bytes.split(|&b| b == b'\n').collect();
+        if lines.last().is_some_and(|l| l.is_empty()) {
+            lines.pop();
+        }
+        for line in lines {
+            let f = if line.len() > self.settings.max_line_bytes {
+                Framed::TooLong(line.len())
+            } else {
+                let line = line.strip_suffix(b"\r").unwrap_or(line);
+                Framed::Line(line.to_vec())
+            };
+            self.framed(&mut s, f, now, out);
+        }
+        self.senders.insert(key, s);
+        self.update_counts();
+    }
+
+    /// Time passed: silent senders stop streaming, summaries of unlogged bad lines are due.
+    pub fn tick(&mut self, now: f64, out: &mut Vec<SkeletonEvent>) {
+        let timeout = self.settings.silence_timeout_s;
+        let silent: Vec<SenderKey> = self
+            .senders
+            .iter()
+            .filter(|(_, s)| s.streaming && now - s.last_frame_t >= timeout)
+            .map(|(k, _)| *k)
+            .collect();
+        for key in silent {
+            if let Some(mut s) = self.senders.remove(&key) {
+                let reason = format!("no frames from {} for {timeout} s", s.who());
+                self.stop_streaming(&mut s, reason, out);
+                self.senders.insert(key, s);
+            }
+        }
+        for s in self.senders.values_mut() {
+            if s.unlogged_bad > 0 && now - s.last_summary_t >= BAD_SUMMARY_INTERVAL_S {
+                s.flush_summary(now);
+            }
+        }
+        self.update_counts();
+    }
+
+    fn forget_old_udp_senders(&mut self) {
+        let udp: Vec<(SenderKey, f64, bool)> = self
+            .senders
+            .iter()
+            .filter(|(k, _)| matches!(k, SenderKey::Udp(_)))
+            .map(|(k, s)| (*k, s.last_input_t, s.streaming))
+            .collect();
+        if udp.len() < MAX_UDP_SENDERS {
+            return;
+        }
+        if let Some((key, _, _)) = udp
+            .iter()
+            .filter(|(_, _, streaming)| !streaming)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        {
+            self.senders.remove(key);
+        }
+    }
+
+    fn update_counts(&mut self) {
+        self.stats.senders = self.senders.len();
+        self.stats.streaming = self.senders.values().filter(|s| s.streaming).count();
+    }
+
+    fn stop_streaming(&mut self, s: &mut Sender, reason: String, out: &mut Vec<SkeletonEvent>) {
+        s.streaming = false;
+        let others = self.senders.values().any(|o| o.streaming);
+        if others {
+            tracing::info!("bridge: {reason} (other senders still streaming)");
+        } else if self.connected {
+            self.connected = false;
+            out.push(SkeletonEvent::Disconnected(reason));
+        }
+    }
+
+    /// Counts and (rate limited) logs a refused line or part of one.
+    fn bad(&mut self, s: &mut Sender, bad: &BadLine, whole_line: bool) {
+        let map = if whole_line {
+            &mut self.stats.bad_lines
+        } else {
+            &mut self.stats.dropped
+        };
+        *map.entry(bad.reason.name()).or_default() += 1;
+        if s.logged_bad < LOGGED_BAD_LINES {
+            s.logged_bad += 1;
+            let more = if s.logged_bad == LOGGED_BAD_LINES {
+                "; further ones are counted and summarised"
+            } else {
+                ""
+            };
+            tracing::warn!(
+                "bridge: {} line {}: {}: {}{more}",
+                s.desc,
+                s.line_no,
+                bad.reason.name(),
+                bad.detail
+            );
+        } else {
+            s.unlogged_bad += 1;
+        }
+    }
+
+    fn framed(&mut self, s: &mut Sender, f: Framed, now: f64, out: &mut Vec<SkeletonEvent>) {
+        match f {
+            Framed::TooLong(n) => {
+                s.line_no += 1;
+                self.stats.lines += 1;
+                let bad = BadLine::new(
+                    BadReason::TooLong,
+                    format!(
+                        "line of {n}+ bytes refused (max_line_bytes = {}); the stream carries on after it",
+                        self.settings.max_line_bytes
+                    ),
+                );
+                self.bad(s, &bad, true);
+            }
+            Framed::Line(line) => {
+                if line.iter().all(u8::is_ascii_whitespace) {
+                    return;
+                }
+                s.line_no += 1;
+                self.stats.lines += 1;
+                match parse_line(&line) {
+                    Err(bad) => self.bad(s, &bad, true),
+                    Ok(Message::Hello {
+                        tracker,
+                        conventions,
+                    }) => {
+                        if tracker.is_some() {
+                            s.tracker = tracker;
+                        }
+                        s.hello = conventions;
+                        tracing::info!(
+                            "bridge: hello from {} (mapping {}, units {}, axes {})",
+                            s.who(),
+                            s.hello.mapping.unwrap_or(self.settings.mapping).name(),
+                            s.hello.units.unwrap_or(self.settings.units).name(),
+                            s.hello.axes.unwrap_or(self.settings.axes).name()
+                        );
+                    }
+                    Ok(Message::Skeleton(msg)) => self.skeleton(s, &msg, now, out),
+                }
+            }
+        }
+    }
+
+    fn skeleton(
+        &mut self,
+        s: &mut Sender,
+        msg: &SkeletonMessage,
+        now: f64,
+        out: &mut Vec<SkeletonEvent>,
+    ) {
+        let defaults = Conventions {
+            mapping: Some(self.settings.mapping),
+            units: Some(self.settings.units),
+            axes: Some(self.settings.axes),
+            swap_left_right: Some(self.settings.swap_left_right),
+        };
+        let c = msg.conventions.or(&s.hello).or(&defaults);
+        let mapping = c.mapping.unwrap_or(Mapping::Canonical);
+        let conv = Resolved {
+            mapping,
+            metres_per_unit: c.units.unwrap_or(Units::Native).metres_per_unit(mapping),
+            axes: c.axes.unwrap_or(Axes::Native),
+            swap: c.swap_left_right.unwrap_or(false),
+        };
+        let mut issues = msg.issues.clone();
+        let frame = build_frame(msg, conv, now, &mut issues);
+        for bad in &issues {
+            self.bad(s, bad, false);
+        }
+        self.check_plausible(s, &frame);
+        self.stats.frames += 1;
+        s.last_frame_t = now;
+        if !s.streaming {
+            s.streaming = true;
+            if self.senders.values().any(|o| o.streaming) {
+                tracing::warn!(
+                    "bridge: {} streams while another sender does: their frames interleave",
+                    s.who()
+                );
+            }
+            self.connected = true;
+            out.push(SkeletonEvent::Connected(s.who()));
+        }
+        out.push(SkeletonEvent::Skeleton(frame));
+    }
+
+    /// Warns once per sender when the frames look like wrong units or axes.
+    fn check_plausible(&mut self, s: &mut Sender, frame: &SkeletonFrame) {
+        if !s.warned_range {
+            let far = frame
+                .joints
+                .iter()
+                .flatten()
+                .any(|p| p.iter().any(|c| c.abs() > 20.0));
+            let behind = frame.joints.iter().flatten().any(|p| p[2] < 0.0);
+            if far || behind {
+                s.warned_range = true;
+                tracing::warn!(
+                    "bridge: {}: joints {} the camera: check units and axes (docs/bridge.md)",
+                    s.who(),
+                    if far { "more than 20 m from" } else { "behind" }
+                );
+            }
+        }
+        if let Some(away) = faces_away(frame) {
+            if away {
+                self.stats.facing_away_frames += 1;
+                s.facing_away += 1;
+            }
+            s.facing_checked += 1;
+            if !s.warned_facing
+                && s.facing_checked >= FACING_CHECK_FRAMES
+                && s.facing_away * 2 > s.facing_checked
+            {
+                s.warned_facing = true;
+                tracing::warn!(
+                    "bridge: {}: the subject seems to face away from the camera in most frames; \
+                     if they face it, left and right are swapped (swap_left_right) or x is \
+                     mirrored (axes)",
+                    s.who()
+                );
+            }
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The source: sockets
+
+/// What the socket tasks hand to the decoder.
+enum Input {
+    Opened(u64),
+    Data(u64, Vec<u8>),
+    Closed(u64, Option<String>),
+    Datagram(SocketAddr, Vec<u8>),
+    Refused(String),
+}
+
+/// Shared, readable counts for status while the source runs on its thread.
+#[derive(Debug, Clone, Default)]
+pub struct BridgeStatsHandle(Arc<Mutex<BridgeStats>>);
+
+impl BridgeStatsHandle {
+    pub fn snapshot(&self) -> BridgeStats {
+        self.0.lock().map(|s| s.clone()).unwrap_or_default()
+    }
+}
+
+/// The external-tracker bridge as a skeleton source.
+pub struct BridgeSource {
+    core: BridgeCore,
+    listen: Listen,
+    clock: Box<dyn Clock>,
+    runtime: Option<tokio::runtime::Runtime>,
+    rx: mpsc::Receiver<Input>,
+    // keeps `rx` open whatever the tasks do
+    _tx: mpsc::Sender<Input>,
+    socket_path: Option<PathBuf>,
+    shared: BridgeStatsHandle,
+}
+
+impl BridgeSource {
+    /// Binds the socket of `settings.listen`: a Unix socket (its directory created, a stale
+    /// socket file replaced, a live one refused, mode `socket_mode`) or a loopback UDP socket.
+    pub fn bind(
+        settings: &BridgeSettings,
+        clock: impl Clock + 'static,
+    ) -> Result<BridgeSource, BridgeError> {
+        let listen = settings.validate()?;
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_io()
+            .enable_time()
+            .build()
+            .map_err(|e| BridgeError::Io {
+                what: "cannot start the socket runtime".into(),
+                source: e,
+            })?;
+        let (tx, rx) = mpsc::channel(INPUT_CAPACITY);
+        let _guard = runtime.enter();
+        let (listen, socket_path) = match listen {
+            Listen::Unix(path) => {
+                let std_listener =
+                    crate::server::bind(&path, settings.socket_mode).map_err(|e| {
+                        BridgeError::Io {
+                            what: "cannot listen".into(),
+                            source: e,
+                        }
+                    })?;
+                let listener = tokio::net::UnixListener::from_std(std_listener).map_err(|e| {
+                    BridgeError::Io {
+                        what: format!("{}: cannot register the socket", path.display()),
+                        source: e,
+                    }
+                })?;
+                runtime.spawn(accept_loop(
+                    listener,
+                    tx.clone(),
+                    Arc::new(AtomicUsize::new(0)),
+                    settings.max_clients,
+                ));
+                (Listen::Unix(path.clone()), Some(path))
+            }
+            Listen::Udp(addr) => {
+                let io = |what: String| move |e| BridgeError::Io { what, source: e };
+                let sock = std::net::UdpSocket::bind(addr)
+                    .map_err(io(format!("cannot bind udp:{addr}")))?;
+                sock.set_nonblocking(true)
+                    .map_err(io(format!("udp:{addr}: cannot set non-blocking")))?;
+                let local = sock
+                    .local_addr()
+                    .map_err(io(format!("udp:{addr}: no local address")))?;
+                let sock = tokio::net::UdpSocket::from_std(sock)
+                    .map_err(io(format!("udp:{addr}: cannot register the socket")))?;
+                runtime.spawn(udp_loop(sock, tx.clone()));
+                (Listen::Udp(local), None)
+            }
+        };
+        drop(_guard);
+        tracing::info!("bridge: listening on {listen}");
+        Ok(BridgeSource {
+            core: BridgeCore::new(settings.clone(), &listen),
+            listen,
+            clock: Box::new(clock),
+            runtime: Some(runtime),
+            rx,
+            _tx: tx,
+            socket_path,
+            shared: BridgeStatsHandle::default(),
+        })
+    }
+
+    /// Where it listens (for UDP with port 0: the port the system chose).
+    pub fn local_addr(&self) -> &Listen {
+        &self.listen
+    }
+
+    pub fn stats(&self) -> BridgeStats {
+        self.core.stats().clone()
+    }
+
+    /// The counts, readable from another thread while the source runs.
+    pub fn stats_handle(&self) -> BridgeStatsHandle {
+        self.shared.clone()
+    }
+
+    fn handle(&mut self, input: Input, out: &mut Vec<SkeletonEvent>) {
+        let now = self.clock.now_s();
+        match input {
+            Input::Opened(id) => self.core.opened(SenderKey::Unix(id), now),
+            Input::Data(id, bytes) => self.core.data(SenderKey::Unix(id), &bytes, now, out),
+            Input::Closed(id, err) => {
+                self.core
+                    .closed(SenderKey::Unix(id), err.as_deref(), now, out)
+            }
+            Input::Datagram(peer, bytes) => self.core.datagram(peer, &bytes, now, out),
+            Input::Refused(why) => {
+                self.core.stats.refused_clients += 1;
+                tracing::warn!("bridge: {why}");
+            }
+        }
+    }
+}
+
+fn remove_socket(path: &Path) {
+    use std::os::unix::fs::FileTypeExt;
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_socket()) {
+        if let Err(e) = std::fs::remove_file(path) {
+            tracing::debug!("bridge: {}: cannot remove the socket: {e}", path.display());
+        }
+    }
+}
+
+impl SkeletonSource for BridgeSource {
+    fn name(&self) -> String {
+        "bridge".to_string()
+    }
+
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let Some(runtime) = self.runtime.as_ref() else {
+                return false;
+            };
+            let remaining = deadline.saturating_duration_since(Instant::now());
+            let rx = &mut self.rx;
+            let first =
+                runtime.block_on(async { tokio::time::timeout(remaining, rx.recv()).await });
+            if let Ok(Some(input)) = first {
+                self.handle(input, out);
+                while let Ok(input) = self.rx.try_recv() {
+                    self.handle(input, out);
+                }
+            }
+            let now = self.clock.now_s();
+            self.core.tick(now, out);
+            if let Ok(mut shared) = self.shared.0.lock() {
+                shared.clone_from(&self.core.stats);
+            }
+            if !out.is_empty() || Instant::now() >= deadline {
+                return true;
+            }
+        }
+    }
+
+    fn close(&mut self) {
+        // dropping the runtime drops the listener, the connections and their tasks
+        self.runtime.take();
+        if let Some(path) = self.socket_path.take() {
+            remove_socket(&path);
+        }
+    }
+}
+
+impl Drop for BridgeSource {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+async fn accept_loop(
+    listener: tokio::net::UnixListener,
+    tx: mpsc::Sender<Input>,
+    live: Arc<AtomicUsize>,
+    max_clients: usize,
+) {
+    let mut next_id = 1u64;
+    loop {
+        match listener.accept().await {
+            Ok((stream, _)) => {
+                if live.load(Ordering::Acquire) >= max_clients {
+                    drop(stream);
+                    let why = format!("a client refused: {max_clients} connected (max_clients)");
+                    if tx.send(Input::Refused(why)).await.is_err() {
+                        return;
+                    }
+                    continue;
+                }
+                live.fetch_add(1, Ordering::AcqRel);
+                let id = next_id;
+                next_id += 1;
+                if tx.send(Input::Opened(id)).await.is_err() {
+                    return;
+                }
+                tokio::spawn(read_loop(stream, id, tx.clone(), Arc::clone(&live)));
+            }
+            Err(e) => {
+                // EMFILE and the like: wait instead of spinning
+                tracing::warn!("bridge: accept failed: {e}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    }
+}
+
+async fn read_loop(
+    mut stream: tokio::net::UnixStream,
+    id: u64,
+    tx: mpsc::Sender<Input>,
+    live: Arc<AtomicUsize>,
+) {
+    let mut buf = vec![0u8; 16 * 1024];
+    let error = loop {
+        match stream.read(&mut buf).await {
+            Ok(0) => break None,
+            Ok(n) => {
+                if tx.send(Input::Data(id, buf[..n].to_vec())).await.is_err() {
+                    break None;
+                }
+            }
+            Err(e) => break Some(e.to_string()),
+        }
+    };
+    live.fetch_sub(1, Ordering::AcqRel);
+    let _ = tx.send(Input::Closed(id, error)).await;
+}
+
+async fn udp_loop(sock: tokio::net::UdpSocket, tx: mpsc::Sender<Input>) {
+    let mut buf = vec![0u8; 64 * 1024];
+    loop {
+        match sock.recv_from(&mut buf).await {
+            Ok((n, peer)) => {
+                if tx
+                    .send(Input::Datagram(peer, buf[..n].to_vec()))
+                    .await
+                    .is_err()
+                {
+                    return;
+                }
+            }
+            Err(e) => {
+                tracing::debug!("bridge: udp receive failed: {e}");
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        }
+    }
+}
