@@ -9,8 +9,11 @@
 //! coordinate drops that joint only.
 //!
 //! The socket work runs on a small current-thread tokio runtime owned by the source, driven only
-//! inside [`BridgeSource::poll`]; the decoding ([`BridgeCore`]) is plain code, tested without
-//! sockets.
+//! inside [`BridgeSource::poll`] (so poll it from a plain thread, as [`SkeletonSourceTask`] does,
+//! never from inside another tokio runtime); the decoding ([`BridgeCore`]) is plain code, tested
+//! without sockets.
+//!
+//! [`SkeletonSourceTask`]: crate::daemon::skeleton::SkeletonSourceTask
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt;
@@ -2477,17 +2480,26 @@ mod tests {
         assert!(!path.exists(), "closed by the task");
     }
 
+    /// Whether python3 runs; on CI (`CI=true`) its absence fails the test instead.
+    fn python3() -> bool {
+        if std::process::Command::new("python3")
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+        {
+            return true;
+        }
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "python3 is missing on CI: the bridge client test cannot run"
+        );
+        eprintln!("note: python3 not found, skipping the bridge_client.py test");
+        false
+    }
+
     #[test]
     fn the_python_client_against_the_real_socket() {
-        let python = std::process::Command::new("python3")
-            .arg("--version")
-            .output();
-        if python.is_err() {
-            assert!(
-                std::env::var("CI").as_deref() != Ok("true"),
-                "python3 is missing on CI: the bridge client test cannot run"
-            );
-            eprintln!("note: python3 not found, skipping the bridge_client.py test");
+        if !python3() {
             return;
         }
         let dir = tempfile::tempdir().unwrap();
@@ -2527,5 +2539,65 @@ mod tests {
         assert!(f.iter().all(|f| faces_away(f) == Some(false)));
         assert_eq!(src.stats().dropped, BTreeMap::new());
         assert_eq!(src.stats().bad_lines, BTreeMap::new());
+    }
+
+    #[test]
+    fn the_python_client_over_udp_as_an_azure_kinect() {
+        if !python3() {
+            return;
+        }
+        let settings = BridgeSettings {
+            listen: "udp:127.0.0.1:0".into(),
+            ..BridgeSettings::default()
+        };
+        let mut src = BridgeSource::bind(&settings, MonotonicClock::new()).unwrap();
+        let addr = src.local_addr().to_string();
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/bridge_client.py");
+        let status = std::process::Command::new("python3")
+            .arg(&script)
+            .args(["--connect", &addr, "--demo", "--mapping", "azure_kinect"])
+            .args(["--rate", "500", "--count", "10"])
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let got = collect(&mut src, Duration::from_secs(10), |e| count_frames(e) == 10);
+        let f = frames(&got);
+        assert_eq!(f.len(), 10);
+        // mm in x right / y down came back as the demo's metres in our frame
+        let ls = f[0].joint(Joint::LeftShoulder).unwrap();
+        assert!(close(ls, [-0.19, 0.40, 2.5]), "{ls:?}");
+        assert!(f.iter().all(|f| faces_away(f) == Some(false)));
+        assert_eq!(src.stats().dropped, BTreeMap::new());
+    }
+
+    #[test]
+    fn clients_beyond_max_clients_are_closed() {
+        use std::io::Read;
+        let dir = tempfile::tempdir().unwrap();
+        let settings = BridgeSettings {
+            max_clients: 1,
+            ..unix_settings(dir.path())
+        };
+        let mut src = BridgeSource::bind(&settings, MonotonicClock::new()).unwrap();
+        let path = socket_path(&src);
+        let mut a = UnixStream::connect(&path).unwrap();
+        a.write_all(b"{\"type\":\"skeleton\",\"joints\":{}}\n")
+            .unwrap();
+        collect(&mut src, Duration::from_secs(5), |e| count_frames(e) == 1);
+        let mut b = UnixStream::connect(&path).unwrap();
+        b.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let mut out = Vec::new();
+        let end = Instant::now() + Duration::from_secs(5);
+        while src.stats().refused_clients == 0 && Instant::now() < end {
+            src.poll(Duration::from_millis(50), &mut out);
+        }
+        assert_eq!(src.stats().refused_clients, 1);
+        let mut buf = [0u8; 8];
+        assert_eq!(b.read(&mut buf).unwrap(), 0, "closed by the bridge");
+        // the first client is unaffected
+        a.write_all(b"{\"type\":\"skeleton\",\"joints\":{}}\n")
+            .unwrap();
+        let got = collect(&mut src, Duration::from_secs(5), |e| count_frames(e) == 1);
+        assert_eq!(count_frames(&got), 1);
     }
 }
