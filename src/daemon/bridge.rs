@@ -1745,7 +1745,10 @@ impl SkeletonSource for BridgeSource {
     }
 
     fn poll(&mut self, timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool {
-        let deadline = Instant::now() + timeout;
+        // a huge timeout waits for events, it does not overflow
+        let deadline = Instant::now()
+            .checked_add(timeout)
+            .unwrap_or_else(|| Instant::now() + Duration::from_secs(365 * 86_400));
         loop {
             let Some(runtime) = self.runtime.as_ref() else {
                 return false;
@@ -2594,7 +2597,12 @@ mod tests {
         assert_eq!(src.stats().refused_clients, 1);
         let mut buf = [0u8; 8];
         assert_eq!(b.read(&mut buf).unwrap(), 0, "closed by the bridge");
-        // the first client is unaffected
+        // the first client is unaffected (and a huge timeout returns with its frame)
+        a.write_all(b"{\"type\":\"skeleton\",\"joints\":{}}\n")
+            .unwrap();
+        let mut got = Vec::new();
+        assert!(src.poll(Duration::MAX, &mut got));
+        assert_eq!(count_frames(&got), 1);
         a.write_all(b"{\"type\":\"skeleton\",\"joints\":{}}\n")
             .unwrap();
         let got = collect(&mut src, Duration::from_secs(5), |e| count_frames(e) == 1);
