@@ -5,7 +5,7 @@ Sends skeleton frames to the daemon as JSON lines, over the bridge's Unix socket
 loopback UDP socket. Python 3 standard library only.
 
   # a demo subject swaying 2 cm at 0.5 Hz, NiTE-style (mm, NiTE2 names), 30 frames/s:
-  bridge_client.py --connect unix:/run/sesc/tracker.sock --demo --mapping nite2
+  bridge_client.py --connect unix:/run/sescd/tracker.sock --demo --mapping nite2
 
   # replay a file of JSON lines: skeleton messages, or bare {"joint": [x, y, z]} objects
   bridge_client.py --connect udp:127.0.0.1:7789 --file frames.jsonl --rate 30
@@ -157,7 +157,7 @@ class Connection:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--connect", default="unix:/run/sesc/tracker.sock",
+    ap.add_argument("--connect", default="unix:/run/sescd/tracker.sock",
                     help="unix:/path or udp:127.0.0.1:port (default %(default)s)")
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--demo", action="store_true", help="send a swaying demo subject")

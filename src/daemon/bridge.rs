@@ -34,7 +34,7 @@ use crate::recording::{Joint, SkeletonFrame};
 /// The wire format's version; a `hello` with a newer one is refused.
 pub const WIRE_VERSION: u64 = 1;
 /// Where the bridge listens unless configured otherwise.
-pub const DEFAULT_LISTEN: &str = "unix:/run/sesc/tracker.sock";
+pub const DEFAULT_LISTEN: &str = "unix:/run/sescd/tracker.sock";
 /// Owner and group may connect.
 pub const DEFAULT_SOCKET_MODE: u32 = 0o660;
 
@@ -1246,7 +1246,7 @@ impl Sender {
 #[derive(Debug)]
 pub struct BridgeCore {
     settings: BridgeSettings,
-    /// The listening address for messages (`unix:/run/sesc/tracker.sock`).
+    /// The listening address for messages (`unix:/run/sescd/tracker.sock`).
     listen: String,
     senders: HashMap<SenderKey, Sender>,
     stats: BridgeStats,
@@ -1932,8 +1932,8 @@ mod tests {
     #[test]
     fn listen_addresses_parse_and_non_loopback_udp_is_refused() {
         assert_eq!(
-            Listen::parse("unix:/run/sesc/tracker.sock").unwrap(),
-            Listen::Unix("/run/sesc/tracker.sock".into())
+            Listen::parse("unix:/run/sescd/tracker.sock").unwrap(),
+            Listen::Unix("/run/sescd/tracker.sock".into())
         );
         assert_eq!(
             Listen::parse("udp:127.0.0.1:7789").unwrap(),
@@ -1959,7 +1959,7 @@ mod tests {
     fn settings_from_toml_default_and_refuse_unknown_keys() {
         let s: BridgeSettings = toml::from_str("").unwrap();
         assert_eq!(s, BridgeSettings::default());
-        assert_eq!(s.listen, "unix:/run/sesc/tracker.sock");
+        assert_eq!(s.listen, "unix:/run/sescd/tracker.sock");
         let s: BridgeSettings = toml::from_str(
             "listen = \"udp:127.0.0.1:7789\"\nmapping = \"azure_kinect\"\nunits = \"mm\"\n\
              axes = \"x_right_y_down\"\nmax_line_bytes = 4096\nsilence_timeout_s = 0.5\n",

@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::daemon::bridge::BridgeSettings;
 use crate::daemon::kinect::KinectSettings;
 use crate::daemon::state::{CalibrationSettings, PresenceSettings};
 use crate::identify::IdentificationSettings;
@@ -163,6 +164,7 @@ pub struct DaemonConfig {
     pub identification: IdentificationSettings,
     pub camera: CameraSettings,
     pub kinect: KinectSettings,
+    pub bridge: BridgeSettings,
 }
 
 impl DaemonConfig {
@@ -234,6 +236,7 @@ impl DaemonConfig {
             );
         }
         self.kinect.check()?;
+        self.bridge.validate().map_err(|e| format!("bridge: {e}"))?;
         let p = &self.presence;
         for (key, v) in [
             ("presence.min_load_kg", p.min_load_kg),

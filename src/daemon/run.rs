@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::daemon::bridge::BridgeSource;
 use crate::daemon::clock::{Clock, MonotonicClock};
 use crate::daemon::config::{BoardChoice, DaemonConfig, SkeletonChoice, SourceKind};
 use crate::daemon::kinect::KinectSkeletonSource;
@@ -159,7 +160,13 @@ fn skeleton_source(
             ),
         ))),
         SkeletonChoice::Bridge => {
-            return Err("source.skeleton = \"bridge\": not wired yet".into());
+            let bridge =
+                BridgeSource::bind(&config.bridge, mono).map_err(|e| format!("bridge: {e}"))?;
+            tracing::info!(
+                "bridge: listening for a body tracker on {}",
+                bridge.local_addr()
+            );
+            Some(Box::new(SkeletonSourceTask::new(bridge)))
         }
     })
 }

@@ -1,0 +1,131 @@
+//! The external-tracker bridge as a user runs it: the real daemon in devices mode with
+//! `source.skeleton = "bridge"`, the example client `scripts/bridge_client.py` sending NiTE
+//! frames in millimetres, and a socket client seeing them as canonical skeletons in metres.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+fn python3() -> bool {
+    let ok = Command::new("python3")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok && std::env::var("CI").as_deref() == Ok("true") {
+        panic!("CI=true but python3 is missing");
+    }
+    ok
+}
+
+#[test]
+fn a_nite_tracker_feeds_the_daemon_through_the_bridge() {
+    if !python3() {
+        eprintln!("skipping: no python3");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let socket = dir.path().join("sescd.sock");
+    let tracker = dir.path().join("tracker.sock");
+    let config = dir.path().join("sescd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
+             board = \"emulated\"\nskeleton = \"bridge\"\n[bridge]\nlisten = \"unix:{}\"\n",
+            dir.path().join("state"),
+            socket,
+            tracker.display()
+        ),
+    )
+    .unwrap();
+    let mut daemon = Command::new(env!("CARGO_BIN_EXE_sesc"))
+        .args(["daemon", "--config"])
+        .arg(&config)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !(socket.exists() && tracker.exists()) {
+        assert!(Instant::now() < deadline, "no sockets");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let stream = UnixStream::connect(&socket).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(20)))
+        .unwrap();
+    let mut reader = BufReader::new(stream.try_clone().unwrap());
+    let mut w = stream;
+    w.write_all(b"{\"id\":1,\"cmd\":\"subscribe\",\"streams\":[\"raw\"]}\n")
+        .unwrap();
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/bridge_client.py");
+    let mut client = Command::new("python3")
+        .arg(script)
+        .arg("--connect")
+        .arg(format!("unix:{}", tracker.display()))
+        .args([
+            "--demo",
+            "--mapping",
+            "nite2",
+            "--rate",
+            "30",
+            "--count",
+            "90",
+        ])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut skeletons = Vec::new();
+    let mut line = String::new();
+    while skeletons.len() < 20 {
+        line.clear();
+        assert!(reader.read_line(&mut line).unwrap() > 0, "closed");
+        let m: Value = serde_json::from_str(&line).unwrap();
+        if m["type"] == "raw" && m["source"] == "skeleton" {
+            skeletons.push(m);
+        }
+    }
+    let _ = client.wait();
+    for m in &skeletons {
+        let j = m["sample"]["joints"].as_object().unwrap();
+        assert!(
+            j.contains_key("left_shoulder") && j.contains_key("right_knee"),
+            "{m}"
+        );
+        // NiTE millimetres became metres: a person a few metres away, a head above the feet
+        let head = &j["head"];
+        let z = head[2].as_f64().unwrap();
+        assert!(z > 0.5 && z < 6.0, "head depth {z} m: {m}");
+        assert!(
+            head[1].as_f64().unwrap() > j["left_foot"][1].as_f64().unwrap(),
+            "{m}"
+        );
+        // the subject faces the camera: their right (+x) is where the right shoulder is
+        assert!(
+            j["right_shoulder"][0].as_f64().unwrap() > j["left_shoulder"][0].as_f64().unwrap(),
+            "{m}"
+        );
+    }
+    w.write_all(b"{\"id\":2,\"cmd\":\"status\"}\n").unwrap();
+    let status = loop {
+        line.clear();
+        assert!(reader.read_line(&mut line).unwrap() > 0, "closed");
+        let m: Value = serde_json::from_str(&line).unwrap();
+        if m["type"] == "reply" && m["id"] == 2 {
+            break m;
+        }
+    };
+    assert!(
+        status["result"]["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s["source"] == "bridge"),
+        "{status}"
+    );
+    let _ = daemon.kill();
+    let _ = daemon.wait();
+}
