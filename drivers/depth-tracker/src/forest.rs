@@ -4,7 +4,9 @@
 //! Evaluation follows PCL's `runThroughTree`: for a pixel (u, v) of depth d mm, scale =
 //! 1000 / d (f32, as PCL's GPU path); each node reads the image at (u + du·scale, v + dv·scale)
 //! for both offsets, coordinates clamped to the image, and goes to the "true" child 2n+2 when
-//! depth1 − depth2 > thresh (in i32).
+//! depth1 − depth2 > thresh (in i32). Coordinates are computed in f32 as (u + ½) + du·scale,
+//! then floored (one rounding; PCL's `round(u + du·scale)` can differ when the sum is within
+//! an f32 ulp of a half).
 //!
 //! Decisions where PCL is ambiguous or silent:
 //! - **Rounding of probe coordinates**: to nearest, halves up ([`ProbeRounding::Nearest`]), as
@@ -51,7 +53,7 @@ pub const FOREST_SHA256: [&str; 3] = [
 ];
 
 /// Pixels evaluated together in lock-step through one tree (memory-level parallelism).
-pub const LANES: usize = 16;
+pub const LANES: usize = 32;
 
 /// PCL's `focal` constant: the offsets are in pixels at 1000 mm.
 const SCALE_MM: f32 = 1000.0;
@@ -203,10 +205,10 @@ impl fmt::Debug for Tree {
     }
 }
 
-/// Borrowed depth image (mm) with the probe rules of the module notes.
-#[derive(Clone, Copy)]
+/// Depth image (mm) with the probe rules of the module notes: borrowed, or a copy with the
+/// zeros replaced by background when there are any (cheaper than a test per probe).
 struct Img<'a> {
-    mm: &'a [u16],
+    mm: std::borrow::Cow<'a, [u16]>,
     width: usize,
     max_u: i32,
     max_v: i32,
@@ -224,6 +226,15 @@ impl<'a> Img<'a> {
             width <= i32::MAX as usize && height <= i32::MAX as usize,
             "image too large"
         );
+        let mm = if mm.contains(&0) {
+            std::borrow::Cow::Owned(
+                mm.iter()
+                    .map(|&d| if d == 0 { BACKGROUND_MM } else { d })
+                    .collect(),
+            )
+        } else {
+            std::borrow::Cow::Borrowed(mm)
+        };
         Img {
             mm,
             width,
@@ -232,15 +243,10 @@ impl<'a> Img<'a> {
         }
     }
 
-    /// Depth at pixel index `i`, 0 (no return) read as background.
+    /// Depth at pixel index `i` (0 already replaced by background).
     #[inline(always)]
     fn depth(&self, i: usize) -> u16 {
-        let d = self.mm[i];
-        if d == 0 {
-            BACKGROUND_MM
-        } else {
-            d
-        }
+        self.mm[i]
     }
 
     /// Depth at the probe (x, y) already biased for rounding, clamped to the image.
@@ -323,7 +329,11 @@ impl Tree {
         &self.leaves
     }
 
-    /// Reference evaluation of one pixel (u, v), written plainly; the batched path must agree.
+    /// Reference evaluation of one pixel (u, v), written plainly and independently of the
+    /// batched path, which must agree with it.
+    ///
+    /// # Panics
+    /// If `depth_mm.len() != width * height` or (u, v) is outside the image.
     pub fn label_pixel(
         &self,
         depth_mm: &[u16],
@@ -333,29 +343,29 @@ impl Tree {
         v: usize,
         rounding: ProbeRounding,
     ) -> BodyPart {
-        let img = Img::new(depth_mm, width, height);
+        assert_eq!(depth_mm.len(), width * height, "depth image length");
         assert!(
             u < width && v < height,
             "pixel ({u}, {v}) outside the image"
         );
-        let (uf, vf, scale) = img.start((v * width + u) as u32);
+        let read = |x: usize, y: usize| match depth_mm[y * width + x] {
+            0 => BACKGROUND_MM,
+            d => d,
+        };
         let bias = rounding.bias();
+        let scale = SCALE_MM / read(u, v) as f32;
+        let probe = |du: i16, dv: i16| {
+            let to_px = |c: usize, d: i16, max: usize| {
+                let x = ((c as f32 + bias) + d as f32 * scale).floor();
+                x.clamp(0.0, max as f32) as usize
+            };
+            read(to_px(u, du, width - 1), to_px(v, dv, height - 1)) as i32
+        };
         let mut n = 0usize;
         for _ in 0..self.depth {
             let node = self.nodes[n];
-            let d1 = img.probe(
-                uf + node.du1 as f32 * scale + bias,
-                vf + node.dv1 as f32 * scale + bias,
-            );
-            let d2 = img.probe(
-                uf + node.du2 as f32 * scale + bias,
-                vf + node.dv2 as f32 * scale + bias,
-            );
-            n = if d1 - d2 > node.thresh as i32 {
-                2 * n + 2
-            } else {
-                2 * n + 1
-            };
+            let test = probe(node.du1, node.dv1) - probe(node.du2, node.dv2) > node.thresh as i32;
+            n = 2 * n + if test { 2 } else { 1 };
         }
         BodyPart::ALL[self.leaves[n - self.nodes.len()] as usize]
     }
@@ -548,21 +558,17 @@ impl Forest {
         out.clear();
         out.reserve(n);
         let mut ties = Vec::new();
-        let mut bins = [0u16; PART_COUNT];
+        let mut votes = Vec::with_capacity(t);
         for i in 0..n {
-            bins.fill(0);
-            for k in 0..t {
-                bins[per_tree[k * n + i] as usize] += 1;
-            }
-            let label = match unique_max(&bins) {
-                Some(l) => l,
-                None => {
-                    ties.push(i);
-                    0
-                }
-            };
-            out.push(BodyPart::ALL[label]);
+            votes.clear();
+            votes.extend((0..t).map(|k| per_tree[k * n + i]));
+            let label = majority(&votes).unwrap_or_else(|| {
+                ties.push(i);
+                0
+            });
+            out.push(BodyPart::ALL[label as usize]);
         }
+        let mut bins = [0u16; PART_COUNT];
         if ties.is_empty() {
             return;
         }
@@ -613,11 +619,21 @@ pub fn keep_every(pixels: &[u32], width: usize, stride: usize, kept: &mut Vec<u3
     }));
 }
 
-/// The label with the most votes, `None` if another has as many.
-fn unique_max(bins: &[u16; PART_COUNT]) -> Option<usize> {
-    let best = first_max(bins);
-    let top = bins[best];
-    (!bins[best + 1..].contains(&top)).then_some(best)
+/// The label most of `votes` agree on, `None` on a tie (O(trees²): a handful of trees).
+fn majority(votes: &[u8]) -> Option<u8> {
+    let (mut best, mut best_count, mut tie) = (0u8, 0usize, false);
+    for (k, &l) in votes.iter().enumerate() {
+        if votes[..k].contains(&l) {
+            continue;
+        }
+        let count = votes[k..].iter().filter(|&&x| x == l).count();
+        if count > best_count {
+            (best, best_count, tie) = (l, count, false);
+        } else if count == best_count {
+            tie = true;
+        }
+    }
+    (!tie).then_some(best)
 }
 
 /// The lowest label with the most votes (PCL's `findMaxId`).
