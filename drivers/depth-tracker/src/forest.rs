@@ -884,24 +884,29 @@ fn parse_tree(text: &[u8]) -> Result<Tree, ParseError> {
 /// else build time), else `/work/shared/models/pcl-people-forest`; only a directory holding
 /// the first tree file counts.
 pub fn locate_shared_forest() -> Option<PathBuf> {
-    let has_forest = |d: &Path| d.join(FOREST_FILES[0]).is_file();
-    if let Some(dir) = std::env::var_os("SESC_FOREST_DIR") {
-        let dir = PathBuf::from(dir);
-        if has_forest(&dir) {
-            return Some(dir);
-        }
-    }
     let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
-    for dir in manifest.ancestors() {
-        let candidate = dir.join("shared/models/pcl-people-forest");
-        if has_forest(&candidate) {
-            return Some(candidate);
-        }
-    }
-    let fallback = PathBuf::from("/work/shared/models/pcl-people-forest");
-    has_forest(&fallback).then_some(fallback)
+    locate_forest_from(
+        std::env::var_os("SESC_FOREST_DIR").map(PathBuf::from),
+        &manifest,
+        Path::new("/work/shared/models/pcl-people-forest"),
+    )
+}
+
+/// [`locate_shared_forest`] with its inputs explicit (testable without touching the process
+/// environment).
+fn locate_forest_from(env_dir: Option<PathBuf>, start: &Path, fallback: &Path) -> Option<PathBuf> {
+    let has_forest = |d: &Path| d.join(FOREST_FILES[0]).is_file();
+    env_dir
+        .filter(|d| has_forest(d))
+        .or_else(|| {
+            start
+                .ancestors()
+                .map(|d| d.join("shared/models/pcl-people-forest"))
+                .find(|d| has_forest(d))
+        })
+        .or_else(|| has_forest(fallback).then(|| fallback.to_path_buf()))
 }
 
 #[cfg(test)]
@@ -967,6 +972,12 @@ mod tests {
         let forest = Forest::from_trees(vec![tree.clone(), tree.clone(), tree]).unwrap();
         forest.label_pixels(&IMG, 6, 2, &pixels, &mut out);
         assert_eq!(out, expected);
+        forest.label_pixels(&IMG, 6, 2, &[], &mut out);
+        assert!(out.is_empty());
+        assert!(matches!(
+            Forest::from_trees(vec![]),
+            Err(ForestError::NoTrees)
+        ));
     }
 
     #[test]
@@ -1038,6 +1049,32 @@ mod tests {
         let mut plain = Vec::new();
         forest.label_pixels(&img, 6, 2, &all, &mut plain);
         assert_eq!(out, plain);
+    }
+
+    #[test]
+    fn the_forest_is_looked_for_in_the_env_dir_then_up_the_tree_then_the_fallback() {
+        let root = tempfile::tempdir().unwrap();
+        let mk = |rel: &str| {
+            let d = root.path().join(rel);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join(FOREST_FILES[0]), b"").unwrap();
+            d
+        };
+        let shared = mk("clone/shared/models/pcl-people-forest");
+        let env = mk("elsewhere");
+        let fallback = mk("fallback");
+        let start = root.path().join("clone/repo/drivers/depth-tracker");
+        std::fs::create_dir_all(&start).unwrap();
+        let none = root.path().join("none");
+        let find = |e: Option<&Path>, s: &Path, f: &Path| {
+            locate_forest_from(e.map(Path::to_path_buf), s, f)
+        };
+        assert_eq!(find(Some(&env), &start, &fallback), Some(env.clone()));
+        // An env dir without the files is passed over.
+        assert_eq!(find(Some(&none), &start, &fallback), Some(shared.clone()));
+        assert_eq!(find(None, &start, &fallback), Some(shared));
+        assert_eq!(find(None, &none, &fallback), Some(fallback));
+        assert_eq!(find(None, &none, &none), None);
     }
 
     fn parse_err(s: &str) -> String {
