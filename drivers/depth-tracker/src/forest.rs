@@ -454,28 +454,20 @@ impl Forest {
         Forest::load_paths(&paths)
     }
 
-    /// Trees from explicit files (plain or `.bz2`), in parallel threads; the vote order (and
-    /// so [`Forest::trees`]) is the order given. Files whose sha256 is none of the published
+    /// Trees from explicit files (plain or `.bz2`); the vote order (and so
+    /// [`Forest::trees`]) is the order given. One after the other: bzip2 decompression
+    /// (about 1 s a tree, 90 % of the load) thrashed the shared caches when run in parallel
+    /// threads here (measured 2× slower than in sequence on the 2-core machine). Files whose sha256 is none of the published
     /// trees' load with a [`ChecksumWarning`] (also logged).
-    pub fn load_paths<P: AsRef<Path> + Sync>(paths: &[P]) -> Result<Forest, ForestError> {
+    pub fn load_paths<P: AsRef<Path>>(paths: &[P]) -> Result<Forest, ForestError> {
         if paths.is_empty() {
             return Err(ForestError::NoTrees);
         }
-        let results: Vec<Result<(Tree, [u8; 32]), ForestError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = paths
-                .iter()
-                .map(|p| scope.spawn(move || load_file(p.as_ref())))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("tree loading thread panicked"))
-                .collect()
-        });
         let mut trees = Vec::with_capacity(paths.len());
         let mut names = Vec::with_capacity(paths.len());
         let mut warnings = Vec::new();
-        for (p, r) in paths.iter().zip(results) {
-            let (tree, sha) = r?;
+        for p in paths {
+            let (tree, sha) = load_file(p.as_ref())?;
             let name = p.as_ref().display().to_string();
             let hex = hex(&sha);
             if !FOREST_SHA256.contains(&hex.as_str()) {
