@@ -10,9 +10,10 @@
 //!
 //! Decisions where PCL is ambiguous or silent:
 //! - **Rounding of probe coordinates**: to nearest, halves up ([`ProbeRounding::Nearest`]), as
-//!   PCL's CPU `Tex2Dfetcher` (`round`/`cvRound`). PCL's CUDA path reads a point-sampled texture,
-//!   which floors; [`ProbeRounding::Floor`] reproduces that. They differ on about half the probes
-//!   by one pixel; which one the trees were trained with is not documented.
+//!   PCL's CPU `Tex2Dfetcher` (`round`/`cvRound`). PCL's CUDA path reads a point-sampled
+//!   texture, which floors; [`ProbeRounding::Floor`] reproduces that. On the rendered body 90 %
+//!   of the labels agree and the anatomy is as good; which one the trees were trained with is
+//!   not documented.
 //! - **Probes reading 0** (no return, e.g. a dropout inside the person) read as
 //!   [`BACKGROUND_MM`]: a hole is "not the person here", and 0 would read as "very near",
 //!   the opposite of what the trees expect off the body.
@@ -22,9 +23,12 @@
 //!   Neighbours outside the image or not among the labelled pixels do not vote. With a stride k
 //!   the neighbourhood is the 3×3 of the stride grid (±k pixels).
 //!
-//! Speed: nodes are 10 bytes in heap order (children 2n+1 and 2n+2 share a cache line), leaves
-//! one byte; pixels run through a tree [`LANES`] at a time in lock-step, so that the cache misses
-//! of the deep levels of one pixel overlap with those of the others.
+//! Speed: nodes are 10 bytes in heap order (children 2n+1 and 2n+2 adjacent), leaves one
+//! byte; pixels run through a tree [`LANES`] at a time in lock-step, so that the cache misses
+//! of the deep levels of one pixel overlap with those of the others (2× faster than one pixel
+//! at a time, measured). What remains is compute-bound (the same pixel repeated, all in cache,
+//! costs about 90 % of a real frame), so a cache-blocked node layout would gain little; a
+//! phase-split loop and unchecked indexing gained ≤ 3 %, not worth it.
 
 use std::fmt;
 use std::io::Read;
