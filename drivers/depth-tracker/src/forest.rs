@@ -182,8 +182,8 @@ impl fmt::Display for ChecksumWarning {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{}: sha256 {} is none of the published PCL trees' (shared/models/pcl-people-forest/README.md); \
-             using it anyway",
+            "{}: sha256 {} is none of the published PCL trees' \
+             (shared/models/pcl-people-forest/README.md); using it anyway",
             self.file, self.sha256
         )
     }
@@ -459,10 +459,10 @@ impl Forest {
     }
 
     /// Trees from explicit files (plain or `.bz2`); the vote order (and so
-    /// [`Forest::trees`]) is the order given. One after the other: bzip2 decompression
-    /// (about 1 s a tree, 90 % of the load) thrashed the shared caches when run in parallel
-    /// threads here (measured 2× slower than in sequence on the 2-core machine). Files whose sha256 is none of the published
-    /// trees' load with a [`ChecksumWarning`] (also logged).
+    /// [`Forest::trees`]) is the order given. Files whose sha256 is none of the published
+    /// trees' load with a [`ChecksumWarning`] (also logged). One file after the other: bzip2
+    /// decompression (about 1 s a tree, 90 % of the load) in three threads was up to 2× slower
+    /// than in sequence on the shared 2-core machine (its 3.6 MB working sets, probably).
     pub fn load_paths<P: AsRef<Path>>(paths: &[P]) -> Result<Forest, ForestError> {
         if paths.is_empty() {
             return Err(ForestError::NoTrees);
@@ -916,8 +916,9 @@ mod tests {
 
     const BG: u16 = BACKGROUND_MM;
 
-    /// Depth 2. Node 0: d(self) − d(u+2s, v) > −1; node 1 (false): d(self) − d(u, v−3s) > 0;
-    /// node 2 (true): d(u−2s, v) − d(self) > 100. Leaves: Lfoot, Neck, FaceLB, Lchest.
+    /// Depth 2. Node 0: d(self) − d(u+2s, v) > −1; node 1 (its false child):
+    /// d(self) − d(u, v−3s) > 0; node 2 (its true child): d(u−2s, v) − d(self) > 100.
+    /// Leaves: Lfoot, Neck, FaceLB, Lchest.
     const TREE2: &str = "2\n 0 0 2 0 -1\n 0 0 0 -3 0\n -2 0 0 0 100\n0\n10\n19\n24\n";
 
     /// 6×2; (4,0) has no return (0), (5,0) is background.
@@ -1283,7 +1284,8 @@ mod tests {
         if forest.is_none() {
             assert!(
                 std::env::var("CI").as_deref() != Ok("true"),
-                "the PCL forest is required on CI (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
+                "the PCL forest is required on CI \
+                 (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
             );
             eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
         }
