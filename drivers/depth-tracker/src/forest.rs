@@ -4,13 +4,16 @@
 //! Evaluation follows PCL's `runThroughTree`: for a pixel (u, v) of depth d mm, scale =
 //! 1000 / d (f32, as PCL's GPU path); each node reads the image at (u + du·scale, v + dv·scale)
 //! for both offsets, coordinates clamped to the image, and goes to the "true" child 2n+2 when
-//! depth1 − depth2 > thresh (in i32).
+//! depth1 − depth2 > thresh (in i32). Coordinates are computed in f32 as (u + ½) + du·scale,
+//! then floored (one rounding; PCL's `round(u + du·scale)` can differ when the sum is within
+//! an f32 ulp of a half).
 //!
 //! Decisions where PCL is ambiguous or silent:
 //! - **Rounding of probe coordinates**: to nearest, halves up ([`ProbeRounding::Nearest`]), as
-//!   PCL's CPU `Tex2Dfetcher` (`round`/`cvRound`). PCL's CUDA path reads a point-sampled texture,
-//!   which floors; [`ProbeRounding::Floor`] reproduces that. They differ on about half the probes
-//!   by one pixel; which one the trees were trained with is not documented.
+//!   PCL's CPU `Tex2Dfetcher` (`round`/`cvRound`). PCL's CUDA path reads a point-sampled
+//!   texture, which floors; [`ProbeRounding::Floor`] reproduces that. On the rendered body 90 %
+//!   of the labels agree and the anatomy is as good; which one the trees were trained with is
+//!   not documented.
 //! - **Probes reading 0** (no return, e.g. a dropout inside the person) read as
 //!   [`BACKGROUND_MM`]: a hole is "not the person here", and 0 would read as "very near",
 //!   the opposite of what the trees expect off the body.
@@ -20,9 +23,12 @@
 //!   Neighbours outside the image or not among the labelled pixels do not vote. With a stride k
 //!   the neighbourhood is the 3×3 of the stride grid (±k pixels).
 //!
-//! Speed: nodes are 10 bytes in heap order (children 2n+1 and 2n+2 share a cache line), leaves
-//! one byte; pixels run through a tree [`LANES`] at a time in lock-step, so that the cache misses
-//! of the deep levels of one pixel overlap with those of the others.
+//! Speed: nodes are 10 bytes in heap order (children 2n+1 and 2n+2 adjacent), leaves one
+//! byte; pixels run through a tree [`LANES`] at a time in lock-step, so that the cache misses
+//! of the deep levels of one pixel overlap with those of the others (2× faster than one pixel
+//! at a time, measured). What remains is compute-bound (the same pixel repeated, all in cache,
+//! costs about 90 % of a real frame), so a cache-blocked node layout would gain little; a
+//! phase-split loop and unchecked indexing gained ≤ 3 %, not worth it.
 
 use std::fmt;
 use std::io::Read;
@@ -51,7 +57,7 @@ pub const FOREST_SHA256: [&str; 3] = [
 ];
 
 /// Pixels evaluated together in lock-step through one tree (memory-level parallelism).
-pub const LANES: usize = 16;
+pub const LANES: usize = 32;
 
 /// PCL's `focal` constant: the offsets are in pixels at 1000 mm.
 const SCALE_MM: f32 = 1000.0;
@@ -176,8 +182,8 @@ impl fmt::Display for ChecksumWarning {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "{}: sha256 {} is none of the published PCL trees' (shared/models/pcl-people-forest/README.md); \
-             using it anyway",
+            "{}: sha256 {} is none of the published PCL trees' \
+             (shared/models/pcl-people-forest/README.md); using it anyway",
             self.file, self.sha256
         )
     }
@@ -203,10 +209,10 @@ impl fmt::Debug for Tree {
     }
 }
 
-/// Borrowed depth image (mm) with the probe rules of the module notes.
-#[derive(Clone, Copy)]
+/// Depth image (mm) with the probe rules of the module notes: borrowed, or a copy with the
+/// zeros replaced by background when there are any (cheaper than a test per probe).
 struct Img<'a> {
-    mm: &'a [u16],
+    mm: std::borrow::Cow<'a, [u16]>,
     width: usize,
     max_u: i32,
     max_v: i32,
@@ -224,6 +230,15 @@ impl<'a> Img<'a> {
             width <= i32::MAX as usize && height <= i32::MAX as usize,
             "image too large"
         );
+        let mm = if mm.contains(&0) {
+            std::borrow::Cow::Owned(
+                mm.iter()
+                    .map(|&d| if d == 0 { BACKGROUND_MM } else { d })
+                    .collect(),
+            )
+        } else {
+            std::borrow::Cow::Borrowed(mm)
+        };
         Img {
             mm,
             width,
@@ -232,15 +247,10 @@ impl<'a> Img<'a> {
         }
     }
 
-    /// Depth at pixel index `i`, 0 (no return) read as background.
+    /// Depth at pixel index `i` (0 already replaced by background).
     #[inline(always)]
     fn depth(&self, i: usize) -> u16 {
-        let d = self.mm[i];
-        if d == 0 {
-            BACKGROUND_MM
-        } else {
-            d
-        }
+        self.mm[i]
     }
 
     /// Depth at the probe (x, y) already biased for rounding, clamped to the image.
@@ -323,7 +333,11 @@ impl Tree {
         &self.leaves
     }
 
-    /// Reference evaluation of one pixel (u, v), written plainly; the batched path must agree.
+    /// Reference evaluation of one pixel (u, v), written plainly and independently of the
+    /// batched path, which must agree with it.
+    ///
+    /// # Panics
+    /// If `depth_mm.len() != width * height` or (u, v) is outside the image.
     pub fn label_pixel(
         &self,
         depth_mm: &[u16],
@@ -333,29 +347,29 @@ impl Tree {
         v: usize,
         rounding: ProbeRounding,
     ) -> BodyPart {
-        let img = Img::new(depth_mm, width, height);
+        assert_eq!(depth_mm.len(), width * height, "depth image length");
         assert!(
             u < width && v < height,
             "pixel ({u}, {v}) outside the image"
         );
-        let (uf, vf, scale) = img.start((v * width + u) as u32);
+        let read = |x: usize, y: usize| match depth_mm[y * width + x] {
+            0 => BACKGROUND_MM,
+            d => d,
+        };
         let bias = rounding.bias();
+        let scale = SCALE_MM / read(u, v) as f32;
+        let probe = |du: i16, dv: i16| {
+            let to_px = |c: usize, d: i16, max: usize| {
+                let x = ((c as f32 + bias) + d as f32 * scale).floor();
+                x.clamp(0.0, max as f32) as usize
+            };
+            read(to_px(u, du, width - 1), to_px(v, dv, height - 1)) as i32
+        };
         let mut n = 0usize;
         for _ in 0..self.depth {
             let node = self.nodes[n];
-            let d1 = img.probe(
-                uf + node.du1 as f32 * scale + bias,
-                vf + node.dv1 as f32 * scale + bias,
-            );
-            let d2 = img.probe(
-                uf + node.du2 as f32 * scale + bias,
-                vf + node.dv2 as f32 * scale + bias,
-            );
-            n = if d1 - d2 > node.thresh as i32 {
-                2 * n + 2
-            } else {
-                2 * n + 1
-            };
+            let test = probe(node.du1, node.dv1) - probe(node.du2, node.dv2) > node.thresh as i32;
+            n = 2 * n + if test { 2 } else { 1 };
         }
         BodyPart::ALL[self.leaves[n - self.nodes.len()] as usize]
     }
@@ -444,28 +458,20 @@ impl Forest {
         Forest::load_paths(&paths)
     }
 
-    /// Trees from explicit files (plain or `.bz2`), in parallel threads; the vote order (and
-    /// so [`Forest::trees`]) is the order given. Files whose sha256 is none of the published
-    /// trees' load with a [`ChecksumWarning`] (also logged).
-    pub fn load_paths<P: AsRef<Path> + Sync>(paths: &[P]) -> Result<Forest, ForestError> {
+    /// Trees from explicit files (plain or `.bz2`); the vote order (and so
+    /// [`Forest::trees`]) is the order given. Files whose sha256 is none of the published
+    /// trees' load with a [`ChecksumWarning`] (also logged). One file after the other: bzip2
+    /// decompression (about 1 s a tree, 90 % of the load) in three threads was up to 2× slower
+    /// than in sequence on the shared 2-core machine (its 3.6 MB working sets, probably).
+    pub fn load_paths<P: AsRef<Path>>(paths: &[P]) -> Result<Forest, ForestError> {
         if paths.is_empty() {
             return Err(ForestError::NoTrees);
         }
-        let results: Vec<Result<(Tree, [u8; 32]), ForestError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = paths
-                .iter()
-                .map(|p| scope.spawn(move || load_file(p.as_ref())))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("tree loading thread panicked"))
-                .collect()
-        });
         let mut trees = Vec::with_capacity(paths.len());
         let mut names = Vec::with_capacity(paths.len());
         let mut warnings = Vec::new();
-        for (p, r) in paths.iter().zip(results) {
-            let (tree, sha) = r?;
+        for p in paths {
+            let (tree, sha) = load_file(p.as_ref())?;
             let name = p.as_ref().display().to_string();
             let hex = hex(&sha);
             if !FOREST_SHA256.contains(&hex.as_str()) {
@@ -548,21 +554,17 @@ impl Forest {
         out.clear();
         out.reserve(n);
         let mut ties = Vec::new();
-        let mut bins = [0u16; PART_COUNT];
+        let mut votes = Vec::with_capacity(t);
         for i in 0..n {
-            bins.fill(0);
-            for k in 0..t {
-                bins[per_tree[k * n + i] as usize] += 1;
-            }
-            let label = match unique_max(&bins) {
-                Some(l) => l,
-                None => {
-                    ties.push(i);
-                    0
-                }
-            };
-            out.push(BodyPart::ALL[label]);
+            votes.clear();
+            votes.extend((0..t).map(|k| per_tree[k * n + i]));
+            let label = majority(&votes).unwrap_or_else(|| {
+                ties.push(i);
+                0
+            });
+            out.push(BodyPart::ALL[label as usize]);
         }
+        let mut bins = [0u16; PART_COUNT];
         if ties.is_empty() {
             return;
         }
@@ -613,11 +615,21 @@ pub fn keep_every(pixels: &[u32], width: usize, stride: usize, kept: &mut Vec<u3
     }));
 }
 
-/// The label with the most votes, `None` if another has as many.
-fn unique_max(bins: &[u16; PART_COUNT]) -> Option<usize> {
-    let best = first_max(bins);
-    let top = bins[best];
-    (!bins[best + 1..].contains(&top)).then_some(best)
+/// The label most of `votes` agree on, `None` on a tie (O(trees²): a handful of trees).
+fn majority(votes: &[u8]) -> Option<u8> {
+    let (mut best, mut best_count, mut tie) = (0u8, 0usize, false);
+    for (k, &l) in votes.iter().enumerate() {
+        if votes[..k].contains(&l) {
+            continue;
+        }
+        let count = votes[k..].iter().filter(|&&x| x == l).count();
+        if count > best_count {
+            (best, best_count, tie) = (l, count, false);
+        } else if count == best_count {
+            tie = true;
+        }
+    }
+    (!tie).then_some(best)
 }
 
 /// The lowest label with the most votes (PCL's `findMaxId`).
@@ -868,24 +880,29 @@ fn parse_tree(text: &[u8]) -> Result<Tree, ParseError> {
 /// else build time), else `/work/shared/models/pcl-people-forest`; only a directory holding
 /// the first tree file counts.
 pub fn locate_shared_forest() -> Option<PathBuf> {
-    let has_forest = |d: &Path| d.join(FOREST_FILES[0]).is_file();
-    if let Some(dir) = std::env::var_os("SESC_FOREST_DIR") {
-        let dir = PathBuf::from(dir);
-        if has_forest(&dir) {
-            return Some(dir);
-        }
-    }
     let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
-    for dir in manifest.ancestors() {
-        let candidate = dir.join("shared/models/pcl-people-forest");
-        if has_forest(&candidate) {
-            return Some(candidate);
-        }
-    }
-    let fallback = PathBuf::from("/work/shared/models/pcl-people-forest");
-    has_forest(&fallback).then_some(fallback)
+    locate_forest_from(
+        std::env::var_os("SESC_FOREST_DIR").map(PathBuf::from),
+        &manifest,
+        Path::new("/work/shared/models/pcl-people-forest"),
+    )
+}
+
+/// [`locate_shared_forest`] with its inputs explicit (testable without touching the process
+/// environment).
+fn locate_forest_from(env_dir: Option<PathBuf>, start: &Path, fallback: &Path) -> Option<PathBuf> {
+    let has_forest = |d: &Path| d.join(FOREST_FILES[0]).is_file();
+    env_dir
+        .filter(|d| has_forest(d))
+        .or_else(|| {
+            start
+                .ancestors()
+                .map(|d| d.join("shared/models/pcl-people-forest"))
+                .find(|d| has_forest(d))
+        })
+        .or_else(|| has_forest(fallback).then(|| fallback.to_path_buf()))
 }
 
 #[cfg(test)]
@@ -899,8 +916,9 @@ mod tests {
 
     const BG: u16 = BACKGROUND_MM;
 
-    /// Depth 2. Node 0: d(self) − d(u+2s, v) > −1; node 1 (false): d(self) − d(u, v−3s) > 0;
-    /// node 2 (true): d(u−2s, v) − d(self) > 100. Leaves: Lfoot, Neck, FaceLB, Lchest.
+    /// Depth 2. Node 0: d(self) − d(u+2s, v) > −1; node 1 (its false child):
+    /// d(self) − d(u, v−3s) > 0; node 2 (its true child): d(u−2s, v) − d(self) > 100.
+    /// Leaves: Lfoot, Neck, FaceLB, Lchest.
     const TREE2: &str = "2\n 0 0 2 0 -1\n 0 0 0 -3 0\n -2 0 0 0 100\n0\n10\n19\n24\n";
 
     /// 6×2; (4,0) has no return (0), (5,0) is background.
@@ -951,6 +969,12 @@ mod tests {
         let forest = Forest::from_trees(vec![tree.clone(), tree.clone(), tree]).unwrap();
         forest.label_pixels(&IMG, 6, 2, &pixels, &mut out);
         assert_eq!(out, expected);
+        forest.label_pixels(&IMG, 6, 2, &[], &mut out);
+        assert!(out.is_empty());
+        assert!(matches!(
+            Forest::from_trees(vec![]),
+            Err(ForestError::NoTrees)
+        ));
     }
 
     #[test]
@@ -1022,6 +1046,32 @@ mod tests {
         let mut plain = Vec::new();
         forest.label_pixels(&img, 6, 2, &all, &mut plain);
         assert_eq!(out, plain);
+    }
+
+    #[test]
+    fn the_forest_is_looked_for_in_the_env_dir_then_up_the_tree_then_the_fallback() {
+        let root = tempfile::tempdir().unwrap();
+        let mk = |rel: &str| {
+            let d = root.path().join(rel);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join(FOREST_FILES[0]), b"").unwrap();
+            d
+        };
+        let shared = mk("clone/shared/models/pcl-people-forest");
+        let env = mk("elsewhere");
+        let fallback = mk("fallback");
+        let start = root.path().join("clone/repo/drivers/depth-tracker");
+        std::fs::create_dir_all(&start).unwrap();
+        let none = root.path().join("none");
+        let find = |e: Option<&Path>, s: &Path, f: &Path| {
+            locate_forest_from(e.map(Path::to_path_buf), s, f)
+        };
+        assert_eq!(find(Some(&env), &start, &fallback), Some(env.clone()));
+        // An env dir without the files is passed over.
+        assert_eq!(find(Some(&none), &start, &fallback), Some(shared.clone()));
+        assert_eq!(find(None, &start, &fallback), Some(shared));
+        assert_eq!(find(None, &none, &fallback), Some(fallback));
+        assert_eq!(find(None, &none, &none), None);
     }
 
     fn parse_err(s: &str) -> String {
@@ -1234,7 +1284,8 @@ mod tests {
         if forest.is_none() {
             assert!(
                 std::env::var("CI").as_deref() != Ok("true"),
-                "the PCL forest is required on CI (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
+                "the PCL forest is required on CI \
+                 (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
             );
             eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
         }
