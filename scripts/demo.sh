@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The daemon on a simulated subject (no device needed): a calibration session, then a second
 # session tracked at once with the stored profile, followed live with `sesc watch`; then the
-# offline analysis: identification and validation against the literature models.
+# offline analysis: identification and validation against the literature models; then, if the
+# PCL forest is installed, the Kinect path on a rendered depth recording (fakenect).
 # Files go to demo-out/ (the store, the session recordings, the offline outputs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -43,3 +44,18 @@ run "$SESC" identify "$OUT/calib.jsonl.zst" -o "$OUT/subject.json"
 run "$SESC" validate "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" --model winter --model deleva
 run "$SESC" replay "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" -o "$OUT/com.jsonl"
 echo; echo "first CoM lines of $OUT/com.jsonl:"; head -n 3 "$OUT/com.jsonl"
+
+echo; echo "== the Kinect path, without a Kinect (a rendered depth recording through the real driver)"
+FOREST="${SESC_FOREST_DIR:-}"
+for d in /usr/local/share/sesc/pcl-people-forest ../shared/models/pcl-people-forest; do
+    if [ -z "$FOREST" ] && [ -f "$d/forest1-tree_20.txt.bz2" ]; then FOREST="$d"; fi
+done
+if [ -z "$FOREST" ]; then
+    echo "skipped: the PCL body-part forest is not installed (docs/tracker.md says where to get"
+    echo "it; then set SESC_FOREST_DIR or install it in /usr/local/share/sesc/pcl-people-forest)"
+    exit 0
+fi
+run "$SESC" render-fakenect "$OUT/depth" --scenario sway --seconds 8
+echo; echo "\$ fakenect $OUT/depth sesc record --kinect --forest $FOREST --seconds 6 -o $OUT/kinect.jsonl"
+fakenect "$OUT/depth" "$SESC" record --kinect --forest "$FOREST" --seconds 6 -o "$OUT/kinect.jsonl"
+run "$SESC" track "$OUT/depth" --forest "$FOREST" -o "$OUT/tracked.jsonl"
