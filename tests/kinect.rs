@@ -241,3 +241,37 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
     assert_eq!(code, Some(0), "{log}");
     assert!(log.contains("camera pose from the scene"), "{log}");
 }
+
+#[test]
+fn missing_forest_and_bad_recordings_are_refused_with_the_place() {
+    let dir = tempfile::tempdir().unwrap();
+    // no forest: the message names the setting and where to read how to get it
+    let out = sesc()
+        .args(["record", "--kinect", "--seconds", "1", "-o"])
+        .arg(dir.path().join("k.jsonl"))
+        .arg("--forest")
+        .arg(dir.path().join("no-forest"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("kinect.forest_dir") && err.contains("docs/tracker.md"),
+        "{err}"
+    );
+    assert!(!dir.path().join("k.jsonl").exists());
+    // a directory that is not a fakenect recording
+    let Some(forest) = forest() else { return };
+    let out = sesc()
+        .arg("track")
+        .arg(dir.path())
+        .arg("-o")
+        .arg(dir.path().join("t.jsonl"))
+        .arg("--forest")
+        .arg(&forest)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("INDEX.txt"), "{err}");
+}

@@ -235,11 +235,19 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
                 break Err(format!("the devices ended before recording: {last_reason}").into())
             }
             None if start.elapsed().as_secs_f64() > args.connect_timeout => {
+                let missing: Vec<&str> = [
+                    (!board_seen).then_some("no Balance Board"),
+                    kinect_seen.is_none().then_some("no Kinect skeleton"),
+                ]
+                .into_iter()
+                .flatten()
+                .collect();
                 break Err(format!(
-                    "not every device answered within {} s: {last_reason}",
+                    "{} within {} s: {last_reason}",
+                    missing.join(" and "),
                     args.connect_timeout
                 )
-                .into())
+                .into());
             }
             _ => {}
         }
