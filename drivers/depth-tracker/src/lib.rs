@@ -19,6 +19,7 @@ pub mod forest;
 pub mod image;
 pub mod joints;
 pub mod parts;
+pub mod poses;
 pub mod scene;
 pub mod segment;
 pub mod tracker;
