@@ -137,6 +137,36 @@ pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
     off(0.031, [0.0, -0.001, -0.156]),   // right foot
 ];
 
+/// Offsets for labels from the PCL forest (what [`crate::Tracker`] uses), `Joint::ALL` order.
+/// The depth pushes are those of [`DEFAULT_OFFSETS`] (the geometry of the limbs); `body_m` is
+/// the least-squares fit (for this parametrisation: the mean body-frame residual) of truth −
+/// estimate over the real forest's labels of 156 renders (noise 0.5 raw, 2 % dropout, board
+/// and floor, through scene → segment → forest → [`estimate_joints`], before the kinematic
+/// fit) of the 39 calibration postures of [`crate::poses::calibration_set`] (arms forward,
+/// sideways and up, leans, bent knees, feet apart; 2.3–2.9 m, camera 0.8–1.0 m), residuals
+/// over 0.3 m (a lost part) left out; left and right fitted apart, the forest's labels being
+/// far from mirror-symmetric (the right elbow and hand centres sit 4 cm too high, the left
+/// ones 1–2 cm). Recomputed and printed by the ignored test
+/// `forest_offsets::print_forest_offset_calibration`; checked on held-out postures through
+/// the whole tracker by `forest_offsets::forest_offsets_beat_the_oracle_offsets_on_held_out_postures`.
+pub const FOREST_OFFSETS: [JointOffset; 15] = [
+    off(0.067, [0.0, 0.007, -0.016]),    // head
+    off(0.10, [0.0, -0.041, -0.006]),    // neck
+    off(0.0, [0.0, 0.011, 0.0]),         // torso
+    off(0.035, [0.021, 0.015, -0.023]),  // left shoulder
+    off(0.032, [0.011, -0.042, -0.008]), // left elbow
+    off(0.033, [0.002, -0.019, 0.006]),  // left hand
+    off(0.035, [0.038, 0.025, -0.023]),  // right shoulder
+    off(0.032, [0.015, -0.037, -0.002]), // right elbow
+    off(0.033, [0.007, -0.027, 0.004]),  // right hand
+    off(0.10, [0.016, -0.064, -0.001]),  // left hip
+    off(0.051, [0.006, 0.020, -0.004]),  // left knee
+    off(0.031, [0.002, -0.021, -0.090]), // left foot
+    off(0.10, [0.020, -0.083, -0.003]),  // right hip
+    off(0.051, [0.007, 0.028, -0.003]),  // right knee
+    off(0.031, [0.003, -0.008, -0.141]), // right foot
+];
+
 /// Settings of the joint stage.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JointConfig {
@@ -180,6 +210,14 @@ impl Default for JointConfig {
 }
 
 impl JointConfig {
+    /// The defaults with [`FOREST_OFFSETS`]: for labels from the PCL forest.
+    pub fn for_forest() -> JointConfig {
+        JointConfig {
+            offsets: FOREST_OFFSETS,
+            ..JointConfig::default()
+        }
+    }
+
     /// The same settings with every offset zero: the raw surface centres (for comparison).
     pub fn without_offsets(&self) -> JointConfig {
         JointConfig {

@@ -16,6 +16,8 @@
 
 pub mod fit;
 pub mod forest;
+#[cfg(test)]
+mod forest_offsets;
 pub mod image;
 pub mod joints;
 pub mod parts;

@@ -164,9 +164,10 @@ impl Tracker {
             warmup_s: settings.bone_warmup_s,
             ..FitConfig::default()
         };
+        // the tracker always runs on forest labels
         let joint_config = JointConfig {
             focal_px: [intrinsics.fx, intrinsics.fy],
-            ..JointConfig::default()
+            ..JointConfig::for_forest()
         };
         Tracker {
             forest,
@@ -194,6 +195,22 @@ impl Tracker {
 
     pub fn settings(&self) -> &TrackerSettings {
         &self.settings
+    }
+
+    /// The joint stage's settings in use.
+    pub fn joint_config(&self) -> &JointConfig {
+        &self.joint_config
+    }
+
+    /// Replaces the joint offsets (for comparing offset tables; the default is
+    /// [`crate::joints::FOREST_OFFSETS`]).
+    pub fn set_joint_offsets(&mut self, offsets: [crate::joints::JointOffset; 15]) {
+        self.joint_config.offsets = offsets;
+    }
+
+    /// The labelled person points of the last tracked frame (what the joint stage saw).
+    pub fn last_points(&self) -> &[LabelledPoint] {
+        &self.points
     }
 
     /// One accelerometer sample (m/s², camera frame, pointing down).
@@ -304,6 +321,7 @@ impl Tracker {
         camera: Option<CameraPoseInBoard>,
         t_s: f64,
     ) -> TrackedFrame {
+        self.points.clear();
         // the fitter bridges short gaps and resets after long ones
         let bridged = match self.fitter.as_mut() {
             Some(f) => f.update_joints(&[None; 15], t_s),
