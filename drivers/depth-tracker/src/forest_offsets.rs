@@ -431,7 +431,7 @@ fn forest_offsets_beat_the_oracle_offsets_on_held_out_postures() {
 }
 
 /// Bounds of the held-out test, with margin over what was measured (mean of the per-joint
-/// rms 2.8 cm, worst joint 6.5 cm, the hands; DEFAULT_OFFSETS 4.6 and 7.9 cm).
+/// rms 2.6 cm, worst joint 6.5 cm, the hands; DEFAULT_OFFSETS 4.6 and 7.9 cm).
 const MEAN_RMS_BOUND_M: f64 = 0.035;
 const WORST_RMS_BOUND_M: f64 = 0.08;
 
@@ -475,46 +475,46 @@ fn print_by_posture(data: &[(&'static str, Pose, Vec<LabelledPoint>)], offsets: 
     eprintln!("columns: l shoulder, l elbow, l hand, r shoulder, r elbow, r hand, l knee, l foot, r foot (x y z mm)");
 }
 
-/// What the forest calls the pixels around a raised hand, and where its hand labels are.
+/// The held-out frames whose raw hand is more than 10 cm off: what the forest calls the
+/// pixels around the true hand, and where the hand labels are.
 #[test]
 #[ignore = "diagnostic print"]
-fn print_raised_hand_labels() {
+fn print_bad_hand_labels() {
+    use crate::parts::BodyPart;
     let Some(forest) = real_forest() else { return };
-    let postures: Vec<Posture> = held_out_set()
-        .into_iter()
-        .filter(|p| p.name.contains("up") || p.name.contains("a2"))
-        .collect();
-    for (name, pose, pts) in labelled_frames_named(&forest, &postures, 3, 5)
-        .iter()
-        .step_by(3)
-    {
+    let cfg = JointConfig::for_forest();
+    for (name, pose, pts) in labelled_frames_named(&forest, &held_out_set(), 2, 2) {
+        let est = estimate_joints(&pts, &cfg);
         for (j, part) in [
-            (Joint::RightHand, crate::parts::BodyPart::RightHand),
-            (Joint::LeftHand, crate::parts::BodyPart::LeftHand),
+            (Joint::LeftHand, BodyPart::LeftHand),
+            (Joint::RightHand, BodyPart::RightHand),
         ] {
+            let Some(e) = est.joints[j as usize] else {
+                continue;
+            };
+            let d = sub(e.position_m, pose[j]);
+            if norm(d) < 0.1 {
+                continue;
+            }
             let mut near = std::collections::BTreeMap::new();
-            let mut part_at = Vec::new();
-            for p in pts {
+            let mut n_part = 0;
+            let mut n_part_near = 0;
+            for p in &pts {
                 let q = p.point_m.map(f64::from);
-                if dist(q, pose[j]) < 0.09 {
+                let close = dist(q, pose[j]) < 0.09;
+                if close {
                     *near.entry(format!("{:?}", p.part)).or_insert(0) += 1;
                 }
                 if p.part == part {
-                    part_at.push(q);
+                    n_part += 1;
+                    n_part_near += usize::from(close);
                 }
             }
-            let ys: Vec<String> = {
-                let mut v: Vec<f64> = part_at.iter().map(|q| q[1] - pose[j][1]).collect();
-                v.sort_by(f64::total_cmp);
-                (0..5)
-                    .map(|k| v.get(k * v.len().saturating_sub(1) / 4).map_or(0.0, |x| *x))
-                    .map(|x| format!("{:.2}", x))
-                    .collect()
-            };
             eprintln!(
-                "{name} {:?}: labels within 9 cm {near:?}; {} {part:?} pixels, y − truth quantiles {ys:?}",
-                j,
-                part_at.len()
+                "{name} {j:?}: est − truth [{:.0} {:.0} {:.0}] mm; {n_part} {part:?} pixels, {n_part_near} near the hand; near the hand {near:?}",
+                d[0] * 1000.0,
+                d[1] * 1000.0,
+                d[2] * 1000.0
             );
         }
     }

@@ -15,6 +15,12 @@
 //! centres. Measured on oracle labels (fit.rs tests): mean 0.2–0.7 cm, max 2.7 cm (the hip of
 //! a raised thigh); with 20 % uniformly random labels about the same; with 20 % of the labels
 //! wrong in 6 cm blobs much worse (a blob larger than a part captures its centre).
+//!
+//! The real forest's labels are biased differently (elbow and hand zones 2–4 cm above the
+//! joints, knee zones 2–3 cm below, left and right unlike), so the tracker uses
+//! [`FOREST_OFFSETS`], fitted on forest output; on held-out postures through the whole
+//! tracker (`forest_offsets` tests) the per-joint rms is 1–6.5 cm, mean 2.6 cm, against
+//! 1.7–8 cm, mean 4.6 cm, with [`DEFAULT_OFFSETS`].
 
 use kinect_v1::render::Joint;
 
@@ -96,7 +102,9 @@ pub struct PartCentre {
 /// Surface centre → joint centre: `depth_push_m` along the viewing ray, then `body_m` in the
 /// body frame as [outward (towards the joint's own side; 0 for midline joints), up, forward].
 /// For the shoulders "up" is along the upper arm towards the shoulder (an extrapolation past
-/// the arm's proximal points), so that it follows a raised arm.
+/// the arm's proximal points), so that it follows a raised arm; for elbows and knees it is
+/// along the limb towards its proximal end (from the forearm's to the upper arm's centre, the
+/// shank's to the thigh's), the body's up for a hanging limb.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct JointOffset {
     pub depth_push_m: f64,
@@ -146,7 +154,8 @@ pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
 /// sideways and up, leans, bent knees, feet apart; 2.3–2.9 m, camera 0.8–1.0 m), residuals
 /// over 0.3 m (a lost part) left out; left and right fitted apart, the forest's labels being
 /// far from mirror-symmetric (the right elbow and hand centres sit 4 cm too high, the left
-/// ones 1–2 cm). Recomputed and printed by the ignored test
+/// ones 1–2 cm; with the elbows' and knees' "up" along the limb, see [`JointOffset`], the
+/// held-out raw elbow error halves). Recomputed and printed by the ignored test
 /// `forest_offsets::print_forest_offset_calibration`; checked on held-out postures through
 /// the whole tracker by `forest_offsets::forest_offsets_beat_the_oracle_offsets_on_held_out_postures`.
 pub const FOREST_OFFSETS: [JointOffset; 15] = [
@@ -154,16 +163,16 @@ pub const FOREST_OFFSETS: [JointOffset; 15] = [
     off(0.10, [0.0, -0.041, -0.006]),    // neck
     off(0.0, [0.0, 0.011, 0.0]),         // torso
     off(0.035, [0.021, 0.015, -0.023]),  // left shoulder
-    off(0.032, [0.011, -0.042, -0.008]), // left elbow
+    off(0.032, [0.003, -0.039, -0.008]), // left elbow
     off(0.033, [0.002, -0.019, 0.006]),  // left hand
     off(0.035, [0.038, 0.025, -0.023]),  // right shoulder
-    off(0.032, [0.015, -0.037, -0.002]), // right elbow
+    off(0.032, [0.002, -0.053, -0.003]), // right elbow
     off(0.033, [0.007, -0.027, 0.004]),  // right hand
     off(0.10, [0.016, -0.064, -0.001]),  // left hip
-    off(0.051, [0.006, 0.020, -0.004]),  // left knee
+    off(0.051, [0.007, 0.020, -0.006]),  // left knee
     off(0.031, [0.002, -0.021, -0.090]), // left foot
     off(0.10, [0.020, -0.083, -0.003]),  // right hip
-    off(0.051, [0.007, 0.028, -0.003]),  // right knee
+    off(0.051, [0.008, 0.028, -0.005]),  // right knee
     off(0.031, [0.003, -0.008, -0.141]), // right foot
 ];
 
@@ -530,8 +539,17 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
             confidence: (count_confidence(c, config) * c.agreement).clamp(0.0, 1.0),
         })
     };
+    // Elbows and knees: their "up" offset runs along the limb, towards its proximal end (the
+    // upper arm, the thigh), so that it follows a raised arm or a bent leg; for a hanging limb
+    // that is the body's up. (Along the forearm for the hands was tried: worse on forest
+    // labels, whose hand centres are off by more than the correction, in no one direction.)
+    let proximal = |j: Joint| -> Option<[f64; 3]> {
+        let axis = limb_axis(j)?;
+        (v3::finite(axis) && norm(axis) > 0.5).then(|| scale(axis, -1.0))
+    };
     let from_part = |j: Joint, part: B, side: f64| {
-        parts[part as usize].and_then(|c| place(j, &c, side, up, limb_axis(j)))
+        let up_j = proximal(j).unwrap_or(up);
+        parts[part as usize].and_then(|c| place(j, &c, side, up_j, limb_axis(j)))
     };
 
     let mut joints: [Option<JointEstimate>; 15] = [None; 15];
