@@ -16,9 +16,12 @@
 
 pub mod fit;
 pub mod forest;
+#[cfg(test)]
+mod forest_offsets;
 pub mod image;
 pub mod joints;
 pub mod parts;
+pub mod poses;
 pub mod scene;
 pub mod segment;
 pub mod tracker;
