@@ -411,6 +411,27 @@ fn the_config_check_names_bad_keys() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // devices with the Kinect: the forest's files must be there
+    let kinect = dir.path().join("kinect.toml");
+    std::fs::write(
+        &kinect,
+        format!(
+            "[source]\nkind = \"devices\"\n[kinect]\nforest_dir = {:?}\n",
+            dir.path().join("no-forest")
+        ),
+    )
+    .unwrap();
+    let out = sesc()
+        .args(["config", "check"])
+        .arg(&kinect)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{e}");
+    assert!(
+        e.contains("kinect.forest_dir") && e.contains("forest1-tree_20.txt.bz2"),
+        "{e}"
+    );
 }
 
 #[test]

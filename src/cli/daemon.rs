@@ -58,6 +58,20 @@ pub fn run_config(cmd: ConfigCommand) -> CliResult<()> {
     match cmd {
         ConfigCommand::Check { file } => {
             let c = load_config(Some(&file), &Overrides::default())?;
+            let kinect = c.source.kind == sesc::daemon::config::SourceKind::Devices
+                && c.source.skeleton == sesc::daemon::config::SkeletonChoice::Kinect;
+            if kinect {
+                // the forest is not loaded here (seconds); its files must be there and readable
+                for f in depth_tracker::Forest::files_in(&c.kinect.forest_dir) {
+                    std::fs::File::open(&f).map_err(|e| {
+                        format!(
+                            "{}: kinect.forest_dir: {}: {e} (docs/tracker.md says where to get the forest)",
+                            file.display(),
+                            f.display()
+                        )
+                    })?;
+                }
+            }
             println!(
                 "{}: ok (source {:?}, socket {}, state {})",
                 file.display(),

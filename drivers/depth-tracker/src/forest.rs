@@ -454,8 +454,24 @@ impl Forest {
 
     /// The three published trees ([`FOREST_FILES`]) from `dir`.
     pub fn load_dir(dir: &Path) -> Result<Forest, ForestError> {
-        let paths: Vec<PathBuf> = FOREST_FILES.iter().map(|f| dir.join(f)).collect();
-        Forest::load_paths(&paths)
+        Forest::load_paths(&Forest::files_in(dir))
+    }
+
+    /// The three tree files of `dir`: `forestN-tree_20.txt.bz2`, or the decompressed
+    /// `forestN-tree_20.txt` where only that is there.
+    pub fn files_in(dir: &Path) -> Vec<PathBuf> {
+        FOREST_FILES
+            .iter()
+            .map(|f| {
+                let bz2 = dir.join(f);
+                let plain = dir.join(f.trim_end_matches(".bz2"));
+                if !bz2.exists() && plain.exists() {
+                    plain
+                } else {
+                    bz2
+                }
+            })
+            .collect()
     }
 
     /// Trees from explicit files (plain or `.bz2`); the vote order (and so
@@ -907,6 +923,18 @@ fn locate_forest_from(env_dir: Option<PathBuf>, start: &Path, fallback: &Path) -
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_directory_of_decompressed_trees_is_read_too() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join("forest2-tree_20.txt"), "1\n0 0 0 0 0\n3 4\n").unwrap();
+        let files = Forest::files_in(d.path());
+        assert_eq!(files[0], d.path().join("forest1-tree_20.txt.bz2"));
+        assert_eq!(files[1], d.path().join("forest2-tree_20.txt"));
+        let e = Forest::load_dir(d.path()).unwrap_err().to_string();
+        assert!(e.contains("forest1-tree_20.txt.bz2"), "{e}");
+    }
+
     use super::*;
     use crate::image::{self, DepthImage};
     use kinect_v1::render::{self, Joint, Pose, RenderOptions, SceneChoice};
