@@ -212,10 +212,10 @@ impl SkeletonSource for KinectSkeletonSource {
         let Some(k) = self.kinect.as_ref() else {
             return true;
         };
-        let first = match k.events().recv_timeout(timeout) {
+        let first = match k.recv_timeout(timeout) {
             Ok(e) => e,
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => return true,
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
+            Err(kinect_v1::RecvError::Timeout) => return true,
+            Err(kinect_v1::RecvError::Closed) => {
                 out.push(SkeletonEvent::Ended);
                 self.ended = true;
                 return false;
@@ -223,7 +223,7 @@ impl SkeletonSource for KinectSkeletonSource {
         };
         // whatever else is queued, without waiting (a backlog of frames is tracked in order)
         let mut events = vec![first];
-        events.extend(k.events().try_iter());
+        events.extend(k.drain());
         for e in events {
             self.handle(e, out);
         }

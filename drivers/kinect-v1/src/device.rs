@@ -9,7 +9,10 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crossbeam_channel::{bounded, unbounded, Receiver, RecvTimeoutError, Sender, TrySendError};
+use std::collections::VecDeque;
+use std::sync::{Condvar, Mutex};
+
+use crossbeam_channel::{bounded, unbounded, Receiver, RecvTimeoutError, Sender};
 
 use crate::accel::AxisMap;
 use crate::depth::{FRAME_BYTES, HEIGHT, PIXELS, WIDTH};
@@ -235,9 +238,102 @@ enum Command {
     Led(Led, Sender<Result<(), Error>>),
 }
 
+/// The queue between the driver thread and its consumer: bounded for data (frames and
+/// accelerometer readings: the oldest is dropped when full, and counted), never dropping a state
+/// event (`Connected`, `Disconnected`, `EndOfStream`), and in order.
+struct EventQueue {
+    inner: Mutex<QueueState>,
+    ready: Condvar,
+    capacity: usize,
+}
+
+struct QueueState {
+    events: VecDeque<Event>,
+    /// The driver thread has ended: nothing more will come.
+    closed: bool,
+}
+
+/// Why [`Kinect::recv_timeout`] returned no event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecvError {
+    Timeout,
+    /// The driver thread has ended and every event was received.
+    Closed,
+}
+
+fn is_data(e: &Event) -> bool {
+    matches!(e, Event::DepthFrame(_) | Event::Accel(_))
+}
+
+impl EventQueue {
+    fn new(capacity: usize) -> EventQueue {
+        EventQueue {
+            inner: Mutex::new(QueueState {
+                events: VecDeque::new(),
+                closed: false,
+            }),
+            ready: Condvar::new(),
+            capacity: capacity.max(1),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, QueueState> {
+        // a panic while holding the lock cannot leave the deque inconsistent: keep going
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Queues `ev`; when the data events fill the capacity, the oldest data event goes.
+    /// Returns whether one was dropped.
+    fn push(&self, ev: Event) -> bool {
+        let mut q = self.lock();
+        let mut dropped = false;
+        if is_data(&ev) && q.events.iter().filter(|e| is_data(e)).count() >= self.capacity {
+            if let Some(i) = q.events.iter().position(is_data) {
+                q.events.remove(i);
+                dropped = true;
+            }
+        }
+        q.events.push_back(ev);
+        drop(q);
+        self.ready.notify_one();
+        dropped
+    }
+
+    fn close(&self) {
+        self.lock().closed = true;
+        self.ready.notify_all();
+    }
+
+    fn recv_timeout(&self, timeout: Duration) -> Result<Event, RecvError> {
+        let deadline = Instant::now() + timeout;
+        let mut q = self.lock();
+        loop {
+            if let Some(e) = q.events.pop_front() {
+                return Ok(e);
+            }
+            if q.closed {
+                return Err(RecvError::Closed);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(RecvError::Timeout);
+            }
+            q = self
+                .ready
+                .wait_timeout(q, deadline - now)
+                .unwrap_or_else(|p| p.into_inner())
+                .0;
+        }
+    }
+
+    fn drain(&self) -> Vec<Event> {
+        self.lock().events.drain(..).collect()
+    }
+}
+
 /// A running Kinect v1 driver. Dropping it shuts the thread down cleanly.
 pub struct Kinect {
-    events: Receiver<Event>,
+    events: Arc<EventQueue>,
     commands: Sender<Command>,
     stop: Arc<AtomicBool>,
     stats: Arc<Stats>,
@@ -260,13 +356,12 @@ impl Kinect {
     }
 
     pub fn open_with(config: Config) -> Result<Kinect, Error> {
-        let (tx, rx) = bounded(config.queue_capacity.max(1));
+        let queue = Arc::new(EventQueue::new(config.queue_capacity));
         let (ctx, crx) = unbounded();
         let stop = Arc::new(AtomicBool::new(false));
         let stats = Arc::new(Stats::default());
         let sink = Sink {
-            tx,
-            rx: rx.clone(),
+            queue: queue.clone(),
             stats: stats.clone(),
         };
         let st = stop.clone();
@@ -274,7 +369,7 @@ impl Kinect {
             .name("kinect-v1".into())
             .spawn(move || Pump::new(config, sink, crx, st).run())?;
         Ok(Kinect {
-            events: rx,
+            events: queue,
             commands: ctx,
             stop,
             stats,
@@ -282,9 +377,15 @@ impl Kinect {
         })
     }
 
-    /// The event stream. It ends (returns `Err` on `recv`) when the thread stops.
-    pub fn events(&self) -> &Receiver<Event> {
-        &self.events
+    /// The next event, in the order the driver sent them, waiting at most `timeout`.
+    /// [`RecvError::Closed`] once the driver thread has stopped and everything was received.
+    pub fn recv_timeout(&self, timeout: Duration) -> Result<Event, RecvError> {
+        self.events.recv_timeout(timeout)
+    }
+
+    /// Every event queued now, without waiting.
+    pub fn drain(&self) -> Vec<Event> {
+        self.events.drain()
     }
 
     /// Frames received, events dropped because the queue was full, successful connections.
@@ -339,27 +440,24 @@ impl Drop for Kinect {
     }
 }
 
-/// The sending side: bounded, never blocks, drops the oldest event when full.
+/// The sending side: never blocks; drops the oldest data event when full (see [`EventQueue`]).
 struct Sink {
-    tx: Sender<Event>,
-    rx: Receiver<Event>,
+    queue: Arc<EventQueue>,
     stats: Arc<Stats>,
 }
 
 impl Sink {
-    fn push(&self, mut ev: Event) {
-        loop {
-            match self.tx.try_send(ev) {
-                Ok(()) => return,
-                Err(TrySendError::Full(back)) => {
-                    if self.rx.try_recv().is_ok() {
-                        self.stats.dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    ev = back;
-                }
-                Err(TrySendError::Disconnected(_)) => return,
-            }
+    fn push(&self, ev: Event) {
+        if self.queue.push(ev) {
+            self.stats.dropped.fetch_add(1, Ordering::Relaxed);
         }
+    }
+}
+
+impl Drop for Sink {
+    /// The pump owns the sink: when it ends, the consumer learns that nothing more will come.
+    fn drop(&mut self) {
+        self.queue.close();
     }
 }
 

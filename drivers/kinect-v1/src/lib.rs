@@ -17,6 +17,6 @@ pub use accel::AxisMap;
 pub use depth::Intrinsics;
 pub use device::{
     backend, count_devices, list_usb_cameras, AccelSample, Backend, Config, DepthFrame,
-    DisconnectReason, Error, Event, Kinect, Led, Stats, TiltStatus, UsbCamera,
+    DisconnectReason, Error, Event, Kinect, Led, RecvError, Stats, TiltStatus, UsbCamera,
 };
 pub use render::{render_fakenect_dir, Joint, Pose, RenderOptions, RenderedRecording};

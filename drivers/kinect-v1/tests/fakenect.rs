@@ -99,8 +99,7 @@ fn walking_poses(n: usize) -> Vec<Pose> {
 }
 
 fn next(k: &Kinect) -> Event {
-    k.events()
-        .recv_timeout(STEP)
+    k.recv_timeout(STEP)
         .expect("no event from the driver within 15 s")
 }
 
@@ -147,7 +146,7 @@ fn plays_rendered_frames_and_accel_then_ends() {
             }
         }
         // the thread ends after EndOfStream and the channel closes
-        assert!(k.events().recv_timeout(STEP).is_err());
+        assert!(k.recv_timeout(STEP).is_err());
         assert!(matches!(k.set_led(Led::Off), Err(Error::ThreadGone)));
 
         assert_eq!(frames.len(), truth.frames.len());
@@ -257,7 +256,7 @@ fn reports_missing_camera_then_reconnects_when_it_appears() {
         }
         assert!(matches!(k.set_led(Led::Red), Err(Error::NotConnected)));
         // several retries fail silently meanwhile (one Disconnected per transition)
-        assert!(k.events().recv_timeout(Duration::from_millis(400)).is_err());
+        assert!(k.recv_timeout(Duration::from_millis(400)).is_err());
         assert!(k.is_running());
         // the camera "returns": the recording appears atomically
         std::fs::rename(&staged, &path).unwrap();
@@ -316,8 +315,8 @@ fn reports_missing_camera_then_reconnects_when_it_appears() {
 }
 
 #[test]
-fn full_queue_drops_oldest_and_counts() {
-    const NAME: &str = "full_queue_drops_oldest_and_counts";
+fn a_full_queue_drops_the_oldest_frames_never_a_state_event() {
+    const NAME: &str = "a_full_queue_drops_the_oldest_frames_never_a_state_event";
     if is_child() {
         assert_eq!(
             kinect_v1::backend(),
@@ -336,17 +335,24 @@ fn full_queue_drops_oldest_and_counts() {
             assert!(t0.elapsed() < STEP, "driver did not finish");
             std::thread::sleep(Duration::from_millis(10));
         }
-        let left: Vec<Event> = k.events().try_iter().collect();
-        assert_eq!(left.len(), 2, "{left:?}");
-        match &left[0] {
-            Event::DepthFrame(f) => assert_eq!(f.seq, 5),
-            e => panic!("expected the last frame, got {e:?}"),
+        // the last 2 frames survive; the state events all do, in order
+        let left: Vec<Event> = k.drain();
+        assert_eq!(left.len(), 4, "{left:?}");
+        assert!(matches!(left[0], Event::Connected { .. }), "{left:?}");
+        for (e, seq) in left[1..3].iter().zip([4, 5]) {
+            match e {
+                Event::DepthFrame(f) => assert_eq!(f.seq, seq),
+                e => panic!("expected frame {seq}, got {e:?}"),
+            }
         }
-        assert!(matches!(left[1], Event::EndOfStream));
+        assert!(matches!(left[3], Event::EndOfStream));
+        assert!(matches!(
+            k.recv_timeout(Duration::from_millis(10)),
+            Err(kinect_v1::RecvError::Closed)
+        ));
         let st = k.stats();
         assert_eq!(st.frames.load(std::sync::atomic::Ordering::Relaxed), 6);
-        // Connected + 6 frames + EndOfStream = 8 events, 2 kept
-        assert_eq!(st.dropped.load(std::sync::atomic::Ordering::Relaxed), 6);
+        assert_eq!(st.dropped.load(std::sync::atomic::Ordering::Relaxed), 4);
         k.shutdown().unwrap();
         child_done();
         return;
