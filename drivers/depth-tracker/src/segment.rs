@@ -37,6 +37,10 @@ pub struct SegmentSettings {
     pub floor_touch_m: f64,
     /// Smaller components are ignored.
     pub min_pixels: usize,
+    /// A component bordering the person and nearer than it by less than this joins it (m)...
+    pub attach_max_in_front_m: f64,
+    /// ...if it has at most this share of the person's pixels.
+    pub attach_max_fraction: f64,
 }
 
 impl Default for SegmentSettings {
@@ -56,6 +60,8 @@ impl Default for SegmentSettings {
             feet_on_board_fraction: 0.5,
             floor_touch_m: 0.15,
             min_pixels: 500,
+            attach_max_in_front_m: 0.7,
+            attach_max_fraction: 0.15,
         }
     }
 }
@@ -136,6 +142,8 @@ pub struct Segmenter {
     parent: Vec<u32>,
     comp_of: Vec<u32>,
     comps: Vec<Comp>,
+    /// Components joined to the chosen one (pass 3).
+    attached: Vec<bool>,
 }
 
 fn find(parent: &mut [u32], mut x: u32) -> u32 {
@@ -379,9 +387,61 @@ impl Segmenter {
                 min_pixels: settings.min_pixels,
             });
         };
-        let c = self.comps[chosen as usize];
+        let mut c = self.comps[chosen as usize];
 
-        // pass 3: output
+        // pass 3: parts of the person cut off by a depth edge in front of it (a hand held
+        // towards the camera hides its forearm and floats before the trunk). A component joins
+        // when it borders the person in the image and is nearer there, by less than
+        // `attach_max_in_front_m`, and is small next to the person (another person in front
+        // is not a hand).
+        self.attached.clear();
+        self.attached.resize(self.comps.len(), false);
+        let in_front_mm = (settings.attach_max_in_front_m * 1000.0) as f32;
+        let max_count = (settings.attach_max_fraction * c.count as f64) as u32;
+        for v in 0..h {
+            let row = v * w;
+            for u in 0..w {
+                let i = row + u;
+                let l = self.labels[i];
+                if l == NONE || l == chosen || self.attached[l as usize] {
+                    continue;
+                }
+                if self.comps[l as usize].count > max_count {
+                    continue;
+                }
+                let zi = mm[i] as f32;
+                let borders = [
+                    (u > 0).then(|| i - 1),
+                    (u + 1 < w).then(|| i + 1),
+                    (v > 0).then(|| i - w),
+                    (v + 1 < h).then(|| i + w),
+                ]
+                .into_iter()
+                .flatten()
+                .any(|j| {
+                    self.labels[j] == chosen && {
+                        let d = mm[j] as f32 - zi;
+                        d > 0.0 && d < in_front_mm
+                    }
+                });
+                if borders {
+                    self.attached[l as usize] = true;
+                }
+            }
+        }
+        for (k, a) in self.attached.iter().enumerate() {
+            if *a {
+                let o = self.comps[k];
+                c.count += o.count;
+                c.u_min = c.u_min.min(o.u_min);
+                c.v_min = c.v_min.min(o.v_min);
+                c.u_max = c.u_max.max(o.u_max);
+                c.v_max = c.v_max.max(o.v_max);
+                c.min_h = c.min_h.min(o.min_h);
+            }
+        }
+
+        // pass 4: output
         out.width = w;
         out.height = h;
         out.pixels.clear();
@@ -389,7 +449,7 @@ impl Segmenter {
         out.forest_input.clear();
         out.forest_input.resize(w * h, BACKGROUND_MM);
         for (i, &l) in self.labels.iter().enumerate() {
-            if l == chosen {
+            if l == chosen || (l != NONE && self.attached[l as usize]) {
                 out.pixels.push(i as u32);
                 out.forest_input[i] = mm[i];
             }
@@ -587,6 +647,48 @@ mod tests {
             );
             assert!(stolen < 20);
             assert!(j > 0.85, "IoU {j}");
+        }
+    }
+
+    /// A forearm pointing at the camera puts the hand in front of the trunk, more than one
+    /// depth edge away from it: it must still be part of the person.
+    #[test]
+    fn a_hand_held_in_front_of_the_trunk_stays_with_the_person() {
+        use kinect_v1::render::Joint as J;
+        for noise in [false, true] {
+            let mut pose = standing(2.5, 0.8, 0.0, 0.0);
+            let torso = pose[J::Torso];
+            // the forearm along the camera's ray: the hand hides it, seen alone
+            let elbow = [0.14, torso[1] + 0.04, torso[2] - 0.2];
+            let k = (torso[2] - 0.45) / elbow[2];
+            pose[J::RightElbow] = elbow;
+            pose[J::RightHand] = elbow.map(|c| c * k);
+            let o = options(0.0, 0.0, noise);
+            let img = render(&pose, &o);
+            let scene = estimate(&img, &o);
+            let person = Segmenter::new()
+                .segment(&img, &K, &scene, &SegmentSettings::default())
+                .unwrap();
+            let hand = pose[J::RightHand];
+            let near_hand: Vec<usize> = (0..img.mm.len())
+                .filter(|&i| {
+                    img.point(&K, i).is_some_and(|p| {
+                        let d = [p[0] - hand[0], p[1] - hand[1], p[2] - hand[2]];
+                        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < 0.08
+                    })
+                })
+                .collect();
+            assert!(near_hand.len() > 100, "{} hand pixels", near_hand.len());
+            let kept = near_hand
+                .iter()
+                .filter(|&&i| person.forest_input[i] != BACKGROUND_MM)
+                .count();
+            let share = kept as f64 / near_hand.len() as f64;
+            eprintln!(
+                "noise {noise}: {kept} of {} hand pixels kept",
+                near_hand.len()
+            );
+            assert!(share > 0.9, "noise {noise}: {share:.2} of the hand kept");
         }
     }
 
