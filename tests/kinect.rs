@@ -225,6 +225,16 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
     };
     let sources = status["result"]["sources"].as_array().unwrap();
     assert!(sources.iter().any(|s| s["source"] == "kinect"), "{status}");
+    // the camera pose the pipeline uses came from the scene: 0.8 m above the floor, level
+    let camera = &status["result"]["camera"];
+    assert_eq!(camera["from"], "scene", "{status}");
+    let h = camera["height_above_floor_m"].as_f64().unwrap();
+    assert!((h - 0.8).abs() < 0.02, "{camera}");
+    assert!(
+        camera["pitch_degs"].as_f64().unwrap().abs() < 1.0,
+        "{camera}"
+    );
+    assert_eq!(camera["board_found"], true, "{camera}");
     let _ = Command::new("kill")
         .args(["-s", "TERM", &child.id().to_string()])
         .status();

@@ -68,6 +68,8 @@ pub struct DaemonPipeline {
     tare: Option<TareRequest>,
     /// The configuration or a recording gave the camera pose (estimates are then ignored).
     camera_pose_given: bool,
+    /// The latest pose a skeleton source worked out from the scene.
+    camera_estimate: Option<CameraPoseEstimate>,
 }
 
 fn now_rfc3339() -> String {
@@ -145,6 +147,7 @@ impl DaemonPipeline {
             sources: Vec::new(),
             tare: None,
             camera_pose_given: camera.is_some(),
+            camera_estimate: None,
         };
         if let Some(id) = p.config.daemon.subject.clone() {
             p.select_subject(&id, None);
@@ -299,6 +302,7 @@ impl DaemonPipeline {
         }
         self.signal.set_camera_pose(c.pose);
         self.header.camera.pose_in_board = Some(c.pose);
+        self.camera_estimate = Some(*c);
     }
 
     fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
@@ -528,6 +532,23 @@ impl DaemonPipeline {
             .iter()
             .map(|(n, c, d)| json!({ "source": n, "connected": c, "detail": d }))
             .collect();
+        s["camera"] = match (&self.header.camera.pose_in_board, &self.camera_estimate) {
+            (None, _) => Value::Null,
+            (Some(p), Some(e)) if !self.camera_pose_given => json!({
+                "from": "scene",
+                "rotation": p.rotation,
+                "translation_m": p.translation_m,
+                "height_above_floor_m": e.height_above_floor_m,
+                "pitch_degs": e.pitch_degs,
+                "roll_degs": e.roll_degs,
+                "board_found": e.board_found,
+            }),
+            (Some(p), _) => json!({
+                "from": "configuration",
+                "rotation": p.rotation,
+                "translation_m": p.translation_m,
+            }),
+        };
         s
     }
 
