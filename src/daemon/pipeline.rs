@@ -561,6 +561,9 @@ impl DaemonPipeline {
         if config.signal != self.config.signal {
             tracing::warn!("reload: [signal] changes take effect at the next restart");
         }
+        if config.kinect != self.config.kinect || config.bridge != self.config.bridge {
+            tracing::warn!("reload: [kinect] and [bridge] changes take effect at the next restart");
+        }
         self.config.recording = config.recording;
         self.config.presence = config.presence;
         self.config.calibration = config.calibration;
