@@ -13,12 +13,12 @@ use std::sync::Arc;
 
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::render::{render_raw, Pose, RenderOptions};
-use sesc::body::SescModel;
+use sesc::body::{BodyPose, Limb, SescModel};
 use sesc::daemon::kinect::skeleton_frame;
 use sesc::identify::{identify, IdentificationSettings};
 use sesc::literature::{BodyMeasurements, LiteratureTable};
-use sesc::pipeline::process_records;
-use sesc::posture::find_static_postures;
+use sesc::pipeline::{process_records, ProcessedRecording};
+use sesc::posture::{find_static_postures, PostureDetection, StaticPosture};
 use sesc::profile::Estimator;
 use sesc::recording::Record;
 use sesc::settings::AnalysisSettings;
@@ -104,6 +104,72 @@ fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> (SimulatedSession, Vec
     (out, errors)
 }
 
+/// The 10 directions the static detector checks: torso x and z, then the 8 limbs.
+fn directions(pose: &BodyPose) -> [nalgebra::Vector3<f64>; 10] {
+    let mut d = [nalgebra::Vector3::zeros(); 10];
+    d[0] = pose.torso_frame.column(0).into_owned();
+    d[1] = pose.torso_frame.column(2).into_owned();
+    for l in Limb::ALL {
+        d[2 + l.index()] = pose.direction(l);
+    }
+    d
+}
+
+const SEGMENTS: [&str; 10] = [
+    "torso x",
+    "torso z",
+    "upper arm L",
+    "upper arm R",
+    "forearm L",
+    "forearm R",
+    "thigh L",
+    "thigh R",
+    "shank L",
+    "shank R",
+];
+
+/// Per segment, the median over `postures` (found with the true joints) of the angle std (°)
+/// about the mean direction over each posture's ticks in `p`, and the share of those ticks
+/// without a pose (a missing joint), which alone breaks a static window.
+fn held_steadiness(p: &ProcessedRecording, postures: &[StaticPosture]) -> ([f64; 10], f64) {
+    let mut stds: Vec<Vec<f64>> = vec![Vec::new(); 10];
+    let (mut ticks, mut missing) = (0usize, 0usize);
+    for post in postures {
+        let span: Vec<_> = p
+            .ticks
+            .iter()
+            .filter(|t| t.t >= post.t_start - 1e-9 && t.t <= post.t_end + 1e-9)
+            .collect();
+        ticks += span.len();
+        let dirs: Vec<_> = span
+            .iter()
+            .filter_map(|t| t.pose.as_ref().map(directions))
+            .collect();
+        missing += span.len() - dirs.len();
+        if dirs.len() < 2 {
+            continue;
+        }
+        for (seg, out) in stds.iter_mut().enumerate() {
+            let sum: nalgebra::Vector3<f64> = dirs.iter().map(|d| d[seg]).sum();
+            let Some(mean) = sum.try_normalize(1e-12) else {
+                continue;
+            };
+            let a: Vec<f64> = dirs
+                .iter()
+                .map(|d| d[seg].dot(&mean).clamp(-1.0, 1.0).acos().to_degrees())
+                .collect();
+            let m = a.iter().sum::<f64>() / a.len() as f64;
+            out.push((a.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / a.len() as f64).sqrt());
+        }
+    }
+    let med: [f64; 10] = std::array::from_fn(|i| {
+        let mut v = stds[i].clone();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    });
+    (med, missing as f64 / ticks.max(1) as f64)
+}
+
 fn report(name: &str, r: &ValidationReport) {
     println!(
         "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} |",
@@ -161,27 +227,82 @@ fn main() {
     }
     let _ = calib_err;
 
+    let analyse = |s: &SimulatedSession| -> (ProcessedRecording, PostureDetection) {
+        let p = process_records(
+            "chain",
+            s.header.clone(),
+            s.records.iter().cloned().map(Ok),
+            &settings,
+        )
+        .expect("processing");
+        let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
+        (p, d)
+    };
+    let true_calib = analyse(&calib);
+    let true_held = analyse(&held_out);
+    let tracked_calib = analyse(&calib_tracked);
+    let tracked_held = analyse(&held_tracked);
+
+    println!("\nStatic postures found (true joints → depth tracker):\n");
+    println!("| session | postures simulated | true joints | depth tracker |");
+    println!("|---|---|---|---|");
+    for (name, n, t, k) in [
+        ("calibration", calib_postures, &true_calib, &tracked_calib),
+        ("held-out", held_out_postures, &true_held, &tracked_held),
+    ] {
+        println!(
+            "| {name} | {n} | {} | {} |",
+            t.1.postures.len(),
+            k.1.postures.len()
+        );
+    }
+
+    println!(
+        "\nSteadiness during the postures found with the true joints: per segment, the median \
+         over postures of the angle std (°; static needs < {:.0}° over every 1 s window):\n",
+        settings.static_posture.angle_std_max_deg
+    );
+    let rows = [
+        (
+            "calibration, true",
+            held_steadiness(&true_calib.0, &true_calib.1.postures),
+        ),
+        (
+            "calibration, tracked",
+            held_steadiness(&tracked_calib.0, &true_calib.1.postures),
+        ),
+        (
+            "held-out, true",
+            held_steadiness(&true_held.0, &true_held.1.postures),
+        ),
+        (
+            "held-out, tracked",
+            held_steadiness(&tracked_held.0, &true_held.1.postures),
+        ),
+    ];
+    println!("| joints | {} | ticks without pose |", SEGMENTS.join(" | "));
+    println!("|---|{}---|", "---|".repeat(SEGMENTS.len()));
+    for (name, (med, missing)) in &rows {
+        let cells: Vec<String> = med.iter().map(|v| format!("{v:.1}")).collect();
+        println!(
+            "| {name} | {} | {:.0} % |",
+            cells.join(" | "),
+            missing * 100.0
+        );
+    }
+
     println!("\nCoM error on the held-out session's static postures:\n");
     println!("| chain | postures | rmse mm | AP mm | ML mm | R² AP | R² ML |");
     println!("|---|---|---|---|---|---|---|");
-    for (label, c, h) in [
-        ("true joints", &calib, &held_out),
-        ("depth tracker", &calib_tracked, &held_tracked),
+    for (label, c, (ph, dh), (_, dc)) in [
+        ("true joints", &calib, &true_held, &true_calib),
+        (
+            "depth tracker",
+            &calib_tracked,
+            &tracked_held,
+            &tracked_calib,
+        ),
     ] {
-        let analyse = |s: &SimulatedSession| {
-            let p = process_records(
-                "chain",
-                s.header.clone(),
-                s.records.iter().cloned().map(Ok),
-                &settings,
-            )
-            .expect("processing");
-            let d =
-                find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
-            (p, d)
-        };
-        let (_, dc) = analyse(c);
-        let (ph, dh) = analyse(h);
         match identify(
             &dc.postures,
             SescModel::REDUCED,
@@ -206,7 +327,7 @@ fn main() {
                 .map(|t| &t.joints),
         ) {
             for table in [LiteratureTable::Winter, LiteratureTable::DeLevaMale] {
-                let e = Estimator::literature(table, &body, h.header.subject.height_m)
+                let e = Estimator::literature(table, &body, held_out.header.subject.height_m)
                     .expect("literature model");
                 let r = validate(e.name, &dh.postures, |pose| e.centre_of_mass(pose));
                 report(&format!("{label}: {}", table.name()), &r);
