@@ -101,6 +101,13 @@ fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> (SimulatedSession, Vec
             other => out.records.push(other.clone()),
         }
     }
+    let c = tracker.fit_counters();
+    eprintln!(
+        "fitter: bone lengths {:?}; implausible raw joints rejected {:?}; mid joints predicted {:?}",
+        tracker.bone_lengths(),
+        c.implausible,
+        c.predicted
+    );
     (out, errors)
 }
 

@@ -22,6 +22,11 @@ pub struct FitConfig {
     pub warmup_samples: usize,
     /// Both ends of a bone must be at least this confident for its length to be sampled.
     pub sample_min_confidence: f64,
+    /// A bone class still without enough confident samples after this many warm-ups (the
+    /// forest's elbows are seldom confident) takes the median of the samples whose ends are
+    /// at least `sample_fallback_min_confidence` confident instead.
+    pub warmup_fallback_factor: f64,
+    pub sample_fallback_min_confidence: f64,
     /// Confidence-weighted projection sweeps before the exact top-down pass.
     pub iterations: usize,
     /// The camera frame's up (recording-format.md: +y).
@@ -51,6 +56,23 @@ pub struct FitConfig {
     pub gate_m: f64,
     /// …unless this many come in a row: then the joint really moved and its filter restarts.
     pub gate_frames: u32,
+    /// Limb plausibility (once the bone lengths are fixed): a raw elbow, hand, knee or foot
+    /// farther than this many bone lengths from its smoothed parent is treated as missing
+    /// (the hand's parent counts only when its elbow was measured this frame)…
+    pub limb_gate_ratio: f64,
+    /// …and so is a raw hand or foot farther than this many limb lengths (upper + lower bone)
+    /// from the limb's root (shoulder, hip): no arm reaches that far.
+    pub reach_gate_ratio: f64,
+    /// A missing elbow or knee is placed from its root and end with the fixed bone lengths
+    /// (two-link inverse kinematics, bent as last seen) instead of leaving the limb without it.
+    pub predict_missing_mid: bool,
+    /// Adaptive (One-Euro) smoothing after the Kalman filter: cut-off (Hz) of a still joint…
+    pub smooth_min_cutoff_hz: f64,
+    /// …raised by this much per m/s of the joint's speed (Hz·s/m), so that motion is not
+    /// lagged; `f64::INFINITY` as the minimum cut-off turns the stage off.
+    pub smooth_beta: f64,
+    /// Cut-off (Hz) of the speed estimate that drives the adaptive cut-off.
+    pub smooth_speed_cutoff_hz: f64,
 }
 
 impl Default for FitConfig {
@@ -59,6 +81,8 @@ impl Default for FitConfig {
             warmup_s: 2.0,
             warmup_samples: 30,
             sample_min_confidence: 0.5,
+            warmup_fallback_factor: 2.0,
+            sample_fallback_min_confidence: 0.1,
             iterations: 4,
             up: [0.0, 1.0, 0.0],
             knee_flexion_deg: [-5.0, 150.0],
@@ -72,6 +96,12 @@ impl Default for FitConfig {
             reset_gap_s: 1.0,
             gate_m: 0.15,
             gate_frames: 3,
+            limb_gate_ratio: 1.3,
+            reach_gate_ratio: 1.1,
+            predict_missing_mid: true,
+            smooth_min_cutoff_hz: 0.5,
+            smooth_beta: 4.0,
+            smooth_speed_cutoff_hz: 1.0,
         }
     }
 }
@@ -133,6 +163,86 @@ const BONES: [(usize, usize, BoneClass); 15] = {
     ]
 };
 
+/// The limbs, root → mid → end, with their bones' classes and the default bend of the mid
+/// joint (`true`: towards the subject's front, the knee; `false`: behind, the elbow).
+const LIMBS: [(usize, usize, usize, BoneClass, BoneClass, bool); 4] = {
+    use BoneClass::*;
+    use Joint::*;
+    [
+        (
+            LeftShoulder as usize,
+            LeftElbow as usize,
+            LeftHand as usize,
+            UpperArm,
+            Forearm,
+            false,
+        ),
+        (
+            RightShoulder as usize,
+            RightElbow as usize,
+            RightHand as usize,
+            UpperArm,
+            Forearm,
+            false,
+        ),
+        (
+            LeftHip as usize,
+            LeftKnee as usize,
+            LeftFoot as usize,
+            Thigh,
+            Shank,
+            true,
+        ),
+        (
+            RightHip as usize,
+            RightKnee as usize,
+            RightFoot as usize,
+            Thigh,
+            Shank,
+            true,
+        ),
+    ]
+};
+
+/// Why a raw estimate was not used (counted per joint, for diagnostics).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FitCounters {
+    /// Raw estimates rejected by the limb plausibility gates.
+    pub implausible: [u64; 15],
+    /// Frames a mid joint (elbow, knee) was placed by inverse kinematics.
+    pub predicted: [u64; 15],
+}
+
+/// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
+/// bent towards `bend` (any vector; its component across the limb counts). An end out of reach
+/// gives the straight limb pointing at it.
+pub fn two_link_mid(r: [f64; 3], e: [f64; 3], l1: f64, l2: f64, bend: [f64; 3]) -> [f64; 3] {
+    let d = sub(e, r);
+    let n = norm(d);
+    if n < 1e-9 {
+        return add(r, scale(normalize(bend), l1));
+    }
+    let axis = scale(d, 1.0 / n);
+    if n >= l1 + l2 {
+        return add(r, scale(axis, l1));
+    }
+    let n = n.max((l1 - l2).abs());
+    // distance along the axis to the circle of possible mid joints, and its radius
+    let a = (n * n + l1 * l1 - l2 * l2) / (2.0 * n);
+    let h = (l1 * l1 - a * a).max(0.0).sqrt();
+    let mut perp = sub(bend, scale(axis, dot(bend, axis)));
+    if norm(perp) < 1e-9 {
+        // any direction across the limb
+        let t = if axis[0].abs() < 0.9 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 1.0, 0.0]
+        };
+        perp = sub(t, scale(axis, dot(t, axis)));
+    }
+    add(add(r, scale(axis, a)), scale(normalize(perp), h))
+}
+
 /// Constant-velocity Kalman filter of one joint (the three axes share the covariance).
 #[derive(Debug, Clone, Copy, Default)]
 struct JointFilter {
@@ -145,6 +255,10 @@ struct JointFilter {
     missing_frames: u32,
     missing_s: f64,
     outliers: u32,
+    /// One-Euro stage: live, its output and the smoothed speed vector.
+    euro_live: bool,
+    euro_x: [f64; 3],
+    euro_dx: [f64; 3],
 }
 
 impl JointFilter {
@@ -158,7 +272,37 @@ impl JointFilter {
             missing_frames: 0,
             missing_s: 0.0,
             outliers: 0,
+            euro_live: true,
+            euro_x: m,
+            euro_dx: [0.0; 3],
         };
+    }
+
+    /// The One-Euro stage on the Kalman output `x`: a low cut-off while the joint is still,
+    /// a higher one as it moves.
+    fn euro(&mut self, x: [f64; 3], dt: f64, c: &FitConfig) -> [f64; 3] {
+        if c.smooth_min_cutoff_hz.is_infinite() {
+            return x;
+        }
+        if !self.euro_live {
+            self.euro_live = true;
+            self.euro_x = x;
+            self.euro_dx = [0.0; 3];
+            return x;
+        }
+        if dt <= 0.0 {
+            return self.euro_x;
+        }
+        let alpha = |fc: f64| {
+            let tau = 1.0 / (std::f64::consts::TAU * fc.max(1e-6));
+            1.0 / (1.0 + tau / dt)
+        };
+        let lerp = |a: [f64; 3], b: [f64; 3], k: f64| add(a, scale(sub(b, a), k));
+        let dx = scale(sub(x, self.euro_x), 1.0 / dt);
+        self.euro_dx = lerp(self.euro_dx, dx, alpha(c.smooth_speed_cutoff_hz));
+        let fc = c.smooth_min_cutoff_hz + c.smooth_beta * norm(self.euro_dx);
+        self.euro_x = lerp(self.euro_x, x, alpha(fc));
+        self.euro_x
     }
 
     /// One step; returns the smoothed position and its confidence, `None` when dropped.
@@ -222,7 +366,8 @@ impl JointFilter {
                 self.confidence *= c.bridge_decay;
             }
         }
-        Some((self.x, self.confidence))
+        let x = self.x;
+        Some((self.euro(x, dt, c), self.confidence))
     }
 }
 
@@ -231,11 +376,15 @@ impl JointFilter {
 pub struct SkeletonFitter {
     config: FitConfig,
     filters: [JointFilter; 15],
-    samples: [Vec<f64>; BONE_CLASSES],
+    /// Bone length samples and the lower confidence of their two ends.
+    samples: [Vec<(f64, f64)>; BONE_CLASSES],
     lengths: [Option<f64>; BONE_CLASSES],
     first_t: Option<f64>,
     last_t: Option<f64>,
     last_seen_t: Option<f64>,
+    /// Per limb ([`LIMBS`]), the last fitted mid joint's offset across the limb.
+    bends: [Option<[f64; 3]>; 4],
+    counters: FitCounters,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -288,7 +437,15 @@ impl SkeletonFitter {
             first_t: None,
             last_t: None,
             last_seen_t: None,
+            bends: [None; 4],
+            counters: FitCounters::default(),
         }
+    }
+
+    /// What the plausibility gates and the mid-joint prediction did since the start (a reset
+    /// keeps them).
+    pub fn counters(&self) -> FitCounters {
+        self.counters
     }
 
     pub fn config(&self) -> &FitConfig {
@@ -297,7 +454,9 @@ impl SkeletonFitter {
 
     /// Forgets everything: filters, bone samples and lengths.
     pub fn reset(&mut self) {
+        let counters = self.counters;
         *self = SkeletonFitter::new(self.config.clone());
+        self.counters = counters;
     }
 
     /// The fixed bone lengths (m) by [`BoneClass`], `None` while still warming up.
@@ -348,13 +507,36 @@ impl SkeletonFitter {
         let mut w = [0.0; NODES];
         let mut present = [false; NODES];
         let mut out = SkeletonEstimate::EMPTY;
-        for j in 0..15 {
-            if let Some((p, c)) = self.filters[j].step(raw[j].as_ref(), dt, &self.config) {
+        // roots first, then the limbs' mid joints, then their ends: each limb gate compares a
+        // raw estimate with the parent already smoothed this frame
+        let is_mid = |j: usize| LIMBS.iter().any(|l| l.1 == j);
+        let is_end = |j: usize| LIMBS.iter().any(|l| l.2 == j);
+        let mut measured = [false; 15];
+        let order = (0..15)
+            .filter(|&j| !is_mid(j) && !is_end(j))
+            .chain((0..15).filter(|&j| is_mid(j)))
+            .chain((0..15).filter(|&j| is_end(j)));
+        for j in order {
+            let meas = raw[j]
+                .as_ref()
+                .filter(|m| finite(m.position_m) && m.confidence.is_finite());
+            let meas = match meas {
+                Some(m) if !self.plausible(j, m.position_m, &x, &present, &measured) => {
+                    self.counters.implausible[j] += 1;
+                    None
+                }
+                other => other,
+            };
+            measured[j] = meas.is_some();
+            if let Some((p, c)) = self.filters[j].step(meas, dt, &self.config) {
                 x[j] = p;
                 w[j] = c;
                 present[j] = true;
                 out.confidence[j] = c;
             }
+        }
+        if self.config.predict_missing_mid {
+            self.predict_mids(&mut x, &mut w, &mut present, &mut out.confidence);
         }
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         if present[lh] && present[rh] {
@@ -368,22 +550,103 @@ impl SkeletonFitter {
                 out.joints[j] = Some(x[j]);
             }
         }
+        for (k, &(r, m, e, ..)) in LIMBS.iter().enumerate() {
+            if present[r] && present[m] && present[e] {
+                let axis = normalize(sub(x[e], x[r]));
+                let off = sub(x[m], x[r]);
+                let across = sub(off, scale(axis, dot(off, axis)));
+                if norm(across) > 1e-3 {
+                    self.bends[k] = Some(normalize(across));
+                }
+            }
+        }
         out
     }
 
+    /// The limb gates for the raw estimate `p` of joint `j` (see [`FitConfig::limb_gate_ratio`]).
+    fn plausible(
+        &self,
+        j: usize,
+        p: [f64; 3],
+        x: &[[f64; 3]; NODES],
+        present: &[bool; NODES],
+        measured: &[bool; 15],
+    ) -> bool {
+        let c = &self.config;
+        for &(r, m, e, upper, lower, _) in &LIMBS {
+            let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
+            else {
+                continue;
+            };
+            if j == m && present[r] && norm(sub(p, x[r])) > c.limb_gate_ratio * l1 {
+                return false;
+            }
+            if j == e {
+                if present[r] && norm(sub(p, x[r])) > c.reach_gate_ratio * (l1 + l2) {
+                    return false;
+                }
+                if present[m] && measured[m] && norm(sub(p, x[m])) > c.limb_gate_ratio * l2 {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Places each missing mid joint whose root and end are present (two-link inverse
+    /// kinematics with the fixed lengths, bent as last fitted, else the limb's default bend).
+    fn predict_mids(
+        &mut self,
+        x: &mut [[f64; 3]; NODES],
+        w: &mut [f64; NODES],
+        present: &mut [bool; NODES],
+        confidence: &mut [f64; 15],
+    ) {
+        let up = normalize(self.config.up);
+        let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
+        let (ls, rs) = (Joint::LeftShoulder as usize, Joint::RightShoulder as usize);
+        let lat = if present[lh] && present[rh] {
+            sub(x[rh], x[lh])
+        } else if present[ls] && present[rs] {
+            sub(x[rs], x[ls])
+        } else {
+            [1.0, 0.0, 0.0]
+        };
+        let lateral = normalize(sub(lat, scale(up, dot(lat, up))));
+        // the subject's front, as in the fit's knee limit
+        let forward = crate::joints::v3::cross(up, lateral);
+        for (k, &(r, m, e, upper, lower, knee)) in LIMBS.iter().enumerate() {
+            let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
+            else {
+                continue;
+            };
+            if present[m] || !(present[r] && present[e]) {
+                continue;
+            }
+            let bend = self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
+            x[m] = two_link_mid(x[r], x[e], l1, l2, bend);
+            w[m] = 0.5 * w[r].min(w[e]);
+            confidence[m] = w[m];
+            present[m] = true;
+            self.counters.predicted[m] += 1;
+        }
+    }
+
     fn sample_bones(&mut self, raw: &[Option<JointEstimate>; 15], t_s: f64) {
-        let min_c = self.config.sample_min_confidence;
+        let c = &self.config;
+        let min_c = c
+            .sample_min_confidence
+            .min(c.sample_fallback_min_confidence);
         let pos = |j: usize| {
             raw[j]
                 .filter(|m| m.confidence >= min_c && finite(m.position_m))
-                .map(|m| m.position_m)
+                .map(|m| (m.position_m, m.confidence))
         };
         let node = |n: usize| {
             if n == PELVIS {
-                Some(mid(
-                    pos(Joint::LeftHip as usize)?,
-                    pos(Joint::RightHip as usize)?,
-                ))
+                let (l, cl) = pos(Joint::LeftHip as usize)?;
+                let (r, cr) = pos(Joint::RightHip as usize)?;
+                Some((mid(l, r), cl.min(cr)))
             } else {
                 pos(n)
             }
@@ -393,19 +656,36 @@ impl SkeletonFitter {
             if self.lengths[k].is_some() {
                 continue;
             }
-            if let (Some(pa), Some(pb)) = (node(a), node(b)) {
-                self.samples[k].push(norm(sub(pb, pa)));
+            if let (Some((pa, ca)), Some((pb, cb))) = (node(a), node(b)) {
+                self.samples[k].push((norm(sub(pb, pa)), ca.min(cb)));
             }
         }
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
         for k in 0..BONE_CLASSES {
-            if self.lengths[k].is_none()
-                && elapsed >= self.config.warmup_s
-                && self.samples[k].len() >= self.config.warmup_samples
-            {
-                self.lengths[k] = Some(median(&self.samples[k]));
-                self.samples[k] = Vec::new();
+            if self.lengths[k].is_some() || elapsed < c.warmup_s {
+                continue;
             }
+            let confident: Vec<f64> = self.samples[k]
+                .iter()
+                .filter(|s| s.1 >= c.sample_min_confidence)
+                .map(|s| s.0)
+                .collect();
+            let fallback: Vec<f64> = self.samples[k]
+                .iter()
+                .filter(|s| s.1 >= c.sample_fallback_min_confidence)
+                .map(|s| s.0)
+                .collect();
+            let chosen = if confident.len() >= c.warmup_samples {
+                confident
+            } else if elapsed >= c.warmup_fallback_factor * c.warmup_s
+                && fallback.len() >= c.warmup_samples
+            {
+                fallback
+            } else {
+                continue;
+            };
+            self.lengths[k] = Some(median(&chosen));
+            self.samples[k] = Vec::new();
         }
     }
 

@@ -196,6 +196,34 @@ impl Tracker {
         &self.settings
     }
 
+    /// Replaces the fitter's finer settings (its `up` still comes from the floor; the bone
+    /// warm-up from [`TrackerSettings::bone_warmup_s`]); for experiments and tests, before
+    /// the first frame.
+    pub fn with_fit_config(mut self, fit: FitConfig) -> Tracker {
+        self.fit_config = FitConfig {
+            warmup_s: self.settings.bone_warmup_s,
+            ..fit
+        };
+        self.fitter = None;
+        self
+    }
+
+    /// The fitter's fixed bone lengths by [`crate::fit::BoneClass`] (m), `None` while warming up.
+    pub fn bone_lengths(&self) -> [Option<f64>; crate::fit::BONE_CLASSES] {
+        self.fitter
+            .as_ref()
+            .map(SkeletonFitter::bone_lengths)
+            .unwrap_or_default()
+    }
+
+    /// What the fitter's plausibility gates and mid-joint prediction did so far.
+    pub fn fit_counters(&self) -> crate::fit::FitCounters {
+        self.fitter
+            .as_ref()
+            .map(SkeletonFitter::counters)
+            .unwrap_or_default()
+    }
+
     /// One accelerometer sample (m/s², camera frame, pointing down).
     pub fn push_accel(&mut self, mps2: [f64; 3]) {
         self.scene.push_accel(mps2);

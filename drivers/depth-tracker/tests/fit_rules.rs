@@ -1,0 +1,366 @@
+//! The fitter's robustness rules, one test each: the limb plausibility gates, the prediction of
+//! a missing elbow, the adaptive smoothing; and the whole tracker on noisy rendered depth of a
+//! held posture with the real forest (steady segments, every joint present).
+
+use std::sync::{Arc, OnceLock};
+
+use depth_tracker::fit::{two_link_mid, FitConfig, SkeletonEstimate, SkeletonFitter};
+use depth_tracker::joints::JointEstimate;
+use depth_tracker::{Forest, Tracker, TrackerSettings};
+use kinect_v1::render::{render_raw, Joint, Pose, RenderOptions};
+
+const DT: f64 = 1.0 / 30.0;
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let d = sub(a, b);
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+}
+
+/// The fitter's behaviour before this work: no limb gates, no mid prediction, no adaptive
+/// smoothing.
+fn plain() -> FitConfig {
+    FitConfig {
+        limb_gate_ratio: f64::INFINITY,
+        reach_gate_ratio: f64::INFINITY,
+        predict_missing_mid: false,
+        smooth_min_cutoff_hz: f64::INFINITY,
+        ..FitConfig::default()
+    }
+}
+
+struct Noise(u64);
+
+impl Noise {
+    fn gauss(&mut self) -> f64 {
+        let mut u = || {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            ((self.0 >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let (a, b) = (u(), u());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    }
+
+    fn raw(&mut self, pose: &Pose, sigma_m: f64) -> [Option<JointEstimate>; 15] {
+        std::array::from_fn(|j| {
+            let p = pose.joints[j];
+            Some(JointEstimate {
+                position_m: [
+                    p[0] + sigma_m * self.gauss(),
+                    p[1] + sigma_m * self.gauss(),
+                    p[2] + sigma_m * self.gauss(),
+                ],
+                confidence: 1.0,
+            })
+        })
+    }
+}
+
+/// A quiet stance with the left arm bent (the elbow's place is not on the shoulder–hand line).
+fn pose() -> Pose {
+    let mut p = Pose::standing(2.5, 0.85);
+    let e = p[Joint::LeftElbow];
+    p[Joint::LeftHand] = [e[0] - 0.02, e[1] - 0.12, e[2] - 0.24];
+    p
+}
+
+/// A fitter warmed up (bone lengths fixed) on `pose` with 5 mm noise; returns it and the time.
+fn warmed(config: FitConfig, pose: &Pose, noise: &mut Noise) -> (SkeletonFitter, f64) {
+    let mut f = SkeletonFitter::new(config);
+    let mut t = 0.0;
+    for _ in 0..75 {
+        f.update_joints(&noise.raw(pose, 0.005), t);
+        t += DT;
+    }
+    assert!(f.is_calibrated());
+    (f, t)
+}
+
+#[test]
+fn a_hand_out_of_the_arms_reach_is_rejected() {
+    let pose = pose();
+    let hand = Joint::LeftHand as usize;
+    // a mislabelled blob: the left hand found by the right knee, for 5 frames in a row (long
+    // enough for the Kalman gate to take it as a real move)
+    let wrong = pose[Joint::RightKnee];
+    let run = |config: FitConfig| {
+        let mut noise = Noise(17);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        let mut worst: f64 = 0.0;
+        for _ in 0..5 {
+            let mut raw = noise.raw(&pose, 0.005);
+            raw[hand].as_mut().unwrap().position_m = wrong;
+            let e = f.update_joints(&raw, t);
+            t += DT;
+            worst =
+                worst.max(e.joints[hand].map_or(f64::INFINITY, |p| dist(p, pose[Joint::LeftHand])));
+        }
+        (worst, f.counters().implausible[hand])
+    };
+    let (gated, rejected) = run(FitConfig::default());
+    assert_eq!(rejected, 5, "every wrong hand rejected");
+    assert!(gated < 0.03, "gated hand {:.0} mm off", gated * 1e3);
+    let (ungated, rejected) = run(plain());
+    assert_eq!(rejected, 0);
+    assert!(
+        ungated > 0.3,
+        "without the gates the hand follows the blob: {ungated}"
+    );
+}
+
+#[test]
+fn a_hand_too_far_from_its_measured_elbow_is_rejected() {
+    let pose = pose();
+    let hand = Joint::LeftHand as usize;
+    let mut noise = Noise(5);
+    let (mut f, t) = warmed(FitConfig::default(), &pose, &mut noise);
+    let forearm = f.bone_lengths()[depth_tracker::fit::BoneClass::Forearm as usize].unwrap();
+    // still within the arm's reach from the shoulder, but 1.5 forearms from the elbow
+    let e = pose[Joint::LeftElbow];
+    let s = pose[Joint::LeftShoulder];
+    let out = sub(e, s);
+    let n = dist(e, s);
+    let far = [
+        e[0] + out[0] / n * 1.5 * forearm,
+        e[1] + out[1] / n * 1.5 * forearm,
+        e[2] + out[2] / n * 1.5 * forearm,
+    ];
+    assert!(dist(far, s) > 1.3 * forearm);
+    let mut raw = noise.raw(&pose, 0.0);
+    raw[hand].as_mut().unwrap().position_m = far;
+    f.update_joints(&raw, t);
+    assert_eq!(f.counters().implausible[hand], 1);
+    // a plausible hand (moved 10 cm, still on a reachable place) is kept
+    let mut raw = noise.raw(&pose, 0.0);
+    let h = pose[Joint::LeftHand];
+    raw[hand].as_mut().unwrap().position_m = [h[0], h[1] + 0.05, h[2] - 0.05];
+    f.update_joints(&raw, t + DT);
+    assert_eq!(f.counters().implausible[hand], 1);
+}
+
+#[test]
+fn two_link_geometry() {
+    let r = [0.0, 0.0, 0.0];
+    let e = [0.0, -0.4, 0.1];
+    let m = two_link_mid(r, e, 0.3, 0.27, [0.0, 0.0, 1.0]);
+    assert!((dist(m, r) - 0.3).abs() < 1e-9);
+    assert!((dist(m, e) - 0.27).abs() < 1e-9);
+    // bent to the requested side of the line root → end
+    assert!(m[2] > 0.1 * m[1].abs() / 0.4 * 0.4, "{m:?}");
+    // out of reach: straight towards the end
+    let m = two_link_mid(r, [0.0, -1.0, 0.0], 0.3, 0.27, [0.0, 0.0, 1.0]);
+    assert!(dist(m, [0.0, -0.3, 0.0]) < 1e-9);
+}
+
+#[test]
+fn a_missing_elbow_is_predicted_where_it_was() {
+    let pose = pose();
+    let elbow = Joint::LeftElbow as usize;
+    let run = |config: FitConfig| {
+        let mut noise = Noise(23);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        let mut last = SkeletonEstimate::EMPTY;
+        // 1 s without the elbow: far longer than the 0.2 s bridge
+        for _ in 0..30 {
+            let mut raw = noise.raw(&pose, 0.003);
+            raw[elbow] = None;
+            last = f.update_joints(&raw, t);
+            t += DT;
+        }
+        (last, f.counters().predicted[elbow])
+    };
+    let (e, predicted) = run(FitConfig::default());
+    let p = e.joints[elbow].expect("elbow predicted");
+    assert!(predicted >= 20, "predicted {predicted} frames");
+    assert!(
+        dist(p, pose[Joint::LeftElbow]) < 0.015,
+        "predicted elbow {:.1} mm off",
+        dist(p, pose[Joint::LeftElbow]) * 1e3
+    );
+    assert!(e.confidence[elbow] > 0.0 && e.confidence[elbow] < 0.6);
+    let (e, _) = run(plain());
+    assert!(
+        e.joints[elbow].is_none(),
+        "without prediction the elbow drops out"
+    );
+}
+
+/// Mean over joints of the 3-D position std (m).
+fn jitter(h: &[[[f64; 3]; 15]]) -> f64 {
+    let n = h.len() as f64;
+    let mut total = 0.0;
+    for j in 0..15 {
+        let mut m = [0.0; 3];
+        for f in h {
+            for i in 0..3 {
+                m[i] += f[j][i] / n;
+            }
+        }
+        total += (h.iter().map(|f| dist(f[j], m).powi(2)).sum::<f64>() / n).sqrt();
+    }
+    total / 15.0
+}
+
+#[test]
+fn adaptive_smoothing_steadies_a_still_joint_and_follows_a_move() {
+    let pose = pose();
+    let still = |config: FitConfig| {
+        let mut noise = Noise(31);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        let mut h = Vec::new();
+        for _ in 0..90 {
+            let e = f.update_joints(&noise.raw(&pose, 0.015), t);
+            t += DT;
+            h.push(e.joints.map(Option::unwrap));
+        }
+        jitter(&h)
+    };
+    let (adaptive, kalman_only) = (still(FitConfig::default()), still(plain()));
+    eprintln!(
+        "still jitter: Kalman only {:.1} mm, with One-Euro {:.1} mm",
+        kalman_only * 1e3,
+        adaptive * 1e3
+    );
+    assert!(adaptive < 0.6 * kalman_only, "{adaptive} vs {kalman_only}");
+    // a real move (the whole body 10 cm aside in 0.2 s) is followed within 0.5 s
+    let mut noise = Noise(37);
+    let (mut f, mut t) = warmed(FitConfig::default(), &pose, &mut noise);
+    let mut moved = pose;
+    for k in 0..30 {
+        let s = (k as f64 / 6.0).min(1.0) * 0.1;
+        for j in 0..15 {
+            moved.joints[j] = [pose.joints[j][0] + s, pose.joints[j][1], pose.joints[j][2]];
+        }
+        let e = f.update_joints(&noise.raw(&moved, 0.003), t);
+        t += DT;
+        if k == 21 {
+            let torso = e.joints[Joint::Torso as usize].unwrap();
+            assert!(
+                dist(torso, moved[Joint::Torso]) < 0.02,
+                "lagging {:.0} mm",
+                dist(torso, moved[Joint::Torso]) * 1e3
+            );
+        }
+    }
+}
+
+// ---- The whole tracker on rendered depth with the real forest ------------------------------
+
+fn real_forest() -> Option<Arc<Forest>> {
+    static FOREST: OnceLock<Option<Arc<Forest>>> = OnceLock::new();
+    let forest = FOREST.get_or_init(|| {
+        let dir = depth_tracker::forest::locate_shared_forest()?;
+        Some(Arc::new(
+            Forest::load_dir(&dir).expect("loading the shared forest"),
+        ))
+    });
+    if forest.is_none() {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "the PCL forest is required on CI (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
+        );
+        eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
+    }
+    forest.clone()
+}
+
+/// The segments the static-posture detector checks (limbs; the torso is steady anyway).
+const SEGMENTS: [(Joint, Joint); 8] = [
+    (Joint::LeftShoulder, Joint::LeftElbow),
+    (Joint::RightShoulder, Joint::RightElbow),
+    (Joint::LeftElbow, Joint::LeftHand),
+    (Joint::RightElbow, Joint::RightHand),
+    (Joint::LeftHip, Joint::LeftKnee),
+    (Joint::RightHip, Joint::RightKnee),
+    (Joint::LeftKnee, Joint::LeftFoot),
+    (Joint::RightKnee, Joint::RightFoot),
+];
+
+/// Tracks `frames` noisy renders of a held `pose` at 15 Hz; returns the share of frames after
+/// the warm-up with all 15 joints, and per segment the angle std (°) over those frames that
+/// have both ends.
+fn track_still(forest: &Arc<Forest>, pose: &Pose, fit: FitConfig, frames: u64) -> (f64, [f64; 8]) {
+    let options = RenderOptions {
+        noise_sigma_raw: 0.5,
+        dropout: 0.02,
+        ..RenderOptions::default()
+    };
+    let mut tracker = Tracker::new(forest.clone(), TrackerSettings::default()).with_fit_config(fit);
+    tracker.push_accel(options.gravity_mps2);
+    let mut complete = 0;
+    let mut counted = 0;
+    let mut dirs: Vec<Vec<[f64; 3]>> = vec![Vec::new(); 8];
+    for k in 0..frames {
+        let t = k as f64 / 15.0;
+        let out = tracker.track(&render_raw(pose, &options, k), t);
+        if t < 3.0 {
+            continue;
+        }
+        counted += 1;
+        let Some(s) = out.skeleton else { continue };
+        if s.joints.iter().all(Option::is_some) {
+            complete += 1;
+        }
+        for (i, (a, b)) in SEGMENTS.iter().enumerate() {
+            if let (Some(pa), Some(pb)) = (s.joints[*a as usize], s.joints[*b as usize]) {
+                let d = sub(pb, pa);
+                let n = dist(pb, pa);
+                dirs[i].push([d[0] / n, d[1] / n, d[2] / n]);
+            }
+        }
+    }
+    let stds = std::array::from_fn(|i| {
+        let d = &dirs[i];
+        if d.len() < 2 {
+            return f64::INFINITY;
+        }
+        let mut m = [0.0; 3];
+        for v in d {
+            for c in 0..3 {
+                m[c] += v[c];
+            }
+        }
+        let n = dist(m, [0.0; 3]);
+        let a: Vec<f64> = d
+            .iter()
+            .map(|v| {
+                ((v[0] * m[0] + v[1] * m[1] + v[2] * m[2]) / n)
+                    .clamp(-1.0, 1.0)
+                    .acos()
+                    .to_degrees()
+            })
+            .collect();
+        let mean = a.iter().sum::<f64>() / a.len() as f64;
+        (a.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / a.len() as f64).sqrt()
+    });
+    (complete as f64 / counted.max(1) as f64, stds)
+}
+
+#[test]
+fn a_held_posture_is_tracked_steadily_with_the_real_forest() {
+    let Some(forest) = real_forest() else { return };
+    let pose = Pose::standing(2.5, 0.85);
+    let (complete, stds) = track_still(&forest, &pose, FitConfig::default(), 75);
+    let (complete_plain, stds_plain) = track_still(&forest, &pose, plain(), 75);
+    eprintln!(
+        "complete skeletons: {:.0} % (plain fitter {:.0} %)",
+        complete * 100.0,
+        complete_plain * 100.0
+    );
+    eprintln!("segment angle std °: {stds:.1?}\n plain fitter:       {stds_plain:.1?}");
+    assert!(complete > 0.95, "complete skeletons {complete}");
+    let worst = stds.iter().copied().fold(0.0, f64::max);
+    let worst_plain = stds_plain.iter().copied().fold(0.0, f64::max);
+    assert!(worst < 2.5, "worst segment angle std {worst}°");
+    let mean = stds.iter().sum::<f64>() / 8.0;
+    let mean_plain = stds_plain.iter().sum::<f64>() / 8.0;
+    assert!(
+        mean < 0.7 * mean_plain || worst < 0.7 * worst_plain,
+        "steadier than the plain fitter: {mean} vs {mean_plain}"
+    );
+}
