@@ -138,9 +138,10 @@ const SEGMENTS: [&str; 10] = [
 /// Per segment, the median over `postures` (found with the true joints) of the angle std (°)
 /// about the mean direction over each posture's ticks in `p`, and the share of those ticks
 /// without a pose (a missing joint), which alone breaks a static window.
-fn held_steadiness(p: &ProcessedRecording, postures: &[StaticPosture]) -> ([f64; 10], f64) {
+fn held_steadiness(p: &ProcessedRecording, postures: &[StaticPosture]) -> ([f64; 10], f64, String) {
     let mut stds: Vec<Vec<f64>> = vec![Vec::new(); 10];
     let (mut ticks, mut missing) = (0usize, 0usize);
+    let mut missing_joint = vec![0usize; 15];
     for post in postures {
         let span: Vec<_> = p
             .ticks
@@ -148,6 +149,11 @@ fn held_steadiness(p: &ProcessedRecording, postures: &[StaticPosture]) -> ([f64;
             .filter(|t| t.t >= post.t_start - 1e-9 && t.t <= post.t_end + 1e-9)
             .collect();
         ticks += span.len();
+        for t in &span {
+            for (j, m) in missing_joint.iter_mut().enumerate() {
+                *m += usize::from(t.joints[j].is_none());
+            }
+        }
         let dirs: Vec<_> = span
             .iter()
             .filter_map(|t| t.pose.as_ref().map(directions))
@@ -174,7 +180,13 @@ fn held_steadiness(p: &ProcessedRecording, postures: &[StaticPosture]) -> ([f64;
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
     });
-    (med, missing as f64 / ticks.max(1) as f64)
+    let which: Vec<String> = sesc::recording::Joint::ALL
+        .iter()
+        .zip(&missing_joint)
+        .filter(|(_, &n)| n > 0)
+        .map(|(j, n)| format!("{} {n}", j.name()))
+        .collect();
+    (med, missing as f64 / ticks.max(1) as f64, which.join(", "))
 }
 
 fn report(name: &str, r: &ValidationReport) {
@@ -287,12 +299,15 @@ fn main() {
             held_steadiness(&tracked_held.0, &true_held.1.postures),
         ),
     ];
-    println!("| joints | {} | ticks without pose |", SEGMENTS.join(" | "));
-    println!("|---|{}---|", "---|".repeat(SEGMENTS.len()));
-    for (name, (med, missing)) in &rows {
+    println!(
+        "| joints | {} | ticks without pose | missing joints (ticks) |",
+        SEGMENTS.join(" | ")
+    );
+    println!("|---|{}---|---|", "---|".repeat(SEGMENTS.len()));
+    for (name, (med, missing, which)) in &rows {
         let cells: Vec<String> = med.iter().map(|v| format!("{v:.1}")).collect();
         println!(
-            "| {name} | {} | {:.0} % |",
+            "| {name} | {} | {:.0} % | {which} |",
             cells.join(" | "),
             missing * 100.0
         );

@@ -45,8 +45,13 @@ pub struct FitConfig {
     /// Kalman: measurement noise (m, one sigma) of a confidence-1 estimate; it grows as
     /// 1/√confidence.
     pub measurement_sigma_m: f64,
-    /// A missing joint is predicted for at most this long, then dropped.
+    /// A missing joint is predicted for at most this long, then dropped…
     pub bridge_s: f64,
+    /// …but a hand or foot whose limb root (shoulder, hip) is measured in the frame is held
+    /// this long: the person is still there, only that part was not labelled (or its estimate
+    /// was rejected), which during a held posture leaves it where it was. (A missing elbow or
+    /// knee is placed from its root and end instead, see `predict_missing_mid`.)
+    pub limb_bridge_s: f64,
     /// Confidence of a bridged joint is multiplied by this per missing frame.
     pub bridge_decay: f64,
     /// No joint at all for longer than this: the person has gone, everything resets.
@@ -92,6 +97,7 @@ impl Default for FitConfig {
             accel_psd: 0.2,
             measurement_sigma_m: 0.02,
             bridge_s: 0.2,
+            limb_bridge_s: 0.6,
             bridge_decay: 0.7,
             reset_gap_s: 1.0,
             gate_m: 0.15,
@@ -310,6 +316,7 @@ impl JointFilter {
         &mut self,
         meas: Option<&JointEstimate>,
         dt: f64,
+        bridge_s: f64,
         c: &FitConfig,
     ) -> Option<([f64; 3], f64)> {
         let meas = meas.filter(|m| finite(m.position_m) && m.confidence.is_finite());
@@ -357,7 +364,7 @@ impl JointFilter {
             None => {
                 self.missing_frames += 1;
                 self.missing_s += dt;
-                if self.missing_s > c.bridge_s {
+                if self.missing_s > bridge_s {
                     self.live = false;
                     return None;
                 }
@@ -384,6 +391,8 @@ pub struct SkeletonFitter {
     last_seen_t: Option<f64>,
     /// Per limb ([`LIMBS`]), the last fitted mid joint's offset across the limb.
     bends: [Option<[f64; 3]>; 4],
+    /// Per limb, the One-Euro stage of a predicted mid joint (live while it is predicted).
+    mid_smooth: [JointFilter; 4],
     counters: FitCounters,
 }
 
@@ -438,6 +447,7 @@ impl SkeletonFitter {
             last_t: None,
             last_seen_t: None,
             bends: [None; 4],
+            mid_smooth: [JointFilter::default(); 4],
             counters: FitCounters::default(),
         }
     }
@@ -528,7 +538,12 @@ impl SkeletonFitter {
                 other => other,
             };
             measured[j] = meas.is_some();
-            if let Some((p, c)) = self.filters[j].step(meas, dt, &self.config) {
+            let limb_root = LIMBS.iter().find(|l| l.2 == j).map(|l| l.0);
+            let bridge_s = match limb_root {
+                Some(r) if measured[r] => self.config.limb_bridge_s,
+                _ => self.config.bridge_s,
+            };
+            if let Some((p, c)) = self.filters[j].step(meas, dt, bridge_s, &self.config) {
                 x[j] = p;
                 w[j] = c;
                 present[j] = true;
@@ -536,7 +551,7 @@ impl SkeletonFitter {
             }
         }
         if self.config.predict_missing_mid {
-            self.predict_mids(&mut x, &mut w, &mut present, &mut out.confidence);
+            self.predict_mids(&mut x, &mut w, &mut present, &mut out.confidence, dt);
         }
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         if present[lh] && present[rh] {
@@ -601,6 +616,7 @@ impl SkeletonFitter {
         w: &mut [f64; NODES],
         present: &mut [bool; NODES],
         confidence: &mut [f64; 15],
+        dt: f64,
     ) {
         let up = normalize(self.config.up);
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
@@ -621,10 +637,13 @@ impl SkeletonFitter {
                 continue;
             };
             if present[m] || !(present[r] && present[e]) {
+                self.mid_smooth[k].euro_live = false;
                 continue;
             }
             let bend = self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
-            x[m] = two_link_mid(x[r], x[e], l1, l2, bend);
+            let p = two_link_mid(x[r], x[e], l1, l2, bend);
+            // smoothed like a measured joint; the fit then restores the exact lengths
+            x[m] = self.mid_smooth[k].euro(p, dt, &self.config);
             w[m] = 0.5 * w[r].min(w[e]);
             confidence[m] = w[m];
             present[m] = true;
@@ -1208,42 +1227,47 @@ pub(crate) mod tests {
 
     #[test]
     fn missing_joint_is_bridged_then_dropped() {
-        let pose = standing(2.5);
-        let mut seed = 3;
-        let mut f = SkeletonFitter::new(FitConfig::default());
-        let mut t = 0.0;
-        for _ in 0..70 {
-            f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), t);
-            t += DT;
-        }
-        let hand = Joint::LeftHand as usize;
-        let mut confs = Vec::new();
-        let mut present = 0;
-        for _ in 0..12 {
-            let mut raw = raw_from_pose(&pose, 0.005, &mut seed);
-            raw[hand] = None;
-            let e = f.update_joints(&raw, t);
-            t += DT;
-            if let Some(p) = e.joints[hand] {
-                assert!(
-                    norm(sub(p, pose[Joint::LeftHand])) < 0.03,
-                    "bridged hand drifted"
-                );
-                present += 1;
-                confs.push(e.confidence[hand]);
-            } else {
-                assert_eq!(e.confidence[hand], 0.0);
+        // the head: 0.2 s; a hand while its shoulder is seen: 0.6 s (the limb bridge)
+        for (joint, frames, range) in [(Joint::Head, 12, 3..=7), (Joint::LeftHand, 24, 16..=19)] {
+            let pose = standing(2.5);
+            let mut seed = 3;
+            let mut f = SkeletonFitter::new(FitConfig::default());
+            let mut t = 0.0;
+            for _ in 0..70 {
+                f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), t);
+                t += DT;
             }
+            let j = joint as usize;
+            let mut confs = Vec::new();
+            let mut present = 0;
+            for _ in 0..frames {
+                let mut raw = raw_from_pose(&pose, 0.005, &mut seed);
+                raw[j] = None;
+                let e = f.update_joints(&raw, t);
+                t += DT;
+                if let Some(p) = e.joints[j] {
+                    assert!(
+                        norm(sub(p, pose[joint])) < 0.03,
+                        "bridged {joint:?} drifted"
+                    );
+                    present += 1;
+                    confs.push(e.confidence[j]);
+                } else {
+                    assert_eq!(e.confidence[j], 0.0);
+                }
+            }
+            assert!(
+                range.contains(&present),
+                "{joint:?}: bridged {present} frames"
+            );
+            assert!(
+                confs.windows(2).all(|w| w[1] < w[0]),
+                "confidence decays: {confs:?}"
+            );
+            // it comes back with the measurement
+            let e = f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), t);
+            assert!(e.joints[j].is_some());
         }
-        // 0.2 s at 30 fps: six frames bridged, then dropped
-        assert!((3..=7).contains(&present), "bridged {present} frames");
-        assert!(
-            confs.windows(2).all(|w| w[1] < w[0]),
-            "confidence decays: {confs:?}"
-        );
-        // it comes back with the measurement
-        let e = f.update_joints(&raw_from_pose(&pose, 0.005, &mut seed), t);
-        assert!(e.joints[hand].is_some());
     }
 
     fn knee_flexion_deg(e: &SkeletonEstimate, hip: Joint, knee: Joint, foot: Joint) -> f64 {
