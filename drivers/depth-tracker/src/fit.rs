@@ -522,6 +522,7 @@ impl SkeletonFitter {
         let is_mid = |j: usize| LIMBS.iter().any(|l| l.1 == j);
         let is_end = |j: usize| LIMBS.iter().any(|l| l.2 == j);
         let mut measured = [false; 15];
+        let raw = &self.consistent_limbs(raw);
         let order = (0..15)
             .filter(|&j| !is_mid(j) && !is_end(j))
             .chain((0..15).filter(|&j| is_mid(j)))
@@ -573,6 +574,33 @@ impl SkeletonFitter {
                 if norm(across) > 1e-3 {
                     self.bends[k] = Some(normalize(across));
                 }
+            }
+        }
+        out
+    }
+
+    /// Label consistency within each limb: a raw mid joint and end farther apart than the
+    /// limb gate allows cannot both be right; the less confident one is dropped (usually the
+    /// forest's elbow, which is then placed from shoulder and hand).
+    fn consistent_limbs(
+        &mut self,
+        raw: &[Option<JointEstimate>; 15],
+    ) -> [Option<JointEstimate>; 15] {
+        let mut out = *raw;
+        for &(_, m, e, _, lower, _) in &LIMBS {
+            let Some(l2) = self.lengths[lower as usize] else {
+                continue;
+            };
+            let (Some(mm), Some(me)) = (out[m], out[e]) else {
+                continue;
+            };
+            if !(finite(mm.position_m) && finite(me.position_m)) {
+                continue;
+            }
+            if norm(sub(me.position_m, mm.position_m)) > self.config.limb_gate_ratio * l2 {
+                let drop = if mm.confidence <= me.confidence { m } else { e };
+                out[drop] = None;
+                self.counters.implausible[drop] += 1;
             }
         }
         out

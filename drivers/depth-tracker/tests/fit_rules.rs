@@ -114,33 +114,56 @@ fn a_hand_out_of_the_arms_reach_is_rejected() {
 }
 
 #[test]
-fn a_hand_too_far_from_its_measured_elbow_is_rejected() {
+fn a_hand_and_elbow_too_far_apart_lose_the_less_confident() {
     let pose = pose();
-    let hand = Joint::LeftHand as usize;
+    let (elbow, hand) = (Joint::LeftElbow as usize, Joint::LeftHand as usize);
+    let (s, e, h) = (
+        pose[Joint::LeftShoulder],
+        pose[Joint::LeftElbow],
+        pose[Joint::LeftHand],
+    );
     let mut noise = Noise(5);
-    let (mut f, t) = warmed(FitConfig::default(), &pose, &mut noise);
-    let forearm = f.bone_lengths()[depth_tracker::fit::BoneClass::Forearm as usize].unwrap();
-    // still within the arm's reach from the shoulder, but 1.5 forearms from the elbow
-    let e = pose[Joint::LeftElbow];
-    let s = pose[Joint::LeftShoulder];
-    let out = sub(e, s);
-    let n = dist(e, s);
-    let far = [
-        e[0] + out[0] / n * 1.5 * forearm,
-        e[1] + out[1] / n * 1.5 * forearm,
-        e[2] + out[2] / n * 1.5 * forearm,
-    ];
-    assert!(dist(far, s) > 1.3 * forearm);
+    let (f0, t) = warmed(FitConfig::default(), &pose, &mut noise);
+    let forearm = f0.bone_lengths()[depth_tracker::fit::BoneClass::Forearm as usize].unwrap();
+    let upper = f0.bone_lengths()[depth_tracker::fit::BoneClass::UpperArm as usize].unwrap();
+
+    // a wrong hand, less confident than the elbow: 1.4 forearms in front of the elbow, yet
+    // within the arm's reach from the shoulder (only the elbow gate sees it)
+    let far = [e[0], e[1], e[2] - 1.4 * forearm];
+    assert!(dist(far, s) < 1.1 * (upper + forearm));
+    let mut f = f0.clone();
     let mut raw = noise.raw(&pose, 0.0);
-    raw[hand].as_mut().unwrap().position_m = far;
+    raw[hand] = Some(JointEstimate {
+        position_m: far,
+        confidence: 0.6,
+    });
+    let out = f.update_joints(&raw, t);
+    assert_eq!(f.counters().implausible[hand], 1);
+    assert_eq!(f.counters().implausible[elbow], 0);
+    assert!(dist(out.joints[hand].unwrap(), h) < 0.02);
+
+    // a wrong elbow, less confident than the hand: the elbow goes, and is placed from
+    // shoulder and hand where it was
+    let wrong = [s[0], s[1] - 0.05, s[2] - 0.3];
+    assert!(dist(wrong, s) < 1.3 * upper && dist(wrong, h) > 1.3 * forearm);
+    let mut f = f0.clone();
+    let mut raw = noise.raw(&pose, 0.0);
+    raw[elbow] = Some(JointEstimate {
+        position_m: wrong,
+        confidence: 0.3,
+    });
+    let out = f.update_joints(&raw, t);
+    assert_eq!(f.counters().implausible[elbow], 1);
+    assert_eq!(f.counters().implausible[hand], 0);
+    let p = out.joints[elbow].unwrap();
+    assert!(dist(p, e) < 0.03, "elbow {:.0} mm off", dist(p, e) * 1e3);
+
+    // a consistent hand moved 5 cm is kept
+    let mut f = f0.clone();
+    let mut raw = noise.raw(&pose, 0.0);
+    raw[hand].as_mut().unwrap().position_m = [h[0], h[1] + 0.03, h[2] - 0.04];
     f.update_joints(&raw, t);
-    assert_eq!(f.counters().implausible[hand], 1);
-    // a plausible hand (moved 10 cm, still on a reachable place) is kept
-    let mut raw = noise.raw(&pose, 0.0);
-    let h = pose[Joint::LeftHand];
-    raw[hand].as_mut().unwrap().position_m = [h[0], h[1] + 0.05, h[2] - 0.05];
-    f.update_joints(&raw, t + DT);
-    assert_eq!(f.counters().implausible[hand], 1);
+    assert_eq!(f.counters().implausible, [0; 15]);
 }
 
 #[test]
