@@ -101,6 +101,52 @@ fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> (SimulatedSession, Vec
             other => out.records.push(other.clone()),
         }
     }
+    // the true bone lengths (medians over the rendered frames), beside the fitter's
+    let mut truth: Vec<Vec<f64>> = vec![Vec::new(); 9];
+    for r in &s.records {
+        if let Record::Skeleton(f) = r {
+            let j = |i: usize| f.joints[i];
+            let pelvis = match (j(9), j(12)) {
+                (Some(a), Some(b)) => Some([0, 1, 2].map(|k| 0.5 * (a[k] + b[k]))),
+                _ => None,
+            };
+            let node = |i: usize| if i == 15 { pelvis } else { j(i) };
+            // (parent, child, class) as in the fitter's bone tree
+            for (a, b, k) in [
+                (2, 1, 0),
+                (1, 0, 1),
+                (1, 3, 2),
+                (3, 4, 3),
+                (4, 5, 4),
+                (2, 15, 5),
+                (15, 9, 6),
+                (9, 10, 7),
+                (10, 11, 8),
+            ] {
+                if let (Some(p), Some(q)) = (node(a), node(b)) {
+                    truth[k].push(
+                        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2))
+                            .sqrt(),
+                    );
+                }
+            }
+        }
+    }
+    let fitted = tracker.bone_lengths();
+    let lengths: Vec<String> = truth
+        .iter_mut()
+        .zip(fitted)
+        .map(|(v, f)| {
+            v.sort_by(f64::total_cmp);
+            let t = v.get(v.len() / 2).copied().unwrap_or(f64::NAN);
+            format!("{:.0}/{:.0}", f.unwrap_or(f64::NAN) * 1e3, t * 1e3)
+        })
+        .collect();
+    eprintln!(
+        "bone lengths fitted/true mm (torso-neck, neck-head, clavicle, upper arm, forearm, \
+         torso-pelvis, half pelvis, thigh, shank): {}",
+        lengths.join(", ")
+    );
     let c = tracker.fit_counters();
     eprintln!(
         "fitter: bone lengths {:?}; implausible raw joints rejected {:?}; mid joints predicted {:?}",
