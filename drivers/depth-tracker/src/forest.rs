@@ -891,6 +891,28 @@ fn parse_tree(text: &[u8]) -> Result<Tree, ParseError> {
     })
 }
 
+/// The shared forest ([`locate_shared_forest`]) for tests, benches and examples, loaded once
+/// per process. `None` (after a note on stderr) when it is absent; a panic when it is absent and
+/// `CI=true`, since a test that needs the forest must then fail, not skip.
+pub fn shared_forest_for_tests() -> Option<std::sync::Arc<Forest>> {
+    static FOREST: std::sync::OnceLock<Option<std::sync::Arc<Forest>>> = std::sync::OnceLock::new();
+    let forest = FOREST.get_or_init(|| {
+        let dir = locate_shared_forest()?;
+        let t0 = std::time::Instant::now();
+        let f = Forest::load_dir(&dir).expect("loading the shared forest");
+        eprintln!("loaded the forest in {:.1} s", t0.elapsed().as_secs_f64());
+        Some(std::sync::Arc::new(f))
+    });
+    if forest.is_none() {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "the PCL forest is required on CI (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
+        );
+        eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
+    }
+    forest.clone()
+}
+
 /// The directory of the shared PCL forest: `$SESC_FOREST_DIR`, else the first
 /// `shared/models/pcl-people-forest` found walking up from `CARGO_MANIFEST_DIR` (run time,
 /// else build time), else `/work/shared/models/pcl-people-forest`; only a directory holding
@@ -940,7 +962,6 @@ mod tests {
     use kinect_v1::render::{self, Joint, Pose, RenderOptions, SceneChoice};
     use kinect_v1::Intrinsics;
     use proptest::prelude::*;
-    use std::sync::OnceLock;
 
     const BG: u16 = BACKGROUND_MM;
 
@@ -1298,26 +1319,8 @@ mod tests {
 
     // ---- The real forest -------------------------------------------------------------
 
-    /// The shared forest, loaded once per test binary; `None` (after a note) when absent,
-    /// a failure when absent on CI.
-    fn real_forest() -> Option<&'static Forest> {
-        static FOREST: OnceLock<Option<Forest>> = OnceLock::new();
-        let forest = FOREST.get_or_init(|| {
-            let dir = locate_shared_forest()?;
-            let t0 = std::time::Instant::now();
-            let f = Forest::load_dir(&dir).expect("loading the shared forest");
-            eprintln!("loaded the forest in {:.1} s", t0.elapsed().as_secs_f64());
-            Some(f)
-        });
-        if forest.is_none() {
-            assert!(
-                std::env::var("CI").as_deref() != Ok("true"),
-                "the PCL forest is required on CI \
-                 (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
-            );
-            eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
-        }
-        forest.as_ref()
+    fn real_forest() -> Option<std::sync::Arc<Forest>> {
+        shared_forest_for_tests()
     }
 
     #[test]

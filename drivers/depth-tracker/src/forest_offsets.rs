@@ -2,11 +2,11 @@
 //! [`FOREST_OFFSETS`] (ignored; it prints the table) and the held-out evaluation of the whole
 //! [`Tracker`] with it against [`DEFAULT_OFFSETS`].
 
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 use kinect_v1::render::{render_raw, Joint, Pose, RenderOptions};
 
-use crate::forest::{locate_shared_forest, Forest};
+use crate::forest::Forest;
 use crate::joints::v3::{dist, dot, norm, sub};
 use crate::joints::{
     estimate_joints, JointConfig, JointOffset, LabelledPoint, DEFAULT_OFFSETS, FOREST_OFFSETS,
@@ -17,21 +17,7 @@ use crate::tracker::{Tracker, TrackerSettings};
 /// The shared forest, loaded once per test binary; `None` (after a note) when absent, a
 /// failure when absent on CI.
 fn real_forest() -> Option<Arc<Forest>> {
-    static FOREST: OnceLock<Option<Arc<Forest>>> = OnceLock::new();
-    let forest = FOREST.get_or_init(|| {
-        let dir = locate_shared_forest()?;
-        Some(Arc::new(
-            Forest::load_dir(&dir).expect("loading the shared forest"),
-        ))
-    });
-    if forest.is_none() {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "the PCL forest is required on CI (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
-        );
-        eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
-    }
-    forest.clone()
+    crate::forest::shared_forest_for_tests()
 }
 
 const FPS: f64 = 30.0;

@@ -2,7 +2,7 @@
 //! a missing elbow, the adaptive smoothing; and the whole tracker on noisy rendered depth of a
 //! held posture with the real forest (steady segments, every joint present).
 
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 use depth_tracker::fit::{two_link_mid, FitConfig, SkeletonEstimate, SkeletonFitter};
 use depth_tracker::joints::JointEstimate;
@@ -275,21 +275,7 @@ fn adaptive_smoothing_steadies_a_still_joint_and_follows_a_move() {
 // ---- The whole tracker on rendered depth with the real forest ------------------------------
 
 fn real_forest() -> Option<Arc<Forest>> {
-    static FOREST: OnceLock<Option<Arc<Forest>>> = OnceLock::new();
-    let forest = FOREST.get_or_init(|| {
-        let dir = depth_tracker::forest::locate_shared_forest()?;
-        Some(Arc::new(
-            Forest::load_dir(&dir).expect("loading the shared forest"),
-        ))
-    });
-    if forest.is_none() {
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "the PCL forest is required on CI (shared/models/pcl-people-forest or SESC_FOREST_DIR)"
-        );
-        eprintln!("note: PCL forest not found, test skipped (set SESC_FOREST_DIR)");
-    }
-    forest.clone()
+    depth_tracker::forest::shared_forest_for_tests()
 }
 
 /// The segments the static-posture detector checks (limbs; the torso is steady anyway).
