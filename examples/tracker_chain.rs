@@ -55,7 +55,7 @@ fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> (SimulatedSession, Vec
     let options = RenderOptions {
         noise_sigma_raw: 0.5,
         dropout: 0.02,
-        gravity_mps2: [0, 1, 2].map(|i| -GRAVITY_MPS2 * camera.rotation[2][i]),
+        gravity_mps2: camera.gravity_in_camera(GRAVITY_MPS2),
         ..RenderOptions::default()
     };
     let mut tracker = Tracker::new(forest.clone(), TrackerSettings::default());

@@ -194,14 +194,8 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
         });
     }
     if args.kinect {
-        let mut settings = match &args.config {
-            Some(p) => sesc::daemon::run::load_config(Some(p), &Default::default())?.kinect,
-            None => sesc::daemon::kinect::KinectSettings::default(),
-        };
-        if let Some(f) = &args.forest {
-            settings.forest_dir = f.clone();
-        }
-        settings.check()?;
+        let settings =
+            super::kinect::kinect_settings(args.config.as_deref(), args.forest.as_deref())?;
         let forest = std::sync::Arc::new(settings.load_forest()?);
         sources.push(Box::new(SkeletonSourceTask::new(
             KinectSkeletonSource::new(settings, forest, clock),

@@ -189,9 +189,7 @@ pub fn run_render(args: RenderArgs) -> CliResult<()> {
         Some(path) => {
             let (poses, camera) = recording_poses(path, &args)?;
             if let Some(c) = camera {
-                // gravity (board −z) seen in the camera frame: Rᵀ·(0, 0, −g)
-                let r = c.rotation;
-                options.gravity_mps2 = [0, 1, 2].map(|i| -GRAVITY_MPS2 * r[2][i]);
+                options.gravity_mps2 = c.gravity_in_camera(GRAVITY_MPS2);
             }
             poses
         }
@@ -239,6 +237,24 @@ pub struct TrackArgs {
     pub forest: Option<PathBuf>,
 }
 
+/// The `[kinect]` settings of the daemon's configuration `config` (defaults without one), with
+/// `--forest` overriding `kinect.forest_dir`, checked: what `sesc track` and `sesc record
+/// --kinect` run the tracker with.
+pub fn kinect_settings(
+    config: Option<&Path>,
+    forest: Option<&Path>,
+) -> CliResult<sesc::daemon::kinect::KinectSettings> {
+    let mut settings = match config {
+        Some(p) => sesc::daemon::run::load_config(Some(p), &Default::default())?.kinect,
+        None => sesc::daemon::kinect::KinectSettings::default(),
+    };
+    if let Some(f) = forest {
+        settings.forest_dir = f.to_path_buf();
+    }
+    settings.check()?;
+    Ok(settings)
+}
+
 /// Per-joint errors against the renderer's truth.
 #[derive(Default)]
 struct JointErrors {
@@ -255,18 +271,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     use sesc::daemon::kinect::{camera_estimate, skeleton_frame};
     use sesc::recording::{AccelSample, Header, RecordingWriter};
 
-    let mut settings = match &args.config {
-        Some(p) => {
-            sesc::daemon::run::load_config(Some(p), &Default::default())
-                .map_err(|e| e.to_string())?
-                .kinect
-        }
-        None => sesc::daemon::kinect::KinectSettings::default(),
-    };
-    if let Some(f) = &args.forest {
-        settings.forest_dir = f.clone();
-    }
-    settings.check()?;
+    let settings = kinect_settings(args.config.as_deref(), args.forest.as_deref())?;
     let started = std::time::Instant::now();
     let forest = std::sync::Arc::new(settings.load_forest()?);
     eprintln!("forest loaded in {:.1} s", started.elapsed().as_secs_f64());

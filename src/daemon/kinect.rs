@@ -238,3 +238,27 @@ impl SkeletonSource for KinectSkeletonSource {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tracker's joints (kinect_v1's enum) are copied into a recording frame by index:
+    /// the two lists must name the same joints in the same order.
+    #[test]
+    fn the_trackers_joints_are_the_recordings_first_fifteen() {
+        for (i, j) in depth_tracker::Joint::ALL.iter().enumerate() {
+            assert_eq!(j.name(), crate::recording::Joint::ALL[i].name());
+        }
+        let mut e = depth_tracker::fit::SkeletonEstimate::EMPTY;
+        e.joints[5] = Some([0.1, 0.2, 2.0]);
+        e.confidence[5] = 1.5;
+        let f = skeleton_frame(3.0, &e);
+        assert_eq!(
+            f.joint(crate::recording::Joint::LeftHand),
+            Some([0.1, 0.2, 2.0])
+        );
+        assert_eq!(f.confidence[5], Some(1.0), "confidence clamped to 0..1");
+        assert_eq!(f.joints.iter().flatten().count(), 1);
+    }
+}

@@ -205,6 +205,13 @@ impl CameraPose {
         ]
     }
 
+    /// Gravity of magnitude `g_mps2` (board −z) seen in the camera frame, `Rᵀ·(0, 0, −g)`: what
+    /// the camera's accelerometer reads in this pose (recording-format.md: pointing down).
+    pub fn gravity_in_camera(&self, g_mps2: f64) -> [f64; 3] {
+        let r = &self.rotation;
+        [-g_mps2 * r[2][0], -g_mps2 * r[2][1], -g_mps2 * r[2][2]]
+    }
+
     /// Maps a point from the board frame to the camera frame (the inverse transform).
     pub fn board_to_camera(&self, p: [f64; 3]) -> [f64; 3] {
         let r = &self.rotation;

@@ -384,9 +384,7 @@ pub fn simulate(config: &SimulationConfig) -> Result<SimulatedSession, Simulatio
     {
         let mut trng = stream_rng(config.seed, session::ACCEL_TIMES);
         let mut nrng = stream_rng(config.seed, session::ACCEL_NOISE);
-        let r = &camera.rotation;
-        // Rᵀ · (0, 0, −g): gravity in the camera frame.
-        let g = [-G * r[2][0], -G * r[2][1], -G * r[2][2]];
+        let g = camera.gravity_in_camera(G);
         let bias: [f64; 3] = match &noise.accel_noise {
             Some(a) => std::array::from_fn(|_| normal(&mut nrng) * a.bias_sd_mps2),
             None => [0.0; 3],

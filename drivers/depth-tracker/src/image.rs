@@ -32,15 +32,13 @@ pub fn raw_to_mm_table() -> Vec<u16> {
 impl DepthImage {
     /// Converts one 640×480 11-bit frame with a table from [`raw_to_mm_table`].
     pub fn from_raw(raw: &[u16], table: &[u16]) -> DepthImage {
-        let mm = raw
-            .iter()
-            .map(|&r| table.get(r as usize).copied().unwrap_or(0))
-            .collect();
-        DepthImage {
+        let mut image = DepthImage {
             width: WIDTH,
             height: HEIGHT,
-            mm,
-        }
+            mm: Vec::with_capacity(WIDTH * HEIGHT),
+        };
+        image.fill_from_raw(raw, table);
+        image
     }
 
     /// [`DepthImage::from_raw`] into an existing image, reusing its buffer.
