@@ -2,12 +2,13 @@
 //! `source.skeleton = "bridge"`, the example client `scripts/bridge_client.py` sending NiTE
 //! frames in millimetres, and a socket client seeing them as canonical skeletons in metres.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
+mod server_support;
+
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
+use serde_json::json;
+use server_support::TestClient;
 
 fn python3() -> bool {
     let ok = Command::new("python3")
@@ -53,14 +54,8 @@ fn a_nite_tracker_feeds_the_daemon_through_the_bridge() {
         assert!(Instant::now() < deadline, "no sockets");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let stream = UnixStream::connect(&socket).unwrap();
-    stream
-        .set_read_timeout(Some(Duration::from_secs(20)))
-        .unwrap();
-    let mut reader = BufReader::new(stream.try_clone().unwrap());
-    let mut w = stream;
-    w.write_all(b"{\"id\":1,\"cmd\":\"subscribe\",\"streams\":[\"raw\"]}\n")
-        .unwrap();
+    let (mut c, _) = TestClient::connect_hello(&socket);
+    c.request(json!({"id": 1, "cmd": "subscribe", "streams": ["raw"]}));
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/bridge_client.py");
     let mut client = Command::new("python3")
         .arg(script)
@@ -79,11 +74,8 @@ fn a_nite_tracker_feeds_the_daemon_through_the_bridge() {
         .spawn()
         .unwrap();
     let mut skeletons = Vec::new();
-    let mut line = String::new();
     while skeletons.len() < 20 {
-        line.clear();
-        assert!(reader.read_line(&mut line).unwrap() > 0, "closed");
-        let m: Value = serde_json::from_str(&line).unwrap();
+        let m = c.next().expect("closed");
         if m["type"] == "raw" && m["source"] == "skeleton" {
             skeletons.push(m);
         }
@@ -109,15 +101,7 @@ fn a_nite_tracker_feeds_the_daemon_through_the_bridge() {
             "{m}"
         );
     }
-    w.write_all(b"{\"id\":2,\"cmd\":\"status\"}\n").unwrap();
-    let status = loop {
-        line.clear();
-        assert!(reader.read_line(&mut line).unwrap() > 0, "closed");
-        let m: Value = serde_json::from_str(&line).unwrap();
-        if m["type"] == "reply" && m["id"] == 2 {
-            break m;
-        }
-    };
+    let status = c.request(json!({"id": 2, "cmd": "status"}));
     assert!(
         status["result"]["sources"]
             .as_array()

@@ -2,14 +2,15 @@
 //! real `sesc` binary, the real driver code on Debian's fake libfreenect, the built-in tracker
 //! with the real PCL forest, the daemon's socket.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
+mod server_support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use kinect_v1::render::{render_fakenect_dir, Pose, RenderOptions};
-use serde_json::Value;
+use serde_json::json;
+use server_support::TestClient;
 use sesc::recording::{Joint, Record, RecordingReader};
 
 const FAKE_DIR: &str = "/usr/lib/x86_64-linux-gnu/fakenect";
@@ -181,24 +182,18 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
         .spawn()
         .unwrap();
     wait_for_socket(&socket);
-    let stream = UnixStream::connect(&socket).unwrap();
-    stream
+    let mut c = TestClient::connect(&socket);
+    // the hello may wait for the forest to load on a busy machine
+    c.writer
         .set_read_timeout(Some(Duration::from_secs(30)))
         .unwrap();
-    let mut reader = BufReader::new(stream.try_clone().unwrap());
-    let mut w = stream;
-    w.write_all(b"{\"id\":1,\"cmd\":\"subscribe\",\"streams\":[\"raw\"]}\n")
-        .unwrap();
+    assert_eq!(c.next().expect("a hello")["type"], "hello");
+    c.request(json!({"id": 1, "cmd": "subscribe", "streams": ["raw"]}));
     let mut skeletons = 0;
     let mut accels = 0;
-    let mut line = String::new();
     let deadline = Instant::now() + Duration::from_secs(60);
     while skeletons < 30 && Instant::now() < deadline {
-        line.clear();
-        if reader.read_line(&mut line).unwrap_or(0) == 0 {
-            break;
-        }
-        let m: Value = serde_json::from_str(&line).unwrap();
+        let Some(m) = c.next() else { break };
         if m["type"] == "raw" && m["source"] == "skeleton" {
             let joints = m["sample"]["joints"].as_object().unwrap();
             assert!(joints.len() >= 13, "{m}");
@@ -214,15 +209,7 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
     }
     assert!(skeletons >= 30, "{skeletons} skeleton samples");
     assert!(accels > 0, "no accelerometer sample");
-    w.write_all(b"{\"id\":2,\"cmd\":\"status\"}\n").unwrap();
-    let status = loop {
-        line.clear();
-        assert!(reader.read_line(&mut line).unwrap() > 0, "closed");
-        let m: Value = serde_json::from_str(&line).unwrap();
-        if m["type"] == "reply" && m["id"] == 2 {
-            break m;
-        }
-    };
+    let status = c.request(json!({"id": 2, "cmd": "status"}));
     let sources = status["result"]["sources"].as_array().unwrap();
     assert!(sources.iter().any(|s| s["source"] == "kinect"), "{status}");
     // the camera pose the pipeline uses came from the scene: 0.8 m above the floor, level
