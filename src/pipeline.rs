@@ -131,7 +131,7 @@ pub fn process_records(
     let camera_pose = header
         .camera
         .pose_in_board
-        .or(settings.camera.pose_in_board.map(CameraPose::from))
+        .or(settings.camera.pose_in_board)
         .ok_or_else(|| PipelineError::NoCameraPose(name.to_string()))?;
     let sig = &settings.signal;
     let settings_error = |e: SignalError| PipelineError::Settings(name.to_string(), e.to_string());

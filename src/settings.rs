@@ -11,24 +11,8 @@ use crate::signal::{SignalError, SignalSettings};
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraSettings {
-    pub pose_in_board: Option<CameraPoseSetting>,
-}
-
-/// `p_board = rotation · p_camera + translation_m`, rotation row by row.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraPoseSetting {
-    pub rotation: [[f64; 3]; 3],
-    pub translation_m: [f64; 3],
-}
-
-impl From<CameraPoseSetting> for CameraPose {
-    fn from(c: CameraPoseSetting) -> CameraPose {
-        CameraPose {
-            rotation: c.rotation,
-            translation_m: c.translation_m,
-        }
-    }
+    /// `p_board = rotation · p_camera + translation_m`, rotation row by row.
+    pub pose_in_board: Option<CameraPose>,
 }
 
 /// Everything the offline analysis (and the daemon's pipeline) is configured by.
@@ -123,7 +107,7 @@ mod tests {
         s.static_posture.window_s = -1.0;
         assert!(s.check().unwrap_err().contains("static_posture.window_s"));
         let mut s = AnalysisSettings::default();
-        s.camera.pose_in_board = Some(CameraPoseSetting {
+        s.camera.pose_in_board = Some(CameraPose {
             rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]],
             translation_m: [0.0, 2.8, 0.8],
         });

@@ -10,7 +10,8 @@ use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::{AxisMap, Event, Kinect};
 
 use crate::daemon::clock::MonotonicClock;
-use crate::daemon::skeleton::{CameraPoseEstimate, SkeletonEvent, SkeletonSource};
+use crate::daemon::skeleton::{SkeletonEvent, SkeletonSource};
+use crate::recording::CameraPoseEstimate;
 use crate::recording::{AccelSample, CameraPose, SkeletonFrame};
 
 /// How the accelerometer's axes map to the camera frame (kinect_v1::accel; unverified on

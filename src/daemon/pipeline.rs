@@ -16,11 +16,11 @@ use crate::daemon::config::DaemonConfig;
 use crate::daemon::interfaces::{CommandRequest, Publisher};
 use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
-use crate::daemon::skeleton::CameraPoseEstimate;
 use crate::daemon::source::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
 use crate::pipeline::Tick;
 use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
+use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, Subject};
 use crate::store::{Store, SubjectRecord};
 
@@ -113,7 +113,7 @@ impl DaemonPipeline {
             }
         };
         let analysis = config.analysis();
-        let camera = analysis.camera.pose_in_board.map(Into::into);
+        let camera = analysis.camera.pose_in_board;
         let header = Header {
             camera: crate::recording::CameraInfo {
                 pose_in_board: camera,

@@ -12,22 +12,7 @@ use std::time::{Duration, Instant};
 
 use crate::daemon::clock::{Clock, MonotonicClock};
 use crate::daemon::source::{SampleSink, Source, SourceEvent, StopFlag};
-use crate::recording::{AccelSample, CameraPose, Record, RecordingReader, SkeletonFrame};
-
-/// The camera's pose worked out from the scene (gravity and the floor, and the board where it
-/// was found), for the pipeline when the configuration gives none.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CameraPoseEstimate {
-    pub pose: CameraPose,
-    /// Height of the camera's optical centre above the floor (m).
-    pub height_above_floor_m: f64,
-    /// Camera pitch and roll from the vertical (degrees), for the logs and `sesc devices`.
-    pub pitch_degs: f64,
-    pub roll_degs: f64,
-    /// True when the board was found in the depth image (its centre and heading); false when
-    /// only gravity and the floor were (the horizontal placement then comes from settings).
-    pub board_found: bool,
-}
+use crate::recording::{AccelSample, CameraPoseEstimate, Record, RecordingReader, SkeletonFrame};
 
 /// What a skeleton source yields. Times are seconds on the daemon's clock.
 // Frames are ~1 kB inline, as in SourceEvent: boxing would cost an allocation per frame.

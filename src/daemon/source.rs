@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use crate::daemon::skeleton::CameraPoseEstimate;
+use crate::recording::CameraPoseEstimate;
 use crate::recording::{AccelSample, BoardSample, Header, SkeletonFrame};
 
 /// What a source sends. Sample times are seconds on the pipeline's clock (stamped on arrival).

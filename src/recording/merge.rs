@@ -7,7 +7,7 @@
 //! never decreases). Memory is bounded by the records inside one window.
 
 use super::error::RecordingError;
-use super::types::Record;
+use sesc_types::Record;
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 

@@ -8,13 +8,16 @@ mod error;
 mod json;
 mod merge;
 mod reader;
-mod types;
 mod writer;
 
 pub use error::{ErrorKind, RecordingError};
 pub use merge::{MergedRecords, DEFAULT_REORDER_WINDOW_S};
 pub use reader::{ReaderStats, RecordingReader, MAX_LINE_BYTES};
-pub use types::*;
+pub use sesc_types::{
+    AccelSample, BoardInfo, BoardSample, CameraInfo, CameraPose, CameraPoseEstimate, Header, Joint,
+    Mark, Record, Sex, SkeletonFrame, Source, Subject, SubjectFaces, DEFAULT_SENSOR_SPACING_MM,
+    FORMAT_NAME, FORMAT_VERSION, JOINT_COUNT,
+};
 pub use writer::{RecordingWriter, ZSTD_LEVEL};
 
 /// Tolerance on `R·Rᵀ = I` and `det R = 1` for `camera.pose_in_board.rotation`.

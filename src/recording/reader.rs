@@ -3,9 +3,9 @@
 use super::error::{ErrorKind, RecordingError};
 use super::json::{parse_line, ParseFailure};
 use super::merge::MergedRecords;
-use super::types::*;
 use super::{monotonic_index, rotation_defect};
 use serde_json::{Map, Value};
+use sesc_types::*;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, Read};

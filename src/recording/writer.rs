@@ -1,8 +1,8 @@
 //! Writer of recording files (plain JSON Lines or zstd-compressed).
 
 use super::error::{ErrorKind, RecordingError};
-use super::types::*;
 use super::{monotonic_index, rotation_defect};
+use sesc_types::*;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;

@@ -1,7 +1,12 @@
-//! The data types of recording format version 1 (`shared/docs/recording-format.md`).
+//! The vocabulary every sesc crate shares (docs/spec/recording-format.md): the joints in their
+//! canonical order, skeleton frames, board and accelerometer samples, the recording header and
+//! the camera pose.
 //!
-//! These are plain values: parsing and writing live in `reader.rs` / `writer.rs`, so that the
-//! rest of the project (signal path, simulator, drivers' adapters) depends on the types only.
+//! These are plain values with serde derives and no other dependency: parsing and writing the
+//! recording format live in the core's `recording` module, the devices in `drivers/`, so that
+//! the drivers and the core name one joint, one frame and one pose the same way.
+
+use serde::{Deserialize, Serialize};
 
 /// The `format` string every recording header carries.
 pub const FORMAT_NAME: &str = "sesc-recording";
@@ -13,7 +18,8 @@ pub const DEFAULT_SENSOR_SPACING_MM: [f64; 2] = [433.0, 238.0];
 
 /// Joints a recording may carry. The first 15 are the canonical OpenNI/NiTE joints, named for
 /// the subject's own left and right; the rest are optional extras some trackers give.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Joint {
     Head,
     Neck,
@@ -186,8 +192,10 @@ impl Default for BoardInfo {
     }
 }
 
-/// A rigid transform `p_board = rotation · p_camera + translation_m` (rotation row by row).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// A rigid transform `p_board = rotation · p_camera + translation_m` (rotation row by row), as
+/// in a recording header's `camera.pose_in_board` and the configuration's `[camera.pose_in_board]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CameraPose {
     pub rotation: [[f64; 3]; 3],
     pub translation_m: [f64; 3],
@@ -206,7 +214,7 @@ impl CameraPose {
     }
 
     /// Gravity of magnitude `g_mps2` (board −z) seen in the camera frame, `Rᵀ·(0, 0, −g)`: what
-    /// the camera's accelerometer reads in this pose (recording-format.md: pointing down).
+    /// the camera's accelerometer reads in this pose (docs/spec/recording-format.md: pointing down).
     pub fn gravity_in_camera(&self, g_mps2: f64) -> [f64; 3] {
         let r = &self.rotation;
         [-g_mps2 * r[2][0], -g_mps2 * r[2][1], -g_mps2 * r[2][2]]
@@ -227,6 +235,23 @@ impl CameraPose {
             r[0][2] * d[0] + r[1][2] * d[1] + r[2][2] * d[2],
         ]
     }
+}
+
+/// The camera's pose worked out from the scene (gravity and the floor, and the board where it
+/// was found), with what a person checks it by: the depth tracker makes it, the daemon's
+/// pipeline uses it when the configuration gives no pose, `status` and `sesc devices` show it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CameraPoseEstimate {
+    pub pose: CameraPose,
+    /// Height of the camera's optical centre above the floor (m).
+    pub height_above_floor_m: f64,
+    /// Camera pitch and roll from the vertical (degrees): pitch positive looking down, roll
+    /// positive when the camera's +x side is lower.
+    pub pitch_degs: f64,
+    pub roll_degs: f64,
+    /// True when the board was found in the depth image (its centre and heading); false when
+    /// only gravity and the floor were (the horizontal placement then comes from settings).
+    pub board_found: bool,
 }
 
 /// The header's `camera` object.
@@ -382,5 +407,38 @@ impl Record {
             Record::Accel(_) => Source::Accel,
             Record::Mark(_) => Source::Mark,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn serde_names_are_the_recording_names() {
+        for j in Joint::ALL {
+            let json = serde_json::to_string(&j).unwrap();
+            assert_eq!(json, format!("\"{}\"", j.name()));
+            assert_eq!(Joint::from_name(j.name()), Some(j));
+            assert_eq!(Joint::ALL[j.index()], j);
+        }
+        assert_eq!(&Joint::ALL[..15], &Joint::CANONICAL[..]);
+    }
+
+    #[test]
+    fn a_camera_pose_round_trips_and_refuses_unknown_keys() {
+        let pose = CameraPose {
+            rotation: [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]],
+            translation_m: [0.0, -2.5, 0.8],
+        };
+        let p = [0.1, 0.2, 2.4];
+        let back = pose.board_to_camera(pose.camera_to_board(p));
+        for k in 0..3 {
+            assert!((back[k] - p[k]).abs() < 1e-12);
+        }
+        let json = serde_json::to_string(&pose).unwrap();
+        assert_eq!(serde_json::from_str::<CameraPose>(&json).unwrap(), pose);
+        let extra = json.replacen('{', "{\"scale\":1,", 1);
+        assert!(serde_json::from_str::<CameraPose>(&extra).is_err());
     }
 }
