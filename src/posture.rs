@@ -1,5 +1,5 @@
 //! Static postures: windows of the 15 Hz series in which the subject holds still, merged into
-//! postures, exactly as `shared/docs/sesc-model.md` defines them.
+//! postures, exactly as `docs/spec/sesc-model.md` defines them.
 //!
 //! A window of `window_s` (1 s = 15 ticks) is static when every tick is valid (CoP, load and the
 //! pose), the population standard deviation of the CoP is strictly below `cop_std_max_mm` on each

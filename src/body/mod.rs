@@ -1,4 +1,4 @@
-//! The 9-segment body model of `shared/docs/sesc-model.md` and the SESC equation.
+//! The 9-segment body model of `docs/spec/sesc-model.md` and the SESC equation.
 //!
 //! Everything here is in the board (world) frame, metres. A [`BodyPose`] holds what the SESC
 //! needs from a skeleton: the root origin `d1` (hip centre), the torso frame `A1` and the unit

@@ -1,4 +1,4 @@
-//! Recording format version 1: the contract in `shared/docs/recording-format.md`.
+//! Recording format version 1: the contract in `docs/spec/recording-format.md`.
 //!
 //! [`RecordingReader`] streams a file (plain or `.zst`) record by record and refuses, with file
 //! and line, anything the contract does not allow; [`MergedRecords`] orders its records by `t`

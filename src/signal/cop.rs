@@ -1,4 +1,4 @@
-//! Centre of pressure from the Wii Balance Board's four loads (`shared/docs/recording-format.md`,
+//! Centre of pressure from the Wii Balance Board's four loads (`docs/spec/recording-format.md`,
 //! "Frames"): board frame, +x toward the right-hand sensors (TR, BR), +y toward the top sensors
 //! (TL, TR); loads in the board's order TR, BR, TL, BL.
 

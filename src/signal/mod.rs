@@ -1,6 +1,6 @@
 //! The signal path: centre of pressure, 15 Hz resampling, zero-phase Butterworth filtering.
 //!
-//! Data flow (see `docs/signal.md` and `shared/docs/sesc-model.md`, "Signal path"):
+//! Data flow (see `docs/signal.md` and `docs/spec/sesc-model.md` §6):
 //!
 //! 1. [`cop::centre_of_pressure`] turns the board's four loads into a CoP at the board's rate.
 //! 2. [`resample::GridResampler`] linearly interpolates each channel group (CoP + load, each

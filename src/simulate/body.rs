@@ -225,7 +225,7 @@ impl Body {
 }
 
 /// The SESC root: `d1` (mean of the hips) and `A1` (columns x, y, z), from joint positions, as
-/// `shared/docs/sesc-model.md` defines them.
+/// `docs/spec/sesc-model.md` defines them.
 pub(crate) fn torso_frame(j: &[V3; N_JOINTS]) -> (V3, Matrix3<f64>) {
     let d1 = (j[L_HIP] + j[R_HIP]) / 2.0;
     let x = ((j[R_SHOULDER] - j[L_SHOULDER]) + (j[R_HIP] - j[L_HIP])).normalize();

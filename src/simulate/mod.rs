@@ -3,7 +3,7 @@
 //! [`simulate`] produces an in-memory session recording (header and records of recording format
 //! version 1) of a synthetic subject on the board in front of the camera, together with its
 //! [`Truth`]: the subject, the exact SESC parameters, the camera pose, and every posture's true
-//! centre of mass and joints. The body is built so that the SESC of `shared/docs/sesc-model.md` is
+//! centre of mass and joints. The body is built so that the SESC of `docs/spec/sesc-model.md` is
 //! exact for it: identification on a noise-free run must recover the true parameters.
 //! See `docs/simulator.md`.
 //!

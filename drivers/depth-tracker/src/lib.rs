@@ -12,7 +12,7 @@
 //! 5. `joints` and `fit`: robust part centres moved from the surface to the joint centres, then
 //!    a kinematic skeleton with fixed bone lengths, joint limits and temporal smoothing.
 //!
-//! Frames and units: shared/docs/recording-format.md (camera frame, +y up, metres).
+//! Frames and units: docs/spec/recording-format.md (camera frame, +y up, metres).
 
 pub mod fit;
 pub mod forest;

@@ -1,4 +1,4 @@
-//! The 25 body-part labels of the PCL forest (shared/models/pcl-people-forest/README.md,
+//! The 25 body-part labels of the PCL forest (docs/tracker.md, "The forest";
 //! PCL `label_common.h`). L/R are the subject's own sides in an unmirrored image.
 
 use serde::{Deserialize, Serialize};

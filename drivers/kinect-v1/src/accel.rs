@@ -6,7 +6,7 @@
 //! about `[0, −9.81, 0]` for a level camera.
 //!
 //! Default mapping: **identity** (camera = freenect x, y, z, same signs). This is the assumption
-//! of shared/docs/kinect-v1.md §2.5 ("(0, −819, 0) for a level sensor; check that on hardware")
+//! of docs/spec/kinect-v1.md §2.5 ("(0, −819, 0) for a level sensor; check that on hardware")
 //! and matches the Microsoft SDK's documented convention for the same sensor (gravity direction,
 //! level = (0, −1, 0) g, +z forward). **It is not verified on hardware**: if a level unit reads
 //! +819 on y (an accelerometer measures specific force, which points up), configure

@@ -1,7 +1,7 @@
 //! Depth model: raw 11-bit disparity ↔ millimetres, intrinsics, back-projection.
 //!
 //! **Model: the Magnenat tangent fit** from the OpenKinect wiki page "Imaging Information"
-//! (quoted in shared/docs/kinect-v1.md §3.1):
+//! (quoted in docs/spec/kinect-v1.md §3.1):
 //!
 //! ```text
 //! z [m] = 0.1236 · tan(raw / 2842.5 + 1.1863)
@@ -18,7 +18,7 @@
 //! **Intrinsics**: Burrus's depth-camera calibration (doc §3.2): fx 594.214, fy 591.041,
 //! cx 339.308, cy 242.739 px, pixel centres at integer coordinates, no distortion.
 //!
-//! **Frame** (shared/docs/recording-format.md): +z along the optical axis into the scene, +y up,
+//! **Frame** (docs/spec/recording-format.md): +z along the optical axis into the scene, +y up,
 //! +x = y × z (right-handed). The image has v growing downwards and, for libfreenect's unmirrored
 //! depth image, u growing towards the camera's right; so both image axes are flipped:
 //! `x = −(u − cx)·z/fx`, `y = −(v − cy)·z/fy`. For a subject facing the sensor, +x is then the

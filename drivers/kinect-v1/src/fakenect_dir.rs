@@ -1,5 +1,5 @@
 //! Reading a fakenect recording directory without the fake library: `INDEX.txt` and the files it
-//! names (shared/docs/kinect-v1.md §2.4), for offline tools (`sesc track`) that must see every
+//! names (docs/spec/kinect-v1.md §2.4), for offline tools (`sesc track`) that must see every
 //! frame, in order, as fast as they can. The live path plays the same directories through
 //! libfreenect's fake library instead ([`crate::Kinect`]), which paces and may drop frames.
 

@@ -4,7 +4,7 @@
 //! recordings ([`render`]).
 //!
 //! Pure device driver: its own types, no dependency on the `sesc` crate. Facts and sources:
-//! shared/docs/kinect-v1.md; frames and units: docs/recording-format.md.
+//! docs/spec/kinect-v1.md; frames and units: docs/spec/recording-format.md.
 
 pub mod accel;
 pub mod depth;
