@@ -150,7 +150,7 @@ pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
 /// the least-squares fit (for this parametrisation: the mean body-frame residual) of truth −
 /// estimate over the real forest's labels of 156 renders (noise 0.5 raw, 2 % dropout, board
 /// and floor, through scene → segment → forest → [`estimate_joints`], before the kinematic
-/// fit) of the 39 calibration postures of [`crate::poses::calibration_set`] (arms forward,
+/// fit) of the 39 calibration postures of `poses::calibration_set` (testkit) (arms forward,
 /// sideways and up, leans, bent knees, feet apart; 2.3–2.9 m, camera 0.8–1.0 m), residuals
 /// over 0.3 m (a lost part) left out; left and right fitted apart, the forest's labels being
 /// far from mirror-symmetric (the right elbow and hand centres sit 4 cm too high, the left

@@ -12,6 +12,10 @@
 //! 5. `joints` and `fit`: robust part centres moved from the surface to the joint centres, then
 //!    a kinematic skeleton with fixed bone lengths, joint limits and temporal smoothing.
 //!
+//! Test plumbing (`poses`: posture sets; `truth`: an oracle labeller; `forest::locate_shared_forest`)
+//! is compiled only with the `testkit` feature, which the workspace's tests, benches and
+//! examples turn on; it is not part of the crate's API.
+//!
 //! Frames and units: docs/spec/recording-format.md (camera frame, +y up, metres).
 
 pub mod fit;
@@ -21,10 +25,12 @@ mod forest_offsets;
 pub mod image;
 pub mod joints;
 pub mod parts;
+#[cfg(any(test, feature = "testkit"))]
 pub mod poses;
 pub mod scene;
 pub mod segment;
 pub mod tracker;
+#[cfg(any(test, feature = "testkit"))]
 pub mod truth;
 
 pub use forest::Forest;
