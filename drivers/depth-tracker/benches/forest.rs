@@ -2,7 +2,7 @@
 //! Skips with a message when the shared forest is not found (see `locate_shared_forest`).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use depth_tracker::forest::{keep_every, locate_shared_forest, Forest};
+use depth_tracker::forest::{keep_every, locate_shared_forest, Forest, TreeCache};
 use depth_tracker::image::{self, DepthImage, BACKGROUND_MM};
 use kinect_v1::render::{self, Pose, RenderOptions, SceneChoice};
 
@@ -40,6 +40,21 @@ fn bench(c: &mut Criterion) {
         dir.display(),
         t0.elapsed().as_secs_f64()
     );
+    // Start-up through the binary cache (docs/performance.md): the first load writes it.
+    let cache_dir = tempfile::tempdir().expect("a temporary cache directory");
+    let cache = TreeCache::new(cache_dir.path());
+    Forest::load_dir_cached(&dir, &cache).expect("filling the cache");
+    let mut group = c.benchmark_group("forest_load");
+    group.sample_size(10);
+    group.bench_function("from_cache", |b| {
+        b.iter(|| {
+            Forest::load_dir_cached(&dir, &cache)
+                .expect("cached load")
+                .trees()
+                .len()
+        })
+    });
+    group.finish();
     let (mm, pixels) = body_frame();
     eprintln!("{} person pixels", pixels.len());
     let mut out = Vec::new();

@@ -34,6 +34,7 @@
 //! costs about 90 % of a real frame), so a cache-blocked node layout would gain little; a
 //! phase-split loop and unchecked indexing gained ≤ 3 %, not worth it.
 
+mod cache;
 mod parse;
 mod tree;
 
@@ -49,6 +50,7 @@ use sha2::{Digest, Sha256};
 
 use crate::parts::{BodyPart, PART_COUNT};
 
+pub use cache::{CacheOutcome, TreeCache};
 #[cfg(any(test, feature = "testkit"))]
 pub use locate::{locate_shared_forest, shared_forest_for_tests};
 pub use parse::ParseError;
@@ -122,7 +124,7 @@ impl fmt::Display for ChecksumWarning {
         write!(
             f,
             "{}: sha256 {} is none of the published PCL trees' \
-             (shared/models/pcl-people-forest/README.md); using it anyway",
+             (docs/tracker.md); using it anyway",
             self.file, self.sha256
         )
     }
@@ -158,6 +160,13 @@ impl Forest {
         Forest::load_paths(&Forest::files_in(dir))
     }
 
+    /// [`Forest::load_dir`] through a [`TreeCache`]: each tree from its checked binary copy
+    /// when there is one for the file's sha256 (a file read instead of 1–6 s of bzip2 and
+    /// parsing), else parsed and the copy written for next time.
+    pub fn load_dir_cached(dir: &Path, cache: &TreeCache) -> Result<Forest, ForestError> {
+        Forest::load_paths_cached(&Forest::files_in(dir), Some(cache))
+    }
+
     /// The three tree files of `dir`: `forestN-tree_20.txt.bz2`, or the decompressed
     /// `forestN-tree_20.txt` where only that is there.
     pub fn files_in(dir: &Path) -> Vec<PathBuf> {
@@ -181,6 +190,14 @@ impl Forest {
     /// decompression (about 1 s a tree, 90 % of the load) in three threads was up to 2× slower
     /// than in sequence on the shared 2-core machine (its 3.6 MB working sets, probably).
     pub fn load_paths<P: AsRef<Path>>(paths: &[P]) -> Result<Forest, ForestError> {
+        Forest::load_paths_cached(paths, None)
+    }
+
+    /// [`Forest::load_paths`], through `cache` when given.
+    pub fn load_paths_cached<P: AsRef<Path>>(
+        paths: &[P],
+        cache: Option<&TreeCache>,
+    ) -> Result<Forest, ForestError> {
         if paths.is_empty() {
             return Err(ForestError::NoTrees);
         }
@@ -188,8 +205,15 @@ impl Forest {
         let mut names = Vec::with_capacity(paths.len());
         let mut warnings = Vec::new();
         for p in paths {
-            let (tree, sha) = load_file(p.as_ref())?;
+            let LoadedTree {
+                tree,
+                sha256: sha,
+                cache: outcome,
+            } = load_file_cached(p.as_ref(), cache)?;
             let name = p.as_ref().display().to_string();
+            if let Some(outcome) = outcome {
+                tracing::debug!("{name}: forest cache {outcome:?}");
+            }
             let hex = hex(&sha);
             if !FOREST_SHA256.contains(&hex.as_str()) {
                 let w = ChecksumWarning {
@@ -365,16 +389,64 @@ fn hex(bytes: &[u8]) -> String {
 }
 
 pub(super) fn load_file(path: &Path) -> Result<(Tree, [u8; 32]), ForestError> {
+    load_file_cached(path, None).map(|l| (l.tree, l.sha256))
+}
+
+/// A tree file read: the tree, the file's sha256, and what the cache did (if one was used).
+pub(super) struct LoadedTree {
+    pub(super) tree: Tree,
+    pub(super) sha256: [u8; 32],
+    pub(super) cache: Option<CacheOutcome>,
+}
+
+/// One tree file; through `cache` when given.
+pub(super) fn load_file_cached(
+    path: &Path,
+    cache: Option<&TreeCache>,
+) -> Result<LoadedTree, ForestError> {
     let file = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| ForestError::Io {
         file: file.clone(),
         source,
     })?;
     let sha: [u8; 32] = Sha256::digest(&bytes).into();
+    let mut outcome = None;
+    if let Some(cache) = cache {
+        match cache.load(&sha) {
+            Ok(tree) => {
+                return Ok(LoadedTree {
+                    tree,
+                    sha256: sha,
+                    cache: Some(CacheOutcome::Hit),
+                })
+            }
+            Err(damaged) => {
+                outcome = Some(if damaged {
+                    CacheOutcome::Replaced
+                } else {
+                    CacheOutcome::Written
+                })
+            }
+        }
+    }
     // Errors name the file as the README does (its name), the path is in `Forest::names`.
     let short = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or(file);
-    Ok((Tree::from_bytes(&bytes, &short)?, sha))
+    let tree = Tree::from_bytes(&bytes, &short)?;
+    if let Some(cache) = cache {
+        if let Err(e) = cache.store(&sha, &tree) {
+            tracing::warn!(
+                "{}: could not write the forest cache ({e}); the next start parses again",
+                cache.dir().display()
+            );
+            outcome = Some(CacheOutcome::NotWritten);
+        }
+    }
+    Ok(LoadedTree {
+        tree,
+        sha256: sha,
+        cache: outcome,
+    })
 }

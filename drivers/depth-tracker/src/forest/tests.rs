@@ -531,3 +531,32 @@ fn rendered_standing_body_gets_anatomically_coherent_labels() {
 fn noisy_rendered_body_still_gets_coherent_labels() {
     check_body(0.5, 0.03, 70.0);
 }
+
+#[test]
+fn the_real_forest_through_the_cache_is_the_parsed_forest() {
+    let Some(dir) = locate_shared_forest() else {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "the PCL forest is required on CI"
+        );
+        return;
+    };
+    let cache_dir = tempfile::tempdir().unwrap();
+    let cache = TreeCache::new(cache_dir.path());
+    let first = Forest::load_dir_cached(&dir, &cache).unwrap();
+    for f in Forest::files_in(&dir) {
+        let sha: [u8; 32] = Sha256::digest(std::fs::read(&f).unwrap()).into();
+        assert!(
+            cache.path_for(&sha).is_file(),
+            "no cache copy of {}",
+            f.display()
+        );
+    }
+    let second = Forest::load_dir_cached(&dir, &cache).unwrap();
+    assert_eq!(first.trees().len(), 3);
+    for (a, b) in first.trees().iter().zip(second.trees()) {
+        assert_eq!(a.depth(), b.depth());
+        assert!(a.nodes() == b.nodes() && a.leaves() == b.leaves());
+    }
+    assert_eq!(first.warnings(), second.warnings());
+}
