@@ -8,6 +8,8 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod vec3;
+
 /// The `format` string every recording header carries.
 pub const FORMAT_NAME: &str = "sesc-recording";
 /// The major version this code reads and writes.
