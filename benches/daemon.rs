@@ -36,11 +36,11 @@ use serde_json::Value;
 
 use sesc::daemon::clock::{Clock, MonotonicClock};
 use sesc::daemon::config::DaemonConfig;
-use sesc::daemon::interfaces::Publisher;
 use sesc::daemon::pipeline::{Control, DaemonPipeline};
-use sesc::daemon::source::{SampleSink, SourceEvent};
+use sesc::daemon::sources::{SampleSink, SourceEvent};
 use sesc::protocol::{ServerMessage, Stream};
 use sesc::recording::{Record, JOINT_COUNT};
+use sesc::server::Publisher;
 use sesc::server::{bind, serve_with, Hub, ServeOptions};
 use sesc::signal::{centre_of_pressure, tick_time, SignalSettings};
 use sesc::simulate::{simulate, SimulatedSession, SimulationConfig};

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::render::{render_raw, Pose, RenderOptions};
 use sesc::body::{BodyPose, Limb, SescModel};
-use sesc::daemon::kinect::skeleton_frame;
+use sesc::daemon::sources::kinect::skeleton_frame;
 use sesc::identify::{identify, IdentificationSettings};
 use sesc::literature::{BodyMeasurements, LiteratureTable};
 use sesc::pipeline::{process_records, ProcessedRecording};

@@ -231,8 +231,11 @@ impl ProtocolError {
     }
 }
 
-/// A command for the pipeline (subscriptions are the server's own business).
-#[derive(Debug, Clone, PartialEq)]
+/// A command for the pipeline (subscriptions are the server's own business). On the wire:
+/// `{"id": …, "cmd": "<name>", …arguments}`; the names are the variants' in snake case, and
+/// [`CommandName`] lists them with their arguments.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case")]
 pub enum Command {
     /// The daemon's state, subject, model and counters.
     Status,
@@ -252,12 +255,253 @@ pub enum Command {
     Tare,
 }
 
-/// A parsed client request.
-#[derive(Debug, Clone, PartialEq)]
+/// Every request's name, without its arguments: the one table of names (`sesc ctl` offers these,
+/// the server tells an unknown command from a bad argument with it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandName {
+    Subscribe,
+    Unsubscribe,
+    Status,
+    StartCalibration,
+    CancelCalibration,
+    RestartCalibration,
+    SelectSubject,
+    SetModel,
+    StartRecording,
+    StopRecording,
+    Tare,
+}
+
+/// What a request takes besides its name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Argument {
+    None,
+    /// `"streams": [<stream>, …]`.
+    Streams,
+    /// A string under this key.
+    Text(&'static str),
+}
+
+impl CommandName {
+    pub const ALL: [CommandName; 11] = [
+        CommandName::Subscribe,
+        CommandName::Unsubscribe,
+        CommandName::Status,
+        CommandName::StartCalibration,
+        CommandName::CancelCalibration,
+        CommandName::RestartCalibration,
+        CommandName::SelectSubject,
+        CommandName::SetModel,
+        CommandName::StartRecording,
+        CommandName::StopRecording,
+        CommandName::Tare,
+    ];
+
+    /// The wire name (`start_calibration`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandName::Subscribe => "subscribe",
+            CommandName::Unsubscribe => "unsubscribe",
+            CommandName::Status => "status",
+            CommandName::StartCalibration => "start_calibration",
+            CommandName::CancelCalibration => "cancel_calibration",
+            CommandName::RestartCalibration => "restart_calibration",
+            CommandName::SelectSubject => "select_subject",
+            CommandName::SetModel => "set_model",
+            CommandName::StartRecording => "start_recording",
+            CommandName::StopRecording => "stop_recording",
+            CommandName::Tare => "tare",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<CommandName> {
+        CommandName::ALL.iter().copied().find(|c| c.name() == s)
+    }
+
+    pub fn argument(self) -> Argument {
+        match self {
+            CommandName::Subscribe | CommandName::Unsubscribe => Argument::Streams,
+            CommandName::SelectSubject => Argument::Text("subject"),
+            CommandName::SetModel => Argument::Text("model"),
+            CommandName::Status
+            | CommandName::StartCalibration
+            | CommandName::CancelCalibration
+            | CommandName::RestartCalibration
+            | CommandName::StartRecording
+            | CommandName::StopRecording
+            | CommandName::Tare => Argument::None,
+        }
+    }
+
+    /// One line of help for `sesc ctl`.
+    pub fn help(self) -> &'static str {
+        match self {
+            CommandName::Subscribe => "STREAMS: the streams to add",
+            CommandName::Unsubscribe => "STREAMS: the streams to remove",
+            CommandName::Status => "the daemon's state, subject, model and counters",
+            CommandName::StartCalibration => "start collecting static postures",
+            CommandName::CancelCalibration => "stop the calibration, keep no result",
+            CommandName::RestartCalibration => "start the calibration over",
+            CommandName::SelectSubject => "ARG: the subject's id",
+            CommandName::SetModel => "ARG: sesc, winter or deleva",
+            CommandName::StartRecording => "record until stop_recording",
+            CommandName::StopRecording => "close the recording started on demand",
+            CommandName::Tare => "zero the Balance Board (it must be empty for 2 s)",
+        }
+    }
+}
+
+impl Command {
+    /// The command's name.
+    pub fn name(&self) -> CommandName {
+        match self {
+            Command::Status => CommandName::Status,
+            Command::StartCalibration => CommandName::StartCalibration,
+            Command::CancelCalibration => CommandName::CancelCalibration,
+            Command::RestartCalibration => CommandName::RestartCalibration,
+            Command::SelectSubject { .. } => CommandName::SelectSubject,
+            Command::SetModel { .. } => CommandName::SetModel,
+            Command::StartRecording => CommandName::StartRecording,
+            Command::StopRecording => CommandName::StopRecording,
+            Command::Tare => CommandName::Tare,
+        }
+    }
+}
+
+/// A client request (without its id): what the server parses and what `sesc ctl`, `sesc watch`
+/// and the dashboard send.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case")]
 pub enum Request {
-    Subscribe(Vec<Stream>),
-    Unsubscribe(Vec<Stream>),
+    Subscribe {
+        streams: Vec<Stream>,
+    },
+    Unsubscribe {
+        streams: Vec<Stream>,
+    },
+    /// Everything else goes to the pipeline.
+    #[serde(untagged)]
     Command(Command),
+}
+
+/// A request line: `{"id": …, "cmd": …, …}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RequestLine {
+    pub id: Value,
+    #[serde(flatten)]
+    pub request: Request,
+}
+
+impl RequestLine {
+    /// One JSON line, without the newline.
+    pub fn to_line(&self) -> String {
+        serde_json::to_string(self).expect("requests always serialise")
+    }
+}
+
+const MODEL_NAMES: [ModelName; 3] = [ModelName::Sesc, ModelName::Winter, ModelName::Deleva];
+
+/// A subject id's length limit, in bytes.
+const MAX_SUBJECT_BYTES: usize = 128;
+
+fn names<T: Copy>(all: &[T], name: impl Fn(T) -> &'static str) -> String {
+    all.iter().map(|x| name(*x)).collect::<Vec<_>>().join(", ")
+}
+
+/// Why the object of a known command does not deserialise, in the client's terms.
+fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> ProtocolError {
+    let cmd = name.name();
+    let bad = |m: String| ProtocolError::new("bad_argument", m);
+    match name.argument() {
+        Argument::Streams => match obj.get("streams").and_then(Value::as_array) {
+            None => bad(format!("{cmd}: field \"streams\" (an array) is missing")),
+            Some(list) => {
+                let unknown = list
+                    .iter()
+                    .find(|s| s.as_str().and_then(Stream::from_name).is_none())
+                    .unwrap_or(&Value::Null);
+                bad(format!(
+                    "{cmd}: unknown stream {unknown}; streams are {}",
+                    names(&Stream::ALL, Stream::name)
+                ))
+            }
+        },
+        Argument::Text(key) => match obj.get(key).and_then(Value::as_str) {
+            None => bad(format!("{cmd}: field \"{key}\" (a string) is missing")),
+            Some(v) if name == CommandName::SetModel => bad(format!(
+                "set_model: unknown model \"{v}\"; models are {}",
+                names(&MODEL_NAMES, ModelName::name)
+            )),
+            Some(v) => bad(format!("{cmd}: bad \"{key}\" {v:?}")),
+        },
+        Argument::None => bad(format!("{cmd}: arguments not understood")),
+    }
+}
+
+impl Request {
+    /// Checks what serde cannot: a subject id's length.
+    fn validate(self) -> Result<Request, ProtocolError> {
+        match &self {
+            Request::Command(Command::SelectSubject { subject })
+                if subject.is_empty() || subject.len() > MAX_SUBJECT_BYTES =>
+            {
+                Err(ProtocolError::new(
+                    "bad_argument",
+                    format!(
+                        "select_subject: \"subject\" must be 1 to {MAX_SUBJECT_BYTES} characters"
+                    ),
+                ))
+            }
+            _ => Ok(self),
+        }
+    }
+
+    /// A request from a command name and its argument, as `sesc ctl` takes them (the same
+    /// checks and error replies as the server's).
+    pub fn from_parts(name: CommandName, arg: Option<&str>) -> Result<Request, ProtocolError> {
+        let mut obj = serde_json::Map::new();
+        obj.insert("cmd".into(), Value::from(name.name()));
+        match (name.argument(), arg) {
+            (Argument::None, None) => {}
+            (Argument::Text(key), Some(v)) => {
+                obj.insert(key.into(), Value::from(v));
+            }
+            (Argument::Streams, Some(v)) => {
+                let list: Vec<Value> = v.split(',').map(|s| Value::from(s.trim())).collect();
+                obj.insert("streams".into(), Value::from(list));
+            }
+            (Argument::None, Some(v)) => {
+                return Err(ProtocolError::new(
+                    "bad_argument",
+                    format!("{} takes no argument (got \"{v}\")", name.name()),
+                ))
+            }
+            (Argument::Text(key), None) => {
+                return Err(ProtocolError::new(
+                    "bad_argument",
+                    format!("{} needs an argument ({key})", name.name()),
+                ))
+            }
+            (Argument::Streams, None) => {
+                return Err(ProtocolError::new(
+                    "bad_argument",
+                    format!("{} needs an argument (streams)", name.name()),
+                ))
+            }
+        }
+        Request::from_object(name, obj)
+    }
+
+    fn from_object(
+        name: CommandName,
+        obj: serde_json::Map<String, Value>,
+    ) -> Result<Request, ProtocolError> {
+        match serde_json::from_value::<Request>(Value::Object(obj.clone())) {
+            Ok(r) => r.validate(),
+            Err(_) => Err(argument_error(name, &obj)),
+        }
+    }
 }
 
 /// Parses one client line into its id and request. The id (Null when missing or unreadable) is
@@ -272,7 +516,7 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
             )
         }
     };
-    let Some(obj) = value.as_object() else {
+    let Value::Object(mut obj) = value else {
         return (
             Value::Null,
             Err(ProtocolError::new(
@@ -281,7 +525,7 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
             )),
         );
     };
-    let id = obj.get("id").cloned().unwrap_or(Value::Null);
+    let id = obj.remove("id").unwrap_or(Value::Null);
     let Some(cmd) = obj.get("cmd").and_then(Value::as_str) else {
         return (
             id,
@@ -291,77 +535,11 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
             )),
         );
     };
-    let string_arg = |key: &str| -> Result<String, ProtocolError> {
-        obj.get(key)
-            .and_then(Value::as_str)
-            .map(str::to_string)
-            .ok_or_else(|| {
-                ProtocolError::new(
-                    "bad_argument",
-                    format!("{cmd}: field \"{key}\" (a string) is missing"),
-                )
-            })
+    let Some(name) = CommandName::from_name(cmd) else {
+        let e = ProtocolError::new("unknown_command", format!("unknown command \"{cmd}\""));
+        return (id, Err(e));
     };
-    let streams = || -> Result<Vec<Stream>, ProtocolError> {
-        let Some(list) = obj.get("streams").and_then(Value::as_array) else {
-            return Err(ProtocolError::new(
-                "bad_argument",
-                format!("{cmd}: field \"streams\" (an array) is missing"),
-            ));
-        };
-        list.iter()
-            .map(|s| {
-                s.as_str().and_then(Stream::from_name).ok_or_else(|| {
-                    ProtocolError::new(
-                        "bad_argument",
-                        format!("{cmd}: unknown stream {s}; streams are com, cop, state, posture, quality, raw"),
-                    )
-                })
-            })
-            .collect()
-    };
-    let request = match cmd {
-        "subscribe" => streams().map(Request::Subscribe),
-        "unsubscribe" => streams().map(Request::Unsubscribe),
-        "status" => Ok(Request::Command(Command::Status)),
-        "start_calibration" => Ok(Request::Command(Command::StartCalibration)),
-        "cancel_calibration" => Ok(Request::Command(Command::CancelCalibration)),
-        "restart_calibration" => Ok(Request::Command(Command::RestartCalibration)),
-        "start_recording" => Ok(Request::Command(Command::StartRecording)),
-        "stop_recording" => Ok(Request::Command(Command::StopRecording)),
-        "tare" => Ok(Request::Command(Command::Tare)),
-        "select_subject" => string_arg("subject").and_then(|s| {
-            if s.is_empty() || s.len() > 128 {
-                Err(ProtocolError::new(
-                    "bad_argument",
-                    "select_subject: \"subject\" must be 1 to 128 characters",
-                ))
-            } else {
-                Ok(Request::Command(Command::SelectSubject { subject: s }))
-            }
-        }),
-        "set_model" => string_arg("model").and_then(|m| {
-            let model = match m.as_str() {
-                "sesc" => ModelName::Sesc,
-                "winter" => ModelName::Winter,
-                "deleva" => ModelName::Deleva,
-                other => {
-                    return Err(ProtocolError::new(
-                        "bad_argument",
-                        format!(
-                            "set_model: unknown model \"{other}\"; models are sesc, winter, deleva"
-                        ),
-                    ))
-                }
-            };
-            Ok(Request::Command(Command::SetModel { model }))
-        }),
-        other => Err(ProtocolError::new(
-            "unknown_command",
-            format!("unknown command \"{other}\""),
-        )),
-    };
-    (id, request)
+    (id, Request::from_object(name, obj))
 }
 
 #[cfg(test)]
@@ -372,7 +550,12 @@ mod tests {
     fn requests_parse_and_errors_keep_the_id() {
         let (id, r) = parse_request(r#"{"id":3,"cmd":"subscribe","streams":["com","state"]}"#);
         assert_eq!(id, Value::from(3));
-        assert_eq!(r, Ok(Request::Subscribe(vec![Stream::Com, Stream::State])));
+        assert_eq!(
+            r,
+            Ok(Request::Subscribe {
+                streams: vec![Stream::Com, Stream::State]
+            })
+        );
         let (id, r) = parse_request(r#"{"id":"a","cmd":"fly"}"#);
         assert_eq!(id, Value::from("a"));
         assert_eq!(r.unwrap_err().code, "unknown_command");
@@ -387,6 +570,58 @@ mod tests {
             Ok(Request::Command(Command::SelectSubject {
                 subject: "p017".to_string()
             }))
+        );
+    }
+
+    #[test]
+    fn every_name_round_trips_and_requests_serialise_as_they_parse() {
+        for name in CommandName::ALL {
+            let arg = match name.argument() {
+                Argument::None => None,
+                Argument::Streams => Some("com,raw"),
+                Argument::Text("model") => Some("winter"),
+                Argument::Text(_) => Some("p017"),
+            };
+            let r = Request::from_parts(name, arg).unwrap();
+            let line = RequestLine {
+                id: Value::from(9),
+                request: r.clone(),
+            }
+            .to_line();
+            assert_eq!(
+                parse_request(&line),
+                (Value::from(9), Ok(r.clone())),
+                "{line}"
+            );
+            assert!(
+                line.contains(&format!("\"cmd\":\"{}\"", name.name())),
+                "{line}"
+            );
+            if let Request::Command(c) = r {
+                assert_eq!(c.name(), name);
+            }
+            let json_name = serde_json::to_value(name).unwrap();
+            assert_eq!(json_name, Value::from(name.name()));
+        }
+        let (_, r) = parse_request(r#"{"id":1,"cmd":"subscribe","streams":["com","video"]}"#);
+        assert_eq!(
+            r.unwrap_err().message,
+            "subscribe: unknown stream \"video\"; streams are com, cop, state, posture, quality, raw"
+        );
+        let (_, r) = parse_request(r#"{"id":1,"cmd":"set_model","model":"magic"}"#);
+        assert_eq!(
+            r.unwrap_err().message,
+            "set_model: unknown model \"magic\"; models are sesc, winter, deleva"
+        );
+        let (_, r) = parse_request(r#"{"id":1,"cmd":"select_subject"}"#);
+        assert_eq!(
+            r.unwrap_err().message,
+            "select_subject: field \"subject\" (a string) is missing"
+        );
+        let (_, r) = parse_request(r#"{"id":1,"cmd":"select_subject","subject":""}"#);
+        assert_eq!(
+            r.unwrap_err().message,
+            "select_subject: \"subject\" must be 1 to 128 characters"
         );
     }
 

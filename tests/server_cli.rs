@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 use server_support::{com, TestServer};
-use sesc::daemon::interfaces::Publisher;
 use sesc::protocol::{DaemonState, ServerMessage};
+use sesc::server::Publisher;
 
 fn sesc() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_sesc"));

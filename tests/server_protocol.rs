@@ -10,9 +10,9 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 use server_support::{com, test_options, wait_until, TestClient, TestServer};
-use sesc::daemon::interfaces::{CommandRequest, Publisher};
 use sesc::protocol::{Command, DaemonState, ServerMessage, MAX_REQUEST_BYTES, PROTOCOL_VERSION};
 use sesc::server::ServeOptions;
+use sesc::server::{CommandRequest, Publisher};
 
 fn state(t: f64, s: DaemonState) -> ServerMessage {
     ServerMessage::State {

@@ -4,19 +4,15 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use crossbeam_channel::Receiver;
 use sesc::daemon::clock::MonotonicClock;
-use sesc::daemon::kinect::KinectSkeletonSource;
-use sesc::daemon::skeleton::SkeletonSourceTask;
-use sesc::daemon::source::{spawn_source, SampleSink, SourceEvent, StopFlag};
-use sesc::daemon::sources::BoardDeviceSource;
+use sesc::daemon::sources::{
+    self, BoardDevice, BoardSpec, EmulatedLoads, SampleSink, SkeletonSpec, SourceEvent,
+    SourcesSpec, StopFlag, TareRequest,
+};
 use sesc::recording::{Header, Record, RecordingWriter};
-use wii_balance_board::source::{
-    choose_transport, emulator_connector, kernel_driver_bound, WIIMOTE_DRIVER_DIR,
-};
-use wii_balance_board::{
-    hidraw, EmulatedBoard, EmulatorConfig, SessionConfig, SourceConfig, SystemConnector,
-    TransportChoice,
-};
+use wii_balance_board::source::{choose_transport, kernel_driver_bound, WIIMOTE_DRIVER_DIR};
+use wii_balance_board::{hidraw, TransportChoice};
 
 use super::CliResult;
 
@@ -159,109 +155,170 @@ pub struct RecordArgs {
 }
 
 pub fn run_record(args: RecordArgs) -> CliResult<()> {
+    check_record_args(&args)?;
+    let spec = record_spec(&args)?;
+    let clock = MonotonicClock::new();
+    let (sink, events) = SampleSink::channel(8192);
+    let stop = StopFlag::new();
+    let built = sources::from_config(&spec, clock, &TareRequest::default())?;
+    let mut threads = Vec::new();
+    for s in built.sources {
+        threads.push(sources::spawn(s, sink.clone(), stop.clone())?);
+    }
+    drop(sink);
+
+    let mut session = RecordSession::new(&args);
+    let result = session.run(&args, &events);
+    stop.stop();
+    for t in threads {
+        let _ = t.join();
+    }
+    let summary = session.finish()?;
+    result?;
+    eprintln!("{summary}");
+    Ok(())
+}
+
+fn check_record_args(args: &RecordArgs) -> CliResult<()> {
     if !args.board && !args.kinect {
         return Err("choose the devices: --board, --kinect, or both".into());
     }
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         return Err("--seconds must be positive".into());
     }
-    let clock = MonotonicClock::new();
-    let (sink, events) = SampleSink::channel(8192);
-    let stop = StopFlag::new();
-    let mut sources: Vec<Box<dyn sesc::daemon::source::Source>> = Vec::new();
-    if args.board {
-        let config = SourceConfig::default();
-        sources.push(if args.emulate {
-            let board = EmulatedBoard::constant(EmulatorConfig::default(), [17.5; 4]);
-            Box::new(BoardDeviceSource {
-                connector: emulator_connector(board, SessionConfig::default()),
-                tare_path: args.tare.clone(),
-                clock,
-                config: SourceConfig {
-                    tare_on_start: false,
-                    ..config
-                },
-                tare: Default::default(),
-            })
-        } else {
-            Box::new(BoardDeviceSource {
-                connector: SystemConnector::new(args.transport.into()),
-                tare_path: args.tare.clone(),
-                clock,
-                config,
-                tare: Default::default(),
-            })
-        });
-    }
-    if args.kinect {
-        let settings =
-            super::kinect::kinect_settings(args.config.as_deref(), args.forest.as_deref())?;
-        let forest = std::sync::Arc::new(settings.load_forest()?);
-        sources.push(Box::new(SkeletonSourceTask::new(
-            KinectSkeletonSource::new(settings, forest, clock),
-        )));
-    }
-    let mut threads = Vec::new();
-    for s in sources {
-        threads.push(spawn_source(s, sink.clone(), stop.clone())?);
-    }
-    drop(sink);
+    Ok(())
+}
 
-    let mut header = Header::new();
-    header.subject.id = args.subject.clone();
-    header.subject.height_m = args.height_m;
-    let start = Instant::now();
+/// The devices of the flags, as the daemon's source factory takes them.
+fn record_spec(args: &RecordArgs) -> CliResult<SourcesSpec> {
+    let board = args.board.then(|| BoardSpec {
+        device: if args.emulate {
+            BoardDevice::Emulated(EmulatedLoads::Constant([17.5; 4]))
+        } else {
+            BoardDevice::System(args.transport.into())
+        },
+        tare_path: args.tare.clone(),
+    });
+    let skeleton = if args.kinect {
+        Some(SkeletonSpec::Kinect(super::kinect::kinect_settings(
+            args.config.as_deref(),
+            args.forest.as_deref(),
+        )?))
+    } else {
+        None
+    };
+    Ok(SourcesSpec::Devices { board, skeleton })
+}
+
+/// A recording in the making: waiting for the devices, then writing.
+struct RecordSession {
+    header: Header,
+    start: Instant,
     // Recording starts once every device has sent a sample (and the Kinect's scene gave the
     // camera pose, or 3 s passed): until then the connection timeout runs.
-    let mut board_seen = !args.board;
-    let mut kinect_seen: Option<Instant> = (!args.kinect).then(Instant::now);
-    let mut pose_known = !args.kinect;
-    let mut writer: Option<RecordingWriter> = None;
-    let mut recording_since: Option<Instant> = None;
-    let mut first_t: Option<f64> = None;
-    let mut last_reason = String::from("no answer");
-    let mut counts = [0u64; 3];
-    let mut ended = false;
-    let result: CliResult<()> = loop {
-        match recording_since {
-            Some(since) if since.elapsed().as_secs_f64() >= args.seconds || ended => break Ok(()),
-            None if ended => {
-                break Err(format!("the devices ended before recording: {last_reason}").into())
+    board_seen: bool,
+    kinect_seen: Option<Instant>,
+    pose_known: bool,
+    writer: Option<RecordingWriter>,
+    recording_since: Option<Instant>,
+    first_t: Option<f64>,
+    last_reason: String,
+    /// Board samples, skeletons, accelerometer readings written.
+    counts: [u64; 3],
+    ended: bool,
+    output: PathBuf,
+}
+
+impl RecordSession {
+    fn new(args: &RecordArgs) -> RecordSession {
+        let mut header = Header::new();
+        header.subject.id = args.subject.clone();
+        header.subject.height_m = args.height_m;
+        RecordSession {
+            header,
+            start: Instant::now(),
+            board_seen: !args.board,
+            kinect_seen: (!args.kinect).then(Instant::now),
+            pose_known: !args.kinect,
+            writer: None,
+            recording_since: None,
+            first_t: None,
+            last_reason: String::from("no answer"),
+            counts: [0; 3],
+            ended: false,
+            output: args.output.clone(),
+        }
+    }
+
+    /// Until the recording is long enough (Ok) or the devices did not come (Err).
+    fn run(&mut self, args: &RecordArgs, events: &Receiver<SourceEvent>) -> CliResult<()> {
+        loop {
+            if let Some(done) = self.done(args) {
+                return done;
             }
-            None if start.elapsed().as_secs_f64() > args.connect_timeout => {
+            match events.recv_timeout(Duration::from_millis(100)) {
+                Ok(e) => self.on_event(e)?,
+                Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+                Err(crossbeam_channel::RecvTimeoutError::Disconnected) => self.ended = true,
+            }
+        }
+    }
+
+    /// Whether to stop, and how.
+    fn done(&self, args: &RecordArgs) -> Option<CliResult<()>> {
+        match self.recording_since {
+            Some(since) if since.elapsed().as_secs_f64() >= args.seconds || self.ended => {
+                Some(Ok(()))
+            }
+            None if self.ended => Some(Err(format!(
+                "the devices ended before recording: {}",
+                self.last_reason
+            )
+            .into())),
+            None if self.start.elapsed().as_secs_f64() > args.connect_timeout => {
                 let missing: Vec<&str> = [
-                    (!board_seen).then_some("no Balance Board"),
-                    kinect_seen.is_none().then_some("no Kinect skeleton"),
+                    (!self.board_seen).then_some("no Balance Board"),
+                    self.kinect_seen.is_none().then_some("no Kinect skeleton"),
                 ]
                 .into_iter()
                 .flatten()
                 .collect();
-                break Err(format!(
-                    "{} within {} s: {last_reason}",
+                Some(Err(format!(
+                    "{} within {} s: {}",
                     missing.join(" and "),
-                    args.connect_timeout
+                    args.connect_timeout,
+                    self.last_reason
                 )
-                .into());
+                .into()))
             }
-            _ => {}
+            _ => None,
         }
-        let event = match events.recv_timeout(Duration::from_millis(100)) {
-            Ok(e) => e,
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => continue,
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => {
-                ended = true;
-                continue;
-            }
-        };
-        match &event {
-            SourceEvent::Board(_) => board_seen = true,
+    }
+
+    fn on_event(&mut self, event: SourceEvent) -> CliResult<()> {
+        self.note(&event);
+        let ready = self.board_seen
+            && self
+                .kinect_seen
+                .is_some_and(|k| self.pose_known || k.elapsed() > Duration::from_secs(3));
+        if self.writer.is_none() && ready {
+            self.writer = Some(RecordingWriter::create(&self.output, &self.header)?);
+            self.recording_since = Some(Instant::now());
+        }
+        self.write(event)
+    }
+
+    /// What an event says about the devices (reported on stderr).
+    fn note(&mut self, event: &SourceEvent) {
+        match event {
+            SourceEvent::Board(_) => self.board_seen = true,
             SourceEvent::Skeleton(_) | SourceEvent::Accel(_) => {
-                kinect_seen.get_or_insert_with(Instant::now);
+                self.kinect_seen.get_or_insert_with(Instant::now);
             }
             SourceEvent::CameraPose(c) => {
-                if writer.is_none() {
-                    header.camera.pose_in_board = Some(c.pose);
-                    pose_known = true;
+                if self.writer.is_none() {
+                    self.header.camera.pose_in_board = Some(c.pose);
+                    self.pose_known = true;
                     eprintln!(
                         "camera: {:.2} m above the floor, pitch {:.1}°, roll {:.1}°, board {}",
                         c.height_above_floor_m,
@@ -272,66 +329,65 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
                 }
             }
             SourceEvent::Connected { source, detail } => eprintln!("{source} connected: {detail}"),
+            SourceEvent::Tare { source, detail } => eprintln!("{source}: {detail}"),
             SourceEvent::Disconnected { source, reason } => {
                 eprintln!("{source}: {reason}");
-                last_reason = format!("{source}: {reason}");
+                self.last_reason = format!("{source}: {reason}");
             }
             SourceEvent::Ended { source } => {
                 eprintln!("{source}: end of stream");
-                ended = true;
+                self.ended = true;
             }
             SourceEvent::Header(_) => {}
         }
-        let ready = board_seen
-            && kinect_seen.is_some_and(|k| pose_known || k.elapsed() > Duration::from_secs(3));
-        if writer.is_none() && ready {
-            writer = Some(RecordingWriter::create(&args.output, &header)?);
-            recording_since = Some(Instant::now());
-        }
-        let (Some(w), Some(t)) = (writer.as_mut(), event.sample_t()) else {
-            continue;
+    }
+
+    /// Writes a sample once recording, its time counted from the first one written.
+    fn write(&mut self, event: SourceEvent) -> CliResult<()> {
+        let (Some(w), Some(t)) = (self.writer.as_mut(), event.sample_t()) else {
+            return Ok(());
         };
-        let t0 = *first_t.get_or_insert(t);
+        let t0 = *self.first_t.get_or_insert(t);
         let record = match event {
             SourceEvent::Board(mut b) => {
                 b.t -= t0;
-                counts[0] += 1;
+                self.counts[0] += 1;
                 Record::Board(b)
             }
             SourceEvent::Skeleton(mut s) => {
                 s.t -= t0;
-                counts[1] += 1;
+                self.counts[1] += 1;
                 Record::Skeleton(s)
             }
             SourceEvent::Accel(mut a) => {
                 a.t -= t0;
-                counts[2] += 1;
+                self.counts[2] += 1;
                 Record::Accel(a)
             }
-            _ => continue,
+            _ => return Ok(()),
         };
         // a record stamped before the first one (another source's queue) starts at 0
         w.write(&clamp_t(record))?;
-    };
-    stop.stop();
-    for t in threads {
-        let _ = t.join();
+        Ok(())
     }
-    if let Some(w) = writer {
-        w.finish()?;
+
+    /// Closes the recording; the summary line.
+    fn finish(&mut self) -> CliResult<String> {
+        if let Some(w) = self.writer.take() {
+            w.finish()?;
+        }
+        let secs = self
+            .recording_since
+            .map(|s| s.elapsed().as_secs_f64())
+            .unwrap_or(0.0);
+        Ok(format!(
+            "{} board samples, {} skeletons, {} accelerometer readings in {secs:.1} s, written to {}",
+            self.counts[0],
+            self.counts[1],
+            self.counts[2],
+            self.output.display()
+        ))
     }
-    result?;
-    let secs = recording_since
-        .map(|s| s.elapsed().as_secs_f64())
-        .unwrap_or(0.0);
-    eprintln!(
-        "{} board samples, {} skeletons, {} accelerometer readings in {secs:.1} s, written to {}",
-        counts[0],
-        counts[1],
-        counts[2],
-        args.output.display()
-    );
-    Ok(())
 }
 
 fn clamp_t(mut r: Record) -> Record {

@@ -243,10 +243,10 @@ pub struct TrackArgs {
 pub fn kinect_settings(
     config: Option<&Path>,
     forest: Option<&Path>,
-) -> CliResult<sesc::daemon::kinect::KinectSettings> {
+) -> CliResult<sesc::daemon::sources::kinect::KinectSettings> {
     let mut settings = match config {
         Some(p) => sesc::daemon::run::load_config(Some(p), &Default::default())?.kinect,
-        None => sesc::daemon::kinect::KinectSettings::default(),
+        None => sesc::daemon::sources::kinect::KinectSettings::default(),
     };
     if let Some(f) = forest {
         settings.forest_dir = f.to_path_buf();
@@ -268,7 +268,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     use depth_tracker::Tracker;
     use kinect_v1::fakenect_dir::{FakenectDir, FakenectRecord};
     use kinect_v1::render::RenderedRecording;
-    use sesc::daemon::kinect::{camera_estimate, skeleton_frame};
+    use sesc::daemon::sources::kinect::{camera_estimate, skeleton_frame};
     use sesc::recording::{AccelSample, Header, RecordingWriter};
 
     let settings = kinect_settings(args.config.as_deref(), args.forest.as_deref())?;

@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use serde_json::Value;
 
-use sesc::protocol::{ServerMessage, Stream, PROTOCOL_NAME, PROTOCOL_VERSION};
+use sesc::protocol::{
+    CommandName, Request, RequestLine, ServerMessage, Stream, PROTOCOL_NAME, PROTOCOL_VERSION,
+};
 use sesc::server::DEFAULT_SOCKET;
 
 use super::CliResult;
@@ -37,33 +39,6 @@ pub struct WatchArgs {
     pub json: bool,
 }
 
-/// A command for `sesc ctl`.
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CtlCommand {
-    /// The daemon's state, subject, model and counters.
-    #[value(name = "status")]
-    Status,
-    #[value(name = "start_calibration")]
-    StartCalibration,
-    #[value(name = "cancel_calibration")]
-    CancelCalibration,
-    #[value(name = "restart_calibration")]
-    RestartCalibration,
-    /// ARG: the subject's id.
-    #[value(name = "select_subject")]
-    SelectSubject,
-    /// ARG: sesc, winter or deleva.
-    #[value(name = "set_model")]
-    SetModel,
-    #[value(name = "start_recording")]
-    StartRecording,
-    #[value(name = "stop_recording")]
-    StopRecording,
-    /// Zero the Balance Board (it must be empty for 2 s).
-    #[value(name = "tare")]
-    Tare,
-}
-
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Examples:\n  sesc ctl status\n  sesc ctl select_subject p017\n  \
@@ -78,16 +53,41 @@ pub struct CtlArgs {
     #[arg(long)]
     pub json: bool,
     /// The command.
-    #[arg(value_enum)]
-    pub command: CtlCommand,
+    #[arg(value_parser = parse_command, value_name = "COMMAND",
+          help = command_help())]
+    pub command: CommandName,
     /// Its argument (select_subject: the subject's id; set_model: sesc, winter or deleva).
     pub arg: Option<String>,
 }
 
 fn parse_stream(s: &str) -> Result<Stream, String> {
     Stream::from_name(s.trim()).ok_or_else(|| {
-        format!("unknown stream \"{s}\"; streams are com, cop, state, posture, quality, raw")
+        let names: Vec<&str> = Stream::ALL.iter().map(|s| s.name()).collect();
+        format!("unknown stream \"{s}\"; streams are {}", names.join(", "))
     })
+}
+
+/// The commands `sesc ctl` sends: the protocol's, but the subscriptions (`sesc watch`'s).
+fn ctl_commands() -> impl Iterator<Item = CommandName> {
+    CommandName::ALL
+        .into_iter()
+        .filter(|c| !matches!(c, CommandName::Subscribe | CommandName::Unsubscribe))
+}
+
+fn parse_command(s: &str) -> Result<CommandName, String> {
+    CommandName::from_name(s)
+        .filter(|c| ctl_commands().any(|x| x == *c))
+        .ok_or_else(|| {
+            let names: Vec<&str> = ctl_commands().map(CommandName::name).collect();
+            format!("unknown command \"{s}\"; commands are {}", names.join(", "))
+        })
+}
+
+fn command_help() -> String {
+    let lines: Vec<String> = ctl_commands()
+        .map(|c| format!("{}: {}", c.name(), c.help()))
+        .collect();
+    format!("The command: {}", lines.join("; "))
 }
 
 fn socket_path(arg: Option<PathBuf>) -> PathBuf {
@@ -184,8 +184,12 @@ impl Connection {
         }
     }
 
-    fn send(&mut self, request: &Value) -> CliResult<()> {
-        let mut line = request.to_string();
+    fn send(&mut self, id: u64, request: Request) -> CliResult<()> {
+        let mut line = RequestLine {
+            id: Value::from(id),
+            request,
+        }
+        .to_line();
         line.push('\n');
         self.writer
             .write_all(line.as_bytes())
@@ -336,8 +340,7 @@ pub fn run_watch(args: WatchArgs) -> CliResult<()> {
     let mut streams = args.streams.clone();
     streams.sort();
     streams.dedup();
-    let names: Vec<&str> = streams.iter().map(|s| s.name()).collect();
-    conn.send(&serde_json::json!({"id": 1, "cmd": "subscribe", "streams": names}))?;
+    conn.send(1, Request::Subscribe { streams })?;
     while let Some((raw, m)) = conn.next()? {
         if let ServerMessage::Reply {
             id,
@@ -364,33 +367,15 @@ pub fn run_watch(args: WatchArgs) -> CliResult<()> {
 }
 
 pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
-    use CtlCommand as C;
-    let (name, key) = match args.command {
-        C::Status => ("status", None),
-        C::StartCalibration => ("start_calibration", None),
-        C::CancelCalibration => ("cancel_calibration", None),
-        C::RestartCalibration => ("restart_calibration", None),
-        C::SelectSubject => ("select_subject", Some("subject")),
-        C::SetModel => ("set_model", Some("model")),
-        C::StartRecording => ("start_recording", None),
-        C::StopRecording => ("stop_recording", None),
-        C::Tare => ("tare", None),
-    };
-    let mut request = serde_json::json!({"id": 1, "cmd": name});
-    match (key, args.arg) {
-        (Some(k), Some(v)) => {
-            request[k] = Value::from(v);
-        }
-        (Some(k), None) => return Err(format!("{name} needs an argument ({k})").into()),
-        (None, Some(v)) => return Err(format!("{name} takes no argument (got \"{v}\")").into()),
-        (None, None) => {}
-    }
+    let name = args.command.name();
+    let request = Request::from_parts(args.command, args.arg.as_deref())
+        .map_err(|e| format!("{name}: {}: {}", e.code, e.message))?;
     let path = socket_path(args.socket);
     let (mut conn, _, _) = Connection::open(&path)?;
     conn.reader
         .get_ref()
         .set_read_timeout(Some(Duration::from_secs(10)))?;
-    conn.send(&request)?;
+    conn.send(1, request)?;
     while let Some((raw, m)) = conn.next()? {
         match m {
             ServerMessage::Reply {

@@ -5,14 +5,52 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::daemon::bridge::BridgeSettings;
-use crate::daemon::kinect::KinectSettings;
+use crate::daemon::sources::bridge::{BridgeError, BridgeSettings};
+use crate::daemon::sources::kinect::{KinectConfigError, KinectSettings};
 use crate::daemon::state::{CalibrationSettings, PresenceSettings};
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
-use crate::server::ServerConfig;
+use crate::server::{ServerConfig, ServerConfigError};
 use crate::settings::{AnalysisSettings, CameraSettings, SettingsError};
 use crate::signal::SignalSettings;
+
+/// A configuration the daemon cannot run with. Each names the key it is about (and, read from
+/// a file, the file: see [`DaemonConfig::from_toml`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// A value out of range or missing; `key` is the dotted key (`source.speed`).
+    #[error("{message}")]
+    Invalid { key: &'static str, message: String },
+    /// The analysis sections (their own messages name the key).
+    #[error("{0}")]
+    Analysis(String),
+    #[error(transparent)]
+    Server(#[from] ServerConfigError),
+    #[error(transparent)]
+    Kinect(#[from] KinectConfigError),
+    #[error("bridge: {0}")]
+    Bridge(#[from] BridgeError),
+}
+
+impl ConfigError {
+    fn invalid(key: &'static str, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            key,
+            message: message.into(),
+        }
+    }
+
+    /// The key the error is about (None: the analysis sections, whose message names it).
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            ConfigError::Invalid { key, .. } => Some(key),
+            ConfigError::Analysis(_) => None,
+            ConfigError::Server(e) => Some(e.key),
+            ConfigError::Kinect(e) => Some(e.key()),
+            ConfigError::Bridge(_) => Some("bridge.listen"),
+        }
+    }
+}
 
 /// `[daemon]`
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -183,7 +221,7 @@ impl DaemonConfig {
         };
         let config: DaemonConfig =
             toml::from_str(text).map_err(|e| invalid(one_line(&e.to_string())))?;
-        config.check().map_err(invalid)?;
+        config.check().map_err(|e| invalid(e.to_string()))?;
         Ok(config)
     }
 
@@ -206,37 +244,50 @@ impl DaemonConfig {
     }
 
     /// Checks that serde cannot express; messages name the key.
-    pub fn check(&self) -> Result<(), String> {
-        self.analysis().check()?;
+    pub fn check(&self) -> Result<(), ConfigError> {
+        self.analysis().check().map_err(ConfigError::Analysis)?;
         self.server.check()?;
         if self.source.channel_capacity == 0 {
-            return Err("source.channel_capacity must be at least 1".to_string());
+            return Err(ConfigError::invalid(
+                "source.channel_capacity",
+                "source.channel_capacity must be at least 1",
+            ));
         }
         if !(self.source.speed.is_finite() && self.source.speed >= 0.0) {
-            return Err(format!(
-                "source.speed must be ≥ 0 (0: as fast as possible), got {}",
-                self.source.speed
+            return Err(ConfigError::invalid(
+                "source.speed",
+                format!(
+                    "source.speed must be ≥ 0 (0: as fast as possible), got {}",
+                    self.source.speed
+                ),
             ));
         }
         if !(self.source.start_delay_s.is_finite() && self.source.start_delay_s >= 0.0) {
-            return Err(format!(
-                "source.start_delay_s must be ≥ 0, got {}",
-                self.source.start_delay_s
+            return Err(ConfigError::invalid(
+                "source.start_delay_s",
+                format!(
+                    "source.start_delay_s must be ≥ 0, got {}",
+                    self.source.start_delay_s
+                ),
             ));
         }
         if self.source.kind == SourceKind::Replay && self.source.replay_path.is_none() {
-            return Err("source.kind = \"replay\" needs source.replay_path".to_string());
+            return Err(ConfigError::invalid(
+                "source.replay_path",
+                "source.kind = \"replay\" needs source.replay_path",
+            ));
         }
         if self.source.kind == SourceKind::Devices
             && self.source.skeleton == SkeletonChoice::Recording
             && self.source.skeleton_recording.is_none()
         {
-            return Err(
-                "source.skeleton = \"recording\" needs source.skeleton_recording".to_string(),
-            );
+            return Err(ConfigError::invalid(
+                "source.skeleton_recording",
+                "source.skeleton = \"recording\" needs source.skeleton_recording",
+            ));
         }
         self.kinect.check()?;
-        self.bridge.validate().map_err(|e| format!("bridge: {e}"))?;
+        self.bridge.validate()?;
         let p = &self.presence;
         for (key, v) in [
             ("presence.min_load_kg", p.min_load_kg),
@@ -260,27 +311,39 @@ impl DaemonConfig {
             ),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{key} must be a positive number, got {v}"));
+                return Err(ConfigError::invalid(
+                    key,
+                    format!("{key} must be a positive number, got {v}"),
+                ));
             }
         }
         if !(self.recording.pre_roll_s.is_finite() && self.recording.pre_roll_s >= 0.0) {
-            return Err(format!(
-                "recording.pre_roll_s must be ≥ 0, got {}",
-                self.recording.pre_roll_s
+            return Err(ConfigError::invalid(
+                "recording.pre_roll_s",
+                format!(
+                    "recording.pre_roll_s must be ≥ 0, got {}",
+                    self.recording.pre_roll_s
+                ),
             ));
         }
         let c = &self.calibration;
         let needed = c.model.parameter_count() / 2 + 1;
         if c.min_postures < needed {
-            return Err(format!(
-                "calibration.min_postures must be at least {needed} for the {} model",
-                c.model.kind.name()
+            return Err(ConfigError::invalid(
+                "calibration.min_postures",
+                format!(
+                    "calibration.min_postures must be at least {needed} for the {} model",
+                    c.model.kind.name()
+                ),
             ));
         }
         if !(c.min_postures <= c.target_postures && c.target_postures <= c.max_postures) {
-            return Err(format!(
-                "calibration needs min_postures ≤ target_postures ≤ max_postures, got {} ≤ {} ≤ {}",
-                c.min_postures, c.target_postures, c.max_postures
+            return Err(ConfigError::invalid(
+                "calibration.target_postures",
+                format!(
+                    "calibration needs min_postures ≤ target_postures ≤ max_postures, got {} ≤ {} ≤ {}",
+                    c.min_postures, c.target_postures, c.max_postures
+                ),
             ));
         }
         Ok(())
@@ -340,5 +403,13 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("signal.cutoff_hz"), "{e}");
+        let c = DaemonConfig {
+            source: SourceSection {
+                speed: -1.0,
+                ..SourceSection::default()
+            },
+            ..DaemonConfig::default()
+        };
+        assert_eq!(c.check().unwrap_err().key(), Some("source.speed"));
     }
 }

@@ -13,15 +13,18 @@ use serde_json::{json, Value};
 
 use crate::daemon::clock::{Clock, ManualClock};
 use crate::daemon::config::DaemonConfig;
-use crate::daemon::interfaces::{CommandRequest, Publisher};
 use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
-use crate::daemon::source::{SourceEvent, TareRequest};
+use crate::daemon::sources::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
+use crate::daemon::status::{
+    CameraStatus, MachineStatus, Reply, SessionEnd, SessionSummary, SourceStatus, Status,
+};
 use crate::pipeline::Tick;
-use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
+use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, Subject};
+use crate::server::{CommandRequest, Publisher};
 use crate::store::{Store, SubjectRecord};
 
 /// Messages from the daemon's main thread.
@@ -34,7 +37,7 @@ pub enum Control {
 }
 
 /// Counters for `status`.
-#[derive(Debug, Default, Clone, serde::Serialize)]
+#[derive(Debug, Default, Clone, PartialEq, serde::Serialize)]
 pub struct PipelineCounters {
     pub board_samples: u64,
     pub skeleton_frames: u64,
@@ -160,7 +163,7 @@ impl DaemonPipeline {
         self.tare = Some(tare);
     }
 
-    pub fn state(&self) -> crate::protocol::DaemonState {
+    pub fn state(&self) -> DaemonState {
         self.machine.state()
     }
 
@@ -270,6 +273,10 @@ impl DaemonPipeline {
                 tracing::warn!("{source}: disconnected ({reason})");
                 self.set_source(source, false, reason);
             }
+            SourceEvent::Tare { source, detail } => {
+                tracing::info!("{source}: {detail}");
+                self.set_source_detail(source, detail);
+            }
             SourceEvent::Ended { source } => {
                 tracing::info!("{source}: ended");
                 self.set_source(source, false, "ended");
@@ -314,6 +321,16 @@ impl DaemonPipeline {
             None => self
                 .sources
                 .push((name.to_string(), connected, detail.to_string())),
+        }
+    }
+
+    /// A note from a source that does not change whether it streams (a tare's outcome).
+    fn set_source_detail(&mut self, name: &str, detail: &str) {
+        match self.sources.iter_mut().find(|s| s.0 == name) {
+            Some(s) => s.2 = detail.to_string(),
+            None => self
+                .sources
+                .push((name.to_string(), true, detail.to_string())),
         }
     }
 
@@ -430,7 +447,7 @@ impl DaemonPipeline {
                         }
                     }
                 }
-                Effect::SessionEnded { summary, .. } => self.end_session(summary),
+                Effect::SessionEnded { summary, .. } => self.end_session(SessionEnd::Left(summary)),
                 Effect::Identified { mut profile } => {
                     let recording = self
                         .recorder
@@ -451,105 +468,115 @@ impl DaemonPipeline {
         }
     }
 
-    fn end_session(&mut self, mut summary: Value) {
+    fn end_session(&mut self, end: SessionEnd) {
+        let mut summary = SessionSummary::new(end);
         if !self.recording_on_demand {
             if let Some((path, records)) = self.stop_recording() {
-                summary["recording"] = json!(path.display().to_string());
-                summary["recorded_records"] = json!(records);
+                summary.recording = Some(path.display().to_string());
+                summary.recorded_records = Some(records);
             }
         }
         if let (Some(store), Some(id)) = (self.store.as_mut(), self.session_id.take()) {
-            if let Err(e) = store.end_session(id, &now_rfc3339(), &summary) {
+            if let Err(e) = store.end_session(id, &now_rfc3339(), &summary.to_value()) {
                 tracing::error!("store: {e}");
             }
         }
     }
 
     pub fn handle_command(&mut self, req: CommandRequest) {
-        let result = self.command(&req.command);
+        let result = self.command(&req.command).map(|r| r.to_value());
         let _ = req.reply.send(result);
     }
 
-    fn command(&mut self, cmd: &Command) -> Result<Value, ProtocolError> {
+    /// The one command dispatcher: every command a client can send, answered here.
+    fn command(&mut self, cmd: &Command) -> Result<Reply, ProtocolError> {
         match cmd {
+            Command::Status => Ok(Reply::Status(Box::new(self.status()))),
             Command::SelectSubject { subject } => {
                 self.subject_selected = true;
                 self.select_subject(subject, None);
-                Ok(self.status())
+                Ok(Reply::Status(Box::new(self.status())))
             }
+            Command::StartCalibration => self.machine_command(|m, e| m.start_calibration(false, e)),
+            Command::RestartCalibration => {
+                self.machine_command(|m, e| m.start_calibration(true, e))
+            }
+            Command::CancelCalibration => self.machine_command(|m, e| m.cancel_calibration(e)),
+            Command::SetModel { model } => self.machine_command(|m, e| m.set_model(*model, e)),
             Command::StartRecording => {
                 self.recording_on_demand = true;
                 let now = self.clock.now_s();
                 self.start_recording(now)
-                    .map(|p| json!({ "recording": p.display().to_string() }))
+                    .map(|p| Reply::RecordingStarted {
+                        recording: p.display().to_string(),
+                    })
                     .map_err(|e| ProtocolError::new("internal", e))
             }
             Command::StopRecording => {
                 self.recording_on_demand = false;
                 match self.stop_recording() {
-                    Some((p, n)) => {
-                        Ok(json!({ "recording": p.display().to_string(), "records": n }))
-                    }
+                    Some((p, records)) => Ok(Reply::RecordingStopped {
+                        recording: p.display().to_string(),
+                        records,
+                    }),
                     None => Err(ProtocolError::new("wrong_state", "not recording")),
                 }
             }
-            Command::Status => Ok(self.status()),
             Command::Tare => match (&self.tare, self.machine.state()) {
                 (None, _) => Err(ProtocolError::new(
                     "wrong_state",
                     "no Balance Board is configured",
                 )),
-                (Some(_), s) if s != crate::protocol::DaemonState::Idle => Err(ProtocolError::new(
+                (Some(_), s) if s != DaemonState::Idle => Err(ProtocolError::new(
                     "wrong_state",
                     "someone is on the board: the tare needs it empty for 2 s",
                 )),
                 (Some(t), _) => {
                     t.request();
-                    Ok(
-                        json!({ "tare": "requested: keep the board empty for 2 s (see status.sources)" }),
-                    )
+                    Ok(Reply::TareRequested {
+                        tare: "requested: keep the board empty for 2 s (see status.sources)".into(),
+                    })
                 }
             },
-            other => {
-                let mut effects = std::mem::take(&mut self.effects);
-                let r = self.machine.on_command(other, &mut effects);
-                self.effects = effects;
-                self.apply_effects();
-                r
-            }
         }
     }
 
-    pub fn status(&self) -> Value {
-        let mut s = self.machine.status();
-        s["recording"] = json!(self
-            .recorder
-            .as_ref()
-            .map(|r| r.path().display().to_string()));
-        s["counters"] = json!(self.counters);
-        s["sources"] = self
-            .sources
-            .iter()
-            .map(|(n, c, d)| json!({ "source": n, "connected": c, "detail": d }))
-            .collect();
-        s["camera"] = match (&self.header.camera.pose_in_board, &self.camera_estimate) {
-            (None, _) => Value::Null,
-            (Some(p), Some(e)) if !self.camera_pose_given => json!({
-                "from": "scene",
-                "rotation": p.rotation,
-                "translation_m": p.translation_m,
-                "height_above_floor_m": e.height_above_floor_m,
-                "pitch_degs": e.pitch_degs,
-                "roll_degs": e.roll_degs,
-                "board_found": e.board_found,
-            }),
-            (Some(p), _) => json!({
-                "from": "configuration",
-                "rotation": p.rotation,
-                "translation_m": p.translation_m,
-            }),
+    /// A command the state machine answers; its effects are applied.
+    fn machine_command(
+        &mut self,
+        f: impl FnOnce(&mut StateMachine, &mut Vec<Effect>) -> Result<MachineStatus, ProtocolError>,
+    ) -> Result<Reply, ProtocolError> {
+        let mut effects = std::mem::take(&mut self.effects);
+        let r = f(&mut self.machine, &mut effects);
+        self.effects = effects;
+        self.apply_effects();
+        r.map(Reply::Machine)
+    }
+
+    pub fn status(&self) -> Status {
+        let camera = match (&self.header.camera.pose_in_board, &self.camera_estimate) {
+            (None, _) => None,
+            (Some(p), Some(e)) if !self.camera_pose_given => Some(CameraStatus::scene(p, e)),
+            (Some(p), _) => Some(CameraStatus::configuration(p)),
         };
-        s
+        Status {
+            machine: self.machine.status(),
+            recording: self
+                .recorder
+                .as_ref()
+                .map(|r| r.path().display().to_string()),
+            counters: self.counters.clone(),
+            sources: self
+                .sources
+                .iter()
+                .map(|(n, c, d)| SourceStatus {
+                    source: n.clone(),
+                    connected: *c,
+                    detail: d.clone(),
+                })
+                .collect(),
+            camera,
+        }
     }
 
     fn reload(&mut self, config: DaemonConfig) {
@@ -572,8 +599,10 @@ impl DaemonPipeline {
 
     /// Ends what is open: the session (stored as ended) and the recording.
     pub fn shutdown(&mut self) {
-        if self.machine.state() != crate::protocol::DaemonState::Idle {
-            self.end_session(json!({ "ended_by": "daemon shutdown" }));
+        if self.machine.state() != DaemonState::Idle {
+            self.end_session(SessionEnd::Interrupted {
+                ended_by: "daemon shutdown".into(),
+            });
         }
         self.recording_on_demand = false;
         self.stop_recording();

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::daemon::source::SourceEvent;
+use crate::daemon::sources::SourceEvent;
 use crate::recording::{Header, Mark, Record, RecordingError, RecordingWriter, Source};
 
 pub struct SessionRecorder {

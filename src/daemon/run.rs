@@ -5,16 +5,50 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::daemon::bridge::BridgeSource;
-use crate::daemon::clock::{Clock, MonotonicClock};
-use crate::daemon::config::{BoardChoice, DaemonConfig, SkeletonChoice, SourceKind};
-use crate::daemon::kinect::KinectSkeletonSource;
+use crate::daemon::clock::MonotonicClock;
+use crate::daemon::config::{ConfigError, DaemonConfig, SourceKind};
 use crate::daemon::pipeline::{Control, DaemonPipeline};
-use crate::daemon::skeleton::{RecordingSkeletonSource, SkeletonSourceTask};
-use crate::daemon::source::{spawn_source, SampleSink, Source, StopFlag, TareRequest};
-use crate::daemon::sources::{BoardDeviceSource, ReplaySource, SimulatedSource};
+use crate::daemon::sources::{self, SampleSink, SourceError, SourcesSpec, StopFlag, TareRequest};
 use crate::server;
-use crate::store::Store;
+use crate::settings::SettingsError;
+use crate::store::{Store, StoreError};
+
+/// Why the daemon could not start, or stopped on an error.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// The file could not be read or parsed (the message names the file and the key).
+    #[error(transparent)]
+    Settings(#[from] SettingsError),
+    /// A value the daemon cannot run with, from the file named or the defaults.
+    #[error("{origin}: {source}")]
+    Config {
+        origin: String,
+        #[source]
+        source: ConfigError,
+    },
+    #[error(transparent)]
+    Sources(#[from] SourceError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    /// The signal path refused the configuration.
+    #[error("{0}")]
+    Pipeline(String),
+    /// Something the daemon needs from the system: the state directory, the socket, a thread,
+    /// the runtime, the signals.
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("server task: {0}")]
+    ServerTask(#[from] tokio::task::JoinError),
+}
+
+fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DaemonError {
+    let what = what.into();
+    move |source| DaemonError::Io { what, source }
+}
 
 /// Command-line overrides of the configuration file (for development and tests).
 #[derive(Debug, Clone, Default)]
@@ -26,9 +60,9 @@ pub struct Overrides {
 }
 
 /// Loads the configuration (the embedded defaults without a file) with the overrides applied.
-pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, String> {
+pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, DaemonError> {
     let mut c = match path {
-        Some(p) => DaemonConfig::from_file(p).map_err(|e| e.to_string())?,
+        Some(p) => DaemonConfig::from_file(p)?,
         None => DaemonConfig::default(),
     };
     if let Some(d) = &o.state_dir {
@@ -44,167 +78,11 @@ pub fn load_config(path: Option<&Path>, o: &Overrides) -> Result<DaemonConfig, S
     if let Some(s) = o.speed {
         c.source.speed = s;
     }
-    c.check().map_err(|e| {
-        format!(
-            "{}: {e}",
-            path.map_or("defaults".to_string(), |p| p.display().to_string())
-        )
+    c.check().map_err(|source| DaemonError::Config {
+        origin: path.map_or("defaults".to_string(), |p| p.display().to_string()),
+        source,
     })?;
     Ok(c)
-}
-
-/// The configured sources, and the clock the pipeline runs on (None: the events' own times).
-type Sources = (Vec<Box<dyn Source>>, Option<Arc<dyn Clock>>);
-
-fn sources(
-    config: &DaemonConfig,
-    mono: MonotonicClock,
-    tare: &TareRequest,
-) -> Result<Sources, String> {
-    let s = &config.source;
-    match s.kind {
-        SourceKind::Simulated => Ok((
-            vec![Box::new(SimulatedSource {
-                subject_seed: s.subject_seed,
-                seed: s.seed,
-                sessions: s.sessions,
-                speed: s.speed,
-                start_delay_s: s.start_delay_s,
-            })],
-            None,
-        )),
-        SourceKind::Replay => Ok((
-            vec![Box::new(ReplaySource {
-                path: s.replay_path.clone().unwrap_or_default(),
-                speed: s.speed,
-                repeat: s.repeat,
-                start_delay_s: s.start_delay_s,
-            })],
-            None,
-        )),
-        SourceKind::Devices => {
-            let mut v: Vec<Box<dyn Source>> = Vec::new();
-            let choice = match s.board {
-                BoardChoice::Auto => Some(wii_balance_board::TransportChoice::Auto),
-                BoardChoice::Hidraw => Some(wii_balance_board::TransportChoice::Hidraw),
-                BoardChoice::Evdev => Some(wii_balance_board::TransportChoice::Evdev),
-                BoardChoice::Emulated | BoardChoice::None => None,
-            };
-            if s.board == BoardChoice::Emulated {
-                match emulated_board(s.seed, s.subject_seed) {
-                    Ok(board) => v.push(Box::new(BoardDeviceSource {
-                        connector: wii_balance_board::source::emulator_connector(
-                            board,
-                            wii_balance_board::SessionConfig::default(),
-                        ),
-                        tare_path: config.daemon.state_dir.join("board-tare.json"),
-                        clock: mono,
-                        config: wii_balance_board::SourceConfig {
-                            tare_on_start: false,
-                            ..wii_balance_board::SourceConfig::default()
-                        },
-                        tare: tare.clone(),
-                    })),
-                    Err(e) => tracing::error!("emulated board: {e}"),
-                }
-            }
-            if let Some(choice) = choice {
-                v.push(Box::new(BoardDeviceSource {
-                    connector: wii_balance_board::SystemConnector::new(choice),
-                    tare_path: config.daemon.state_dir.join("board-tare.json"),
-                    clock: mono,
-                    config: wii_balance_board::SourceConfig::default(),
-                    tare: tare.clone(),
-                }));
-            }
-            match skeleton_source(config, mono) {
-                Ok(Some(src)) => v.push(src),
-                Ok(None) => {}
-                Err(e) => return Err(e),
-            }
-            if v.is_empty() {
-                tracing::warn!("source.kind = \"devices\" but no device is configured");
-            }
-            Ok((v, Some(Arc::new(mono))))
-        }
-    }
-}
-
-/// The configured skeleton source (devices mode). The Kinect's forest is loaded here, before
-/// any thread starts, so a missing forest stops the daemon with a message that says where to
-/// get it instead of running without skeletons.
-fn skeleton_source(
-    config: &DaemonConfig,
-    mono: MonotonicClock,
-) -> Result<Option<Box<dyn Source>>, String> {
-    let s = &config.source;
-    Ok(match s.skeleton {
-        SkeletonChoice::None => None,
-        SkeletonChoice::Kinect => {
-            let started = std::time::Instant::now();
-            let forest = Arc::new(config.kinect.load_forest()?);
-            tracing::info!(
-                "kinect: forest loaded from {} in {:.1} s",
-                config.kinect.forest_dir.display(),
-                started.elapsed().as_secs_f64()
-            );
-            Some(Box::new(SkeletonSourceTask::new(
-                KinectSkeletonSource::new(config.kinect.clone(), forest, mono),
-            )))
-        }
-        SkeletonChoice::Recording => Some(Box::new(SkeletonSourceTask::new(
-            RecordingSkeletonSource::new(
-                s.skeleton_recording.clone().unwrap_or_default(),
-                mono,
-                s.repeat,
-            ),
-        ))),
-        SkeletonChoice::Bridge => {
-            let bridge =
-                BridgeSource::bind(&config.bridge, mono).map_err(|e| format!("bridge: {e}"))?;
-            tracing::info!(
-                "bridge: listening for a body tracker on {}",
-                bridge.local_addr()
-            );
-            Some(Box::new(SkeletonSourceTask::new(bridge)))
-        }
-    })
-}
-
-/// An emulated Balance Board whose loads follow a simulated session's board records (looping).
-pub fn emulated_board(
-    seed: u64,
-    subject_seed: u64,
-) -> Result<wii_balance_board::EmulatedBoard, String> {
-    let mut config = crate::simulate::SimulationConfig::new(seed);
-    config.subject_seed = subject_seed;
-    let session = crate::simulate::simulate(&config).map_err(|e| e.to_string())?;
-    let loads: Vec<(f64, [f64; 4])> = session
-        .records
-        .iter()
-        .filter_map(|r| match r {
-            crate::recording::Record::Board(b) => Some((b.t, b.kg)),
-            _ => None,
-        })
-        .collect();
-    if loads.is_empty() {
-        return Err("the simulated session has no board records".to_string());
-    }
-    let duration = loads[loads.len() - 1].0.max(1.0);
-    let mut i = 0usize;
-    Ok(wii_balance_board::EmulatedBoard::new(
-        wii_balance_board::EmulatorConfig::default(),
-        move |_, since_start| {
-            let t = since_start.as_secs_f64() % duration;
-            if t < loads[i].0 {
-                i = 0;
-            }
-            while i + 1 < loads.len() && loads[i + 1].0 <= t {
-                i += 1;
-            }
-            loads[i].1
-        },
-    ))
 }
 
 fn notify(state: &[sd_notify::NotifyState]) {
@@ -214,23 +92,24 @@ fn notify(state: &[sd_notify::NotifyState]) {
 }
 
 /// Runs the daemon until SIGTERM or SIGINT.
-pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), String> {
+pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), DaemonError> {
     let config = load_config(config_path, overrides)?;
     let state_dir = &config.daemon.state_dir;
-    std::fs::create_dir_all(state_dir).map_err(|e| format!("{}: {e}", state_dir.display()))?;
-    let store = Store::open(&config.store_path()).map_err(|e| e.to_string())?;
+    std::fs::create_dir_all(state_dir).map_err(io(state_dir.display().to_string()))?;
+    let store = Store::open(&config.store_path())?;
     let hub = Arc::new(config.server.hub());
     let listener = server::bind(&config.server.socket, config.server.socket_mode)
-        .map_err(|e| format!("{}: {e}", config.server.socket.display()))?;
+        .map_err(io(config.server.socket.display().to_string()))?;
 
     let mono = MonotonicClock::new();
     let tare = TareRequest::default();
-    let (sources, clock) = sources(&config, mono, &tare)?;
+    let built = sources::from_config(&SourcesSpec::of_daemon(&config), mono, &tare)?;
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();
-    let mut pipeline = DaemonPipeline::new(config.clone(), clock, hub.clone(), Some(store))?;
-    if config.source.kind == SourceKind::Devices && config.source.board != BoardChoice::None {
+    let mut pipeline = DaemonPipeline::new(config.clone(), built.clock, hub.clone(), Some(store))
+        .map_err(DaemonError::Pipeline)?;
+    if built.board {
         pipeline.set_tare_request(tare);
     }
 
@@ -244,12 +123,12 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
                 }
             })
         })
-        .map_err(|e| format!("cannot start the pipeline thread: {e}"))?;
+        .map_err(io("cannot start the pipeline thread"))?;
     let stop = StopFlag::new();
     let mut source_threads = Vec::new();
-    for s in sources {
+    for s in built.sources {
         let name = s.name();
-        match spawn_source(s, sink.clone(), stop.clone()) {
+        match sources::spawn(s, sink.clone(), stop.clone()) {
             Ok(t) => source_threads.push(t),
             Err(e) => tracing::error!("cannot start source {name}: {e}"),
         }
@@ -259,13 +138,13 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
         .worker_threads(2)
         .enable_all()
         .build()
-        .map_err(|e| format!("cannot start the async runtime: {e}"))?;
+        .map_err(io("cannot start the async runtime"))?;
     let socket = config.server.socket.clone();
     let options = server::ServeOptions {
         shutdown_grace: Duration::from_millis(800),
         ..config.server.serve_options()
     };
-    let served: Result<(), String> = runtime.block_on(async move {
+    let served: Result<(), DaemonError> = runtime.block_on(async move {
         use tokio::signal::unix::{signal, SignalKind};
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
         let mut server = tokio::spawn(server::serve_with(
@@ -275,9 +154,9 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
             shutdown_rx,
             options,
         ));
-        let mut term = signal(SignalKind::terminate()).map_err(|e| e.to_string())?;
-        let mut int = signal(SignalKind::interrupt()).map_err(|e| e.to_string())?;
-        let mut hup = signal(SignalKind::hangup()).map_err(|e| e.to_string())?;
+        let mut term = signal(SignalKind::terminate()).map_err(io("SIGTERM"))?;
+        let mut int = signal(SignalKind::interrupt()).map_err(io("SIGINT"))?;
+        let mut hup = signal(SignalKind::hangup()).map_err(io("SIGHUP"))?;
         tracing::info!("sescd listening on {}", socket.display());
         eprintln!("sescd: listening on {}", socket.display());
         notify(&[
@@ -303,8 +182,8 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Stri
                 r = &mut server => {
                     result = match r {
                         Ok(Ok(())) => Ok(()),
-                        Ok(Err(e)) => Err(format!("server: {e}")),
-                        Err(e) => Err(format!("server task: {e}")),
+                        Ok(Err(e)) => Err(io("server")(e)),
+                        Err(e) => Err(DaemonError::ServerTask(e)),
                     };
                     break;
                 }

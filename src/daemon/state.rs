@@ -5,20 +5,17 @@
 //! session boundaries) comes out as [`Effect`]s, so tests can drive it without a socket or a
 //! database and the daemon interprets them.
 
-use serde_json::{json, Value};
-
 use crate::body::SescModel;
+use crate::daemon::status::{MachineStatus, SessionTotals};
 use crate::identify::{
-    configuration_matrix, identify, lacking_excitation, solve_least_squares, IdentificationError,
-    IdentificationSettings,
+    configuration_matrix, identify, lacking_excitation, solve_least_squares, Identification,
+    IdentificationError, IdentificationSettings,
 };
 use crate::literature::{BodyMeasurements, LiteratureTable};
 use crate::pipeline::Tick;
 use crate::posture::{StaticPosture, StaticPostureDetector};
 use crate::profile::{Estimator, Profile, ProfileSubject};
-use crate::protocol::{
-    Command, DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage,
-};
+use crate::protocol::{DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage};
 use crate::recording::{Sex, Subject};
 use crate::settings::AnalysisSettings;
 
@@ -91,7 +88,7 @@ pub enum Effect {
     /// The subject left: close the session with this summary.
     SessionEnded {
         t: f64,
-        summary: Value,
+        summary: SessionTotals,
     },
     /// A calibration passed the quality gate: store this profile.
     Identified {
@@ -163,6 +160,104 @@ fn hint(parameter: &str) -> &'static str {
         "r6" => "move your thighs: squat, or lift one knee",
         "r7" => "move your shanks: squat deeper, or stand on one leg with the other knee bent",
         _ => "hold a new posture still",
+    }
+}
+
+/// Calibration progress: how well each parameter is excited and identified so far, and what
+/// to do next (the worst-identified parameter once κ exists, before that the segment that has
+/// not moved at all).
+fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings) -> ServerMessage {
+    let model = cs.model;
+    let exc = excitation(postures, &model);
+    let (d, y) = configuration_matrix(postures, &model);
+    let ls = solve_least_squares(&d, &y).ok();
+    let params = model.parameters();
+    let segments: Vec<SegmentQuality> = params
+        .iter()
+        .enumerate()
+        .map(|(j, info)| SegmentQuality {
+            parameter: info.name.to_string(),
+            segment: info.segment.to_string(),
+            excitation: exc[j],
+            kappa: ls.as_ref().map(|l| l.kappa[j]).filter(|k| k.is_finite()),
+        })
+        .collect();
+    let body_parts = || segments.iter().filter(|s| !s.parameter.starts_with('o'));
+    let worst_kappa = body_parts()
+        .filter(|s| s.kappa.is_some_and(|k| k > cs.gate_max_kappa))
+        .max_by(|a, b| a.kappa.unwrap_or(0.0).total_cmp(&b.kappa.unwrap_or(0.0)));
+    let still = body_parts()
+        .filter(|s| s.excitation < 0.1)
+        .min_by(|a, b| a.excitation.total_cmp(&b.excitation));
+    let ill_conditioned = ls
+        .as_ref()
+        .filter(|l| l.condition_number > cs.gate_max_condition_number)
+        .and_then(|_| {
+            lacking_excitation(&d, &model, cs.gate_max_condition_number)
+                .into_iter()
+                .next()
+        });
+    let suggestion = match (worst_kappa, still, ls.is_some()) {
+        _ if ill_conditioned.is_some() => {
+            let p = ill_conditioned.unwrap_or(params[0]);
+            format!("{}: {}", p.segment, hint(p.name))
+        }
+        (Some(k), _, _) => format!("{}: {}", k.segment, hint(&k.parameter)),
+        (None, Some(w), false) => format!("{}: {}", w.segment, hint(&w.parameter)),
+        _ => "hold a new, different posture still".to_string(),
+    };
+    ServerMessage::Quality {
+        t,
+        accepted: postures.len(),
+        target: cs.target_postures,
+        condition_number: ls
+            .as_ref()
+            .map(|l| l.condition_number)
+            .filter(|c| c.is_finite()),
+        segments,
+        suggestion: Some(suggestion),
+    }
+}
+
+/// The identification from these postures, if it passes the quality gate (cond(D) and every κ);
+/// else why not.
+fn quality_gate(
+    postures: &[StaticPosture],
+    cs: &CalibrationSettings,
+    id_settings: &IdentificationSettings,
+    height_m: Option<f64>,
+) -> Result<Identification, String> {
+    match identify(postures, cs.model, id_settings, height_m) {
+        Ok(id) => {
+            let worst = id
+                .report
+                .parameters
+                .iter()
+                .filter(|p| p.kappa.is_none_or(|k| k > cs.gate_max_kappa))
+                .map(|p| {
+                    format!(
+                        "κ({}) = {}",
+                        p.name,
+                        p.kappa.map_or("∞".to_string(), |k| format!("{k:.1}"))
+                    )
+                })
+                .collect::<Vec<_>>();
+            if worst.is_empty() {
+                Ok(id)
+            } else {
+                Err(format!("{} above {}", worst.join(", "), cs.gate_max_kappa))
+            }
+        }
+        Err(IdentificationError::RankDeficient {
+            condition_number,
+            lacking,
+            ..
+        }) => Err(format!(
+            "cond(D) = {condition_number:.1} above {}; lacking excitation: {}",
+            cs.gate_max_condition_number,
+            lacking.join(", ")
+        )),
+        Err(e) => Err(e.to_string()),
     }
 }
 
@@ -273,7 +368,7 @@ impl StateMachine {
 
     fn enter_tracking_or_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
         if self.profile.is_none() && self.calibration_settings.auto_start {
-            self.start_calibration(t, effects);
+            self.begin_calibration(t, effects);
         } else {
             let detail = if self.profile.is_some() {
                 "tracking with the subject's SESC".to_string()
@@ -284,7 +379,7 @@ impl StateMachine {
         }
     }
 
-    fn start_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
+    fn begin_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
         self.calibration = Some(Calibration {
             started_t: t,
             postures: Vec::new(),
@@ -405,11 +500,49 @@ impl StateMachine {
         }
     }
 
+    /// One tick of calibration: a posture accepted (marked and published), the progress fed
+    /// back, and, with enough postures, the quality gate tried.
     fn calibrate(&mut self, tick: &Tick, effects: &mut Vec<Effect>) {
         let cs = self.calibration_settings.clone();
-        let Some(cal) = self.calibration.as_mut() else {
+        let Some(accepted) = self.accept_posture(tick, &cs, effects) else {
             return;
         };
+        let Some(cal) = self.calibration.as_ref() else {
+            return;
+        };
+        effects.push(Effect::Publish(quality_feedback(
+            tick.t,
+            &cal.postures,
+            &cs,
+        )));
+        if accepted < cs.min_postures {
+            return;
+        }
+        let id_settings = IdentificationSettings {
+            min_postures: cs.min_postures,
+            max_condition_number: cs.gate_max_condition_number,
+            ..self.settings.identification.clone()
+        };
+        match quality_gate(&cal.postures, &cs, &id_settings, self.subject_info.height_m) {
+            Ok(id) => self.identified(tick.t, &id, accepted, effects),
+            Err(why) if accepted >= cs.max_postures => self.give_up(
+                tick.t,
+                format!("{accepted} postures, the quality gate still fails: {why}"),
+                effects,
+            ),
+            Err(why) => tracing::debug!("calibration goes on ({accepted} postures): {why}"),
+        }
+    }
+
+    /// Feeds the tick to the posture detector. Some(postures accepted so far) when it closed
+    /// a posture (marked and published); gives up at the time limit.
+    fn accept_posture(
+        &mut self,
+        tick: &Tick,
+        cs: &CalibrationSettings,
+        effects: &mut Vec<Effect>,
+    ) -> Option<usize> {
+        let cal = self.calibration.as_mut()?;
         let Some(posture) = cal.detector.push(tick.clone()) else {
             if tick.t - cal.started_t > cs.max_duration_s {
                 let n = cal.postures.len();
@@ -422,7 +555,7 @@ impl StateMachine {
                     effects,
                 );
             }
-            return;
+            return None;
         };
         cal.postures.push(posture);
         let accepted = cal.postures.len();
@@ -444,144 +577,44 @@ impl StateMachine {
             accepted,
             target: cs.target_postures,
         }));
+        Some(accepted)
+    }
 
-        // feedback: how well each parameter is excited and identified so far
-        let model = cs.model;
-        let exc = excitation(&cal.postures, &model);
-        let (d, y) = configuration_matrix(&cal.postures, &model);
-        let ls = solve_least_squares(&d, &y).ok();
-        let params = model.parameters();
-        let segments: Vec<SegmentQuality> = params
-            .iter()
-            .enumerate()
-            .map(|(j, info)| SegmentQuality {
-                parameter: info.name.to_string(),
-                segment: info.segment.to_string(),
-                excitation: exc[j],
-                kappa: ls.as_ref().map(|l| l.kappa[j]).filter(|k| k.is_finite()),
-            })
-            .collect();
-        // What to do next: the worst-identified parameter once κ exists, before that the
-        // segment that has not moved at all.
-        let body_parts = || segments.iter().filter(|s| !s.parameter.starts_with('o'));
-        let worst_kappa = body_parts()
-            .filter(|s| s.kappa.is_some_and(|k| k > cs.gate_max_kappa))
-            .max_by(|a, b| a.kappa.unwrap_or(0.0).total_cmp(&b.kappa.unwrap_or(0.0)));
-        let still = body_parts()
-            .filter(|s| s.excitation < 0.1)
-            .min_by(|a, b| a.excitation.total_cmp(&b.excitation));
-        let ill_conditioned = ls
-            .as_ref()
-            .filter(|l| l.condition_number > cs.gate_max_condition_number)
-            .and_then(|_| {
-                lacking_excitation(&d, &model, cs.gate_max_condition_number)
-                    .into_iter()
-                    .next()
-            });
-        let suggestion = match (worst_kappa, still, ls.is_some()) {
-            _ if ill_conditioned.is_some() => {
-                let p = ill_conditioned.unwrap_or(params[0]);
-                format!("{}: {}", p.segment, hint(p.name))
-            }
-            (Some(k), _, _) => format!("{}: {}", k.segment, hint(&k.parameter)),
-            (None, Some(w), false) => format!("{}: {}", w.segment, hint(&w.parameter)),
-            _ => "hold a new, different posture still".to_string(),
-        };
-        let suggestion = Some(suggestion);
-        effects.push(Effect::Publish(ServerMessage::Quality {
-            t: tick.t,
-            accepted,
-            target: cs.target_postures,
-            condition_number: ls
-                .as_ref()
-                .map(|l| l.condition_number)
-                .filter(|c| c.is_finite()),
-            segments,
-            suggestion,
-        }));
-
-        if accepted < cs.min_postures {
-            return;
-        }
-        let id_settings = IdentificationSettings {
-            min_postures: cs.min_postures,
-            max_condition_number: cs.gate_max_condition_number,
-            ..self.settings.identification.clone()
-        };
-        let verdict = match identify(
-            &cal.postures,
-            model,
-            &id_settings,
-            self.subject_info.height_m,
-        ) {
-            Ok(id) => {
-                let worst = id
-                    .report
-                    .parameters
-                    .iter()
-                    .filter(|p| p.kappa.is_none_or(|k| k > cs.gate_max_kappa))
-                    .map(|p| {
-                        format!(
-                            "κ({}) = {}",
-                            p.name,
-                            p.kappa.map_or("∞".to_string(), |k| format!("{k:.1}"))
-                        )
-                    })
-                    .collect::<Vec<_>>();
-                if worst.is_empty() {
-                    Ok(id)
-                } else {
-                    Err(format!("{} above {}", worst.join(", "), cs.gate_max_kappa))
-                }
-            }
-            Err(IdentificationError::RankDeficient {
-                condition_number,
-                lacking,
-                ..
-            }) => Err(format!(
-                "cond(D) = {condition_number:.1} above {}; lacking excitation: {}",
-                cs.gate_max_condition_number,
-                lacking.join(", ")
-            )),
-            Err(e) => Err(e.to_string()),
-        };
-        match verdict {
-            Ok(id) => {
-                let profile = Profile::new(
-                    &format!("sescd {}", env!("CARGO_PKG_VERSION")),
-                    ProfileSubject {
-                        id: self.subject.clone(),
-                        ..ProfileSubject::from(&self.subject_info)
-                    },
-                    &id,
-                    self.settings.clone(),
-                    Vec::new(),
-                );
-                self.calibration = None;
-                self.profile = Some(profile.clone());
-                self.requested_model = ModelName::Sesc;
-                effects.push(Effect::Identified {
-                    profile: Box::new(profile),
-                });
-                let detail = format!(
-                    "{} postures, cond(D) = {:.1}, residual rmse = {:.1} mm",
-                    accepted, id.report.condition_number, id.report.residual_rmse_mm
-                );
-                self.set_state(tick.t, DaemonState::Identified, Some(detail), effects);
-                self.set_state(
-                    tick.t,
-                    DaemonState::Tracking,
-                    Some("tracking with the subject's SESC".to_string()),
-                    effects,
-                );
-            }
-            Err(why) if accepted >= cs.max_postures => self.give_up(
-                tick.t,
-                format!("{accepted} postures, the quality gate still fails: {why}"),
-                effects,
-            ),
-            Err(why) => tracing::debug!("calibration goes on ({accepted} postures): {why}"),
-        }
+    /// The gate passed: the profile is stored and tracking starts with it.
+    fn identified(
+        &mut self,
+        t: f64,
+        id: &Identification,
+        accepted: usize,
+        effects: &mut Vec<Effect>,
+    ) {
+        let profile = Profile::new(
+            &format!("sescd {}", env!("CARGO_PKG_VERSION")),
+            ProfileSubject {
+                id: self.subject.clone(),
+                ..ProfileSubject::from(&self.subject_info)
+            },
+            id,
+            self.settings.clone(),
+            Vec::new(),
+        );
+        self.calibration = None;
+        self.profile = Some(profile.clone());
+        self.requested_model = ModelName::Sesc;
+        effects.push(Effect::Identified {
+            profile: Box::new(profile),
+        });
+        let detail = format!(
+            "{} postures, cond(D) = {:.1}, residual rmse = {:.1} mm",
+            accepted, id.report.condition_number, id.report.residual_rmse_mm
+        );
+        self.set_state(t, DaemonState::Identified, Some(detail), effects);
+        self.set_state(
+            t,
+            DaemonState::Tracking,
+            Some("tracking with the subject's SESC".to_string()),
+            effects,
+        );
     }
 
     fn give_up(&mut self, t: f64, why: String, effects: &mut Vec<Effect>) {
@@ -594,96 +627,94 @@ impl StateMachine {
         );
     }
 
-    fn session_summary(&self, t: f64) -> Value {
+    fn session_summary(&self, t: f64) -> SessionTotals {
         let s = &self.session;
         let n = s.com_ticks.max(1) as f64;
-        json!({
-            "duration_s": t - s.started_t,
-            "ticks": s.ticks,
-            "com_ticks": s.com_ticks,
-            "mean_com_board_mm": [s.com_sum_mm[0] / n, s.com_sum_mm[1] / n],
-            "cop_path_mm": s.cop_path_mm,
-            "model": self.effective_model().name(),
-            "subject": self.subject,
-        })
-    }
-
-    /// A command from a client (those that need the store are handled by the daemon first).
-    pub fn on_command(
-        &mut self,
-        cmd: &Command,
-        effects: &mut Vec<Effect>,
-    ) -> Result<Value, ProtocolError> {
-        let t = self.last_t;
-        let present = !matches!(self.state, DaemonState::Idle);
-        match cmd {
-            Command::Status => Ok(self.status()),
-            Command::StartCalibration | Command::RestartCalibration => {
-                if !present {
-                    return Err(ProtocolError::new("wrong_state", "nobody is on the board"));
-                }
-                if matches!(cmd, Command::StartCalibration)
-                    && self.state == DaemonState::Calibrating
-                {
-                    return Err(ProtocolError::new(
-                        "wrong_state",
-                        "already calibrating (use restart_calibration)",
-                    ));
-                }
-                self.start_calibration(t, effects);
-                Ok(self.status())
-            }
-            Command::CancelCalibration => {
-                if self.state != DaemonState::Calibrating {
-                    return Err(ProtocolError::new("wrong_state", "not calibrating"));
-                }
-                self.calibration = None;
-                self.set_state(
-                    t,
-                    DaemonState::Tracking,
-                    Some("calibration cancelled".to_string()),
-                    effects,
-                );
-                Ok(self.status())
-            }
-            Command::SetModel { model } => {
-                if *model == ModelName::Sesc && self.profile.is_none() {
-                    return Err(ProtocolError::new(
-                        "wrong_state",
-                        format!(
-                            "no SESC profile for subject {:?}: calibrate first",
-                            self.subject
-                        ),
-                    ));
-                }
-                self.requested_model = *model;
-                if self.state == DaemonState::Tracking {
-                    self.set_state(
-                        t,
-                        DaemonState::Tracking,
-                        Some(format!("model set to {}", model.name())),
-                        effects,
-                    );
-                }
-                Ok(self.status())
-            }
-            Command::SelectSubject { .. }
-            | Command::StartRecording
-            | Command::StopRecording
-            | Command::Tare => Err(ProtocolError::new("internal", "handled by the daemon")),
+        SessionTotals {
+            duration_s: t - s.started_t,
+            ticks: s.ticks,
+            com_ticks: s.com_ticks,
+            mean_com_board_mm: [s.com_sum_mm[0] / n, s.com_sum_mm[1] / n],
+            cop_path_mm: s.cop_path_mm,
+            model: self.effective_model(),
+            subject: self.subject.clone(),
         }
     }
 
-    pub fn status(&self) -> Value {
-        json!({
-            "state": self.state,
-            "subject": self.subject,
-            "model": self.model(),
-            "literature": self.model().is_some_and(|m| m != ModelName::Sesc),
-            "has_profile": self.profile.is_some(),
-            "postures_accepted": self.calibration.as_ref().map(|c| c.postures.len()),
-            "t": self.last_t,
-        })
+    /// `start_calibration` (`restart`: `restart_calibration`, which may interrupt one).
+    pub fn start_calibration(
+        &mut self,
+        restart: bool,
+        effects: &mut Vec<Effect>,
+    ) -> Result<MachineStatus, ProtocolError> {
+        if self.state == DaemonState::Idle {
+            return Err(ProtocolError::new("wrong_state", "nobody is on the board"));
+        }
+        if !restart && self.state == DaemonState::Calibrating {
+            return Err(ProtocolError::new(
+                "wrong_state",
+                "already calibrating (use restart_calibration)",
+            ));
+        }
+        self.begin_calibration(self.last_t, effects);
+        Ok(self.status())
+    }
+
+    /// `cancel_calibration`: tracking goes on with a literature model.
+    pub fn cancel_calibration(
+        &mut self,
+        effects: &mut Vec<Effect>,
+    ) -> Result<MachineStatus, ProtocolError> {
+        if self.state != DaemonState::Calibrating {
+            return Err(ProtocolError::new("wrong_state", "not calibrating"));
+        }
+        self.calibration = None;
+        self.set_state(
+            self.last_t,
+            DaemonState::Tracking,
+            Some("calibration cancelled".to_string()),
+            effects,
+        );
+        Ok(self.status())
+    }
+
+    /// `set_model`: the SESC only once the subject has a profile.
+    pub fn set_model(
+        &mut self,
+        model: ModelName,
+        effects: &mut Vec<Effect>,
+    ) -> Result<MachineStatus, ProtocolError> {
+        if model == ModelName::Sesc && self.profile.is_none() {
+            return Err(ProtocolError::new(
+                "wrong_state",
+                format!(
+                    "no SESC profile for subject {:?}: calibrate first",
+                    self.subject
+                ),
+            ));
+        }
+        self.requested_model = model;
+        if self.state == DaemonState::Tracking {
+            self.set_state(
+                self.last_t,
+                DaemonState::Tracking,
+                Some(format!("model set to {}", model.name())),
+                effects,
+            );
+        }
+        Ok(self.status())
+    }
+
+    pub fn status(&self) -> MachineStatus {
+        MachineStatus {
+            state: self.state,
+            subject: self.subject.clone(),
+            model: self.model(),
+            literature: self.model().is_some_and(|m| m != ModelName::Sesc),
+            has_profile: self.profile.is_some(),
+            postures_accepted: self.calibration.as_ref().map(|c| c.postures.len()),
+            t: self.last_t,
+        }
     }
 }
 
@@ -855,39 +886,18 @@ mod tests {
         let mut m = machine();
         let mut e = Vec::new();
         assert_eq!(
-            m.on_command(&Command::StartCalibration, &mut e)
-                .unwrap_err()
-                .code,
+            m.start_calibration(false, &mut e).unwrap_err().code,
             "wrong_state"
         );
         assert_eq!(
-            m.on_command(&Command::CancelCalibration, &mut e)
-                .unwrap_err()
-                .code,
+            m.cancel_calibration(&mut e).unwrap_err().code,
             "wrong_state"
         );
         assert_eq!(
-            m.on_command(
-                &Command::SetModel {
-                    model: ModelName::Sesc
-                },
-                &mut e
-            )
-            .unwrap_err()
-            .code,
+            m.set_model(ModelName::Sesc, &mut e).unwrap_err().code,
             "wrong_state"
         );
-        assert!(m
-            .on_command(
-                &Command::SetModel {
-                    model: ModelName::Winter
-                },
-                &mut e
-            )
-            .is_ok());
-        assert_eq!(
-            m.on_command(&Command::Status, &mut e).unwrap()["state"],
-            "idle"
-        );
+        assert!(m.set_model(ModelName::Winter, &mut e).is_ok());
+        assert_eq!(serde_json::to_value(m.status()).unwrap()["state"], "idle");
     }
 }

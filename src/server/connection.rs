@@ -18,8 +18,8 @@ use tokio::net::UnixStream;
 use tokio::sync::{mpsc, oneshot, watch};
 use tokio::task::JoinSet;
 
+use super::api::CommandRequest;
 use super::hub::{Client, Hub, Queued};
-use crate::daemon::interfaces::CommandRequest;
 use crate::protocol::{
     parse_request, ProtocolError, Request, ServerMessage, Stream, MAX_REQUEST_BYTES, PROTOCOL_NAME,
     PROTOCOL_VERSION,
@@ -325,11 +325,11 @@ async fn handle_line(
     let send = |s: String| async move { out.send(Control::Line(s)).await.map_err(|_| ()) };
     match request {
         Err(e) => send(reply_err(id, e)).await,
-        Ok(Request::Subscribe(streams)) => out
+        Ok(Request::Subscribe { streams }) => out
             .send(Control::Subscribe(id, streams))
             .await
             .map_err(|_| ()),
-        Ok(Request::Unsubscribe(streams)) => out
+        Ok(Request::Unsubscribe { streams }) => out
             .send(Control::Unsubscribe(id, streams))
             .await
             .map_err(|_| ()),

@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 
 use tokio::sync::Notify;
 
-use crate::daemon::interfaces::Publisher;
+use super::api::Publisher;
 use crate::protocol::{DaemonState, ServerMessage, Stream};
 
 /// Messages queued per client before the oldest are dropped.

@@ -2,15 +2,15 @@
 //! domain socket. docs/protocol.md describes what a client sees.
 //!
 //! - [`Hub`]: the registry of clients; the pipeline thread publishes through it (it is the
-//!   pipeline's [`Publisher`](crate::daemon::interfaces::Publisher)). Each client has a bounded
+//!   pipeline's [`Publisher`](Publisher)). Each client has a bounded
 //!   queue that drops its oldest message when full, so a slow client never slows the pipeline
 //!   or the other clients.
 //! - [`bind`]: the socket file (stale ones replaced, live ones refused, mode set).
 //! - [`serve`]: the accept loop on a tokio runtime; commands go to the pipeline over a
-//!   crossbeam channel as [`CommandRequest`](crate::daemon::interfaces::CommandRequest)s.
+//!   crossbeam channel as [`CommandRequest`](CommandRequest)s.
 //!
 //! ```no_run
-//! # async fn run(commands: crossbeam_channel::Sender<sesc::daemon::interfaces::CommandRequest>)
+//! # async fn run(commands: crossbeam_channel::Sender<sesc::server::CommandRequest>)
 //! # -> std::io::Result<()> {
 //! use std::sync::Arc;
 //! use sesc::server::{bind, serve_with, Hub, ServerConfig};
@@ -25,6 +25,7 @@
 //! # drop(stop); Ok(()) }
 //! ```
 
+mod api;
 mod connection;
 mod hub;
 mod socket;
@@ -32,6 +33,7 @@ mod socket;
 use std::path::PathBuf;
 use std::time::Duration;
 
+pub use api::{CommandRequest, Publisher};
 pub use connection::{serve, serve_with, ServeOptions};
 pub use hub::{Hub, DEFAULT_QUEUE_CAPACITY};
 pub use socket::{bind, DEFAULT_SOCKET, DEFAULT_SOCKET_MODE};
@@ -68,32 +70,42 @@ impl Default for ServerConfig {
     }
 }
 
+/// A `[server]` value out of range: the key (`server.socket_mode`) and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key}: {message}")]
+pub struct ServerConfigError {
+    pub key: &'static str,
+    pub message: String,
+}
+
 impl ServerConfig {
-    /// Checks the values; the message names the key.
-    pub fn check(&self) -> Result<(), String> {
+    /// Checks the values; the error names the key.
+    pub fn check(&self) -> Result<(), ServerConfigError> {
+        let bad = |key: &'static str, message: String| Err(ServerConfigError { key, message });
         if self.socket.as_os_str().is_empty() {
-            return Err("server.socket: empty path".into());
+            return bad("server.socket", "empty path".into());
         }
         if self.socket_mode > 0o777 {
-            return Err(format!(
-                "server.socket_mode: {:o} is not a file mode (0o000 to 0o777)",
-                self.socket_mode
-            ));
+            return bad(
+                "server.socket_mode",
+                format!("{:o} is not a file mode (0o000 to 0o777)", self.socket_mode),
+            );
         }
         if self.queue_capacity == 0 {
-            return Err("server.queue_capacity: must be at least 1".into());
+            return bad("server.queue_capacity", "must be at least 1".into());
         }
         if self.max_clients == 0 {
-            return Err("server.max_clients: must be at least 1".into());
+            return bad("server.max_clients", "must be at least 1".into());
         }
         for (key, v) in [
-            ("command_timeout_s", self.command_timeout_s),
-            ("write_timeout_s", self.write_timeout_s),
+            ("server.command_timeout_s", self.command_timeout_s),
+            ("server.write_timeout_s", self.write_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v < 86_400.0) {
-                return Err(format!(
-                    "server.{key}: {v} is not a duration in seconds (0 < s < 86400)"
-                ));
+                return bad(
+                    key,
+                    format!("{v} is not a duration in seconds (0 < s < 86400)"),
+                );
             }
         }
         Ok(())
@@ -135,6 +147,10 @@ mod tests {
             write_timeout_s: -1.0,
             ..ServerConfig::default()
         };
-        assert!(bad.check().unwrap_err().contains("write_timeout_s"));
+        assert!(bad
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("write_timeout_s"));
     }
 }

@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use sesc::daemon::interfaces::{CommandRequest, Publisher};
 use sesc::protocol::{Command, ModelName, ProtocolError, ServerMessage};
 use sesc::server::{bind, serve_with, Hub, ServeOptions};
+use sesc::server::{CommandRequest, Publisher};
 
 pub const READ_TIMEOUT: Duration = Duration::from_secs(10);
 

@@ -1,102 +1,14 @@
-//! Skeleton sources: every way the daemon gets a skeleton (the built-in depth tracker on a
-//! Kinect, an external tracker over a socket, a recording) behind one trait. Each gives the 15
-//! canonical joints (recording-format.md) in the camera frame, in metres, stamped on arrival on
-//! the daemon's clock; the pipeline never knows which one it is fed by.
-//!
-//! A [`SkeletonSource`] is pulled: [`SkeletonSource::poll`] waits a bounded time for its next
-//! events. [`SkeletonSourceTask`] runs any of them on a source thread behind the daemon's
-//! [`Source`] trait, so a skeleton source is tested without threads and run with them.
+//! A recording's skeleton and accelerometer streams as a live skeleton source, beside live
+//! devices: a board session against a recorded skeleton.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+use super::{Source, SourceEvent};
 use crate::daemon::clock::{Clock, MonotonicClock};
-use crate::daemon::source::{SampleSink, Source, SourceEvent, StopFlag};
-use crate::recording::{AccelSample, CameraPoseEstimate, Record, RecordingReader, SkeletonFrame};
+use crate::recording::{CameraPoseEstimate, Record, RecordingReader};
 
-/// What a skeleton source yields. Times are seconds on the daemon's clock.
-// Frames are ~1 kB inline, as in SourceEvent: boxing would cost an allocation per frame.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq)]
-pub enum SkeletonEvent {
-    Skeleton(SkeletonFrame),
-    /// The camera's accelerometer (gravity, camera frame, pointing down).
-    Accel(AccelSample),
-    CameraPose(CameraPoseEstimate),
-    /// Streaming (a device opened, a tracker connected).
-    Connected(String),
-    /// Stopped streaming; the source keeps trying by itself.
-    Disconnected(String),
-    /// A finite source (a recording) reached its end.
-    Ended,
-}
-
-/// One way to get skeletons.
-pub trait SkeletonSource: Send {
-    /// Short name for logs and status (`kinect`, `bridge`, `skeleton-replay`).
-    fn name(&self) -> String;
-
-    /// Waits at most `timeout` for events and appends them to `out` (possibly none). Returns
-    /// false once the source has ended for good (the task then stops calling it).
-    fn poll(&mut self, timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool;
-
-    /// Called once when the task stops (close devices, sockets).
-    fn close(&mut self) {}
-}
-
-/// Runs a [`SkeletonSource`] as a daemon [`Source`].
-pub struct SkeletonSourceTask {
-    pub source: Box<dyn SkeletonSource>,
-}
-
-impl SkeletonSourceTask {
-    pub fn new(source: impl SkeletonSource + 'static) -> SkeletonSourceTask {
-        SkeletonSourceTask {
-            source: Box::new(source),
-        }
-    }
-}
-
-/// Maps one skeleton event onto the daemon's source events.
-pub fn to_source_event(name: &str, event: SkeletonEvent) -> SourceEvent {
-    match event {
-        SkeletonEvent::Skeleton(s) => SourceEvent::Skeleton(s),
-        SkeletonEvent::Accel(a) => SourceEvent::Accel(a),
-        SkeletonEvent::CameraPose(c) => SourceEvent::CameraPose(c),
-        SkeletonEvent::Connected(detail) => SourceEvent::Connected {
-            source: name.to_string(),
-            detail,
-        },
-        SkeletonEvent::Disconnected(reason) => SourceEvent::Disconnected {
-            source: name.to_string(),
-            reason,
-        },
-        SkeletonEvent::Ended => SourceEvent::Ended {
-            source: name.to_string(),
-        },
-    }
-}
-
-impl Source for SkeletonSourceTask {
-    fn name(&self) -> String {
-        self.source.name()
-    }
-
-    fn run(mut self: Box<Self>, sink: SampleSink, stop: StopFlag) {
-        let name = self.source.name();
-        let mut events = Vec::new();
-        while !stop.is_stopped() {
-            let alive = self.source.poll(Duration::from_millis(100), &mut events);
-            for e in events.drain(..) {
-                sink.send(to_source_event(&name, e));
-            }
-            if !alive {
-                break;
-            }
-        }
-        self.source.close();
-    }
-}
+const NAME: &str = "skeleton-replay";
 
 /// The skeleton and accelerometer streams of a recording, played in real time as if a tracker
 /// sent them now (stamped with the daemon's clock on sending; the recorded time goes to
@@ -129,11 +41,11 @@ impl RecordingSkeletonSource {
         }
     }
 
-    fn start(&mut self, out: &mut Vec<SkeletonEvent>) -> bool {
+    fn start(&mut self, out: &mut Vec<SourceEvent>) -> bool {
         match RecordingReader::open(&self.path) {
             Ok(reader) => {
                 if let Some(pose) = reader.header().camera.pose_in_board {
-                    out.push(SkeletonEvent::CameraPose(CameraPoseEstimate {
+                    out.push(SourceEvent::CameraPose(CameraPoseEstimate {
                         pose,
                         height_above_floor_m: f64::NAN,
                         pitch_degs: f64::NAN,
@@ -141,10 +53,10 @@ impl RecordingSkeletonSource {
                         board_found: false,
                     }));
                 }
-                out.push(SkeletonEvent::Connected(format!(
-                    "replaying the skeletons of {}",
-                    self.path.display()
-                )));
+                out.push(SourceEvent::connected(
+                    NAME,
+                    format!("replaying the skeletons of {}", self.path.display()),
+                ));
                 self.state = Some(Playing {
                     records: Box::new(reader.merged()),
                     wall0: Instant::now(),
@@ -154,7 +66,7 @@ impl RecordingSkeletonSource {
                 true
             }
             Err(e) => {
-                out.push(SkeletonEvent::Disconnected(e.to_string()));
+                out.push(SourceEvent::disconnected(NAME, e.to_string()));
                 self.ended = true;
                 false
             }
@@ -162,12 +74,12 @@ impl RecordingSkeletonSource {
     }
 }
 
-impl SkeletonSource for RecordingSkeletonSource {
+impl Source for RecordingSkeletonSource {
     fn name(&self) -> String {
-        "skeleton-replay".into()
+        NAME.into()
     }
 
-    fn poll(&mut self, timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool {
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<SourceEvent>) -> bool {
         if self.ended {
             return false;
         }
@@ -187,13 +99,13 @@ impl SkeletonSource for RecordingSkeletonSource {
                 Some(Ok(r @ (Record::Skeleton(_) | Record::Accel(_)))) => r,
                 Some(Ok(_)) => continue,
                 Some(Err(e)) => {
-                    out.push(SkeletonEvent::Disconnected(e.to_string()));
+                    out.push(SourceEvent::disconnected(NAME, e.to_string()));
                     self.state = None;
                     self.ended = !self.repeat;
                     return !self.ended;
                 }
                 None => {
-                    out.push(SkeletonEvent::Ended);
+                    out.push(SourceEvent::ended(NAME));
                     self.state = None;
                     self.ended = !self.repeat;
                     return !self.ended;
@@ -215,12 +127,12 @@ impl SkeletonSource for RecordingSkeletonSource {
                 Record::Skeleton(mut s) => {
                     s.device_t = Some(s.t);
                     s.t = t;
-                    SkeletonEvent::Skeleton(s)
+                    SourceEvent::Skeleton(s)
                 }
                 Record::Accel(mut a) => {
                     a.device_t = Some(a.t);
                     a.t = t;
-                    SkeletonEvent::Accel(a)
+                    SourceEvent::Accel(a)
                 }
                 _ => unreachable!("filtered above"),
             });
@@ -235,27 +147,11 @@ impl SkeletonSource for RecordingSkeletonSource {
 mod tests {
     use super::*;
 
-    /// Yields three frames, then ends.
-    struct Three(u32);
-
-    impl SkeletonSource for Three {
-        fn name(&self) -> String {
-            "three".into()
-        }
-        fn poll(&mut self, _timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool {
-            if self.0 == 3 {
-                out.push(SkeletonEvent::Ended);
-                return false;
-            }
-            out.push(SkeletonEvent::Skeleton(SkeletonFrame::empty(self.0 as f64)));
-            self.0 += 1;
-            true
-        }
-    }
-
     #[test]
     fn a_recording_replays_its_skeletons_in_real_time_on_the_daemon_clock() {
-        use crate::recording::{BoardSample, Header, Joint, RecordingWriter};
+        use crate::recording::{
+            AccelSample, BoardSample, Header, Joint, RecordingWriter, SkeletonFrame,
+        };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("rec.jsonl");
         let mut w = RecordingWriter::create(&path, &Header::new()).unwrap();
@@ -281,12 +177,12 @@ mod tests {
         while src.poll(Duration::from_millis(50), &mut out) {}
         let wall = started.elapsed().as_secs_f64();
         assert!(wall >= 0.3, "played in real time: {wall} s");
-        assert!(matches!(out[0], SkeletonEvent::Connected(_)));
-        assert_eq!(out.last(), Some(&SkeletonEvent::Ended));
+        assert!(matches!(out[0], SourceEvent::Connected { .. }));
+        assert_eq!(out.last(), Some(&SourceEvent::ended(NAME)));
         let frames: Vec<&SkeletonFrame> = out
             .iter()
             .filter_map(|e| match e {
-                SkeletonEvent::Skeleton(s) => Some(s),
+                SourceEvent::Skeleton(s) => Some(s),
                 _ => None,
             })
             .collect();
@@ -300,26 +196,13 @@ mod tests {
         );
         assert!(out
             .iter()
-            .any(|e| matches!(e, SkeletonEvent::Accel(a) if a.device_t == Some(5.35))));
+            .any(|e| matches!(e, SourceEvent::Accel(a) if a.device_t == Some(5.35))));
         // a missing file is reported, and the source ends
         let mut src = RecordingSkeletonSource::new(dir.path().join("nope.jsonl"), clock, true);
         let mut out = Vec::new();
         assert!(!src.poll(Duration::from_millis(10), &mut out));
-        assert!(matches!(&out[0], SkeletonEvent::Disconnected(m) if m.contains("nope.jsonl")));
-    }
-
-    #[test]
-    fn the_task_forwards_every_event_and_stops_at_the_end() {
-        let (sink, rx) = SampleSink::channel(16);
-        Box::new(SkeletonSourceTask::new(Three(0))).run(sink, StopFlag::new());
-        let got: Vec<SourceEvent> = rx.try_iter().collect();
-        assert_eq!(got.len(), 4);
-        assert_eq!(got[2].sample_t(), Some(2.0));
-        assert_eq!(
-            got[3],
-            SourceEvent::Ended {
-                source: "three".into()
-            }
+        assert!(
+            matches!(&out[0], SourceEvent::Disconnected { reason, .. } if reason.contains("nope.jsonl"))
         );
     }
 }

@@ -1,55 +1,12 @@
-//! Sources: one thread each (a device driver, a replayed recording, the simulator), sending
-//! stamped samples to the pipeline over a bounded channel. A full channel drops its oldest
-//! sample and counts it: a device reader never blocks.
+//! The channel from the source threads to the pipeline, and the flags the pipeline and the
+//! daemon raise towards the sources.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use crate::recording::CameraPoseEstimate;
-use crate::recording::{AccelSample, BoardSample, Header, SkeletonFrame};
-
-/// What a source sends. Sample times are seconds on the pipeline's clock (stamped on arrival).
-// Skeleton frames are ~1 kB inline; events move through the channel one at a time, boxing
-// would cost an allocation per frame.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone, PartialEq)]
-pub enum SourceEvent {
-    Board(BoardSample),
-    Skeleton(SkeletonFrame),
-    Accel(AccelSample),
-    /// The device (or recording) is streaming.
-    Connected {
-        source: String,
-        detail: String,
-    },
-    /// It stopped; a device source retries by itself.
-    Disconnected {
-        source: String,
-        reason: String,
-    },
-    /// What a recording's header says about the session (subject, board, camera).
-    Header(Box<Header>),
-    /// The camera's pose as a skeleton source worked it out from the scene.
-    CameraPose(CameraPoseEstimate),
-    /// A replayed recording or a simulated session reached its end.
-    Ended {
-        source: String,
-    },
-}
-
-impl SourceEvent {
-    /// The time of a sample (board, skeleton, accel); None for the other events.
-    pub fn sample_t(&self) -> Option<f64> {
-        match self {
-            SourceEvent::Board(b) => Some(b.t),
-            SourceEvent::Skeleton(s) => Some(s.t),
-            SourceEvent::Accel(a) => Some(a.t),
-            _ => None,
-        }
-    }
-}
+use super::SourceEvent;
 
 /// The sending half handed to a source: never blocks.
 #[derive(Clone)]
@@ -131,25 +88,6 @@ impl TareRequest {
     pub fn take(&self) -> bool {
         self.0.swap(false, Ordering::AcqRel)
     }
-}
-
-/// A source of samples. `run` is called on its own thread and returns when the source ends or
-/// `stop` is set.
-pub trait Source: Send {
-    fn name(&self) -> String;
-    fn run(self: Box<Self>, sink: SampleSink, stop: StopFlag);
-}
-
-/// Starts a source on its own named thread.
-pub fn spawn_source(
-    source: Box<dyn Source>,
-    sink: SampleSink,
-    stop: StopFlag,
-) -> std::io::Result<std::thread::JoinHandle<()>> {
-    let name = source.name();
-    std::thread::Builder::new()
-        .name(format!("source-{name}"))
-        .spawn(move || source.run(sink, stop))
 }
 
 #[cfg(test)]

@@ -9,10 +9,12 @@ use std::time::Duration;
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::{AxisMap, Event, Kinect};
 
+use super::{Source, SourceEvent};
 use crate::daemon::clock::MonotonicClock;
-use crate::daemon::skeleton::{SkeletonEvent, SkeletonSource};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{AccelSample, CameraPose, SkeletonFrame};
+
+const NAME: &str = "kinect";
 
 /// How the accelerometer's axes map to the camera frame (kinect_v1::accel; unverified on
 /// hardware, hence a setting).
@@ -63,25 +65,46 @@ impl KinectSettings {
         }
     }
 
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), KinectConfigError> {
         if self.queue_frames == 0 {
-            return Err("kinect.queue_frames: must be at least 1".into());
+            return Err(KinectConfigError::QueueFrames);
         }
-        self.tracker
-            .check()
-            .map_err(|e| format!("kinect.tracker.{e}"))
+        self.tracker.check().map_err(KinectConfigError::Tracker)
     }
 
     /// Loads the forest from `forest_dir`, with an error that says where to get it.
-    pub fn load_forest(&self) -> Result<Forest, String> {
-        let forest = Forest::load_dir(&self.forest_dir).map_err(|e| {
-            format!(
-                "kinect.forest_dir = {}: {e} (the PCL body-part forest is not shipped with sesc: \
-                 docs/tracker.md says where to get its three trees)",
-                self.forest_dir.display()
-            )
-        })?;
-        Ok(forest)
+    pub fn load_forest(&self) -> Result<Forest, KinectConfigError> {
+        Forest::load_dir(&self.forest_dir).map_err(|e| KinectConfigError::Forest {
+            dir: self.forest_dir.clone(),
+            reason: e.to_string(),
+        })
+    }
+}
+
+/// A `[kinect]` setting the Kinect source cannot run with.
+#[derive(Debug, thiserror::Error)]
+pub enum KinectConfigError {
+    #[error("kinect.queue_frames: must be at least 1")]
+    QueueFrames,
+    /// The tracker's own check (its message starts with its key).
+    #[error("kinect.tracker.{0}")]
+    Tracker(String),
+    #[error(
+        "kinect.forest_dir = {}: {reason} (the PCL body-part forest is not shipped with sesc: \
+         docs/tracker.md says where to get its three trees)",
+        dir.display()
+    )]
+    Forest { dir: PathBuf, reason: String },
+}
+
+impl KinectConfigError {
+    /// The key the error is about.
+    pub fn key(&self) -> &'static str {
+        match self {
+            KinectConfigError::QueueFrames => "kinect.queue_frames",
+            KinectConfigError::Tracker(_) => "kinect.tracker",
+            KinectConfigError::Forest { .. } => "kinect.forest_dir",
+        }
     }
 }
 
@@ -138,27 +161,30 @@ impl KinectSkeletonSource {
         }
     }
 
-    fn handle(&mut self, event: Event, out: &mut Vec<SkeletonEvent>) {
+    fn handle(&mut self, event: Event, out: &mut Vec<SourceEvent>) {
         match event {
             Event::Connected { backend, attempt } => {
                 // a new connection may be a camera moved: start the scene over
                 self.tracker = Tracker::new(self.forest.clone(), self.settings.tracker.clone());
-                out.push(SkeletonEvent::Connected(format!(
-                    "Kinect {} ({backend:?}, connection {attempt})",
-                    self.settings.device_index
-                )))
+                out.push(SourceEvent::connected(
+                    NAME,
+                    format!(
+                        "Kinect {} ({backend:?}, connection {attempt})",
+                        self.settings.device_index
+                    ),
+                ))
             }
             Event::Disconnected { reason } => {
-                out.push(SkeletonEvent::Disconnected(reason.to_string()))
+                out.push(SourceEvent::disconnected(NAME, reason.to_string()))
             }
             Event::EndOfStream => {
-                out.push(SkeletonEvent::Ended);
+                out.push(SourceEvent::ended(NAME));
                 self.ended = true;
             }
             Event::Accel(a) => {
                 if let Some(mps2) = a.mps2 {
                     self.tracker.push_accel(mps2);
-                    out.push(SkeletonEvent::Accel(AccelSample {
+                    out.push(SourceEvent::Accel(AccelSample {
                         t: self.clock.seconds_at(a.host_time),
                         mps2,
                         device_t: None,
@@ -169,25 +195,25 @@ impl KinectSkeletonSource {
                 let t = self.clock.seconds_at(f.host_time);
                 let tracked = self.tracker.track(&f.raw, t);
                 if let Some(c) = &tracked.camera {
-                    out.push(SkeletonEvent::CameraPose(camera_estimate(c)));
+                    out.push(SourceEvent::CameraPose(camera_estimate(c)));
                 }
                 if let Some(s) = &tracked.skeleton {
                     let mut frame = skeleton_frame(t, s);
                     // the device's frame counter ticks at 60 kHz... unverified; keep it raw
                     frame.device_t = Some(f.device_timestamp as f64);
-                    out.push(SkeletonEvent::Skeleton(frame));
+                    out.push(SourceEvent::Skeleton(frame));
                 }
             }
         }
     }
 }
 
-impl SkeletonSource for KinectSkeletonSource {
+impl Source for KinectSkeletonSource {
     fn name(&self) -> String {
-        "kinect".into()
+        NAME.into()
     }
 
-    fn poll(&mut self, timeout: Duration, out: &mut Vec<SkeletonEvent>) -> bool {
+    fn poll(&mut self, timeout: Duration, out: &mut Vec<SourceEvent>) -> bool {
         if self.ended {
             return false;
         }
@@ -202,9 +228,10 @@ impl SkeletonSource for KinectSkeletonSource {
             match Kinect::open_with(config) {
                 Ok(k) => self.kinect = Some(k),
                 Err(e) => {
-                    out.push(SkeletonEvent::Disconnected(format!(
-                        "cannot start the Kinect driver: {e}"
-                    )));
+                    out.push(SourceEvent::disconnected(
+                        NAME,
+                        format!("cannot start the Kinect driver: {e}"),
+                    ));
                     std::thread::sleep(timeout);
                     return true;
                 }
@@ -217,7 +244,7 @@ impl SkeletonSource for KinectSkeletonSource {
             Ok(e) => e,
             Err(kinect_v1::RecvError::Timeout) => return true,
             Err(kinect_v1::RecvError::Closed) => {
-                out.push(SkeletonEvent::Ended);
+                out.push(SourceEvent::ended(NAME));
                 self.ended = true;
                 return false;
             }

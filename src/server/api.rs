@@ -1,6 +1,6 @@
-//! The seams between the daemon's parts: the pipeline thread publishes [`ServerMessage`]s
-//! through a [`Publisher`] (the server's hub, or a test collector) and receives
-//! [`CommandRequest`]s from the server over a crossbeam channel.
+//! What the server asks of whoever computes (the daemon's pipeline thread, a test's fake): a
+//! [`Publisher`] to broadcast through, and [`CommandRequest`]s to answer. The server owns these
+//! seams; the daemon implements them.
 
 use serde_json::Value;
 
@@ -23,18 +23,4 @@ pub trait Publisher: Send + Sync {
 pub struct CommandRequest {
     pub command: Command,
     pub reply: tokio::sync::oneshot::Sender<Result<Value, ProtocolError>>,
-}
-
-/// A publisher that keeps everything (for tests and replay tools).
-#[derive(Debug, Default)]
-pub struct CollectingPublisher {
-    pub messages: std::sync::Mutex<Vec<ServerMessage>>,
-}
-
-impl Publisher for CollectingPublisher {
-    fn publish(&self, msg: &ServerMessage) {
-        if let Ok(mut m) = self.messages.lock() {
-            m.push(msg.clone());
-        }
-    }
 }

@@ -1,0 +1,445 @@
+//! Decoding and bookkeeping without sockets: senders, counts, `Connected`/`Disconnected`.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// What the bridge counted, for status (`BridgeSource::stats_handle`).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct BridgeStats {
+    /// Frames emitted.
+    pub frames: u64,
+    /// Lines read (blank ones not counted).
+    pub lines: u64,
+    /// Lines refused whole, by reason ([`BadReason::name`]).
+    pub bad_lines: BTreeMap<&'static str, u64>,
+    /// Parts of kept lines refused (joints, confidences, times), by reason.
+    pub dropped: BTreeMap<&'static str, u64>,
+    /// Unix clients connected now plus UDP senders remembered.
+    pub senders: usize,
+    /// Senders that sent a frame within the silence timeout.
+    pub streaming: usize,
+    /// Unix clients refused (over `max_clients`).
+    pub refused_clients: u64,
+    /// Frames in which the subject seemed to face away from the camera.
+    pub facing_away_frames: u64,
+}
+
+/// Who sent a line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SenderKey {
+    /// A Unix-socket connection, numbered from 1 in accept order.
+    Unix(u64),
+    Udp(SocketAddr),
+}
+
+#[derive(Debug)]
+pub(super) struct Sender {
+    desc: String,
+    tracker: Option<String>,
+    hello: Conventions,
+    framer: LineFramer,
+    line_no: u64,
+    streaming: bool,
+    last_frame_t: f64,
+    last_input_t: f64,
+    logged_bad: u32,
+    unlogged_bad: u64,
+    last_summary_t: f64,
+    facing_checked: u32,
+    facing_away: u32,
+    warned_facing: bool,
+    warned_range: bool,
+}
+
+impl Sender {
+    pub(super) fn new(desc: String, max_line_bytes: usize, now: f64) -> Sender {
+        Sender {
+            desc,
+            tracker: None,
+            hello: Conventions::default(),
+            framer: LineFramer::new(max_line_bytes),
+            line_no: 0,
+            streaming: false,
+            last_frame_t: now,
+            last_input_t: now,
+            logged_bad: 0,
+            unlogged_bad: 0,
+            last_summary_t: now,
+            facing_checked: 0,
+            facing_away: 0,
+            warned_facing: false,
+            warned_range: false,
+        }
+    }
+
+    fn who(&self) -> String {
+        match &self.tracker {
+            Some(t) => format!("{t} over {}", self.desc),
+            None => format!("a tracker over {}", self.desc),
+        }
+    }
+
+    fn flush_summary(&mut self, now: f64) {
+        if self.unlogged_bad > 0 {
+            tracing::warn!(
+                "bridge: {}: {} more bad lines or parts (see status for the reasons)",
+                self.desc,
+                self.unlogged_bad
+            );
+            self.unlogged_bad = 0;
+        }
+        self.last_summary_t = now;
+    }
+}
+
+/// The bridge's decoding and bookkeeping: senders, their defaults and line buffers, the
+/// counts, `Connected`/`Disconnected`. Fed by [`BridgeSource`] (or tests) with bytes.
+#[derive(Debug)]
+pub struct BridgeCore {
+    settings: BridgeSettings,
+    /// The listening address for messages (`unix:/run/sescd/tracker.sock`).
+    listen: String,
+    senders: HashMap<SenderKey, Sender>,
+    pub(super) stats: BridgeStats,
+    connected: bool,
+}
+
+impl BridgeCore {
+    pub fn new(settings: BridgeSettings, listen: &Listen) -> BridgeCore {
+        BridgeCore {
+            settings,
+            listen: listen.to_string(),
+            senders: HashMap::new(),
+            stats: BridgeStats::default(),
+            connected: false,
+        }
+    }
+
+    pub fn stats(&self) -> &BridgeStats {
+        &self.stats
+    }
+
+    /// Whether a sender streams now (a frame within the silence timeout).
+    pub fn is_connected(&self) -> bool {
+        self.connected
+    }
+
+    fn desc(&self, key: SenderKey) -> String {
+        match key {
+            SenderKey::Unix(id) => format!("{} (client {id})", self.listen),
+            SenderKey::Udp(peer) => format!("{} from {peer}", self.listen),
+        }
+    }
+
+    /// A Unix client connected.
+    pub fn opened(&mut self, key: SenderKey, now: f64) {
+        let s = Sender::new(self.desc(key), self.settings.max_line_bytes, now);
+        tracing::debug!("bridge: {} connected", s.desc);
+        self.senders.insert(key, s);
+        self.update_counts();
+    }
+
+    /// Bytes from a Unix client (any split of its stream).
+    pub fn data(&mut self, key: SenderKey, bytes: &[u8], now: f64, out: &mut Vec<SourceEvent>) {
+        let Some(mut s) = self.senders.remove(&key) else {
+            return;
+        };
+        s.last_input_t = now;
+        let mut framed = Vec::new();
+        s.framer.push(bytes, &mut framed);
+        for f in framed {
+            self.framed(&mut s, f, now, out);
+        }
+        self.senders.insert(key, s);
+        self.update_counts();
+    }
+
+    /// A Unix client closed (or its read failed: `error`).
+    pub fn closed(
+        &mut self,
+        key: SenderKey,
+        error: Option<&str>,
+        now: f64,
+        out: &mut Vec<SourceEvent>,
+    ) {
+        let Some(mut s) = self.senders.remove(&key) else {
+            return;
+        };
+        let mut framed = Vec::new();
+        s.framer.finish(&mut framed);
+        for f in framed {
+            self.framed(&mut s, f, now, out);
+        }
+        s.flush_summary(now);
+        match error {
+            Some(e) => tracing::info!("bridge: {}: read failed: {e}", s.who()),
+            None => tracing::debug!("bridge: {} closed the connection", s.who()),
+        }
+        if s.streaming {
+            let reason = match error {
+                Some(e) => format!("{}: read failed: {e}", s.who()),
+                None => format!("{} closed the connection", s.who()),
+            };
+            self.stop_streaming(&mut s, reason, out);
+        }
+        self.update_counts();
+    }
+
+    /// One UDP datagram: one or more lines.
+    pub fn datagram(
+        &mut self,
+        peer: SocketAddr,
+        bytes: &[u8],
+        now: f64,
+        out: &mut Vec<SourceEvent>,
+    ) {
+        if !peer.ip().is_loopback() {
+            // cannot happen on a loopback socket; refused anyway
+            *self
+                .stats
+                .bad_lines
+                .entry(BadReason::NotLoopback.name())
+                .or_default() += 1;
+            tracing::warn!("bridge: datagram from {peer} refused: not from this machine");
+            return;
+        }
+        let key = SenderKey::Udp(peer);
+        let mut s = match self.senders.remove(&key) {
+            Some(s) => s,
+            None => {
+                self.forget_old_udp_senders();
+                let s = Sender::new(self.desc(key), self.settings.max_line_bytes, now);
+                tracing::debug!("bridge: new sender {}", s.desc);
+                s
+            }
+        };
+        s.last_input_t = now;
+        let mut lines: Vec<&[u8]> = bytes.split(|&b| b == b'\n').collect();
+        if lines.last().is_some_and(|l| l.is_empty()) {
+            lines.pop();
+        }
+        for line in lines {
+            let f = if line.len() > self.settings.max_line_bytes {
+                Framed::TooLong(line.len())
+            } else {
+                let line = line.strip_suffix(b"\r").unwrap_or(line);
+                Framed::Line(line.to_vec())
+            };
+            self.framed(&mut s, f, now, out);
+        }
+        self.senders.insert(key, s);
+        self.update_counts();
+    }
+
+    /// Time passed: silent senders stop streaming, summaries of unlogged bad lines are due.
+    pub fn tick(&mut self, now: f64, out: &mut Vec<SourceEvent>) {
+        let timeout = self.settings.silence_timeout_s;
+        let silent: Vec<SenderKey> = self
+            .senders
+            .iter()
+            .filter(|(_, s)| s.streaming && now - s.last_frame_t >= timeout)
+            .map(|(k, _)| *k)
+            .collect();
+        for key in silent {
+            if let Some(mut s) = self.senders.remove(&key) {
+                let reason = format!("no frames from {} for {timeout} s", s.who());
+                self.stop_streaming(&mut s, reason, out);
+                self.senders.insert(key, s);
+            }
+        }
+        for s in self.senders.values_mut() {
+            if s.unlogged_bad > 0 && now - s.last_summary_t >= BAD_SUMMARY_INTERVAL_S {
+                s.flush_summary(now);
+            }
+        }
+        self.update_counts();
+    }
+
+    fn forget_old_udp_senders(&mut self) {
+        let udp: Vec<(SenderKey, f64, bool)> = self
+            .senders
+            .iter()
+            .filter(|(k, _)| matches!(k, SenderKey::Udp(_)))
+            .map(|(k, s)| (*k, s.last_input_t, s.streaming))
+            .collect();
+        if udp.len() < MAX_UDP_SENDERS {
+            return;
+        }
+        if let Some((key, _, _)) = udp
+            .iter()
+            .filter(|(_, _, streaming)| !streaming)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+        {
+            self.senders.remove(key);
+        }
+    }
+
+    fn update_counts(&mut self) {
+        self.stats.senders = self.senders.len();
+        self.stats.streaming = self.senders.values().filter(|s| s.streaming).count();
+    }
+
+    fn stop_streaming(&mut self, s: &mut Sender, reason: String, out: &mut Vec<SourceEvent>) {
+        s.streaming = false;
+        let others = self.senders.values().any(|o| o.streaming);
+        if others {
+            tracing::info!("bridge: {reason} (other senders still streaming)");
+        } else if self.connected {
+            self.connected = false;
+            out.push(SourceEvent::disconnected(NAME, reason));
+        }
+    }
+
+    /// Counts and (rate limited) logs a refused line or part of one.
+    fn bad(&mut self, s: &mut Sender, bad: &BadLine, whole_line: bool) {
+        let map = if whole_line {
+            &mut self.stats.bad_lines
+        } else {
+            &mut self.stats.dropped
+        };
+        *map.entry(bad.reason.name()).or_default() += 1;
+        if s.logged_bad < LOGGED_BAD_LINES {
+            s.logged_bad += 1;
+            let more = if s.logged_bad == LOGGED_BAD_LINES {
+                "; further ones are counted and summarised"
+            } else {
+                ""
+            };
+            tracing::warn!(
+                "bridge: {} line {}: {}: {}{more}",
+                s.desc,
+                s.line_no,
+                bad.reason.name(),
+                bad.detail
+            );
+        } else {
+            s.unlogged_bad += 1;
+        }
+    }
+
+    fn framed(&mut self, s: &mut Sender, f: Framed, now: f64, out: &mut Vec<SourceEvent>) {
+        match f {
+            Framed::TooLong(n) => {
+                s.line_no += 1;
+                self.stats.lines += 1;
+                let bad = BadLine::new(
+                    BadReason::TooLong,
+                    format!(
+                        "line of {n}+ bytes refused (max_line_bytes = {}); the stream carries on after it",
+                        self.settings.max_line_bytes
+                    ),
+                );
+                self.bad(s, &bad, true);
+            }
+            Framed::Line(line) => {
+                if line.iter().all(u8::is_ascii_whitespace) {
+                    return;
+                }
+                s.line_no += 1;
+                self.stats.lines += 1;
+                match parse_line(&line) {
+                    Err(bad) => self.bad(s, &bad, true),
+                    Ok(Message::Hello {
+                        tracker,
+                        conventions,
+                    }) => {
+                        if tracker.is_some() {
+                            s.tracker = tracker;
+                        }
+                        s.hello = conventions;
+                        tracing::info!(
+                            "bridge: hello from {} (mapping {}, units {}, axes {})",
+                            s.who(),
+                            s.hello.mapping.unwrap_or(self.settings.mapping).name(),
+                            s.hello.units.unwrap_or(self.settings.units).name(),
+                            s.hello.axes.unwrap_or(self.settings.axes).name()
+                        );
+                    }
+                    Ok(Message::Skeleton(msg)) => self.skeleton(s, &msg, now, out),
+                }
+            }
+        }
+    }
+
+    fn skeleton(
+        &mut self,
+        s: &mut Sender,
+        msg: &SkeletonMessage,
+        now: f64,
+        out: &mut Vec<SourceEvent>,
+    ) {
+        let defaults = Conventions {
+            mapping: Some(self.settings.mapping),
+            units: Some(self.settings.units),
+            axes: Some(self.settings.axes),
+            swap_left_right: Some(self.settings.swap_left_right),
+        };
+        let c = msg.conventions.or(&s.hello).or(&defaults);
+        let mapping = c.mapping.unwrap_or(Mapping::Canonical);
+        let conv = Resolved {
+            mapping,
+            metres_per_unit: c.units.unwrap_or(Units::Native).metres_per_unit(mapping),
+            axes: c.axes.unwrap_or(Axes::Native),
+            swap: c.swap_left_right.unwrap_or(false),
+        };
+        let mut issues = msg.issues.clone();
+        let frame = build_frame(msg, conv, now, &mut issues);
+        for bad in &issues {
+            self.bad(s, bad, false);
+        }
+        self.check_plausible(s, &frame);
+        self.stats.frames += 1;
+        s.last_frame_t = now;
+        if !s.streaming {
+            s.streaming = true;
+            if self.senders.values().any(|o| o.streaming) {
+                tracing::warn!(
+                    "bridge: {} streams while another sender does: their frames interleave",
+                    s.who()
+                );
+            }
+            self.connected = true;
+            out.push(SourceEvent::connected(NAME, s.who()));
+        }
+        out.push(SourceEvent::Skeleton(frame));
+    }
+
+    /// Warns once per sender when the frames look like wrong units or axes.
+    fn check_plausible(&mut self, s: &mut Sender, frame: &SkeletonFrame) {
+        if !s.warned_range {
+            let far = frame
+                .joints
+                .iter()
+                .flatten()
+                .any(|p| p.iter().any(|c| c.abs() > 20.0));
+            let behind = frame.joints.iter().flatten().any(|p| p[2] < 0.0);
+            if far || behind {
+                s.warned_range = true;
+                tracing::warn!(
+                    "bridge: {}: joints {} the camera: check units and axes (docs/bridge.md)",
+                    s.who(),
+                    if far { "more than 20 m from" } else { "behind" }
+                );
+            }
+        }
+        if let Some(away) = faces_away(frame) {
+            if away {
+                self.stats.facing_away_frames += 1;
+                s.facing_away += 1;
+            }
+            s.facing_checked += 1;
+            if !s.warned_facing
+                && s.facing_checked >= FACING_CHECK_FRAMES
+                && s.facing_away * 2 > s.facing_checked
+            {
+                s.warned_facing = true;
+                tracing::warn!(
+                    "bridge: {}: the subject seems to face away from the camera in most frames; \
+                     if they face it, left and right are swapped (swap_left_right) or x is \
+                     mirrored (axes)",
+                    s.who()
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,139 @@
+//! The bridge's settings (`[bridge]`), where it listens, and its errors.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// The bridge's part of the daemon's configuration (the `[bridge]` table; every key optional).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeSettings {
+    /// `unix:/path/to.sock` or `udp:127.0.0.1:7789` (loopback addresses only).
+    pub listen: String,
+    /// File mode of the Unix socket (TOML: `socket_mode = 0o660`).
+    pub socket_mode: u32,
+    /// Joint names of a sender that says nothing else (`canonical`, `nite2`, `kinect_v2`,
+    /// `azure_kinect`, `mediapipe`).
+    pub mapping: Mapping,
+    /// Units of a sender that says nothing else; `native` = the mapping's own (docs/bridge.md).
+    pub units: Units,
+    /// Axes of a sender that says nothing else; `native` = the mapping's own.
+    pub axes: Axes,
+    /// Relabel left joints as right and right as left (a tracker naming sides from the
+    /// camera's view instead of the subject's).
+    pub swap_left_right: bool,
+    /// A longer line is refused (counted) and the connection carries on after it.
+    pub max_line_bytes: usize,
+    /// Unix clients at once; more are refused (closed at once).
+    pub max_clients: usize,
+    /// No frame from any sender for this long gives `Disconnected`.
+    pub silence_timeout_s: f64,
+}
+
+impl Default for BridgeSettings {
+    fn default() -> Self {
+        BridgeSettings {
+            listen: DEFAULT_LISTEN.to_string(),
+            socket_mode: DEFAULT_SOCKET_MODE,
+            mapping: Mapping::Canonical,
+            units: Units::Native,
+            axes: Axes::Native,
+            swap_left_right: false,
+            max_line_bytes: 64 * 1024,
+            max_clients: 8,
+            silence_timeout_s: 1.0,
+        }
+    }
+}
+
+impl BridgeSettings {
+    /// Checks every value; the error names the key.
+    pub fn validate(&self) -> Result<Listen, BridgeError> {
+        let listen = Listen::parse(&self.listen)?;
+        if !(256..=16 * 1024 * 1024).contains(&self.max_line_bytes) {
+            return Err(BridgeError::Setting(format!(
+                "bridge.max_line_bytes = {}: must be 256 ..= 16777216",
+                self.max_line_bytes
+            )));
+        }
+        if self.max_clients == 0 {
+            return Err(BridgeError::Setting(
+                "bridge.max_clients = 0: at least one client must be allowed".into(),
+            ));
+        }
+        if !(self.silence_timeout_s.is_finite() && self.silence_timeout_s > 0.0) {
+            return Err(BridgeError::Setting(format!(
+                "bridge.silence_timeout_s = {}: must be a positive number of seconds",
+                self.silence_timeout_s
+            )));
+        }
+        if self.socket_mode > 0o777 {
+            return Err(BridgeError::Setting(format!(
+                "bridge.socket_mode = {:o}: not a file mode",
+                self.socket_mode
+            )));
+        }
+        Ok(listen)
+    }
+}
+
+/// Where the bridge listens.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Listen {
+    Unix(PathBuf),
+    /// Always a loopback address ([`Listen::parse`] refuses others).
+    Udp(SocketAddr),
+}
+
+impl Listen {
+    /// Parses `unix:/path` or `udp:<loopback ip>:<port>`. A UDP address off the loopback is
+    /// refused: the daemon must not take skeletons from the network.
+    pub fn parse(s: &str) -> Result<Listen, BridgeError> {
+        let bad = |why: String| BridgeError::Listen(format!("bridge.listen = {s:?}: {why}"));
+        if let Some(path) = s.strip_prefix("unix:") {
+            if path.is_empty() {
+                return Err(bad("no socket path after `unix:`".into()));
+            }
+            return Ok(Listen::Unix(PathBuf::from(path)));
+        }
+        if let Some(addr) = s.strip_prefix("udp:") {
+            let addr: SocketAddr = addr.parse().map_err(|_| {
+                bad("expected `udp:<ip>:<port>` with a numeric IP (127.0.0.1 or [::1])".into())
+            })?;
+            if !addr.ip().is_loopback() {
+                return Err(bad(format!(
+                    "{} is not a loopback address: the bridge only listens on 127.0.0.1 or ::1, \
+                     the daemon must not take skeletons from the network",
+                    addr.ip()
+                )));
+            }
+            return Ok(Listen::Udp(addr));
+        }
+        Err(bad(
+            "expected `unix:/path/to.sock` or `udp:127.0.0.1:<port>`".into(),
+        ))
+    }
+}
+
+impl fmt::Display for Listen {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Listen::Unix(p) => write!(f, "unix:{}", p.display()),
+            Listen::Udp(a) => write!(f, "udp:{a}"),
+        }
+    }
+}
+
+/// Why the bridge cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("{0}")]
+    Listen(String),
+    #[error("{0}")]
+    Setting(String),
+    #[error("bridge: {what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
