@@ -38,7 +38,7 @@ pub enum Control {
 
 /// Counters for `status`.
 #[derive(Debug, Default, Clone, PartialEq, serde::Serialize)]
-pub struct PipelineCounters {
+pub(crate) struct PipelineCounters {
     pub board_samples: u64,
     pub skeleton_frames: u64,
     pub accel_samples: u64,
@@ -159,12 +159,8 @@ impl DaemonPipeline {
     }
 
     /// Lets the `tare` command reach the board source.
-    pub fn set_tare_request(&mut self, tare: TareRequest) {
+    pub(crate) fn set_tare_request(&mut self, tare: TareRequest) {
         self.tare = Some(tare);
-    }
-
-    pub fn state(&self) -> DaemonState {
-        self.machine.state()
     }
 
     /// Looks the subject up in the store (profile, body data) and hands it to the machine;
@@ -224,7 +220,7 @@ impl DaemonPipeline {
         self.apply_effects();
     }
 
-    pub fn handle_event(&mut self, event: SourceEvent) {
+    pub(crate) fn handle_event(&mut self, event: SourceEvent) {
         if self.publisher.wants(Stream::Raw) {
             if let Some(m) = raw_message(&event) {
                 self.publisher.publish(&m);
@@ -349,7 +345,7 @@ impl DaemonPipeline {
     }
 
     /// Runs the signal path up to the clock's now and the machine over the new ticks.
-    pub fn advance(&mut self) {
+    pub(crate) fn advance(&mut self) {
         let now = self.clock.now_s();
         self.signal.advance(now, &mut self.ticks);
         self.process_ticks();
@@ -359,7 +355,7 @@ impl DaemonPipeline {
     }
 
     /// Flushes the signal path (a replay ended and nothing more will come).
-    pub fn finish_signal(&mut self) {
+    pub(crate) fn finish_signal(&mut self) {
         self.signal.finish(&mut self.ticks);
         self.process_ticks();
     }
@@ -483,7 +479,7 @@ impl DaemonPipeline {
         }
     }
 
-    pub fn handle_command(&mut self, req: CommandRequest) {
+    pub(crate) fn handle_command(&mut self, req: CommandRequest) {
         let result = self.command(&req.command).map(|r| r.to_value());
         let _ = req.reply.send(result);
     }
@@ -553,7 +549,7 @@ impl DaemonPipeline {
         r.map(Reply::Machine)
     }
 
-    pub fn status(&self) -> Status {
+    pub(crate) fn status(&self) -> Status {
         let camera = match (&self.header.camera.pose_in_board, &self.camera_estimate) {
             (None, _) => None,
             (Some(p), Some(e)) if !self.camera_pose_given => Some(CameraStatus::scene(p, e)),
@@ -598,7 +594,7 @@ impl DaemonPipeline {
     }
 
     /// Ends what is open: the session (stored as ended) and the recording.
-    pub fn shutdown(&mut self) {
+    pub(crate) fn shutdown(&mut self) {
         if self.machine.state() != DaemonState::Idle {
             self.end_session(SessionEnd::Interrupted {
                 ended_by: "daemon shutdown".into(),

@@ -78,7 +78,7 @@ impl Default for CalibrationSettings {
 
 /// What the state machine asks the daemon to do.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Effect {
+pub(crate) enum Effect {
     Publish(ServerMessage),
     /// A subject stepped on: open a session (and its recording, if configured).
     SessionStarted {
@@ -120,7 +120,7 @@ struct SessionStats {
 }
 
 /// The identification state machine of one board.
-pub struct StateMachine {
+pub(crate) struct StateMachine {
     settings: AnalysisSettings,
     presence: PresenceSettings,
     calibration_settings: CalibrationSettings,
@@ -293,10 +293,6 @@ impl StateMachine {
 
     pub fn subject(&self) -> Option<&str> {
         self.subject.as_deref()
-    }
-
-    pub fn has_profile(&self) -> bool {
-        self.profile.is_some()
     }
 
     /// Who is (or will be) on the board, with their stored profile if any.

@@ -135,7 +135,7 @@ pub fn skeleton_frame(t: f64, e: &depth_tracker::fit::SkeletonEstimate) -> Skele
 }
 
 /// A Kinect through libfreenect and the built-in tracker.
-pub struct KinectSkeletonSource {
+pub(crate) struct KinectSkeletonSource {
     settings: KinectSettings,
     forest: Arc<Forest>,
     clock: MonotonicClock,

@@ -22,14 +22,14 @@ mod recorded_skeleton;
 
 use std::time::Duration;
 
-pub use board::BoardDeviceSource;
+pub(crate) use board::BoardDeviceSource;
 pub use build::{
     from_config, BoardDevice, BoardSpec, Built, EmulatedLoads, SkeletonSpec, SourceError,
     SourcesSpec,
 };
 pub use channel::{SampleSink, StopFlag, TareRequest};
-pub use playback::{ReplaySource, SimulatedSource};
-pub use recorded_skeleton::RecordingSkeletonSource;
+pub(crate) use playback::{ReplaySource, SimulatedSource};
+pub(crate) use recorded_skeleton::RecordingSkeletonSource;
 
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{AccelSample, BoardSample, Header, SkeletonFrame};
@@ -134,7 +134,7 @@ pub trait Source: Send {
 const POLL_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// Runs `source` on the calling thread until it ends or `stop` is set.
-pub fn run(mut source: Box<dyn Source>, sink: SampleSink, stop: StopFlag) {
+pub(crate) fn run(mut source: Box<dyn Source>, sink: SampleSink, stop: StopFlag) {
     let delivery = source.delivery();
     let mut events = Vec::new();
     while !stop.is_stopped() {

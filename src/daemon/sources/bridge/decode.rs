@@ -115,13 +115,9 @@ impl BridgeCore {
         }
     }
 
+    #[cfg(test)]
     pub fn stats(&self) -> &BridgeStats {
         &self.stats
-    }
-
-    /// Whether a sender streams now (a frame within the silence timeout).
-    pub fn is_connected(&self) -> bool {
-        self.connected
     }
 
     fn desc(&self, key: SenderKey) -> String {

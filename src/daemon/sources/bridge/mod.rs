@@ -28,12 +28,12 @@ mod tests;
 mod wire;
 
 pub use conventions::*;
-pub use decode::*;
+pub(crate) use decode::*;
 use frame::*;
-pub use framing::*;
+pub(crate) use framing::*;
 pub use settings::*;
-pub use socket::*;
-pub use wire::*;
+pub(crate) use socket::*;
+pub(crate) use wire::*;
 
 /// The source's name in logs and status.
 const NAME: &str = "bridge";

@@ -17,6 +17,7 @@ pub(super) enum Input {
 pub struct BridgeStatsHandle(Arc<Mutex<BridgeStats>>);
 
 impl BridgeStatsHandle {
+    #[cfg(test)]
     pub fn snapshot(&self) -> BridgeStats {
         self.0.lock().map(|s| s.clone()).unwrap_or_default()
     }
@@ -110,11 +111,14 @@ impl BridgeSource {
         &self.listen
     }
 
+    #[cfg(test)]
     pub fn stats(&self) -> BridgeStats {
-        self.core.stats().clone()
+        self.core.stats.clone()
     }
 
-    /// The counts, readable from another thread while the source runs.
+    /// The counts, readable from another thread while the source runs (not shown in status
+    /// yet: only the tests read them).
+    #[cfg(test)]
     pub fn stats_handle(&self) -> BridgeStatsHandle {
         self.shared.clone()
     }
