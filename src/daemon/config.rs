@@ -5,8 +5,11 @@
 
 use std::path::{Path, PathBuf};
 
+use wii_balance_board::TransportChoice;
+
 use crate::daemon::sources::bridge::{BridgeError, BridgeSettings};
 use crate::daemon::sources::kinect::{KinectConfigError, KinectSettings};
+use crate::daemon::sources::{BoardDevice, BoardSpec, EmulatedLoads, SkeletonSpec, SourcesSpec};
 use crate::daemon::state::{CalibrationSettings, PresenceSettings};
 use crate::identify::IdentificationSettings;
 use crate::posture::PostureSettings;
@@ -347,6 +350,60 @@ impl DaemonConfig {
             ));
         }
         Ok(())
+    }
+}
+
+impl DaemonConfig {
+    /// What sources `[source]` (with `[kinect]` and `[bridge]`) asks for, for
+    /// [`sources::from_config`](crate::daemon::sources::from_config).
+    pub fn sources(&self) -> SourcesSpec {
+        let config = self;
+        let s = &config.source;
+        match s.kind {
+            SourceKind::Simulated => SourcesSpec::Simulated {
+                subject_seed: s.subject_seed,
+                seed: s.seed,
+                sessions: s.sessions,
+                speed: s.speed,
+                start_delay_s: s.start_delay_s,
+            },
+            SourceKind::Replay => SourcesSpec::Replay {
+                path: s.replay_path.clone().unwrap_or_default(),
+                speed: s.speed,
+                repeat: s.repeat,
+                start_delay_s: s.start_delay_s,
+            },
+            SourceKind::Devices => {
+                let device = match s.board {
+                    BoardChoice::Auto => Some(BoardDevice::System(TransportChoice::Auto)),
+                    BoardChoice::Hidraw => Some(BoardDevice::System(TransportChoice::Hidraw)),
+                    BoardChoice::Evdev => Some(BoardDevice::System(TransportChoice::Evdev)),
+                    BoardChoice::Emulated => {
+                        Some(BoardDevice::Emulated(EmulatedLoads::Simulated {
+                            seed: s.seed,
+                            subject_seed: s.subject_seed,
+                        }))
+                    }
+                    BoardChoice::None => None,
+                };
+                let skeleton = match s.skeleton {
+                    SkeletonChoice::None => None,
+                    SkeletonChoice::Kinect => Some(SkeletonSpec::Kinect(config.kinect.clone())),
+                    SkeletonChoice::Bridge => Some(SkeletonSpec::Bridge(config.bridge.clone())),
+                    SkeletonChoice::Recording => Some(SkeletonSpec::Recording {
+                        path: s.skeleton_recording.clone().unwrap_or_default(),
+                        repeat: s.repeat,
+                    }),
+                };
+                SourcesSpec::Devices {
+                    board: device.map(|device| BoardSpec {
+                        device,
+                        tare_path: config.daemon.state_dir.join("board-tare.json"),
+                    }),
+                    skeleton,
+                }
+            }
+        }
     }
 }
 

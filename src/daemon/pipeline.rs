@@ -18,7 +18,8 @@ use crate::daemon::recorder::SessionRecorder;
 use crate::daemon::sources::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
 use crate::daemon::status::{
-    CameraStatus, MachineStatus, Reply, SessionEnd, SessionSummary, SourceStatus, Status,
+    CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
+    Status,
 };
 use crate::pipeline::Tick;
 use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
@@ -34,16 +35,6 @@ pub enum Control {
     Stop,
     /// SIGHUP: new settings for what can change while running.
     Reload(Box<DaemonConfig>),
-}
-
-/// Counters for `status`.
-#[derive(Debug, Default, Clone, PartialEq, serde::Serialize)]
-pub(crate) struct PipelineCounters {
-    pub board_samples: u64,
-    pub skeleton_frames: u64,
-    pub accel_samples: u64,
-    pub ticks: u64,
-    pub skeletons_without_camera_pose: u64,
 }
 
 pub struct DaemonPipeline {

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use crate::daemon::clock::MonotonicClock;
 use crate::daemon::config::{ConfigError, DaemonConfig, SourceKind};
 use crate::daemon::pipeline::{Control, DaemonPipeline};
-use crate::daemon::sources::{self, SampleSink, SourceError, SourcesSpec, StopFlag, TareRequest};
+use crate::daemon::sources::{self, SampleSink, SourceError, StopFlag, TareRequest};
 use crate::server;
 use crate::settings::SettingsError;
 use crate::store::{Store, StoreError};
@@ -103,7 +103,7 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
 
     let mono = MonotonicClock::new();
     let tare = TareRequest::default();
-    let built = sources::from_config(&SourcesSpec::of_daemon(&config), mono, &tare)?;
+    let built = sources::from_config(&config.sources(), mono, &tare)?;
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();

@@ -3,7 +3,6 @@
 
 use serde::Serialize;
 
-use crate::daemon::pipeline::PipelineCounters;
 use crate::protocol::{DaemonState, ModelName};
 use crate::recording::{CameraPose, CameraPoseEstimate};
 
@@ -17,6 +16,16 @@ pub struct MachineStatus {
     pub has_profile: bool,
     pub postures_accepted: Option<usize>,
     pub t: f64,
+}
+
+/// Counters for `status`.
+#[derive(Debug, Default, Clone, PartialEq, Serialize)]
+pub(crate) struct PipelineCounters {
+    pub board_samples: u64,
+    pub skeleton_frames: u64,
+    pub accel_samples: u64,
+    pub ticks: u64,
+    pub skeletons_without_camera_pose: u64,
 }
 
 /// One source as `status` shows it.

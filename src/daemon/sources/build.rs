@@ -1,6 +1,6 @@
 //! The one place sources are built: a validated configuration in, the running sources out.
-//! The daemon (`[source]`, `[kinect]`, `[bridge]`) and `sesc record` (its flags) both describe
-//! what they want as a [`SourcesSpec`] and call [`from_config`].
+//! The daemon (`[source]`, `[kinect]`, `[bridge]`: `DaemonConfig::sources`) and `sesc record`
+//! (its flags) both describe what they want as a [`SourcesSpec`] and call [`from_config`].
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -13,7 +13,6 @@ use super::{
     BoardDeviceSource, RecordingSkeletonSource, ReplaySource, SimulatedSource, Source, TareRequest,
 };
 use crate::daemon::clock::{Clock, MonotonicClock};
-use crate::daemon::config::{BoardChoice, DaemonConfig, SkeletonChoice, SourceKind};
 
 /// The loads of an emulated Balance Board.
 #[derive(Debug, Clone, PartialEq)]
@@ -71,58 +70,6 @@ pub enum SourcesSpec {
         board: Option<BoardSpec>,
         skeleton: Option<SkeletonSpec>,
     },
-}
-
-impl SourcesSpec {
-    /// The daemon's `[source]` section (with `[kinect]` and `[bridge]`), already checked.
-    pub fn of_daemon(config: &DaemonConfig) -> SourcesSpec {
-        let s = &config.source;
-        match s.kind {
-            SourceKind::Simulated => SourcesSpec::Simulated {
-                subject_seed: s.subject_seed,
-                seed: s.seed,
-                sessions: s.sessions,
-                speed: s.speed,
-                start_delay_s: s.start_delay_s,
-            },
-            SourceKind::Replay => SourcesSpec::Replay {
-                path: s.replay_path.clone().unwrap_or_default(),
-                speed: s.speed,
-                repeat: s.repeat,
-                start_delay_s: s.start_delay_s,
-            },
-            SourceKind::Devices => {
-                let device = match s.board {
-                    BoardChoice::Auto => Some(BoardDevice::System(TransportChoice::Auto)),
-                    BoardChoice::Hidraw => Some(BoardDevice::System(TransportChoice::Hidraw)),
-                    BoardChoice::Evdev => Some(BoardDevice::System(TransportChoice::Evdev)),
-                    BoardChoice::Emulated => {
-                        Some(BoardDevice::Emulated(EmulatedLoads::Simulated {
-                            seed: s.seed,
-                            subject_seed: s.subject_seed,
-                        }))
-                    }
-                    BoardChoice::None => None,
-                };
-                let skeleton = match s.skeleton {
-                    SkeletonChoice::None => None,
-                    SkeletonChoice::Kinect => Some(SkeletonSpec::Kinect(config.kinect.clone())),
-                    SkeletonChoice::Bridge => Some(SkeletonSpec::Bridge(config.bridge.clone())),
-                    SkeletonChoice::Recording => Some(SkeletonSpec::Recording {
-                        path: s.skeleton_recording.clone().unwrap_or_default(),
-                        repeat: s.repeat,
-                    }),
-                };
-                SourcesSpec::Devices {
-                    board: device.map(|device| BoardSpec {
-                        device,
-                        tare_path: config.daemon.state_dir.join("board-tare.json"),
-                    }),
-                    skeleton,
-                }
-            }
-        }
-    }
 }
 
 /// Why the sources could not be built.
