@@ -36,7 +36,7 @@ use serde_json::Value;
 
 use sesc::daemon::clock::{Clock, MonotonicClock};
 use sesc::daemon::config::DaemonConfig;
-use sesc::daemon::pipeline::{Control, DaemonPipeline};
+use sesc::daemon::pipeline_thread::{Control, DaemonPipeline};
 use sesc::daemon::sources::{SampleSink, SourceEvent};
 use sesc::protocol::{ServerMessage, Stream};
 use sesc::recording::{Record, JOINT_COUNT};

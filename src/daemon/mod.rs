@@ -1,10 +1,17 @@
-//! The live daemon: sources, the 15 Hz pipeline and its state machine, the socket server, the
-//! store. See docs/ARCHITECTURE.md.
+//! The live daemon. See docs/ARCHITECTURE.md.
+//!
+//! - [`sources`]: every way samples arrive (the board, the Kinect, the bridge, replays, the
+//!   simulator) behind one polled trait, built by `sources::from_config`, each on its own thread.
+//! - [`pipeline_thread`]: the one thread that owns the signal path, the [`state`] machine, the
+//!   session recording (`recorder`) and the store, and the one command dispatcher.
+//! - `status`: the typed replies and session summaries.
+//! - [`config`]: `sescd.toml`, validated (errors name the key); [`run`]: the process's life
+//!   (systemd, signals), wiring the parts and the socket server (`crate::server`).
 
 pub mod clock;
 pub mod config;
 pub mod live;
-pub mod pipeline;
+pub mod pipeline_thread;
 pub(crate) mod recorder;
 pub mod run;
 pub mod sources;

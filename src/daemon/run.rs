@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use crate::daemon::clock::MonotonicClock;
 use crate::daemon::config::{ConfigError, DaemonConfig, SourceKind};
-use crate::daemon::pipeline::{Control, DaemonPipeline};
+use crate::daemon::pipeline_thread::{Control, DaemonPipeline};
 use crate::daemon::sources::{self, SampleSink, SourceError, StopFlag, TareRequest};
 use crate::server;
 use crate::settings::SettingsError;
