@@ -24,7 +24,7 @@ use crate::daemon::status::{
 use crate::pipeline::Tick;
 use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
-use crate::recording::{Header, Subject};
+use crate::recording::{Header, RecordingError, Subject};
 use crate::server::{CommandRequest, Publisher};
 use crate::store::{Store, SubjectRecord};
 
@@ -57,7 +57,7 @@ pub struct DaemonPipeline {
     counters: PipelineCounters,
     ticks: Vec<Tick>,
     effects: Vec<Effect>,
-    sources: Vec<(String, bool, String)>,
+    sources: Vec<SourceStatus>,
     /// The board source's tare request, when a board is configured.
     tare: Option<TareRequest>,
     /// The configuration or a recording gave the camera pose (estimates are then ignored).
@@ -299,26 +299,31 @@ impl DaemonPipeline {
         self.camera_estimate = Some(*c);
     }
 
-    fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
-        match self.sources.iter_mut().find(|s| s.0 == name) {
-            Some(s) => {
-                s.1 = connected;
-                s.2 = detail.to_string();
+    /// The status entry of source `name` (added, connected, on its first event).
+    fn source_status(&mut self, name: &str) -> &mut SourceStatus {
+        let i = match self.sources.iter().position(|s| s.source == name) {
+            Some(i) => i,
+            None => {
+                self.sources.push(SourceStatus {
+                    source: name.to_string(),
+                    connected: true,
+                    detail: String::new(),
+                });
+                self.sources.len() - 1
             }
-            None => self
-                .sources
-                .push((name.to_string(), connected, detail.to_string())),
-        }
+        };
+        &mut self.sources[i]
+    }
+
+    fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
+        let s = self.source_status(name);
+        s.connected = connected;
+        s.detail = detail.to_string();
     }
 
     /// A note from a source that does not change whether it streams (a tare's outcome).
     fn set_source_detail(&mut self, name: &str, detail: &str) {
-        match self.sources.iter_mut().find(|s| s.0 == name) {
-            Some(s) => s.2 = detail.to_string(),
-            None => self
-                .sources
-                .push((name.to_string(), true, detail.to_string())),
-        }
+        self.source_status(name).detail = detail.to_string();
     }
 
     fn keep_pre_roll(&mut self, event: SourceEvent) {
@@ -364,7 +369,7 @@ impl DaemonPipeline {
         self.apply_effects();
     }
 
-    fn start_recording(&mut self, t0_hint: f64) -> Result<std::path::PathBuf, String> {
+    fn start_recording(&mut self, t0_hint: f64) -> Result<std::path::PathBuf, RecordingError> {
         if let Some(r) = &self.recorder {
             return Ok(r.path().to_path_buf());
         }
@@ -385,8 +390,7 @@ impl DaemonPipeline {
             &header,
             t0,
             self.config.recording.flush_interval_s,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         for e in self.pre_roll.drain(..) {
             r.write_event(&e);
         }
@@ -497,7 +501,7 @@ impl DaemonPipeline {
                     .map(|p| Reply::RecordingStarted {
                         recording: p.display().to_string(),
                     })
-                    .map_err(|e| ProtocolError::new("internal", e))
+                    .map_err(|e| ProtocolError::new("internal", e.to_string()))
             }
             Command::StopRecording => {
                 self.recording_on_demand = false;
@@ -553,15 +557,7 @@ impl DaemonPipeline {
                 .as_ref()
                 .map(|r| r.path().display().to_string()),
             counters: self.counters.clone(),
-            sources: self
-                .sources
-                .iter()
-                .map(|(n, c, d)| SourceStatus {
-                    source: n.clone(),
-                    connected: *c,
-                    detail: d.clone(),
-                })
-                .collect(),
+            sources: self.sources.clone(),
             camera,
         }
     }
