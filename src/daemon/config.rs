@@ -50,7 +50,7 @@ impl ConfigError {
             ConfigError::Analysis(_) => None,
             ConfigError::Server(e) => Some(e.key),
             ConfigError::Kinect(e) => Some(e.key()),
-            ConfigError::Bridge(_) => Some("bridge.listen"),
+            ConfigError::Bridge(e) => e.key(),
         }
     }
 }

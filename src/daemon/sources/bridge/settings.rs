@@ -50,29 +50,48 @@ impl BridgeSettings {
     pub fn validate(&self) -> Result<Listen, BridgeError> {
         let listen = Listen::parse(&self.listen)?;
         if !(256..=16 * 1024 * 1024).contains(&self.max_line_bytes) {
-            return Err(BridgeError::Setting(format!(
-                "bridge.max_line_bytes = {}: must be 256 ..= 16777216",
-                self.max_line_bytes
-            )));
+            return Err(BridgeError::setting(
+                "bridge.max_line_bytes",
+                format!("{}: must be 256 ..= 16777216", self.max_line_bytes),
+            ));
         }
         if self.max_clients == 0 {
-            return Err(BridgeError::Setting(
-                "bridge.max_clients = 0: at least one client must be allowed".into(),
+            return Err(BridgeError::setting(
+                "bridge.max_clients",
+                "0: at least one client must be allowed".into(),
             ));
         }
         if !(self.silence_timeout_s.is_finite() && self.silence_timeout_s > 0.0) {
-            return Err(BridgeError::Setting(format!(
-                "bridge.silence_timeout_s = {}: must be a positive number of seconds",
-                self.silence_timeout_s
-            )));
+            return Err(BridgeError::setting(
+                "bridge.silence_timeout_s",
+                format!(
+                    "{}: must be a positive number of seconds",
+                    self.silence_timeout_s
+                ),
+            ));
         }
         if self.socket_mode > 0o777 {
-            return Err(BridgeError::Setting(format!(
-                "bridge.socket_mode = {:o}: not a file mode",
-                self.socket_mode
-            )));
+            return Err(BridgeError::setting(
+                "bridge.socket_mode",
+                format!("{:o}: not a file mode", self.socket_mode),
+            ));
         }
         Ok(listen)
+    }
+}
+
+impl BridgeError {
+    fn setting(key: &'static str, detail: String) -> BridgeError {
+        BridgeError::Setting { key, detail }
+    }
+
+    /// The key a configuration error is about (None: an I/O error).
+    pub fn key(&self) -> Option<&'static str> {
+        match self {
+            BridgeError::Listen(_) => Some("bridge.listen"),
+            BridgeError::Setting { key, .. } => Some(key),
+            BridgeError::Io { .. } => None,
+        }
     }
 }
 
@@ -128,8 +147,9 @@ impl fmt::Display for Listen {
 pub enum BridgeError {
     #[error("{0}")]
     Listen(String),
-    #[error("{0}")]
-    Setting(String),
+    /// A value out of range: the key (`bridge.max_clients`) and why.
+    #[error("{key} = {detail}")]
+    Setting { key: &'static str, detail: String },
     #[error("bridge: {what}: {source}")]
     Io {
         what: String,
