@@ -341,3 +341,79 @@ impl Source for SimulatedSource {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::{BoardSample, Mark, RecordingWriter};
+
+    fn poll_all(src: &mut dyn Source) -> Vec<SourceEvent> {
+        let mut out = Vec::new();
+        while src.poll(Duration::from_millis(50), &mut out) {}
+        out
+    }
+
+    #[test]
+    fn a_replay_plays_every_sample_from_zero_then_ends() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.jsonl");
+        let mut w = RecordingWriter::create(&path, &Header::new()).unwrap();
+        for i in 0..4 {
+            let t = 7.0 + i as f64 * 0.05;
+            w.write(&Record::Board(BoardSample::new(t, [10.0; 4])))
+                .unwrap();
+        }
+        w.write(&Record::Mark(Mark {
+            t: 7.2,
+            label: "end".into(),
+        }))
+        .unwrap();
+        w.finish().unwrap();
+
+        // unpaced: the runner waits for room instead of dropping
+        let mut src = ReplaySource::new(path.clone(), 0.0, false, 0.0);
+        assert_eq!(src.delivery(), Delivery::Wait);
+        let out = poll_all(&mut src);
+        assert!(matches!(out[0], SourceEvent::Header(_)));
+        assert!(matches!(&out[1], SourceEvent::Connected { source, .. } if source == "replay"));
+        let ts: Vec<f64> = out.iter().filter_map(SourceEvent::sample_t).collect();
+        assert_eq!(ts.len(), 4, "marks are not replayed: {out:?}");
+        assert!(
+            (ts[0] - 0.0).abs() < 1e-9 && (ts[3] - 0.15).abs() < 1e-9,
+            "{ts:?}"
+        );
+        assert_eq!(out.last(), Some(&SourceEvent::ended("replay")));
+
+        // paced: real time
+        let mut src = ReplaySource::new(path, 1.0, false, 0.0);
+        assert_eq!(src.delivery(), Delivery::DropOldest);
+        let started = Instant::now();
+        let out = poll_all(&mut src);
+        assert!(started.elapsed() >= Duration::from_millis(140));
+        assert_eq!(out.iter().filter_map(SourceEvent::sample_t).count(), 4);
+    }
+
+    #[test]
+    fn simulated_sessions_follow_one_another_on_one_timeline() {
+        let mut src = SimulatedSource::new(1, 1, 2, 0.0, 0.0);
+        let out = poll_all(&mut src);
+        let ended: Vec<usize> = out
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| matches!(e, SourceEvent::Ended { .. }).then_some(i))
+            .collect();
+        assert_eq!(ended.len(), 2, "two sessions, then the source ends");
+        let last_first = out[..ended[0]]
+            .iter()
+            .filter_map(SourceEvent::sample_t)
+            .fold(f64::MIN, f64::max);
+        let first_second = out[ended[0]..]
+            .iter()
+            .find_map(SourceEvent::sample_t)
+            .unwrap();
+        assert!(
+            (first_second - (last_first + GAP_S)).abs() < 1e-9,
+            "{last_first} then {first_second}"
+        );
+    }
+}
