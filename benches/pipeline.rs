@@ -5,9 +5,9 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 
+use sesc::analysis::process_recording;
 use sesc::body::{BodyPose, JointPositions, SescModel};
 use sesc::identify::{identify, IdentificationSettings};
-use sesc::pipeline::process_recording;
 use sesc::posture::find_static_postures;
 use sesc::recording::{RecordingWriter, JOINT_COUNT};
 use sesc::settings::AnalysisSettings;
@@ -43,7 +43,8 @@ fn benches(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("replay_10_min_session", |b| {
         b.iter(|| {
-            let p = process_recording(&path, &settings).unwrap();
+            let p =
+                process_recording(&path, &settings.signal, settings.camera.pose_in_board).unwrap();
             let d = find_static_postures(&p.ticks, 15.0, &settings.static_posture);
             let params = [0.0, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015];
             let mut acc = 0.0;
@@ -59,16 +60,17 @@ fn benches(c: &mut Criterion) {
 
     let calib = {
         let session = simulate(&SimulationConfig::new(1)).unwrap();
-        let p = sesc::pipeline::process_records(
+        let p = sesc::analysis::process_records(
             "calib",
             session.header.clone(),
             session.records.into_iter().map(Ok),
-            &settings,
+            &settings.signal,
+            settings.camera.pose_in_board,
         )
         .unwrap();
         find_static_postures(&p.ticks, 15.0, &settings.static_posture).postures
     };
-    let p = process_recording(&path, &settings).unwrap();
+    let p = process_recording(&path, &settings.signal, settings.camera.pose_in_board).unwrap();
     c.bench_function("identify_40_postures", |b| {
         b.iter(|| {
             identify(

@@ -2,9 +2,9 @@
 //! `scripts/make_identification_fixture.py` can compute the statistics independently on the same
 //! postures (`cargo run --release --example export_system`).
 
+use sesc::analysis::process_records;
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::configuration_matrix;
-use sesc::pipeline::process_records;
 use sesc::posture::find_static_postures;
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, SimulationConfig};
@@ -21,8 +21,14 @@ fn main() {
     ];
     for (name, seed, model) in cases {
         let s = simulate(&SimulationConfig::new(seed)).expect("simulation");
-        let p = process_records(name, s.header, s.records.into_iter().map(Ok), &settings)
-            .expect("pipeline");
+        let p = process_records(
+            name,
+            s.header,
+            s.records.into_iter().map(Ok),
+            &settings.signal,
+            settings.camera.pose_in_board,
+        )
+        .expect("pipeline");
         let postures =
             find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture)
                 .postures;

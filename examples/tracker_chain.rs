@@ -13,11 +13,11 @@ use std::sync::Arc;
 
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::render::{render_raw, Pose, RenderOptions};
+use sesc::analysis::{process_records, ProcessedRecording};
 use sesc::body::{BodyPose, Limb, SescModel};
 use sesc::daemon::kinect::skeleton_frame;
 use sesc::identify::{identify, IdentificationSettings};
 use sesc::literature::{BodyMeasurements, LiteratureTable};
-use sesc::pipeline::{process_records, ProcessedRecording};
 use sesc::posture::{find_static_postures, PostureDetection, StaticPosture};
 use sesc::profile::Estimator;
 use sesc::recording::Record;
@@ -297,7 +297,8 @@ fn main() {
             "chain",
             s.header.clone(),
             s.records.iter().cloned().map(Ok),
-            &settings,
+            &settings.signal,
+            settings.camera.pose_in_board,
         )
         .expect("processing");
         let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);

@@ -2,15 +2,16 @@
 //! subject-specific statically equivalent serial chain (González et al., Sensors 2014).
 //!
 //! Data flows one way through the modules: `recording` (the versioned file format) →
-//! `signal` (CoP, 15 Hz resampling, zero-phase Butterworth) → `body` (segments, SESC regressor)
-//! → `posture` (static windows) → `identify` (SVD least squares and its quality report) →
+//! `signal` (CoP, 15 Hz resampling, zero-phase Butterworth) → `analysis` (records to 15 Hz
+//! `Tick`s, the whole-run path and the live one) → `body` (segments, SESC regressor) →
+//! `posture` (static windows) → `identify` (SVD least squares and its quality report) →
 //! `validate`; `simulate` produces recordings with a known truth. See docs/ARCHITECTURE.md.
 
+pub mod analysis;
 pub mod body;
 pub mod daemon;
 pub mod identify;
 pub mod literature;
-pub mod pipeline;
 pub mod posture;
 pub mod profile;
 pub mod protocol;

@@ -13,8 +13,8 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 
+use crate::analysis::Tick;
 use crate::body::{BodyPose, Limb};
-use crate::pipeline::Tick;
 
 /// Thresholds of the static-posture detector; all are settings.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -4,10 +4,10 @@
 use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
+use sesc::analysis::{process_records, ProcessedRecording};
 use sesc::body::{BodyPose, JointPositions, ModelKind, SescModel};
 use sesc::identify::{identify, Identification, IdentificationSettings};
 use sesc::literature::{BodyMeasurements, LiteratureTable};
-use sesc::pipeline::{process_records, ProcessedRecording};
 use sesc::posture::{find_static_postures, PostureDetection};
 use sesc::profile::Estimator;
 use sesc::recording::{Joint, JOINT_COUNT};
@@ -30,7 +30,8 @@ fn analyse(
         "sim",
         s.header.clone(),
         s.records.iter().cloned().map(Ok),
-        settings,
+        &settings.signal,
+        settings.camera.pose_in_board,
     )
     .unwrap();
     let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);

@@ -15,8 +15,8 @@ use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+use sesc::analysis::{process_recording, ProcessedRecording};
 use sesc::literature::{BodyMeasurements, LiteratureTable};
-use sesc::pipeline::{process_recording, ProcessedRecording};
 use sesc::posture::{find_static_postures, PostureDetection};
 use sesc::profile::{Estimator, Profile};
 use sesc::recording::Sex;
@@ -134,7 +134,7 @@ pub struct Analysed {
 }
 
 pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> {
-    let processed = process_recording(path, settings)?;
+    let processed = process_recording(path, &settings.signal, settings.camera.pose_in_board)?;
     let detection = find_static_postures(
         &processed.ticks,
         settings.signal.rate_hz,

@@ -6,7 +6,6 @@ pub mod clock;
 pub mod config;
 pub mod interfaces;
 pub mod kinect;
-pub mod live;
 pub mod pipeline;
 pub mod recorder;
 pub mod run;

@@ -11,14 +11,13 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{select, Receiver};
 use serde_json::{json, Value};
 
+use crate::analysis::{LiveSignalPath, Tick};
 use crate::daemon::clock::{Clock, ManualClock};
 use crate::daemon::config::DaemonConfig;
 use crate::daemon::interfaces::{CommandRequest, Publisher};
-use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
 use crate::daemon::source::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
-use crate::pipeline::Tick;
 use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, Subject};
@@ -120,7 +119,7 @@ impl DaemonPipeline {
             },
             ..Header::new()
         };
-        let signal = LiveSignalPath::new(&analysis, header.board.sensor_spacing_mm, camera)
+        let signal = LiveSignalPath::new(&analysis.signal, header.board.sensor_spacing_mm, camera)
             .map_err(|e| e.to_string())?;
         let machine = StateMachine::new(
             analysis,

@@ -7,13 +7,13 @@
 
 use serde_json::{json, Value};
 
+use crate::analysis::Tick;
 use crate::body::SescModel;
 use crate::identify::{
     configuration_matrix, identify, lacking_excitation, solve_least_squares, IdentificationError,
     IdentificationSettings,
 };
 use crate::literature::{BodyMeasurements, LiteratureTable};
-use crate::pipeline::Tick;
 use crate::posture::{StaticPosture, StaticPostureDetector};
 use crate::profile::{Estimator, Profile, ProfileSubject};
 use crate::protocol::{
@@ -690,7 +690,7 @@ impl StateMachine {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::daemon::live::run_live;
+    use crate::analysis::run_live;
     use crate::simulate::{simulate, SimulationConfig};
 
     /// A simulated session through the live path and the machine; returns the effects.
@@ -703,9 +703,12 @@ mod tests {
         config.subject_seed = subject_seed;
         let s = simulate(&config).unwrap();
         let mut effects = Vec::new();
-        run_live(&s.header, &s.records, &AnalysisSettings::default(), |t| {
-            machine.on_tick(&t, &mut effects)
-        });
+        run_live(
+            &s.header,
+            &s.records,
+            &AnalysisSettings::default().signal,
+            |t| machine.on_tick(&t, &mut effects),
+        );
         effects
     }
 
@@ -831,9 +834,12 @@ mod tests {
                 with_profile.then(|| profile.clone()),
                 &mut effects,
             );
-            run_live(&s.header, &s.records, &AnalysisSettings::default(), |t| {
-                m.on_tick(&t, &mut effects)
-            });
+            run_live(
+                &s.header,
+                &s.records,
+                &AnalysisSettings::default().signal,
+                |t| m.on_tick(&t, &mut effects),
+            );
             let coms = effects
                 .iter()
                 .filter(|e| matches!(e, Effect::Publish(ServerMessage::Com { .. })))
