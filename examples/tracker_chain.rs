@@ -17,10 +17,11 @@ use sesc::analysis::{process_records, ProcessedRecording};
 use sesc::body::{BodyPose, Limb, SescModel};
 use sesc::daemon::kinect::skeleton_frame;
 use sesc::identify::{identify, IdentificationSettings};
-use sesc::literature::{BodyMeasurements, LiteratureTable};
+use sesc::literature::BodyMeasurements;
+use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection, StaticPosture};
 use sesc::profile::Estimator;
-use sesc::recording::Record;
+use sesc::recording::{Record, Sex};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, NoiseConfig, SimulatedSession, SimulationConfig};
 use sesc::validate::{validate, ValidationReport};
@@ -395,7 +396,7 @@ fn main() {
                 .filter(|t| t.pose.is_some())
                 .map(|t| &t.joints),
         ) {
-            for table in [LiteratureTable::Winter, LiteratureTable::DeLevaMale] {
+            for table in [Table::Winter, Table::DeLeva(Some(Sex::Male))] {
                 let e = Estimator::literature(table, &body, held_out.header.subject.height_m)
                     .expect("literature model");
                 let r = validate(e.name, &dh.postures, |pose| e.centre_of_mass(pose));

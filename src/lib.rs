@@ -5,13 +5,15 @@
 //! `signal` (CoP, 15 Hz resampling, zero-phase Butterworth) → `analysis` (records to 15 Hz
 //! `Tick`s, the whole-run path and the live one) → `body` (segments, SESC regressor) →
 //! `posture` (static windows) → `identify` (SVD least squares and its quality report) →
-//! `validate`; `simulate` produces recordings with a known truth. See docs/ARCHITECTURE.md.
+//! `validate`; `model` names the models (the SESC or a `literature` table); `simulate` produces
+//! recordings with a known truth. See docs/ARCHITECTURE.md.
 
 pub mod analysis;
 pub mod body;
 pub mod daemon;
 pub mod identify;
 pub mod literature;
+pub mod model;
 pub mod posture;
 pub mod profile;
 pub mod protocol;

@@ -19,34 +19,8 @@
 use nalgebra::Vector3;
 
 use crate::body::{distal_joint, BodyPose, JointPositions, Limb};
+use crate::model::Table;
 use crate::recording::{Joint, Sex};
-
-/// An anthropometric table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum LiteratureTable {
-    Winter,
-    DeLevaMale,
-    DeLevaFemale,
-}
-
-impl LiteratureTable {
-    pub fn name(self) -> &'static str {
-        match self {
-            LiteratureTable::Winter => "winter",
-            LiteratureTable::DeLevaMale => "deleva-male",
-            LiteratureTable::DeLevaFemale => "deleva-female",
-        }
-    }
-
-    /// de Leva's table for the subject's sex.
-    pub fn de_leva(sex: Sex) -> LiteratureTable {
-        match sex {
-            Sex::Female => LiteratureTable::DeLevaFemale,
-            Sex::Male => LiteratureTable::DeLevaMale,
-        }
-    }
-}
 
 /// Segment lengths and torso geometry measured from skeletons (medians over frames).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -141,11 +115,13 @@ impl BodyMeasurements {
 pub enum LiteratureError {
     #[error("the {0} table needs the subject's height (header subject.height_m)")]
     HeightNeeded(&'static str),
+    #[error("the {0} table needs the subject's sex (header subject.sex)")]
+    SexNeeded(&'static str),
 }
 
 /// Mass fractions (of body mass) and centre-of-mass positions (fraction of segment length from
 /// the proximal end) of one table, per body side where bilateral.
-struct Table {
+struct Fractions {
     upper_arm: (f64, f64),
     forearm: (f64, f64),
     /// Hand: mass fraction, CoM from the wrist as a fraction of hand length, hand length / height.
@@ -160,10 +136,11 @@ struct Table {
     head: Option<(f64, f64, f64)>,
 }
 
-fn table(t: LiteratureTable) -> Table {
-    match t {
+/// The fractions of a table's version; `None` for a table whose version is not chosen yet.
+fn fractions(t: Table) -> Option<Fractions> {
+    Some(match t {
         // Winter's combined segments: forearm+hand and shank+foot, trunk-head-neck.
-        LiteratureTable::Winter => Table {
+        Table::Winter => Fractions {
             upper_arm: (0.028, 0.436),
             forearm: (0.022, 0.682),
             hand: None,
@@ -175,7 +152,7 @@ fn table(t: LiteratureTable) -> Table {
         },
         // de Leva gives the trunk's CoM from the cervicale (51.38 %, 49.64 %); from the hip it
         // is the complement.
-        LiteratureTable::DeLevaMale => Table {
+        Table::DeLeva(Some(Sex::Male)) => Fractions {
             upper_arm: (0.0271, 0.5772),
             forearm: (0.0162, 0.4574),
             hand: Some((0.0061, 0.7900, 8.62 / 174.1)),
@@ -185,7 +162,7 @@ fn table(t: LiteratureTable) -> Table {
             trunk: (0.4346, 1.0 - 0.5138),
             head: Some((0.0694, 0.5976, 24.29 / 174.1)),
         },
-        LiteratureTable::DeLevaFemale => Table {
+        Table::DeLeva(Some(Sex::Female)) => Fractions {
             upper_arm: (0.0255, 0.5754),
             forearm: (0.0138, 0.4559),
             hand: Some((0.0056, 0.7474, 7.80 / 173.5)),
@@ -195,19 +172,19 @@ fn table(t: LiteratureTable) -> Table {
             trunk: (0.4257, 1.0 - 0.4964),
             head: Some((0.0668, 0.5894, 24.37 / 173.5)),
         },
-    }
+        Table::DeLeva(None) => return None,
+    })
 }
 
 /// The literature SESC parameters for the per-side model (11 values, metres), equal on both sides
 /// except for the measured lengths. Fractions are renormalised so that they sum to one.
-pub fn literature_parameters(
-    which: LiteratureTable,
+pub(crate) fn literature_parameters(
+    which: Table,
     body: &BodyMeasurements,
     height_m: Option<f64>,
 ) -> Result<[f64; 11], LiteratureError> {
-    let tab = table(which);
-    let needs_height = tab.hand.is_some() || tab.head.is_some();
-    let height = match (needs_height, height_m) {
+    let tab = fractions(which).ok_or(LiteratureError::SexNeeded(which.name()))?;
+    let height = match (which.needs_height(), height_m) {
         (true, None) => return Err(LiteratureError::HeightNeeded(which.name())),
         (_, h) => h.unwrap_or(0.0),
     };
@@ -267,7 +244,8 @@ pub fn literature_parameters(
 }
 
 /// The reduced (7-parameter) form: the mean of the two sides.
-pub fn reduced_from_per_side(p: &[f64; 11]) -> [f64; 7] {
+#[cfg(test)]
+fn reduced_from_per_side(p: &[f64; 11]) -> [f64; 7] {
     [
         p[0],
         p[1],
@@ -300,7 +278,7 @@ mod tests {
         // Table 1 of the paper, "Literature": r1z 0.1342, r2 0.0063, r3 0.0022, r6 0.0256,
         // r7 0.0085 (normalised by height). The limb values follow from Winter's table; r1z
         // depends on the trunk length the authors used, so it gets a looser bound.
-        let p = literature_parameters(LiteratureTable::Winter, &unit_body(), None).unwrap();
+        let p = literature_parameters(Table::Winter, &unit_body(), None).unwrap();
         let r = reduced_from_per_side(&p);
         assert!(r[0].abs() < 1e-12 && r[1].abs() < 1e-12);
         assert!((r[2] - 0.1342).abs() < 0.006, "r1z {}", r[2]);
@@ -314,11 +292,11 @@ mod tests {
     fn de_leva_needs_height_and_gives_similar_values() {
         let body = unit_body();
         assert_eq!(
-            literature_parameters(LiteratureTable::DeLevaMale, &body, None),
+            literature_parameters(Table::DeLeva(Some(Sex::Male)), &body, None),
             Err(LiteratureError::HeightNeeded("deleva-male"))
         );
-        let p = literature_parameters(LiteratureTable::DeLevaMale, &body, Some(1.0)).unwrap();
-        let w = literature_parameters(LiteratureTable::Winter, &body, None).unwrap();
+        let p = literature_parameters(Table::DeLeva(Some(Sex::Male)), &body, Some(1.0)).unwrap();
+        let w = literature_parameters(Table::Winter, &body, None).unwrap();
         for i in 2..11 {
             assert!(
                 (p[i] - w[i]).abs() < 0.4 * w[i].abs(),

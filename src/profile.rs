@@ -7,9 +7,8 @@ use nalgebra::Vector3;
 
 use crate::body::{BodyPose, ModelKind, SescModel};
 use crate::identify::QualityReport;
-use crate::literature::{
-    literature_parameters, BodyMeasurements, LiteratureError, LiteratureTable,
-};
+use crate::literature::{literature_parameters, BodyMeasurements, LiteratureError};
+use crate::model::{Model, Table};
 use crate::recording::Subject;
 use crate::settings::AnalysisSettings;
 
@@ -182,7 +181,8 @@ impl Profile {
 /// A way of computing the CoM from a pose.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Estimator {
-    /// `sesc`, `winter`, `deleva`: what the replay and validation outputs call it.
+    /// `sesc`, `winter`, `deleva` (the [`Model`] without a table's version): what the replay and
+    /// validation outputs call it.
     pub name: &'static str,
     /// Longer description for tables (`deleva-female`).
     pub label: String,
@@ -193,7 +193,7 @@ pub struct Estimator {
 impl Estimator {
     pub fn from_profile(profile: &Profile) -> Estimator {
         Estimator {
-            name: "sesc",
+            name: Model::Sesc.name(),
             label: format!(
                 "sesc ({}{})",
                 profile.model.kind.name(),
@@ -210,16 +210,13 @@ impl Estimator {
 
     /// A literature model with the segment lengths measured on this recording's skeletons.
     pub fn literature(
-        table: LiteratureTable,
+        table: Table,
         body: &BodyMeasurements,
         height_m: Option<f64>,
     ) -> Result<Estimator, LiteratureError> {
         let p = literature_parameters(table, body, height_m)?;
         Ok(Estimator {
-            name: match table {
-                LiteratureTable::Winter => "winter",
-                _ => "deleva",
-            },
+            name: Model::Literature(table.generic()).name(),
             label: table.name().to_string(),
             model: SescModel::new(ModelKind::PerSide, false),
             parameters_m: p.to_vec(),

@@ -9,6 +9,11 @@
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+pub use crate::model::Model;
+/// The old name of [`Model`], until `server/` and its tests (being reworked concurrently) say
+/// `Model`: an alias, not a second type.
+pub use crate::model::Model as ModelName;
+
 /// `protocol` field of the hello.
 pub const PROTOCOL_NAME: &str = "sesc";
 /// Bumped on any incompatible change of the messages below.
@@ -76,28 +81,6 @@ pub enum DaemonState {
     Tracking,
 }
 
-/// Which model the CoM comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ModelName {
-    /// The subject's identified SESC.
-    Sesc,
-    /// Winter's anthropometric table.
-    Winter,
-    /// de Leva's table for the subject's sex.
-    Deleva,
-}
-
-impl ModelName {
-    pub fn name(self) -> &'static str {
-        match self {
-            ModelName::Sesc => "sesc",
-            ModelName::Winter => "winter",
-            ModelName::Deleva => "deleva",
-        }
-    }
-}
-
 /// How well one parameter is identified so far, for the subject's feedback.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SegmentQuality {
@@ -129,7 +112,7 @@ pub enum ServerMessage {
         t: f64,
         com_m: [f64; 3],
         com_board_mm: [f64; 2],
-        model: ModelName,
+        model: Model,
         /// True when the CoM comes from a literature table, not from the subject's SESC.
         literature: bool,
         subject: Option<String>,
@@ -145,7 +128,7 @@ pub enum ServerMessage {
         t: f64,
         state: DaemonState,
         subject: Option<String>,
-        model: Option<ModelName>,
+        model: Option<Model>,
         /// Why, in words (e.g. why a calibration stopped).
         detail: Option<String>,
     },
@@ -244,7 +227,7 @@ pub enum Command {
         subject: String,
     },
     SetModel {
-        model: ModelName,
+        model: Model,
     },
     StartRecording,
     StopRecording,
@@ -341,19 +324,22 @@ pub fn parse_request(line: &str) -> (Value, Result<Request, ProtocolError>) {
             }
         }),
         "set_model" => string_arg("model").and_then(|m| {
-            let model = match m.as_str() {
-                "sesc" => ModelName::Sesc,
-                "winter" => ModelName::Winter,
-                "deleva" => ModelName::Deleva,
-                other => {
-                    return Err(ProtocolError::new(
+            // The daemon chooses a table's version for the subject's sex: clients name tables.
+            let model = Model::from_name(&m)
+                .filter(|m| m.is_generic())
+                .ok_or_else(|| {
+                    let models: Vec<&str> = Model::all()
+                        .filter(|m| m.is_generic())
+                        .map(Model::name)
+                        .collect();
+                    ProtocolError::new(
                         "bad_argument",
                         format!(
-                            "set_model: unknown model \"{other}\"; models are sesc, winter, deleva"
+                            "set_model: unknown model \"{m}\"; models are {}",
+                            models.join(", ")
                         ),
-                    ))
-                }
-            };
+                    )
+                })?;
             Ok(Request::Command(Command::SetModel { model }))
         }),
         other => Err(ProtocolError::new(

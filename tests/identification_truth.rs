@@ -7,10 +7,11 @@ use nalgebra::Vector3;
 use sesc::analysis::{process_records, ProcessedRecording};
 use sesc::body::{BodyPose, JointPositions, ModelKind, SescModel};
 use sesc::identify::{identify, Identification, IdentificationSettings};
-use sesc::literature::{BodyMeasurements, LiteratureTable};
+use sesc::literature::BodyMeasurements;
+use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection};
 use sesc::profile::Estimator;
-use sesc::recording::{Joint, JOINT_COUNT};
+use sesc::recording::{Joint, Sex, JOINT_COUNT};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, NoiseConfig, SimulatedSession, SimulationConfig, Truth};
 use sesc::validate::validate;
@@ -159,9 +160,9 @@ fn with_realistic_noise_the_sesc_beats_the_literature_on_held_out_postures() {
         .unwrap();
         let height = held_out.header.subject.height_m;
         for table in [
-            LiteratureTable::Winter,
-            LiteratureTable::DeLevaMale,
-            LiteratureTable::DeLevaFemale,
+            Table::Winter,
+            Table::DeLeva(Some(Sex::Male)),
+            Table::DeLeva(Some(Sex::Female)),
         ] {
             let e = Estimator::literature(table, &body, height).unwrap();
             let lit = validate(e.name, &d.postures, |pose| e.centre_of_mass(pose));

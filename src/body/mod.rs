@@ -221,6 +221,9 @@ pub enum ModelKind {
 }
 
 impl ModelKind {
+    /// Every parametrisation, in the order the command line lists them.
+    pub const ALL: [ModelKind; 2] = [ModelKind::Reduced, ModelKind::PerSide];
+
     pub fn name(self) -> &'static str {
         match self {
             ModelKind::Reduced => "reduced",

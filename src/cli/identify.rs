@@ -36,19 +36,33 @@ pub struct Args {
     pub settings: SettingsArgs,
 }
 
-#[derive(clap::ValueEnum, Clone, Copy, Debug)]
-pub enum ModelChoice {
-    Reduced,
-    PerSide,
+/// A SESC parametrisation on the command line, by its name.
+#[derive(Clone, Copy, Debug)]
+pub struct ModelChoice(pub ModelKind);
+
+const MODEL_CHOICES: [ModelChoice; ModelKind::ALL.len()] = {
+    let mut all = [ModelChoice(ModelKind::Reduced); ModelKind::ALL.len()];
+    let mut i = 0;
+    while i < all.len() {
+        all[i] = ModelChoice(ModelKind::ALL[i]);
+        i += 1;
+    }
+    all
+};
+
+impl clap::ValueEnum for ModelChoice {
+    fn value_variants<'a>() -> &'a [Self] {
+        &MODEL_CHOICES
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.0.name()))
+    }
 }
 
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
-    let kind = match args.model {
-        ModelChoice::Reduced => ModelKind::Reduced,
-        ModelChoice::PerSide => ModelKind::PerSide,
-    };
-    let model = SescModel::new(kind, args.board_offset);
+    let model = SescModel::new(args.model.0, args.board_offset);
 
     let mut postures = Vec::new();
     let mut subject: Option<Subject> = None;

@@ -16,7 +16,8 @@ use std::path::{Path, PathBuf};
 use clap::{Parser, Subcommand, ValueEnum};
 
 use sesc::analysis::{process_recording, ProcessedRecording};
-use sesc::literature::{BodyMeasurements, LiteratureTable};
+use sesc::literature::BodyMeasurements;
+use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection};
 use sesc::profile::{Estimator, Profile};
 use sesc::recording::Sex;
@@ -93,36 +94,47 @@ impl SettingsArgs {
     }
 }
 
-/// A literature model on the command line.
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LiteratureChoice {
-    /// Winter's table (Dempster's data).
-    Winter,
-    /// de Leva's table for the subject's sex (from the recording's header).
-    Deleva,
-    /// de Leva's male table.
-    DelevaMale,
-    /// de Leva's female table.
-    DelevaFemale,
+/// A literature model on the command line: a [`Table`], by its name (`--model deleva-male`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LiteratureChoice(pub Table);
+
+const LITERATURE_CHOICES: [LiteratureChoice; Table::ALL.len()] = {
+    let mut all = [LiteratureChoice(Table::Winter); Table::ALL.len()];
+    let mut i = 0;
+    while i < all.len() {
+        all[i] = LiteratureChoice(Table::ALL[i]);
+        i += 1;
+    }
+    all
+};
+
+impl ValueEnum for LiteratureChoice {
+    fn value_variants<'a>() -> &'a [Self] {
+        &LITERATURE_CHOICES
+    }
+
+    fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+        Some(clap::builder::PossibleValue::new(self.0.name()).help(self.0.description()))
+    }
 }
 
 impl LiteratureChoice {
-    pub fn table(self, sex: Option<Sex>, recording: &str) -> CliResult<LiteratureTable> {
-        Ok(match self {
-            LiteratureChoice::Winter => LiteratureTable::Winter,
-            LiteratureChoice::DelevaMale => LiteratureTable::DeLevaMale,
-            LiteratureChoice::DelevaFemale => LiteratureTable::DeLevaFemale,
-            LiteratureChoice::Deleva => match sex {
-                Some(s) => LiteratureTable::de_leva(s),
-                None => {
-                    return Err(format!(
-                        "{recording}: --model deleva needs subject.sex in the header; \
-                         use --model deleva-male or --model deleva-female"
-                    )
-                    .into())
-                }
-            },
-        })
+    /// The table's version for the recording's subject.
+    pub fn table(self, sex: Option<Sex>, recording: &str) -> CliResult<Table> {
+        let table = self.0.for_sex(sex);
+        if table.needs_sex() {
+            let versions: Vec<String> = table
+                .versions()
+                .map(|v| format!("--model {}", v.name()))
+                .collect();
+            return Err(format!(
+                "{recording}: --model {} needs subject.sex in the header; use {}",
+                table.name(),
+                versions.join(" or ")
+            )
+            .into());
+        }
+        Ok(table)
     }
 }
 
@@ -180,9 +192,8 @@ pub fn estimators(
         }
     }
     if out.is_empty() {
-        return Err(
-            "give --profile FILE or --model winter|deleva|deleva-male|deleva-female".into(),
-        );
+        let names: Vec<&str> = Table::ALL.iter().map(|t| t.name()).collect();
+        return Err(format!("give --profile FILE or --model {}", names.join("|")).into());
     }
     Ok(out)
 }

@@ -13,13 +13,12 @@ use crate::identify::{
     configuration_matrix, identify, lacking_excitation, solve_least_squares, IdentificationError,
     IdentificationSettings,
 };
-use crate::literature::{BodyMeasurements, LiteratureTable};
+use crate::literature::BodyMeasurements;
+use crate::model::Model;
 use crate::posture::{StaticPosture, StaticPostureDetector};
 use crate::profile::{Estimator, Profile, ProfileSubject};
-use crate::protocol::{
-    Command, DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage,
-};
-use crate::recording::{Sex, Subject};
+use crate::protocol::{Command, DaemonState, ProtocolError, SegmentQuality, ServerMessage};
+use crate::recording::Subject;
 use crate::settings::AnalysisSettings;
 
 /// When someone counts as on the board, and as gone.
@@ -132,7 +131,7 @@ pub struct StateMachine {
     subject: Option<String>,
     subject_info: Subject,
     profile: Option<Profile>,
-    requested_model: ModelName,
+    requested_model: Model,
     calibration: Option<Calibration>,
     present_ticks: u64,
     absent_ticks: u64,
@@ -181,7 +180,7 @@ impl StateMachine {
             subject: None,
             subject_info: Subject::default(),
             profile: None,
-            requested_model: ModelName::Sesc,
+            requested_model: Model::Sesc,
             calibration: None,
             present_ticks: 0,
             absent_ticks: 0,
@@ -224,22 +223,26 @@ impl StateMachine {
         }
     }
 
-    fn model(&self) -> Option<ModelName> {
+    fn model(&self) -> Option<Model> {
         match self.state {
             DaemonState::Idle | DaemonState::SubjectPresent => None,
             _ => Some(self.effective_model()),
         }
     }
 
-    fn effective_model(&self) -> ModelName {
-        match self.requested_model {
-            ModelName::Sesc if self.profile.is_some() => ModelName::Sesc,
-            ModelName::Deleva
-                if self.subject_info.sex.is_some() && self.subject_info.height_m.is_some() =>
-            {
-                ModelName::Deleva
+    /// The model asked for where it can be built for this subject, else Winter's table.
+    fn effective_model(&self) -> Model {
+        let usable = match self.requested_model {
+            Model::Sesc => self.profile.is_some(),
+            Model::Literature(table) => {
+                !table.for_sex(self.subject_info.sex).needs_sex()
+                    && (!table.needs_height() || self.subject_info.height_m.is_some())
             }
-            _ => ModelName::Winter,
+        };
+        if usable {
+            self.requested_model
+        } else {
+            Model::WINTER
         }
     }
 
@@ -304,14 +307,10 @@ impl StateMachine {
     /// The CoM estimator for the current model, where one can be built.
     fn estimator(&mut self) -> Option<Estimator> {
         match self.effective_model() {
-            ModelName::Sesc => self.profile.as_ref().map(Estimator::from_profile),
-            m => {
+            Model::Sesc => self.profile.as_ref().map(Estimator::from_profile),
+            Model::Literature(table) => {
                 let body = self.body.as_ref()?;
-                let table = match (m, self.subject_info.sex) {
-                    (ModelName::Deleva, Some(Sex::Female)) => LiteratureTable::DeLevaFemale,
-                    (ModelName::Deleva, _) => LiteratureTable::DeLevaMale,
-                    _ => LiteratureTable::Winter,
-                };
+                let table = table.for_sex(self.subject_info.sex);
                 Estimator::literature(table, body, self.subject_info.height_m).ok()
             }
         }
@@ -399,7 +398,7 @@ impl StateMachine {
                 com_m: [com.x, com.y, com.z],
                 com_board_mm: [com.x * 1000.0, com.y * 1000.0],
                 model: self.effective_model(),
-                literature: self.effective_model() != ModelName::Sesc,
+                literature: self.effective_model().is_literature(),
                 subject: self.subject.clone(),
             }));
         }
@@ -559,7 +558,7 @@ impl StateMachine {
                 );
                 self.calibration = None;
                 self.profile = Some(profile.clone());
-                self.requested_model = ModelName::Sesc;
+                self.requested_model = Model::Sesc;
                 effects.push(Effect::Identified {
                     profile: Box::new(profile),
                 });
@@ -647,7 +646,7 @@ impl StateMachine {
                 Ok(self.status())
             }
             Command::SetModel { model } => {
-                if *model == ModelName::Sesc && self.profile.is_none() {
+                if *model == Model::Sesc && self.profile.is_none() {
                     return Err(ProtocolError::new(
                         "wrong_state",
                         format!(
@@ -679,7 +678,7 @@ impl StateMachine {
             "state": self.state,
             "subject": self.subject,
             "model": self.model(),
-            "literature": self.model().is_some_and(|m| m != ModelName::Sesc),
+            "literature": self.model().is_some_and(Model::is_literature),
             "has_profile": self.profile.is_some(),
             "postures_accepted": self.calibration.as_ref().map(|c| c.postures.len()),
             "t": self.last_t,
@@ -751,7 +750,7 @@ mod tests {
         assert!(effects.iter().any(|e| matches!(e,
             Effect::Publish(ServerMessage::Quality { suggestion: Some(_), segments, .. }) if segments.len() == 7)));
         // CoM streamed: literature while calibrating, the SESC afterwards
-        let coms: Vec<(ModelName, bool)> = effects
+        let coms: Vec<(Model, bool)> = effects
             .iter()
             .filter_map(|e| match e {
                 Effect::Publish(ServerMessage::Com {
@@ -760,8 +759,8 @@ mod tests {
                 _ => None,
             })
             .collect();
-        assert!(coms.contains(&(ModelName::Winter, true)));
-        assert!(coms.contains(&(ModelName::Sesc, false)));
+        assert!(coms.contains(&(Model::WINTER, true)));
+        assert!(coms.contains(&(Model::Sesc, false)));
         assert!(matches!(
             effects.first(),
             Some(Effect::Publish(ServerMessage::Cop { .. }))
@@ -873,20 +872,15 @@ mod tests {
             "wrong_state"
         );
         assert_eq!(
-            m.on_command(
-                &Command::SetModel {
-                    model: ModelName::Sesc
-                },
-                &mut e
-            )
-            .unwrap_err()
-            .code,
+            m.on_command(&Command::SetModel { model: Model::Sesc }, &mut e)
+                .unwrap_err()
+                .code,
             "wrong_state"
         );
         assert!(m
             .on_command(
                 &Command::SetModel {
-                    model: ModelName::Winter
+                    model: Model::WINTER
                 },
                 &mut e
             )
