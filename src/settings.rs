@@ -37,21 +37,59 @@ pub enum SettingsError {
     Invalid { path: String, message: String },
 }
 
+/// A setting out of range; [`InvalidSetting::key`] names it (`signal.cutoff_hz`, …).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidSetting {
+    /// A signal setting, with the signal path's own reason.
+    #[error("{key}: {source}")]
+    Signal {
+        key: &'static str,
+        source: SignalError,
+    },
+    #[error("{key} must be a positive number, got {value}")]
+    NotPositive { key: &'static str, value: f64 },
+    #[error("{key} must be ≥ 0, got {value}")]
+    Negative { key: &'static str, value: f64 },
+    /// The camera's rotation is not one (what is wrong with it).
+    #[error("{key} {defect}")]
+    NotARotation { key: &'static str, defect: String },
+}
+
+impl InvalidSetting {
+    /// The configuration key (or keys, comma-separated) that is wrong.
+    pub fn key(&self) -> &'static str {
+        match self {
+            InvalidSetting::Signal { key, .. }
+            | InvalidSetting::NotPositive { key, .. }
+            | InvalidSetting::Negative { key, .. }
+            | InvalidSetting::NotARotation { key, .. } => key,
+        }
+    }
+
+    /// The key a signal setting's error is about.
+    fn signal(source: SignalError) -> InvalidSetting {
+        let key = match source {
+            SignalError::InvalidCutoff { .. } => "signal.cutoff_hz",
+            SignalError::InvalidRate { .. } => "signal.rate_hz",
+            SignalError::InvalidMaxGap { .. } => "signal.max_gap_s",
+            SignalError::InvalidLiveWindow { .. } => "signal.live_window_s, signal.live_lag_ticks",
+            SignalError::InvalidMinLoad { .. } => "signal.min_load_kg",
+        };
+        InvalidSetting::Signal { key, source }
+    }
+}
+
+/// The message, for the configuration code that still reports errors as text.
+impl From<InvalidSetting> for String {
+    fn from(e: InvalidSetting) -> String {
+        e.to_string()
+    }
+}
+
 impl AnalysisSettings {
-    /// Range checks that serde cannot express; the message names the key.
-    pub fn check(&self) -> Result<(), String> {
-        self.signal.validate().map_err(|e| {
-            let key = match e {
-                SignalError::InvalidCutoff { .. } => "signal.cutoff_hz",
-                SignalError::InvalidRate { .. } => "signal.rate_hz",
-                SignalError::InvalidMaxGap { .. } => "signal.max_gap_s",
-                SignalError::InvalidLiveWindow { .. } => {
-                    "signal.live_window_s, signal.live_lag_ticks"
-                }
-                SignalError::InvalidMinLoad { .. } => "signal.min_load_kg",
-            };
-            format!("{key}: {e}")
-        })?;
+    /// Range checks that serde cannot express; the error names the key.
+    pub fn check(&self) -> Result<(), InvalidSetting> {
+        self.signal.validate().map_err(InvalidSetting::signal)?;
         let positive = [
             ("static_posture.window_s", self.static_posture.window_s),
             (
@@ -72,21 +110,24 @@ impl AnalysisSettings {
                 self.identification.p_value_flag,
             ),
         ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{key} must be a positive number, got {v}"));
+        for (key, value) in positive {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(InvalidSetting::NotPositive { key, value });
             }
         }
-        if !(self.static_posture.min_load_kg.is_finite() && self.static_posture.min_load_kg >= 0.0)
-        {
-            return Err(format!(
-                "static_posture.min_load_kg must be ≥ 0, got {}",
-                self.static_posture.min_load_kg
-            ));
+        let min_load_kg = self.static_posture.min_load_kg;
+        if !(min_load_kg.is_finite() && min_load_kg >= 0.0) {
+            return Err(InvalidSetting::Negative {
+                key: "static_posture.min_load_kg",
+                value: min_load_kg,
+            });
         }
         if let Some(p) = &self.camera.pose_in_board {
             if let Some(defect) = rotation_defect(&p.rotation) {
-                return Err(format!("camera.pose_in_board.rotation {defect}"));
+                return Err(InvalidSetting::NotARotation {
+                    key: "camera.pose_in_board.rotation",
+                    defect,
+                });
             }
         }
         Ok(())
@@ -102,10 +143,18 @@ mod tests {
         AnalysisSettings::default().check().unwrap();
         let mut s = AnalysisSettings::default();
         s.signal.cutoff_hz = 9.0;
-        assert!(s.check().unwrap_err().contains("signal.cutoff_hz"));
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("signal.cutoff_hz"));
         let mut s = AnalysisSettings::default();
         s.static_posture.window_s = -1.0;
-        assert!(s.check().unwrap_err().contains("static_posture.window_s"));
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("static_posture.window_s"));
         let mut s = AnalysisSettings::default();
         s.camera.pose_in_board = Some(CameraPose {
             rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]],
@@ -114,6 +163,7 @@ mod tests {
         assert!(s
             .check()
             .unwrap_err()
+            .to_string()
             .contains("camera.pose_in_board.rotation"));
     }
 }
