@@ -208,207 +208,270 @@ impl Track {
 /// records.
 pub fn simulate(config: &SimulationConfig) -> Result<SimulatedSession, SimulationError> {
     config.validate()?;
-    let noise = &config.noise;
-    let body = Body::generate(config.subject_seed);
-    let tracker = TrackerModel::generate(config.subject_seed, noise);
-    let feet = Feet::sample(&mut stream_rng(config.seed, session::FEET), &body);
-    let lib = posture::library(
-        &mut stream_rng(config.seed, session::POSTURES),
-        config.postures,
-        &body,
-        &feet,
-    )
-    .map_err(SimulationError::Posture)?;
-    let count = lib.len();
-    let (mut specs, mut poses): (Vec<_>, Vec<_>) = lib.into_iter().unzip();
-    let mut last = specs[0].clone();
-    last.label = "standing, arms down (end)".to_string();
-    specs.push(last);
-    poses.push(poses[0].clone());
-    let timeline = Timeline::build(config, count);
-    let sway = noise
-        .sway
-        .as_ref()
-        .map(|s| SwayModel::generate(config.seed, s, (poses[0].com.z - body.foot_height).max(0.3)));
-    let track = Track {
-        body,
-        feet,
-        specs,
-        poses,
-        timeline,
-        sway,
+    let tracker = TrackerModel::generate(config.subject_seed, &config.noise);
+    let track = Track::build(config)?;
+    let mut records = Vec::new();
+    let board_offset_kg = board_records(config, &track, &mut records)?;
+    skeleton_records(config, &track, &tracker, &mut records)?;
+    let accel_bias_mps2 = accel_records(config, &track.timeline, &mut records);
+    let postures = posture_marks(&track, &mut records);
+    records.sort_by(|a, b| a.t().total_cmp(&b.t()));
+    let id = format!("sim-{}", config.subject_seed);
+    let header = header(config, &track.body, id.clone());
+    let g = track.feet.ground;
+    let camera = config.camera_pose;
+    let tl = &track.timeline;
+    let truth = Truth {
+        format: TRUTH_FORMAT.to_string(),
+        version: TRUTH_VERSION,
+        seed: config.seed,
+        subject_seed: config.subject_seed,
+        subject: true_subject(&track.body, id),
+        reduced_parameters_m: track.body.reduced_parameters(),
+        per_side_parameters_m: track.body.per_side_parameters(),
+        camera_pose: TrueCamera {
+            rotation: camera.rotation,
+            translation_m: camera.translation_m,
+        },
+        sensor_spacing_mm: config.sensor_spacing_mm,
+        feet: TrueFeet {
+            left_foot_m: [g[0].x, g[0].y, g[0].z],
+            right_foot_m: [g[1].x, g[1].y, g[1].z],
+        },
+        tracker: true_tracker(&tracker),
+        board_offset_kg,
+        accel_bias_mps2,
+        noise: config.noise.clone(),
+        timing: config.timing.clone(),
+        subject_on_s: tl.t_on,
+        subject_off_s: tl.t_off,
+        postures,
     };
+    Ok(SimulatedSession {
+        header,
+        records,
+        truth,
+    })
+}
+
+impl Track {
+    /// The subject's body and feet, the posture library (then the final standing), the
+    /// timeline and the sway.
+    fn build(config: &SimulationConfig) -> Result<Track, SimulationError> {
+        let body = Body::generate(config.subject_seed);
+        let feet = Feet::sample(&mut stream_rng(config.seed, session::FEET), &body);
+        let lib = posture::library(
+            &mut stream_rng(config.seed, session::POSTURES),
+            config.postures,
+            &body,
+            &feet,
+        )
+        .map_err(SimulationError::Posture)?;
+        let count = lib.len();
+        let (mut specs, mut poses): (Vec<_>, Vec<_>) = lib.into_iter().unzip();
+        let mut last = specs[0].clone();
+        last.label = "standing, arms down (end)".to_string();
+        specs.push(last);
+        poses.push(poses[0].clone());
+        let timeline = Timeline::build(config, count);
+        let sway = config.noise.sway.as_ref().map(|s| {
+            SwayModel::generate(config.seed, s, (poses[0].com.z - body.foot_height).max(0.3))
+        });
+        Ok(Track {
+            body,
+            feet,
+            specs,
+            poses,
+            timeline,
+            sway,
+        })
+    }
+}
+
+/// The board's samples, ~100 Hz; returns the sensors' offsets (kg).
+fn board_records(
+    config: &SimulationConfig,
+    track: &Track,
+    records: &mut Vec<Record>,
+) -> Result<[f64; 4], SimulationError> {
+    let noise = &config.noise;
+    let tl = &track.timeline;
+    let tc = &config.timing;
+    let mut trng = stream_rng(config.seed, session::BOARD_TIMES);
+    let mut orng = stream_rng(config.seed, session::BOARD_OFFSET);
+    let mut nrng = stream_rng(config.seed, session::BOARD_NOISE);
+    let offsets: [f64; 4] = match &noise.board_offset {
+        Some(o) => std::array::from_fn(|_| normal(&mut orng) * o.sd_kg),
+        None => [0.0; 4],
+    };
+    let sx = config.sensor_spacing_mm[0] / 1000.0;
+    let sy = config.sensor_spacing_mm[1] / 1000.0;
+    let mean = tc.board_interval_s;
+    let mut t = mean * trng.random::<f64>();
+    while t < tl.t_end {
+        let f = tl.load_fraction(t);
+        let mut kg = [0.0; 4];
+        if f > 0.0 {
+            let load = track.body.mass * f;
+            let [x, y] = track.cop(t)?;
+            let px = 0.5 + x / sx;
+            let py = 0.5 + y / sy;
+            kg = [
+                load * px * py,
+                load * px * (1.0 - py),
+                load * (1.0 - px) * py,
+                load * (1.0 - px) * (1.0 - py),
+            ];
+        }
+        for (k, o) in kg.iter_mut().zip(offsets) {
+            *k += o;
+        }
+        if let Some(n) = &noise.board_noise {
+            for k in &mut kg {
+                *k += normal(&mut nrng) * n.sd_kg;
+            }
+        }
+        records.push(Record::Board(BoardSample::new(t, kg)));
+        let long = trng.random_bool(tc.board_long_gap_probability);
+        let step =
+            (mean + normal(&mut trng) * tc.board_interval_sd_s).clamp(0.6 * mean, 1.6 * mean);
+        t += if long { 2.0 * mean } else { step };
+    }
+    Ok(offsets)
+}
+
+/// Skeleton frames, 30 Hz with skips (≈ 24 Hz), jitter and stalls, while the subject is on.
+fn skeleton_records(
+    config: &SimulationConfig,
+    track: &Track,
+    tracker: &TrackerModel,
+    records: &mut Vec<Record>,
+) -> Result<(), SimulationError> {
+    let noise = &config.noise;
     let tl = &track.timeline;
     let camera = config.camera_pose;
-
-    let mut records = Vec::new();
-    let board_offset_kg;
-    let accel_bias_mps2;
-
-    // Board, ~100 Hz.
-    {
-        let tc = &config.timing;
-        let mut trng = stream_rng(config.seed, session::BOARD_TIMES);
-        let mut orng = stream_rng(config.seed, session::BOARD_OFFSET);
-        let mut nrng = stream_rng(config.seed, session::BOARD_NOISE);
-        let offsets: [f64; 4] = match &noise.board_offset {
-            Some(o) => std::array::from_fn(|_| normal(&mut orng) * o.sd_kg),
-            None => [0.0; 4],
-        };
-        board_offset_kg = offsets;
-        let sx = config.sensor_spacing_mm[0] / 1000.0;
-        let sy = config.sensor_spacing_mm[1] / 1000.0;
-        let mean = tc.board_interval_s;
-        let mut t = mean * trng.random::<f64>();
-        while t < tl.t_end {
-            let f = tl.load_fraction(t);
-            let mut kg = [0.0; 4];
-            if f > 0.0 {
-                let load = track.body.mass * f;
-                let [x, y] = track.cop(t)?;
-                let px = 0.5 + x / sx;
-                let py = 0.5 + y / sy;
-                kg = [
-                    load * px * py,
-                    load * px * (1.0 - py),
-                    load * (1.0 - px) * py,
-                    load * (1.0 - px) * (1.0 - py),
-                ];
-            }
-            for (k, o) in kg.iter_mut().zip(offsets) {
-                *k += o;
-            }
-            if let Some(n) = &noise.board_noise {
-                for k in &mut kg {
-                    *k += normal(&mut nrng) * n.sd_kg;
-                }
-            }
-            records.push(Record::Board(BoardSample::new(t, kg)));
-            let long = trng.random_bool(tc.board_long_gap_probability);
-            let step =
-                (mean + normal(&mut trng) * tc.board_interval_sd_s).clamp(0.6 * mean, 1.6 * mean);
-            t += if long { 2.0 * mean } else { step };
-        }
-    }
-
-    // Skeleton, 30 Hz frames with skips (≈ 24 Hz), jitter and stalls, while the subject is on.
-    {
-        let tc = &config.timing;
-        let mut srng = stream_rng(config.seed, session::SKELETON_TIMES);
-        let mut frng = stream_rng(config.seed, session::FRAME_NOISE);
-        let mut drng = stream_rng(config.seed, session::DROPOUTS);
-        let frame = 1.0 / 30.0;
-        // Limb losses: (start, end, limb 0..4 = left arm, right arm, left leg, right leg).
-        let mut losses = Vec::new();
-        if let Some(d) = &noise.dropouts {
-            let mut t = tl.t_on;
-            loop {
-                t += -d.limb_loss_mean_interval_s * (1.0 - drng.random::<f64>()).ln();
-                if t >= tl.t_off {
-                    break;
-                }
-                let len = uniform(&mut drng, [d.limb_loss_min_s, d.limb_loss_max_s]);
-                losses.push((t, t + len, drng.random_range(0..4usize)));
-            }
-        }
-        const LIMBS: [[usize; 2]; 4] = [
-            [L_ELBOW, L_HAND],
-            [R_ELBOW, R_HAND],
-            [L_KNEE, L_FOOT],
-            [R_KNEE, R_FOOT],
-        ];
-        let mut dev = tl.t_on + frame * srng.random::<f64>();
-        let mut next_stall = tl.t_on + uniform(&mut srng, tc.stall_every_s);
-        let mut last_t = f64::NEG_INFINITY;
+    let tc = &config.timing;
+    let mut srng = stream_rng(config.seed, session::SKELETON_TIMES);
+    let mut frng = stream_rng(config.seed, session::FRAME_NOISE);
+    let mut drng = stream_rng(config.seed, session::DROPOUTS);
+    let frame = 1.0 / 30.0;
+    // Limb losses: (start, end, limb 0..4 = left arm, right arm, left leg, right leg).
+    let mut losses = Vec::new();
+    if let Some(d) = &noise.dropouts {
+        let mut t = tl.t_on;
         loop {
-            if dev >= next_stall {
-                dev += uniform(&mut srng, tc.stall_s);
-                next_stall += uniform(&mut srng, tc.stall_every_s);
-            }
-            let sd = tc.skeleton_jitter_sd_s;
-            let jitter = (normal(&mut srng) * sd).clamp(-3.0 * sd, 3.0 * sd);
-            let t = (dev + jitter).max(last_t + 1e-4).max(tl.t_on);
-            let k = if srng.random_bool(tc.skeleton_double_probability) {
-                2.0
-            } else {
-                1.0
-            };
-            dev += k * frame;
-            if t > tl.t_off {
+            t += -d.limb_loss_mean_interval_s * (1.0 - drng.random::<f64>()).ln();
+            if t >= tl.t_off {
                 break;
             }
-            last_t = t;
-            let pose = track.pose(t)?;
-            let seen = tracker.observe(&pose.joints, &camera);
-            let mut rec = SkeletonFrame::empty(t);
-            let mut scale = 1.0;
-            let mut noise_xyz = [[0.0; 3]; N_JOINTS];
-            if let Some(f) = &noise.frame_noise {
-                if frng.random_bool(f.noisy_frame_probability) {
-                    scale = f.noisy_frame_scale;
-                }
-                for n in &mut noise_xyz {
-                    *n = [
-                        normal(&mut frng) * f.sd_x_m * scale,
-                        normal(&mut frng) * f.sd_y_m * scale,
-                        normal(&mut frng) * f.sd_z_m * scale,
-                    ];
-                }
+            let len = uniform(&mut drng, [d.limb_loss_min_s, d.limb_loss_max_s]);
+            losses.push((t, t + len, drng.random_range(0..4usize)));
+        }
+    }
+    const LIMBS: [[usize; 2]; 4] = [
+        [L_ELBOW, L_HAND],
+        [R_ELBOW, R_HAND],
+        [L_KNEE, L_FOOT],
+        [R_KNEE, R_FOOT],
+    ];
+    let mut dev = tl.t_on + frame * srng.random::<f64>();
+    let mut next_stall = tl.t_on + uniform(&mut srng, tc.stall_every_s);
+    let mut last_t = f64::NEG_INFINITY;
+    loop {
+        if dev >= next_stall {
+            dev += uniform(&mut srng, tc.stall_s);
+            next_stall += uniform(&mut srng, tc.stall_every_s);
+        }
+        let sd = tc.skeleton_jitter_sd_s;
+        let jitter = (normal(&mut srng) * sd).clamp(-3.0 * sd, 3.0 * sd);
+        let t = (dev + jitter).max(last_t + 1e-4).max(tl.t_on);
+        let k = if srng.random_bool(tc.skeleton_double_probability) {
+            2.0
+        } else {
+            1.0
+        };
+        dev += k * frame;
+        if t > tl.t_off {
+            break;
+        }
+        last_t = t;
+        let pose = track.pose(t)?;
+        let seen = tracker.observe(&pose.joints, &camera);
+        let mut rec = SkeletonFrame::empty(t);
+        let mut scale = 1.0;
+        let mut noise_xyz = [[0.0; 3]; N_JOINTS];
+        if let Some(f) = &noise.frame_noise {
+            if frng.random_bool(f.noisy_frame_probability) {
+                scale = f.noisy_frame_scale;
             }
-            let mut present = [true; N_JOINTS];
-            if let Some(d) = &noise.dropouts {
-                for p in &mut present {
-                    *p = !drng.random_bool(d.joint_probability);
-                }
-                for &(a, b, limb) in &losses {
-                    if t >= a && t < b {
-                        for j in LIMBS[limb] {
-                            present[j] = false;
-                        }
+            for n in &mut noise_xyz {
+                *n = [
+                    normal(&mut frng) * f.sd_x_m * scale,
+                    normal(&mut frng) * f.sd_y_m * scale,
+                    normal(&mut frng) * f.sd_z_m * scale,
+                ];
+            }
+        }
+        let mut present = [true; N_JOINTS];
+        if let Some(d) = &noise.dropouts {
+            for p in &mut present {
+                *p = !drng.random_bool(d.joint_probability);
+            }
+            for &(a, b, limb) in &losses {
+                if t >= a && t < b {
+                    for j in LIMBS[limb] {
+                        present[j] = false;
                     }
                 }
             }
-            for (i, joint) in Joint::CANONICAL.iter().enumerate() {
-                if present[i] {
-                    let p = seen[i];
-                    let n = noise_xyz[i];
-                    rec.set_joint(*joint, [p.x + n[0], p.y + n[1], p.z + n[2]]);
-                    rec.confidence[joint.index()] = Some(1.0 / scale);
-                }
-            }
-            records.push(Record::Skeleton(rec));
         }
-    }
-
-    // Accelerometer, ~10 Hz, the whole session.
-    {
-        let mut trng = stream_rng(config.seed, session::ACCEL_TIMES);
-        let mut nrng = stream_rng(config.seed, session::ACCEL_NOISE);
-        let g = camera.gravity_in_camera(G);
-        let bias: [f64; 3] = match &noise.accel_noise {
-            Some(a) => std::array::from_fn(|_| normal(&mut nrng) * a.bias_sd_mps2),
-            None => [0.0; 3],
-        };
-        accel_bias_mps2 = bias;
-        let mean = config.timing.accel_interval_s;
-        let mut t = mean * trng.random::<f64>();
-        while t < tl.t_end {
-            let mut v = [g[0] + bias[0], g[1] + bias[1], g[2] + bias[2]];
-            if let Some(a) = &noise.accel_noise {
-                for x in &mut v {
-                    *x += normal(&mut nrng) * a.sd_mps2;
-                }
+        for (i, joint) in Joint::CANONICAL.iter().enumerate() {
+            if present[i] {
+                let p = seen[i];
+                let n = noise_xyz[i];
+                rec.set_joint(*joint, [p.x + n[0], p.y + n[1], p.z + n[2]]);
+                rec.confidence[joint.index()] = Some(1.0 / scale);
             }
-            records.push(Record::Accel(AccelSample {
-                t,
-                mps2: v,
-                device_t: None,
-            }));
-            t += (mean + normal(&mut trng) * 0.003).clamp(0.5 * mean, 1.5 * mean);
         }
+        records.push(Record::Skeleton(rec));
     }
+    Ok(())
+}
 
-    // Marks and the truth of each posture.
+/// The accelerometer, ~10 Hz, the whole session; returns its bias (m/s²).
+fn accel_records(config: &SimulationConfig, tl: &Timeline, records: &mut Vec<Record>) -> [f64; 3] {
+    let noise = &config.noise;
+    let camera = config.camera_pose;
+    let mut trng = stream_rng(config.seed, session::ACCEL_TIMES);
+    let mut nrng = stream_rng(config.seed, session::ACCEL_NOISE);
+    let g = camera.gravity_in_camera(G);
+    let bias: [f64; 3] = match &noise.accel_noise {
+        Some(a) => std::array::from_fn(|_| normal(&mut nrng) * a.bias_sd_mps2),
+        None => [0.0; 3],
+    };
+    let mean = config.timing.accel_interval_s;
+    let mut t = mean * trng.random::<f64>();
+    while t < tl.t_end {
+        let mut v = [g[0] + bias[0], g[1] + bias[1], g[2] + bias[2]];
+        if let Some(a) = &noise.accel_noise {
+            for x in &mut v {
+                *x += normal(&mut nrng) * a.sd_mps2;
+            }
+        }
+        records.push(Record::Accel(AccelSample {
+            t,
+            mps2: v,
+            device_t: None,
+        }));
+        t += (mean + normal(&mut trng) * 0.003).clamp(0.5 * mean, 1.5 * mean);
+    }
+    bias
+}
+
+/// A mark at the start of each posture, and each posture's truth.
+fn posture_marks(track: &Track, records: &mut Vec<Record>) -> Vec<TruePosture> {
+    let tl = &track.timeline;
+    let count = tl.holds.len();
     let mut postures = Vec::with_capacity(count);
     for k in 0..count {
         let (t_start, t_end) = tl.holds[k];
@@ -435,15 +498,15 @@ pub fn simulate(config: &SimulationConfig) -> Result<SimulatedSession, Simulatio
             joints_board_m: joint_map(&pose.joints, None),
         });
     }
+    postures
+}
 
-    records.sort_by(|a, b| a.t().total_cmp(&b.t()));
-
-    let body = &track.body;
-    let id = format!("sim-{}", config.subject_seed);
+/// The recording's header: the subject as a tester would note them, the board, the camera.
+fn header(config: &SimulationConfig, body: &Body, id: String) -> Header {
     let mut header = Header::new();
     header.started_at = Some(config.started_at.clone());
     header.subject = Subject {
-        id: Some(id.clone()),
+        id: Some(id),
         height_m: Some((body.height * 100.0).round() / 100.0),
         mass_kg: Some((body.mass * 10.0).round() / 10.0),
         sex: Some(body.sex),
@@ -454,38 +517,7 @@ pub fn simulate(config: &SimulationConfig) -> Result<SimulatedSession, Simulatio
         subject_faces: SubjectFaces::Top,
     };
     header.camera = CameraInfo {
-        pose_in_board: Some(camera),
+        pose_in_board: Some(config.camera_pose),
     };
-    let g = track.feet.ground;
-    let truth = Truth {
-        format: TRUTH_FORMAT.to_string(),
-        version: TRUTH_VERSION,
-        seed: config.seed,
-        subject_seed: config.subject_seed,
-        subject: true_subject(body, id),
-        reduced_parameters_m: body.reduced_parameters(),
-        per_side_parameters_m: body.per_side_parameters(),
-        camera_pose: TrueCamera {
-            rotation: camera.rotation,
-            translation_m: camera.translation_m,
-        },
-        sensor_spacing_mm: config.sensor_spacing_mm,
-        feet: TrueFeet {
-            left_foot_m: [g[0].x, g[0].y, g[0].z],
-            right_foot_m: [g[1].x, g[1].y, g[1].z],
-        },
-        tracker: true_tracker(&tracker),
-        board_offset_kg,
-        accel_bias_mps2,
-        noise: noise.clone(),
-        timing: config.timing.clone(),
-        subject_on_s: tl.t_on,
-        subject_off_s: tl.t_off,
-        postures,
-    };
-    Ok(SimulatedSession {
-        header,
-        records,
-        truth,
-    })
+    header
 }
