@@ -480,15 +480,61 @@ impl RecordingReader {
         }
     }
 
+    /// Line 1, the header: its line read as JSON, then each section in turn.
     fn read_header(&mut self) -> Result<Header, RecordingError> {
+        let value = self.header_line()?;
+        let ctx = Ctx {
+            file: &self.name,
+            line: 1,
+            what: "header",
+        };
+        let obj = header_object(&ctx, &value)?;
+        let mut header = Header::new();
+        header.version = header_version(&ctx, obj)?;
+        let mut unknown = count_unknown(
+            obj,
+            &[
+                "type",
+                "format",
+                "version",
+                "started_at",
+                "subject",
+                "board",
+                "camera",
+            ],
+        );
+        if let Some(v) = opt(obj, "started_at") {
+            header.started_at = Some(string(&ctx, "started_at", v)?.to_string());
+        }
+        if let Some(v) = opt(obj, "subject") {
+            unknown += header_subject(&ctx, object(&ctx, "subject", v)?, &mut header.subject)?;
+        }
+        if let Some(v) = opt(obj, "board") {
+            unknown += header_board(&ctx, object(&ctx, "board", v)?, &mut header.board)?;
+        }
+        if let Some(v) = opt(obj, "camera") {
+            let c = object(&ctx, "camera", v)?;
+            unknown += count_unknown(c, &["pose_in_board"]);
+            if let Some(v) = opt(c, "pose_in_board") {
+                let (pose, u) = header_camera_pose(&ctx, v)?;
+                header.camera.pose_in_board = Some(pose);
+                unknown += u;
+            }
+        }
+        self.stats.unknown_fields += unknown;
+        Ok(header)
+    }
+
+    /// Line 1 as JSON, or why there is no header.
+    fn header_line(&mut self) -> Result<Value, RecordingError> {
         let no_header = |name: &str, message: &str| {
             RecordingError::new(ErrorKind::NoHeader, name, Some(1), message.to_string())
         };
         let kind = self.read_line()?;
         let blank_before = self.stats.blank_lines;
         let value = self.line_value(kind)?;
-        let Some(value) = value else {
-            return Err(if self.line_no == 0 && self.stats.truncated_stream {
+        value.ok_or_else(|| {
+            if self.line_no == 0 && self.stats.truncated_stream {
                 RecordingError::new(
                     ErrorKind::NoHeader,
                     &self.name,
@@ -506,167 +552,8 @@ impl RecordingReader {
                 no_header(&self.name, "line 1 is blank; the header must be line 1")
             } else {
                 no_header(&self.name, "line 1 is incomplete: no header")
-            });
-        };
-        let ctx = Ctx {
-            file: &self.name,
-            line: 1,
-            what: "header",
-        };
-        let Some(obj) = value.as_object() else {
-            return Err(ctx.err(
-                ErrorKind::NotAnObject,
-                "",
-                format!("not a JSON object ({})", describe(&value)),
-            ));
-        };
-        match obj.get("type") {
-            Some(Value::String(t)) if t == "header" => {}
-            Some(Value::String(t)) => {
-                return Err(no_header(
-                    &self.name,
-                    &format!("line 1 is a \"{t}\" record, not the header"),
-                ))
             }
-            Some(_) | None => {
-                return Err(no_header(
-                    &self.name,
-                    "line 1 has no \"type\":\"header\"; it is not a recording header",
-                ))
-            }
-        }
-        let format = string(&ctx, "format", req(&ctx, obj, "format")?)?;
-        if format != FORMAT_NAME {
-            return Err(ctx.err(
-                ErrorKind::WrongFormat,
-                "format",
-                format!("field \"format\" is \"{format}\", not \"{FORMAT_NAME}\""),
-            ));
-        }
-        let v = req(&ctx, obj, "version")?;
-        let version = match (v.as_u64(), v.as_f64()) {
-            (Some(n), _) if n >= 1 => n,
-            (_, Some(_)) => {
-                return Err(ctx.bad_value("version", format!("must be a positive integer, got {v}")))
-            }
-            _ => return Err(ctx.wrong_type("version", "a positive integer", v)),
-        };
-        if version > FORMAT_VERSION {
-            return Err(ctx.err(
-                ErrorKind::NewerVersion,
-                "version",
-                format!(
-                    "field \"version\" is {version}, newer than this reader's {FORMAT_VERSION}; upgrade sesc"
-                ),
-            ));
-        }
-        let mut unknown = count_unknown(
-            obj,
-            &[
-                "type",
-                "format",
-                "version",
-                "started_at",
-                "subject",
-                "board",
-                "camera",
-            ],
-        );
-        let mut header = Header::new();
-        header.version = version;
-        if let Some(v) = opt(obj, "started_at") {
-            header.started_at = Some(string(&ctx, "started_at", v)?.to_string());
-        }
-        if let Some(v) = opt(obj, "subject") {
-            let s = object(&ctx, "subject", v)?;
-            unknown += count_unknown(s, &["id", "height_m", "mass_kg", "sex", "birth_year"]);
-            let subject = &mut header.subject;
-            if let Some(v) = opt(s, "id") {
-                subject.id = Some(string(&ctx, "subject.id", v)?.to_string());
-            }
-            if let Some(v) = opt(s, "height_m") {
-                subject.height_m = Some(positive(&ctx, "subject.height_m", v)?);
-            }
-            if let Some(v) = opt(s, "mass_kg") {
-                subject.mass_kg = Some(positive(&ctx, "subject.mass_kg", v)?);
-            }
-            if let Some(v) = opt(s, "sex") {
-                subject.sex = Some(match string(&ctx, "subject.sex", v)? {
-                    "f" => Sex::Female,
-                    "m" => Sex::Male,
-                    other => {
-                        return Err(ctx.bad_value(
-                            "subject.sex",
-                            format!("must be \"f\" or \"m\", got \"{other}\""),
-                        ))
-                    }
-                });
-            }
-            if let Some(v) = opt(s, "birth_year") {
-                subject.birth_year = Some(
-                    v.as_i64()
-                        .ok_or_else(|| ctx.wrong_type("subject.birth_year", "an integer", v))?,
-                );
-            }
-        }
-        if let Some(v) = opt(obj, "board") {
-            let b = object(&ctx, "board", v)?;
-            unknown += count_unknown(b, &["sensor_spacing_mm", "subject_faces"]);
-            if let Some(v) = opt(b, "sensor_spacing_mm") {
-                let key = "board.sensor_spacing_mm";
-                let s: [f64; 2] = numbers(&ctx, key, v)?;
-                if !(s[0] > 0.0 && s[1] > 0.0) {
-                    return Err(
-                        ctx.bad_value(key, format!("must be two positive numbers, got {v}"))
-                    );
-                }
-                header.board.sensor_spacing_mm = s;
-            }
-            if let Some(v) = opt(b, "subject_faces") {
-                header.board.subject_faces = match string(&ctx, "board.subject_faces", v)? {
-                    "top" => SubjectFaces::Top,
-                    "bottom" => SubjectFaces::Bottom,
-                    other => {
-                        return Err(ctx.bad_value(
-                            "board.subject_faces",
-                            format!("must be \"top\" or \"bottom\", got \"{other}\""),
-                        ))
-                    }
-                };
-            }
-        }
-        if let Some(v) = opt(obj, "camera") {
-            let c = object(&ctx, "camera", v)?;
-            unknown += count_unknown(c, &["pose_in_board"]);
-            if let Some(v) = opt(c, "pose_in_board") {
-                let prefix = "camera.pose_in_board";
-                let p = object(&ctx, prefix, v)?;
-                unknown += count_unknown(p, &["rotation", "translation_m"]);
-                let rkey = join(prefix, "rotation");
-                let tkey = join(prefix, "translation_m");
-                let rv = p.get("rotation").ok_or_else(|| ctx.missing(&rkey))?;
-                let rows = match rv.as_array() {
-                    Some(rows) if rows.len() == 3 => rows,
-                    _ => return Err(ctx.wrong_type(&rkey, "3 rows of 3 numbers", rv)),
-                };
-                let mut rotation = [[0.0; 3]; 3];
-                for (row, v) in rotation.iter_mut().zip(rows) {
-                    *row = numbers::<3>(&ctx, &rkey, v)
-                        .map_err(|_| ctx.wrong_type(&rkey, "3 rows of 3 numbers", rv))?;
-                }
-                if let Some(why) = rotation_defect(&rotation) {
-                    return Err(ctx.bad_value(&rkey, why));
-                }
-                let tv = p.get("translation_m").ok_or_else(|| ctx.missing(&tkey))?;
-                let translation_m = numbers::<3>(&ctx, &tkey, tv)?;
-                header.camera.pose_in_board = Some(CameraPose {
-                    rotation,
-                    translation_m,
-                });
-            }
-        }
-        self.stats.unknown_fields += unknown;
-        Ok(header)
+        })
     }
 
     /// The record on the current line; `None` for a skipped unknown type.
@@ -735,6 +622,161 @@ impl RecordingReader {
 }
 
 type Parsed = (Record, u64, u64);
+
+/// Line 1's object, if it says it is a header.
+fn header_object<'a>(
+    ctx: &Ctx,
+    value: &'a Value,
+) -> Result<&'a Map<String, Value>, RecordingError> {
+    let no_header = |message: &str| {
+        RecordingError::new(ErrorKind::NoHeader, ctx.file, Some(1), message.to_string())
+    };
+    let Some(obj) = value.as_object() else {
+        return Err(ctx.err(
+            ErrorKind::NotAnObject,
+            "",
+            format!("not a JSON object ({})", describe(value)),
+        ));
+    };
+    match obj.get("type") {
+        Some(Value::String(t)) if t == "header" => Ok(obj),
+        Some(Value::String(t)) => Err(no_header(&format!(
+            "line 1 is a \"{t}\" record, not the header"
+        ))),
+        Some(_) | None => Err(no_header(
+            "line 1 has no \"type\":\"header\"; it is not a recording header",
+        )),
+    }
+}
+
+/// The header's `format` (this one) and `version` (one this reader knows).
+fn header_version(ctx: &Ctx, obj: &Map<String, Value>) -> Result<u64, RecordingError> {
+    let format = string(ctx, "format", req(ctx, obj, "format")?)?;
+    if format != FORMAT_NAME {
+        return Err(ctx.err(
+            ErrorKind::WrongFormat,
+            "format",
+            format!("field \"format\" is \"{format}\", not \"{FORMAT_NAME}\""),
+        ));
+    }
+    let v = req(ctx, obj, "version")?;
+    let version = match (v.as_u64(), v.as_f64()) {
+        (Some(n), _) if n >= 1 => n,
+        (_, Some(_)) => {
+            return Err(ctx.bad_value("version", format!("must be a positive integer, got {v}")))
+        }
+        _ => return Err(ctx.wrong_type("version", "a positive integer", v)),
+    };
+    if version > FORMAT_VERSION {
+        return Err(ctx.err(
+            ErrorKind::NewerVersion,
+            "version",
+            format!(
+                "field \"version\" is {version}, newer than this reader's {FORMAT_VERSION}; upgrade sesc"
+            ),
+        ));
+    }
+    Ok(version)
+}
+
+/// The header's `subject` section into `subject`; returns how many fields were unknown.
+fn header_subject(
+    ctx: &Ctx,
+    s: &Map<String, Value>,
+    subject: &mut Subject,
+) -> Result<u64, RecordingError> {
+    if let Some(v) = opt(s, "id") {
+        subject.id = Some(string(ctx, "subject.id", v)?.to_string());
+    }
+    if let Some(v) = opt(s, "height_m") {
+        subject.height_m = Some(positive(ctx, "subject.height_m", v)?);
+    }
+    if let Some(v) = opt(s, "mass_kg") {
+        subject.mass_kg = Some(positive(ctx, "subject.mass_kg", v)?);
+    }
+    if let Some(v) = opt(s, "sex") {
+        subject.sex = Some(match string(ctx, "subject.sex", v)? {
+            "f" => Sex::Female,
+            "m" => Sex::Male,
+            other => {
+                return Err(ctx.bad_value(
+                    "subject.sex",
+                    format!("must be \"f\" or \"m\", got \"{other}\""),
+                ))
+            }
+        });
+    }
+    if let Some(v) = opt(s, "birth_year") {
+        subject.birth_year = Some(
+            v.as_i64()
+                .ok_or_else(|| ctx.wrong_type("subject.birth_year", "an integer", v))?,
+        );
+    }
+    Ok(count_unknown(
+        s,
+        &["id", "height_m", "mass_kg", "sex", "birth_year"],
+    ))
+}
+
+/// The header's `board` section into `board`; returns how many fields were unknown.
+fn header_board(
+    ctx: &Ctx,
+    b: &Map<String, Value>,
+    board: &mut BoardInfo,
+) -> Result<u64, RecordingError> {
+    if let Some(v) = opt(b, "sensor_spacing_mm") {
+        let key = "board.sensor_spacing_mm";
+        let s: [f64; 2] = numbers(ctx, key, v)?;
+        if !(s[0] > 0.0 && s[1] > 0.0) {
+            return Err(ctx.bad_value(key, format!("must be two positive numbers, got {v}")));
+        }
+        board.sensor_spacing_mm = s;
+    }
+    if let Some(v) = opt(b, "subject_faces") {
+        board.subject_faces = match string(ctx, "board.subject_faces", v)? {
+            "top" => SubjectFaces::Top,
+            "bottom" => SubjectFaces::Bottom,
+            other => {
+                return Err(ctx.bad_value(
+                    "board.subject_faces",
+                    format!("must be \"top\" or \"bottom\", got \"{other}\""),
+                ))
+            }
+        };
+    }
+    Ok(count_unknown(b, &["sensor_spacing_mm", "subject_faces"]))
+}
+
+/// The header's `camera.pose_in_board`, and how many of its fields were unknown.
+fn header_camera_pose(ctx: &Ctx, v: &Value) -> Result<(CameraPose, u64), RecordingError> {
+    let prefix = "camera.pose_in_board";
+    let p = object(ctx, prefix, v)?;
+    let unknown = count_unknown(p, &["rotation", "translation_m"]);
+    let rkey = join(prefix, "rotation");
+    let tkey = join(prefix, "translation_m");
+    let rv = p.get("rotation").ok_or_else(|| ctx.missing(&rkey))?;
+    let rows = match rv.as_array() {
+        Some(rows) if rows.len() == 3 => rows,
+        _ => return Err(ctx.wrong_type(&rkey, "3 rows of 3 numbers", rv)),
+    };
+    let mut rotation = [[0.0; 3]; 3];
+    for (row, v) in rotation.iter_mut().zip(rows) {
+        *row = numbers::<3>(ctx, &rkey, v)
+            .map_err(|_| ctx.wrong_type(&rkey, "3 rows of 3 numbers", rv))?;
+    }
+    if let Some(why) = rotation_defect(&rotation) {
+        return Err(ctx.bad_value(&rkey, why));
+    }
+    let tv = p.get("translation_m").ok_or_else(|| ctx.missing(&tkey))?;
+    let translation_m = numbers::<3>(ctx, &tkey, tv)?;
+    Ok((
+        CameraPose {
+            rotation,
+            translation_m,
+        },
+        unknown,
+    ))
+}
 
 fn time(ctx: &Ctx, obj: &Map<String, Value>) -> Result<f64, RecordingError> {
     number(ctx, "t", req(ctx, obj, "t")?)
