@@ -9,6 +9,8 @@
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+pub use crate::model::Model;
+
 /// `protocol` field of the hello.
 pub const PROTOCOL_NAME: &str = "sesc";
 /// Bumped on any incompatible change of the messages below.
@@ -76,28 +78,6 @@ pub enum DaemonState {
     Tracking,
 }
 
-/// Which model the CoM comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ModelName {
-    /// The subject's identified SESC.
-    Sesc,
-    /// Winter's anthropometric table.
-    Winter,
-    /// de Leva's table for the subject's sex.
-    Deleva,
-}
-
-impl ModelName {
-    pub fn name(self) -> &'static str {
-        match self {
-            ModelName::Sesc => "sesc",
-            ModelName::Winter => "winter",
-            ModelName::Deleva => "deleva",
-        }
-    }
-}
-
 /// How well one parameter is identified so far, for the subject's feedback.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SegmentQuality {
@@ -129,7 +109,7 @@ pub enum ServerMessage {
         t: f64,
         com_m: [f64; 3],
         com_board_mm: [f64; 2],
-        model: ModelName,
+        model: Model,
         /// True when the CoM comes from a literature table, not from the subject's SESC.
         literature: bool,
         subject: Option<String>,
@@ -145,7 +125,7 @@ pub enum ServerMessage {
         t: f64,
         state: DaemonState,
         subject: Option<String>,
-        model: Option<ModelName>,
+        model: Option<Model>,
         /// Why, in words (e.g. why a calibration stopped).
         detail: Option<String>,
     },
@@ -247,7 +227,7 @@ pub enum Command {
         subject: String,
     },
     SetModel {
-        model: ModelName,
+        model: Model,
     },
     StartRecording,
     StopRecording,
@@ -400,7 +380,11 @@ impl RequestLine {
     }
 }
 
-const MODEL_NAMES: [ModelName; 3] = [ModelName::Sesc, ModelName::Winter, ModelName::Deleva];
+/// The models a client may name in `set_model`: the generic ones (the daemon picks a table's
+/// version for the subject's sex).
+fn settable_models() -> Vec<Model> {
+    Model::all().filter(|m| m.is_generic()).collect()
+}
 
 /// A subject id's length limit, in bytes.
 const MAX_SUBJECT_BYTES: usize = 128;
@@ -431,7 +415,7 @@ fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> Pr
             None => bad(format!("{cmd}: field \"{key}\" (a string) is missing")),
             Some(v) if name == CommandName::SetModel => bad(format!(
                 "set_model: unknown model \"{v}\"; models are {}",
-                names(&MODEL_NAMES, ModelName::name)
+                names(&settable_models(), Model::name)
             )),
             Some(v) => bad(format!("{cmd}: bad \"{key}\" {v:?}")),
         },
@@ -450,6 +434,16 @@ impl Request {
                     "bad_argument",
                     format!(
                         "select_subject: \"subject\" must be 1 to {MAX_SUBJECT_BYTES} characters"
+                    ),
+                ))
+            }
+            Request::Command(Command::SetModel { model }) if !model.is_generic() => {
+                Err(ProtocolError::new(
+                    "bad_argument",
+                    format!(
+                        "set_model: unknown model \"{}\"; models are {}",
+                        model.name(),
+                        names(&settable_models(), Model::name)
                     ),
                 ))
             }

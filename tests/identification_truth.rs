@@ -4,13 +4,14 @@
 use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
+use sesc::analysis::{process_records, ProcessedRecording};
 use sesc::body::{BodyPose, JointPositions, ModelKind, SescModel};
 use sesc::identify::{identify, Identification, IdentificationSettings};
-use sesc::literature::{BodyMeasurements, LiteratureTable};
-use sesc::pipeline::{process_records, ProcessedRecording};
+use sesc::literature::BodyMeasurements;
+use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection};
 use sesc::profile::Estimator;
-use sesc::recording::{Joint, JOINT_COUNT};
+use sesc::recording::{Joint, Sex, JOINT_COUNT};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, NoiseConfig, SimulatedSession, SimulationConfig, Truth};
 use sesc::validate::validate;
@@ -30,7 +31,8 @@ fn analyse(
         "sim",
         s.header.clone(),
         s.records.iter().cloned().map(Ok),
-        settings,
+        &settings.signal,
+        settings.camera.pose_in_board,
     )
     .unwrap();
     let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
@@ -158,9 +160,9 @@ fn with_realistic_noise_the_sesc_beats_the_literature_on_held_out_postures() {
         .unwrap();
         let height = held_out.header.subject.height_m;
         for table in [
-            LiteratureTable::Winter,
-            LiteratureTable::DeLevaMale,
-            LiteratureTable::DeLevaFemale,
+            Table::Winter,
+            Table::DeLeva(Some(Sex::Male)),
+            Table::DeLeva(Some(Sex::Female)),
         ] {
             let e = Estimator::literature(table, &body, height).unwrap();
             let lit = validate(e.name, &d.postures, |pose| e.centre_of_mass(pose));

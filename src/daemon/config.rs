@@ -24,9 +24,9 @@ pub enum ConfigError {
     /// A value out of range or missing; `key` is the dotted key (`source.speed`).
     #[error("{message}")]
     Invalid { key: &'static str, message: String },
-    /// The analysis sections (their own messages name the key).
-    #[error("{0}")]
-    Analysis(String),
+    /// The analysis sections (signal, static_posture, identification, camera).
+    #[error(transparent)]
+    Analysis(#[from] crate::settings::InvalidSetting),
     #[error(transparent)]
     Server(#[from] ServerConfigError),
     #[error(transparent)]
@@ -47,7 +47,7 @@ impl ConfigError {
     pub fn key(&self) -> Option<&str> {
         match self {
             ConfigError::Invalid { key, .. } => Some(key),
-            ConfigError::Analysis(_) => None,
+            ConfigError::Analysis(e) => Some(e.key()),
             ConfigError::Server(e) => Some(e.key),
             ConfigError::Kinect(e) => Some(e.key()),
             ConfigError::Bridge(e) => e.key(),
@@ -248,7 +248,7 @@ impl DaemonConfig {
 
     /// Checks that serde cannot express; messages name the key.
     pub fn check(&self) -> Result<(), ConfigError> {
-        self.analysis().check().map_err(ConfigError::Analysis)?;
+        self.analysis().check()?;
         self.server.check()?;
         if self.source.channel_capacity == 0 {
             return Err(ConfigError::invalid(

@@ -10,7 +10,6 @@
 
 pub mod clock;
 pub mod config;
-pub mod live;
 pub mod pipeline_thread;
 pub(crate) mod recorder;
 pub mod run;

@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{select, Receiver};
 use serde_json::{json, Value};
 
+use crate::analysis::{LiveSignalPath, Tick};
 use crate::daemon::clock::{Clock, ManualClock};
 use crate::daemon::config::DaemonConfig;
-use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
 use crate::daemon::sources::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
@@ -21,7 +21,6 @@ use crate::daemon::status::{
     CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
     Status,
 };
-use crate::pipeline::Tick;
 use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, RecordingError, Subject};
@@ -98,7 +97,7 @@ impl DaemonPipeline {
         clock: Option<Arc<dyn Clock>>,
         publisher: Arc<dyn Publisher>,
         store: Option<Store>,
-    ) -> Result<DaemonPipeline, String> {
+    ) -> Result<DaemonPipeline, crate::signal::SignalError> {
         let (clock, event_clock): (Arc<dyn Clock>, Option<ManualClock>) = match clock {
             Some(c) => (c, None),
             None => {
@@ -114,8 +113,7 @@ impl DaemonPipeline {
             },
             ..Header::new()
         };
-        let signal = LiveSignalPath::new(&analysis, header.board.sensor_spacing_mm, camera)
-            .map_err(|e| e.to_string())?;
+        let signal = LiveSignalPath::new(&analysis.signal, header.board.sensor_spacing_mm, camera)?;
         let machine = StateMachine::new(
             analysis,
             config.presence.clone(),

@@ -31,8 +31,8 @@ pub enum DaemonError {
     #[error(transparent)]
     Store(#[from] StoreError),
     /// The signal path refused the configuration.
-    #[error("{0}")]
-    Pipeline(String),
+    #[error("signal path: {0}")]
+    Pipeline(#[from] crate::signal::SignalError),
     /// Something the daemon needs from the system: the state directory, the socket, a thread,
     /// the runtime, the signals.
     #[error("{what}: {source}")]
@@ -107,8 +107,7 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();
-    let mut pipeline = DaemonPipeline::new(config.clone(), built.clock, hub.clone(), Some(store))
-        .map_err(DaemonError::Pipeline)?;
+    let mut pipeline = DaemonPipeline::new(config.clone(), built.clock, hub.clone(), Some(store))?;
     if built.board {
         pipeline.set_tare_request(tare);
     }

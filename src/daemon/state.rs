@@ -5,18 +5,19 @@
 //! session boundaries) comes out as [`Effect`]s, so tests can drive it without a socket or a
 //! database and the daemon interprets them.
 
+use crate::analysis::Tick;
 use crate::body::SescModel;
 use crate::daemon::status::{MachineStatus, SessionTotals};
 use crate::identify::{
     configuration_matrix, identify, lacking_excitation, solve_least_squares, Identification,
     IdentificationError, IdentificationSettings,
 };
-use crate::literature::{BodyMeasurements, LiteratureTable};
-use crate::pipeline::Tick;
+use crate::literature::BodyMeasurements;
+use crate::model::Model;
 use crate::posture::{StaticPosture, StaticPostureDetector};
 use crate::profile::{Estimator, Profile, ProfileSubject};
-use crate::protocol::{DaemonState, ModelName, ProtocolError, SegmentQuality, ServerMessage};
-use crate::recording::{Sex, Subject};
+use crate::protocol::{DaemonState, ProtocolError, SegmentQuality, ServerMessage};
+use crate::recording::Subject;
 use crate::settings::AnalysisSettings;
 
 /// When someone counts as on the board, and as gone.
@@ -129,7 +130,7 @@ pub(crate) struct StateMachine {
     subject: Option<String>,
     subject_info: Subject,
     profile: Option<Profile>,
-    requested_model: ModelName,
+    requested_model: Model,
     calibration: Option<Calibration>,
     present_ticks: u64,
     absent_ticks: u64,
@@ -276,7 +277,7 @@ impl StateMachine {
             subject: None,
             subject_info: Subject::default(),
             profile: None,
-            requested_model: ModelName::Sesc,
+            requested_model: Model::Sesc,
             calibration: None,
             present_ticks: 0,
             absent_ticks: 0,
@@ -315,22 +316,26 @@ impl StateMachine {
         }
     }
 
-    fn model(&self) -> Option<ModelName> {
+    fn model(&self) -> Option<Model> {
         match self.state {
             DaemonState::Idle | DaemonState::SubjectPresent => None,
             _ => Some(self.effective_model()),
         }
     }
 
-    fn effective_model(&self) -> ModelName {
-        match self.requested_model {
-            ModelName::Sesc if self.profile.is_some() => ModelName::Sesc,
-            ModelName::Deleva
-                if self.subject_info.sex.is_some() && self.subject_info.height_m.is_some() =>
-            {
-                ModelName::Deleva
+    /// The model asked for where it can be built for this subject, else Winter's table.
+    fn effective_model(&self) -> Model {
+        let usable = match self.requested_model {
+            Model::Sesc => self.profile.is_some(),
+            Model::Literature(table) => {
+                !table.for_sex(self.subject_info.sex).needs_sex()
+                    && (!table.needs_height() || self.subject_info.height_m.is_some())
             }
-            _ => ModelName::Winter,
+        };
+        if usable {
+            self.requested_model
+        } else {
+            Model::WINTER
         }
     }
 
@@ -395,14 +400,10 @@ impl StateMachine {
     /// The CoM estimator for the current model, where one can be built.
     fn estimator(&mut self) -> Option<Estimator> {
         match self.effective_model() {
-            ModelName::Sesc => self.profile.as_ref().map(Estimator::from_profile),
-            m => {
+            Model::Sesc => self.profile.as_ref().map(Estimator::from_profile),
+            Model::Literature(table) => {
                 let body = self.body.as_ref()?;
-                let table = match (m, self.subject_info.sex) {
-                    (ModelName::Deleva, Some(Sex::Female)) => LiteratureTable::DeLevaFemale,
-                    (ModelName::Deleva, _) => LiteratureTable::DeLevaMale,
-                    _ => LiteratureTable::Winter,
-                };
+                let table = table.for_sex(self.subject_info.sex);
                 Estimator::literature(table, body, self.subject_info.height_m).ok()
             }
         }
@@ -490,7 +491,7 @@ impl StateMachine {
                 com_m: [com.x, com.y, com.z],
                 com_board_mm: [com.x * 1000.0, com.y * 1000.0],
                 model: self.effective_model(),
-                literature: self.effective_model() != ModelName::Sesc,
+                literature: self.effective_model().is_literature(),
                 subject: self.subject.clone(),
             }));
         }
@@ -596,7 +597,7 @@ impl StateMachine {
         );
         self.calibration = None;
         self.profile = Some(profile.clone());
-        self.requested_model = ModelName::Sesc;
+        self.requested_model = Model::Sesc;
         effects.push(Effect::Identified {
             profile: Box::new(profile),
         });
@@ -677,10 +678,10 @@ impl StateMachine {
     /// `set_model`: the SESC only once the subject has a profile.
     pub fn set_model(
         &mut self,
-        model: ModelName,
+        model: Model,
         effects: &mut Vec<Effect>,
     ) -> Result<MachineStatus, ProtocolError> {
-        if model == ModelName::Sesc && self.profile.is_none() {
+        if model == Model::Sesc && self.profile.is_none() {
             return Err(ProtocolError::new(
                 "wrong_state",
                 format!(
@@ -706,7 +707,7 @@ impl StateMachine {
             state: self.state,
             subject: self.subject.clone(),
             model: self.model(),
-            literature: self.model().is_some_and(|m| m != ModelName::Sesc),
+            literature: self.model().is_some_and(Model::is_literature),
             has_profile: self.profile.is_some(),
             postures_accepted: self.calibration.as_ref().map(|c| c.postures.len()),
             t: self.last_t,
@@ -717,7 +718,7 @@ impl StateMachine {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::daemon::live::run_live;
+    use crate::analysis::run_live;
     use crate::simulate::{simulate, SimulationConfig};
 
     /// A simulated session through the live path and the machine; returns the effects.
@@ -730,9 +731,12 @@ mod tests {
         config.subject_seed = subject_seed;
         let s = simulate(&config).unwrap();
         let mut effects = Vec::new();
-        run_live(&s.header, &s.records, &AnalysisSettings::default(), |t| {
-            machine.on_tick(&t, &mut effects)
-        });
+        run_live(
+            &s.header,
+            &s.records,
+            &AnalysisSettings::default().signal,
+            |t| machine.on_tick(&t, &mut effects),
+        );
         effects
     }
 
@@ -775,7 +779,7 @@ mod tests {
         assert!(effects.iter().any(|e| matches!(e,
             Effect::Publish(ServerMessage::Quality { suggestion: Some(_), segments, .. }) if segments.len() == 7)));
         // CoM streamed: literature while calibrating, the SESC afterwards
-        let coms: Vec<(ModelName, bool)> = effects
+        let coms: Vec<(Model, bool)> = effects
             .iter()
             .filter_map(|e| match e {
                 Effect::Publish(ServerMessage::Com {
@@ -784,8 +788,8 @@ mod tests {
                 _ => None,
             })
             .collect();
-        assert!(coms.contains(&(ModelName::Winter, true)));
-        assert!(coms.contains(&(ModelName::Sesc, false)));
+        assert!(coms.contains(&(Model::WINTER, true)));
+        assert!(coms.contains(&(Model::Sesc, false)));
         assert!(matches!(
             effects.first(),
             Some(Effect::Publish(ServerMessage::Cop { .. }))
@@ -858,9 +862,12 @@ mod tests {
                 with_profile.then(|| profile.clone()),
                 &mut effects,
             );
-            run_live(&s.header, &s.records, &AnalysisSettings::default(), |t| {
-                m.on_tick(&t, &mut effects)
-            });
+            run_live(
+                &s.header,
+                &s.records,
+                &AnalysisSettings::default().signal,
+                |t| m.on_tick(&t, &mut effects),
+            );
             let coms = effects
                 .iter()
                 .filter(|e| matches!(e, Effect::Publish(ServerMessage::Com { .. })))
@@ -890,10 +897,10 @@ mod tests {
             "wrong_state"
         );
         assert_eq!(
-            m.set_model(ModelName::Sesc, &mut e).unwrap_err().code,
+            m.set_model(Model::Sesc, &mut e).unwrap_err().code,
             "wrong_state"
         );
-        assert!(m.set_model(ModelName::Winter, &mut e).is_ok());
+        assert!(m.set_model(Model::WINTER, &mut e).is_ok());
         assert_eq!(serde_json::to_value(m.status()).unwrap()["state"], "idle");
     }
 }

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::protocol::{DaemonState, ModelName};
+use crate::protocol::{DaemonState, Model};
 use crate::recording::{CameraPose, CameraPoseEstimate};
 
 /// The state machine's part of `status`.
@@ -11,7 +11,7 @@ use crate::recording::{CameraPose, CameraPoseEstimate};
 pub struct MachineStatus {
     pub state: DaemonState,
     pub subject: Option<String>,
-    pub model: Option<ModelName>,
+    pub model: Option<Model>,
     pub literature: bool,
     pub has_profile: bool,
     pub postures_accepted: Option<usize>,
@@ -121,7 +121,7 @@ pub struct SessionTotals {
     pub com_ticks: u64,
     pub mean_com_board_mm: [f64; 2],
     pub cop_path_mm: f64,
-    pub model: ModelName,
+    pub model: Model,
     pub subject: Option<String>,
 }
 

@@ -274,7 +274,7 @@ mod tests {
             t,
             com_m: [0.0, 0.0, 1.0],
             com_board_mm: [1.0, 2.0],
-            model: crate::protocol::ModelName::Sesc,
+            model: crate::protocol::Model::Sesc,
             literature: false,
             subject: None,
         }

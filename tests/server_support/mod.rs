@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use sesc::protocol::{Command, ModelName, ProtocolError, ServerMessage};
+use sesc::protocol::{Command, Model, ProtocolError, ServerMessage};
 use sesc::server::{bind, serve_with, Hub, ServeOptions};
 use sesc::server::{CommandRequest, Publisher};
 
@@ -22,7 +22,7 @@ pub fn com(t: f64) -> ServerMessage {
         t,
         com_m: [0.01, 0.02, 0.95],
         com_board_mm: [10.0, -20.0],
-        model: ModelName::Sesc,
+        model: Model::Sesc,
         literature: false,
         subject: Some("p017".into()),
     }
