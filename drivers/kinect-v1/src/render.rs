@@ -6,8 +6,17 @@
 //! forearms, thighs and shanks (the 9 segments of the model, the trunk as two capsules), spheres
 //! for the head and hands, capsules for the feet pointing forward from the foot joints.
 //!
-//! What it does not model: the IR shadow band beside edges, flying pixels, lens distortion,
-//! the RGB stream (no `r` records are written).
+//! The room: with [`SceneChoice::Fixed`] (for example [`Scene::from_pose_in_board`], what
+//! `sesc render-fakenect --from REC` uses) the floor and the board stay where the recording's
+//! camera pose puts them, whatever the body does; [`SceneChoice::BoardOnFloor`] instead puts a
+//! board under the feet of every pose (convenient for single frames).
+//!
+//! The sensor's artefacts ([`Artefacts`], each switchable, all off by default): the IR shadow
+//! band beside the person (the projector 7.5 cm from the IR camera), lost and flying pixels at
+//! depth edges, clustered holes, and depth noise growing with z² (Khoshelham & Oude Elberink
+//! 2012: σ_z = 1.425e-3·z² m) before the 11-bit quantisation (whose step also grows with z²).
+//!
+//! What it does not model: lens distortion, the RGB stream (no `r` records are written).
 
 use std::fs;
 use std::io::{self, Write};
@@ -229,6 +238,93 @@ impl Scene {
     }
 }
 
+impl Scene {
+    /// The room of a recording header's `camera.pose_in_board` (`p_board = R·p_camera + t`,
+    /// the board frame's origin at the centre of the board's top, z up, x along its long side):
+    /// the board (its real outer size) lying on the floor, the floor plane
+    /// [`BOARD_SIZE_M`]`[2]` below the board frame's origin. With `board: false`, the floor only.
+    pub fn from_pose_in_board(
+        rotation: [[f64; 3]; 3],
+        translation_m: [f64; 3],
+        board: bool,
+    ) -> Scene {
+        // camera-frame images of the board frame's axes and origin
+        let axes = [rotation[0], rotation[1], rotation[2]];
+        let origin = std::array::from_fn(|i| {
+            -(rotation[0][i] * translation_m[0]
+                + rotation[1][i] * translation_m[1]
+                + rotation[2][i] * translation_m[2])
+        });
+        let up = normalize(axes[2]);
+        let floor = Plane {
+            normal: up,
+            offset: dot(up, origin) - BOARD_SIZE_M[2],
+        };
+        Scene {
+            floor: Some(floor),
+            board: board.then(|| OrientedBox {
+                center: add(origin, scale(up, -BOARD_SIZE_M[2] / 2.0)),
+                axes: [normalize(axes[0]), normalize(axes[1]), up],
+                half: BOARD_SIZE_M.map(|s| s / 2.0),
+            }),
+        }
+    }
+}
+
+/// The Kinect v1's depth artefacts the renderer can add, each switchable (all off by default;
+/// [`Artefacts::KINECT_V1`] switches them all on with the literature's magnitudes).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Artefacts {
+    /// The IR projector's position on the camera's x axis (m): points the projector cannot see
+    /// (hidden from it by a nearer surface) have no depth, the shadow band beside the person.
+    /// The Kinect v1's baseline is 7.5 cm (Khoshelham & Oude Elberink 2012), the projector on
+    /// the camera's own right looking out (−x here: the shadow falls on the person's +x side
+    /// in the image, the image's left as displayed). `None`: no shadow.
+    pub projector_x_m: Option<f64>,
+    /// Depth noise: σ_z = `noise_z2_per_m` · z² (m, z in m), added before quantisation.
+    /// Khoshelham & Oude Elberink 2012 (eq. 15, m/f = 2.85e-5, σ_d = 0.5 px): 1.425e-3 / m.
+    pub noise_z2_per_m: f64,
+    /// At a depth edge (a 4-neighbour more than `edge_jump_m` farther or nearer), the pixel is
+    /// lost with probability `edge_dropout`, or else becomes a flying pixel (a depth between
+    /// its own and the neighbour's, uniformly) with probability `flying`.
+    pub edge_jump_m: f64,
+    pub edge_dropout: f64,
+    pub flying: f64,
+    /// Clustered holes: this many discs per frame at random places, radius 1–`hole_radius_px`.
+    pub holes_per_frame: usize,
+    pub hole_radius_px: f64,
+}
+
+impl Artefacts {
+    /// Nothing added.
+    pub const NONE: Artefacts = Artefacts {
+        projector_x_m: None,
+        noise_z2_per_m: 0.0,
+        edge_jump_m: 0.05,
+        edge_dropout: 0.0,
+        flying: 0.0,
+        holes_per_frame: 0,
+        hole_radius_px: 0.0,
+    };
+    /// All on: the shadow of a projector 7.5 cm to the camera's −x, σ_z = 1.425e-3·z², a
+    /// third of the edge pixels lost and a third flying, 20 holes of up to 4 px a frame.
+    pub const KINECT_V1: Artefacts = Artefacts {
+        projector_x_m: Some(-0.075),
+        noise_z2_per_m: 1.425e-3,
+        edge_jump_m: 0.05,
+        edge_dropout: 0.33,
+        flying: 0.33,
+        holes_per_frame: 20,
+        hole_radius_px: 4.0,
+    };
+}
+
+impl Default for Artefacts {
+    fn default() -> Self {
+        Artefacts::NONE
+    }
+}
+
 /// What surrounds the body.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SceneChoice {
@@ -267,6 +363,8 @@ pub struct RenderOptions {
     /// Device timestamp of frame 0 and its step per frame.
     pub first_timestamp: u32,
     pub timestamp_step: u32,
+    /// The sensor's artefacts (none by default).
+    pub artefacts: Artefacts,
 }
 
 impl Default for RenderOptions {
@@ -287,6 +385,7 @@ impl Default for RenderOptions {
             frame_interval_s: 1.0 / 30.0,
             first_timestamp: 7,
             timestamp_step: 1000,
+            artefacts: Artefacts::NONE,
         }
     }
 }
@@ -469,8 +568,8 @@ impl Rng {
     }
 }
 
-/// The true depth z (m) per pixel, `None` where the ray hits nothing.
-pub fn render_depth_m(pose: &Pose, options: &RenderOptions) -> Vec<Option<f64>> {
+/// The primitives of one frame: the body, then the board and the floor.
+fn scene_prims(pose: &Pose, options: &RenderOptions) -> (Vec<Bounded>, usize) {
     let up = normalize(scale(options.gravity_mps2, -1.0));
     let scene = match options.scene {
         SceneChoice::BoardOnFloor => Scene::board_under(pose, &options.shape, up),
@@ -484,50 +583,169 @@ pub fn render_depth_m(pose: &Pose, options: &RenderOptions) -> Vec<Option<f64>> 
     if let Some(b) = scene.board {
         prims.push(bound(Prim::Box(b)));
     }
+    // everything before the floor can cast a shadow
+    let occluders = prims.len();
     if let Some(f) = scene.floor {
         prims.push(bound(Prim::Plane(f)));
     }
+    (prims, occluders)
+}
+
+/// Nearest hit along the unit ray `d` from the origin, skipping primitives whose bounding
+/// sphere the ray misses or that cannot beat `limit`.
+fn cast(prims: &[Bounded], d: [f64; 3], limit: f64) -> f64 {
+    let mut best = limit;
+    for p in prims {
+        if let Some((c, r)) = p.bound {
+            let along = dot(c, d);
+            let perp2 = dot(c, c) - along * along;
+            if perp2 > r * r || along - r > best || along + r < 0.0 {
+                continue;
+            }
+        }
+        if let Some(t) = hit(&p.prim, d) {
+            best = best.min(t);
+        }
+    }
+    best
+}
+
+/// `prim` moved by `d`.
+fn shifted(b: &Bounded, d: [f64; 3]) -> Bounded {
+    let prim = match &b.prim {
+        Prim::Capsule { a, b, r } => Prim::Capsule {
+            a: add(*a, d),
+            b: add(*b, d),
+            r: *r,
+        },
+        Prim::Box(bx) => Prim::Box(OrientedBox {
+            center: add(bx.center, d),
+            ..*bx
+        }),
+        Prim::Plane(pl) => Prim::Plane(Plane {
+            normal: pl.normal,
+            offset: pl.offset + dot(pl.normal, d),
+        }),
+    };
+    bound(prim)
+}
+
+/// The true depth z (m) per pixel, `None` where the ray hits nothing (or, with
+/// [`Artefacts::projector_x_m`], where the projector cannot light the point).
+pub fn render_depth_m(pose: &Pose, options: &RenderOptions) -> Vec<Option<f64>> {
+    let (prims, occluders) = scene_prims(pose, options);
+    // the occluders seen from the projector (moved so that the projector is the origin)
+    let projector = options.artefacts.projector_x_m.map(|x| [x, 0.0, 0.0]);
+    let from_projector: Vec<Bounded> = match projector {
+        Some(e) => prims[..occluders]
+            .iter()
+            .map(|b| shifted(b, scale(e, -1.0)))
+            .collect(),
+        None => Vec::new(),
+    };
     let k = &options.intrinsics;
     let mut out = vec![None; PIXELS];
     for v in 0..HEIGHT {
         for u in 0..WIDTH {
             let ray = k.ray(u as f64, v as f64);
             let d = normalize(ray);
-            let mut best = f64::INFINITY;
-            for p in &prims {
-                if let Some((c, r)) = p.bound {
-                    // skip when the ray misses the bounding sphere or cannot beat `best`
-                    let along = dot(c, d);
-                    let perp2 = dot(c, c) - along * along;
-                    if perp2 > r * r || along - r > best {
-                        continue;
-                    }
-                }
-                if let Some(t) = hit(&p.prim, d) {
-                    best = best.min(t);
+            let best = cast(&prims, d, f64::INFINITY);
+            if !best.is_finite() {
+                continue;
+            }
+            let p = scale(d, best);
+            if let Some(e) = projector {
+                // lit only if nothing lies between the projector and the point
+                let q = sub(p, e);
+                let len = norm(q);
+                let t = cast(&from_projector, scale(q, 1.0 / len), f64::INFINITY);
+                if t < len - 0.003 {
+                    continue;
                 }
             }
-            if best.is_finite() {
-                out[v * WIDTH + u] = Some(best * d[2]);
-            }
+            out[v * WIDTH + u] = Some(p[2]);
         }
     }
     out
 }
 
-/// Renders one raw 11-bit frame (noise, dropout, range limits and quantisation applied).
+/// Edge dropouts, flying pixels and holes on a depth image (m), in place.
+fn apply_edge_and_hole_artefacts(z: &mut [Option<f64>], a: &Artefacts, rng: &mut Rng) {
+    if a.edge_dropout > 0.0 || a.flying > 0.0 {
+        let orig = z.to_vec();
+        for v in 0..HEIGHT {
+            for u in 0..WIDTH {
+                let i = v * WIDTH + u;
+                let Some(zi) = orig[i] else { continue };
+                // the neighbour across the largest jump
+                let mut far: Option<f64> = None;
+                for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                    let (nu, nv) = (u as i64 + du, v as i64 + dv);
+                    if nu < 0 || nv < 0 || nu >= WIDTH as i64 || nv >= HEIGHT as i64 {
+                        continue;
+                    }
+                    if let Some(zn) = orig[nv as usize * WIDTH + nu as usize] {
+                        if (zn - zi).abs() > a.edge_jump_m
+                            && far.is_none_or(|f| (zn - zi).abs() > (f - zi).abs())
+                        {
+                            far = Some(zn);
+                        }
+                    }
+                }
+                let Some(zn) = far else { continue };
+                let x = rng.uniform();
+                if x < a.edge_dropout {
+                    z[i] = None;
+                } else if x < a.edge_dropout + a.flying {
+                    z[i] = Some(zi + rng.uniform() * (zn - zi));
+                }
+            }
+        }
+    }
+    for _ in 0..a.holes_per_frame {
+        let cu = rng.uniform() * WIDTH as f64;
+        let cv = rng.uniform() * HEIGHT as f64;
+        let r = 1.0 + rng.uniform() * (a.hole_radius_px - 1.0).max(0.0);
+        let (u0, u1) = (
+            (cu - r).floor().max(0.0) as usize,
+            ((cu + r).ceil() as usize).min(WIDTH - 1),
+        );
+        let (v0, v1) = (
+            (cv - r).floor().max(0.0) as usize,
+            ((cv + r).ceil() as usize).min(HEIGHT - 1),
+        );
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                let (du, dv) = (u as f64 - cu, v as f64 - cv);
+                if du * du + dv * dv <= r * r {
+                    z[v * WIDTH + u] = None;
+                }
+            }
+        }
+    }
+}
+
+/// Renders one raw 11-bit frame (artefacts, noise, dropout, range limits and quantisation
+/// applied).
 pub fn render_raw(pose: &Pose, options: &RenderOptions, frame_index: u64) -> Vec<u16> {
     let mut rng = Rng(options
         .seed
         .wrapping_mul(0x2545_F491_4F6C_DD1D)
         .wrapping_add(frame_index));
-    render_depth_m(pose, options)
-        .into_iter()
+    let a = &options.artefacts;
+    let mut z = render_depth_m(pose, options);
+    apply_edge_and_hole_artefacts(&mut z, a, &mut rng);
+    z.into_iter()
         .map(|z| match z {
             Some(z) if z >= options.min_range_m && z <= options.max_range_m => {
                 if options.dropout > 0.0 && rng.uniform() < options.dropout {
                     return RAW_NO_VALUE;
                 }
+                let z = if a.noise_z2_per_m > 0.0 {
+                    z + a.noise_z2_per_m * z * z * rng.gaussian()
+                } else {
+                    z
+                };
                 let mut r = depth::m_to_raw_f64(z);
                 if options.noise_sigma_raw > 0.0 {
                     r += options.noise_sigma_raw * rng.gaussian();
@@ -745,6 +963,89 @@ mod tests {
         assert!(zb < 2.5 && zb > 2.2, "board {zb}");
         // sky above the head: nothing
         assert_eq!(at([0.0, 1.5, 2.5]), None);
+    }
+
+    #[test]
+    fn the_room_of_a_camera_pose_is_the_board_under_a_standing_pose() {
+        let pose = Pose::standing(2.5, 0.8);
+        let fixed = Scene::from_pose_in_board(
+            [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
+            [0.0, 2.5, 0.8 - BOARD_SIZE_M[2]],
+            true,
+        );
+        let under = Scene::board_under(&pose, &BodyShape::default(), [0.0, 1.0, 0.0]);
+        let (f, u) = (fixed.floor.unwrap(), under.floor.unwrap());
+        assert!((f.offset - u.offset).abs() < 1e-9 && (f.offset + 0.8).abs() < 1e-9);
+        let (fb, ub) = (fixed.board.unwrap(), under.board.unwrap());
+        assert!((fb.center[1] - ub.center[1]).abs() < 1e-9);
+        assert!((fb.center[2] - 2.5).abs() < 1e-9, "{:?}", fb.center);
+        assert_eq!(fb.half, ub.half);
+        assert!(Scene::from_pose_in_board(
+            [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]],
+            [0.0, 2.5, 0.747],
+            false
+        )
+        .board
+        .is_none());
+    }
+
+    #[test]
+    fn the_shadow_band_lies_on_one_side_of_the_body_and_artefacts_are_switchable() {
+        let pose = Pose::standing(2.5, 0.8);
+        let plain = RenderOptions::default();
+        let shadowed = RenderOptions {
+            artefacts: Artefacts {
+                projector_x_m: Some(-0.075),
+                ..Artefacts::NONE
+            },
+            ..RenderOptions::default()
+        };
+        let a = render_depth_m(&pose, &plain);
+        let b = render_depth_m(&pose, &shadowed);
+        // a shadow pixel has the occluder on the projector's side (−x: higher u) and the far
+        // surface it darkens on the other
+        let (mut shadow, mut beside_occluder) = (0usize, 0usize);
+        for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+            assert!(y.is_none() || y == x, "the shadow only removes returns");
+            if x.is_none() || y.is_some() {
+                continue;
+            }
+            shadow += 1;
+            let (u, row) = (i % WIDTH, i - i % WIDTH);
+            let toward_projector = (u + 1..WIDTH)
+                .find_map(|uu| b[row + uu])
+                .unwrap_or(f64::INFINITY);
+            let away = (0..u)
+                .rev()
+                .find_map(|uu| b[row + uu])
+                .unwrap_or(f64::INFINITY);
+            if toward_projector < away {
+                beside_occluder += 1;
+            }
+        }
+        assert!(shadow > 500, "shadow pixels {shadow}");
+        assert!(
+            beside_occluder * 10 > shadow * 9,
+            "{beside_occluder} of {shadow} shadow pixels have the occluder on the projector side"
+        );
+        // every artefact off = the plain image; on = different, same seed same image
+        assert_eq!(
+            render_raw(&pose, &plain, 3),
+            render_raw(
+                &pose,
+                &RenderOptions {
+                    artefacts: Artefacts::NONE,
+                    ..plain.clone()
+                },
+                3
+            )
+        );
+        let all = RenderOptions {
+            artefacts: Artefacts::KINECT_V1,
+            ..RenderOptions::default()
+        };
+        assert_ne!(render_raw(&pose, &plain, 3), render_raw(&pose, &all, 3));
+        assert_eq!(render_raw(&pose, &all, 3), render_raw(&pose, &all, 3));
     }
 
     #[test]
