@@ -18,6 +18,7 @@ pub mod fit;
 pub mod forest;
 #[cfg(test)]
 mod forest_offsets;
+pub mod heldout;
 pub mod image;
 pub mod joints;
 pub mod parts;

@@ -1,0 +1,81 @@
+//! The held-out evaluation of the whole depth tracker as one command (docs/tracker.md,
+//! "Held-out evaluation"): conditions drawn from seeds (subject, camera pose, board, postures;
+//! `depth_tracker::heldout`), rendered with the Kinect v1's artefacts in a fixed room, tracked,
+//! and measured against the true joints. Prints one line per condition, then the table.
+//!
+//! ```text
+//! cargo run --release -p sesc-depth-tracker --example tracker_heldout -- FOREST_DIR \
+//!     [--tuning | --seeds A..B | --seeds A,B,C] [--postures N] [--no-artefacts]
+//! ```
+//! Without `--seeds`, the held-out seeds (`heldout::HELD_OUT_SEEDS`); `--tuning` takes the
+//! tuning seeds instead.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use depth_tracker::heldout::{
+    condition_line, draw_condition, run_condition, scene_report, table, EvalSettings,
+    HELD_OUT_SEEDS, TUNING_SEEDS,
+};
+use depth_tracker::Forest;
+use kinect_v1::render::Artefacts;
+
+fn parse_seeds(s: &str) -> Vec<u64> {
+    if let Some((a, b)) = s.split_once("..") {
+        let (a, b): (u64, u64) = (a.parse().expect("seed"), b.parse().expect("seed"));
+        (a..b).collect()
+    } else {
+        s.split(',').map(|x| x.parse().expect("seed")).collect()
+    }
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let mut dir: Option<PathBuf> = None;
+    let mut seeds: Vec<u64> = HELD_OUT_SEEDS.collect();
+    let mut which = "held-out";
+    let mut postures = 6;
+    let mut settings = EvalSettings::default();
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--tuning" => {
+                seeds = TUNING_SEEDS.collect();
+                which = "tuning";
+            }
+            "--seeds" => {
+                seeds = parse_seeds(&args.next().expect("--seeds A..B or A,B,C"));
+                which = "given";
+            }
+            "--postures" => postures = args.next().expect("--postures N").parse().expect("N"),
+            "--no-artefacts" => settings.artefacts = Artefacts::NONE,
+            _ => dir = Some(PathBuf::from(a)),
+        }
+    }
+    let dir = dir
+        .or_else(depth_tracker::forest::locate_shared_forest)
+        .expect("usage: tracker_heldout FOREST_DIR [--tuning | --seeds A..B] [--postures N]");
+    let t0 = std::time::Instant::now();
+    let forest = Arc::new(Forest::load_dir(&dir).expect("loading the forest"));
+    eprintln!("forest loaded in {:.1} s", t0.elapsed().as_secs_f64());
+    let mut results = Vec::new();
+    for seed in &seeds {
+        let c = draw_condition(*seed, postures);
+        let r = run_condition(&forest, &c, &settings);
+        println!("{}", condition_line(&r));
+        results.push(r);
+    }
+    println!(
+        "\n{which} seeds {:?}..={:?}, {postures} postures each, artefacts {}, {:.0} s\n",
+        seeds.first(),
+        seeds.last(),
+        if settings.artefacts == Artefacts::NONE {
+            "off"
+        } else {
+            "Kinect v1"
+        },
+        t0.elapsed().as_secs_f64()
+    );
+    print!("{}", table(&results));
+    println!();
+    print!("{}", scene_report(&results));
+}
