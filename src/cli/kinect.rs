@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use kinect_v1::render::{render_fakenect_dir, Pose, RenderOptions, TRUTH_FILE};
+use kinect_v1::render::{
+    render_fakenect_dir, Artefacts, Pose, RenderOptions, Scene, SceneChoice, TRUTH_FILE,
+};
 use kinect_v1::Intrinsics;
 use sesc::recording::{CameraPose, Record, RecordingReader, SkeletonFrame};
 
@@ -34,7 +36,9 @@ pub struct RenderArgs {
     #[arg(value_name = "DIR")]
     pub output: PathBuf,
     /// Pose the body from a recording's skeleton frames (all 15 canonical joints, camera
-    /// frame) instead of a built-in scenario; its header's camera pose sets the floor.
+    /// frame) instead of a built-in scenario. The room is fixed by its header's
+    /// `camera.pose_in_board`: the floor and the board (its real size, on the floor, centred at
+    /// the board frame's origin) stay put whatever the feet do.
     #[arg(long, value_name = "REC")]
     pub from: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "standing")]
@@ -62,6 +66,44 @@ pub struct RenderArgs {
     pub dropout: f64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// With --from: render the floor without the board.
+    #[arg(long)]
+    pub no_board: bool,
+    /// Add the Kinect v1's artefacts: the IR shadow band (projector 7.5 cm to the camera's
+    /// −x), lost and flying pixels at depth edges, holes, depth noise σ = 1.425e-3·z² m
+    /// (Khoshelham & Oude Elberink 2012). The --no-* flags switch single ones off again.
+    #[arg(long)]
+    pub kinect_artefacts: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_shadow: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_edge_artefacts: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_holes: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_z2_noise: bool,
+}
+
+/// The artefacts the flags ask for.
+fn artefacts(args: &RenderArgs) -> Artefacts {
+    if !args.kinect_artefacts {
+        return Artefacts::NONE;
+    }
+    let mut a = Artefacts::KINECT_V1;
+    if args.no_shadow {
+        a.projector_x_m = None;
+    }
+    if args.no_edge_artefacts {
+        a.edge_dropout = 0.0;
+        a.flying = 0.0;
+    }
+    if args.no_holes {
+        a.holes_per_frame = 0;
+    }
+    if args.no_z2_noise {
+        a.noise_z2_per_m = 0.0;
+    }
+    a
 }
 
 fn check_positive(name: &str, v: f64) -> CliResult<()> {
@@ -183,13 +225,26 @@ pub fn run_render(args: RenderArgs) -> CliResult<()> {
         dropout: args.dropout,
         seed: args.seed,
         frame_interval_s: 1.0 / args.fps,
+        artefacts: artefacts(&args),
         ..RenderOptions::default()
     };
     let poses = match &args.from {
         Some(path) => {
             let (poses, camera) = recording_poses(path, &args)?;
-            if let Some(c) = camera {
-                options.gravity_mps2 = c.gravity_in_camera(GRAVITY_MPS2);
+            match camera {
+                Some(c) => {
+                    options.gravity_mps2 = c.gravity_in_camera(GRAVITY_MPS2);
+                    options.scene = SceneChoice::Fixed(Scene::from_pose_in_board(
+                        c.rotation,
+                        c.translation_m,
+                        !args.no_board,
+                    ));
+                }
+                None => eprintln!(
+                    "{}: no camera.pose_in_board in the header: the board is placed under \
+                     the feet of every frame",
+                    path.display()
+                ),
             }
             poses
         }
