@@ -27,6 +27,11 @@ pub struct FitConfig {
     /// at least `sample_fallback_min_confidence` confident instead.
     pub warmup_fallback_factor: f64,
     pub sample_fallback_min_confidence: f64,
+    /// Once fixed, each bone class is re-checked on windows of this many confident samples: a
+    /// window median off by more than `recheck_tolerance` (a share of the length), twice in a
+    /// row, replaces the length (warm-up frames that were wrong, a posture that hid a limb).
+    pub recheck_samples: usize,
+    pub recheck_tolerance: f64,
     /// Confidence-weighted projection sweeps before the exact top-down pass.
     pub iterations: usize,
     /// The camera frame's up (recording-format.md: +y).
@@ -88,6 +93,8 @@ impl Default for FitConfig {
             sample_min_confidence: 0.5,
             warmup_fallback_factor: 2.0,
             sample_fallback_min_confidence: 0.1,
+            recheck_samples: 90,
+            recheck_tolerance: 0.15,
             iterations: 4,
             up: [0.0, 1.0, 0.0],
             knee_flexion_deg: [-5.0, 150.0],
@@ -386,6 +393,8 @@ pub struct SkeletonFitter {
     /// Bone length samples and the lower confidence of their two ends.
     samples: [Vec<(f64, f64)>; BONE_CLASSES],
     lengths: [Option<f64>; BONE_CLASSES],
+    /// Per bone class, re-check windows in a row whose median disagreed with the fixed length.
+    disagreements: [u32; BONE_CLASSES],
     first_t: Option<f64>,
     last_t: Option<f64>,
     last_seen_t: Option<f64>,
@@ -404,6 +413,24 @@ fn median(v: &[f64]) -> f64 {
         s[n / 2]
     } else {
         0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
+/// The median of the samples within 3 median absolute deviations (scaled to σ) of the median:
+/// a few mislabelled frames (a foot found on the board's edge) do not move it.
+fn robust_median(v: &[f64]) -> f64 {
+    let m = median(v);
+    let dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    let mad = 1.4826 * median(&dev);
+    let kept: Vec<f64> = v
+        .iter()
+        .copied()
+        .filter(|x| (x - m).abs() <= 3.0 * mad.max(0.005))
+        .collect();
+    if kept.is_empty() {
+        m
+    } else {
+        median(&kept)
     }
 }
 
@@ -443,6 +470,7 @@ impl SkeletonFitter {
             filters: [JointFilter::default(); 15],
             samples: Default::default(),
             lengths: [None; BONE_CLASSES],
+            disagreements: [0; BONE_CLASSES],
             first_t: None,
             last_t: None,
             last_seen_t: None,
@@ -700,16 +728,35 @@ impl SkeletonFitter {
         };
         for (a, b, class) in BONES {
             let k = class as usize;
-            if self.lengths[k].is_some() {
-                continue;
-            }
             if let (Some((pa, ca)), Some((pb, cb))) = (node(a), node(b)) {
-                self.samples[k].push((norm(sub(pb, pa)), ca.min(cb)));
+                // once fixed, only confident samples, for the re-check
+                if self.lengths[k].is_none() || ca.min(cb) >= c.sample_min_confidence {
+                    self.samples[k].push((norm(sub(pb, pa)), ca.min(cb)));
+                }
             }
         }
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
         for k in 0..BONE_CLASSES {
-            if self.lengths[k].is_some() || elapsed < c.warmup_s {
+            if let Some(len) = self.lengths[k] {
+                // re-checked as postures change: a window of confident samples whose median
+                // disagrees with the fixed length, twice in a row, replaces it
+                if self.samples[k].len() >= c.recheck_samples {
+                    let v: Vec<f64> = self.samples[k].iter().map(|s| s.0).collect();
+                    let m = robust_median(&v);
+                    if (m - len).abs() > c.recheck_tolerance * len {
+                        self.disagreements[k] += 1;
+                        if self.disagreements[k] >= 2 {
+                            self.lengths[k] = Some(m);
+                            self.disagreements[k] = 0;
+                        }
+                    } else {
+                        self.disagreements[k] = 0;
+                    }
+                    self.samples[k].clear();
+                }
+                continue;
+            }
+            if elapsed < c.warmup_s {
                 continue;
             }
             let confident: Vec<f64> = self.samples[k]
@@ -731,8 +778,8 @@ impl SkeletonFitter {
             } else {
                 continue;
             };
-            self.lengths[k] = Some(median(&chosen));
-            self.samples[k] = Vec::new();
+            self.lengths[k] = Some(robust_median(&chosen));
+            self.samples[k].clear();
         }
     }
 

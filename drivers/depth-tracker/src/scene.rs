@@ -445,6 +445,14 @@ pub struct BoardSettings {
     pub stride_px: usize,
     /// Bin width (m) for the per-bin edge extremes.
     pub edge_bin_m: f64,
+    /// A candidate is refused when its measured top is farther than this from `top_height_m`…
+    pub max_top_error_m: f64,
+    /// …or when more than this share of the points below `floor_check_max_m` inside its
+    /// footprint (shrunk by `floor_check_margin_m`) lie on the floor: a real board hides the
+    /// floor under it, two feet standing on the floor do not.
+    pub max_floor_inside: f64,
+    pub floor_check_max_m: f64,
+    pub floor_check_margin_m: f64,
 }
 
 impl Default for BoardSettings {
@@ -465,6 +473,10 @@ impl Default for BoardSettings {
             max_range_m: 5.0,
             stride_px: 1,
             edge_bin_m: 0.02,
+            max_top_error_m: 0.02,
+            max_floor_inside: 0.15,
+            floor_check_max_m: 0.25,
+            floor_check_margin_m: 0.04,
         }
     }
 }
@@ -588,6 +600,9 @@ pub fn fit_board(
 
     let mut cands: Vec<Cand> = Vec::new();
     let mut faces: Vec<(f64, f64)> = Vec::new();
+    // points up to the height of a foot, on the floor grid, every other pixel: a board hides
+    // the floor under it, feet on the floor do not
+    let mut lows: Vec<(f64, f64, f64)> = Vec::new();
     for v in (0..image.height).step_by(stride) {
         for u in (0..image.width).step_by(stride) {
             let zmm = image.mm[v * image.width + u];
@@ -597,6 +612,9 @@ pub fn fit_board(
             let z = zmm as f64 / 1000.0;
             let p = intrinsics.pixel_to_point(u as f64, v as f64, z);
             let h = floor.height_m(p);
+            if h < settings.floor_check_max_m && (u + v) % 2 == 0 {
+                lows.push((dot(p, e1), dot(p, e2), h));
+            }
             let above = h - settings.top_height_m;
             if h >= settings.face_min_m && above <= -settings.face_gap_m {
                 faces.push((dot(p, e1), dot(p, e2)));
@@ -718,15 +736,57 @@ pub fn fit_board(
             if !too_big && !too_small {
                 let mut heights: Vec<f64> = pts.iter().map(|c| c.height_m).collect();
                 let top = median(&mut heights).unwrap_or(settings.top_height_m);
-                return Some(BoardFit {
-                    top_height_m: top,
-                    ..fit
-                });
+                let floor_share = floor_inside_share(&fit, &lows, e1, e2, settings);
+                let right_height = (top - settings.top_height_m).abs() <= settings.max_top_error_m;
+                if right_height && floor_share <= settings.max_floor_inside {
+                    return Some(BoardFit {
+                        top_height_m: top,
+                        ..fit
+                    });
+                }
+                tracing::debug!(
+                    "board candidate refused: top {:.0} mm, floor seen inside {:.0} %",
+                    top * 1e3,
+                    floor_share * 100.0
+                );
             }
         }
     }
     None
 }
+/// Of the low points (floor coordinates e1, e2 and height) inside the fitted board's footprint
+/// shrunk by `floor_check_margin_m`, the share lower than half the board's top: the floor
+/// seen where the board should hide it (feet standing on the floor, a mat, a patch of noise).
+fn floor_inside_share(
+    fit: &BoardFit,
+    lows: &[(f64, f64, f64)],
+    e1: V3,
+    e2: V3,
+    s: &BoardSettings,
+) -> f64 {
+    // the board's axes and centre in floor coordinates
+    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
+    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    let half_l = s.length_m / 2.0 - s.floor_check_margin_m;
+    let half_w = s.width_m / 2.0 - s.floor_check_margin_m;
+    let (mut inside, mut low) = (0usize, 0usize);
+    for &(x, y, h) in lows {
+        let (dx, dy) = (x - cx, y - cy);
+        let along = dx * ax + dy * ay;
+        let across = -dx * ay + dy * ax;
+        if along.abs() < half_l && across.abs() < half_w {
+            inside += 1;
+            if h < 0.5 * s.top_height_m {
+                low += 1;
+            }
+        }
+    }
+    if inside < 20 {
+        return 0.0;
+    }
+    low as f64 / inside as f64
+}
+
 /// A board-top candidate pixel.
 struct Cand {
     /// Its ray's intersection with the top plane, in floor coordinates (e1, e2).
@@ -1019,6 +1079,21 @@ pub struct SceneEstimator {
     frames: u64,
     last_attempt: Option<u64>,
     last_error: Option<SceneError>,
+    /// Centres of boards refused (nobody stood on them): a refit finding one again is ignored.
+    refused: Vec<V3>,
+    /// Consistent board fits averaged into the current board (capped).
+    board_fits: u32,
+}
+
+/// A refit's board within this of a refused one (m) is refused too.
+const REFUSED_RADIUS_M: f64 = 0.15;
+/// Consistent fits of the floor and the board are averaged, each new one weighted at least
+/// 1 / this.
+const AVERAGE_FITS: u32 = 8;
+
+/// `a` and `b` averaged with weights `1 − w` and `w`, normalised.
+fn blend_unit(a: V3, b: V3, w: f64) -> V3 {
+    normalize(add(scale(a, 1.0 - w), scale(b, w))).unwrap_or(a)
 }
 
 impl SceneEstimator {
@@ -1031,7 +1106,28 @@ impl SceneEstimator {
             frames: 0,
             last_attempt: None,
             last_error: None,
+            refused: Vec::new(),
+            board_fits: 0,
         }
+    }
+
+    /// Drops the current board (nobody stands on it: a wrong candidate): the camera pose falls
+    /// back to the floor rule, and later refits ignore a board found at the same place.
+    pub fn refuse_board(&mut self) {
+        let Some(e) = self.estimate.as_mut() else {
+            return;
+        };
+        if let Some(b) = e.board.take() {
+            tracing::info!("board at {:.2?} m refused: nobody stands on it", b.center_m);
+            self.refused.push(b.center_m);
+            self.board_fits = 0;
+            e.camera = camera_pose_in_board(&e.floor, None, self.settings.fallback);
+        }
+    }
+
+    /// Boards refused so far.
+    pub fn refused_boards(&self) -> usize {
+        self.refused.len()
     }
 
     /// One accelerometer sample (m/s², camera frame, pointing down).
@@ -1078,16 +1174,77 @@ impl SceneEstimator {
                 return Err(e);
             }
         };
-        let mut board = fit_board(image, &self.intrinsics, &floor, &self.settings.board);
-        if board.is_none() {
-            if let Some(prev) = &self.estimate {
-                let same_floor = angle_degs(prev.floor.normal, floor.normal)
-                    < self.settings.keep_board_degs
-                    && (prev.floor.offset_m - floor.offset_m).abs() < self.settings.keep_board_m;
-                if same_floor {
-                    board = prev.board;
+        let mut floor = floor;
+        // a refit must not replace a good floor with a worse one: a floor close to the last
+        // one is averaged with it; a different one replaces it only with as many inliers
+        if let Some(prev) = &self.estimate {
+            let close = angle_degs(prev.floor.normal, floor.normal) < self.settings.keep_board_degs
+                && (prev.floor.offset_m - floor.offset_m).abs() < self.settings.keep_board_m;
+            if close {
+                let w = 1.0 / f64::from(self.board_fits.clamp(1, AVERAGE_FITS) + 1);
+                floor = FloorPlane {
+                    normal: blend_unit(prev.floor.normal, floor.normal, w),
+                    offset_m: prev.floor.offset_m + w * (floor.offset_m - prev.floor.offset_m),
+                    ..floor
+                };
+            } else if (floor.inliers as f64) < 0.8 * prev.floor.inliers as f64 {
+                floor = prev.floor;
+            }
+        }
+        let mut board =
+            fit_board(image, &self.intrinsics, &floor, &self.settings.board).filter(|b| {
+                !self
+                    .refused
+                    .iter()
+                    .any(|r| norm(sub(*r, b.center_m)) < REFUSED_RADIUS_M)
+            });
+        let prev_board = self.estimate.as_ref().and_then(|e| e.board);
+        match (&mut board, prev_board) {
+            (Some(b), Some(prev)) => {
+                let moved = norm(sub(b.center_m, prev.center_m));
+                let turned = angle_degs(b.x_axis, prev.x_axis);
+                if moved < 2.0 * self.settings.keep_board_m
+                    && turned < 2.0 * self.settings.keep_board_degs
+                {
+                    // the same board: average (a board does not move)
+                    self.board_fits = (self.board_fits + 1).min(AVERAGE_FITS);
+                    let w = 1.0 / f64::from(self.board_fits + 1);
+                    let x = blend_unit(prev.x_axis, b.x_axis, w);
+                    let x = normalize(reject(x, floor.normal)).unwrap_or(x);
+                    let c = add(prev.center_m, scale(sub(b.center_m, prev.center_m), w));
+                    // keep the centre on the (averaged) top plane
+                    let c = add(
+                        c,
+                        scale(
+                            floor.normal,
+                            floor.offset_m + self.settings.board.top_height_m
+                                - dot(floor.normal, c),
+                        ),
+                    );
+                    *b = BoardFit {
+                        center_m: c,
+                        x_axis: x,
+                        y_axis: cross(floor.normal, x),
+                        normal: floor.normal,
+                        ..*b
+                    };
+                } else {
+                    // a board somewhere else: the earlier one, validated by the person standing
+                    // on it, is kept (tracker: `refuse_board` drops it when nobody does)
+                    *b = prev;
                 }
             }
+            (Some(_), None) => self.board_fits = 1,
+            (None, Some(prev)) => {
+                let e = self.estimate.as_ref().expect("a previous board");
+                let same_floor = angle_degs(e.floor.normal, floor.normal)
+                    < self.settings.keep_board_degs
+                    && (e.floor.offset_m - floor.offset_m).abs() < self.settings.keep_board_m;
+                if same_floor {
+                    board = Some(prev);
+                }
+            }
+            (None, None) => {}
         }
         let camera = camera_pose_in_board(&floor, board.as_ref(), self.settings.fallback);
         self.last_error = None;
@@ -1597,7 +1754,9 @@ mod tests {
         assert_eq!(est.push_depth(&zero).unwrap().fitted_at_frame, 3);
         assert!(est.last_error().is_some());
         let e2 = *est.refit(&img).unwrap();
-        assert_eq!(e2.floor, e.floor);
+        // the same image: the same floor (averaged with itself, to rounding)
+        assert!(angle_degs(e2.floor.normal, e.floor.normal) < 1e-6);
+        assert!((e2.floor.offset_m - e.floor.offset_m).abs() < 1e-9);
         // the board hidden on one refit (a floor-only frame of the same room): the previous
         // board is kept because the floor did not move
         let floor_only = RenderOptions {
@@ -1609,7 +1768,8 @@ mod tests {
         };
         let bare = render(&pose.translated([0.0, 0.0, -100.0]), &floor_only);
         let e3 = *est.refit(&bare).unwrap();
-        assert_eq!(e3.board, e.board);
+        let (b3, b) = (e3.board.unwrap(), e.board.unwrap());
+        assert!(norm(sub(b3.center_m, b.center_m)) < 1e-9);
         assert!(e3.camera.board_found);
     }
 

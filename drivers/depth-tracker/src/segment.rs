@@ -41,6 +41,9 @@ pub struct SegmentSettings {
     pub attach_max_in_front_m: f64,
     /// ...if it has at most this share of the person's pixels.
     pub attach_max_fraction: f64,
+    /// Without a board, when no component touches the floor, the largest one at least this
+    /// share of the image's height tall is the person.
+    pub fallback_min_height_share: f64,
 }
 
 impl Default for SegmentSettings {
@@ -62,6 +65,7 @@ impl Default for SegmentSettings {
             min_pixels: 500,
             attach_max_in_front_m: 0.7,
             attach_max_fraction: 0.15,
+            fallback_min_height_share: 0.4,
         }
     }
 }
@@ -374,13 +378,24 @@ impl Segmenter {
                 (c.min_h as f64) < settings.floor_touch_m
             }
         };
-        let chosen = self
-            .comps
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| pick_by(c))
-            .max_by_key(|(_, c)| c.count)
-            .map(|(i, _)| i as u32);
+        let largest = |pick: &dyn Fn(&Comp) -> bool| {
+            self.comps
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| pick(c))
+                .max_by_key(|(_, c)| c.count)
+                .map(|(i, _)| i as u32)
+        };
+        // without a board and nothing touching the floor (the feet below the image, the floor
+        // misfitted): the largest tall component, so that the person is not dropped because of
+        // the scene
+        let min_rows = (settings.fallback_min_height_share * h as f64) as u32;
+        let chosen = largest(&pick_by).or_else(|| {
+            if board.is_some() {
+                return None;
+            }
+            largest(&|c: &Comp| c.count >= min_px && c.v_max - c.v_min >= min_rows)
+        });
         let Some(chosen) = chosen else {
             return Err(SegmentError::NoPerson {
                 components: candidates,

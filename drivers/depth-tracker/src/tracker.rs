@@ -120,7 +120,16 @@ pub struct Tracker {
     labels: Vec<BodyPart>,
     points: Vec<LabelledPoint>,
     announced: Option<CameraPoseInBoard>,
+    /// Consecutive frames in which nobody stood on the board but the floor rule found a
+    /// person, or the fitted feet were off the board.
+    board_misses: u32,
+    feet_off_board: u32,
 }
+
+/// The board is refused after this many frames without the person on it (segmentation)…
+const BOARD_MISSES: u32 = 10;
+/// …or this many with the fitted feet away from it.
+const FEET_OFF_BOARD: u32 = 15;
 
 /// Poses that differ by less than this are not announced again (m, and rotation entries).
 const POSE_CHANGE: f64 = 0.005;
@@ -131,6 +140,59 @@ fn pose_changed(a: &CameraPoseInBoard, b: &CameraPoseInBoard) -> bool {
         (0..3).any(|i| (0..3).any(|j| (a.rotation[i][j] - b.rotation[i][j]).abs() > POSE_CHANGE));
     dt || dr
 }
+
+/// The feet stand on the board (or the floor): a raw foot below the support surface is lifted
+/// onto it (a foot joint lies at least `FOOT_MIN_ABOVE_M` above what it stands on), and a
+/// foot low enough to stand on the board is kept within the board's footprint (grown by
+/// `FOOT_FOOTPRINT_MARGIN_M`): toe and heel clusters spilling onto the board or the floor in
+/// front of it otherwise pull it off.
+fn support_feet(
+    raw: &mut crate::joints::RawJoints,
+    scene: &crate::scene::SceneEstimate,
+    on_board: bool,
+) {
+    let board = scene.board.as_ref().filter(|_| on_board);
+    for j in [crate::Joint::LeftFoot, crate::Joint::RightFoot] {
+        let Some(m) = raw.joints[j as usize].as_mut() else {
+            continue;
+        };
+        let p = m.position_m;
+        match board {
+            Some(b) => {
+                let mut q = b.to_board(p);
+                if q[2] < FOOT_LOW_M {
+                    q[0] = q[0].clamp(
+                        -crate::scene::BOARD_LENGTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
+                        crate::scene::BOARD_LENGTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M,
+                    );
+                    q[1] = q[1].clamp(
+                        -crate::scene::BOARD_WIDTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
+                        crate::scene::BOARD_WIDTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M,
+                    );
+                }
+                q[2] = q[2].max(FOOT_MIN_ABOVE_M);
+                m.position_m = [0, 1, 2].map(|i| {
+                    b.center_m[i] + b.x_axis[i] * q[0] + b.y_axis[i] * q[1] + b.normal[i] * q[2]
+                });
+            }
+            None => {
+                let h = scene.floor.height_m(p);
+                if h < FOOT_MIN_ABOVE_M {
+                    m.position_m =
+                        [0, 1, 2].map(|i| p[i] + scene.floor.normal[i] * (FOOT_MIN_ABOVE_M - h));
+                }
+            }
+        }
+    }
+}
+
+/// A foot joint is at least this far above what it stands on (m; the renderer's foot radius
+/// is 40 mm for a 1.75 m subject)…
+const FOOT_MIN_ABOVE_M: f64 = 0.025;
+/// …and a foot lower than this above the board top stands on it, within its footprint grown
+/// by this margin (m).
+const FOOT_LOW_M: f64 = 0.10;
+const FOOT_FOOTPRINT_MARGIN_M: f64 = 0.03;
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1000.0
@@ -190,6 +252,8 @@ impl Tracker {
             labels: Vec::new(),
             points: Vec::new(),
             announced: None,
+            board_misses: 0,
+            feet_off_board: 0,
         }
     }
 
@@ -285,13 +349,39 @@ impl Tracker {
         });
 
         let t = Instant::now();
-        let seg = self.segmenter.segment_into(
+        let mut seg = self.segmenter.segment_into(
             &self.image,
             &self.intrinsics,
             &scene,
             &self.segment_settings,
             &mut self.person,
         );
+        if scene.board.is_some() {
+            if seg.is_ok() {
+                self.board_misses = 0;
+            } else {
+                // nobody on the board: the floor rule, and the board refused if it lasts (a
+                // person is never dropped because of the scene)
+                let floor_only = crate::scene::SceneEstimate {
+                    board: None,
+                    ..scene
+                };
+                seg = self.segmenter.segment_into(
+                    &self.image,
+                    &self.intrinsics,
+                    &floor_only,
+                    &self.segment_settings,
+                    &mut self.person,
+                );
+                if seg.is_ok() {
+                    self.board_misses += 1;
+                    if self.board_misses >= BOARD_MISSES {
+                        self.scene.refuse_board();
+                        self.board_misses = 0;
+                    }
+                }
+            }
+        }
         times.segment_ms = ms_since(t);
         if let Err(e) = seg {
             return self.empty(FrameStatus::NoPerson(e.to_string()), times, camera, t_s);
@@ -325,9 +415,24 @@ impl Tracker {
                 });
             }
         }
-        let raw_joints = estimate_joints(&self.points, &self.joint_config);
+        let mut raw_joints = estimate_joints(&self.points, &self.joint_config);
+        support_feet(&mut raw_joints, &scene, self.person.on_board);
         let skeleton = fitter.update(&raw_joints, t_s);
         times.joints_ms = ms_since(t);
+        // the board must lie under the feet
+        if let (Some(b), Some(l), Some(r)) = (
+            scene.board.as_ref(),
+            skeleton.joints[crate::Joint::LeftFoot as usize],
+            skeleton.joints[crate::Joint::RightFoot as usize],
+        ) {
+            let q = b.to_board([0, 1, 2].map(|k| 0.5 * (l[k] + r[k])));
+            let on = q[0].abs() < 0.4 && q[1].abs() < 0.35 && q[2] > -0.1 && q[2] < 0.3;
+            self.feet_off_board = if on { 0 } else { self.feet_off_board + 1 };
+            if self.feet_off_board >= FEET_OFF_BOARD {
+                self.scene.refuse_board();
+                self.feet_off_board = 0;
+            }
+        }
         TrackedFrame {
             skeleton: skeleton
                 .joints

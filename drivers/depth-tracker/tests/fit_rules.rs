@@ -373,3 +373,34 @@ fn a_held_posture_is_tracked_steadily_with_the_real_forest() {
         "steadier than the plain fitter: {mean} vs {mean_plain}"
     );
 }
+
+#[test]
+fn a_shank_fixed_wrong_at_warm_up_is_corrected_as_postures_change() {
+    use depth_tracker::fit::BoneClass;
+    let pose = pose();
+    let mut noise = Noise(23);
+    // warm-up with the feet found 25 cm too low (toe and board clusters): the shank fixed long
+    let mut wrong = pose;
+    for j in [Joint::LeftFoot, Joint::RightFoot] {
+        wrong[j][1] -= 0.25;
+    }
+    let (mut f, mut t) = warmed(FitConfig::default(), &wrong, &mut noise);
+    let true_shank = dist(pose[Joint::LeftKnee], pose[Joint::LeftFoot]);
+    let fixed = f.bone_lengths()[BoneClass::Shank as usize].unwrap();
+    assert!(fixed > true_shank + 0.2, "fixed {fixed}, true {true_shank}");
+    // then the feet right: within two re-check windows the length follows
+    for _ in 0..200 {
+        f.update_joints(&noise.raw(&pose, 0.005), t);
+        t += DT;
+    }
+    let now = f.bone_lengths()[BoneClass::Shank as usize].unwrap();
+    assert!(
+        (now - true_shank).abs() < 0.02,
+        "shank {:.0} mm, true {:.0} mm",
+        now * 1e3,
+        true_shank * 1e3
+    );
+    // a length that was right stays put (no drift from noise)
+    let thigh = f.bone_lengths()[BoneClass::Thigh as usize].unwrap();
+    assert!((thigh - dist(pose[Joint::LeftHip], pose[Joint::LeftKnee])).abs() < 0.01);
+}

@@ -1,0 +1,89 @@
+//! The scene's robustness rules on rendered depth: feet standing on the floor are not a board,
+//! a refused board stays refused, a board that moved does not replace the one the person
+//! stands on, and the tracker keeps the person when the board is wrong.
+
+use depth_tracker::image::{raw_to_mm_table, DepthImage};
+use depth_tracker::scene::{fit_board, fit_floor, BoardSettings, FloorSettings, SceneEstimator};
+use kinect_v1::render::{
+    render_raw, Artefacts, Pose, RenderOptions, Scene, SceneChoice, BOARD_SIZE_M,
+};
+use kinect_v1::Intrinsics;
+
+/// A level camera 0.85 m above the floor, the board frame's origin 2.6 m ahead.
+const LEVEL: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
+
+fn image(pose: &Pose, scene: Scene, seed: u64) -> DepthImage {
+    let o = RenderOptions {
+        scene: SceneChoice::Fixed(scene),
+        artefacts: Artefacts::KINECT_V1,
+        dropout: 0.01,
+        seed,
+        ..RenderOptions::default()
+    };
+    let raw = render_raw(pose, &o, 0);
+    let mut img = DepthImage {
+        width: 0,
+        height: 0,
+        mm: Vec::new(),
+    };
+    DepthImage::fill_from_raw(&mut img, &raw, &raw_to_mm_table());
+    img
+}
+
+fn room(board: bool) -> Scene {
+    Scene::from_pose_in_board(LEVEL, [0.0, 2.6, 0.85 - BOARD_SIZE_M[2]], board)
+}
+
+#[test]
+fn feet_standing_on_the_floor_are_not_a_board() {
+    let k = Intrinsics::BURRUS_DEPTH;
+    // the standing pose lowered onto the floor
+    let pose = Pose::standing(2.6, 0.85).translated([0.0, -BOARD_SIZE_M[2], 0.0]);
+    for seed in 1..4 {
+        let img = image(&pose, room(false), seed);
+        let floor = fit_floor(&img, &k, Some([0.0, 1.0, 0.0]), &FloorSettings::default()).unwrap();
+        let b = fit_board(&img, &k, &floor, &BoardSettings::default());
+        assert!(
+            b.is_none(),
+            "seed {seed}: a board found at {:?}",
+            b.map(|b| b.center_m)
+        );
+    }
+    // and the real board under the same feet is found
+    let pose = Pose::standing(2.6, 0.85);
+    let img = image(&pose, room(true), 1);
+    let floor = fit_floor(&img, &k, Some([0.0, 1.0, 0.0]), &FloorSettings::default()).unwrap();
+    let b = fit_board(&img, &k, &floor, &BoardSettings::default()).expect("the board");
+    assert!((b.center_m[2] - 2.6).abs() < 0.03, "{:?}", b.center_m);
+}
+
+#[test]
+fn a_refused_board_stays_refused_and_a_kept_board_is_averaged_not_replaced() {
+    let k = Intrinsics::BURRUS_DEPTH;
+    let pose = Pose::standing(2.6, 0.85);
+    let mut est = SceneEstimator::new(k, Default::default());
+    est.push_accel([0.0, -9.80665, 0.0]);
+    let first = *est.refit(&image(&pose, room(true), 1)).unwrap();
+    let b0 = first.board.expect("the board");
+    assert!(first.camera.board_found);
+    // later fits of the same board average into it; one 20 cm away does not replace it
+    let moved = Scene::from_pose_in_board(LEVEL, [0.2, 2.6, 0.85 - BOARD_SIZE_M[2]], true);
+    let e = *est
+        .refit(&image(&pose.translated([-0.2, 0.0, 0.0]), moved, 2))
+        .unwrap();
+    let b1 = e.board.expect("still a board");
+    let d = (0..3)
+        .map(|i| (b1.center_m[i] - b0.center_m[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    assert!(d < 0.01, "the board moved {:.0} mm", d * 1e3);
+    // refused: gone, the camera pose from the floor rule, and not found again at that place
+    est.refuse_board();
+    let e = est.estimate().unwrap();
+    assert!(e.board.is_none() && !e.camera.board_found);
+    for seed in 3..5 {
+        let e = est.refit(&image(&pose, room(true), seed)).unwrap();
+        assert!(e.board.is_none(), "seed {seed}: the refused board is back");
+    }
+    assert_eq!(est.refused_boards(), 1);
+}
