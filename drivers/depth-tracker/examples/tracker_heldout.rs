@@ -36,6 +36,7 @@ fn main() {
     let mut which = "held-out";
     let mut postures = 6;
     let mut settings = EvalSettings::default();
+    let mut scene_only = false;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--tuning" => {
@@ -48,8 +49,21 @@ fn main() {
             }
             "--postures" => postures = args.next().expect("--postures N").parse().expect("N"),
             "--no-artefacts" => settings.artefacts = Artefacts::NONE,
+            "--scene-only" => scene_only = true,
             _ => dir = Some(PathBuf::from(a)),
         }
+    }
+    if scene_only {
+        // the board fit alone (for tuning it quickly)
+        for seed in &seeds {
+            let c = draw_condition(*seed, postures);
+            let e = depth_tracker::heldout::scene_only(&c, &settings, Default::default(), 8);
+            println!(
+                "seed {seed} d {:.2} yaw {:+.0} board {}: board centre, heading error {e:.3?}",
+                c.distance_m, c.yaw_deg, c.board
+            );
+        }
+        return;
     }
     let dir = dir
         .or_else(depth_tracker::forest::locate_shared_forest)

@@ -361,6 +361,8 @@ pub struct ConditionResult {
     pub max_jump_m: Vec<(Family, f64)>,
     /// Camera pose error at the end (translation m, rotation degrees), board present and found.
     pub camera_error: Option<(f64, f64)>,
+    /// The board's centre error (m) and heading error (degrees), board present and found.
+    pub board_error: Option<(f64, f64)>,
     /// Height (m) and tilt (degrees) error of the floor, whatever the board.
     pub floor_error: Option<(f64, f64)>,
     /// Frames with a board found (board absent: each is a false board).
@@ -384,9 +386,9 @@ fn lerp_pose(a: &Pose, b: &Pose, w: f64) -> Pose {
     p
 }
 
-/// Renders and tracks one condition.
-pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> ConditionResult {
-    let options = RenderOptions {
+/// The condition's render settings.
+pub fn render_options(c: &Condition, s: &EvalSettings) -> RenderOptions {
+    RenderOptions {
         shape: shape(c),
         scene: SceneChoice::Fixed(Scene::from_pose_in_board(
             c.rotation,
@@ -403,7 +405,52 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
         },
         artefacts: s.artefacts,
         ..RenderOptions::default()
+    }
+}
+
+/// The scene stage alone on `fits` frames of the condition's first (quiet) posture, each
+/// refitted and averaged as the tracker does: the board's centre error (m) and heading error
+/// (degrees), `None` when no board is found (for tuning the board fit quickly).
+pub fn scene_only(
+    c: &Condition,
+    s: &EvalSettings,
+    board: crate::scene::BoardSettings,
+    fits: u64,
+) -> Option<(f64, f64)> {
+    let options = render_options(c, s);
+    let pose = camera_pose(c, &c.postures[0].1);
+    let mut est = crate::scene::SceneEstimator::new(
+        options.intrinsics,
+        crate::scene::SceneSettings {
+            board,
+            ..Default::default()
+        },
+    );
+    est.push_accel(options.gravity_mps2);
+    let table = crate::image::raw_to_mm_table();
+    let mut image = crate::image::DepthImage {
+        width: 0,
+        height: 0,
+        mm: Vec::new(),
     };
+    for i in 0..fits {
+        let raw = render_raw(&pose, &options, i * 30);
+        crate::image::DepthImage::fill_from_raw(&mut image, &raw, &table);
+        let _ = est.refit(&image);
+    }
+    let b = est.estimate()?.board?;
+    let centre = board_to_camera(c, [0.0; 3]);
+    let x_true = [c.rotation[0][0], c.rotation[0][1], c.rotation[0][2]];
+    let cosang = (0..3)
+        .map(|k| b.x_axis[k] * x_true[k])
+        .sum::<f64>()
+        .clamp(-1.0, 1.0);
+    Some((dist(b.center_m, centre), cosang.acos().to_degrees()))
+}
+
+/// Renders and tracks one condition.
+pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> ConditionResult {
+    let options = render_options(c, s);
     let mut tracker = Tracker::new(forest.clone(), s.tracker.clone());
     let mut accel_rng = Rng(c.seed ^ 0xACCE1);
     let poses: Vec<(Family, Pose)> = c
@@ -471,6 +518,16 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
         let ang = ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
         (dt, ang)
     });
+    let board_error = scene.filter(|_| c.board).and_then(|e| {
+        let b = e.board?;
+        let centre = board_to_camera(c, [0.0; 3]);
+        let x_true = [c.rotation[0][0], c.rotation[0][1], c.rotation[0][2]];
+        let cosang = (0..3)
+            .map(|k| b.x_axis[k] * x_true[k])
+            .sum::<f64>()
+            .clamp(-1.0, 1.0);
+        Some((dist(b.center_m, centre), cosang.acos().to_degrees()))
+    });
     let floor_error = scene.map(|e| {
         let true_h = c.camera_height_m;
         let up_true = [c.rotation[2][0], c.rotation[2][1], c.rotation[2][2]];
@@ -486,6 +543,7 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
         frames,
         max_jump_m: jumps,
         camera_error,
+        board_error,
         floor_error,
         board_found_frames,
         frames_tracked,
@@ -682,7 +740,7 @@ pub fn condition_line(r: &ConditionResult) -> String {
         r.max_jump_m.iter().map(|(_, j)| *j),
     );
     format!(
-        "seed {} h {:.2} BMI {:.0} d {:.2} cam {:.2} pitch {:+.0} yaw {:+.0} lat {:+.2} board {} | full {:.0}% rms {:.0} p95 {:.0} ({}) jump {:.0} cam {} floor {}",
+        "seed {} h {:.2} BMI {:.0} d {:.2} cam {:.2} pitch {:+.0} yaw {:+.0} lat {:+.2} board {} | full {:.0}% rms {:.0} p95 {:.0} ({}) jump {:.0} cam {} board {} floor {}",
         c.seed,
         c.height_m,
         c.bmi,
@@ -700,6 +758,9 @@ pub fn condition_line(r: &ConditionResult) -> String {
         r.camera_error
             .map(|(t, a)| format!("{:.0} mm {:.1}°", t * 1e3, a))
             .unwrap_or_else(|| format!("board found {} frames", r.board_found_frames)),
+        r.board_error
+            .map(|(t, a)| format!("{:.0} mm {:.1}°", t * 1e3, a))
+            .unwrap_or_else(|| "-".into()),
         r.floor_error
             .map(|(t, a)| format!("{:.0} mm {:.1}°", t * 1e3, a))
             .unwrap_or_else(|| "-".into()),
