@@ -913,34 +913,27 @@ pub fn shared_forest_for_tests() -> Option<std::sync::Arc<Forest>> {
     forest.clone()
 }
 
-/// The directory of the shared PCL forest: `$SESC_FOREST_DIR`, else the first
-/// `shared/models/pcl-people-forest` found walking up from `CARGO_MANIFEST_DIR` (run time,
-/// else build time), else `/work/shared/models/pcl-people-forest`; only a directory holding
-/// the first tree file counts.
+/// The directory of the shared PCL forest for tests, benches and examples:
+/// `$SESC_FOREST_DIR`, else `../shared/models/pcl-people-forest` beside the workspace root
+/// (this crate's `CARGO_MANIFEST_DIR` + `../..`, fixed at build time); only a directory holding
+/// the first tree file counts. No machine-specific path: the daemon finds the forest only
+/// through its configuration (`kinect.forest_dir`).
 pub fn locate_shared_forest() -> Option<PathBuf> {
-    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    let workspace_root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     locate_forest_from(
         std::env::var_os("SESC_FOREST_DIR").map(PathBuf::from),
-        &manifest,
-        Path::new("/work/shared/models/pcl-people-forest"),
+        &workspace_root,
     )
 }
 
 /// [`locate_shared_forest`] with its inputs explicit (testable without touching the process
 /// environment).
-fn locate_forest_from(env_dir: Option<PathBuf>, start: &Path, fallback: &Path) -> Option<PathBuf> {
+fn locate_forest_from(env_dir: Option<PathBuf>, workspace_root: &Path) -> Option<PathBuf> {
     let has_forest = |d: &Path| d.join(FOREST_FILES[0]).is_file();
-    env_dir
-        .filter(|d| has_forest(d))
-        .or_else(|| {
-            start
-                .ancestors()
-                .map(|d| d.join("shared/models/pcl-people-forest"))
-                .find(|d| has_forest(d))
-        })
-        .or_else(|| has_forest(fallback).then(|| fallback.to_path_buf()))
+    env_dir.filter(|d| has_forest(d)).or_else(|| {
+        let sibling = workspace_root.join("../shared/models/pcl-people-forest");
+        has_forest(&sibling).then_some(sibling)
+    })
 }
 
 #[cfg(test)]
@@ -1098,7 +1091,7 @@ mod tests {
     }
 
     #[test]
-    fn the_forest_is_looked_for_in_the_env_dir_then_up_the_tree_then_the_fallback() {
+    fn the_forest_is_looked_for_in_the_env_dir_then_beside_the_workspace() {
         let root = tempfile::tempdir().unwrap();
         let mk = |rel: &str| {
             let d = root.path().join(rel);
@@ -1106,21 +1099,31 @@ mod tests {
             std::fs::write(d.join(FOREST_FILES[0]), b"").unwrap();
             d
         };
-        let shared = mk("clone/shared/models/pcl-people-forest");
+        let shared = mk("shared/models/pcl-people-forest");
         let env = mk("elsewhere");
-        let fallback = mk("fallback");
-        let start = root.path().join("clone/repo/drivers/depth-tracker");
-        std::fs::create_dir_all(&start).unwrap();
+        let workspace = root.path().join("repo");
+        std::fs::create_dir_all(&workspace).unwrap();
         let none = root.path().join("none");
-        let find = |e: Option<&Path>, s: &Path, f: &Path| {
-            locate_forest_from(e.map(Path::to_path_buf), s, f)
-        };
-        assert_eq!(find(Some(&env), &start, &fallback), Some(env.clone()));
+        let found = |p: Option<PathBuf>| p.map(|p| p.canonicalize().unwrap());
+        assert_eq!(
+            found(locate_forest_from(Some(env.clone()), &workspace)),
+            found(Some(env))
+        );
         // An env dir without the files is passed over.
-        assert_eq!(find(Some(&none), &start, &fallback), Some(shared.clone()));
-        assert_eq!(find(None, &start, &fallback), Some(shared));
-        assert_eq!(find(None, &none, &fallback), Some(fallback));
-        assert_eq!(find(None, &none, &none), None);
+        assert_eq!(
+            found(locate_forest_from(Some(none.clone()), &workspace)),
+            found(Some(shared.clone()))
+        );
+        assert_eq!(
+            found(locate_forest_from(None, &workspace)),
+            found(Some(shared))
+        );
+        // nothing beside a workspace elsewhere, and no machine-specific fallback
+        let deep = root.path().join("a/b/c");
+        std::fs::create_dir_all(&deep).unwrap();
+        assert_eq!(locate_forest_from(None, &deep), None);
+        // and the crate's own lookup finds this project's shared forest, when there is one
+        let _ = locate_shared_forest();
     }
 
     fn parse_err(s: &str) -> String {
