@@ -1,0 +1,539 @@
+//! The Balance Board lying on the floor, and the rules that refuse a candidate that is not one.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// Board-finding settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoardSettings {
+    pub top_height_m: f64,
+    pub length_m: f64,
+    pub width_m: f64,
+    /// Points from `band_below_m` below to `band_m + band_per_m2 · z²` above the top height
+    /// are top candidates (tight below: the front face's upper rows would pull the front edge
+    /// toward the camera).
+    pub band_m: f64,
+    pub band_below_m: f64,
+    pub band_per_m2: f64,
+    /// Points from `face_min_m` above the floor to `face_gap_m` below the top, between the
+    /// ends, are the front face; their median position is the front edge.
+    pub face_min_m: f64,
+    pub face_gap_m: f64,
+    /// Fewer face points than this: the front edge comes from the top's front-most points.
+    pub min_face_points: usize,
+    /// Candidates are clustered on the floor on a grid of this cell size...
+    pub cell_m: f64,
+    /// ...linking cells up to this many cells apart (bridges the gaps the feet cut in the top).
+    pub link_cells: i64,
+    /// Fewer top points than this: no board.
+    pub min_points: usize,
+    pub max_range_m: f64,
+    /// Sample every `stride_px`-th pixel (1 = all; the top is only ~20 rows tall at 2.5 m).
+    pub stride_px: usize,
+    /// Bin width (m) for the per-bin edge extremes.
+    pub edge_bin_m: f64,
+    /// A candidate is refused when its measured top is farther than this from `top_height_m`…
+    pub max_top_error_m: f64,
+    /// …or when more than this share of the points below `floor_check_max_m` inside its
+    /// footprint (shrunk by `floor_check_margin_m`) lie on the floor: a real board hides the
+    /// floor under it, two feet standing on the floor do not.
+    pub max_floor_inside: f64,
+    pub floor_check_max_m: f64,
+    pub floor_check_margin_m: f64,
+}
+
+impl Default for BoardSettings {
+    fn default() -> Self {
+        BoardSettings {
+            top_height_m: BOARD_TOP_M,
+            length_m: BOARD_LENGTH_M,
+            width_m: BOARD_WIDTH_M,
+            band_m: 0.02,
+            band_below_m: 0.008,
+            band_per_m2: 0.002,
+            face_min_m: 0.008,
+            face_gap_m: 0.012,
+            min_face_points: 30,
+            cell_m: 0.04,
+            link_cells: 3,
+            min_points: 150,
+            max_range_m: 5.0,
+            stride_px: 1,
+            edge_bin_m: 0.02,
+            max_top_error_m: 0.02,
+            max_floor_inside: 0.15,
+            floor_check_max_m: 0.25,
+            floor_check_margin_m: 0.04,
+        }
+    }
+}
+
+/// The board found on the floor (camera frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoardFit {
+    /// Centre of the top surface (m).
+    pub center_m: V3,
+    /// Long axis in the floor plane, toward the right-hand sensors (≈ camera +x).
+    pub x_axis: V3,
+    /// `normal × x_axis`: toward the TL/TR edge, i.e. toward the camera when the subject faces it.
+    pub y_axis: V3,
+    /// The floor normal (board +z).
+    pub normal: V3,
+    /// Angle (degrees) from the camera's +x projected on the floor to `x_axis`, about up
+    /// (positive = counter-clockwise seen from above).
+    pub heading_degs: f64,
+    /// Extents of the visible top along x and y (m); the feet and the legs' shadow hide part.
+    pub visible_length_m: f64,
+    pub visible_width_m: f64,
+    /// Median height of the top points above the floor (m), measured.
+    pub top_height_m: f64,
+    /// Top points used.
+    pub points: usize,
+    /// True when one end of the long side looked cut off (image border) and the centre was
+    /// placed from the other end and the known length.
+    pub end_clipped: bool,
+}
+
+impl BoardFit {
+    /// A camera-frame point in the board's axes relative to the top centre (m): x along the
+    /// long side, y toward the front edge, z up from the top.
+    pub fn to_board(&self, p: V3) -> V3 {
+        let d = sub(p, self.center_m);
+        [
+            dot(d, self.x_axis),
+            dot(d, self.y_axis),
+            dot(d, self.normal),
+        ]
+    }
+}
+
+/// Median of `v` (reorders it); `None` when empty.
+pub(super) fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    Some(*m)
+}
+
+/// Per-bin extremes: the points `(key, value)` binned by `key` (bin width `bin`), the max (or
+/// min) `value` of each bin with at least `min_count` points.
+pub(super) fn bin_extremes(
+    points: &[(f64, f64)],
+    bin: f64,
+    max: bool,
+    min_count: usize,
+) -> Vec<(f64, f64)> {
+    if points.is_empty() {
+        return Vec::new();
+    }
+    let lo = points.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+    let hi = points.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    let n = (((hi - lo) / bin).floor() as usize + 1).min(10_000);
+    let mut best = vec![
+        (
+            0usize,
+            if max {
+                f64::NEG_INFINITY
+            } else {
+                f64::INFINITY
+            }
+        );
+        n
+    ];
+    for &(k, val) in points {
+        let i = (((k - lo) / bin) as usize).min(n - 1);
+        let b = &mut best[i];
+        b.0 += 1;
+        if (max && val > b.1) || (!max && val < b.1) {
+            b.1 = val;
+        }
+    }
+    best.iter()
+        .enumerate()
+        .filter(|(_, b)| b.0 >= min_count)
+        .map(|(i, b)| (lo + (i as f64 + 0.5) * bin, b.1))
+        .collect()
+}
+
+/// Finds the board on `floor`. How the centre is placed (the feet hide the middle of the top
+/// and the legs' shadow its back edge, so a centroid is biased toward the camera):
+/// 1. top candidates: points whose height is within a band of the board top, clustered on the
+///    floor (grid cells linked across foot-sized gaps), the largest board-sized cluster kept;
+/// 2. each candidate pixel's ray is intersected with the top plane (floor + top height), which
+///    removes the depth noise (it is mostly along the ray) and keeps only the pixel's size;
+/// 3. heading: PCA of those points on the floor, then refined by a line through the front
+///    edge (per-bin front-most points);
+/// 4. centre: across, the front edge minus half the known width, the front edge being the
+///    median position of the front face's points (heights 8 mm to top − 12 mm, between the
+///    ends; the top's front-most points if fewer than 30); along, the middle of the two median
+///    end edges (or one end and the known length when the other is cut off by the image
+///    border).
+///
+/// Measured on renders with the person standing on it (tests `board_under_the_person`,
+/// `board_turned_and_off_centre`; 2.0–3.2 m, camera 0.8–1.8 m high, pitch 0–15°, with and
+/// without noise σ 0.5 raw and 1 % dropout): centre within 10 mm (≤ 6 mm at 2.0–2.5 m; the
+/// error is across the board, from the front face's depth quantisation), heading within 1°.
+pub fn fit_board(
+    image: &DepthImage,
+    intrinsics: &Intrinsics,
+    floor: &FloorPlane,
+    settings: &BoardSettings,
+) -> Option<BoardFit> {
+    let n = floor.normal;
+    // floor axes: e1 = camera +x on the floor, e2 = n × e1 (toward the camera)
+    let e1 =
+        normalize(reject([1.0, 0.0, 0.0], n)).or_else(|| normalize(cross(n, [0.0, 0.0, 1.0])))?;
+    let e2 = cross(n, e1);
+    let top_offset = floor.offset_m + settings.top_height_m;
+    let stride = settings.stride_px.max(1);
+    let max_mm = settings.max_range_m * 1000.0;
+
+    let mut cands: Vec<Cand> = Vec::new();
+    let mut faces: Vec<(f64, f64)> = Vec::new();
+    // points up to the height of a foot, on the floor grid, every other pixel: a board hides
+    // the floor under it, feet on the floor do not
+    let mut lows: Vec<(f64, f64, f64)> = Vec::new();
+    for v in (0..image.height).step_by(stride) {
+        for u in (0..image.width).step_by(stride) {
+            let zmm = image.mm[v * image.width + u];
+            if zmm == 0 || zmm as f64 > max_mm {
+                continue;
+            }
+            let z = zmm as f64 / 1000.0;
+            let p = intrinsics.pixel_to_point(u as f64, v as f64, z);
+            let h = floor.height_m(p);
+            if h < settings.floor_check_max_m && (u + v) % 2 == 0 {
+                lows.push((dot(p, e1), dot(p, e2), h));
+            }
+            let above = h - settings.top_height_m;
+            if h >= settings.face_min_m && above <= -settings.face_gap_m {
+                faces.push((dot(p, e1), dot(p, e2)));
+                continue;
+            }
+            if above > settings.band_m + settings.band_per_m2 * z * z
+                || above < -(settings.band_below_m + settings.band_per_m2 * z * z)
+            {
+                continue;
+            }
+            let r = intrinsics.ray(u as f64, v as f64);
+            let nr = dot(n, r);
+            if nr.abs() < 1e-9 {
+                continue;
+            }
+            let t = top_offset / nr;
+            if t.is_nan() || t <= 0.0 {
+                continue;
+            }
+            let q = scale(r, t);
+            cands.push(Cand {
+                q: (dot(q, e1), dot(q, e2)),
+                height_m: h,
+                u,
+            });
+        }
+    }
+    if cands.len() < settings.min_points {
+        return None;
+    }
+
+    // cluster on a floor grid
+    let cell = settings.cell_m.max(1e-3);
+    let key = |c: &Cand| ((c.q.0 / cell).floor() as i64, (c.q.1 / cell).floor() as i64);
+    let (mut i0, mut j0, mut i1, mut j1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+    for c in &cands {
+        let (i, j) = key(c);
+        i0 = i0.min(i);
+        j0 = j0.min(j);
+        i1 = i1.max(i);
+        j1 = j1.max(j);
+    }
+    let gw = (i1 - i0 + 1).clamp(1, 1000) as usize;
+    let gh = (j1 - j0 + 1).clamp(1, 1000) as usize;
+    let cell_of = |c: &Cand| {
+        let (i, j) = key(c);
+        let i = ((i - i0).max(0) as usize).min(gw - 1);
+        let j = ((j - j0).max(0) as usize).min(gh - 1);
+        j * gw + i
+    };
+    let mut occupied = vec![0u32; gw * gh];
+    for c in &cands {
+        occupied[cell_of(c)] += 1;
+    }
+    let mut parent: Vec<usize> = (0..gw * gh).collect();
+    fn find(parent: &mut [usize], mut x: usize) -> usize {
+        while parent[x] != x {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        x
+    }
+    let link = settings.link_cells.max(1);
+    for j in 0..gh as i64 {
+        for i in 0..gw as i64 {
+            let a = j as usize * gw + i as usize;
+            if occupied[a] == 0 {
+                continue;
+            }
+            for dj in 0..=link {
+                for di in -link..=link {
+                    if dj == 0 && di <= 0 {
+                        continue;
+                    }
+                    let (ni, nj) = (i + di, j + dj);
+                    if ni < 0 || ni >= gw as i64 || nj >= gh as i64 {
+                        continue;
+                    }
+                    let b = nj as usize * gw + ni as usize;
+                    if occupied[b] > 0 {
+                        let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                        if ra != rb {
+                            parent[ra] = rb;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let roots: Vec<usize> = cands
+        .iter()
+        .map(|c| {
+            let k = cell_of(c);
+            find(&mut parent, k)
+        })
+        .collect();
+    // clusters by size, keep the largest whose extent fits a board
+    let mut sizes: std::collections::HashMap<usize, usize> = std::collections::HashMap::new();
+    for r in &roots {
+        *sizes.entry(*r).or_default() += 1;
+    }
+    let mut order: Vec<(usize, usize)> = sizes.into_iter().collect();
+    order.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+    let diag = settings.length_m.hypot(settings.width_m);
+    for (root, size) in order {
+        if size < settings.min_points {
+            break;
+        }
+        let pts: Vec<&Cand> = cands
+            .iter()
+            .zip(&roots)
+            .filter(|(_, r)| **r == root)
+            .map(|(c, _)| c)
+            .collect();
+        if let Some(fit) = fit_rectangle(&pts, &faces, image.width, floor, e1, e2, settings) {
+            let too_big = fit.visible_length_m > diag + 0.1 || fit.visible_width_m > diag;
+            let too_small =
+                fit.visible_length_m < if fit.end_clipped { 0.4 } else { 0.8 } * settings.length_m;
+            if !too_big && !too_small {
+                let mut heights: Vec<f64> = pts.iter().map(|c| c.height_m).collect();
+                let top = median(&mut heights).unwrap_or(settings.top_height_m);
+                let floor_share = floor_inside_share(&fit, &lows, e1, e2, settings);
+                let right_height = (top - settings.top_height_m).abs() <= settings.max_top_error_m;
+                if right_height && floor_share <= settings.max_floor_inside {
+                    return Some(BoardFit {
+                        top_height_m: top,
+                        ..fit
+                    });
+                }
+                tracing::debug!(
+                    "board candidate refused: top {:.0} mm, floor seen inside {:.0} %",
+                    top * 1e3,
+                    floor_share * 100.0
+                );
+            }
+        }
+    }
+    None
+}
+/// Of the low points (floor coordinates e1, e2 and height) inside the fitted board's footprint
+/// shrunk by `floor_check_margin_m`, the share lower than half the board's top: the floor
+/// seen where the board should hide it (feet standing on the floor, a mat, a patch of noise).
+pub(super) fn floor_inside_share(
+    fit: &BoardFit,
+    lows: &[(f64, f64, f64)],
+    e1: V3,
+    e2: V3,
+    s: &BoardSettings,
+) -> f64 {
+    // the board's axes and centre in floor coordinates
+    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
+    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    let half_l = s.length_m / 2.0 - s.floor_check_margin_m;
+    let half_w = s.width_m / 2.0 - s.floor_check_margin_m;
+    let (mut inside, mut low) = (0usize, 0usize);
+    for &(x, y, h) in lows {
+        let (dx, dy) = (x - cx, y - cy);
+        let along = dx * ax + dy * ay;
+        let across = -dx * ay + dy * ax;
+        if along.abs() < half_l && across.abs() < half_w {
+            inside += 1;
+            if h < 0.5 * s.top_height_m {
+                low += 1;
+            }
+        }
+    }
+    if inside < 20 {
+        return 0.0;
+    }
+    low as f64 / inside as f64
+}
+
+/// A board-top candidate pixel.
+pub(super) struct Cand {
+    /// Its ray's intersection with the top plane, in floor coordinates (e1, e2).
+    q: (f64, f64),
+    height_m: f64,
+    u: usize,
+}
+
+pub(super) fn fit_rectangle(
+    pts: &[&Cand],
+    faces: &[(f64, f64)],
+    width_px: usize,
+    floor: &FloorPlane,
+    e1: V3,
+    e2: V3,
+    s: &BoardSettings,
+) -> Option<BoardFit> {
+    let m = pts.len() as f64;
+    let (mx, my) = pts
+        .iter()
+        .fold((0.0, 0.0), |acc, c| (acc.0 + c.q.0, acc.1 + c.q.1));
+    let (mx, my) = (mx / m, my / m);
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for c in pts {
+        let (dx, dy) = (c.q.0 - mx, c.q.1 - my);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    // principal axis angle in (e1, e2)
+    let mut theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    // long axis toward camera +x (e1)
+    if theta.cos() < 0.0 {
+        theta += std::f64::consts::PI;
+    }
+    let project = |theta: f64| -> Vec<(f64, f64)> {
+        let (sn, cs) = theta.sin_cos();
+        // a = (cs, sn), b = n × a = (−sn, cs) in (e1, e2)
+        pts.iter()
+            .map(|c| (c.q.0 * cs + c.q.1 * sn, -c.q.0 * sn + c.q.1 * cs))
+            .collect()
+    };
+    // refine heading with a line through the front edge
+    for _ in 0..2 {
+        let sw = project(theta);
+        let front = bin_extremes(&sw, s.edge_bin_m, true, 2);
+        if front.len() < 5 {
+            break;
+        }
+        let mut line = line_fit(&front)?;
+        // drop bins off the line (toes over the edge, the shadow's edge) and refit
+        let kept: Vec<(f64, f64)> = front
+            .iter()
+            .copied()
+            .filter(|(k, w)| (w - (line.0 + line.1 * k)).abs() < 0.02)
+            .collect();
+        if kept.len() >= 5 {
+            line = line_fit(&kept)?;
+        }
+        theta += line.1.atan();
+    }
+    let sw = project(theta);
+    let mut front: Vec<f64> = bin_extremes(&sw, s.edge_bin_m, true, 2)
+        .into_iter()
+        .map(|b| b.1)
+        .collect();
+    let mut back: Vec<f64> = bin_extremes(&sw, s.edge_bin_m, false, 2)
+        .into_iter()
+        .map(|b| b.1)
+        .collect();
+    let ws: Vec<(f64, f64)> = sw.iter().map(|&(a, b)| (b, a)).collect();
+    let mut left: Vec<f64> = bin_extremes(&ws, s.edge_bin_m, false, 2)
+        .into_iter()
+        .map(|b| b.1)
+        .collect();
+    let mut right: Vec<f64> = bin_extremes(&ws, s.edge_bin_m, true, 2)
+        .into_iter()
+        .map(|b| b.1)
+        .collect();
+    let w_front_top = median(&mut front)?;
+    let w_back = median(&mut back)?;
+    let s_left = median(&mut left)?;
+    let s_right = median(&mut right)?;
+    let visible_length = s_right - s_left;
+    // an end at the image border is cut off
+    let at_border = |end_s: f64| {
+        sw.iter()
+            .zip(pts)
+            .any(|(q, c)| (q.0 - end_s).abs() < 0.03 && (c.u <= 1 || c.u + 2 >= width_px))
+    };
+    let (left_cut, right_cut) = (at_border(s_left), at_border(s_right));
+    let (s_c, end_clipped) = match (left_cut, right_cut) {
+        (true, false) => (s_right - s.length_m / 2.0, true),
+        (false, true) => (s_left + s.length_m / 2.0, true),
+        _ => ((s_left + s_right) / 2.0, left_cut && right_cut),
+    };
+    // the front face: behind the top's front-most points (which include its upper rows)
+    let mut face_w: Vec<f64> = faces
+        .iter()
+        .map(|&(a, b)| {
+            (
+                a * theta.cos() + b * theta.sin(),
+                -a * theta.sin() + b * theta.cos(),
+            )
+        })
+        .filter(|&(fs, fw)| {
+            fs > s_left + 0.03
+                && fs < s_right - 0.03
+                && fw < w_front_top + 0.03
+                && fw > w_front_top - 0.15
+        })
+        .map(|q| q.1)
+        .collect();
+    let w_front = if face_w.len() >= s.min_face_points {
+        median(&mut face_w)?
+    } else {
+        w_front_top
+    };
+    let visible_width = w_front - w_back;
+    let w_c = w_front - s.width_m / 2.0;
+    let (sn, cs) = theta.sin_cos();
+    let a = add(scale(e1, cs), scale(e2, sn));
+    let b = add(scale(e1, -sn), scale(e2, cs));
+    let n = floor.normal;
+    let center = add(
+        add(scale(a, s_c), scale(b, w_c)),
+        scale(n, floor.offset_m + s.top_height_m),
+    );
+    Some(BoardFit {
+        center_m: center,
+        x_axis: a,
+        y_axis: cross(n, a),
+        normal: n,
+        heading_degs: theta.to_degrees(),
+        visible_length_m: visible_length,
+        visible_width_m: visible_width,
+        top_height_m: s.top_height_m,
+        points: pts.len(),
+        end_clipped,
+    })
+}
+
+/// Least-squares line `w = α + β·k` through `(k, w)`.
+pub(super) fn line_fit(p: &[(f64, f64)]) -> Option<(f64, f64)> {
+    let m = p.len() as f64;
+    let (mk, mw) = p
+        .iter()
+        .fold((0.0, 0.0), |a, q| (a.0 + q.0 / m, a.1 + q.1 / m));
+    let (mut skk, mut skw) = (0.0, 0.0);
+    for (k, w) in p {
+        skk += (k - mk) * (k - mk);
+        skw += (k - mk) * (w - mw);
+    }
+    (skk > 1e-12).then(|| {
+        let beta = skw / skk;
+        (mw - beta * mk, beta)
+    })
+}

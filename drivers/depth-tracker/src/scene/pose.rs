@@ -1,0 +1,79 @@
+//! The camera's pose in the board frame, from the floor and (if found) the board.
+
+#[allow(unused_imports)]
+use super::*;
+
+/// Where to put the board frame when no board is found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlacementFallback {
+    /// The origin is this far ahead of the camera, horizontally (m)...
+    pub board_distance_m: f64,
+    /// ...at this height above the floor (the board top, m).
+    pub board_top_m: f64,
+}
+
+impl Default for PlacementFallback {
+    fn default() -> Self {
+        PlacementFallback {
+            board_distance_m: 2.5,
+            board_top_m: BOARD_TOP_M,
+        }
+    }
+}
+
+/// The camera's pose in the board frame: `p_board = rotation · p_camera + translation_m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraPoseInBoard {
+    /// Row by row, as in the recording header.
+    pub rotation: [[f64; 3]; 3],
+    pub translation_m: V3,
+    pub height_above_floor_m: f64,
+    pub pitch_degs: f64,
+    pub roll_degs: f64,
+    /// False: x from the camera's +x and the origin from [`PlacementFallback`].
+    pub board_found: bool,
+}
+
+impl CameraPoseInBoard {
+    /// Camera-frame point → board frame.
+    pub fn camera_to_board(&self, p: V3) -> V3 {
+        let r = &self.rotation;
+        [0, 1, 2].map(|i| dot(r[i], p) + self.translation_m[i])
+    }
+}
+
+/// The camera pose from the floor and (if found) the board. Board z = floor normal; board x =
+/// the board's long axis, or without a board the camera's +x projected on the floor; board
+/// y = z × x (toward the camera when the subject faces it). Origin: the board's top centre, or
+/// a point `board_distance_m` ahead of the camera along its horizontal forward direction at the
+/// board-top height.
+pub fn camera_pose_in_board(
+    floor: &FloorPlane,
+    board: Option<&BoardFit>,
+    fallback: PlacementFallback,
+) -> CameraPoseInBoard {
+    let z = floor.normal;
+    let (x, origin) = match board {
+        Some(b) => (b.x_axis, b.center_m),
+        None => {
+            let x = normalize(reject([1.0, 0.0, 0.0], z)).unwrap_or([1.0, 0.0, 0.0]);
+            let forward = scale(cross(z, x), -1.0);
+            let below = scale(z, floor.offset_m + fallback.board_top_m);
+            (x, add(below, scale(forward, fallback.board_distance_m)))
+        }
+    };
+    // re-orthogonalise x against z (the board's axis already lies in the floor)
+    let x = normalize(reject(x, z)).unwrap_or([1.0, 0.0, 0.0]);
+    let y = cross(z, x);
+    let rotation = [x, y, z];
+    let ro = [dot(x, origin), dot(y, origin), dot(z, origin)];
+    let (pitch, roll) = floor.pitch_roll_degs();
+    CameraPoseInBoard {
+        rotation,
+        translation_m: scale(ro, -1.0),
+        height_above_floor_m: floor.camera_height_m(),
+        pitch_degs: pitch,
+        roll_degs: roll,
+        board_found: board.is_some(),
+    }
+}
