@@ -1,4 +1,4 @@
-//! Recording format version 1: the contract in `shared/docs/recording-format.md`.
+//! Recording format version 1: the contract in `docs/spec/recording-format.md`.
 //!
 //! [`RecordingReader`] streams a file (plain or `.zst`) record by record and refuses, with file
 //! and line, anything the contract does not allow; [`MergedRecords`] orders its records by `t`
@@ -8,13 +8,16 @@ mod error;
 mod json;
 mod merge;
 mod reader;
-mod types;
 mod writer;
 
 pub use error::{ErrorKind, RecordingError};
 pub use merge::{MergedRecords, DEFAULT_REORDER_WINDOW_S};
 pub use reader::{ReaderStats, RecordingReader, MAX_LINE_BYTES};
-pub use types::*;
+pub use sesc_types::{
+    AccelSample, BoardInfo, BoardSample, CameraInfo, CameraPose, CameraPoseEstimate, Header, Joint,
+    Mark, Record, Sex, SkeletonFrame, Source, Subject, SubjectFaces, DEFAULT_SENSOR_SPACING_MM,
+    FORMAT_NAME, FORMAT_VERSION, JOINT_COUNT,
+};
 pub use writer::{RecordingWriter, ZSTD_LEVEL};
 
 /// Tolerance on `R·Rᵀ = I` and `det R = 1` for `camera.pose_in_board.rotation`.
