@@ -271,7 +271,7 @@ fn main() {
     println!("Per-joint error of the tracker on the held-out session (every tracked frame):\n");
     println!("| joint | frames | mean mm | rms mm | p95 mm |");
     println!("|---|---|---|---|---|");
-    for (j, e) in kinect_v1::render::Joint::ALL.iter().zip(&held_err) {
+    for (j, e) in kinect_v1::render::Joint::CANONICAL.iter().zip(&held_err) {
         let mut v = e.clone();
         v.sort_by(f64::total_cmp);
         let n = v.len().max(1) as f64;

@@ -323,7 +323,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     use depth_tracker::Tracker;
     use kinect_v1::fakenect_dir::{FakenectDir, FakenectRecord};
     use kinect_v1::render::RenderedRecording;
-    use sesc::daemon::kinect::{camera_estimate, skeleton_frame};
+    use sesc::daemon::kinect::skeleton_frame;
     use sesc::recording::{AccelSample, Header, RecordingWriter};
 
     let settings = kinect_settings(args.config.as_deref(), args.forest.as_deref())?;
@@ -357,13 +357,13 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
             FakenectRecord::Depth { raw, timestamp, .. } => {
                 let out = tracker.track(&raw, t);
                 if let Some(c) = &out.camera {
-                    camera = Some(camera_estimate(c));
+                    camera = Some(*c);
                 }
                 if let Some(s) = &out.skeleton {
                     let mut f = skeleton_frame(t, s);
                     f.device_t = Some(timestamp as f64);
                     if let Some(truth) = truth.as_ref().and_then(|tr| tr.frames.get(frames)) {
-                        for (i, j) in kinect_v1::render::Joint::ALL.iter().enumerate() {
+                        for (i, j) in kinect_v1::render::Joint::CANONICAL.iter().enumerate() {
                             match (f.joints[i], truth.joints.get(j.name())) {
                                 (Some(p), Some(q)) => {
                                     let d = ((p[0] - q[0]).powi(2)
@@ -414,7 +414,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     }
     if truth.is_some() {
         println!("joint            rms_mm  max_mm  missing");
-        for (i, j) in kinect_v1::render::Joint::ALL.iter().enumerate() {
+        for (i, j) in kinect_v1::render::Joint::CANONICAL.iter().enumerate() {
             let rms = (errors.sum_sq[i] / errors.n[i].max(1) as f64).sqrt() * 1000.0;
             println!(
                 "{:<16} {:>6.1} {:>7.1} {:>8}",

@@ -11,8 +11,7 @@ use kinect_v1::{AxisMap, Event, Kinect};
 
 use crate::daemon::clock::MonotonicClock;
 use crate::daemon::skeleton::{SkeletonEvent, SkeletonSource};
-use crate::recording::CameraPoseEstimate;
-use crate::recording::{AccelSample, CameraPose, SkeletonFrame};
+use crate::recording::{AccelSample, Joint, SkeletonFrame};
 
 /// How the accelerometer's axes map to the camera frame (kinect_v1::accel; unverified on
 /// hardware, hence a setting).
@@ -85,27 +84,13 @@ impl KinectSettings {
     }
 }
 
-/// The tracker's camera estimate in the recording's terms.
-pub fn camera_estimate(c: &depth_tracker::scene::CameraPoseInBoard) -> CameraPoseEstimate {
-    CameraPoseEstimate {
-        pose: CameraPose {
-            rotation: c.rotation,
-            translation_m: c.translation_m,
-        },
-        height_above_floor_m: c.height_above_floor_m,
-        pitch_degs: c.pitch_degs,
-        roll_degs: c.roll_degs,
-        board_found: c.board_found,
-    }
-}
-
 /// The tracker's skeleton as a recording frame (the 15 canonical joints, camera frame).
 pub fn skeleton_frame(t: f64, e: &depth_tracker::fit::SkeletonEstimate) -> SkeletonFrame {
     let mut s = SkeletonFrame::empty(t);
-    for i in 0..15 {
-        if let Some(p) = e.joints[i] {
-            s.joints[i] = Some(p);
-            s.confidence[i] = Some(e.confidence[i].clamp(0.0, 1.0));
+    for j in Joint::CANONICAL {
+        if let Some(p) = e.joints[j.index()] {
+            s.set_joint(j, p);
+            s.confidence[j.index()] = Some(e.confidence[j.index()].clamp(0.0, 1.0));
         }
     }
     s
@@ -169,7 +154,7 @@ impl KinectSkeletonSource {
                 let t = self.clock.seconds_at(f.host_time);
                 let tracked = self.tracker.track(&f.raw, t);
                 if let Some(c) = &tracked.camera {
-                    out.push(SkeletonEvent::CameraPose(camera_estimate(c)));
+                    out.push(SkeletonEvent::CameraPose(*c));
                 }
                 if let Some(s) = &tracked.skeleton {
                     let mut frame = skeleton_frame(t, s);
@@ -244,13 +229,10 @@ impl SkeletonSource for KinectSkeletonSource {
 mod tests {
     use super::*;
 
-    /// The tracker's joints (kinect_v1's enum) are copied into a recording frame by index:
-    /// the two lists must name the same joints in the same order.
+    /// The tracker and the recording share one `Joint` (sesc-types), so a frame is the
+    /// tracker's estimate joint for joint, its confidence clamped.
     #[test]
     fn the_trackers_joints_are_the_recordings_first_fifteen() {
-        for (i, j) in depth_tracker::Joint::ALL.iter().enumerate() {
-            assert_eq!(j.name(), crate::recording::Joint::ALL[i].name());
-        }
         let mut e = depth_tracker::fit::SkeletonEstimate::EMPTY;
         e.joints[5] = Some([0.1, 0.2, 2.0]);
         e.confidence[5] = 1.5;

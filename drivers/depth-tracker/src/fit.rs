@@ -119,7 +119,7 @@ impl Default for FitConfig {
     }
 }
 
-/// The fitted skeleton of one frame, `Joint::ALL` order (camera frame, m).
+/// The fitted skeleton of one frame, `Joint::CANONICAL` order (camera frame, m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SkeletonEstimate {
     pub joints: [Option<[f64; 3]>; 15],
@@ -1084,7 +1084,7 @@ pub(crate) mod tests {
 
     fn table(cases: &[Case]) {
         let mut s = format!("{:<28}", "case (cm) fit/raw/surface");
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             s += &format!(" {:>8}", &j.name()[..j.name().len().min(8)]);
         }
         s += "     mean      max\n";
@@ -1133,7 +1133,7 @@ pub(crate) mod tests {
         for c in &cases {
             if c.name.contains("2.0m") {
                 // feet out of view: absent, not wrong
-                for j in Joint::ALL {
+                for j in Joint::CANONICAL {
                     let foot = matches!(j, Joint::LeftFoot | Joint::RightFoot);
                     assert_eq!(
                         c.fit_err[j as usize].is_finite(),
@@ -1391,7 +1391,7 @@ pub(crate) mod tests {
         for k in 0..30 {
             e = f.update_joints(&raw_from_pose(&pose, 0.0, &mut seed), k as f64 * DT);
         }
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             assert!(
                 norm(sub(e.joints[j as usize].unwrap(), pose[j])) < 1e-6,
                 "{j:?} moved"

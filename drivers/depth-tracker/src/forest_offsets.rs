@@ -120,7 +120,7 @@ fn fit_body_offsets(
     let mut zero = base;
     for &r in rows {
         zero[r].body_m = [0.0; 3];
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             if row(j) == r {
                 zero[j as usize].body_m = [0.0; 3];
             }
@@ -133,14 +133,14 @@ fn fit_body_offsets(
         let e0 = estimate_joints(pts, &cfg(zero)).joints;
         let unit: [_; 3] = std::array::from_fn(|k| {
             let mut o = zero;
-            for j in Joint::ALL {
+            for j in Joint::CANONICAL {
                 if rows.contains(&row(j)) {
                     o[j as usize].body_m[k] = 1.0;
                 }
             }
             estimate_joints(pts, &cfg(o)).joints
         });
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             let (r, i) = (row(j), j as usize);
             if !rows.contains(&r) {
                 continue;
@@ -169,7 +169,7 @@ fn fit_body_offsets(
             ma[a] += 1e-9;
         }
         let x = solve3(m, atb[r]);
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             if row(j) == r {
                 out[j as usize].body_m = x;
             }
@@ -198,7 +198,7 @@ fn solve3(m: [[f64; 3]; 3], b: [f64; 3]) -> [f64; 3] {
 /// shoulders and hips, so after them).
 fn calibrate(data: &[(Pose, Vec<LabelledPoint>)]) -> [JointOffset; 15] {
     use Joint::*;
-    let rows: Vec<usize> = Joint::ALL
+    let rows: Vec<usize> = Joint::CANONICAL
         .iter()
         .filter(|&&j| j != Torso)
         .map(|&j| row(j))
@@ -241,7 +241,7 @@ fn print_table(title: &str, cols: &[(&str, &[[f64; 3]])]) {
         head += &format!(" | {name:>9} rms max mm");
     }
     eprintln!("{head}");
-    for j in Joint::ALL {
+    for j in Joint::CANONICAL {
         let mut line = format!("{:>15}", j.name());
         for (_, e) in cols {
             let e = e[j as usize];
@@ -258,7 +258,7 @@ fn print_table(title: &str, cols: &[(&str, &[[f64; 3]])]) {
 }
 
 fn print_offsets(o: &[JointOffset; 15]) {
-    for j in Joint::ALL {
+    for j in Joint::CANONICAL {
         let o = o[j as usize];
         eprintln!(
             "    off({:.3}, [{:.3}, {:.3}, {:.3}]), // {}",
@@ -388,7 +388,7 @@ fn forest_offsets_beat_the_oracle_offsets_on_held_out_postures() {
         ),
         &[("DEFAULT", &old), ("FOREST", &new)],
     );
-    for (j, (o, n)) in Joint::ALL.iter().zip(old.iter().zip(&new)) {
+    for (j, (o, n)) in Joint::CANONICAL.iter().zip(old.iter().zip(&new)) {
         if o[2] > 0.0 || n[2] > 0.0 {
             eprintln!(
                 "{:>15} missing in {:.0} % (DEFAULT) / {:.0} % (FOREST) of the frames",

@@ -508,10 +508,10 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
     }
     let scene = tracker.scene();
     let camera_error = scene.filter(|e| c.board && e.board.is_some()).map(|e| {
-        let t = e.camera.translation_m;
+        let t = e.camera.pose.translation_m;
         let dt = dist(t, c.translation_m);
         // rotation angle of R_est · R_trueᵀ
-        let (a, b) = (&e.camera.rotation, &c.rotation);
+        let (a, b) = (&e.camera.pose.rotation, &c.rotation);
         let tr: f64 = (0..3)
             .map(|i| (0..3).map(|k| a[i][k] * b[i][k]).sum::<f64>())
             .sum();
@@ -630,7 +630,7 @@ fn row(name: &str, s: &Summary, conditions: usize) -> String {
         s.full_share * 100.0,
         s.mean_rms_m * 1e3,
         s.worst_p95_m * 1e3,
-        Joint::ALL[s.worst_p95_joint].name(),
+        Joint::CANONICAL[s.worst_p95_joint].name(),
         s.max_jump_m * 1e3
     )
 }
@@ -753,7 +753,7 @@ pub fn condition_line(r: &ConditionResult) -> String {
         s.full_share * 100.0,
         s.mean_rms_m * 1e3,
         s.worst_p95_m * 1e3,
-        Joint::ALL[s.worst_p95_joint].name(),
+        Joint::CANONICAL[s.worst_p95_joint].name(),
         s.max_jump_m * 1e3,
         r.camera_error
             .map(|(t, a)| format!("{:.0} mm {:.1}°", t * 1e3, a))

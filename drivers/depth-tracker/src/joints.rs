@@ -118,7 +118,7 @@ const fn off(depth_push_m: f64, body_m: [f64; 3]) -> JointOffset {
     }
 }
 
-/// Default offsets, `Joint::ALL` order. `depth_push_m` is the mean depth of a limb's visible
+/// Default offsets, `Joint::CANONICAL` order. `depth_push_m` is the mean depth of a limb's visible
 /// surface behind its axis: π/4·r for a capsule seen side-on, 2/3·r for a sphere, with the
 /// renderer's radii (head 0.10, trunk 0.13, upper arm 0.045, forearm 0.038, hand 0.05, thigh
 /// 0.075, shank 0.055, foot 0.04). `body_m` is the mean residual (truth − pushed centre, L/R
@@ -145,7 +145,7 @@ pub const DEFAULT_OFFSETS: [JointOffset; 15] = [
     off(0.031, [0.0, -0.001, -0.156]),   // right foot
 ];
 
-/// Offsets for labels from the PCL forest (what [`crate::Tracker`] uses), `Joint::ALL` order.
+/// Offsets for labels from the PCL forest (what [`crate::Tracker`] uses), `Joint::CANONICAL` order.
 /// The depth pushes are those of [`DEFAULT_OFFSETS`] (the geometry of the limbs); `body_m` is
 /// the least-squares fit (for this parametrisation: the mean body-frame residual) of truth −
 /// estimate over the real forest's labels of 156 renders (noise 0.5 raw, 2 % dropout, board
@@ -244,7 +244,7 @@ pub struct JointEstimate {
     pub confidence: f64,
 }
 
-/// The stage's output: joints in `Joint::ALL` order and the part centres they came from.
+/// The stage's output: joints in `Joint::CANONICAL` order and the part centres they came from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RawJoints {
     pub joints: [Option<JointEstimate>; 15],
@@ -691,7 +691,7 @@ pub(crate) mod tests {
         assert!(raw.joints.iter().all(|j| j.is_some()));
         let [up, lateral, forward] = body_frame(&raw.parts, None);
         eprintln!("frame up {up:?} lateral {lateral:?} forward {forward:?}");
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             let Some(e) = raw.joints[j as usize] else {
                 eprintln!("{:>15} absent", j.name());
                 continue;

@@ -35,6 +35,6 @@ pub mod tracker;
 pub mod truth;
 
 pub use forest::Forest;
-pub use kinect_v1::render::Joint;
 pub use kinect_v1::Intrinsics;
+pub use sesc_types::Joint;
 pub use tracker::{FrameStatus, TrackedFrame, Tracker, TrackerSettings};

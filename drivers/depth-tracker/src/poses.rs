@@ -339,7 +339,7 @@ mod tests {
         let k = kinect_v1::Intrinsics::BURRUS_DEPTH;
         for p in calibration_set().iter().chain(&held_out_set()) {
             let pose = p.pose();
-            for j in Joint::ALL {
+            for j in Joint::CANONICAL {
                 let (u, v, _) = k.point_to_pixel(pose[j]).expect("in front of the camera");
                 assert!(
                     (5.0..635.0).contains(&u) && (5.0..475.0).contains(&v),

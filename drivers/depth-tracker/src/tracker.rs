@@ -13,7 +13,7 @@ use crate::forest::Forest;
 use crate::image::{raw_to_mm_table, DepthImage};
 use crate::joints::{estimate_joints, JointConfig, LabelledPoint};
 use crate::parts::BodyPart;
-use crate::scene::{CameraPoseInBoard, SceneEstimator, SceneSettings};
+use crate::scene::{CameraPoseEstimate, SceneEstimator, SceneSettings};
 use crate::segment::{PersonSegment, SegmentSettings, Segmenter};
 
 /// The tracker's settings a user may want to change (`[kinect.tracker]` in the daemon's
@@ -94,7 +94,7 @@ pub struct StageTimes {
 pub struct TrackedFrame {
     pub skeleton: Option<SkeletonEstimate>,
     /// The camera's pose, when a scene fit changed it (and on the first fit).
-    pub camera: Option<CameraPoseInBoard>,
+    pub camera: Option<CameraPoseEstimate>,
     pub status: FrameStatus,
     pub person_pixels: usize,
     pub labelled_pixels: usize,
@@ -119,7 +119,7 @@ pub struct Tracker {
     kept: Vec<u32>,
     labels: Vec<BodyPart>,
     points: Vec<LabelledPoint>,
-    announced: Option<CameraPoseInBoard>,
+    announced: Option<CameraPoseEstimate>,
     /// Consecutive frames in which nobody stood on the board but the floor rule found a
     /// person, or the fitted feet were off the board.
     board_misses: u32,
@@ -134,10 +134,12 @@ const FEET_OFF_BOARD: u32 = 15;
 /// Poses that differ by less than this are not announced again (m, and rotation entries).
 const POSE_CHANGE: f64 = 0.005;
 
-fn pose_changed(a: &CameraPoseInBoard, b: &CameraPoseInBoard) -> bool {
-    let dt = (0..3).any(|i| (a.translation_m[i] - b.translation_m[i]).abs() > POSE_CHANGE);
-    let dr =
-        (0..3).any(|i| (0..3).any(|j| (a.rotation[i][j] - b.rotation[i][j]).abs() > POSE_CHANGE));
+fn pose_changed(a: &CameraPoseEstimate, b: &CameraPoseEstimate) -> bool {
+    let dt =
+        (0..3).any(|i| (a.pose.translation_m[i] - b.pose.translation_m[i]).abs() > POSE_CHANGE);
+    let dr = (0..3).any(|i| {
+        (0..3).any(|j| (a.pose.rotation[i][j] - b.pose.rotation[i][j]).abs() > POSE_CHANGE)
+    });
     dt || dr
 }
 
@@ -451,7 +453,7 @@ impl Tracker {
         &mut self,
         status: FrameStatus,
         times: StageTimes,
-        camera: Option<CameraPoseInBoard>,
+        camera: Option<CameraPoseEstimate>,
         t_s: f64,
     ) -> TrackedFrame {
         self.points.clear();

@@ -27,69 +27,11 @@ use serde::{Deserialize, Serialize};
 use crate::accel::{mps2_to_counts, AxisMap, GRAVITY};
 use crate::depth::{self, Intrinsics, HEIGHT, PIXELS, RAW_NO_VALUE, WIDTH};
 
-/// The 15 canonical joints of the recording format, in its order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Joint {
-    Head,
-    Neck,
-    Torso,
-    LeftShoulder,
-    LeftElbow,
-    LeftHand,
-    RightShoulder,
-    RightElbow,
-    RightHand,
-    LeftHip,
-    LeftKnee,
-    LeftFoot,
-    RightHip,
-    RightKnee,
-    RightFoot,
-}
+/// The joints, from the shared vocabulary: the renderer poses the 15 canonical ones
+/// ([`Joint::CANONICAL`], indices 0..15).
+pub use sesc_types::Joint;
 
-impl Joint {
-    pub const ALL: [Joint; 15] = [
-        Joint::Head,
-        Joint::Neck,
-        Joint::Torso,
-        Joint::LeftShoulder,
-        Joint::LeftElbow,
-        Joint::LeftHand,
-        Joint::RightShoulder,
-        Joint::RightElbow,
-        Joint::RightHand,
-        Joint::LeftHip,
-        Joint::LeftKnee,
-        Joint::LeftFoot,
-        Joint::RightHip,
-        Joint::RightKnee,
-        Joint::RightFoot,
-    ];
-
-    /// The recording format's name (`left_shoulder`, ...).
-    pub fn name(self) -> &'static str {
-        match self {
-            Joint::Head => "head",
-            Joint::Neck => "neck",
-            Joint::Torso => "torso",
-            Joint::LeftShoulder => "left_shoulder",
-            Joint::LeftElbow => "left_elbow",
-            Joint::LeftHand => "left_hand",
-            Joint::RightShoulder => "right_shoulder",
-            Joint::RightElbow => "right_elbow",
-            Joint::RightHand => "right_hand",
-            Joint::LeftHip => "left_hip",
-            Joint::LeftKnee => "left_knee",
-            Joint::LeftFoot => "left_foot",
-            Joint::RightHip => "right_hip",
-            Joint::RightKnee => "right_knee",
-            Joint::RightFoot => "right_foot",
-        }
-    }
-}
-
-/// 15 joint positions in the camera frame (m), indexed by [`Joint`] (`Joint::ALL` order).
+/// 15 joint positions in the camera frame (m), indexed by [`Joint`] (`Joint::CANONICAL` order).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose {
     pub joints: [[f64; 3]; 15],
@@ -852,7 +794,7 @@ pub fn render_fakenect_dir(
             record_time_s: t,
             device_timestamp: ts,
             accel_counts: counts,
-            joints: Joint::ALL
+            joints: Joint::CANONICAL
                 .iter()
                 .map(|j| (j.name().to_string(), pose[*j]))
                 .collect(),

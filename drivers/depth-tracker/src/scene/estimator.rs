@@ -38,7 +38,7 @@ impl Default for SceneSettings {
 pub struct SceneEstimate {
     pub floor: FloorPlane,
     pub board: Option<BoardFit>,
-    pub camera: CameraPoseInBoard,
+    pub camera: CameraPoseEstimate,
     /// The accelerometer's up used as the prior (`None` without samples).
     pub accel_up: Option<V3>,
     /// Depth frame (count from 0) the fit was made on.

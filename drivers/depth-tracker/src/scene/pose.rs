@@ -21,26 +21,11 @@ impl Default for PlacementFallback {
     }
 }
 
-/// The camera's pose in the board frame: `p_board = rotation · p_camera + translation_m`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CameraPoseInBoard {
-    /// Row by row, as in the recording header.
-    pub rotation: [[f64; 3]; 3],
-    pub translation_m: V3,
-    pub height_above_floor_m: f64,
-    pub pitch_degs: f64,
-    pub roll_degs: f64,
-    /// False: x from the camera's +x and the origin from [`PlacementFallback`].
-    pub board_found: bool,
-}
-
-impl CameraPoseInBoard {
-    /// Camera-frame point → board frame.
-    pub fn camera_to_board(&self, p: V3) -> V3 {
-        let r = &self.rotation;
-        [0, 1, 2].map(|i| dot(r[i], p) + self.translation_m[i])
-    }
-}
+/// The camera's pose in the board frame (`p_board = rotation · p_camera + translation_m`) with
+/// the camera's height, pitch and roll and whether the board was found: the shared
+/// [`CameraPoseEstimate`] (sesc-types), which the daemon's pipeline takes as it is. Without a
+/// board, x comes from the camera's +x and the origin from [`PlacementFallback`].
+pub use sesc_types::CameraPoseEstimate;
 
 /// The camera pose from the floor and (if found) the board. Board z = floor normal; board x =
 /// the board's long axis, or without a board the camera's +x projected on the floor; board
@@ -51,7 +36,7 @@ pub fn camera_pose_in_board(
     floor: &FloorPlane,
     board: Option<&BoardFit>,
     fallback: PlacementFallback,
-) -> CameraPoseInBoard {
+) -> CameraPoseEstimate {
     let z = floor.normal;
     let (x, origin) = match board {
         Some(b) => (b.x_axis, b.center_m),
@@ -68,9 +53,11 @@ pub fn camera_pose_in_board(
     let rotation = [x, y, z];
     let ro = [dot(x, origin), dot(y, origin), dot(z, origin)];
     let (pitch, roll) = floor.pitch_roll_degs();
-    CameraPoseInBoard {
-        rotation,
-        translation_m: scale(ro, -1.0),
+    CameraPoseEstimate {
+        pose: sesc_types::CameraPose {
+            rotation,
+            translation_m: scale(ro, -1.0),
+        },
         height_above_floor_m: floor.camera_height_m(),
         pitch_degs: pitch,
         roll_degs: roll,

@@ -288,14 +288,15 @@ fn no_board_is_none() {
     };
     let cp = camera_pose_in_board(&f, None, fb);
     assert!(!cp.board_found);
-    let origin = cp.camera_to_board([0.0, -0.8 + BOARD_TOP_M, 2.5]);
+    let origin = cp.pose.camera_to_board([0.0, -0.8 + BOARD_TOP_M, 2.5]);
     assert!(norm(origin) < 0.01, "{origin:?}");
     for (r, e) in cp
+        .pose
         .rotation
         .iter()
         .zip([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     {
-        assert!(norm(sub(*r, e)) < 0.01, "{:?}", cp.rotation);
+        assert!(norm(sub(*r, e)) < 0.01, "{:?}", cp.pose.rotation);
     }
 }
 
@@ -310,15 +311,18 @@ fn camera_pose_matches_the_recording_example() {
         let f = fit_floor(&img, &K, Some([0.0, 1.0, 0.0]), &FloorSettings::default()).unwrap();
         let b = fit_board(&img, &K, &f, &BoardSettings::default()).unwrap();
         let cp = camera_pose_in_board(&f, Some(&b), PlacementFallback::default());
-        eprintln!("example: {:?} {:?}", cp.rotation, cp.translation_m);
+        eprintln!(
+            "example: {:?} {:?}",
+            cp.pose.rotation, cp.pose.translation_m
+        );
         let want = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
-        for (r, e) in cp.rotation.iter().zip(want) {
-            assert!(norm(sub(*r, e)) < 0.02, "{:?}", cp.rotation);
+        for (r, e) in cp.pose.rotation.iter().zip(want) {
+            assert!(norm(sub(*r, e)) < 0.02, "{:?}", cp.pose.rotation);
         }
         assert!(
-            norm(sub(cp.translation_m, [0.0, 2.8, 0.8])) < 0.02,
+            norm(sub(cp.pose.translation_m, [0.0, 2.8, 0.8])) < 0.02,
             "{:?}",
-            cp.translation_m
+            cp.pose.translation_m
         );
         assert!(cp.board_found && cp.pitch_degs.abs() < 0.5);
     }
@@ -340,7 +344,7 @@ fn camera_pose_maps_the_true_board_and_floor() {
         .unwrap();
         let b = fit_board(&img, &K, &f, &BoardSettings::default()).unwrap();
         let cp = camera_pose_in_board(&f, Some(&b), PlacementFallback::default());
-        let c = cp.camera_to_board(top_center(&truth));
+        let c = cp.pose.camera_to_board(top_center(&truth));
         assert!(norm(c) < 0.02, "board centre → {c:?}");
         let fl = truth.floor.unwrap();
         // floor points around the board
@@ -348,13 +352,13 @@ fn camera_pose_maps_the_true_board_and_floor() {
             let level = [d[0], -height, 2.5 + d[2]];
             let p = apply(&level_to_camera(pitch, roll), level);
             assert!((dot(fl.normal, p) - fl.offset).abs() < 1e-9);
-            let q = cp.camera_to_board(p);
+            let q = cp.pose.camera_to_board(p);
             assert!((q[2] + BOARD_TOP_M).abs() < 0.01, "floor → {q:?}");
         }
         assert!((cp.pitch_degs - pitch).abs() < 0.5 && (cp.roll_degs - roll).abs() < 0.5);
         assert!((cp.height_above_floor_m - height).abs() < 0.01);
         // board +x ≈ camera +x, y toward the camera
-        assert!(cp.rotation[0][0] > 0.9 && cp.rotation[1][2] < -0.9);
+        assert!(cp.pose.rotation[0][0] > 0.9 && cp.pose.rotation[1][2] < -0.9);
     }
 }
 
