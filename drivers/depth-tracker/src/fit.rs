@@ -10,8 +10,8 @@
 
 use kinect_v1::render::Joint;
 
-use crate::joints::v3::{add, dot, finite, mid, norm, normalize, scale, sub};
 use crate::joints::{JointEstimate, RawJoints};
+use sesc_types::vec3::{add, dot, finite, mid, norm, normalize_or_keep, scale, sub};
 
 /// Fitter settings. Angles in degrees.
 #[derive(Debug, Clone, PartialEq)]
@@ -233,7 +233,7 @@ pub fn two_link_mid(r: [f64; 3], e: [f64; 3], l1: f64, l2: f64, bend: [f64; 3]) 
     let d = sub(e, r);
     let n = norm(d);
     if n < 1e-9 {
-        return add(r, scale(normalize(bend), l1));
+        return add(r, scale(normalize_or_keep(bend), l1));
     }
     let axis = scale(d, 1.0 / n);
     if n >= l1 + l2 {
@@ -253,7 +253,7 @@ pub fn two_link_mid(r: [f64; 3], e: [f64; 3], l1: f64, l2: f64, bend: [f64; 3]) 
         };
         perp = sub(t, scale(axis, dot(t, axis)));
     }
-    add(add(r, scale(axis, a)), scale(normalize(perp), h))
+    add(add(r, scale(axis, a)), scale(normalize_or_keep(perp), h))
 }
 
 /// Constant-velocity Kalman filter of one joint (the three axes share the covariance).
@@ -456,9 +456,9 @@ fn clamp_elevation(
     let hc = h.clamp(min_up, max_up);
     let horiz = sub(d, scale(up, h));
     let horiz = if norm(horiz) > 1e-9 {
-        normalize(horiz)
+        normalize_or_keep(horiz)
     } else {
-        normalize(sub(fallback, scale(up, dot(fallback, up))))
+        normalize_or_keep(sub(fallback, scale(up, dot(fallback, up))))
     };
     add(scale(horiz, (1.0 - hc * hc).max(0.0).sqrt()), scale(up, hc))
 }
@@ -596,11 +596,11 @@ impl SkeletonFitter {
         }
         for (k, &(r, m, e, ..)) in LIMBS.iter().enumerate() {
             if present[r] && present[m] && present[e] {
-                let axis = normalize(sub(x[e], x[r]));
+                let axis = normalize_or_keep(sub(x[e], x[r]));
                 let off = sub(x[m], x[r]);
                 let across = sub(off, scale(axis, dot(off, axis)));
                 if norm(across) > 1e-3 {
-                    self.bends[k] = Some(normalize(across));
+                    self.bends[k] = Some(normalize_or_keep(across));
                 }
             }
         }
@@ -674,7 +674,7 @@ impl SkeletonFitter {
         confidence: &mut [f64; 15],
         dt: f64,
     ) {
-        let up = normalize(self.config.up);
+        let up = normalize_or_keep(self.config.up);
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         let (ls, rs) = (Joint::LeftShoulder as usize, Joint::RightShoulder as usize);
         let lat = if present[lh] && present[rh] {
@@ -684,9 +684,9 @@ impl SkeletonFitter {
         } else {
             [1.0, 0.0, 0.0]
         };
-        let lateral = normalize(sub(lat, scale(up, dot(lat, up))));
+        let lateral = normalize_or_keep(sub(lat, scale(up, dot(lat, up))));
         // the subject's front, as in the fit's knee limit
-        let forward = crate::joints::v3::cross(up, lateral);
+        let forward = sesc_types::vec3::cross(up, lateral);
         for (k, &(r, m, e, upper, lower, knee)) in LIMBS.iter().enumerate() {
             let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
             else {
@@ -806,7 +806,7 @@ impl SkeletonFitter {
             }
         }
         // the body frame of the projected skeleton, for the knee's flexion sign
-        let up = normalize(c.up);
+        let up = normalize_or_keep(c.up);
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         let (ls, rs) = (Joint::LeftShoulder as usize, Joint::RightShoulder as usize);
         let lat = if present[lh] && present[rh] {
@@ -816,8 +816,8 @@ impl SkeletonFitter {
         } else {
             [1.0, 0.0, 0.0]
         };
-        let lateral = normalize(sub(lat, scale(up, dot(lat, up))));
-        let forward = crate::joints::v3::cross(up, lateral);
+        let lateral = normalize_or_keep(sub(lat, scale(up, dot(lat, up))));
+        let forward = sesc_types::vec3::cross(up, lateral);
         let deg = f64::to_radians;
         for (a, b, class) in BONES {
             if !(present[a] && present[b]) {
@@ -834,7 +834,7 @@ impl SkeletonFitter {
                 // both hips at once, symmetric about the pelvis, so that the pelvis stays
                 // their midpoint and torso–pelvis keeps its length
                 if b == lh {
-                    let u = normalize(sub(x[rh], x[lh]));
+                    let u = normalize_or_keep(sub(x[rh], x[lh]));
                     x[lh] = sub(x[a], scale(u, len));
                     x[rh] = add(x[a], scale(u, len));
                 }
@@ -861,7 +861,7 @@ impl SkeletonFitter {
                         rh
                     };
                     if present[hip] {
-                        let thigh = normalize(sub(x[a], x[hip]));
+                        let thigh = normalize_or_keep(sub(x[a], x[hip]));
                         dir = limit_flexion(
                             thigh,
                             dir,
@@ -878,7 +878,7 @@ impl SkeletonFitter {
                         rs
                     };
                     if present[sh] {
-                        let upper = normalize(sub(x[a], x[sh]));
+                        let upper = normalize_or_keep(sub(x[a], x[sh]));
                         dir = limit_flexion(
                             upper,
                             dir,
@@ -905,7 +905,7 @@ fn limit_flexion(a: [f64; 3], b: [f64; 3], towards: [f64; 3], min: f64, max: f64
     if norm(perp) < 1e-9 {
         return b; // straight (or folded back exactly): no plane to rotate in
     }
-    let e = normalize(perp);
+    let e = normalize_or_keep(perp);
     let sign = if norm(towards) == 0.0 || dot(e, towards) >= 0.0 {
         1.0
     } else {
@@ -951,8 +951,8 @@ pub(crate) mod tests {
             (Joint::LeftShoulder, Joint::LeftElbow, Joint::LeftHand),
             (Joint::RightShoulder, Joint::RightElbow, Joint::RightHand),
         ] {
-            let up = normalize([0.0, -0.707, -0.707]);
-            let fore = normalize([0.0, -0.5, -0.866]);
+            let up = normalize_or_keep([0.0, -0.707, -0.707]);
+            let fore = normalize_or_keep([0.0, -0.5, -0.866]);
             p[e] = add(p[s], scale(up, 0.293));
             p[h] = add(p[e], scale(fore, 0.274));
         }
@@ -1347,8 +1347,8 @@ pub(crate) mod tests {
 
     fn knee_flexion_deg(e: &SkeletonEstimate, hip: Joint, knee: Joint, foot: Joint) -> f64 {
         let j = |x: Joint| e.joints[x as usize].unwrap();
-        let thigh = normalize(sub(j(knee), j(hip)));
-        let shank = normalize(sub(j(foot), j(knee)));
+        let thigh = normalize_or_keep(sub(j(knee), j(hip)));
+        let shank = normalize_or_keep(sub(j(foot), j(knee)));
         let theta = dot(thigh, shank).clamp(-1.0, 1.0).acos().to_degrees();
         // the subject's front is −z here: a shank turned to −z is hyper-extended
         let perp = sub(shank, scale(thigh, dot(thigh, shank)));
@@ -1384,7 +1384,7 @@ pub(crate) mod tests {
         assert!((flex - -5.0).abs() < 0.5, "left knee flexion {flex}°");
         let j = |x: Joint| e.joints[x as usize].unwrap();
         assert!(j(Joint::RightKnee)[1] <= j(Joint::RightHip)[1] + 1e-9);
-        let head = normalize(sub(j(Joint::Head), j(Joint::Neck)));
+        let head = normalize_or_keep(sub(j(Joint::Head), j(Joint::Neck)));
         assert!(head[1] >= 60f64.to_radians().cos() - 1e-9, "head {head:?}");
         // the normal stance is left alone (knee flexion ≈ 5°, inside the range)
         let mut f = SkeletonFitter::new(FitConfig::default());

@@ -7,12 +7,12 @@ use std::sync::Arc;
 use kinect_v1::render::{render_raw, Joint, Pose, RenderOptions};
 
 use crate::forest::Forest;
-use crate::joints::v3::{dist, dot, norm, sub};
 use crate::joints::{
     estimate_joints, JointConfig, JointOffset, LabelledPoint, DEFAULT_OFFSETS, FOREST_OFFSETS,
 };
 use crate::poses::{calibration_set, held_out_set, Posture};
 use crate::tracker::{Tracker, TrackerSettings};
+use sesc_types::vec3::{dist, dot, norm, sub};
 
 /// The shared forest, loaded once per test binary; `None` (after a note) when absent, a
 /// failure when absent on CI.

@@ -26,51 +26,7 @@ use kinect_v1::render::Joint;
 
 use crate::parts::{BodyPart, PART_COUNT};
 
-/// Small vector helpers on `[f64; 3]`.
-pub(crate) mod v3 {
-    pub fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-        [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-    }
-    pub fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-        [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-    }
-    pub fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
-        [a[0] * s, a[1] * s, a[2] * s]
-    }
-    pub fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-    }
-    pub fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    }
-    pub fn norm(a: [f64; 3]) -> f64 {
-        dot(a, a).sqrt()
-    }
-    pub fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-        norm(sub(a, b))
-    }
-    /// `a / |a|`, or `a` unchanged when it is (nearly) zero.
-    pub fn normalize(a: [f64; 3]) -> [f64; 3] {
-        let n = norm(a);
-        if n > 1e-12 {
-            scale(a, 1.0 / n)
-        } else {
-            a
-        }
-    }
-    pub fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-        scale(add(a, b), 0.5)
-    }
-    pub fn finite(a: [f64; 3]) -> bool {
-        a.iter().all(|c| c.is_finite())
-    }
-}
-
-use v3::{add, dist, dot, mid, norm, normalize, scale, sub};
+use sesc_types::vec3::{self, add, dist, dot, mid, norm, normalize_or_keep, scale, sub};
 
 /// One person pixel: its camera-frame point and its body-part label.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -419,7 +375,7 @@ fn buckets(points: &[LabelledPoint]) -> Vec<Vec<Wp>> {
     let mut b: Vec<Vec<Wp>> = vec![Vec::new(); PART_COUNT];
     for lp in points {
         let p = lp.point_m.map(f64::from);
-        if v3::finite(p) && p[2] > 0.0 {
+        if vec3::finite(p) && p[2] > 0.0 {
             b[lp.part as usize].push(Wp { p, w: p[2] * p[2] });
         }
     }
@@ -451,7 +407,7 @@ fn body_frame(parts: &[Option<PartCentre>; 25], head: Option<[f64; 3]>) -> [[f64
     let upper = avg(&[c(B::LeftChest), c(B::RightChest), c(B::Neck), head]);
     let lower = avg(&[c(B::LeftHip), c(B::RightHip)]);
     let mut up = match (upper, lower) {
-        (Some(u), Some(l)) if dist(u, l) > 0.05 => normalize(sub(u, l)),
+        (Some(u), Some(l)) if dist(u, l) > 0.05 => normalize_or_keep(sub(u, l)),
         _ => [0.0, 1.0, 0.0],
     };
     if up[1] < 0.0 {
@@ -467,8 +423,8 @@ fn body_frame(parts: &[Option<PartCentre>; 25], head: Option<[f64; 3]>) -> [[f64
     if norm(lateral) < 0.02 {
         lateral = sub([1.0, 0.0, 0.0], scale(up, up[0]));
     }
-    let lateral = normalize(lateral);
-    [up, lateral, v3::cross(up, lateral)]
+    let lateral = normalize_or_keep(lateral);
+    [up, lateral, vec3::cross(up, lateral)]
 }
 
 fn count_confidence(c: &PartCentre, config: &JointConfig) -> f64 {
@@ -503,7 +459,7 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
             Joint::RightKnee => (B::RightThigh, B::RightShank),
             _ => return None,
         };
-        Some(normalize(sub(centre(b)?, centre(a)?)))
+        Some(normalize_or_keep(sub(centre(b)?, centre(a)?)))
     };
     let place = |j: Joint,
                  c: &PartCentre,
@@ -511,19 +467,19 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
                  up: [f64; 3],
                  axis: Option<[f64; 3]>|
      -> Option<JointEstimate> {
-        if c.area_m2 < config.min_area_m2 || !v3::finite(c.centre_m) {
+        if c.area_m2 < config.min_area_m2 || !vec3::finite(c.centre_m) {
             return None;
         }
         let o = config.offsets[j as usize];
-        let ray = normalize(c.centre_m);
+        let ray = normalize_or_keep(c.centre_m);
         // A limb's visible surface lies off its axis towards the camera, perpendicular to the
         // axis: push along the ray's component normal to the limb (just the ray for a limb
         // seen side-on or when the axis is unknown or nearly along the ray).
         let push = match axis {
-            Some(a) if v3::finite(a) => {
+            Some(a) if vec3::finite(a) => {
                 let perp = sub(ray, scale(a, dot(ray, a)));
                 if norm(perp) > 0.3 {
-                    normalize(perp)
+                    normalize_or_keep(perp)
                 } else {
                     ray
                 }
@@ -545,7 +501,7 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
     // labels, whose hand centres are off by more than the correction, in no one direction.)
     let proximal = |j: Joint| -> Option<[f64; 3]> {
         let axis = limb_axis(j)?;
-        (v3::finite(axis) && norm(axis) > 0.5).then(|| scale(axis, -1.0))
+        (vec3::finite(axis) && norm(axis) > 0.5).then(|| scale(axis, -1.0))
     };
     let from_part = |j: Joint, part: B, side: f64| {
         let up_j = proximal(j).unwrap_or(up);
@@ -607,7 +563,7 @@ pub fn estimate_joints(points: &[LabelledPoint], config: &JointConfig) -> RawJoi
                 ..arm_c
             };
             // the shoulder's "up" offset runs along the upper arm, towards its proximal end
-            let axis = normalize(sub(c.centre_m, arm_c.centre_m));
+            let axis = normalize_or_keep(sub(c.centre_m, arm_c.centre_m));
             joints[j as usize] = place(j, &c, side, axis, Some(axis));
         }
     }
@@ -665,8 +621,14 @@ pub(crate) mod tests {
             (Joint::LeftShoulder, Joint::LeftElbow, Joint::LeftHand),
             (Joint::RightShoulder, Joint::RightElbow, Joint::RightHand),
         ] {
-            pose[e] = add(pose[s], scale(normalize([0.0, -0.707, -0.707]), 0.293));
-            pose[h] = add(pose[e], scale(normalize([0.0, -0.5, -0.866]), 0.274));
+            pose[e] = add(
+                pose[s],
+                scale(normalize_or_keep([0.0, -0.707, -0.707]), 0.293),
+            );
+            pose[h] = add(
+                pose[e],
+                scale(normalize_or_keep([0.0, -0.5, -0.866]), 0.274),
+            );
         }
         let raw = estimate_joints(&frame(&pose, false, 0), &JointConfig::default());
         for j in [Joint::LeftShoulder, Joint::LeftElbow] {

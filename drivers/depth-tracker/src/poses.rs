@@ -13,7 +13,7 @@
 
 use kinect_v1::render::{Joint, Pose};
 
-use crate::joints::v3::{add, sub};
+use sesc_types::vec3::{add, mid, sub};
 
 /// One arm: angles in degrees.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -163,14 +163,6 @@ impl Posture {
     }
 }
 
-fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        (a[0] + b[0]) / 2.0,
-        (a[1] + b[1]) / 2.0,
-        (a[2] + b[2]) / 2.0,
-    ]
-}
-
 type M3 = [[f64; 3]; 3];
 
 /// Rotation about the camera's x axis: a positive angle turns −y (down) towards −z (the
@@ -290,7 +282,7 @@ pub fn held_out_set() -> Vec<Posture> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::joints::v3::dist;
+    use sesc_types::vec3::dist;
 
     /// The fit's bones (fit.rs `BONES`; the torso joins the hips' midpoint, checked apart).
     fn bones() -> [(Joint, Joint); 13] {

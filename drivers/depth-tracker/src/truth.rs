@@ -10,10 +10,10 @@
 use kinect_v1::render::{BodyShape, Joint, Pose};
 
 use crate::image::DepthImage;
-use crate::joints::v3::{add, dot, norm, normalize, scale, sub};
 use crate::joints::LabelledPoint;
 use crate::parts::BodyPart;
 use crate::Intrinsics;
+use sesc_types::vec3::{add, dot, norm, normalize_or_keep, scale, sub};
 
 /// Knee zone: thigh and shank points within this distance of the knee along the limb axis.
 pub const KNEE_ZONE_M: f64 = 0.07;
@@ -58,8 +58,8 @@ fn capsules(p: &Pose, s: &BodyShape) -> Vec<Capsule> {
     let cap = |a: [f64; 3], b: [f64; 3], r: f64, seg: Seg| Capsule { a, b, r, seg };
     let pelvis = scale(add(p[LeftHip], p[RightHip]), 0.5);
     let lat = sub(p[RightHip], p[LeftHip]);
-    let lateral = normalize(sub(lat, scale(up, dot(lat, up))));
-    let forward = crate::joints::v3::cross(up, lateral);
+    let lateral = normalize_or_keep(sub(lat, scale(up, dot(lat, up))));
+    let forward = sesc_types::vec3::cross(up, lateral);
     let foot = |j: Joint, side: Side| {
         cap(
             add(p[j], scale(forward, -0.03)),
@@ -119,7 +119,7 @@ fn capsule_dist(c: &Capsule, q: [f64; 3]) -> f64 {
 
 /// Distance of `q` from joint `from` along the unit direction from `from` to `to`.
 fn along(q: [f64; 3], from: [f64; 3], to: [f64; 3]) -> f64 {
-    dot(sub(q, from), normalize(sub(to, from)))
+    dot(sub(q, from), normalize_or_keep(sub(to, from)))
 }
 
 /// The body part of surface point `point_m` (camera frame, m) for the true `pose`, `None`
@@ -142,9 +142,9 @@ pub fn oracle_part(pose: &Pose, shape: &BodyShape, point_m: [f64; 3]) -> Option<
 fn zone(p: &Pose, seg: Seg, q: [f64; 3]) -> BodyPart {
     use BodyPart as B;
     use Joint::*;
-    let lateral = normalize(sub(p[RightShoulder], p[LeftShoulder]));
-    let hip_lateral = normalize(sub(p[RightHip], p[LeftHip]));
-    let trunk_up = normalize(sub(p[Neck], p[Torso]));
+    let lateral = normalize_or_keep(sub(p[RightShoulder], p[LeftShoulder]));
+    let hip_lateral = normalize_or_keep(sub(p[RightHip], p[LeftHip]));
+    let trunk_up = normalize_or_keep(sub(p[Neck], p[Torso]));
     let right_of = |centre: [f64; 3], lat: [f64; 3]| dot(sub(q, centre), lat) > 0.0;
     let chest = || {
         if right_of(p[Torso], lateral) {
@@ -164,7 +164,7 @@ fn zone(p: &Pose, seg: Seg, q: [f64; 3]) -> BodyPart {
     let pick = |s: Side, l: BodyPart, r: BodyPart| if s == Side::Left { l } else { r };
     match seg {
         Seg::Head => {
-            let head_up = normalize(sub(p[Head], p[Neck]));
+            let head_up = normalize_or_keep(sub(p[Head], p[Neck]));
             let top = dot(sub(q, p[Head]), head_up) > 0.0;
             match (right_of(p[Head], lateral), top) {
                 (false, true) => B::FaceLeftTop,

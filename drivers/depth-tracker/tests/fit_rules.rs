@@ -11,14 +11,7 @@ use kinect_v1::render::{render_raw, Joint, Pose, RenderOptions};
 
 const DT: f64 = 1.0 / 30.0;
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let d = sub(a, b);
-    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
-}
+use sesc_types::vec3::{dist, sub};
 
 /// The fitter's behaviour before this work: no limb gates, no mid prediction, no adaptive
 /// smoothing.

@@ -24,6 +24,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use sesc_types::vec3::{add, cross, dot, norm, normalize_or_keep, reject, scale, sub};
+
 use crate::accel::{mps2_to_counts, AxisMap, GRAVITY};
 use crate::depth::{self, Intrinsics, HEIGHT, PIXELS, RAW_NO_VALUE, WIDTH};
 
@@ -155,13 +157,13 @@ impl Scene {
     /// A board under the feet (its top touching the lowest foot capsule) on a floor, both
     /// perpendicular to `up`, the board's long side along the subject's left-right axis.
     pub fn board_under(pose: &Pose, shape: &BodyShape, up: [f64; 3]) -> Scene {
-        let up = normalize(up);
+        let up = normalize_or_keep(up);
         let lf = pose[Joint::LeftFoot];
         let rf = pose[Joint::RightFoot];
         let top = dot(lf, up).min(dot(rf, up)) - shape.foot;
         let floor_h = top - BOARD_SIZE_M[2];
         let lateral = reject(sub(pose[Joint::RightHip], pose[Joint::LeftHip]), up);
-        let lateral = normalize(lateral);
+        let lateral = normalize_or_keep(lateral);
         let forward = cross(up, lateral);
         let mid = scale(add(lf, rf), 0.5);
         let mid_on_top = add(mid, scale(up, top - dot(mid, up)));
@@ -197,7 +199,7 @@ impl Scene {
                 + rotation[1][i] * translation_m[1]
                 + rotation[2][i] * translation_m[2])
         });
-        let up = normalize(axes[2]);
+        let up = normalize_or_keep(axes[2]);
         let floor = Plane {
             normal: up,
             offset: dot(up, origin) - BOARD_SIZE_M[2],
@@ -206,7 +208,7 @@ impl Scene {
             floor: Some(floor),
             board: board.then(|| OrientedBox {
                 center: add(origin, scale(up, -BOARD_SIZE_M[2] / 2.0)),
-                axes: [normalize(axes[0]), normalize(axes[1]), up],
+                axes: [normalize_or_keep(axes[0]), normalize_or_keep(axes[1]), up],
                 half: BOARD_SIZE_M.map(|s| s / 2.0),
             }),
         }
@@ -353,7 +355,7 @@ fn body_prims(p: &Pose, s: &BodyShape, up: [f64; 3]) -> Vec<Prim> {
     };
     let ball = |c: [f64; 3], r: f64| Prim::Capsule { a: c, b: c, r };
     let pelvis = scale(add(p[LeftHip], p[RightHip]), 0.5);
-    let lateral = normalize(reject(sub(p[RightHip], p[LeftHip]), up));
+    let lateral = normalize_or_keep(reject(sub(p[RightHip], p[LeftHip]), up));
     let forward = cross(up, lateral);
     let foot = |j: Joint| Prim::Capsule {
         a: add(p[j], scale(forward, -0.03)),
@@ -512,7 +514,7 @@ impl Rng {
 
 /// The primitives of one frame: the body, then the board and the floor.
 fn scene_prims(pose: &Pose, options: &RenderOptions) -> (Vec<Bounded>, usize) {
-    let up = normalize(scale(options.gravity_mps2, -1.0));
+    let up = normalize_or_keep(scale(options.gravity_mps2, -1.0));
     let scene = match options.scene {
         SceneChoice::BoardOnFloor => Scene::board_under(pose, &options.shape, up),
         SceneChoice::BodyOnly => Scene::default(),
@@ -590,7 +592,7 @@ pub fn render_depth_m(pose: &Pose, options: &RenderOptions) -> Vec<Option<f64>> 
     for v in 0..HEIGHT {
         for u in 0..WIDTH {
             let ray = k.ray(u as f64, v as f64);
-            let d = normalize(ray);
+            let d = normalize_or_keep(ray);
             let best = cast(&prims, d, f64::INFINITY);
             if !best.is_finite() {
                 continue;
@@ -817,40 +819,6 @@ pub fn render_fakenect_dir(
     fs::write(&tmp, index)?;
     fs::rename(tmp, dir.join("INDEX.txt"))?;
     Ok(rec)
-}
-
-fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn scale(a: [f64; 3], s: f64) -> [f64; 3] {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
-}
-fn normalize(a: [f64; 3]) -> [f64; 3] {
-    let n = norm(a);
-    if n > 0.0 {
-        scale(a, 1.0 / n)
-    } else {
-        a
-    }
-}
-fn reject(a: [f64; 3], unit: [f64; 3]) -> [f64; 3] {
-    sub(a, scale(unit, dot(a, unit)))
 }
 
 #[cfg(test)]

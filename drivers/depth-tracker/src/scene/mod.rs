@@ -30,48 +30,14 @@ pub const BOARD_LENGTH_M: f64 = BOARD_SIZE_M[0];
 /// The board's short side (the subject's front-back), m.
 pub const BOARD_WIDTH_M: f64 = BOARD_SIZE_M[1];
 
-/// Depth step of one raw unit at depth `z_m` (shared/docs/kinect-v1.md §3.3: ≈ 0.00307·z² m).
+/// Depth step of one raw unit at depth `z_m` (docs/spec/kinect-v1.md §3.3: ≈ 0.00307·z² m).
 pub fn depth_step_m(z_m: f64) -> f64 {
     0.00307 * z_m * z_m
 }
 
-pub(crate) type V3 = [f64; 3];
-
-pub(crate) fn dot(a: V3, b: V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-pub(crate) fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-pub(crate) fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-pub(crate) fn scale(a: V3, s: f64) -> V3 {
-    [a[0] * s, a[1] * s, a[2] * s]
-}
-pub(crate) fn cross(a: V3, b: V3) -> V3 {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-pub(crate) fn norm(a: V3) -> f64 {
-    dot(a, a).sqrt()
-}
-/// `None` for a (near) zero or non-finite vector.
-pub(crate) fn normalize(a: V3) -> Option<V3> {
-    let n = norm(a);
-    (n.is_finite() && n > 1e-12).then(|| scale(a, 1.0 / n))
-}
-/// `a` with its component along the unit vector `n` removed.
-pub(crate) fn reject(a: V3, n: V3) -> V3 {
-    sub(a, scale(n, dot(a, n)))
-}
 /// Angle between two unit vectors, degrees.
-pub fn angle_degs(a: V3, b: V3) -> f64 {
-    dot(a, b).clamp(-1.0, 1.0).acos().to_degrees()
-}
+pub use sesc_types::vec3::angle_degs;
+pub(crate) use sesc_types::vec3::{add, cross, dot, norm, normalize, reject, scale, sub, V3};
 
 /// Small deterministic PRNG (xorshift64*): RANSAC must give the same answer on the same frame.
 #[derive(Debug, Clone)]
