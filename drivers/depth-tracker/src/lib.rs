@@ -12,7 +12,8 @@
 //! 5. `joints` and `fit`: robust part centres moved from the surface to the joint centres, then
 //!    a kinematic skeleton with fixed bone lengths, joint limits and temporal smoothing.
 //!
-//! Test plumbing (`poses`: posture sets; `truth`: an oracle labeller; `forest::locate_shared_forest`)
+//! Test plumbing (`poses`: posture sets; `truth`: an oracle labeller; `heldout`: the held-out
+//! evaluation; `forest::locate_shared_forest`)
 //! is compiled only with the `testkit` feature, which the workspace's tests, benches and
 //! examples turn on; it is not part of the crate's API.
 //!
@@ -22,6 +23,7 @@ pub mod fit;
 pub mod forest;
 #[cfg(test)]
 mod forest_offsets;
+#[cfg(any(test, feature = "testkit"))]
 pub mod heldout;
 pub mod image;
 pub mod joints;
