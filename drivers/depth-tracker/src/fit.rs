@@ -32,6 +32,10 @@ pub struct FitConfig {
     /// row, replaces the length (warm-up frames that were wrong, a posture that hid a limb).
     pub recheck_samples: usize,
     pub recheck_tolerance: f64,
+    /// No output joint moves faster than this (m/s): a jump a body cannot make (a joint
+    /// relabelled elsewhere, a filter restarted after its gate) is followed at this speed.
+    /// Peak hand speeds in fast reaching are 1.5–3 m/s; `f64::INFINITY` turns it off.
+    pub max_speed_mps: f64,
     /// Confidence-weighted projection sweeps before the exact top-down pass.
     pub iterations: usize,
     /// The camera frame's up (recording-format.md: +y).
@@ -95,6 +99,7 @@ impl Default for FitConfig {
             sample_fallback_min_confidence: 0.1,
             recheck_samples: 90,
             recheck_tolerance: 0.15,
+            max_speed_mps: 3.5,
             iterations: 4,
             up: [0.0, 1.0, 0.0],
             knee_flexion_deg: [-5.0, 150.0],
@@ -224,6 +229,8 @@ pub struct FitCounters {
     pub implausible: [u64; 15],
     /// Frames a mid joint (elbow, knee) was placed by inverse kinematics.
     pub predicted: [u64; 15],
+    /// Frames a joint was held to [`FitConfig::max_speed_mps`].
+    pub speed_limited: [u64; 15],
 }
 
 /// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
@@ -395,6 +402,8 @@ pub struct SkeletonFitter {
     lengths: [Option<f64>; BONE_CLASSES],
     /// Per bone class, re-check windows in a row whose median disagreed with the fixed length.
     disagreements: [u32; BONE_CLASSES],
+    /// The joints given on the last frame (for the speed limit).
+    last_out: [Option<[f64; 3]>; 15],
     first_t: Option<f64>,
     last_t: Option<f64>,
     last_seen_t: Option<f64>,
@@ -471,6 +480,7 @@ impl SkeletonFitter {
             samples: Default::default(),
             lengths: [None; BONE_CLASSES],
             disagreements: [0; BONE_CLASSES],
+            last_out: [None; 15],
             first_t: None,
             last_t: None,
             last_seen_t: None,
@@ -589,11 +599,24 @@ impl SkeletonFitter {
             present[PELVIS] = true;
         }
         self.fit(&mut x, &w, &present);
+        // no joint moves faster than a body can: a jump is followed at the speed limit
+        let max_step = self.config.max_speed_mps * dt;
+        for j in 0..15 {
+            if let (true, Some(prev)) = (present[j], self.last_out[j]) {
+                let d = sub(x[j], prev);
+                let n = norm(d);
+                if dt > 0.0 && n > max_step {
+                    x[j] = add(prev, scale(d, max_step / n));
+                    self.counters.speed_limited[j] += 1;
+                }
+            }
+        }
         for j in 0..15 {
             if present[j] {
                 out.joints[j] = Some(x[j]);
             }
         }
+        self.last_out = out.joints;
         for (k, &(r, m, e, ..)) in LIMBS.iter().enumerate() {
             if present[r] && present[m] && present[e] {
                 let axis = normalize(sub(x[e], x[r]));

@@ -404,3 +404,44 @@ fn a_shank_fixed_wrong_at_warm_up_is_corrected_as_postures_change() {
     let thigh = f.bone_lengths()[BoneClass::Thigh as usize].unwrap();
     assert!((thigh - dist(pose[Joint::LeftHip], pose[Joint::LeftKnee])).abs() < 0.01);
 }
+
+#[test]
+fn no_joint_jumps_farther_than_a_body_can_move_in_a_frame() {
+    let pose = pose();
+    let hand = Joint::LeftHand as usize;
+    let run = |config: FitConfig| {
+        let mut noise = Noise(31);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        // the hand relabelled 60 cm away for good (the gates accept it after a few frames)
+        let mut moved = pose;
+        moved[Joint::LeftHand][1] += 0.6;
+        let mut prev = f.update_joints(&noise.raw(&pose, 0.0), t).joints[hand].unwrap();
+        t += DT;
+        let mut worst: f64 = 0.0;
+        for _ in 0..30 {
+            let e = f.update_joints(&noise.raw(&moved, 0.0), t);
+            t += DT;
+            if let Some(p) = e.joints[hand] {
+                worst = worst.max(dist(p, prev));
+                prev = p;
+            }
+        }
+        worst
+    };
+    let limited = run(FitConfig::default());
+    let max = FitConfig::default().max_speed_mps * DT;
+    assert!(
+        limited <= max + 1e-9,
+        "largest step {:.0} mm",
+        limited * 1e3
+    );
+    let free = run(FitConfig {
+        max_speed_mps: f64::INFINITY,
+        ..FitConfig::default()
+    });
+    assert!(
+        free > 2.0 * max,
+        "without the limit the hand leaps {:.0} mm",
+        free * 1e3
+    );
+}
