@@ -13,15 +13,19 @@ use serde_json::{json, Value};
 
 use crate::daemon::clock::{Clock, ManualClock};
 use crate::daemon::config::DaemonConfig;
-use crate::daemon::interfaces::{CommandRequest, Publisher};
 use crate::daemon::live::LiveSignalPath;
 use crate::daemon::recorder::SessionRecorder;
-use crate::daemon::source::{SourceEvent, TareRequest};
+use crate::daemon::sources::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
+use crate::daemon::status::{
+    CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
+    Status,
+};
 use crate::pipeline::Tick;
-use crate::protocol::{Command, ProtocolError, ServerMessage, Stream};
+use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
-use crate::recording::{Header, Subject};
+use crate::recording::{Header, RecordingError, Subject};
+use crate::server::{CommandRequest, Publisher};
 use crate::store::{Store, SubjectRecord};
 
 /// Messages from the daemon's main thread.
@@ -31,16 +35,6 @@ pub enum Control {
     Stop,
     /// SIGHUP: new settings for what can change while running.
     Reload(Box<DaemonConfig>),
-}
-
-/// Counters for `status`.
-#[derive(Debug, Default, Clone, serde::Serialize)]
-pub struct PipelineCounters {
-    pub board_samples: u64,
-    pub skeleton_frames: u64,
-    pub accel_samples: u64,
-    pub ticks: u64,
-    pub skeletons_without_camera_pose: u64,
 }
 
 pub struct DaemonPipeline {
@@ -63,7 +57,7 @@ pub struct DaemonPipeline {
     counters: PipelineCounters,
     ticks: Vec<Tick>,
     effects: Vec<Effect>,
-    sources: Vec<(String, bool, String)>,
+    sources: Vec<SourceStatus>,
     /// The board source's tare request, when a board is configured.
     tare: Option<TareRequest>,
     /// The configuration or a recording gave the camera pose (estimates are then ignored).
@@ -156,12 +150,8 @@ impl DaemonPipeline {
     }
 
     /// Lets the `tare` command reach the board source.
-    pub fn set_tare_request(&mut self, tare: TareRequest) {
+    pub(crate) fn set_tare_request(&mut self, tare: TareRequest) {
         self.tare = Some(tare);
-    }
-
-    pub fn state(&self) -> crate::protocol::DaemonState {
-        self.machine.state()
     }
 
     /// Looks the subject up in the store (profile, body data) and hands it to the machine;
@@ -221,7 +211,7 @@ impl DaemonPipeline {
         self.apply_effects();
     }
 
-    pub fn handle_event(&mut self, event: SourceEvent) {
+    pub(crate) fn handle_event(&mut self, event: SourceEvent) {
         if self.publisher.wants(Stream::Raw) {
             if let Some(m) = raw_message(&event) {
                 self.publisher.publish(&m);
@@ -270,6 +260,10 @@ impl DaemonPipeline {
                 tracing::warn!("{source}: disconnected ({reason})");
                 self.set_source(source, false, reason);
             }
+            SourceEvent::Tare { source, detail } => {
+                tracing::info!("{source}: {detail}");
+                self.set_source_detail(source, detail);
+            }
             SourceEvent::Ended { source } => {
                 tracing::info!("{source}: ended");
                 self.set_source(source, false, "ended");
@@ -305,16 +299,31 @@ impl DaemonPipeline {
         self.camera_estimate = Some(*c);
     }
 
-    fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
-        match self.sources.iter_mut().find(|s| s.0 == name) {
-            Some(s) => {
-                s.1 = connected;
-                s.2 = detail.to_string();
+    /// The status entry of source `name` (added, connected, on its first event).
+    fn source_status(&mut self, name: &str) -> &mut SourceStatus {
+        let i = match self.sources.iter().position(|s| s.source == name) {
+            Some(i) => i,
+            None => {
+                self.sources.push(SourceStatus {
+                    source: name.to_string(),
+                    connected: true,
+                    detail: String::new(),
+                });
+                self.sources.len() - 1
             }
-            None => self
-                .sources
-                .push((name.to_string(), connected, detail.to_string())),
-        }
+        };
+        &mut self.sources[i]
+    }
+
+    fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
+        let s = self.source_status(name);
+        s.connected = connected;
+        s.detail = detail.to_string();
+    }
+
+    /// A note from a source that does not change whether it streams (a tare's outcome).
+    fn set_source_detail(&mut self, name: &str, detail: &str) {
+        self.source_status(name).detail = detail.to_string();
     }
 
     fn keep_pre_roll(&mut self, event: SourceEvent) {
@@ -332,7 +341,7 @@ impl DaemonPipeline {
     }
 
     /// Runs the signal path up to the clock's now and the machine over the new ticks.
-    pub fn advance(&mut self) {
+    pub(crate) fn advance(&mut self) {
         let now = self.clock.now_s();
         self.signal.advance(now, &mut self.ticks);
         self.process_ticks();
@@ -342,7 +351,7 @@ impl DaemonPipeline {
     }
 
     /// Flushes the signal path (a replay ended and nothing more will come).
-    pub fn finish_signal(&mut self) {
+    pub(crate) fn finish_signal(&mut self) {
         self.signal.finish(&mut self.ticks);
         self.process_ticks();
     }
@@ -360,7 +369,7 @@ impl DaemonPipeline {
         self.apply_effects();
     }
 
-    fn start_recording(&mut self, t0_hint: f64) -> Result<std::path::PathBuf, String> {
+    fn start_recording(&mut self, t0_hint: f64) -> Result<std::path::PathBuf, RecordingError> {
         if let Some(r) = &self.recorder {
             return Ok(r.path().to_path_buf());
         }
@@ -381,8 +390,7 @@ impl DaemonPipeline {
             &header,
             t0,
             self.config.recording.flush_interval_s,
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         for e in self.pre_roll.drain(..) {
             r.write_event(&e);
         }
@@ -430,7 +438,7 @@ impl DaemonPipeline {
                         }
                     }
                 }
-                Effect::SessionEnded { summary, .. } => self.end_session(summary),
+                Effect::SessionEnded { summary, .. } => self.end_session(SessionEnd::Left(summary)),
                 Effect::Identified { mut profile } => {
                     let recording = self
                         .recorder
@@ -451,105 +459,107 @@ impl DaemonPipeline {
         }
     }
 
-    fn end_session(&mut self, mut summary: Value) {
+    fn end_session(&mut self, end: SessionEnd) {
+        let mut summary = SessionSummary::new(end);
         if !self.recording_on_demand {
             if let Some((path, records)) = self.stop_recording() {
-                summary["recording"] = json!(path.display().to_string());
-                summary["recorded_records"] = json!(records);
+                summary.recording = Some(path.display().to_string());
+                summary.recorded_records = Some(records);
             }
         }
         if let (Some(store), Some(id)) = (self.store.as_mut(), self.session_id.take()) {
-            if let Err(e) = store.end_session(id, &now_rfc3339(), &summary) {
+            if let Err(e) = store.end_session(id, &now_rfc3339(), &summary.to_value()) {
                 tracing::error!("store: {e}");
             }
         }
     }
 
-    pub fn handle_command(&mut self, req: CommandRequest) {
-        let result = self.command(&req.command);
+    pub(crate) fn handle_command(&mut self, req: CommandRequest) {
+        let result = self.command(&req.command).map(|r| r.to_value());
         let _ = req.reply.send(result);
     }
 
-    fn command(&mut self, cmd: &Command) -> Result<Value, ProtocolError> {
+    /// The one command dispatcher: every command a client can send, answered here.
+    fn command(&mut self, cmd: &Command) -> Result<Reply, ProtocolError> {
         match cmd {
+            Command::Status => Ok(Reply::Status(Box::new(self.status()))),
             Command::SelectSubject { subject } => {
                 self.subject_selected = true;
                 self.select_subject(subject, None);
-                Ok(self.status())
+                Ok(Reply::Status(Box::new(self.status())))
             }
+            Command::StartCalibration => self.machine_command(|m, e| m.start_calibration(false, e)),
+            Command::RestartCalibration => {
+                self.machine_command(|m, e| m.start_calibration(true, e))
+            }
+            Command::CancelCalibration => self.machine_command(|m, e| m.cancel_calibration(e)),
+            Command::SetModel { model } => self.machine_command(|m, e| m.set_model(*model, e)),
             Command::StartRecording => {
                 self.recording_on_demand = true;
                 let now = self.clock.now_s();
                 self.start_recording(now)
-                    .map(|p| json!({ "recording": p.display().to_string() }))
-                    .map_err(|e| ProtocolError::new("internal", e))
+                    .map(|p| Reply::RecordingStarted {
+                        recording: p.display().to_string(),
+                    })
+                    .map_err(|e| ProtocolError::new("internal", e.to_string()))
             }
             Command::StopRecording => {
                 self.recording_on_demand = false;
                 match self.stop_recording() {
-                    Some((p, n)) => {
-                        Ok(json!({ "recording": p.display().to_string(), "records": n }))
-                    }
+                    Some((p, records)) => Ok(Reply::RecordingStopped {
+                        recording: p.display().to_string(),
+                        records,
+                    }),
                     None => Err(ProtocolError::new("wrong_state", "not recording")),
                 }
             }
-            Command::Status => Ok(self.status()),
             Command::Tare => match (&self.tare, self.machine.state()) {
                 (None, _) => Err(ProtocolError::new(
                     "wrong_state",
                     "no Balance Board is configured",
                 )),
-                (Some(_), s) if s != crate::protocol::DaemonState::Idle => Err(ProtocolError::new(
+                (Some(_), s) if s != DaemonState::Idle => Err(ProtocolError::new(
                     "wrong_state",
                     "someone is on the board: the tare needs it empty for 2 s",
                 )),
                 (Some(t), _) => {
                     t.request();
-                    Ok(
-                        json!({ "tare": "requested: keep the board empty for 2 s (see status.sources)" }),
-                    )
+                    Ok(Reply::TareRequested {
+                        tare: "requested: keep the board empty for 2 s (see status.sources)".into(),
+                    })
                 }
             },
-            other => {
-                let mut effects = std::mem::take(&mut self.effects);
-                let r = self.machine.on_command(other, &mut effects);
-                self.effects = effects;
-                self.apply_effects();
-                r
-            }
         }
     }
 
-    pub fn status(&self) -> Value {
-        let mut s = self.machine.status();
-        s["recording"] = json!(self
-            .recorder
-            .as_ref()
-            .map(|r| r.path().display().to_string()));
-        s["counters"] = json!(self.counters);
-        s["sources"] = self
-            .sources
-            .iter()
-            .map(|(n, c, d)| json!({ "source": n, "connected": c, "detail": d }))
-            .collect();
-        s["camera"] = match (&self.header.camera.pose_in_board, &self.camera_estimate) {
-            (None, _) => Value::Null,
-            (Some(p), Some(e)) if !self.camera_pose_given => json!({
-                "from": "scene",
-                "rotation": p.rotation,
-                "translation_m": p.translation_m,
-                "height_above_floor_m": e.height_above_floor_m,
-                "pitch_degs": e.pitch_degs,
-                "roll_degs": e.roll_degs,
-                "board_found": e.board_found,
-            }),
-            (Some(p), _) => json!({
-                "from": "configuration",
-                "rotation": p.rotation,
-                "translation_m": p.translation_m,
-            }),
+    /// A command the state machine answers; its effects are applied.
+    fn machine_command(
+        &mut self,
+        f: impl FnOnce(&mut StateMachine, &mut Vec<Effect>) -> Result<MachineStatus, ProtocolError>,
+    ) -> Result<Reply, ProtocolError> {
+        let mut effects = std::mem::take(&mut self.effects);
+        let r = f(&mut self.machine, &mut effects);
+        self.effects = effects;
+        self.apply_effects();
+        r.map(Reply::Machine)
+    }
+
+    pub(crate) fn status(&self) -> Status {
+        let camera = match (&self.header.camera.pose_in_board, &self.camera_estimate) {
+            (None, _) => None,
+            (Some(p), Some(e)) if !self.camera_pose_given => Some(CameraStatus::scene(p, e)),
+            (Some(p), _) => Some(CameraStatus::configuration(p)),
         };
-        s
+        Status {
+            machine: self.machine.status(),
+            recording: self
+                .recorder
+                .as_ref()
+                .map(|r| r.path().display().to_string()),
+            counters: self.counters.clone(),
+            sources: self.sources.clone(),
+            camera,
+        }
     }
 
     fn reload(&mut self, config: DaemonConfig) {
@@ -571,9 +581,11 @@ impl DaemonPipeline {
     }
 
     /// Ends what is open: the session (stored as ended) and the recording.
-    pub fn shutdown(&mut self) {
-        if self.machine.state() != crate::protocol::DaemonState::Idle {
-            self.end_session(json!({ "ended_by": "daemon shutdown" }));
+    pub(crate) fn shutdown(&mut self) {
+        if self.machine.state() != DaemonState::Idle {
+            self.end_session(SessionEnd::Interrupted {
+                ended_by: "daemon shutdown".into(),
+            });
         }
         self.recording_on_demand = false;
         self.stop_recording();
