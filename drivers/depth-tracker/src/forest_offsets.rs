@@ -32,7 +32,14 @@ fn options(seed: u64) -> RenderOptions {
 }
 
 fn tracker(forest: &Arc<Forest>, offsets: [JointOffset; 15]) -> Tracker {
-    let mut t = Tracker::new(forest.clone(), TrackerSettings::default());
+    // the postures here change from one frame to the next (a teleport no body makes): the
+    // fitter's speed limit would measure its own catching up, not the offsets
+    let mut t = Tracker::new(forest.clone(), TrackerSettings::default()).with_fit_config(
+        crate::fit::FitConfig {
+            max_speed_mps: f64::INFINITY,
+            ..crate::fit::FitConfig::default()
+        },
+    );
     t.push_accel(options(0).gravity_mps2);
     t.set_joint_offsets(offsets);
     t
