@@ -4,7 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use kinect_v1::render::{render_fakenect_dir, Pose, RenderOptions, TRUTH_FILE};
+use kinect_v1::render::{
+    render_fakenect_dir, Artefacts, Pose, RenderOptions, Scene, SceneChoice, TRUTH_FILE,
+};
 use kinect_v1::Intrinsics;
 use sesc::recording::{CameraPose, Record, RecordingReader, SkeletonFrame};
 
@@ -34,7 +36,9 @@ pub struct RenderArgs {
     #[arg(value_name = "DIR")]
     pub output: PathBuf,
     /// Pose the body from a recording's skeleton frames (all 15 canonical joints, camera
-    /// frame) instead of a built-in scenario; its header's camera pose sets the floor.
+    /// frame) instead of a built-in scenario. The room is fixed by its header's
+    /// `camera.pose_in_board`: the floor and the board (its real size, on the floor, centred at
+    /// the board frame's origin) stay put whatever the feet do.
     #[arg(long, value_name = "REC")]
     pub from: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "standing")]
@@ -62,6 +66,44 @@ pub struct RenderArgs {
     pub dropout: f64,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// With --from: render the floor without the board.
+    #[arg(long)]
+    pub no_board: bool,
+    /// Add the Kinect v1's artefacts: the IR shadow band (projector 7.5 cm to the camera's
+    /// −x), lost and flying pixels at depth edges, holes, depth noise σ = 1.425e-3·z² m
+    /// (Khoshelham & Oude Elberink 2012). The --no-* flags switch single ones off again.
+    #[arg(long)]
+    pub kinect_artefacts: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_shadow: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_edge_artefacts: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_holes: bool,
+    #[arg(long, requires = "kinect_artefacts")]
+    pub no_z2_noise: bool,
+}
+
+/// The artefacts the flags ask for.
+fn artefacts(args: &RenderArgs) -> Artefacts {
+    if !args.kinect_artefacts {
+        return Artefacts::NONE;
+    }
+    let mut a = Artefacts::KINECT_V1;
+    if args.no_shadow {
+        a.projector_x_m = None;
+    }
+    if args.no_edge_artefacts {
+        a.edge_dropout = 0.0;
+        a.flying = 0.0;
+    }
+    if args.no_holes {
+        a.holes_per_frame = 0;
+    }
+    if args.no_z2_noise {
+        a.noise_z2_per_m = 0.0;
+    }
+    a
 }
 
 fn check_positive(name: &str, v: f64) -> CliResult<()> {
@@ -183,13 +225,26 @@ pub fn run_render(args: RenderArgs) -> CliResult<()> {
         dropout: args.dropout,
         seed: args.seed,
         frame_interval_s: 1.0 / args.fps,
+        artefacts: artefacts(&args),
         ..RenderOptions::default()
     };
     let poses = match &args.from {
         Some(path) => {
             let (poses, camera) = recording_poses(path, &args)?;
-            if let Some(c) = camera {
-                options.gravity_mps2 = c.gravity_in_camera(GRAVITY_MPS2);
+            match camera {
+                Some(c) => {
+                    options.gravity_mps2 = c.gravity_in_camera(GRAVITY_MPS2);
+                    options.scene = SceneChoice::Fixed(Scene::from_pose_in_board(
+                        c.rotation,
+                        c.translation_m,
+                        !args.no_board,
+                    ));
+                }
+                None => eprintln!(
+                    "{}: no camera.pose_in_board in the header: the board is placed under \
+                     the feet of every frame",
+                    path.display()
+                ),
             }
             poses
         }
@@ -268,7 +323,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     use depth_tracker::Tracker;
     use kinect_v1::fakenect_dir::{FakenectDir, FakenectRecord};
     use kinect_v1::render::RenderedRecording;
-    use sesc::daemon::sources::kinect::{camera_estimate, skeleton_frame};
+    use sesc::daemon::sources::kinect::skeleton_frame;
     use sesc::recording::{AccelSample, Header, RecordingWriter};
 
     let settings = kinect_settings(args.config.as_deref(), args.forest.as_deref())?;
@@ -302,13 +357,13 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
             FakenectRecord::Depth { raw, timestamp, .. } => {
                 let out = tracker.track(&raw, t);
                 if let Some(c) = &out.camera {
-                    camera = Some(camera_estimate(c));
+                    camera = Some(*c);
                 }
                 if let Some(s) = &out.skeleton {
                     let mut f = skeleton_frame(t, s);
                     f.device_t = Some(timestamp as f64);
                     if let Some(truth) = truth.as_ref().and_then(|tr| tr.frames.get(frames)) {
-                        for (i, j) in kinect_v1::render::Joint::ALL.iter().enumerate() {
+                        for (i, j) in kinect_v1::render::Joint::CANONICAL.iter().enumerate() {
                             match (f.joints[i], truth.joints.get(j.name())) {
                                 (Some(p), Some(q)) => {
                                     let d = ((p[0] - q[0]).powi(2)
@@ -359,7 +414,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     }
     if truth.is_some() {
         println!("joint            rms_mm  max_mm  missing");
-        for (i, j) in kinect_v1::render::Joint::ALL.iter().enumerate() {
+        for (i, j) in kinect_v1::render::Joint::CANONICAL.iter().enumerate() {
             let rms = (errors.sum_sq[i] / errors.n[i].max(1) as f64).sqrt() * 1000.0;
             println!(
                 "{:<16} {:>6.1} {:>7.1} {:>8}",

@@ -10,8 +10,8 @@
 
 use kinect_v1::render::Joint;
 
-use crate::joints::v3::{add, dot, finite, mid, norm, normalize, scale, sub};
 use crate::joints::{JointEstimate, RawJoints};
+use sesc_types::vec3::{add, dot, finite, mid, norm, normalize_or_keep, scale, sub};
 
 /// Fitter settings. Angles in degrees.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,6 +27,15 @@ pub struct FitConfig {
     /// at least `sample_fallback_min_confidence` confident instead.
     pub warmup_fallback_factor: f64,
     pub sample_fallback_min_confidence: f64,
+    /// Once fixed, each bone class is re-checked on windows of this many confident samples: a
+    /// window median off by more than `recheck_tolerance` (a share of the length), twice in a
+    /// row, replaces the length (warm-up frames that were wrong, a posture that hid a limb).
+    pub recheck_samples: usize,
+    pub recheck_tolerance: f64,
+    /// No output joint moves faster than this (m/s): a jump a body cannot make (a joint
+    /// relabelled elsewhere, a filter restarted after its gate) is followed at this speed.
+    /// Peak hand speeds in fast reaching are 1.5–3 m/s; `f64::INFINITY` turns it off.
+    pub max_speed_mps: f64,
     /// Confidence-weighted projection sweeps before the exact top-down pass.
     pub iterations: usize,
     /// The camera frame's up (recording-format.md: +y).
@@ -88,6 +97,9 @@ impl Default for FitConfig {
             sample_min_confidence: 0.5,
             warmup_fallback_factor: 2.0,
             sample_fallback_min_confidence: 0.1,
+            recheck_samples: 90,
+            recheck_tolerance: 0.15,
+            max_speed_mps: 3.5,
             iterations: 4,
             up: [0.0, 1.0, 0.0],
             knee_flexion_deg: [-5.0, 150.0],
@@ -112,7 +124,7 @@ impl Default for FitConfig {
     }
 }
 
-/// The fitted skeleton of one frame, `Joint::ALL` order (camera frame, m).
+/// The fitted skeleton of one frame, `Joint::CANONICAL` order (camera frame, m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SkeletonEstimate {
     pub joints: [Option<[f64; 3]>; 15],
@@ -217,6 +229,8 @@ pub struct FitCounters {
     pub implausible: [u64; 15],
     /// Frames a mid joint (elbow, knee) was placed by inverse kinematics.
     pub predicted: [u64; 15],
+    /// Frames a joint was held to [`FitConfig::max_speed_mps`].
+    pub speed_limited: [u64; 15],
 }
 
 /// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
@@ -226,7 +240,7 @@ pub fn two_link_mid(r: [f64; 3], e: [f64; 3], l1: f64, l2: f64, bend: [f64; 3]) 
     let d = sub(e, r);
     let n = norm(d);
     if n < 1e-9 {
-        return add(r, scale(normalize(bend), l1));
+        return add(r, scale(normalize_or_keep(bend), l1));
     }
     let axis = scale(d, 1.0 / n);
     if n >= l1 + l2 {
@@ -246,7 +260,7 @@ pub fn two_link_mid(r: [f64; 3], e: [f64; 3], l1: f64, l2: f64, bend: [f64; 3]) 
         };
         perp = sub(t, scale(axis, dot(t, axis)));
     }
-    add(add(r, scale(axis, a)), scale(normalize(perp), h))
+    add(add(r, scale(axis, a)), scale(normalize_or_keep(perp), h))
 }
 
 /// Constant-velocity Kalman filter of one joint (the three axes share the covariance).
@@ -386,6 +400,10 @@ pub struct SkeletonFitter {
     /// Bone length samples and the lower confidence of their two ends.
     samples: [Vec<(f64, f64)>; BONE_CLASSES],
     lengths: [Option<f64>; BONE_CLASSES],
+    /// Per bone class, re-check windows in a row whose median disagreed with the fixed length.
+    disagreements: [u32; BONE_CLASSES],
+    /// The joints given on the last frame (for the speed limit).
+    last_out: [Option<[f64; 3]>; 15],
     first_t: Option<f64>,
     last_t: Option<f64>,
     last_seen_t: Option<f64>,
@@ -404,6 +422,24 @@ fn median(v: &[f64]) -> f64 {
         s[n / 2]
     } else {
         0.5 * (s[n / 2 - 1] + s[n / 2])
+    }
+}
+
+/// The median of the samples within 3 median absolute deviations (scaled to σ) of the median:
+/// a few mislabelled frames (a foot found on the board's edge) do not move it.
+fn robust_median(v: &[f64]) -> f64 {
+    let m = median(v);
+    let dev: Vec<f64> = v.iter().map(|x| (x - m).abs()).collect();
+    let mad = 1.4826 * median(&dev);
+    let kept: Vec<f64> = v
+        .iter()
+        .copied()
+        .filter(|x| (x - m).abs() <= 3.0 * mad.max(0.005))
+        .collect();
+    if kept.is_empty() {
+        m
+    } else {
+        median(&kept)
     }
 }
 
@@ -429,9 +465,9 @@ fn clamp_elevation(
     let hc = h.clamp(min_up, max_up);
     let horiz = sub(d, scale(up, h));
     let horiz = if norm(horiz) > 1e-9 {
-        normalize(horiz)
+        normalize_or_keep(horiz)
     } else {
-        normalize(sub(fallback, scale(up, dot(fallback, up))))
+        normalize_or_keep(sub(fallback, scale(up, dot(fallback, up))))
     };
     add(scale(horiz, (1.0 - hc * hc).max(0.0).sqrt()), scale(up, hc))
 }
@@ -443,6 +479,8 @@ impl SkeletonFitter {
             filters: [JointFilter::default(); 15],
             samples: Default::default(),
             lengths: [None; BONE_CLASSES],
+            disagreements: [0; BONE_CLASSES],
+            last_out: [None; 15],
             first_t: None,
             last_t: None,
             last_seen_t: None,
@@ -561,18 +599,31 @@ impl SkeletonFitter {
             present[PELVIS] = true;
         }
         self.fit(&mut x, &w, &present);
+        // no joint moves faster than a body can: a jump is followed at the speed limit
+        let max_step = self.config.max_speed_mps * dt;
+        for j in 0..15 {
+            if let (true, Some(prev)) = (present[j], self.last_out[j]) {
+                let d = sub(x[j], prev);
+                let n = norm(d);
+                if dt > 0.0 && n > max_step {
+                    x[j] = add(prev, scale(d, max_step / n));
+                    self.counters.speed_limited[j] += 1;
+                }
+            }
+        }
         for j in 0..15 {
             if present[j] {
                 out.joints[j] = Some(x[j]);
             }
         }
+        self.last_out = out.joints;
         for (k, &(r, m, e, ..)) in LIMBS.iter().enumerate() {
             if present[r] && present[m] && present[e] {
-                let axis = normalize(sub(x[e], x[r]));
+                let axis = normalize_or_keep(sub(x[e], x[r]));
                 let off = sub(x[m], x[r]);
                 let across = sub(off, scale(axis, dot(off, axis)));
                 if norm(across) > 1e-3 {
-                    self.bends[k] = Some(normalize(across));
+                    self.bends[k] = Some(normalize_or_keep(across));
                 }
             }
         }
@@ -646,7 +697,7 @@ impl SkeletonFitter {
         confidence: &mut [f64; 15],
         dt: f64,
     ) {
-        let up = normalize(self.config.up);
+        let up = normalize_or_keep(self.config.up);
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         let (ls, rs) = (Joint::LeftShoulder as usize, Joint::RightShoulder as usize);
         let lat = if present[lh] && present[rh] {
@@ -656,9 +707,9 @@ impl SkeletonFitter {
         } else {
             [1.0, 0.0, 0.0]
         };
-        let lateral = normalize(sub(lat, scale(up, dot(lat, up))));
+        let lateral = normalize_or_keep(sub(lat, scale(up, dot(lat, up))));
         // the subject's front, as in the fit's knee limit
-        let forward = crate::joints::v3::cross(up, lateral);
+        let forward = sesc_types::vec3::cross(up, lateral);
         for (k, &(r, m, e, upper, lower, knee)) in LIMBS.iter().enumerate() {
             let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
             else {
@@ -700,16 +751,35 @@ impl SkeletonFitter {
         };
         for (a, b, class) in BONES {
             let k = class as usize;
-            if self.lengths[k].is_some() {
-                continue;
-            }
             if let (Some((pa, ca)), Some((pb, cb))) = (node(a), node(b)) {
-                self.samples[k].push((norm(sub(pb, pa)), ca.min(cb)));
+                // once fixed, only confident samples, for the re-check
+                if self.lengths[k].is_none() || ca.min(cb) >= c.sample_min_confidence {
+                    self.samples[k].push((norm(sub(pb, pa)), ca.min(cb)));
+                }
             }
         }
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
         for k in 0..BONE_CLASSES {
-            if self.lengths[k].is_some() || elapsed < c.warmup_s {
+            if let Some(len) = self.lengths[k] {
+                // re-checked as postures change: a window of confident samples whose median
+                // disagrees with the fixed length, twice in a row, replaces it
+                if self.samples[k].len() >= c.recheck_samples {
+                    let v: Vec<f64> = self.samples[k].iter().map(|s| s.0).collect();
+                    let m = robust_median(&v);
+                    if (m - len).abs() > c.recheck_tolerance * len {
+                        self.disagreements[k] += 1;
+                        if self.disagreements[k] >= 2 {
+                            self.lengths[k] = Some(m);
+                            self.disagreements[k] = 0;
+                        }
+                    } else {
+                        self.disagreements[k] = 0;
+                    }
+                    self.samples[k].clear();
+                }
+                continue;
+            }
+            if elapsed < c.warmup_s {
                 continue;
             }
             let confident: Vec<f64> = self.samples[k]
@@ -731,8 +801,8 @@ impl SkeletonFitter {
             } else {
                 continue;
             };
-            self.lengths[k] = Some(median(&chosen));
-            self.samples[k] = Vec::new();
+            self.lengths[k] = Some(robust_median(&chosen));
+            self.samples[k].clear();
         }
     }
 
@@ -759,7 +829,7 @@ impl SkeletonFitter {
             }
         }
         // the body frame of the projected skeleton, for the knee's flexion sign
-        let up = normalize(c.up);
+        let up = normalize_or_keep(c.up);
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         let (ls, rs) = (Joint::LeftShoulder as usize, Joint::RightShoulder as usize);
         let lat = if present[lh] && present[rh] {
@@ -769,8 +839,8 @@ impl SkeletonFitter {
         } else {
             [1.0, 0.0, 0.0]
         };
-        let lateral = normalize(sub(lat, scale(up, dot(lat, up))));
-        let forward = crate::joints::v3::cross(up, lateral);
+        let lateral = normalize_or_keep(sub(lat, scale(up, dot(lat, up))));
+        let forward = sesc_types::vec3::cross(up, lateral);
         let deg = f64::to_radians;
         for (a, b, class) in BONES {
             if !(present[a] && present[b]) {
@@ -787,7 +857,7 @@ impl SkeletonFitter {
                 // both hips at once, symmetric about the pelvis, so that the pelvis stays
                 // their midpoint and torso–pelvis keeps its length
                 if b == lh {
-                    let u = normalize(sub(x[rh], x[lh]));
+                    let u = normalize_or_keep(sub(x[rh], x[lh]));
                     x[lh] = sub(x[a], scale(u, len));
                     x[rh] = add(x[a], scale(u, len));
                 }
@@ -814,7 +884,7 @@ impl SkeletonFitter {
                         rh
                     };
                     if present[hip] {
-                        let thigh = normalize(sub(x[a], x[hip]));
+                        let thigh = normalize_or_keep(sub(x[a], x[hip]));
                         dir = limit_flexion(
                             thigh,
                             dir,
@@ -831,7 +901,7 @@ impl SkeletonFitter {
                         rs
                     };
                     if present[sh] {
-                        let upper = normalize(sub(x[a], x[sh]));
+                        let upper = normalize_or_keep(sub(x[a], x[sh]));
                         dir = limit_flexion(
                             upper,
                             dir,
@@ -858,7 +928,7 @@ fn limit_flexion(a: [f64; 3], b: [f64; 3], towards: [f64; 3], min: f64, max: f64
     if norm(perp) < 1e-9 {
         return b; // straight (or folded back exactly): no plane to rotate in
     }
-    let e = normalize(perp);
+    let e = normalize_or_keep(perp);
     let sign = if norm(towards) == 0.0 || dot(e, towards) >= 0.0 {
         1.0
     } else {
@@ -904,8 +974,8 @@ pub(crate) mod tests {
             (Joint::LeftShoulder, Joint::LeftElbow, Joint::LeftHand),
             (Joint::RightShoulder, Joint::RightElbow, Joint::RightHand),
         ] {
-            let up = normalize([0.0, -0.707, -0.707]);
-            let fore = normalize([0.0, -0.5, -0.866]);
+            let up = normalize_or_keep([0.0, -0.707, -0.707]);
+            let fore = normalize_or_keep([0.0, -0.5, -0.866]);
             p[e] = add(p[s], scale(up, 0.293));
             p[h] = add(p[e], scale(fore, 0.274));
         }
@@ -1037,7 +1107,7 @@ pub(crate) mod tests {
 
     fn table(cases: &[Case]) {
         let mut s = format!("{:<28}", "case (cm) fit/raw/surface");
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             s += &format!(" {:>8}", &j.name()[..j.name().len().min(8)]);
         }
         s += "     mean      max\n";
@@ -1086,7 +1156,7 @@ pub(crate) mod tests {
         for c in &cases {
             if c.name.contains("2.0m") {
                 // feet out of view: absent, not wrong
-                for j in Joint::ALL {
+                for j in Joint::CANONICAL {
                     let foot = matches!(j, Joint::LeftFoot | Joint::RightFoot);
                     assert_eq!(
                         c.fit_err[j as usize].is_finite(),
@@ -1300,8 +1370,8 @@ pub(crate) mod tests {
 
     fn knee_flexion_deg(e: &SkeletonEstimate, hip: Joint, knee: Joint, foot: Joint) -> f64 {
         let j = |x: Joint| e.joints[x as usize].unwrap();
-        let thigh = normalize(sub(j(knee), j(hip)));
-        let shank = normalize(sub(j(foot), j(knee)));
+        let thigh = normalize_or_keep(sub(j(knee), j(hip)));
+        let shank = normalize_or_keep(sub(j(foot), j(knee)));
         let theta = dot(thigh, shank).clamp(-1.0, 1.0).acos().to_degrees();
         // the subject's front is −z here: a shank turned to −z is hyper-extended
         let perp = sub(shank, scale(thigh, dot(thigh, shank)));
@@ -1337,14 +1407,14 @@ pub(crate) mod tests {
         assert!((flex - -5.0).abs() < 0.5, "left knee flexion {flex}°");
         let j = |x: Joint| e.joints[x as usize].unwrap();
         assert!(j(Joint::RightKnee)[1] <= j(Joint::RightHip)[1] + 1e-9);
-        let head = normalize(sub(j(Joint::Head), j(Joint::Neck)));
+        let head = normalize_or_keep(sub(j(Joint::Head), j(Joint::Neck)));
         assert!(head[1] >= 60f64.to_radians().cos() - 1e-9, "head {head:?}");
         // the normal stance is left alone (knee flexion ≈ 5°, inside the range)
         let mut f = SkeletonFitter::new(FitConfig::default());
         for k in 0..30 {
             e = f.update_joints(&raw_from_pose(&pose, 0.0, &mut seed), k as f64 * DT);
         }
-        for j in Joint::ALL {
+        for j in Joint::CANONICAL {
             assert!(
                 norm(sub(e.joints[j as usize].unwrap(), pose[j])) < 1e-6,
                 "{j:?} moved"

@@ -11,14 +11,7 @@ use kinect_v1::render::{render_raw, Joint, Pose, RenderOptions};
 
 const DT: f64 = 1.0 / 30.0;
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    let d = sub(a, b);
-    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
-}
+use sesc_types::vec3::{dist, sub};
 
 /// The fitter's behaviour before this work: no limb gates, no mid prediction, no adaptive
 /// smoothing.
@@ -371,5 +364,77 @@ fn a_held_posture_is_tracked_steadily_with_the_real_forest() {
     assert!(
         mean < 0.7 * mean_plain || worst < 0.7 * worst_plain,
         "steadier than the plain fitter: {mean} vs {mean_plain}"
+    );
+}
+
+#[test]
+fn a_shank_fixed_wrong_at_warm_up_is_corrected_as_postures_change() {
+    use depth_tracker::fit::BoneClass;
+    let pose = pose();
+    let mut noise = Noise(23);
+    // warm-up with the feet found 25 cm too low (toe and board clusters): the shank fixed long
+    let mut wrong = pose;
+    for j in [Joint::LeftFoot, Joint::RightFoot] {
+        wrong[j][1] -= 0.25;
+    }
+    let (mut f, mut t) = warmed(FitConfig::default(), &wrong, &mut noise);
+    let true_shank = dist(pose[Joint::LeftKnee], pose[Joint::LeftFoot]);
+    let fixed = f.bone_lengths()[BoneClass::Shank as usize].unwrap();
+    assert!(fixed > true_shank + 0.2, "fixed {fixed}, true {true_shank}");
+    // then the feet right: within two re-check windows the length follows
+    for _ in 0..200 {
+        f.update_joints(&noise.raw(&pose, 0.005), t);
+        t += DT;
+    }
+    let now = f.bone_lengths()[BoneClass::Shank as usize].unwrap();
+    assert!(
+        (now - true_shank).abs() < 0.02,
+        "shank {:.0} mm, true {:.0} mm",
+        now * 1e3,
+        true_shank * 1e3
+    );
+    // a length that was right stays put (no drift from noise)
+    let thigh = f.bone_lengths()[BoneClass::Thigh as usize].unwrap();
+    assert!((thigh - dist(pose[Joint::LeftHip], pose[Joint::LeftKnee])).abs() < 0.01);
+}
+
+#[test]
+fn no_joint_jumps_farther_than_a_body_can_move_in_a_frame() {
+    let pose = pose();
+    let hand = Joint::LeftHand as usize;
+    let run = |config: FitConfig| {
+        let mut noise = Noise(31);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        // the hand relabelled 60 cm away for good (the gates accept it after a few frames)
+        let mut moved = pose;
+        moved[Joint::LeftHand][1] += 0.6;
+        let mut prev = f.update_joints(&noise.raw(&pose, 0.0), t).joints[hand].unwrap();
+        t += DT;
+        let mut worst: f64 = 0.0;
+        for _ in 0..30 {
+            let e = f.update_joints(&noise.raw(&moved, 0.0), t);
+            t += DT;
+            if let Some(p) = e.joints[hand] {
+                worst = worst.max(dist(p, prev));
+                prev = p;
+            }
+        }
+        worst
+    };
+    let limited = run(FitConfig::default());
+    let max = FitConfig::default().max_speed_mps * DT;
+    assert!(
+        limited <= max + 1e-9,
+        "largest step {:.0} mm",
+        limited * 1e3
+    );
+    let free = run(FitConfig {
+        max_speed_mps: f64::INFINITY,
+        ..FitConfig::default()
+    });
+    assert!(
+        free > 2.0 * max,
+        "without the limit the hand leaps {:.0} mm",
+        free * 1e3
     );
 }

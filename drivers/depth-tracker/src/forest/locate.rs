@@ -27,28 +27,28 @@ pub fn shared_forest_for_tests() -> Option<std::sync::Arc<Forest>> {
     forest.clone()
 }
 
-/// The directory of the shared PCL forest: `$SESC_FOREST_DIR`, else the first
-/// `shared/models/pcl-people-forest` found walking up from `CARGO_MANIFEST_DIR` (run time,
-/// else build time): the `shared/` folder beside the workspace. Only a directory holding the
-/// first tree file counts.
+/// The directory of the shared PCL forest for tests, benches and examples:
+/// `$SESC_FOREST_DIR`, else `../shared/models/pcl-people-forest` beside the workspace root
+/// (this crate's `CARGO_MANIFEST_DIR` + `../..`, fixed at build time); only a directory holding
+/// the first tree file counts. No machine-specific path: the daemon finds the forest only
+/// through its configuration (`kinect.forest_dir`).
 pub fn locate_shared_forest() -> Option<PathBuf> {
-    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    let workspace_root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     locate_forest_from(
         std::env::var_os("SESC_FOREST_DIR").map(PathBuf::from),
-        &manifest,
+        &workspace_root,
     )
 }
 
 /// [`locate_shared_forest`] with its inputs explicit (testable without touching the process
 /// environment).
-pub(super) fn locate_forest_from(env_dir: Option<PathBuf>, start: &Path) -> Option<PathBuf> {
+pub(super) fn locate_forest_from(
+    env_dir: Option<PathBuf>,
+    workspace_root: &Path,
+) -> Option<PathBuf> {
     let has_forest = |d: &Path| d.join(FOREST_FILES[0]).is_file();
     env_dir.filter(|d| has_forest(d)).or_else(|| {
-        start
-            .ancestors()
-            .map(|d| d.join("shared/models/pcl-people-forest"))
-            .find(|d| has_forest(d))
+        let sibling = workspace_root.join("../shared/models/pcl-people-forest");
+        has_forest(&sibling).then_some(sibling)
     })
 }

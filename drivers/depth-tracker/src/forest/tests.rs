@@ -156,7 +156,7 @@ fn stride_labels_the_grid_and_ties_look_one_stride_away() {
 }
 
 #[test]
-fn the_forest_is_looked_for_in_the_env_dir_then_beside_the_workspace_and_nowhere_else() {
+fn the_forest_is_looked_for_in_the_env_dir_then_beside_the_workspace() {
     let root = tempfile::tempdir().unwrap();
     let mk = |rel: &str| {
         let d = root.path().join(rel);
@@ -164,18 +164,31 @@ fn the_forest_is_looked_for_in_the_env_dir_then_beside_the_workspace_and_nowhere
         std::fs::write(d.join(FOREST_FILES[0]), b"").unwrap();
         d
     };
-    let shared = mk("clone/shared/models/pcl-people-forest");
+    let shared = mk("shared/models/pcl-people-forest");
     let env = mk("elsewhere");
-    let start = root.path().join("clone/repo/drivers/depth-tracker");
-    std::fs::create_dir_all(&start).unwrap();
+    let workspace = root.path().join("repo");
+    std::fs::create_dir_all(&workspace).unwrap();
     let none = root.path().join("none");
-    let find = |e: Option<&Path>, s: &Path| locate_forest_from(e.map(Path::to_path_buf), s);
-    assert_eq!(find(Some(&env), &start), Some(env.clone()));
+    let found = |p: Option<PathBuf>| p.map(|p| p.canonicalize().unwrap());
+    assert_eq!(
+        found(locate_forest_from(Some(env.clone()), &workspace)),
+        found(Some(env))
+    );
     // An env dir without the files is passed over.
-    assert_eq!(find(Some(&none), &start), Some(shared.clone()));
-    assert_eq!(find(None, &start), Some(shared));
-    // No machine-specific fallback: outside a checkout with shared/ beside it, nothing.
-    assert_eq!(find(None, &none), None);
+    assert_eq!(
+        found(locate_forest_from(Some(none.clone()), &workspace)),
+        found(Some(shared.clone()))
+    );
+    assert_eq!(
+        found(locate_forest_from(None, &workspace)),
+        found(Some(shared))
+    );
+    // nothing beside a workspace elsewhere, and no machine-specific fallback
+    let deep = root.path().join("a/b/c");
+    std::fs::create_dir_all(&deep).unwrap();
+    assert_eq!(locate_forest_from(None, &deep), None);
+    // and the crate's own lookup finds this project's shared forest, when there is one
+    let _ = locate_shared_forest();
 }
 
 fn parse_err(s: &str) -> String {
