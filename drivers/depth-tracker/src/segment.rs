@@ -130,6 +130,105 @@ struct Comp {
 
 const NONE: u32 = u32::MAX;
 
+/// What one frame's scene and the settings fix for the per-pixel passes, in the `f32` the
+/// loops use.
+#[derive(Debug, Clone, Copy)]
+struct FrameGeometry {
+    floor_normal: [f32; 3],
+    floor_offset_m: f32,
+    has_board: bool,
+    board_top_m: f32,
+    /// The depth window kept (mm): around the board, else the settings' range.
+    z_lo_mm: f32,
+    z_hi_mm: f32,
+    floor_tol0_m: f32,
+    floor_tol2_per_m2: f32,
+    /// The board's top centre and its long (x) and short (y) axes, camera frame.
+    board_centre: [f32; 3],
+    board_x: [f32; 3],
+    board_y: [f32; 3],
+    /// Half sizes of the board's box that is removed (0 without a board).
+    box_half_length_m: f32,
+    box_half_width_m: f32,
+    /// Half sizes of the footprint the feet must stand in.
+    foot_half_length_m: f32,
+    foot_half_width_m: f32,
+    top_margin_m: f32,
+    /// Pixels lower than this above the floor are "feet".
+    feet_band_top_m: f32,
+    /// Depth-edge threshold: `edge0_mm + edge_k_per_mm2 · z_mm²`.
+    edge0_mm: f32,
+    edge_k_per_mm2: f32,
+}
+
+impl FrameGeometry {
+    fn new(scene: &SceneEstimate, settings: &SegmentSettings) -> FrameGeometry {
+        let floor = &scene.floor;
+        let board = scene.board.as_ref();
+        let top = board.map_or(BOARD_TOP_M, |b| b.top_height_m) as f32;
+        let (z_lo_mm, z_hi_mm) = match board {
+            Some(b) => (
+                ((b.center_m[2] - settings.depth_range_m) * 1000.0).max(1.0),
+                (b.center_m[2] + settings.depth_range_m) * 1000.0,
+            ),
+            None => (
+                (settings.min_depth_m * 1000.0).max(1.0),
+                settings.max_depth_m * 1000.0,
+            ),
+        };
+        let (board_centre, board_x, board_y) = match board {
+            Some(b) => (
+                b.center_m.map(|c| c as f32),
+                b.x_axis.map(|c| c as f32),
+                b.y_axis.map(|c| c as f32),
+            ),
+            None => ([0.0; 3], [0.0; 3], [0.0; 3]),
+        };
+        let (box_half_length_m, box_half_width_m) = match board {
+            Some(_) => (
+                (crate::scene::BOARD_LENGTH_M / 2.0 + settings.board_margin_m) as f32,
+                (crate::scene::BOARD_WIDTH_M / 2.0 + settings.board_margin_m) as f32,
+            ),
+            None => (0.0, 0.0),
+        };
+        FrameGeometry {
+            floor_normal: floor.normal.map(|c| c as f32),
+            floor_offset_m: floor.offset_m as f32,
+            has_board: board.is_some(),
+            board_top_m: top,
+            z_lo_mm: z_lo_mm as f32,
+            z_hi_mm: z_hi_mm as f32,
+            floor_tol0_m: settings.floor_tolerance_m as f32,
+            floor_tol2_per_m2: settings.floor_tolerance_per_m2 as f32,
+            board_centre,
+            board_x,
+            board_y,
+            box_half_length_m,
+            box_half_width_m,
+            foot_half_length_m: (crate::scene::BOARD_LENGTH_M / 2.0 + settings.footprint_margin_m)
+                as f32,
+            foot_half_width_m: (crate::scene::BOARD_WIDTH_M / 2.0 + settings.footprint_margin_m)
+                as f32,
+            top_margin_m: settings.board_top_margin_m as f32,
+            feet_band_top_m: top + settings.feet_band_m as f32,
+            edge0_mm: settings.edge_threshold_mm as f32,
+            // per mm²
+            edge_k_per_mm2: (settings.edge_steps * depth_step_m(1.0) * 1000.0) as f32 / 1e6,
+        }
+    }
+
+    /// A camera-frame point's coordinates along the board's long and short axes, from its
+    /// top centre.
+    fn on_board(&self, p: [f32; 3]) -> (f32, f32) {
+        let (c, x, y) = (self.board_centre, self.board_x, self.board_y);
+        let d = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+        (
+            d[0] * x[0] + d[1] * x[1] + d[2] * x[2],
+            d[0] * y[0] + d[1] * y[1] + d[2] * y[2],
+        )
+    }
+}
+
 /// Segmenter with scratch space reused between frames.
 #[derive(Debug, Clone, Default)]
 pub struct Segmenter {
@@ -219,50 +318,20 @@ impl Segmenter {
             });
         }
         self.prepare(intrinsics, w, h);
-        let floor = &scene.floor;
-        let n = floor.normal.map(|c| c as f32);
-        let off = floor.offset_m as f32;
-        let board = scene.board.as_ref();
-        let top = board.map_or(BOARD_TOP_M, |b| b.top_height_m) as f32;
-        let (z_lo_mm, z_hi_mm) = match board {
-            Some(b) => (
-                ((b.center_m[2] - settings.depth_range_m) * 1000.0).max(1.0),
-                (b.center_m[2] + settings.depth_range_m) * 1000.0,
-            ),
-            None => (
-                (settings.min_depth_m * 1000.0).max(1.0),
-                settings.max_depth_m * 1000.0,
-            ),
-        };
-        let (z_lo_mm, z_hi_mm) = (z_lo_mm as f32, z_hi_mm as f32);
-        let ftol0 = settings.floor_tolerance_m as f32;
-        let ftol2 = settings.floor_tolerance_per_m2 as f32;
-        // board box in camera coordinates: centre (on the top), axes
-        let (bc, bx, by) = match board {
-            Some(b) => (
-                b.center_m.map(|c| c as f32),
-                b.x_axis.map(|c| c as f32),
-                b.y_axis.map(|c| c as f32),
-            ),
-            None => ([0.0; 3], [0.0; 3], [0.0; 3]),
-        };
-        let (half_l, half_w) = match board {
-            Some(_) => (
-                (crate::scene::BOARD_LENGTH_M / 2.0 + settings.board_margin_m) as f32,
-                (crate::scene::BOARD_WIDTH_M / 2.0 + settings.board_margin_m) as f32,
-            ),
-            None => (0.0, 0.0),
-        };
-        let (foot_l, foot_w) = (
-            (crate::scene::BOARD_LENGTH_M / 2.0 + settings.footprint_margin_m) as f32,
-            (crate::scene::BOARD_WIDTH_M / 2.0 + settings.footprint_margin_m) as f32,
-        );
-        let top_margin = settings.board_top_margin_m as f32;
-        let feet_h = top + settings.feet_band_m as f32;
-        let edge0 = settings.edge_threshold_mm as f32;
-        let edge_k = (settings.edge_steps * depth_step_m(1.0) * 1000.0) as f32 / 1e6; // per mm²
+        let g = FrameGeometry::new(scene, settings);
+        self.label_kept_pixels(image, &g);
+        self.component_statistics(image, &g);
+        let (chosen, candidates) = self.choose_person(&g, settings, h)?;
+        let person = self.attach_nearer_parts(image, chosen, settings);
+        self.write_output(image, chosen, &person, &g, candidates, out);
+        Ok(())
+    }
 
-        // pass 1: keep, label provisionally
+    /// Pass 1: drops what is not the person's (no depth, outside the depth window, the floor,
+    /// the board's box) and labels the rest provisionally, joining 4-neighbours whose depths
+    /// differ by less than the edge threshold (union-find in `parent`).
+    fn label_kept_pixels(&mut self, image: &DepthImage, g: &FrameGeometry) {
+        let (w, h) = (image.width, image.height);
         self.parent.clear();
         let mm = &image.mm;
         for v in 0..h {
@@ -272,25 +341,25 @@ impl Segmenter {
                 self.labels[i] = NONE;
                 let zmm = mm[i];
                 let zf = zmm as f32;
-                if zmm == 0 || zf < z_lo_mm || zf > z_hi_mm {
+                if zmm == 0 || zf < g.z_lo_mm || zf > g.z_hi_mm {
                     continue;
                 }
                 let z = zf * 0.001;
                 let p = [self.ray_x[i] * z, self.ray_y[i] * z, z];
-                let hgt = n[0] * p[0] + n[1] * p[1] + n[2] * p[2] - off;
-                if hgt < ftol0 + ftol2 * z * z {
+                let n = g.floor_normal;
+                let hgt = n[0] * p[0] + n[1] * p[1] + n[2] * p[2] - g.floor_offset_m;
+                if hgt < g.floor_tol0_m + g.floor_tol2_per_m2 * z * z {
                     continue;
                 }
-                if board.is_some() && hgt < top + top_margin + ftol2 * z * z {
-                    let d = [p[0] - bc[0], p[1] - bc[1], p[2] - bc[2]];
-                    let lx = d[0] * bx[0] + d[1] * bx[1] + d[2] * bx[2];
-                    let ly = d[0] * by[0] + d[1] * by[1] + d[2] * by[2];
-                    if lx.abs() < half_l && ly.abs() < half_w {
+                if g.has_board && hgt < g.board_top_m + g.top_margin_m + g.floor_tol2_per_m2 * z * z
+                {
+                    let (lx, ly) = g.on_board(p);
+                    if lx.abs() < g.box_half_length_m && ly.abs() < g.box_half_width_m {
                         continue;
                     }
                 }
                 self.height_m[i] = hgt;
-                let thr = edge0 + edge_k * zf * zf;
+                let thr = g.edge0_mm + g.edge_k_per_mm2 * zf * zf;
                 let left = if u > 0 { self.labels[i - 1] } else { NONE };
                 let up = if v > 0 { self.labels[i - w] } else { NONE };
                 let join_left = left != NONE && (zf - mm[i - 1] as f32).abs() < thr;
@@ -314,8 +383,13 @@ impl Segmenter {
                 };
             }
         }
+    }
 
-        // pass 2: component statistics
+    /// Pass 2: final component ids, and per component its size, box, lowest point and how many
+    /// of its low ("feet") pixels stand inside the board's footprint.
+    fn component_statistics(&mut self, image: &DepthImage, g: &FrameGeometry) {
+        let (w, h) = (image.width, image.height);
+        let mm = &image.mm;
         self.comp_of.clear();
         self.comp_of.resize(self.parent.len(), NONE);
         self.comps.clear();
@@ -348,21 +422,27 @@ impl Segmenter {
                 s.v_max = s.v_max.max(v as u32);
                 let hgt = self.height_m[i];
                 s.min_h = s.min_h.min(hgt);
-                if board.is_some() && hgt < feet_h {
+                if g.has_board && hgt < g.feet_band_top_m {
                     s.feet += 1;
                     let z = mm[i] as f32 * 0.001;
-                    let p = [self.ray_x[i] * z, self.ray_y[i] * z, z];
-                    let d = [p[0] - bc[0], p[1] - bc[1], p[2] - bc[2]];
-                    let lx = d[0] * bx[0] + d[1] * bx[1] + d[2] * bx[2];
-                    let ly = d[0] * by[0] + d[1] * by[1] + d[2] * by[2];
-                    if lx.abs() < foot_l && ly.abs() < foot_w {
+                    let (lx, ly) = g.on_board([self.ray_x[i] * z, self.ray_y[i] * z, z]);
+                    if lx.abs() < g.foot_half_length_m && ly.abs() < g.foot_half_width_m {
                         s.feet_on_board += 1;
                     }
                 }
             }
         }
+    }
 
-        // pick
+    /// The person: the largest component standing on the board (enough of its feet inside the
+    /// footprint), or without a board the largest touching the floor, else the largest tall
+    /// one. Returns it and the number of components large enough to count.
+    fn choose_person(
+        &self,
+        g: &FrameGeometry,
+        settings: &SegmentSettings,
+        h: usize,
+    ) -> Result<(u32, usize), SegmentError> {
         let min_px = settings.min_pixels as u32;
         let candidates = self.comps.iter().filter(|c| c.count >= min_px).count();
         let frac = settings.feet_on_board_fraction as f32;
@@ -370,7 +450,7 @@ impl Segmenter {
             if c.count < min_px {
                 return false;
             }
-            if board.is_some() {
+            if g.has_board {
                 c.feet > 0
                     && c.feet_on_board as f32 >= frac * c.feet as f32
                     && c.feet_on_board >= 20
@@ -391,24 +471,34 @@ impl Segmenter {
         // the scene
         let min_rows = (settings.fallback_min_height_share * h as f64) as u32;
         let chosen = largest(&pick_by).or_else(|| {
-            if board.is_some() {
+            if g.has_board {
                 return None;
             }
             largest(&|c: &Comp| c.count >= min_px && c.v_max - c.v_min >= min_rows)
         });
-        let Some(chosen) = chosen else {
-            return Err(SegmentError::NoPerson {
+        match chosen {
+            Some(chosen) => Ok((chosen, candidates)),
+            None => Err(SegmentError::NoPerson {
                 components: candidates,
                 min_pixels: settings.min_pixels,
-            });
-        };
-        let mut c = self.comps[chosen as usize];
+            }),
+        }
+    }
 
-        // pass 3: parts of the person cut off by a depth edge in front of it (a hand held
-        // towards the camera hides its forearm and floats before the trunk). A component joins
-        // when it borders the person in the image and is nearer there, by less than
-        // `attach_max_in_front_m`, and is small next to the person (another person in front
-        // is not a hand).
+    /// Pass 3: parts of the person cut off by a depth edge in front of it (a hand held
+    /// towards the camera hides its forearm and floats before the trunk). A component joins
+    /// when it borders the person in the image and is nearer there, by less than
+    /// `attach_max_in_front_m`, and is small next to the person (another person in front
+    /// is not a hand). Returns the person's statistics with the joined parts.
+    fn attach_nearer_parts(
+        &mut self,
+        image: &DepthImage,
+        chosen: u32,
+        settings: &SegmentSettings,
+    ) -> Comp {
+        let (w, h) = (image.width, image.height);
+        let mm = &image.mm;
+        let mut c = self.comps[chosen as usize];
         self.attached.clear();
         self.attached.resize(self.comps.len(), false);
         let in_front_mm = (settings.attach_max_in_front_m * 1000.0) as f32;
@@ -455,8 +545,22 @@ impl Segmenter {
                 c.min_h = c.min_h.min(o.min_h);
             }
         }
+        c
+    }
 
-        // pass 4: output
+    /// Pass 4: the person's pixels, the forest's input (everything else background) and the
+    /// segment's summary.
+    fn write_output(
+        &self,
+        image: &DepthImage,
+        chosen: u32,
+        c: &Comp,
+        g: &FrameGeometry,
+        candidates: usize,
+        out: &mut PersonSegment,
+    ) {
+        let (w, h) = (image.width, image.height);
+        let mm = &image.mm;
         out.width = w;
         out.height = h;
         out.pixels.clear();
@@ -477,10 +581,9 @@ impl Segmenter {
         };
         out.pixel_count = c.count as usize;
         out.lowest_height_above_floor_m = c.min_h as f64;
-        out.lowest_height_above_board_top_m = c.min_h as f64 - top as f64;
-        out.on_board = board.is_some();
+        out.lowest_height_above_board_top_m = c.min_h as f64 - g.board_top_m as f64;
+        out.on_board = g.has_board;
         out.components = candidates;
-        Ok(())
     }
 }
 
