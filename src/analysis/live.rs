@@ -1,5 +1,5 @@
 //! The sliding path: the [`Assembler`] fed sample by sample and the sliding zero-phase filter of
-//! `signal::live`; ticks come out `live_lag_ticks` behind the newest one.
+//! `signal::sliding`; ticks come out `live_lag_ticks` behind the newest one.
 
 use std::collections::BTreeMap;
 
