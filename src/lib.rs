@@ -7,6 +7,12 @@
 //! `posture` (static windows) → `identify` (SVD least squares and its quality report) →
 //! `validate`; `model` names the models (the SESC or a `literature` table); `simulate` produces
 //! recordings with a known truth. See docs/ARCHITECTURE.md.
+//!
+//! The re-exports below are the face for a program that uses sesc as a library: read a
+//! recording, turn it into 15 Hz ticks, find the static postures, identify a subject's SESC,
+//! validate it, or estimate the CoM with a profile or a literature table. The modules hold the
+//! rest; the daemon, its server and its store are the `sesc daemon` command's parts, public so
+//! that the binary, the tests and the benches drive the real thing.
 
 pub mod analysis;
 pub mod body;
@@ -24,3 +30,15 @@ pub mod signal;
 pub mod simulate;
 pub mod store;
 pub mod validate;
+
+pub use analysis::{process_recording, LiveSignalPath, ProcessedRecording, Tick};
+pub use body::{BodyPose, ModelKind, SescModel};
+pub use identify::{identify, Identification, QualityReport};
+pub use model::{Model, Table};
+pub use posture::{find_static_postures, StaticPosture};
+pub use profile::{Estimator, Profile};
+pub use recording::{Header, Joint, Record, RecordingReader, RecordingWriter, SkeletonFrame};
+pub use settings::AnalysisSettings;
+pub use signal::CentreOfPressure;
+pub use simulate::{simulate, SimulationConfig};
+pub use validate::{validate, ValidationReport};
