@@ -272,3 +272,47 @@ fn missing_forest_and_bad_recordings_are_refused_with_the_place() {
     assert!(!out.status.success());
     assert!(err.contains("INDEX.txt"), "{err}");
 }
+
+#[test]
+fn record_says_there_is_no_camera_before_loading_the_forest_and_track_reads_sesc_forest_dir() {
+    let Some(forest) = forest() else { return };
+    if !fake_lib() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // the fake library without FAKENECT_PATH sees no camera
+    let out = sesc()
+        .args(["record", "--kinect", "--seconds", "1", "-o"])
+        .arg(dir.path().join("k.jsonl"))
+        .arg("--forest")
+        .arg(&forest)
+        .env("LD_LIBRARY_PATH", FAKE_DIR)
+        .env_remove("FAKENECT_PATH")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("finds no Kinect v1"), "{err}");
+    assert!(!err.contains("forest loaded"), "the forest was loaded first: {err}");
+    assert!(!dir.path().join("k.jsonl").exists());
+    // sesc track takes the forest from SESC_FOREST_DIR when --forest is not given, and caches
+    // it in the user's cache directory
+    let rec = dir.path().join("rec");
+    render(&rec, 3);
+    let cache = dir.path().join("cache");
+    let out = sesc()
+        .arg("track")
+        .arg(&rec)
+        .arg("-o")
+        .arg(dir.path().join("t.jsonl"))
+        .env("SESC_FOREST_DIR", &forest)
+        .env("XDG_CACHE_HOME", &cache)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let cached = std::fs::read_dir(cache.join("sesc"))
+        .map(|d| d.count())
+        .unwrap_or(0);
+    assert_eq!(cached, 3, "one cache copy per tree: {err}");
+}

@@ -157,6 +157,7 @@ pub struct RecordArgs {
 pub fn run_record(args: RecordArgs) -> CliResult<()> {
     check_record_args(&args)?;
     let spec = record_spec(&args)?;
+    check_kinect_before_loading(&spec)?;
     let clock = MonotonicClock::new();
     let (sink, events) = SampleSink::channel(8192);
     let stop = StopFlag::new();
@@ -185,6 +186,26 @@ fn check_record_args(args: &RecordArgs) -> CliResult<()> {
     }
     if !(args.seconds.is_finite() && args.seconds > 0.0) {
         return Err("--seconds must be positive".into());
+    }
+    Ok(())
+}
+
+/// The quick checks before the forest's slow load: its files are there, and so is a camera.
+fn check_kinect_before_loading(spec: &SourcesSpec) -> CliResult<()> {
+    let SourcesSpec::Devices {
+        skeleton: Some(SkeletonSpec::Kinect(settings)),
+        ..
+    } = spec
+    else {
+        return Ok(());
+    };
+    settings.check_forest_files()?;
+    if kinect_v1::count_devices().is_ok_and(|n| n == 0) {
+        return Err(
+            "--kinect: libfreenect finds no Kinect v1 (plugged in, powered, and readable: \
+             `sesc devices` lists the cameras on USB and whether you may open them)"
+                .into(),
+        );
     }
     Ok(())
 }

@@ -293,8 +293,9 @@ pub struct TrackArgs {
 }
 
 /// The `[kinect]` settings of the daemon's configuration `config` (defaults without one), with
-/// `--forest` overriding `kinect.forest_dir`, checked: what `sesc track` and `sesc record
-/// --kinect` run the tracker with.
+/// `--forest` (else `$SESC_FOREST_DIR`) overriding `kinect.forest_dir`, the forest cached in
+/// the user's cache directory unless the configuration names one, checked: what `sesc track`
+/// and `sesc record --kinect` run the tracker with.
 pub fn kinect_settings(
     config: Option<&Path>,
     forest: Option<&Path>,
@@ -303,11 +304,31 @@ pub fn kinect_settings(
         Some(p) => sesc::daemon::run::load_config(Some(p), &Default::default())?.kinect,
         None => sesc::daemon::sources::kinect::KinectSettings::default(),
     };
-    if let Some(f) = forest {
-        settings.forest_dir = f.to_path_buf();
+    let from_env = std::env::var_os("SESC_FOREST_DIR").filter(|d| !d.is_empty());
+    if let Some(f) = forest
+        .map(Path::to_path_buf)
+        .or(from_env.map(PathBuf::from))
+    {
+        settings.forest_dir = f;
+    }
+    if settings.forest_cache_dir.is_none() {
+        settings.forest_cache_dir = user_cache_dir();
     }
     settings.check()?;
     Ok(settings)
+}
+
+/// `$XDG_CACHE_HOME/sesc`, else `~/.cache/sesc`; none without either (the forest is then
+/// parsed at every start).
+fn user_cache_dir() -> Option<PathBuf> {
+    let nonempty = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    nonempty("XDG_CACHE_HOME")
+        .or_else(|| nonempty("HOME").map(|h| h.join(".cache")))
+        .map(|d| d.join("sesc"))
 }
 
 /// Per-joint errors against the renderer's truth.
@@ -327,13 +348,14 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
     use sesc::recording::{AccelSample, Header, RecordingWriter};
 
     let settings = kinect_settings(args.config.as_deref(), args.forest.as_deref())?;
+    // The input first: a wrong directory is said at once, not after loading the forest.
+    let dir = FakenectDir::open(&args.input, settings.axis_map())?;
     let started = std::time::Instant::now();
     let forest = std::sync::Arc::new(settings.load_forest()?);
     eprintln!("forest loaded in {:.1} s", started.elapsed().as_secs_f64());
     let truth: Option<RenderedRecording> = std::fs::read(args.input.join(TRUTH_FILE))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
-    let dir = FakenectDir::open(&args.input, settings.axis_map())?;
     let mut tracker = Tracker::new(forest, settings.tracker.clone());
     let mut records: Vec<Record> = Vec::new();
     let mut camera = None;

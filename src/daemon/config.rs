@@ -388,7 +388,13 @@ impl DaemonConfig {
                 };
                 let skeleton = match s.skeleton {
                     SkeletonChoice::None => None,
-                    SkeletonChoice::Kinect => Some(SkeletonSpec::Kinect(config.kinect.clone())),
+                    SkeletonChoice::Kinect => {
+                        let mut kinect = config.kinect.clone();
+                        if kinect.forest_cache_dir.is_none() {
+                            kinect.forest_cache_dir = Some(config.daemon.state_dir.join("cache"));
+                        }
+                        Some(SkeletonSpec::Kinect(kinect))
+                    }
                     SkeletonChoice::Bridge => Some(SkeletonSpec::Bridge(config.bridge.clone())),
                     SkeletonChoice::Recording => Some(SkeletonSpec::Recording {
                         path: s.skeleton_recording.clone().unwrap_or_default(),

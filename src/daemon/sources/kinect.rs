@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+use depth_tracker::forest::TreeCache;
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::{AxisMap, Event, Kinect};
 
@@ -33,6 +34,11 @@ pub struct KinectSettings {
     /// The directory holding the PCL forest's three trees (docs/tracker.md: where to get
     /// them, their licence and checksums). The repository ships no copy.
     pub forest_dir: PathBuf,
+    /// Where the parsed trees are kept between starts (a checked binary copy per tree: a start
+    /// then reads them in a fraction of a second instead of 4–19 s of decompression and
+    /// parsing). Unset: the daemon uses `<daemon.state_dir>/cache`, `sesc track` and `sesc
+    /// record` the user's cache directory (`$XDG_CACHE_HOME/sesc`, `~/.cache/sesc`).
+    pub forest_cache_dir: Option<PathBuf>,
     /// The accelerometer's axes (see docs/devices.md; identity until a unit says otherwise).
     pub accel_axes: AccelAxes,
     /// Read the accelerometer after every N-th frame (a blocking USB transfer each).
@@ -48,6 +54,7 @@ impl Default for KinectSettings {
         KinectSettings {
             device_index: 0,
             forest_dir: PathBuf::from("/usr/local/share/sesc/pcl-people-forest"),
+            forest_cache_dir: None,
             accel_axes: AccelAxes::Identity,
             accel_every_frames: 3,
             queue_frames: 4,
@@ -71,9 +78,28 @@ impl KinectSettings {
         self.tracker.check().map_err(KinectConfigError::Tracker)
     }
 
-    /// Loads the forest from `forest_dir`, with an error that says where to get it.
+    /// That the forest's three files are there (a quick check before the slow load).
+    pub fn check_forest_files(&self) -> Result<(), KinectConfigError> {
+        match Forest::files_in(&self.forest_dir)
+            .into_iter()
+            .find(|f| !f.is_file())
+        {
+            Some(missing) => Err(KinectConfigError::Forest {
+                dir: self.forest_dir.clone(),
+                reason: format!("{} is missing", missing.display()),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// Loads the forest from `forest_dir` (through the cache in `forest_cache_dir` when set),
+    /// with an error that says where to get it.
     pub fn load_forest(&self) -> Result<Forest, KinectConfigError> {
-        Forest::load_dir(&self.forest_dir).map_err(|e| KinectConfigError::Forest {
+        let loaded = match &self.forest_cache_dir {
+            Some(dir) => Forest::load_dir_cached(&self.forest_dir, &TreeCache::new(dir)),
+            None => Forest::load_dir(&self.forest_dir),
+        };
+        loaded.map_err(|e| KinectConfigError::Forest {
             dir: self.forest_dir.clone(),
             reason: e.to_string(),
         })
