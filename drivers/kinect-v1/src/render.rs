@@ -1,6 +1,6 @@
 //! Test renderer: a posed capsule body standing on a Balance Board on a floor, ray-cast to an
 //! 11-bit depth image with the crate's own depth model, and written as a fakenect recording
-//! (shared/docs/kinect-v1.md §2.4) plus a JSON file with the true joints.
+//! (docs/spec/kinect-v1.md §2.4) plus a JSON file with the true joints.
 //!
 //! The body: capsules for trunk (neck → torso → pelvis), shoulder and hip girdles, upper arms,
 //! forearms, thighs and shanks (the 9 segments of the model, the trunk as two capsules), spheres

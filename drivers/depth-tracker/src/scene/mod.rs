@@ -1,6 +1,6 @@
 //! The scene around the person: gravity from the accelerometer, the floor plane (RANSAC
 //! around gravity, then weighted least squares), the Balance Board lying on it, and from both
-//! the camera's pose in the board frame (shared/docs/recording-format.md, "Frames").
+//! the camera's pose in the board frame (docs/spec/recording-format.md §7).
 //!
 //! One file per stage: `gravity.rs`, `floor.rs`, `board.rs`, `pose.rs` (the camera pose in the
 //! board frame), `estimator.rs` (refits, averaging, refusals); `tests.rs` and
