@@ -293,7 +293,10 @@ fn record_says_there_is_no_camera_before_loading_the_forest_and_track_reads_sesc
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("finds no Kinect v1"), "{err}");
-    assert!(!err.contains("forest loaded"), "the forest was loaded first: {err}");
+    assert!(
+        !err.contains("forest loaded"),
+        "the forest was loaded first: {err}"
+    );
     assert!(!dir.path().join("k.jsonl").exists());
     // sesc track takes the forest from SESC_FOREST_DIR when --forest is not given, and caches
     // it in the user's cache directory
