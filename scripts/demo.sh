@@ -7,7 +7,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=demo-out
-cargo build --release --quiet
+echo "== building sesc (release; the first build on a fresh machine takes several minutes)"
+cargo build --release
 SESC=target/release/sesc
 rm -rf "$OUT"
 mkdir -p "$OUT"
