@@ -89,28 +89,43 @@ impl Butterworth2 {
     /// `scipy.signal.filtfilt(b, a, x, padlen=padlen)` (odd extension). A `padlen` of
     /// `x.len()` or more is reduced to `x.len() − 1` (scipy raises instead); `n ≤ 1` returns `x`.
     pub fn filtfilt_padlen(&self, x: &[f64], padlen: usize) -> Vec<f64> {
+        let mut out = Vec::new();
+        self.filtfilt_padlen_into(x, padlen, &mut out);
+        out
+    }
+
+    /// [`Butterworth2::filtfilt`] into `out` (replaced), reusing its allocation: the live path
+    /// refilters its window at every tick of every channel.
+    pub fn filtfilt_into(&self, x: &[f64], out: &mut Vec<f64>) {
+        let padlen = DEFAULT_PADLEN.min(x.len().saturating_sub(1));
+        self.filtfilt_padlen_into(x, padlen, out)
+    }
+
+    /// [`Butterworth2::filtfilt_padlen`] into `ext` (replaced), the same arithmetic.
+    pub fn filtfilt_padlen_into(&self, x: &[f64], padlen: usize, ext: &mut Vec<f64>) {
+        ext.clear();
         let n = x.len();
         if n <= 1 {
-            return x.to_vec();
+            ext.extend_from_slice(x);
+            return;
         }
         let p = padlen.min(n - 1);
         let first = x[0];
         let last = x[n - 1];
-        let mut ext = Vec::with_capacity(n + 2 * p);
+        ext.reserve(n + 2 * p);
         ext.extend(x[1..=p].iter().rev().map(|v| 2.0 * first - v));
         ext.extend_from_slice(x);
         ext.extend(x[n - 1 - p..n - 1].iter().rev().map(|v| 2.0 * last - v));
 
         let zi = self.lfilter_zi();
         let x0 = ext[0];
-        self.lfilter_in_place(&mut ext, [zi[0] * x0, zi[1] * x0]);
+        self.lfilter_in_place(ext, [zi[0] * x0, zi[1] * x0]);
         ext.reverse();
         let y0 = ext[0];
-        self.lfilter_in_place(&mut ext, [zi[0] * y0, zi[1] * y0]);
+        self.lfilter_in_place(ext, [zi[0] * y0, zi[1] * y0]);
         ext.reverse();
         ext.drain(..p);
         ext.truncate(n);
-        ext
     }
 }
 

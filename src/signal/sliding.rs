@@ -24,8 +24,10 @@ pub struct SlidingZeroPhase<const N: usize> {
     pending: usize,
     /// The last tick given to `push`, to ignore repeated or out-of-order ticks.
     last_k: Option<i64>,
-    /// Scratch buffers, reused.
+    /// Scratch buffers, reused (the filter runs at every tick: no allocation per tick).
     scratch: Vec<f64>,
+    filtered_scratch: Vec<f64>,
+    values_scratch: Vec<[f64; N]>,
 }
 
 /// Default window: 30 ticks = 2 s at 15 Hz.
@@ -56,6 +58,8 @@ impl<const N: usize> SlidingZeroPhase<N> {
             pending: 0,
             last_k: None,
             scratch: Vec::with_capacity(window_ticks),
+            filtered_scratch: Vec::new(),
+            values_scratch: Vec::new(),
         })
     }
 
@@ -72,18 +76,22 @@ impl<const N: usize> SlidingZeroPhase<N> {
     /// Filters the current run (each channel on its own) and calls `emit(position, value)` for
     /// the `count` positions from `from` (0 = oldest in the buffer).
     fn filtered(&mut self, from: usize, count: usize, mut emit: impl FnMut(usize, [f64; N])) {
-        let mut values = vec![[0.0; N]; count];
+        let mut values = std::mem::take(&mut self.values_scratch);
+        values.clear();
+        values.resize(count, [0.0; N]);
         for c in 0..N {
             self.scratch.clear();
             self.scratch.extend(self.run.iter().map(|v| v[c]));
-            let y = self.filter.filtfilt(&self.scratch);
+            self.filter
+                .filtfilt_into(&self.scratch, &mut self.filtered_scratch);
             for (i, v) in values.iter_mut().enumerate() {
-                v[c] = y[from + i];
+                v[c] = self.filtered_scratch[from + i];
             }
         }
-        for (i, v) in values.into_iter().enumerate() {
-            emit(from + i, v);
+        for (i, v) in values.iter().enumerate() {
+            emit(from + i, *v);
         }
+        self.values_scratch = values;
     }
 
     /// Emits every pending tick of the current run, filtered with the run as it is, and ends
