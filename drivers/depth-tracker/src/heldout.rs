@@ -37,6 +37,7 @@ use kinect_v1::Intrinsics;
 use crate::poses::{ArmAngles, LegAngles, Posture};
 use crate::scene::BOARD_TOP_M;
 use crate::{Forest, Tracker, TrackerSettings};
+use kinect_v1::render::SplitMix64;
 
 /// Seeds used while tuning the tracker's rules and thresholds.
 pub const TUNING_SEEDS: std::ops::Range<u64> = 1000..1024;
@@ -93,30 +94,6 @@ pub struct Condition {
     pub translation_m: [f64; 3],
 }
 
-/// Small deterministic PRNG (splitmix64).
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-    fn gaussian(&mut self) -> f64 {
-        let u1 = self.uniform(0.0, 1.0).max(1e-300);
-        let u2 = self.uniform(0.0, 1.0);
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-}
-
 const fn arm(flexion_deg: f64, abduction_deg: f64, elbow_deg: f64) -> ArmAngles {
     ArmAngles {
         flexion_deg,
@@ -125,7 +102,7 @@ const fn arm(flexion_deg: f64, abduction_deg: f64, elbow_deg: f64) -> ArmAngles 
     }
 }
 
-fn draw_posture(rng: &mut Rng, family: Family) -> Posture {
+fn draw_posture(rng: &mut SplitMix64, family: Family) -> Posture {
     let q = Posture::quiet(family.name(), 0.0, 0.0);
     match family {
         Family::Quiet => q,
@@ -145,7 +122,7 @@ fn draw_posture(rng: &mut Rng, family: Family) -> Posture {
             }
         }
         Family::RaisedArms => {
-            let one = |rng: &mut Rng| {
+            let one = |rng: &mut SplitMix64| {
                 if rng.below(2) == 0 {
                     arm(rng.uniform(0.0, 30.0), rng.uniform(100.0, 150.0), 0.0)
                 } else {
@@ -277,7 +254,7 @@ fn fits_in_image(c: &Condition, k: &Intrinsics) -> bool {
 
 /// Draws the condition of `seed` with `postures` held postures (the first one quiet).
 pub fn draw_condition(seed: u64, postures: usize) -> Condition {
-    let mut rng = Rng(seed.wrapping_mul(0xA076_1D64_78BD_642F) ^ 0x5EED);
+    let mut rng = SplitMix64(seed.wrapping_mul(0xA076_1D64_78BD_642F) ^ 0x5EED);
     let height_m = rng.uniform(1.50, 1.95);
     let bmi = rng.uniform(18.0, 35.0);
     let board = rng.below(6) != 0;
@@ -452,7 +429,7 @@ pub fn scene_only(
 pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> ConditionResult {
     let options = render_options(c, s);
     let mut tracker = Tracker::new(forest.clone(), s.tracker.clone());
-    let mut accel_rng = Rng(c.seed ^ 0xACCE1);
+    let mut accel_rng = SplitMix64(c.seed ^ 0xACCE1);
     let poses: Vec<(Family, Pose)> = c
         .postures
         .iter()

@@ -491,23 +491,31 @@ fn hit_box(bx: &OrientedBox, d: [f64; 3]) -> Option<f64> {
     (t > 0.0).then_some(t)
 }
 
-/// Small deterministic PRNG (splitmix64) so the crate needs no `rand`.
-struct Rng(u64);
+/// Small deterministic PRNG (splitmix64) so the crate needs no `rand`; the depth tracker's
+/// held-out evaluation draws its scenes with it too.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(pub u64);
 
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
+impl SplitMix64 {
+    pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    /// Uniform in [lo, hi).
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
     }
-    fn gaussian(&mut self) -> f64 {
-        let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
+    /// Uniform in 0..n.
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+    /// Standard normal (Box–Muller).
+    pub fn gaussian(&mut self) -> f64 {
+        let u1 = self.uniform(0.0, 1.0).max(1e-300);
+        let u2 = self.uniform(0.0, 1.0);
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     }
 }
@@ -614,7 +622,7 @@ pub fn render_depth_m(pose: &Pose, options: &RenderOptions) -> Vec<Option<f64>> 
 }
 
 /// Edge dropouts, flying pixels and holes on a depth image (m), in place.
-fn apply_edge_and_hole_artefacts(z: &mut [Option<f64>], a: &Artefacts, rng: &mut Rng) {
+fn apply_edge_and_hole_artefacts(z: &mut [Option<f64>], a: &Artefacts, rng: &mut SplitMix64) {
     if a.edge_dropout > 0.0 || a.flying > 0.0 {
         let orig = z.to_vec();
         for v in 0..HEIGHT {
@@ -637,19 +645,19 @@ fn apply_edge_and_hole_artefacts(z: &mut [Option<f64>], a: &Artefacts, rng: &mut
                     }
                 }
                 let Some(zn) = far else { continue };
-                let x = rng.uniform();
+                let x = rng.uniform(0.0, 1.0);
                 if x < a.edge_dropout {
                     z[i] = None;
                 } else if x < a.edge_dropout + a.flying {
-                    z[i] = Some(zi + rng.uniform() * (zn - zi));
+                    z[i] = Some(zi + rng.uniform(0.0, 1.0) * (zn - zi));
                 }
             }
         }
     }
     for _ in 0..a.holes_per_frame {
-        let cu = rng.uniform() * WIDTH as f64;
-        let cv = rng.uniform() * HEIGHT as f64;
-        let r = 1.0 + rng.uniform() * (a.hole_radius_px - 1.0).max(0.0);
+        let cu = rng.uniform(0.0, 1.0) * WIDTH as f64;
+        let cv = rng.uniform(0.0, 1.0) * HEIGHT as f64;
+        let r = 1.0 + rng.uniform(0.0, 1.0) * (a.hole_radius_px - 1.0).max(0.0);
         let (u0, u1) = (
             (cu - r).floor().max(0.0) as usize,
             ((cu + r).ceil() as usize).min(WIDTH - 1),
@@ -672,17 +680,19 @@ fn apply_edge_and_hole_artefacts(z: &mut [Option<f64>], a: &Artefacts, rng: &mut
 /// Renders one raw 11-bit frame (artefacts, noise, dropout, range limits and quantisation
 /// applied).
 pub fn render_raw(pose: &Pose, options: &RenderOptions, frame_index: u64) -> Vec<u16> {
-    let mut rng = Rng(options
-        .seed
-        .wrapping_mul(0x2545_F491_4F6C_DD1D)
-        .wrapping_add(frame_index));
+    let mut rng = SplitMix64(
+        options
+            .seed
+            .wrapping_mul(0x2545_F491_4F6C_DD1D)
+            .wrapping_add(frame_index),
+    );
     let a = &options.artefacts;
     let mut z = render_depth_m(pose, options);
     apply_edge_and_hole_artefacts(&mut z, a, &mut rng);
     z.into_iter()
         .map(|z| match z {
             Some(z) if z >= options.min_range_m && z <= options.max_range_m => {
-                if options.dropout > 0.0 && rng.uniform() < options.dropout {
+                if options.dropout > 0.0 && rng.uniform(0.0, 1.0) < options.dropout {
                     return RAW_NO_VALUE;
                 }
                 let z = if a.noise_z2_per_m > 0.0 {
