@@ -5,11 +5,13 @@
 //! - [`pipeline_thread`]: the one thread that owns the signal path, the [`state`] machine, the
 //!   session recording (`recorder`) and the store, and the one command dispatcher.
 //! - `status`: the typed replies and session summaries.
+//! - [`lock`]: one daemon per state directory (an exclusive `flock`, taken first).
 //! - [`config`]: `sescd.toml`, validated (errors name the key); [`run`]: the process's life
 //!   (systemd, signals), wiring the parts and the socket server (`crate::server`).
 
 pub mod clock;
 pub mod config;
+pub mod lock;
 pub mod pipeline_thread;
 pub(crate) mod recorder;
 pub mod run;

@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use crate::daemon::clock::MonotonicClock;
 use crate::daemon::config::{ConfigError, DaemonConfig, SourceKind};
+use crate::daemon::lock::{lock_state_dir, LockError};
 use crate::daemon::pipeline_thread::{Control, DaemonPipeline};
 use crate::daemon::sources::{self, SampleSink, SourceError, StopFlag, TareRequest};
 use crate::server;
@@ -30,6 +31,9 @@ pub enum DaemonError {
     Sources(#[from] SourceError),
     #[error(transparent)]
     Store(#[from] StoreError),
+    /// Another daemon holds the state directory (or it cannot be locked).
+    #[error(transparent)]
+    Lock(#[from] LockError),
     /// The signal path refused the configuration.
     #[error("signal path: {0}")]
     Pipeline(#[from] crate::signal::SignalError),
@@ -94,8 +98,9 @@ fn notify(state: &[sd_notify::NotifyState]) {
 /// Runs the daemon until SIGTERM or SIGINT.
 pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), DaemonError> {
     let config = load_config(config_path, overrides)?;
-    let state_dir = &config.daemon.state_dir;
-    std::fs::create_dir_all(state_dir).map_err(io(state_dir.display().to_string()))?;
+    // Before anything in the state directory or the socket is touched: a second daemon started
+    // by mistake must change nothing (issue 12).
+    let _lock = lock_state_dir(&config.daemon.state_dir)?;
     let store = Store::open(&config.store_path())?;
     let hub = Arc::new(config.server.hub());
     let listener = server::bind(&config.server.socket, config.server.socket_mode)
