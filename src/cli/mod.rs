@@ -6,6 +6,7 @@ mod identify;
 mod kinect;
 mod replay;
 mod simulate;
+mod store;
 mod table;
 mod validate;
 mod watch;
@@ -74,6 +75,8 @@ pub enum Command {
     RenderFakenect(kinect::RenderArgs),
     /// Run the built-in depth tracker on a fakenect recording and write skeleton records.
     Track(kinect::TrackArgs),
+    /// List the daemon's store (subjects, sessions), read-only: safe while the daemon runs.
+    Store(store::StoreArgs),
 }
 
 /// Settings shared by the analysis commands.
@@ -228,5 +231,6 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Ctl(a) => watch::run_ctl(a),
         Command::RenderFakenect(a) => kinect::run_render(a),
         Command::Track(a) => kinect::run_track(a),
+        Command::Store(a) => store::run_store(a),
     }
 }

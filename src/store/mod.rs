@@ -7,17 +7,18 @@
 //! that instant keeps `ended_at` NULL and is marked `{"interrupted": true, …}` by the next
 //! [`Store::open`].
 //!
-//! The store assumes one writing process (the daemon). Other processes may read it at any
-//! time (the `sqlite3` CLI, `sesc` commands), but a second process calling [`Store::open`]
-//! would mark the daemon's live session as interrupted.
+//! The store assumes one writing process (the daemon, which holds the state directory's lock:
+//! `daemon::lock`). Other processes read it with [`Store::open_read_only`], which changes
+//! nothing: no migration, no session marked interrupted.
 
 mod error;
 pub mod schema;
 
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
-use rusqlite::{params, Connection, OptionalExtension, Row, TransactionBehavior};
+use rusqlite::{params, Connection, OpenFlags, OptionalExtension, Row, TransactionBehavior};
 
 use crate::profile::{Profile, ProfileError};
 use crate::recording::Sex;
@@ -27,6 +28,10 @@ pub use schema::LATEST_VERSION;
 
 /// How long a statement waits for another connection's lock before failing with "busy".
 pub const BUSY_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Mode of the database file (health data): owner read-write, group read. SQLite gives its
+/// `-wal` and `-shm` files the database's mode.
+pub const STORE_MODE: u32 = 0o640;
 
 /// The summary key `open` sets on sessions a crash left open.
 pub const INTERRUPTED_KEY: &str = "interrupted";
@@ -87,6 +92,8 @@ pub struct SessionRecord {
     pub ended_at: Option<String>,
     pub recording: Option<String>,
     pub summary: Option<serde_json::Value>,
+    /// When the recording retention deleted `recording` (the row itself is kept).
+    pub recording_pruned_at: Option<String>,
 }
 
 impl SessionRecord {
@@ -131,9 +138,15 @@ impl Store {
     /// migration (one transaction each), then marks sessions a previous process left open as
     /// interrupted. Refuses a file that is not SQLite, an SQLite database of another application,
     /// and a schema newer than [`LATEST_VERSION`].
+    /// The file (and its `-wal`, `-shm`) get mode [`STORE_MODE`] whatever the umask.
     pub fn open(path: &Path) -> Result<Store, StoreError> {
         let name = path.display().to_string();
         let err = |e| StoreError::sqlite(&name, e);
+        let mode_err = |e: std::io::Error| StoreError::Invalid {
+            path: name.clone(),
+            message: format!("cannot give it mode 0640: {e}"),
+        };
+        create_if_missing(path).map_err(mode_err)?;
         let mut conn = Connection::open(path).map_err(err)?;
         conn.busy_timeout(BUSY_TIMEOUT).map_err(err)?;
         // The first statement that reads the file: a non-SQLite file fails here.
@@ -170,6 +183,8 @@ impl Store {
                 }
             }
         })?;
+        // Only now that it is known to be a sesc store: an existing file made before this rule.
+        restrict_mode(path).map_err(mode_err)?;
         let mut store = Store {
             conn,
             path: path.to_path_buf(),
@@ -177,6 +192,52 @@ impl Store {
         };
         store.mark_interrupted_sessions()?;
         Ok(store)
+    }
+
+    /// Opens an existing store for reading only (`SQLITE_OPEN_READ_ONLY`): for `sesc` commands
+    /// and any process but the daemon. Nothing is written: no migration (a store at an older
+    /// version is refused, as is a newer one), no session marked interrupted; every write
+    /// method fails with SQLite's "readonly" error.
+    pub fn open_read_only(path: &Path) -> Result<Store, StoreError> {
+        let name = path.display().to_string();
+        let err = |e| StoreError::sqlite(&name, e);
+        let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let conn = Connection::open_with_flags(path, flags).map_err(err)?;
+        conn.busy_timeout(BUSY_TIMEOUT).map_err(err)?;
+        let app_id: i32 = conn
+            .pragma_query_value(None, "application_id", |r| r.get(0))
+            .map_err(err)?;
+        if app_id != schema::APPLICATION_ID {
+            return Err(StoreError::NotAStore {
+                path: name,
+                message: format!(
+                    "application_id is {app_id:#010x}, a sesc store has {:#010x}",
+                    schema::APPLICATION_ID
+                ),
+            });
+        }
+        let version = schema::user_version(&conn).map_err(err)?;
+        if version > LATEST_VERSION {
+            return Err(StoreError::NewerSchema {
+                path: name,
+                found: version,
+                known: LATEST_VERSION,
+            });
+        }
+        if version < LATEST_VERSION {
+            return Err(StoreError::Invalid {
+                path: name,
+                message: format!(
+                    "the store's schema version is {version}, older than this sesc's \
+                     ({LATEST_VERSION}); the daemon migrates it when it next starts"
+                ),
+            });
+        }
+        Ok(Store {
+            conn,
+            path: path.to_path_buf(),
+            name,
+        })
     }
 
     /// The database file.
@@ -446,7 +507,8 @@ impl Store {
     /// Sessions, oldest first: the subject's, or every session with `None`.
     pub fn sessions(&self, subject_id: Option<&str>) -> Result<Vec<SessionRecord>, StoreError> {
         let rows: Vec<(SessionRecord, Option<String>)> = self.collect(
-            "SELECT id, subject_id, started_at, ended_at, recording, summary FROM sessions
+            "SELECT id, subject_id, started_at, ended_at, recording, summary, recording_pruned_at
+             FROM sessions
              WHERE ?1 IS NULL OR subject_id = ?1 ORDER BY id",
             [subject_id],
             |r| {
@@ -458,6 +520,7 @@ impl Store {
                         ended_at: r.get(3)?,
                         recording: r.get(4)?,
                         summary: None,
+                        recording_pruned_at: r.get(6)?,
                     },
                     r.get(5)?,
                 ))
@@ -478,6 +541,23 @@ impl Store {
                 Ok(s)
             })
             .collect()
+    }
+
+    /// Notes that the retention policy deleted `recording`: sessions that name it keep their row,
+    /// with `recording_pruned_at` set. Returns how many sessions named it.
+    pub fn mark_recording_pruned(
+        &mut self,
+        recording: &str,
+        pruned_at: &str,
+    ) -> Result<usize, StoreError> {
+        self.check_time(pruned_at, "pruned_at")?;
+        self.write(|tx| {
+            tx.execute(
+                "UPDATE sessions SET recording_pruned_at = ?2
+                 WHERE recording = ?1 AND recording_pruned_at IS NULL",
+                params![recording, pruned_at],
+            )
+        })
     }
 
     /// `PRAGMA integrity_check`: `"ok"`, or the problems found, one per line.
@@ -585,6 +665,36 @@ impl Store {
     }
 }
 
+/// A new database file is created empty with mode [`STORE_MODE`] (SQLite then initialises it).
+fn create_if_missing(path: &Path) -> std::io::Result<()> {
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(STORE_MODE)
+        .open(path)
+    {
+        Ok(file) => file.set_permissions(std::fs::Permissions::from_mode(STORE_MODE)),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(e),
+    }
+}
+
+/// Brings the database file and its `-wal`, `-shm` to mode [`STORE_MODE`]: health data,
+/// whatever the umask or an older daemon left.
+fn restrict_mode(path: &Path) -> std::io::Result<()> {
+    let mode = std::fs::Permissions::from_mode(STORE_MODE);
+    std::fs::set_permissions(path, mode.clone())?;
+    for suffix in ["-wal", "-shm"] {
+        let mut side = path.as_os_str().to_owned();
+        side.push(suffix);
+        match std::fs::set_permissions(&side, mode.clone()) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// `Ok` for an RFC 3339 time in UTC (`2024-05-01T12:00:00Z`, fractions allowed).
 fn check_rfc3339(t: &str) -> Result<(), String> {
     humantime::parse_rfc3339(t)
@@ -647,6 +757,7 @@ mod tests {
             ended_at: None,
             recording: None,
             summary: None,
+            recording_pruned_at: None,
         };
         assert!(s.in_progress() && !s.interrupted());
         s.summary = Some(serde_json::json!({ "interrupted": true }));

@@ -21,10 +21,11 @@ pub struct Migration {
 }
 
 /// Every migration, in order; `MIGRATIONS[i].version == i + 1`.
-pub const MIGRATIONS: &[Migration] = &[Migration {
-    version: 1,
-    description: "subjects, identifications, sessions",
-    sql: r#"
+pub const MIGRATIONS: &[Migration] = &[
+    Migration {
+        version: 1,
+        description: "subjects, identifications, sessions",
+        sql: r#"
 CREATE TABLE subjects (
     id          TEXT PRIMARY KEY NOT NULL CHECK (length(id) > 0),
     height_m    REAL CHECK (height_m IS NULL OR height_m > 0),
@@ -64,7 +65,15 @@ CREATE INDEX sessions_open ON sessions (id) WHERE ended_at IS NULL AND summary I
 
 PRAGMA application_id = 1397052227;
 "#,
-}];
+    },
+    Migration {
+        version: 2,
+        description: "sessions.recording_pruned_at (recording retention)",
+        sql: r#"
+ALTER TABLE sessions ADD COLUMN recording_pruned_at TEXT;
+"#,
+    },
+];
 
 /// The schema version this code writes: the last migration's.
 pub const LATEST_VERSION: u32 = MIGRATIONS[MIGRATIONS.len() - 1].version;
