@@ -116,6 +116,7 @@ impl Daemon {
         }
     }
 
+    #[allow(dead_code)]
     fn kill(mut self) {
         self.child.kill().unwrap();
         let _ = self.child.wait();
@@ -300,4 +301,231 @@ fn a_second_daemon_on_the_same_state_directory_refuses_and_changes_nothing() {
         .filter(|r| r.is_ok())
         .count() as u64;
     assert!(readable > 100, "{readable} records readable");
+}
+
+/// Starts the daemon under `umask 000`, so every mode it ends up with is one it set itself.
+fn start_with_umask_000(config: &Path, socket: &Path) -> Daemon {
+    let _ = std::fs::remove_file(socket);
+    let child = Command::new("sh")
+        .args(["-c", "umask 000; exec \"$0\" daemon --config \"$1\""])
+        .arg(env!("CARGO_BIN_EXE_sesc"))
+        .arg(config)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !socket.exists() {
+        assert!(Instant::now() < deadline, "no socket");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Daemon {
+        child,
+        socket: socket.to_path_buf(),
+    }
+}
+
+#[test]
+fn health_data_gets_0750_and_0640_whatever_the_umask() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = simulate(dir.path(), "session.jsonl", 3, 2, 6);
+    let state = dir.path().join("state");
+    let socket = dir.path().join("s.sock");
+    let config = dir.path().join("s.toml");
+    write_config(&config, &state, &socket, &session, 4.0, "");
+    let daemon = start_with_umask_000(&config, &socket);
+    let mut c = daemon.connect();
+    c.subscribe(&["state"]);
+    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    // the daemon is writing: the WAL and its index exist now
+    let db = state.join("sescd.sqlite");
+    let recordings = files_in(&state.join("recordings"));
+    assert_eq!(recordings.len(), 1);
+    assert_eq!(mode(&state), 0o750, "state directory");
+    assert_eq!(
+        mode(&state.join("recordings")),
+        0o750,
+        "recordings directory"
+    );
+    for f in [
+        db.clone(),
+        state.join("sescd.sqlite-wal"),
+        state.join("sescd.sqlite-shm"),
+        state.join("sescd.lock"),
+        recordings[0].clone(),
+    ] {
+        assert_eq!(mode(&f), 0o640, "{}", f.display());
+    }
+    drop(c);
+    daemon.stop();
+    assert_eq!(mode(&db), 0o640);
+}
+
+#[test]
+fn recordings_started_in_the_same_second_get_their_own_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = simulate(dir.path(), "session.jsonl", 3, 2, 6);
+    let state = dir.path().join("state");
+    let socket = dir.path().join("r.sock");
+    let config = dir.path().join("r.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[daemon]\nstate_dir = {state:?}\n[server]\nsocket = {socket:?}\n\
+             [source]\nkind = \"replay\"\nreplay_path = {session:?}\nspeed = 1.0\nstart_delay_s = 0.5\n\
+             [recording]\nflush_interval_s = 0.2\n"
+        ),
+    )
+    .unwrap();
+    let daemon = Daemon::start(&config, &socket);
+    let mut c = daemon.connect();
+    let mut paths = Vec::new();
+    for _ in 0..4 {
+        let (r, _) = c.request(json!({"cmd": "start_recording"}));
+        assert_eq!(r["ok"], true, "{r}");
+        let (r, _) = c.request(json!({"cmd": "stop_recording"}));
+        assert_eq!(r["ok"], true, "{r}");
+        paths.push(PathBuf::from(r["result"]["recording"].as_str().unwrap()));
+    }
+    let mut distinct = paths.clone();
+    distinct.sort();
+    distinct.dedup();
+    assert_eq!(distinct.len(), 4, "{paths:?}");
+    for p in &paths {
+        // each still starts with its own header: none was truncated by the next
+        RecordingReader::open(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    }
+    assert_eq!(files_in(&state.join("recordings")).len(), 4);
+    drop(c);
+    daemon.stop();
+}
+
+#[test]
+fn retention_deletes_old_and_excess_recordings_never_the_current_one_and_keeps_the_sessions() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = simulate(dir.path(), "session.jsonl", 3, 2, 6);
+    let state = dir.path().join("state");
+    let recordings = state.join("recordings");
+    std::fs::create_dir_all(&recordings).unwrap();
+    // three earlier recordings: one 100 days old, two recent of 40 kB each; the store names one
+    let now = std::time::SystemTime::now();
+    let day = Duration::from_secs(86_400);
+    let old = recordings.join("session-20260101T000000Z-sim-2.jsonl");
+    let recent_a = recordings.join("session-20261201T000000Z-sim-2.jsonl");
+    let recent_b = recordings.join("session-20261202T000000Z-sim-2.jsonl");
+    let unrelated = recordings.join("notes.txt");
+    for (p, age) in [(&old, 100 * day), (&recent_a, 2 * day), (&recent_b, day)] {
+        std::fs::write(p, vec![b'x'; 40_000]).unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(p)
+            .unwrap()
+            .set_modified(now - age)
+            .unwrap();
+    }
+    std::fs::write(&unrelated, "kept: not a recording").unwrap();
+    {
+        let mut store = Store::open(&state.join("sescd.sqlite")).unwrap();
+        let id = store
+            .start_session(Some("sim-2"), "2026-01-01T00:00:00Z", old.to_str())
+            .unwrap();
+        store
+            .end_session(id, "2026-01-01T00:10:00Z", &json!({"ticks": 1}))
+            .unwrap();
+    }
+    // 0.0001 GB = 100 kB: the two recent ones and the live recording do not all fit
+    let socket = dir.path().join("p.sock");
+    let config = dir.path().join("p.toml");
+    write_config(
+        &config,
+        &state,
+        &socket,
+        &session,
+        1.0,
+        "max_age_days = 30\nmax_total_gb = 0.0001\n",
+    );
+    let daemon = Daemon::start(&config, &socket);
+    let mut c = daemon.connect();
+    c.subscribe(&["state"]);
+    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while old.exists() {
+        assert!(
+            Instant::now() < deadline,
+            "the old recording was not pruned"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    // at start: the old one by age; 80 kB of recent ones fit. Stopping the live recording
+    // (with the session) prunes again: the oldest recent one goes once the total is over.
+    let (status, _) = c.request(json!({"cmd": "status"}));
+    let live = PathBuf::from(status["result"]["recording"].as_str().unwrap());
+    assert!(recent_a.exists() && recent_b.exists() && live.exists());
+    drop(c);
+    daemon.stop();
+    assert!(live.exists(), "the recording just made is never pruned");
+    assert!(unrelated.exists());
+    let live_bytes = std::fs::metadata(&live).unwrap().len();
+    if live_bytes + 80_000 > 100_000 {
+        assert!(!recent_a.exists(), "the oldest recent one was not pruned");
+    }
+    let store = Store::open_read_only(&state.join("sescd.sqlite")).unwrap();
+    let sessions = store.sessions(None).unwrap();
+    assert_eq!(sessions.len(), 2, "{sessions:?}");
+    assert_eq!(sessions[0].recording.as_deref(), old.to_str());
+    assert!(
+        sessions[0].recording_pruned_at.is_some(),
+        "the session row notes the pruning: {:?}",
+        sessions[0]
+    );
+    assert!(sessions[1].recording_pruned_at.is_none());
+}
+
+#[test]
+fn sesc_store_reads_while_the_daemon_runs_and_leaves_its_session_open() {
+    let dir = tempfile::tempdir().unwrap();
+    let session = simulate(dir.path(), "session.jsonl", 3, 2, 10);
+    let state = dir.path().join("state");
+    let socket = dir.path().join("c.sock");
+    let config = dir.path().join("c.toml");
+    write_config(&config, &state, &socket, &session, 1.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let mut c = daemon.connect();
+    c.subscribe(&["state"]);
+    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    // the session row is written by the store thread: wait for it
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let listing = loop {
+        let out = sesc()
+            .args(["store", "sessions", "--state-dir"])
+            .arg(&state)
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).to_string();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        if text.contains("in progress") {
+            break text;
+        }
+        assert!(Instant::now() < deadline, "no session in progress: {text}");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(listing.contains("sim-2"), "{listing}");
+    let out = sesc()
+        .args(["store", "subjects", "--state-dir"])
+        .arg(&state)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("sim-2"));
+    // still in progress for the daemon: it ends it normally, not refused as interrupted
+    assert_ne!(c.state(), "idle");
+    drop(c);
+    daemon.stop();
+    let store = Store::open_read_only(&state.join("sescd.sqlite")).unwrap();
+    let s = &store.sessions(None).unwrap()[0];
+    assert!(s.ended_at.is_some() && !s.interrupted(), "{s:?}");
 }

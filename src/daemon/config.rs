@@ -177,6 +177,10 @@ pub struct RecordingSection {
     pub flush_interval_s: f64,
     /// Raw samples kept before a session starts, written at its beginning.
     pub pre_roll_s: f64,
+    /// Recordings older than this are deleted (0: no age limit).
+    pub max_age_days: f64,
+    /// The oldest recordings are deleted while the directory holds more than this (0: no limit).
+    pub max_total_gb: f64,
 }
 
 impl Default for RecordingSection {
@@ -186,6 +190,10 @@ impl Default for RecordingSection {
             directory: PathBuf::from("recordings"),
             flush_interval_s: 1.0,
             pre_roll_s: 3.0,
+            // Raw recording runs to GB per day on the board (issue 12 saw ~3.6): a home disk is
+            // not filled by default.
+            max_age_days: 90.0,
+            max_total_gb: 20.0,
         }
     }
 }
@@ -244,6 +252,15 @@ impl DaemonConfig {
 
     pub fn recording_dir(&self) -> PathBuf {
         self.daemon.state_dir.join(&self.recording.directory)
+    }
+
+    /// `[recording] max_age_days / max_total_gb`, checked by [`DaemonConfig::check`].
+    pub(crate) fn retention(&self) -> crate::daemon::recorder::Retention {
+        let r = &self.recording;
+        crate::daemon::recorder::Retention {
+            max_age_s: (r.max_age_days > 0.0).then_some(r.max_age_days * 86_400.0),
+            max_total_bytes: (r.max_total_gb > 0.0).then_some((r.max_total_gb * 1e9) as u64),
+        }
     }
 
     /// Checks that serde cannot express; messages name the key.
@@ -328,6 +345,17 @@ impl DaemonConfig {
                     self.recording.pre_roll_s
                 ),
             ));
+        }
+        for (key, v) in [
+            ("recording.max_age_days", self.recording.max_age_days),
+            ("recording.max_total_gb", self.recording.max_total_gb),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ConfigError::invalid(
+                    key,
+                    format!("{key} must be ≥ 0 (0: no limit), got {v}"),
+                ));
+            }
         }
         let c = &self.calibration;
         let needed = c.model.parameter_count() / 2 + 1;

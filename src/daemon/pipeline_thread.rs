@@ -2,7 +2,8 @@
 //! its effects ask for (messages to clients, the store, the session recording).
 //!
 //! One thread owns all of this, so nothing here needs a lock; clients reach it through the
-//! command channel, the sources through the event channel, both bounded.
+//! command channel, the sources through the event channel, both bounded. The store is written
+//! by its own thread (`store_thread`), fed in order from here.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -21,6 +22,7 @@ use crate::daemon::status::{
     CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
     Status,
 };
+use crate::daemon::store_thread::{SessionToken, StoreCommand, StoreThread};
 use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, RecordingError, Subject};
@@ -44,13 +46,15 @@ pub struct DaemonPipeline {
     signal: LiveSignalPath,
     machine: StateMachine,
     publisher: Arc<dyn Publisher>,
-    store: Option<Store>,
+    store: Option<StoreThread>,
     header: Header,
     recorder: Option<SessionRecorder>,
     /// Recording started by a command (kept across sessions until stop_recording).
     recording_on_demand: bool,
     pre_roll: VecDeque<SourceEvent>,
-    session_id: Option<i64>,
+    session_id: Option<SessionToken>,
+    /// When the recording retention last ran.
+    last_prune: Option<Instant>,
     /// The subject chosen by a command: a recording's header does not override it.
     subject_selected: bool,
     counters: PipelineCounters,
@@ -64,6 +68,10 @@ pub struct DaemonPipeline {
     /// The latest pose a skeleton source worked out from the scene.
     camera_estimate: Option<CameraPoseEstimate>,
 }
+
+/// How often the recording retention runs while the daemon is up (also at start and after
+/// each recording).
+const PRUNE_INTERVAL: Duration = Duration::from_secs(3600);
 
 fn now_rfc3339() -> String {
     humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
@@ -119,7 +127,15 @@ impl DaemonPipeline {
             config.presence.clone(),
             config.calibration.clone(),
         );
+        let store = store.and_then(|s| match StoreThread::spawn(s) {
+            Ok(t) => Some(t),
+            Err(e) => {
+                tracing::error!("cannot start the store thread, running without the store: {e}");
+                None
+            }
+        });
         let mut p = DaemonPipeline {
+            last_prune: None,
             recording_on_demand: false,
             config,
             clock,
@@ -160,10 +176,10 @@ impl DaemonPipeline {
             ..Subject::default()
         };
         let mut profile = None;
-        if let Some(store) = self.store.as_mut() {
+        if let Some(store) = self.store.as_ref() {
             if let Some(h) = from_header {
                 let now = now_rfc3339();
-                let record = SubjectRecord {
+                store.send(StoreCommand::UpsertSubject(SubjectRecord {
                     id: id.to_string(),
                     height_m: h.height_m,
                     mass_kg: h.mass_kg,
@@ -171,25 +187,17 @@ impl DaemonPipeline {
                     birth_year: h.birth_year,
                     created_at: now.clone(),
                     updated_at: now,
-                };
-                if let Err(e) = store.upsert_subject(&record) {
-                    tracing::error!("store: {e}");
-                }
+                }));
             }
-            match store.subject(id) {
-                Ok(Some(s)) => {
-                    info.height_m = s.height_m;
-                    info.mass_kg = s.mass_kg;
-                    info.sex = s.sex;
-                    info.birth_year = s.birth_year;
-                }
-                Ok(None) => {}
-                Err(e) => tracing::error!("store: {e}"),
+            // Answered after the upsert above: the store's view includes it.
+            let loaded = store.load_subject(id);
+            if let Some(s) = loaded.record {
+                info.height_m = s.height_m;
+                info.mass_kg = s.mass_kg;
+                info.sex = s.sex;
+                info.birth_year = s.birth_year;
             }
-            match store.latest_profile(id) {
-                Ok(p) => profile = p.map(|(_, p)| p),
-                Err(e) => tracing::error!("store: {e}"),
-            }
+            profile = loaded.profile;
         } else if let Some(h) = from_header {
             info = h.clone();
             info.id = Some(id.to_string());
@@ -346,6 +354,24 @@ impl DaemonPipeline {
         if let Some(r) = self.recorder.as_mut() {
             r.maybe_flush(now);
         }
+        if self
+            .last_prune
+            .is_none_or(|t| t.elapsed() >= PRUNE_INTERVAL)
+        {
+            self.prune_recordings();
+        }
+    }
+
+    /// Asks the store thread to apply the recording retention (never to the recording open).
+    fn prune_recordings(&mut self) {
+        self.last_prune = Some(Instant::now());
+        if let Some(store) = &self.store {
+            store.send(StoreCommand::Prune {
+                dir: self.config.recording_dir(),
+                retention: self.config.retention(),
+                keep: self.recorder.as_ref().map(|r| r.path().to_path_buf()),
+            });
+        }
     }
 
     /// Flushes the signal path (a replay ended and nothing more will come).
@@ -398,7 +424,12 @@ impl DaemonPipeline {
     }
 
     fn stop_recording(&mut self) -> Option<(std::path::PathBuf, u64)> {
-        self.recorder.take().map(|r| r.finish())
+        let finished = self.recorder.take().map(|r| r.finish());
+        if finished.is_some() {
+            // A finished recording may take the directory over its size limit.
+            self.prune_recordings();
+        }
+        finished
     }
 
     fn apply_effects(&mut self) {
@@ -426,14 +457,14 @@ impl DaemonPipeline {
                             .map(|r| r.path().display().to_string())
                     };
                     if let Some(store) = self.store.as_mut() {
-                        match store.start_session(
-                            subject.as_deref(),
-                            &now_rfc3339(),
-                            recording.as_deref(),
-                        ) {
-                            Ok(id) => self.session_id = Some(id),
-                            Err(e) => tracing::error!("store: {e}"),
-                        }
+                        let token = store.new_session_token();
+                        store.send(StoreCommand::StartSession {
+                            token,
+                            subject,
+                            started_at: now_rfc3339(),
+                            recording,
+                        });
+                        self.session_id = Some(token);
                     }
                 }
                 Effect::SessionEnded { summary, .. } => self.end_session(SessionEnd::Left(summary)),
@@ -444,13 +475,12 @@ impl DaemonPipeline {
                         .map(|r| r.path().display().to_string());
                     profile.recordings.extend(recording.clone());
                     let subject = self.machine.subject().unwrap_or("unnamed").to_string();
-                    if let Some(store) = self.store.as_mut() {
-                        match store.add_identification(&subject, &profile, recording.as_deref()) {
-                            Ok(id) => tracing::info!("identification {id} of {subject} stored"),
-                            Err(e) => tracing::error!(
-                                "store: the identification could not be stored: {e}"
-                            ),
-                        }
+                    if let Some(store) = self.store.as_ref() {
+                        store.send(StoreCommand::AddIdentification {
+                            subject,
+                            profile,
+                            recording,
+                        });
                     }
                 }
             }
@@ -465,10 +495,12 @@ impl DaemonPipeline {
                 summary.recorded_records = Some(records);
             }
         }
-        if let (Some(store), Some(id)) = (self.store.as_mut(), self.session_id.take()) {
-            if let Err(e) = store.end_session(id, &now_rfc3339(), &summary.to_value()) {
-                tracing::error!("store: {e}");
-            }
+        if let (Some(store), Some(token)) = (self.store.as_ref(), self.session_id.take()) {
+            store.send(StoreCommand::EndSession {
+                token,
+                ended_at: now_rfc3339(),
+                summary: summary.to_value(),
+            });
         }
     }
 
@@ -554,7 +586,10 @@ impl DaemonPipeline {
                 .recorder
                 .as_ref()
                 .map(|r| r.path().display().to_string()),
-            counters: self.counters.clone(),
+            counters: PipelineCounters {
+                store_errors: self.store.as_ref().map_or(0, StoreThread::errors),
+                ..self.counters.clone()
+            },
             sources: self.sources.clone(),
             camera,
         }
@@ -587,6 +622,7 @@ impl DaemonPipeline {
         }
         self.recording_on_demand = false;
         self.stop_recording();
+        // Drains the queued writes (the session's end among them) and joins the store thread.
         self.store = None;
     }
 

@@ -26,6 +26,8 @@ pub(crate) struct PipelineCounters {
     pub accel_samples: u64,
     pub ticks: u64,
     pub skeletons_without_camera_pose: u64,
+    /// Store writes that failed (each logged): the store thread's count.
+    pub store_errors: u64,
 }
 
 /// One source as `status` shows it.

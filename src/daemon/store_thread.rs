@@ -1,0 +1,277 @@
+//! The store's own thread: the pipeline thread never waits for SQLite on a write.
+//!
+//! Writes (sessions, identifications, subjects, retention) are sent on a bounded channel and
+//! applied in the order sent, each in its own transaction (`Store`'s durability is unchanged).
+//! A failed write is logged and counted (`status.counters.store_errors`); the pipeline goes on.
+//! The pipeline waits for the store only to load a subject (its profile is needed before the
+//! next tick), and that request is answered after every write sent before it. Closing drains
+//! the channel: everything sent before shutdown is written.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+
+use crate::daemon::recorder::{prune, Retention};
+use crate::profile::Profile;
+use crate::store::{now_rfc3339, Store, SubjectRecord};
+
+/// Writes queued before the pipeline waits: far more than a session produces between two
+/// commits, so a full queue means SQLite is stuck (then the pipeline waits, and says so, rather
+/// than drop a session's end).
+pub const QUEUE_CAPACITY: usize = 256;
+
+/// A session as the pipeline names it before the store has given it a row id.
+pub(crate) type SessionToken = u64;
+
+/// What a subject selection needs from the store.
+#[derive(Debug, Default)]
+pub(crate) struct LoadedSubject {
+    pub record: Option<SubjectRecord>,
+    pub profile: Option<Profile>,
+}
+
+pub(crate) enum StoreCommand {
+    UpsertSubject(SubjectRecord),
+    StartSession {
+        token: SessionToken,
+        subject: Option<String>,
+        started_at: String,
+        recording: Option<String>,
+    },
+    EndSession {
+        token: SessionToken,
+        ended_at: String,
+        summary: serde_json::Value,
+    },
+    AddIdentification {
+        subject: String,
+        profile: Box<Profile>,
+        recording: Option<String>,
+    },
+    /// Apply the recording retention to `dir`, never deleting `keep`.
+    Prune {
+        dir: PathBuf,
+        retention: Retention,
+        keep: Option<PathBuf>,
+    },
+    LoadSubject {
+        id: String,
+        reply: Sender<LoadedSubject>,
+    },
+}
+
+/// The pipeline's handle on the store thread; dropping it flushes and joins.
+pub(crate) struct StoreThread {
+    tx: Option<Sender<StoreCommand>>,
+    thread: Option<JoinHandle<()>>,
+    errors: Arc<AtomicU64>,
+    next_token: SessionToken,
+}
+
+impl StoreThread {
+    pub fn spawn(store: Store) -> std::io::Result<StoreThread> {
+        let (tx, rx) = crossbeam_channel::bounded(QUEUE_CAPACITY);
+        let errors = Arc::new(AtomicU64::new(0));
+        let counted = errors.clone();
+        let thread = std::thread::Builder::new()
+            .name("store".into())
+            .spawn(move || Writer::new(store, counted).run(rx))?;
+        Ok(StoreThread {
+            tx: Some(tx),
+            thread: Some(thread),
+            errors,
+            next_token: 1,
+        })
+    }
+
+    /// A token for the next `StartSession`.
+    pub fn new_session_token(&mut self) -> SessionToken {
+        let t = self.next_token;
+        self.next_token += 1;
+        t
+    }
+
+    /// Queues a write (waits only while the queue is full).
+    pub fn send(&self, cmd: StoreCommand) {
+        let Some(tx) = &self.tx else { return };
+        let cmd = match tx.try_send(cmd) {
+            Ok(()) => return,
+            Err(TrySendError::Full(cmd)) => {
+                tracing::warn!(
+                    "store: {QUEUE_CAPACITY} writes queued; the pipeline waits for SQLite"
+                );
+                cmd
+            }
+            Err(TrySendError::Disconnected(_)) => return self.lost(),
+        };
+        if tx.send(cmd).is_err() {
+            self.lost();
+        }
+    }
+
+    /// The subject's stored data, after every write queued before.
+    pub fn load_subject(&self, id: &str) -> LoadedSubject {
+        let (reply, answer) = crossbeam_channel::bounded(1);
+        self.send(StoreCommand::LoadSubject {
+            id: id.to_string(),
+            reply,
+        });
+        answer.recv().unwrap_or_default()
+    }
+
+    /// Writes that failed so far.
+    pub fn errors(&self) -> u64 {
+        self.errors.load(Ordering::Relaxed)
+    }
+
+    fn lost(&self) {
+        self.errors.fetch_add(1, Ordering::Relaxed);
+        tracing::error!("store: the store thread has stopped; a write is lost");
+    }
+}
+
+impl Drop for StoreThread {
+    fn drop(&mut self) {
+        // The writer drains what is queued, then sees the channel closed.
+        self.tx = None;
+        if let Some(t) = self.thread.take() {
+            if t.join().is_err() {
+                tracing::error!("the store thread panicked");
+            }
+        }
+    }
+}
+
+/// The store thread's side.
+struct Writer {
+    store: Store,
+    errors: Arc<AtomicU64>,
+    /// Session tokens to the store's row ids.
+    sessions: HashMap<SessionToken, i64>,
+}
+
+impl Writer {
+    fn new(store: Store, errors: Arc<AtomicU64>) -> Writer {
+        Writer {
+            store,
+            errors,
+            sessions: HashMap::new(),
+        }
+    }
+
+    fn run(mut self, rx: Receiver<StoreCommand>) {
+        for cmd in rx {
+            self.apply(cmd);
+        }
+    }
+
+    fn failed(&self, what: &str, e: impl std::fmt::Display) {
+        self.errors.fetch_add(1, Ordering::Relaxed);
+        tracing::error!("store: {what}: {e}");
+    }
+
+    fn apply(&mut self, cmd: StoreCommand) {
+        match cmd {
+            StoreCommand::UpsertSubject(s) => {
+                if let Err(e) = self.store.upsert_subject(&s) {
+                    self.failed("subject not saved", e);
+                }
+            }
+            StoreCommand::StartSession {
+                token,
+                subject,
+                started_at,
+                recording,
+            } => match self.store.start_session(
+                subject.as_deref(),
+                &started_at,
+                recording.as_deref(),
+            ) {
+                Ok(id) => {
+                    tracing::info!(
+                        "session {id} started ({})",
+                        subject.as_deref().unwrap_or("no subject")
+                    );
+                    self.sessions.insert(token, id);
+                }
+                Err(e) => self.failed("session not stored", e),
+            },
+            StoreCommand::EndSession {
+                token,
+                ended_at,
+                summary,
+            } => {
+                // A session whose start failed to store has no row to end (already counted).
+                let Some(id) = self.sessions.remove(&token) else {
+                    return;
+                };
+                match self.store.end_session(id, &ended_at, &summary) {
+                    Ok(()) => tracing::info!("session {id} ended"),
+                    Err(e) => self.failed("session end not stored", e),
+                }
+            }
+            StoreCommand::AddIdentification {
+                subject,
+                profile,
+                recording,
+            } => match self
+                .store
+                .add_identification(&subject, &profile, recording.as_deref())
+            {
+                Ok(id) => tracing::info!("identification {id} of {subject} stored"),
+                Err(e) => self.failed("the identification could not be stored", e),
+            },
+            StoreCommand::Prune {
+                dir,
+                retention,
+                keep,
+            } => self.prune(&dir, retention, keep),
+            StoreCommand::LoadSubject { id, reply } => {
+                let _ = reply.send(self.load(&id));
+            }
+        }
+    }
+
+    fn load(&self, id: &str) -> LoadedSubject {
+        let record = self.store.subject(id).unwrap_or_else(|e| {
+            self.failed("subject not read", e);
+            None
+        });
+        let profile = match self.store.latest_profile(id) {
+            Ok(p) => p.map(|(_, p)| p),
+            Err(e) => {
+                self.failed("profile not read", e);
+                None
+            }
+        };
+        LoadedSubject { record, profile }
+    }
+
+    fn prune(&mut self, dir: &std::path::Path, retention: Retention, keep: Option<PathBuf>) {
+        let pruned = match prune(
+            dir,
+            retention,
+            keep.as_deref(),
+            std::time::SystemTime::now(),
+        ) {
+            Ok(p) => p,
+            Err(e) => return self.failed(&format!("retention of {}", dir.display()), e),
+        };
+        let now = now_rfc3339();
+        for p in pruned {
+            let path = p.path.display().to_string();
+            tracing::info!(
+                "retention: deleted {path} ({:.1} MB, {})",
+                p.bytes as f64 / 1e6,
+                p.reason
+            );
+            if let Err(e) = self.store.mark_recording_pruned(&path, &now) {
+                self.failed("pruned recording not noted", e);
+            }
+        }
+    }
+}
