@@ -11,6 +11,7 @@
 //! `daemon::lock`). Other processes read it with [`Store::open_read_only`], which changes
 //! nothing: no migration, no session marked interrupted.
 
+mod calibration;
 mod error;
 pub mod schema;
 
@@ -23,6 +24,7 @@ use rusqlite::{params, Connection, OpenFlags, OptionalExtension, Row, Transactio
 use crate::profile::{Profile, ProfileError};
 use crate::recording::Sex;
 
+pub use calibration::OpenCalibration;
 pub use error::StoreError;
 pub use schema::LATEST_VERSION;
 

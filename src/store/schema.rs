@@ -73,6 +73,28 @@ PRAGMA application_id = 1397052227;
 ALTER TABLE sessions ADD COLUMN recording_pruned_at TEXT;
 "#,
     },
+    Migration {
+        version: 3,
+        description: "calibrations and their accepted postures (calibration resume)",
+        sql: r#"
+CREATE TABLE calibrations (
+    id          INTEGER PRIMARY KEY AUTOINCREMENT,
+    subject_id  TEXT NOT NULL REFERENCES subjects(id),
+    started_at  TEXT NOT NULL,
+    ended_at    TEXT,
+    outcome     TEXT CHECK ((ended_at IS NULL) = (outcome IS NULL))
+);
+CREATE INDEX calibrations_open ON calibrations (subject_id, id) WHERE ended_at IS NULL;
+
+CREATE TABLE calibration_postures (
+    calibration_id  INTEGER NOT NULL REFERENCES calibrations(id),
+    idx             INTEGER NOT NULL CHECK (idx >= 0),
+    stored_at       TEXT NOT NULL,
+    posture         TEXT NOT NULL CHECK (json_valid(posture)),
+    PRIMARY KEY (calibration_id, idx)
+);
+"#,
+    },
 ];
 
 /// The schema version this code writes: the last migration's.
