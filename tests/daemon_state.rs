@@ -116,7 +116,6 @@ impl Daemon {
         }
     }
 
-    #[allow(dead_code)]
     fn kill(mut self) {
         self.child.kill().unwrap();
         let _ = self.child.wait();
@@ -528,4 +527,143 @@ fn sesc_store_reads_while_the_daemon_runs_and_leaves_its_session_open() {
     let store = Store::open_read_only(&state.join("sescd.sqlite")).unwrap();
     let s = &store.sessions(None).unwrap()[0];
     assert!(s.ended_at.is_some() && !s.interrupted(), "{s:?}");
+}
+
+/// Postures until the subject is identified, and the posture messages, from a fresh state.
+fn calibrate(daemon: &Daemon) -> (Vec<Value>, Vec<Value>) {
+    let mut c = daemon.connect();
+    let mut seen = c.subscribe(&["state", "posture"]);
+    seen.extend(c.read_until(|m| {
+        m["type"] == "state" && (m["state"] == "identified" || m["state"] == "idle")
+    }));
+    let postures = seen
+        .iter()
+        .filter(|m| m["type"] == "posture")
+        .cloned()
+        .collect();
+    (seen, postures)
+}
+
+#[test]
+fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = simulate(dir.path(), "calib-1.jsonl", 1, 1, 40);
+    let second = simulate(dir.path(), "calib-2.jsonl", 2, 1, 40);
+
+    // how many postures the second recording needs from scratch
+    let fresh_state = dir.path().join("fresh");
+    let socket = dir.path().join("f.sock");
+    let config = dir.path().join("f.toml");
+    write_config(&config, &fresh_state, &socket, &second, 0.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let (seen, postures) = calibrate(&daemon);
+    assert!(
+        seen.iter().any(|m| m["state"] == "identified"),
+        "the second recording alone identifies the subject: {seen:?}"
+    );
+    let fresh_needed = postures.len();
+    daemon.stop();
+
+    // a calibration killed (SIGKILL) once k ≥ 4 postures are in the store
+    let state = dir.path().join("state");
+    let socket = dir.path().join("k.sock");
+    let config = dir.path().join("k.toml");
+    write_config(&config, &state, &socket, &first, 2.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let mut c = daemon.connect();
+    c.subscribe(&["state", "posture"]);
+    c.read_until(|m| m["type"] == "posture" && m["accepted"] == 4);
+    let db = state.join("sescd.sqlite");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let store = Store::open_read_only(&db).unwrap();
+        let open = store.open_calibration("sim-1").unwrap();
+        if open.is_some_and(|o| o.postures.len() >= 4) {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the postures were not stored");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    drop(c);
+    daemon.kill();
+    let k = Store::open_read_only(&db)
+        .unwrap()
+        .open_calibration("sim-1")
+        .unwrap()
+        .expect("the calibration is still open")
+        .postures
+        .len();
+    assert!(k >= 4, "{k}");
+
+    // restart on another recording of the same subject: the count resumes at k
+    let config = dir.path().join("k2.toml");
+    write_config(&config, &state, &socket, &second, 0.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let (seen, postures) = calibrate(&daemon);
+    let calibrating = seen
+        .iter()
+        .find(|m| m["type"] == "state" && m["state"] == "calibrating")
+        .expect("calibrating");
+    let detail = calibrating["detail"].as_str().unwrap();
+    assert!(detail.contains(&format!("{k} postures kept")), "{detail}");
+    assert_eq!(
+        postures[0]["accepted"],
+        json!(k + 1),
+        "the first new posture counts after the {k} kept: {:?}",
+        postures[0]
+    );
+    let identified = seen
+        .iter()
+        .find(|m| m["type"] == "state" && m["state"] == "identified")
+        .unwrap_or_else(|| panic!("not identified: {seen:?}"));
+    let new = postures.len();
+    let total = postures.last().unwrap()["accepted"].as_u64().unwrap() as usize;
+    assert_eq!(total, k + new);
+    assert!(
+        new < fresh_needed,
+        "{new} new postures after resuming {k}, {fresh_needed} from scratch"
+    );
+    daemon.stop();
+    let store = Store::open_read_only(&db).unwrap();
+    assert!(
+        store.open_calibration("sim-1").unwrap().is_none(),
+        "the calibration ended"
+    );
+    let ids = store.identifications("sim-1").unwrap();
+    assert_eq!(ids.len(), 1);
+    assert_eq!(ids[0].postures, total, "{identified}");
+}
+
+#[test]
+fn a_calibration_stopped_by_sigterm_keeps_every_accepted_posture_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let first = simulate(dir.path(), "calib-1.jsonl", 1, 1, 40);
+    let second = simulate(dir.path(), "calib-2.jsonl", 2, 1, 40);
+    let state = dir.path().join("state");
+    let socket = dir.path().join("t.sock");
+    let config = dir.path().join("t.toml");
+    write_config(&config, &state, &socket, &first, 2.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let mut c = daemon.connect();
+    c.subscribe(&["state", "posture"]);
+    let seen = c.read_until(|m| m["type"] == "posture" && m["accepted"] == 3);
+    drop(c);
+    daemon.stop();
+    // the shutdown drains the store thread: at least the 3 announced are stored
+    let k = Store::open_read_only(&state.join("sescd.sqlite"))
+        .unwrap()
+        .open_calibration("sim-1")
+        .unwrap()
+        .expect("the calibration is left open for resuming")
+        .postures
+        .len();
+    assert!(k >= 3, "{k} stored, {seen:?}");
+
+    let config = dir.path().join("t2.toml");
+    write_config(&config, &state, &socket, &second, 0.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let (seen, postures) = calibrate(&daemon);
+    assert_eq!(postures[0]["accepted"], json!(k + 1), "{:?}", postures[0]);
+    assert!(seen.iter().any(|m| m["state"] == "identified"), "{seen:?}");
+    daemon.stop();
 }

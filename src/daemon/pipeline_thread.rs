@@ -22,7 +22,7 @@ use crate::daemon::status::{
     CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
     Status,
 };
-use crate::daemon::store_thread::{SessionToken, StoreCommand, StoreThread};
+use crate::daemon::store_thread::{CalibrationToken, SessionToken, StoreCommand, StoreThread};
 use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, RecordingError, Subject};
@@ -53,6 +53,10 @@ pub struct DaemonPipeline {
     recording_on_demand: bool,
     pre_roll: VecDeque<SourceEvent>,
     session_id: Option<SessionToken>,
+    /// The calibration the store is keeping postures for (its subject's, while it is open).
+    calibration: Option<CalibrationToken>,
+    /// The selected subject's calibration cut short, loaded from the store, not yet resumed.
+    resumable_calibration: Option<i64>,
     /// When the recording retention last ran.
     last_prune: Option<Instant>,
     /// The subject chosen by a command: a recording's header does not override it.
@@ -135,6 +139,8 @@ impl DaemonPipeline {
             }
         });
         let mut p = DaemonPipeline {
+            calibration: None,
+            resumable_calibration: None,
             last_prune: None,
             recording_on_demand: false,
             config,
@@ -191,6 +197,21 @@ impl DaemonPipeline {
             }
             // Answered after the upsert above: the store's view includes it.
             let loaded = store.load_subject(id);
+            // Another subject: their own calibration cut short, if any, is the one to resume
+            // (the previous subject's stays open in the store for their return).
+            if self.machine.subject() != Some(id) {
+                self.calibration = None;
+                let open = loaded.calibration.map(|c| (c.id, c.postures));
+                if let Some((cal, postures)) = &open {
+                    tracing::info!(
+                        "subject {id}: calibration {cal} was cut short after {} postures; the next calibration resumes it",
+                        postures.len()
+                    );
+                }
+                self.resumable_calibration = open.as_ref().map(|(cal, _)| *cal);
+                self.machine
+                    .set_resumable_calibration(open.map(|(_, p)| p).unwrap_or_default());
+            }
             if let Some(s) = loaded.record {
                 info.height_m = s.height_m;
                 info.mass_kg = s.mass_kg;
@@ -457,7 +478,7 @@ impl DaemonPipeline {
                             .map(|r| r.path().display().to_string())
                     };
                     if let Some(store) = self.store.as_mut() {
-                        let token = store.new_session_token();
+                        let token = store.new_token();
                         store.send(StoreCommand::StartSession {
                             token,
                             subject,
@@ -468,6 +489,21 @@ impl DaemonPipeline {
                     }
                 }
                 Effect::SessionEnded { summary, .. } => self.end_session(SessionEnd::Left(summary)),
+                Effect::CalibrationStarted { resumed } => self.calibration_started(resumed),
+                Effect::PostureAccepted { index, posture } => {
+                    if let (Some(store), Some(token)) = (&self.store, self.calibration) {
+                        store.send(StoreCommand::AddCalibrationPosture {
+                            token,
+                            index,
+                            posture,
+                        });
+                    }
+                }
+                Effect::CalibrationEnded { outcome } => {
+                    if let (Some(store), Some(token)) = (&self.store, self.calibration.take()) {
+                        store.send(StoreCommand::EndCalibration { token, outcome });
+                    }
+                }
                 Effect::Identified { mut profile } => {
                     let recording = self
                         .recorder
@@ -485,6 +521,45 @@ impl DaemonPipeline {
                 }
             }
         }
+    }
+
+    /// Keeps the store's calibration in step with the machine's: a resumed one goes on with the
+    /// stored row; a new one ends whatever was open for this subject (`restarted`) and opens one.
+    /// Without a subject nothing is kept: resuming needs to know it is the same person.
+    fn calibration_started(&mut self, resumed: usize) {
+        let Some(store) = self.store.as_mut() else {
+            return;
+        };
+        let Some(subject) = self.machine.subject().map(str::to_string) else {
+            return;
+        };
+        if resumed > 0 {
+            if let Some(id) = self.resumable_calibration.take() {
+                let token = store.new_token();
+                store.send(StoreCommand::AdoptCalibration { token, id });
+                self.calibration = Some(token);
+            }
+            // else: resumed in memory (the subject stepped back on): the same token goes on.
+            return;
+        }
+        if let Some(id) = self.resumable_calibration.take() {
+            let token = store.new_token();
+            store.send(StoreCommand::AdoptCalibration { token, id });
+            self.calibration = Some(token);
+        }
+        if let Some(token) = self.calibration.take() {
+            store.send(StoreCommand::EndCalibration {
+                token,
+                outcome: "restarted",
+            });
+        }
+        let token = store.new_token();
+        store.send(StoreCommand::StartCalibration {
+            token,
+            subject,
+            started_at: now_rfc3339(),
+        });
+        self.calibration = Some(token);
     }
 
     fn end_session(&mut self, end: SessionEnd) {

@@ -100,6 +100,19 @@ pub(crate) enum Effect {
         t: f64,
         label: String,
     },
+    /// A calibration began: with `resumed` postures kept from one cut short (0: a new one).
+    CalibrationStarted {
+        resumed: usize,
+    },
+    /// Posture `index` (0-based) was accepted: store it, so a stop does not lose it.
+    PostureAccepted {
+        index: usize,
+        posture: Box<StaticPosture>,
+    },
+    /// The calibration is over (`identified`, `gave_up`, `cancelled`): it is not to be resumed.
+    CalibrationEnded {
+        outcome: &'static str,
+    },
 }
 
 /// A calibration in progress.
@@ -138,6 +151,9 @@ pub(crate) struct StateMachine {
     body: Option<BodyMeasurements>,
     session: SessionStats,
     last_t: f64,
+    /// Postures of a calibration cut short (a daemon stop, the subject stepping off): the next
+    /// calibration of this subject starts from them.
+    resume: Vec<StaticPosture>,
 }
 
 /// What a posture's regressor column moves by (the std of its x, y entries over postures).
@@ -285,6 +301,7 @@ impl StateMachine {
             body: None,
             session: SessionStats::default(),
             last_t: 0.0,
+            resume: Vec::new(),
         }
     }
 
@@ -294,6 +311,12 @@ impl StateMachine {
 
     pub fn subject(&self) -> Option<&str> {
         self.subject.as_deref()
+    }
+
+    /// The postures of the subject's calibration cut short (from the store): call before
+    /// [`StateMachine::set_subject`]; the next calibration resumes from them.
+    pub fn set_resumable_calibration(&mut self, postures: Vec<StaticPosture>) {
+        self.resume = postures;
     }
 
     /// Who is (or will be) on the board, with their stored profile if any.
@@ -369,7 +392,7 @@ impl StateMachine {
 
     fn enter_tracking_or_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
         if self.profile.is_none() && self.calibration_settings.auto_start {
-            self.begin_calibration(t, effects);
+            self.begin_calibration(t, false, effects);
         } else {
             let detail = if self.profile.is_some() {
                 "tracking with the subject's SESC".to_string()
@@ -380,21 +403,32 @@ impl StateMachine {
         }
     }
 
-    fn begin_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
+    /// `fresh`: a restart, the postures of one cut short are dropped.
+    fn begin_calibration(&mut self, t: f64, fresh: bool, effects: &mut Vec<Effect>) {
+        let postures = if fresh {
+            self.resume.clear();
+            Vec::new()
+        } else {
+            std::mem::take(&mut self.resume)
+        };
+        let resumed = postures.len();
         self.calibration = Some(Calibration {
             started_t: t,
-            postures: Vec::new(),
+            postures,
             detector: StaticPostureDetector::new(&self.settings.static_posture, self.rate_hz),
         });
+        effects.push(Effect::CalibrationStarted { resumed });
         let target = self.calibration_settings.target_postures;
-        self.set_state(
-            t,
-            DaemonState::Calibrating,
-            Some(format!(
-                "hold {target} different postures still, a few seconds each"
-            )),
-            effects,
-        );
+        let detail = if resumed > 0 {
+            format!(
+                "resuming the calibration cut short: {resumed} postures kept, hold {} more \
+                 different postures still",
+                target.saturating_sub(resumed).max(1)
+            )
+        } else {
+            format!("hold {target} different postures still, a few seconds each")
+        };
+        self.set_state(t, DaemonState::Calibrating, Some(detail), effects);
     }
 
     /// The CoM estimator for the current model, where one can be built.
@@ -455,7 +489,10 @@ impl StateMachine {
                 let n = self.calibration.as_ref().map_or(0, |c| c.postures.len());
                 format!("the subject left: calibration interrupted after {n} postures")
             });
-            self.calibration = None;
+            // Kept: the same subject stepping back on resumes (they are also in the store).
+            if let Some(cal) = self.calibration.take() {
+                self.resume = cal.postures;
+            }
             effects.push(Effect::SessionEnded {
                 t: tick.t,
                 summary: self.session_summary(tick.t),
@@ -557,6 +594,10 @@ impl StateMachine {
         cal.postures.push(posture);
         let accepted = cal.postures.len();
         let p = &cal.postures[accepted - 1];
+        effects.push(Effect::PostureAccepted {
+            index: accepted - 1,
+            posture: Box::new(p.clone()),
+        });
         effects.push(Effect::Mark {
             t: tick.t,
             label: format!(
@@ -596,6 +637,9 @@ impl StateMachine {
             Vec::new(),
         );
         self.calibration = None;
+        effects.push(Effect::CalibrationEnded {
+            outcome: "identified",
+        });
         self.profile = Some(profile.clone());
         self.requested_model = Model::Sesc;
         effects.push(Effect::Identified {
@@ -616,6 +660,7 @@ impl StateMachine {
 
     fn give_up(&mut self, t: f64, why: String, effects: &mut Vec<Effect>) {
         self.calibration = None;
+        effects.push(Effect::CalibrationEnded { outcome: "gave_up" });
         self.set_state(
             t,
             DaemonState::Tracking,
@@ -653,7 +698,7 @@ impl StateMachine {
                 "already calibrating (use restart_calibration)",
             ));
         }
-        self.begin_calibration(self.last_t, effects);
+        self.begin_calibration(self.last_t, restart, effects);
         Ok(self.status())
     }
 
@@ -666,6 +711,9 @@ impl StateMachine {
             return Err(ProtocolError::new("wrong_state", "not calibrating"));
         }
         self.calibration = None;
+        effects.push(Effect::CalibrationEnded {
+            outcome: "cancelled",
+        });
         self.set_state(
             self.last_t,
             DaemonState::Tracking,

@@ -16,22 +16,26 @@ use std::thread::JoinHandle;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
 use crate::daemon::recorder::{prune, Retention};
+use crate::posture::StaticPosture;
 use crate::profile::Profile;
-use crate::store::{now_rfc3339, Store, SubjectRecord};
+use crate::store::{now_rfc3339, OpenCalibration, Store, SubjectRecord};
 
 /// Writes queued before the pipeline waits: far more than a session produces between two
 /// commits, so a full queue means SQLite is stuck (then the pipeline waits, and says so, rather
 /// than drop a session's end).
 pub const QUEUE_CAPACITY: usize = 256;
 
-/// A session as the pipeline names it before the store has given it a row id.
+/// A session or calibration as the pipeline names it before the store has given it a row id.
 pub(crate) type SessionToken = u64;
+pub(crate) type CalibrationToken = u64;
 
 /// What a subject selection needs from the store.
 #[derive(Debug, Default)]
 pub(crate) struct LoadedSubject {
     pub record: Option<SubjectRecord>,
     pub profile: Option<Profile>,
+    /// Their calibration cut short, to resume.
+    pub calibration: Option<OpenCalibration>,
 }
 
 pub(crate) enum StoreCommand {
@@ -62,6 +66,25 @@ pub(crate) enum StoreCommand {
         id: String,
         reply: Sender<LoadedSubject>,
     },
+    StartCalibration {
+        token: CalibrationToken,
+        subject: String,
+        started_at: String,
+    },
+    /// `token` continues the stored calibration `id` (resumed).
+    AdoptCalibration {
+        token: CalibrationToken,
+        id: i64,
+    },
+    AddCalibrationPosture {
+        token: CalibrationToken,
+        index: usize,
+        posture: Box<StaticPosture>,
+    },
+    EndCalibration {
+        token: CalibrationToken,
+        outcome: &'static str,
+    },
 }
 
 /// The pipeline's handle on the store thread; dropping it flushes and joins.
@@ -88,8 +111,8 @@ impl StoreThread {
         })
     }
 
-    /// A token for the next `StartSession`.
-    pub fn new_session_token(&mut self) -> SessionToken {
+    /// A token for the next `StartSession` or `StartCalibration`/`AdoptCalibration`.
+    pub fn new_token(&mut self) -> SessionToken {
         let t = self.next_token;
         self.next_token += 1;
         t
@@ -152,6 +175,8 @@ struct Writer {
     errors: Arc<AtomicU64>,
     /// Session tokens to the store's row ids.
     sessions: HashMap<SessionToken, i64>,
+    /// Calibration tokens to the store's row ids.
+    calibrations: HashMap<CalibrationToken, i64>,
 }
 
 impl Writer {
@@ -160,6 +185,7 @@ impl Writer {
             store,
             errors,
             sessions: HashMap::new(),
+            calibrations: HashMap::new(),
         }
     }
 
@@ -233,6 +259,42 @@ impl Writer {
             StoreCommand::LoadSubject { id, reply } => {
                 let _ = reply.send(self.load(&id));
             }
+            StoreCommand::StartCalibration {
+                token,
+                subject,
+                started_at,
+            } => match self.store.start_calibration(&subject, &started_at) {
+                Ok(id) => {
+                    tracing::info!("calibration {id} of {subject} started");
+                    self.calibrations.insert(token, id);
+                }
+                Err(e) => self.failed("calibration not stored", e),
+            },
+            StoreCommand::AdoptCalibration { token, id } => {
+                tracing::info!("calibration {id} resumed");
+                self.calibrations.insert(token, id);
+            }
+            StoreCommand::AddCalibrationPosture {
+                token,
+                index,
+                posture,
+            } => {
+                let Some(&id) = self.calibrations.get(&token) else {
+                    return;
+                };
+                if let Err(e) = self.store.add_calibration_posture(id, index, &posture) {
+                    self.failed("accepted posture not stored", e);
+                }
+            }
+            StoreCommand::EndCalibration { token, outcome } => {
+                let Some(id) = self.calibrations.remove(&token) else {
+                    return;
+                };
+                match self.store.end_calibration(id, &now_rfc3339(), outcome) {
+                    Ok(()) => tracing::info!("calibration {id} ended: {outcome}"),
+                    Err(e) => self.failed("calibration end not stored", e),
+                }
+            }
         }
     }
 
@@ -248,7 +310,15 @@ impl Writer {
                 None
             }
         };
-        LoadedSubject { record, profile }
+        let calibration = self.store.open_calibration(id).unwrap_or_else(|e| {
+            self.failed("calibration to resume not read", e);
+            None
+        });
+        LoadedSubject {
+            record,
+            profile,
+            calibration,
+        }
     }
 
     fn prune(&mut self, dir: &std::path::Path, retention: Retention, keep: Option<PathBuf>) {
