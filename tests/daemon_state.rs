@@ -667,3 +667,87 @@ fn a_calibration_stopped_by_sigterm_keeps_every_accepted_posture_and_resumes() {
     assert!(seen.iter().any(|m| m["state"] == "identified"), "{seen:?}");
     daemon.stop();
 }
+
+#[test]
+fn retention_limits_are_checked_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    for (key, value) in [
+        ("max_total_gb", "-1.0"),
+        ("max_age_days", "nan"),
+        ("max_age_days", "-0.5"),
+    ] {
+        let bad = dir.path().join("bad.toml");
+        std::fs::write(&bad, format!("[recording]\n{key} = {value}\n")).unwrap();
+        let out = sesc().args(["config", "check"]).arg(&bad).output().unwrap();
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{key} = {value}: {e}");
+        assert!(
+            e.contains(&format!("recording.{key}")) && e.contains("bad.toml"),
+            "{key} = {value}: {e}"
+        );
+    }
+    let ok = dir.path().join("ok.toml");
+    std::fs::write(&ok, "[recording]\nmax_total_gb = 0\nmax_age_days = 7\n").unwrap();
+    let out = sesc().args(["config", "check"]).arg(&ok).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_store_write_that_fails_is_counted_in_status_and_the_daemon_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let calib = simulate(dir.path(), "calib.jsonl", 1, 1, 40);
+    let state = dir.path().join("state");
+    let socket = dir.path().join("e.sock");
+    let config = dir.path().join("e.toml");
+    write_config(&config, &state, &socket, &calib, 1.0, "");
+    let daemon = Daemon::start(&config, &socket);
+    let mut c = daemon.connect();
+    c.subscribe(&["state"]);
+    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    // another process holds the write lock: the next posture's write waits out the busy
+    // timeout and fails
+    let db = state.join("sescd.sqlite");
+    let blocker = rusqlite::Connection::open(&db).unwrap();
+    blocker.execute_batch("BEGIN IMMEDIATE").unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let errors = loop {
+        let (r, _) = c.request(json!({"cmd": "status"}));
+        let n = r["result"]["counters"]["store_errors"].as_u64().unwrap();
+        if n > 0 {
+            break n;
+        }
+        assert!(Instant::now() < deadline, "no store error surfaced: {r}");
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    blocker.execute_batch("ROLLBACK").unwrap();
+    drop(blocker);
+    // the daemon goes on calibrating, and its later writes land
+    let stored_before = Store::open_read_only(&db)
+        .unwrap()
+        .open_calibration("sim-1")
+        .unwrap()
+        .map_or(0, |o| o.postures.len());
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let stored = Store::open_read_only(&db)
+            .unwrap()
+            .open_calibration("sim-1")
+            .unwrap()
+            .map_or(0, |o| o.postures.len());
+        if stored > stored_before {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no write after the lock was released ({errors} errors)"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert_eq!(c.state(), "calibrating");
+    drop(c);
+    daemon.stop();
+}
