@@ -60,6 +60,9 @@ fn a_fresh_database_gets_the_latest_schema_in_wal_mode() {
     assert_eq!(
         names,
         [
+            "calibration_postures",
+            "calibrations",
+            "calibrations_open",
             "identifications",
             "identifications_by_subject",
             "sessions",
@@ -510,4 +513,36 @@ fn a_reopen_marks_sessions_left_open_as_interrupted_and_nothing_else() {
     drop(store);
     let store = Store::open(&path).unwrap();
     assert_eq!(store.sessions(None).unwrap()[1], *lost);
+}
+
+#[test]
+fn a_read_only_open_changes_nothing_and_refuses_writes() {
+    let (_dir, path) = temp_db();
+    let mut daemon = Store::open(&path).unwrap();
+    let id = daemon
+        .start_session(Some("ana"), "2024-05-01T10:00:00Z", None)
+        .unwrap();
+    // a reader while the writer's session is open: it stays in progress
+    let mut reader = Store::open_read_only(&path).unwrap();
+    assert!(reader.sessions(None).unwrap()[0].in_progress());
+    let e = reader
+        .upsert_subject(&SubjectRecord::new("bob"))
+        .unwrap_err();
+    assert!(
+        e.to_string().starts_with(&path.display().to_string())
+            && e.to_string().contains("readonly"),
+        "{e}"
+    );
+    drop(reader);
+    daemon
+        .end_session(id, "2024-05-01T10:05:00Z", &serde_json::json!({"ticks": 1}))
+        .unwrap();
+    drop(daemon);
+    // an older schema is refused (the daemon migrates it), a missing file is not created
+    raw(&path).pragma_update(None, "user_version", 1).unwrap();
+    let e = Store::open_read_only(&path).unwrap_err();
+    assert!(e.to_string().contains("older"), "{e}");
+    let missing = path.with_file_name("missing.sqlite");
+    assert!(Store::open_read_only(&missing).is_err());
+    assert!(!missing.exists());
 }
