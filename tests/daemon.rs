@@ -37,6 +37,29 @@ fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usiz
     path
 }
 
+/// Waits until a connection to `socket` gets its hello: the file appears at `bind`, before the
+/// daemon accepts, so its existence alone is not readiness (a client connecting then could be
+/// refused).
+fn wait_for_hello(socket: &Path, child: &mut Child) {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the daemon exited before listening: {status}");
+        }
+        if let Ok(s) = UnixStream::connect(socket) {
+            s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+            let mut line = String::new();
+            if BufReader::new(s).read_line(&mut line).is_ok()
+                && serde_json::from_str::<Value>(&line).is_ok_and(|v| v["type"] == "hello")
+            {
+                return;
+            }
+        }
+        assert!(Instant::now() < deadline, "the daemon never said hello");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 struct Daemon {
     child: Child,
     socket: PathBuf,
@@ -69,14 +92,8 @@ impl Daemon {
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while !socket.exists() {
-            assert!(
-                Instant::now() < deadline,
-                "the daemon did not create its socket"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        let mut child = child;
+        wait_for_hello(&socket, &mut child);
         Daemon {
             child,
             socket,
@@ -456,11 +473,8 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while !socket.exists() {
-        assert!(Instant::now() < deadline, "no socket");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let mut child = child;
+    wait_for_hello(&socket, &mut child);
     let daemon = Daemon {
         child,
         socket: socket.clone(),
