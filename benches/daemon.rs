@@ -349,6 +349,7 @@ fn run(clients: usize, session: &SimulatedSession) -> RunResult {
     config.daemon.watchdog = false;
     config.server.socket = dir.path().join("sescd.sock");
     config.server.max_clients = clients + 8;
+    config.server.max_clients_per_uid = clients + 8;
     // no profile and no calibration: the literature model streams com as soon as the subject
     // has stood on the board for 2 s
     config.calibration.auto_start = false;
@@ -389,7 +390,7 @@ fn run(clients: usize, session: &SimulatedSession) -> RunResult {
     let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
     let options = ServeOptions {
         shutdown_grace: Duration::from_millis(800),
-        ..config.server.serve_options()
+        ..config.server.serve_options().unwrap()
     };
     let server = runtime.spawn(serve_with(
         listener,

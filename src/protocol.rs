@@ -242,6 +242,7 @@ pub enum Command {
 pub enum CommandName {
     Subscribe,
     Unsubscribe,
+    Auth,
     Status,
     StartCalibration,
     CancelCalibration,
@@ -264,9 +265,10 @@ pub enum Argument {
 }
 
 impl CommandName {
-    pub const ALL: [CommandName; 11] = [
+    pub const ALL: [CommandName; 12] = [
         CommandName::Subscribe,
         CommandName::Unsubscribe,
+        CommandName::Auth,
         CommandName::Status,
         CommandName::StartCalibration,
         CommandName::CancelCalibration,
@@ -283,6 +285,7 @@ impl CommandName {
         match self {
             CommandName::Subscribe => "subscribe",
             CommandName::Unsubscribe => "unsubscribe",
+            CommandName::Auth => "auth",
             CommandName::Status => "status",
             CommandName::StartCalibration => "start_calibration",
             CommandName::CancelCalibration => "cancel_calibration",
@@ -299,9 +302,28 @@ impl CommandName {
         CommandName::ALL.iter().copied().find(|c| c.name() == s)
     }
 
+    /// Whether the request changes the daemon's state: only `control` connections may send it.
+    pub fn changes_state(self) -> bool {
+        match self {
+            CommandName::Subscribe
+            | CommandName::Unsubscribe
+            | CommandName::Auth
+            | CommandName::Status => false,
+            CommandName::StartCalibration
+            | CommandName::CancelCalibration
+            | CommandName::RestartCalibration
+            | CommandName::SelectSubject
+            | CommandName::SetModel
+            | CommandName::StartRecording
+            | CommandName::StopRecording
+            | CommandName::Tare => true,
+        }
+    }
+
     pub fn argument(self) -> Argument {
         match self {
             CommandName::Subscribe | CommandName::Unsubscribe => Argument::Streams,
+            CommandName::Auth => Argument::Text("token"),
             CommandName::SelectSubject => Argument::Text("subject"),
             CommandName::SetModel => Argument::Text("model"),
             CommandName::Status
@@ -319,6 +341,7 @@ impl CommandName {
         match self {
             CommandName::Subscribe => "STREAMS: the streams to add",
             CommandName::Unsubscribe => "STREAMS: the streams to remove",
+            CommandName::Auth => "ARG: the control token (server.token_file)",
             CommandName::Status => "the daemon's state, subject, model and counters",
             CommandName::StartCalibration => "start collecting static postures",
             CommandName::CancelCalibration => "stop the calibration, keep no result",
@@ -359,6 +382,10 @@ pub enum Request {
     },
     Unsubscribe {
         streams: Vec<Stream>,
+    },
+    /// Present the control token (docs/protocol.md, Roles).
+    Auth {
+        token: String,
     },
     /// Everything else goes to the pipeline.
     #[serde(untagged)]

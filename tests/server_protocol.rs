@@ -398,12 +398,20 @@ fn a_client_that_never_reads_is_disconnected_after_the_write_timeout() {
     stop.store(true, Ordering::Relaxed);
     let published = publisher.join().unwrap();
     assert!(published > 1000);
-    // The stuck client gets what had been written, then the end, with no bye.
+    // It has left the hub; reading now, it gets what had been written (whole lines) and a bye
+    // saying why.
+    let mut lines = 0;
     let mut last = None;
     while let Some(v) = stuck.next() {
+        lines += 1;
         last = Some(v);
     }
-    assert_ne!(last.unwrap()["type"], "bye");
+    let last = last.unwrap();
+    assert_eq!(last["type"], "bye", "{last}");
+    assert_eq!(
+        last["reason"], "not reading: no bytes accepted for 0.3 s",
+        "after {lines} lines"
+    );
     assert_eq!(other.request(json!({"id": 1, "cmd": "status"}))["ok"], true);
 }
 

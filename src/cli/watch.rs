@@ -52,6 +52,10 @@ pub struct CtlArgs {
     /// Print the reply line as sent.
     #[arg(long)]
     pub json: bool,
+    /// Present the control token in this file first (for a user whose credentials give only
+    /// read access; docs/protocol.md, Roles).
+    #[arg(long, value_name = "PATH")]
+    pub token_file: Option<PathBuf>,
     /// The command.
     #[arg(value_parser = parse_command, value_name = "COMMAND",
           help = command_help())]
@@ -69,9 +73,12 @@ fn parse_stream(s: &str) -> Result<Stream, String> {
 
 /// The commands `sesc ctl` sends: the protocol's, but the subscriptions (`sesc watch`'s).
 fn ctl_commands() -> impl Iterator<Item = CommandName> {
-    CommandName::ALL
-        .into_iter()
-        .filter(|c| !matches!(c, CommandName::Subscribe | CommandName::Unsubscribe))
+    CommandName::ALL.into_iter().filter(|c| {
+        !matches!(
+            c,
+            CommandName::Subscribe | CommandName::Unsubscribe | CommandName::Auth
+        )
+    })
 }
 
 fn parse_command(s: &str) -> Result<CommandName, String> {
@@ -366,6 +373,31 @@ pub fn run_watch(args: WatchArgs) -> CliResult<()> {
     Ok(())
 }
 
+/// Sends `auth` with the token in `file` (request id 0) and waits for its reply.
+fn authenticate(conn: &mut Connection, file: &Path) -> CliResult<()> {
+    let token = sesc::server::Token::from_file(file).map_err(|e| format!("--token-file: {e}"))?;
+    conn.send(
+        0,
+        Request::Auth {
+            token: token.expose().to_string(),
+        },
+    )?;
+    while let Some((_, m)) = conn.next()? {
+        match m {
+            ServerMessage::Reply { id, ok: true, .. } if id == 0 => return Ok(()),
+            ServerMessage::Reply { id, error, .. } if id == 0 => {
+                let why = error.map_or("refused".to_string(), |e| e.message);
+                return Err(format!("{}: {why}", file.display()).into());
+            }
+            ServerMessage::Bye { reason } => {
+                return Err(format!("the daemon closed the connection: {reason}").into())
+            }
+            _ => {}
+        }
+    }
+    Err("the daemon closed the connection before answering auth".into())
+}
+
 pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
     let name = args.command.name();
     let request = Request::from_parts(args.command, args.arg.as_deref())
@@ -375,6 +407,9 @@ pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
     conn.reader
         .get_ref()
         .set_read_timeout(Some(Duration::from_secs(10)))?;
+    if let Some(file) = &args.token_file {
+        authenticate(&mut conn, file)?;
+    }
     conn.send(1, request)?;
     while let Some((raw, m)) = conn.next()? {
         match m {

@@ -141,7 +141,13 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
     let socket = config.server.socket.clone();
     let options = server::ServeOptions {
         shutdown_grace: Duration::from_millis(800),
-        ..config.server.serve_options()
+        ..config
+            .server
+            .serve_options()
+            .map_err(|e| DaemonError::Config {
+                origin: config_path.map_or("defaults".into(), |p| p.display().to_string()),
+                source: e.into(),
+            })?
     };
     let served: Result<(), DaemonError> = runtime.block_on(async move {
         use tokio::signal::unix::{signal, SignalKind};

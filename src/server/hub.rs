@@ -2,8 +2,8 @@
 //!
 //! The pipeline's std thread calls [`Hub::publish`]; each connection's writer task takes what was
 //! queued for it. Publishing never awaits and does no I/O: per subscribed client it takes that
-//! client's queue lock (held by the writer only for an O(1) swap), pushes one `Arc<str>`, and
-//! wakes the writer.
+//! client's queue lock (held by the writer only to move a few messages out), pushes one
+//! `Arc<str>`, and wakes the writer.
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
@@ -92,6 +92,21 @@ impl Client {
         let mut outbox = lock(&self.outbox);
         std::mem::swap(&mut outbox.items, into);
         std::mem::take(&mut outbox.dropped)
+    }
+
+    /// Moves at most `max` of the oldest messages into `into` and returns how many were dropped
+    /// before the first of them. The rest stay queued, where a full queue drops the oldest: a
+    /// slow reader loses old messages instead of falling ever further behind.
+    pub(crate) fn take_up_to(&self, into: &mut VecDeque<Queued>, max: usize) -> u64 {
+        let mut outbox = lock(&self.outbox);
+        let n = max.min(outbox.items.len());
+        into.extend(outbox.items.drain(..n));
+        std::mem::take(&mut outbox.dropped)
+    }
+
+    /// Whether the client is subscribed to any stream.
+    pub(crate) fn is_subscribed(&self) -> bool {
+        self.subscriptions.load(Ordering::Acquire) != 0
     }
 
     /// Resolves once something was queued since the last call (or immediately if a wake-up is
@@ -304,6 +319,28 @@ mod tests {
         q.clear();
         assert_eq!(reg.client.take(&mut q), 0);
         assert!(q.is_empty());
+    }
+
+    #[test]
+    fn taking_a_few_leaves_the_rest_where_the_oldest_are_dropped() {
+        let hub = Arc::new(Hub::new(3));
+        let reg = hub.register();
+        reg.client.subscribe(&[Stream::Com]);
+        assert!(reg.client.is_subscribed());
+        for i in 0..3 {
+            hub.publish(&com(i as f64));
+        }
+        let mut q = VecDeque::new();
+        assert_eq!(reg.client.take_up_to(&mut q, 1), 0);
+        assert_eq!(ts(&q), vec![0.0]);
+        for i in 3..6 {
+            hub.publish(&com(i as f64));
+        }
+        q.clear();
+        assert_eq!(reg.client.take_up_to(&mut q, 2), 2);
+        assert_eq!(ts(&q), vec![3.0, 4.0]);
+        reg.client.unsubscribe(&[Stream::Com]);
+        assert!(!reg.client.is_subscribed());
     }
 
     #[test]

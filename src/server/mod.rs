@@ -21,18 +21,22 @@
 //! let listener = bind(&config.socket, config.socket_mode)?;
 //! let (stop, shutdown) = tokio::sync::watch::channel(false);
 //! // on SIGTERM: stop.send(true)
-//! serve_with(listener, hub, commands, shutdown, config.serve_options()).await?;
+//! let options = config.serve_options().expect("a checked configuration");
+//! serve_with(listener, hub, commands, shutdown, options).await?;
 //! # drop(stop); Ok(()) }
 //! ```
 
+mod access;
 mod api;
 mod connection;
 mod hub;
 mod socket;
+mod writer;
 
 use std::path::PathBuf;
 use std::time::Duration;
 
+pub use access::{Access, ControlPeers, Peer, Role, Token, MIN_TOKEN_CHARS};
 pub use api::{CommandRequest, Publisher};
 pub use connection::{serve, serve_with, ServeOptions};
 pub use hub::{Hub, DEFAULT_QUEUE_CAPACITY};
@@ -52,8 +56,17 @@ pub struct ServerConfig {
     pub max_clients: usize,
     /// A command the pipeline does not answer within this gets the error `timeout`.
     pub command_timeout_s: f64,
-    /// A client that accepts no bytes for this long is disconnected.
+    /// A client that accepts no bytes for this long is disconnected (with a `bye`); a slower
+    /// one loses its oldest messages instead.
     pub write_timeout_s: f64,
+    /// A client that neither subscribes nor sends a request for this long is disconnected.
+    pub idle_timeout_s: f64,
+    /// Connections of one user (peer uid) beyond this are refused with a `bye`.
+    pub max_clients_per_uid: usize,
+    /// Who may change the daemon's state on their credentials alone.
+    pub control_peers: ControlPeers,
+    /// The control token's file: a client that sends `auth` with it may change the state.
+    pub token_file: Option<PathBuf>,
 }
 
 impl Default for ServerConfig {
@@ -66,6 +79,10 @@ impl Default for ServerConfig {
             max_clients: o.max_clients,
             command_timeout_s: o.command_timeout.as_secs_f64(),
             write_timeout_s: o.write_timeout.as_secs_f64(),
+            idle_timeout_s: o.idle_timeout.as_secs_f64(),
+            max_clients_per_uid: o.max_clients_per_uid,
+            control_peers: o.access.control_peers,
+            token_file: None,
         }
     }
 }
@@ -97,9 +114,13 @@ impl ServerConfig {
         if self.max_clients == 0 {
             return bad("server.max_clients", "must be at least 1".into());
         }
+        if self.max_clients_per_uid == 0 {
+            return bad("server.max_clients_per_uid", "must be at least 1".into());
+        }
         for (key, v) in [
             ("server.command_timeout_s", self.command_timeout_s),
             ("server.write_timeout_s", self.write_timeout_s),
+            ("server.idle_timeout_s", self.idle_timeout_s),
         ] {
             if !(v.is_finite() && v > 0.0 && v < 86_400.0) {
                 return bad(
@@ -108,7 +129,20 @@ impl ServerConfig {
                 );
             }
         }
+        self.token()?;
         Ok(())
+    }
+
+    /// The token from `token_file`, checked (see [`Token::from_file`]).
+    fn token(&self) -> Result<Option<Token>, ServerConfigError> {
+        self.token_file
+            .as_deref()
+            .map(Token::from_file)
+            .transpose()
+            .map_err(|message| ServerConfigError {
+                key: "server.token_file",
+                message,
+            })
     }
 
     /// A hub with this queue capacity.
@@ -116,17 +150,25 @@ impl ServerConfig {
         Hub::new(self.queue_capacity)
     }
 
-    /// The options for [`serve_with`]; out-of-range durations (see [`check`](Self::check))
-    /// fall back to the defaults.
-    pub fn serve_options(&self) -> ServeOptions {
+    /// The options for [`serve_with`], with the token read from its file (the error names
+    /// `server.token_file`); out-of-range durations (see [`check`](Self::check)) fall back to
+    /// the defaults.
+    pub fn serve_options(&self) -> Result<ServeOptions, ServerConfigError> {
         let d = ServeOptions::default();
         let secs = |v: f64, default: Duration| Duration::try_from_secs_f64(v).unwrap_or(default);
-        ServeOptions {
+        Ok(ServeOptions {
             command_timeout: secs(self.command_timeout_s, d.command_timeout),
             write_timeout: secs(self.write_timeout_s, d.write_timeout),
+            idle_timeout: secs(self.idle_timeout_s, d.idle_timeout),
             max_clients: self.max_clients.max(1),
+            max_clients_per_uid: self.max_clients_per_uid.max(1),
+            access: Access::for_this_process(
+                self.control_peers,
+                self.token()?,
+                self.token_file.clone(),
+            ),
             shutdown_grace: d.shutdown_grace,
-        }
+        })
     }
 }
 
@@ -141,7 +183,20 @@ mod tests {
         assert_eq!(c.queue_capacity, 16);
         assert_eq!(c.socket, PathBuf::from(DEFAULT_SOCKET));
         assert!(c.check().is_ok());
-        assert_eq!(c.serve_options().command_timeout, Duration::from_secs(2));
+        assert_eq!(
+            c.serve_options().unwrap().command_timeout,
+            Duration::from_secs(2)
+        );
+        let c: ServerConfig = toml::from_str("control_peers = \"user\"").unwrap();
+        assert_eq!(c.control_peers, ControlPeers::User);
+        assert!(toml::from_str::<ServerConfig>("control_peers = \"all\"").is_err());
+        let missing = ServerConfig {
+            token_file: Some(PathBuf::from("/nonexistent/token")),
+            ..ServerConfig::default()
+        };
+        let e = missing.check().unwrap_err();
+        assert_eq!(e.key, "server.token_file");
+        assert!(e.message.contains("/nonexistent/token"), "{e}");
         assert!(toml::from_str::<ServerConfig>("queue = 3").is_err());
         let bad = ServerConfig {
             write_timeout_s: -1.0,

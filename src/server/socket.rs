@@ -59,3 +59,45 @@ pub fn bind(path: &Path, mode: u32) -> io::Result<UnixListener> {
     listener.set_nonblocking(true)?;
     Ok(listener)
 }
+
+/// What the kernel may hold for one client before writes wait (`SO_SNDBUF`; Linux doubles it
+/// for its bookkeeping). Small on purpose: what does not fit stays in the client's hub queue,
+/// where a slow reader loses the oldest messages (and is told) instead of reading ever older
+/// ones out of a large kernel buffer.
+pub(super) const CLIENT_SEND_BUFFER_BYTES: usize = 32 * 1024;
+
+/// Sets a connection's `SO_SNDBUF`.
+pub(super) fn set_send_buffer(stream: &tokio::net::UnixStream, bytes: usize) -> io::Result<()> {
+    use std::os::unix::io::AsRawFd;
+    let value = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+    // SAFETY: the fd is a socket the caller holds open; the option value is a live c_int of the
+    // size passed.
+    let r = unsafe {
+        libc::setsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            (&value as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// Bytes written to a connection that its peer has not read yet (`SIOCOUTQ`: the kernel frees
+/// them a whole `write` at a time); None where the kernel cannot tell.
+///
+/// The writer needs it because a full Unix socket becomes writable again only once the reader
+/// has emptied three quarters of it: a client reading slowly but steadily would otherwise look
+/// like one reading nothing.
+pub(super) fn unread_bytes(stream: &tokio::net::UnixStream) -> Option<usize> {
+    use std::os::unix::io::AsRawFd;
+    let mut n: libc::c_int = 0;
+    // SAFETY: the fd is a socket the caller holds open; TIOCOUTQ (SIOCOUTQ) writes one c_int.
+    let r = unsafe { libc::ioctl(stream.as_raw_fd(), libc::TIOCOUTQ as _, &mut n) };
+    (r == 0).then(|| usize::try_from(n).unwrap_or(0))
+}

@@ -15,6 +15,8 @@ use sesc::protocol::{Command, Model, ProtocolError, ServerMessage};
 use sesc::server::{bind, serve_with, Hub, ServeOptions};
 use sesc::server::{CommandRequest, Publisher};
 
+pub mod daemon;
+
 pub const READ_TIMEOUT: Duration = Duration::from_secs(10);
 
 pub fn com(t: f64) -> ServerMessage {
@@ -179,6 +181,17 @@ impl TestClient {
         let hello = c.next().expect("a hello");
         assert_eq!(hello["type"], "hello", "{hello}");
         (c, hello)
+    }
+
+    /// Connects and returns the first line, a hello or (refused) a bye.
+    pub fn connect_hello_or_bye(path: &std::path::Path) -> (TestClient, Value) {
+        let mut c = TestClient::connect(path);
+        let first = c.next().expect("a hello or a bye");
+        assert!(
+            first["type"] == "hello" || first["type"] == "bye",
+            "{first}"
+        );
+        (c, first)
     }
 
     pub fn send_raw(&mut self, bytes: &[u8]) -> io::Result<()> {
