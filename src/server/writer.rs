@@ -245,3 +245,27 @@ pub(super) async fn write_loop(
     let _ = tokio::time::timeout(BYE_TIMEOUT, wr.shutdown()).await;
     drop(registration);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lines_go_out_one_at_a_time_and_a_bye_follows_a_whole_line() {
+        let mut out = Outgoing::default();
+        out.push("{\"a\":1}");
+        out.push("{\"b\":2}");
+        out.push("{\"c\":3}");
+        assert_eq!(out.current_line(), b"{\"a\":1}\n");
+        out.advance(8);
+        out.advance(5); // a partial write
+        assert_eq!(out.current_line(), b"2}\n");
+        out.keep_only_the_current_line();
+        out.push("{\"type\":\"bye\"}");
+        out.advance(3);
+        assert_eq!(out.current_line(), b"{\"type\":\"bye\"}\n");
+        out.advance(15);
+        assert!(out.is_empty());
+        assert!(out.buf.is_empty(), "the buffer is reused from its start");
+    }
+}
