@@ -362,3 +362,33 @@ fn another_user_can_read_but_not_control_and_has_room_when_ours_is_full() {
     let (seen, _) = good.join().unwrap();
     assert_every_tick(&seen);
 }
+
+#[test]
+fn a_token_file_every_user_can_read_stops_the_start_with_the_key_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let token = dir.path().join("control.token");
+    std::fs::write(&token, "correct-horse-battery-staple\n").unwrap();
+    std::fs::set_permissions(&token, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let config = dir.path().join("sescd.toml");
+    let socket = dir.path().join("sescd.sock");
+    std::fs::write(
+        &config,
+        format!(
+            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {socket:?}\ntoken_file = {token:?}\n",
+            dir.path().join("state")
+        ),
+    )
+    .unwrap();
+    let out = sesc()
+        .args(["daemon", "--config"])
+        .arg(&config)
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{e}");
+    assert!(
+        e.contains("server.token_file") && e.contains("every user") && e.contains("sescd.toml"),
+        "{e}"
+    );
+    assert!(!socket.exists(), "nothing was started");
+}

@@ -94,6 +94,14 @@ fn notify(state: &[sd_notify::NotifyState]) {
 /// Runs the daemon until SIGTERM or SIGINT.
 pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), DaemonError> {
     let config = load_config(config_path, overrides)?;
+    // Reads the control token: a bad token file stops the start before anything is touched.
+    let serve_options = config
+        .server
+        .serve_options()
+        .map_err(|e| DaemonError::Config {
+            origin: config_path.map_or("defaults".into(), |p| p.display().to_string()),
+            source: e.into(),
+        })?;
     let state_dir = &config.daemon.state_dir;
     std::fs::create_dir_all(state_dir).map_err(io(state_dir.display().to_string()))?;
     let store = Store::open(&config.store_path())?;
@@ -141,13 +149,7 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
     let socket = config.server.socket.clone();
     let options = server::ServeOptions {
         shutdown_grace: Duration::from_millis(800),
-        ..config
-            .server
-            .serve_options()
-            .map_err(|e| DaemonError::Config {
-                origin: config_path.map_or("defaults".into(), |p| p.display().to_string()),
-                source: e.into(),
-            })?
+        ..serve_options
     };
     let served: Result<(), DaemonError> = runtime.block_on(async move {
         use tokio::signal::unix::{signal, SignalKind};

@@ -129,7 +129,15 @@ impl ServerConfig {
                 );
             }
         }
-        self.token()?;
+        // The file itself is read when the daemon starts (serve_options), not here: the
+        // offline commands check the same configuration and have no business with the secret.
+        if self
+            .token_file
+            .as_ref()
+            .is_some_and(|p| p.as_os_str().is_empty())
+        {
+            return bad("server.token_file", "empty path".into());
+        }
         Ok(())
     }
 
@@ -194,7 +202,8 @@ mod tests {
             token_file: Some(PathBuf::from("/nonexistent/token")),
             ..ServerConfig::default()
         };
-        let e = missing.check().unwrap_err();
+        assert!(missing.check().is_ok());
+        let e = missing.serve_options().unwrap_err();
         assert_eq!(e.key, "server.token_file");
         assert!(e.message.contains("/nonexistent/token"), "{e}");
         assert!(toml::from_str::<ServerConfig>("queue = 3").is_err());
