@@ -63,7 +63,9 @@ impl Default for ServeOptions {
     fn default() -> ServeOptions {
         ServeOptions {
             command_timeout: Duration::from_secs(2),
-            write_timeout: Duration::from_secs(10),
+            // A client reading through an 8 KiB buffer (Python's makefile, a BufReader) at a
+            // line a second takes from the socket only every ~55 s.
+            write_timeout: Duration::from_secs(60),
             idle_timeout: Duration::from_secs(30),
             max_clients: 64,
             max_clients_per_uid: 16,
