@@ -359,7 +359,7 @@ impl RecordSession {
                 eprintln!("{source}: end of stream");
                 self.ended = true;
             }
-            SourceEvent::Header(_) => {}
+            SourceEvent::Header(_) | SourceEvent::Counters { .. } => {}
         }
     }
 

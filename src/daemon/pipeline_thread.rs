@@ -266,6 +266,12 @@ impl DaemonPipeline {
                 tracing::info!("{source}: ended");
                 self.set_source(source, false, "ended");
             }
+            SourceEvent::Counters { source, counters } => {
+                if !self.sources.iter().any(|s| &s.source == source) {
+                    self.set_source(source, false, "listening");
+                }
+                self.source_status(source).counters = Some(counters.clone());
+            }
         }
         if event.sample_t().is_some() {
             if let Some(r) = self.recorder.as_mut() {
@@ -306,6 +312,7 @@ impl DaemonPipeline {
                     source: name.to_string(),
                     connected: true,
                     detail: String::new(),
+                    counters: None,
                 });
                 self.sources.len() - 1
             }

@@ -34,6 +34,9 @@ pub struct SourceStatus {
     pub source: String,
     pub connected: bool,
     pub detail: String,
+    /// The source's own counts (the bridge: refused lines, frames and datagrams by reason).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub counters: Option<serde_json::Value>,
 }
 
 /// Where the camera pose in use comes from.

@@ -68,6 +68,12 @@ pub enum SourceEvent {
     Ended {
         source: String,
     },
+    /// The source's own counts (the bridge's refused lines and frames), for `status`; sent
+    /// when they change, at most twice a second.
+    Counters {
+        source: String,
+        counters: serde_json::Value,
+    },
 }
 
 impl SourceEvent {

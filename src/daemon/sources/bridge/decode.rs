@@ -22,6 +22,69 @@ pub struct BridgeStats {
     pub refused_clients: u64,
     /// Frames in which the subject seemed to face away from the camera.
     pub facing_away_frames: u64,
+    /// Frames refused whole for being outside physical limits, by reason ([`Implausible::name`]).
+    pub refused_frames: BTreeMap<&'static str, u64>,
+    /// UDP datagrams refused before decoding, by reason ([`AuthRefusal::name`]).
+    pub refused_datagrams: BTreeMap<&'static str, u64>,
+    /// Unix clients closed for sending no line for `idle_timeout_s`.
+    pub idle_closed: u64,
+}
+
+/// Who is behind a sender, for rate-limiting its warnings: a reconnecting client or a new UDP
+/// port is the same peer, so it cannot buy itself a fresh allowance of log lines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Peer {
+    /// A Unix client's user (from the socket's peer credentials).
+    Uid(u32),
+    /// A Unix client whose credentials could not be read.
+    UnknownUid,
+    /// A UDP sender's address (without its port).
+    Ip(std::net::IpAddr),
+}
+
+impl fmt::Display for Peer {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Peer::Uid(uid) => write!(f, "uid {uid}"),
+            Peer::UnknownUid => write!(f, "an unknown uid"),
+            Peer::Ip(ip) => write!(f, "{ip}"),
+        }
+    }
+}
+
+/// Warnings logged per peer: a burst of [`LOGGED_BAD_LINES`], then one per
+/// [`BAD_SUMMARY_INTERVAL_S`] (a token bucket); the rest are counted and summarised.
+#[derive(Debug)]
+pub(super) struct LogBudget {
+    tokens: f64,
+    refilled_t: f64,
+    suppressed: u64,
+    summarised_t: f64,
+}
+
+impl LogBudget {
+    fn new(now: f64) -> LogBudget {
+        LogBudget {
+            tokens: f64::from(LOGGED_BAD_LINES),
+            refilled_t: now,
+            suppressed: 0,
+            summarised_t: now,
+        }
+    }
+
+    /// Whether one more warning may be logged now (else it is counted as suppressed).
+    fn take(&mut self, now: f64) -> bool {
+        let refill = (now - self.refilled_t).max(0.0) / BAD_SUMMARY_INTERVAL_S;
+        self.tokens = (self.tokens + refill).min(f64::from(LOGGED_BAD_LINES));
+        self.refilled_t = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            self.suppressed += 1;
+            false
+        }
+    }
 }
 
 /// Who sent a line.
@@ -42,9 +105,9 @@ pub(super) struct Sender {
     streaming: bool,
     last_frame_t: f64,
     last_input_t: f64,
-    logged_bad: u32,
-    unlogged_bad: u64,
-    last_summary_t: f64,
+    peer: Peer,
+    /// The last frame let through: the reference of the speed limit.
+    reference: Option<SkeletonFrame>,
     facing_checked: u32,
     facing_away: u32,
     warned_facing: bool,
@@ -52,7 +115,7 @@ pub(super) struct Sender {
 }
 
 impl Sender {
-    pub(super) fn new(desc: String, max_line_bytes: usize, now: f64) -> Sender {
+    pub(super) fn new(desc: String, peer: Peer, max_line_bytes: usize, now: f64) -> Sender {
         Sender {
             desc,
             tracker: None,
@@ -62,9 +125,8 @@ impl Sender {
             streaming: false,
             last_frame_t: now,
             last_input_t: now,
-            logged_bad: 0,
-            unlogged_bad: 0,
-            last_summary_t: now,
+            peer,
+            reference: None,
             facing_checked: 0,
             facing_away: 0,
             warned_facing: false,
@@ -72,23 +134,12 @@ impl Sender {
         }
     }
 
+    /// The tracker's name (escaped: it comes from the sender) and where it connected.
     fn who(&self) -> String {
         match &self.tracker {
-            Some(t) => format!("{t} over {}", self.desc),
+            Some(t) => format!("{} over {}", excerpt(t), self.desc),
             None => format!("a tracker over {}", self.desc),
         }
-    }
-
-    fn flush_summary(&mut self, now: f64) {
-        if self.unlogged_bad > 0 {
-            tracing::warn!(
-                "bridge: {}: {} more bad lines or parts (see status for the reasons)",
-                self.desc,
-                self.unlogged_bad
-            );
-            self.unlogged_bad = 0;
-        }
-        self.last_summary_t = now;
     }
 }
 
@@ -100,6 +151,8 @@ pub struct BridgeCore {
     /// The listening address for messages (`unix:/run/sescd/tracker.sock`).
     listen: String,
     senders: HashMap<SenderKey, Sender>,
+    /// Warning allowances per peer (one per uid or address: bounded by the machine's users).
+    budgets: HashMap<Peer, LogBudget>,
     pub(super) stats: BridgeStats,
     connected: bool,
 }
@@ -110,6 +163,7 @@ impl BridgeCore {
             settings,
             listen: listen.to_string(),
             senders: HashMap::new(),
+            budgets: HashMap::new(),
             stats: BridgeStats::default(),
             connected: false,
         }
@@ -120,6 +174,10 @@ impl BridgeCore {
         &self.stats
     }
 
+    pub(super) fn settings(&self) -> &BridgeSettings {
+        &self.settings
+    }
+
     fn desc(&self, key: SenderKey) -> String {
         match key {
             SenderKey::Unix(id) => format!("{} (client {id})", self.listen),
@@ -127,9 +185,10 @@ impl BridgeCore {
         }
     }
 
-    /// A Unix client connected.
-    pub fn opened(&mut self, key: SenderKey, now: f64) {
-        let s = Sender::new(self.desc(key), self.settings.max_line_bytes, now);
+    /// A Unix client connected (`uid`: its peer credentials, when readable).
+    pub fn opened(&mut self, key: SenderKey, uid: Option<u32>, now: f64) {
+        let peer = uid.map_or(Peer::UnknownUid, Peer::Uid);
+        let s = Sender::new(self.desc(key), peer, self.settings.max_line_bytes, now);
         tracing::debug!("bridge: {} connected", s.desc);
         self.senders.insert(key, s);
         self.update_counts();
@@ -166,7 +225,6 @@ impl BridgeCore {
         for f in framed {
             self.framed(&mut s, f, now, out);
         }
-        s.flush_summary(now);
         match error {
             Some(e) => tracing::info!("bridge: {}: read failed: {e}", s.who()),
             None => tracing::debug!("bridge: {} closed the connection", s.who()),
@@ -196,7 +254,8 @@ impl BridgeCore {
                 .bad_lines
                 .entry(BadReason::NotLoopback.name())
                 .or_default() += 1;
-            tracing::warn!("bridge: datagram from {peer} refused: not from this machine");
+            let detail = format!("datagram from {peer} refused: not from this machine");
+            self.warn_limited(Peer::Ip(peer.ip()), now, &detail);
             return;
         }
         let key = SenderKey::Udp(peer);
@@ -204,7 +263,12 @@ impl BridgeCore {
             Some(s) => s,
             None => {
                 self.forget_old_udp_senders();
-                let s = Sender::new(self.desc(key), self.settings.max_line_bytes, now);
+                let s = Sender::new(
+                    self.desc(key),
+                    Peer::Ip(peer.ip()),
+                    self.settings.max_line_bytes,
+                    now,
+                );
                 tracing::debug!("bridge: new sender {}", s.desc);
                 s
             }
@@ -243,12 +307,35 @@ impl BridgeCore {
                 self.senders.insert(key, s);
             }
         }
-        for s in self.senders.values_mut() {
-            if s.unlogged_bad > 0 && now - s.last_summary_t >= BAD_SUMMARY_INTERVAL_S {
-                s.flush_summary(now);
+        self.summarise_suppressed(now);
+        self.update_counts();
+    }
+
+    /// Logs `detail` as a warning unless `peer` has used up its allowance (then it is counted
+    /// and summarised every [`BAD_SUMMARY_INTERVAL_S`]).
+    pub(super) fn warn_limited(&mut self, peer: Peer, now: f64, detail: &str) {
+        let budget = self
+            .budgets
+            .entry(peer)
+            .or_insert_with(|| LogBudget::new(now));
+        if budget.take(now) {
+            tracing::warn!("bridge: {detail}");
+        }
+    }
+
+    /// One line per peer whose warnings were suppressed since the last summary.
+    fn summarise_suppressed(&mut self, now: f64) {
+        for (peer, b) in &mut self.budgets {
+            if b.suppressed > 0 && now - b.summarised_t >= BAD_SUMMARY_INTERVAL_S {
+                tracing::warn!(
+                    "bridge: {} more warnings about input from {peer} not logged (see status \
+                     for the counts by reason)",
+                    b.suppressed
+                );
+                b.suppressed = 0;
+                b.summarised_t = now;
             }
         }
-        self.update_counts();
     }
 
     fn forget_old_udp_senders(&mut self) {
@@ -286,31 +373,22 @@ impl BridgeCore {
         }
     }
 
-    /// Counts and (rate limited) logs a refused line or part of one.
-    fn bad(&mut self, s: &mut Sender, bad: &BadLine, whole_line: bool) {
+    /// Counts and (rate limited per peer) logs a refused line or part of one.
+    fn bad(&mut self, s: &mut Sender, bad: &BadLine, whole_line: bool, now: f64) {
         let map = if whole_line {
             &mut self.stats.bad_lines
         } else {
             &mut self.stats.dropped
         };
         *map.entry(bad.reason.name()).or_default() += 1;
-        if s.logged_bad < LOGGED_BAD_LINES {
-            s.logged_bad += 1;
-            let more = if s.logged_bad == LOGGED_BAD_LINES {
-                "; further ones are counted and summarised"
-            } else {
-                ""
-            };
-            tracing::warn!(
-                "bridge: {} line {}: {}: {}{more}",
-                s.desc,
-                s.line_no,
-                bad.reason.name(),
-                bad.detail
-            );
-        } else {
-            s.unlogged_bad += 1;
-        }
+        let detail = format!(
+            "{} line {}: {}: {}",
+            s.desc,
+            s.line_no,
+            bad.reason.name(),
+            bad.detail
+        );
+        self.warn_limited(s.peer, now, &detail);
     }
 
     fn framed(&mut self, s: &mut Sender, f: Framed, now: f64, out: &mut Vec<SourceEvent>) {
@@ -325,7 +403,7 @@ impl BridgeCore {
                         self.settings.max_line_bytes
                     ),
                 );
-                self.bad(s, &bad, true);
+                self.bad(s, &bad, true, now);
             }
             Framed::Line(line) => {
                 if line.iter().all(u8::is_ascii_whitespace) {
@@ -334,7 +412,7 @@ impl BridgeCore {
                 s.line_no += 1;
                 self.stats.lines += 1;
                 match parse_line(&line) {
-                    Err(bad) => self.bad(s, &bad, true),
+                    Err(bad) => self.bad(s, &bad, true, now),
                     Ok(Message::Hello {
                         tracker,
                         conventions,
@@ -381,8 +459,30 @@ impl BridgeCore {
         let mut issues = msg.issues.clone();
         let frame = build_frame(msg, conv, now, &mut issues);
         for bad in &issues {
-            self.bad(s, bad, false);
+            self.bad(s, bad, false, now);
         }
+        let limits = check_frame(&frame).and_then(|()| match &s.reference {
+            Some(reference) => check_speed(&frame, reference),
+            None => Ok(()),
+        });
+        if let Err(refusal) = limits {
+            // refused frames do not keep the sender streaming: nothing usable came
+            *self
+                .stats
+                .refused_frames
+                .entry(refusal.reason.name())
+                .or_default() += 1;
+            let detail = format!(
+                "{} line {}: frame refused ({}): {}",
+                s.desc,
+                s.line_no,
+                refusal.reason.name(),
+                refusal.detail
+            );
+            self.warn_limited(s.peer, now, &detail);
+            return;
+        }
+        s.reference = Some(frame.clone());
         self.check_plausible(s, &frame);
         self.stats.frames += 1;
         s.last_frame_t = now;
@@ -400,21 +500,16 @@ impl BridgeCore {
         out.push(SourceEvent::Skeleton(frame));
     }
 
-    /// Warns once per sender when the frames look like wrong units or axes.
+    /// Warns once per sender when the frames look like wrong axes (frames too far away for
+    /// the units are refused before this: [`check_frame`]).
     fn check_plausible(&mut self, s: &mut Sender, frame: &SkeletonFrame) {
         if !s.warned_range {
-            let far = frame
-                .joints
-                .iter()
-                .flatten()
-                .any(|p| p.iter().any(|c| c.abs() > 20.0));
             let behind = frame.joints.iter().flatten().any(|p| p[2] < 0.0);
-            if far || behind {
+            if behind {
                 s.warned_range = true;
                 tracing::warn!(
-                    "bridge: {}: joints {} the camera: check units and axes (docs/bridge.md)",
+                    "bridge: {}: joints behind the camera: check units and axes (docs/bridge.md)",
                     s.who(),
-                    if far { "more than 20 m from" } else { "behind" }
                 );
             }
         }

@@ -15,22 +15,27 @@
 //!
 //! One file per concern: `settings` (the `[bridge]` table, where it listens), `conventions`
 //! (joint names, units, axes), `wire` (a line parsed), `frame` (a message to a canonical frame),
-//! `framing` (bytes to lines), `decode` (senders and counts, no sockets), `socket` (the source).
+//! `framing` (bytes to lines), `limits` (physical limits of a frame), `auth` (UDP datagrams'
+//! HMAC tags), `decode` (senders and counts, no sockets), `socket` (the source).
 
+mod auth;
 mod conventions;
 mod decode;
 mod frame;
 mod framing;
+mod limits;
 mod settings;
 mod socket;
 #[cfg(test)]
 mod tests;
 mod wire;
 
+pub use auth::*;
 pub use conventions::*;
 pub(crate) use decode::*;
 use frame::*;
 pub(crate) use framing::*;
+pub use limits::*;
 pub use settings::*;
 pub(crate) use socket::*;
 pub(crate) use wire::*;
@@ -42,7 +47,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -61,9 +65,10 @@ pub const DEFAULT_LISTEN: &str = "unix:/run/sescd/tracker.sock";
 /// Owner and group may connect.
 pub const DEFAULT_SOCKET_MODE: u32 = 0o660;
 
-/// Bad lines logged one by one per sender before the rest are only counted and summarised.
+/// Warnings logged one by one per peer (uid or address) before the rest are only counted and
+/// summarised; one more is allowed every `BAD_SUMMARY_INTERVAL_S`.
 const LOGGED_BAD_LINES: u32 = 5;
-/// How often the count of unlogged bad lines is logged.
+/// How often the count of unlogged warnings is logged.
 const BAD_SUMMARY_INTERVAL_S: f64 = 10.0;
 /// UDP senders remembered at once; the longest silent is forgotten first.
 const MAX_UDP_SENDERS: usize = 64;

@@ -25,8 +25,19 @@ pub struct BridgeSettings {
     pub max_line_bytes: usize,
     /// Unix clients at once; more are refused (closed at once).
     pub max_clients: usize,
+    /// Unix clients at once from one user (peer credentials), so one account cannot take
+    /// every place from the tracker.
+    pub max_clients_per_uid: usize,
+    /// A Unix client that sends no complete line for this long is closed (idle connections
+    /// would otherwise hold places for ever).
+    pub idle_timeout_s: f64,
     /// No frame from any sender for this long gives `Disconnected`.
     pub silence_timeout_s: f64,
+    /// UDP: the shared secret each datagram's HMAC-SHA256 tag is made with (a file readable
+    /// by the daemon's group only). Required with a `udp:` listen unless `insecure_udp`.
+    pub secret_file: Option<PathBuf>,
+    /// UDP without `secret_file`: take datagrams from every account of the machine.
+    pub insecure_udp: bool,
 }
 
 impl Default for BridgeSettings {
@@ -40,7 +51,11 @@ impl Default for BridgeSettings {
             swap_left_right: false,
             max_line_bytes: 64 * 1024,
             max_clients: 8,
+            max_clients_per_uid: 2,
+            idle_timeout_s: 5.0,
             silence_timeout_s: 1.0,
+            secret_file: None,
+            insecure_udp: false,
         }
     }
 }
@@ -59,6 +74,32 @@ impl BridgeSettings {
             return Err(BridgeError::setting(
                 "bridge.max_clients",
                 "0: at least one client must be allowed".into(),
+            ));
+        }
+        if self.max_clients_per_uid == 0 {
+            return Err(BridgeError::setting(
+                "bridge.max_clients_per_uid",
+                "0: at least one client per user must be allowed".into(),
+            ));
+        }
+        if !(self.idle_timeout_s.is_finite() && self.idle_timeout_s > 0.0) {
+            return Err(BridgeError::setting(
+                "bridge.idle_timeout_s",
+                format!(
+                    "{}: must be a positive number of seconds",
+                    self.idle_timeout_s
+                ),
+            ));
+        }
+        if matches!(listen, Listen::Udp(_)) && self.secret_file.is_none() && !self.insecure_udp {
+            return Err(BridgeError::setting(
+                "bridge.secret_file",
+                format!(
+                    "missing: {} takes datagrams from every account of this machine; set \
+                     secret_file (docs/bridge.md), or insecure_udp = true on a machine whose \
+                     users are all trusted",
+                    self.listen
+                ),
             ));
         }
         if !(self.silence_timeout_s.is_finite() && self.silence_timeout_s > 0.0) {

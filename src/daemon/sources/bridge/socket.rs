@@ -5,11 +5,65 @@ use super::*;
 
 /// What the socket tasks hand to the decoder.
 pub(super) enum Input {
-    Opened(u64),
+    /// A Unix client connected: its number and its user (peer credentials).
+    Opened(u64, Option<u32>),
     Data(u64, Vec<u8>),
     Closed(u64, Option<String>),
+    /// A Unix client sent no complete line for `idle_timeout_s` and was closed.
+    Idle(u64),
     Datagram(SocketAddr, Vec<u8>),
-    Refused(String),
+    Refused(Option<u32>, String),
+}
+
+/// How often, at most, the counts are sent to the pipeline (for `status`) when they change.
+const COUNTERS_INTERVAL_S: f64 = 0.5;
+
+/// Unix clients connected, in all and per user: the accept loop's limits.
+#[derive(Debug, Default)]
+pub(super) struct Places {
+    total: usize,
+    per_uid: HashMap<Option<u32>, usize>,
+}
+
+impl Places {
+    /// Takes a place for a client of `uid`, or says which limit is full.
+    fn take(
+        &mut self,
+        uid: Option<u32>,
+        max_total: usize,
+        max_per_uid: usize,
+    ) -> Result<(), String> {
+        let mine = self.per_uid.get(&uid).copied().unwrap_or(0);
+        if self.total >= max_total {
+            return Err(format!("{max_total} connected (max_clients)"));
+        }
+        if mine >= max_per_uid {
+            return Err(format!(
+                "{mine} connected from this user (max_clients_per_uid)"
+            ));
+        }
+        self.total += 1;
+        *self.per_uid.entry(uid).or_default() += 1;
+        Ok(())
+    }
+
+    fn free(&mut self, uid: Option<u32>) {
+        self.total = self.total.saturating_sub(1);
+        if let Some(n) = self.per_uid.get_mut(&uid) {
+            *n -= 1;
+            if *n == 0 {
+                self.per_uid.remove(&uid);
+            }
+        }
+    }
+}
+
+/// The accept loop's limits, from the settings.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct ClientLimits {
+    pub(super) max_clients: usize,
+    pub(super) max_clients_per_uid: usize,
+    pub(super) idle_timeout: Duration,
 }
 
 /// Shared, readable counts for status while the source runs on its thread.
@@ -34,6 +88,10 @@ pub struct BridgeSource {
     _tx: mpsc::Sender<Input>,
     socket_path: Option<PathBuf>,
     shared: BridgeStatsHandle,
+    /// UDP with `secret_file`: the datagrams' tags are checked.
+    auth: Option<UdpAuth>,
+    /// The counts last sent to the pipeline, and when.
+    counters_sent: Option<(BridgeStats, f64)>,
 }
 
 impl BridgeSource {
@@ -44,6 +102,10 @@ impl BridgeSource {
         clock: impl Clock + 'static,
     ) -> Result<BridgeSource, BridgeError> {
         let listen = settings.validate()?;
+        let auth = match (&listen, &settings.secret_file) {
+            (Listen::Udp(_), Some(path)) => Some(UdpAuth::from_file(path)?),
+            _ => None,
+        };
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_io()
             .enable_time()
@@ -69,12 +131,12 @@ impl BridgeSource {
                         source: e,
                     }
                 })?;
-                runtime.spawn(accept_loop(
-                    listener,
-                    tx.clone(),
-                    Arc::new(AtomicUsize::new(0)),
-                    settings.max_clients,
-                ));
+                let limits = ClientLimits {
+                    max_clients: settings.max_clients,
+                    max_clients_per_uid: settings.max_clients_per_uid,
+                    idle_timeout: Duration::from_secs_f64(settings.idle_timeout_s),
+                };
+                runtime.spawn(accept_loop(listener, tx.clone(), limits));
                 (Listen::Unix(path.clone()), Some(path))
             }
             Listen::Udp(addr) => {
@@ -93,6 +155,12 @@ impl BridgeSource {
             }
         };
         drop(_guard);
+        if matches!(listen, Listen::Udp(_)) && auth.is_none() {
+            tracing::warn!(
+                "bridge: {listen} takes skeletons from every account of this machine \
+                 (insecure_udp = true, no secret_file)"
+            );
+        }
         tracing::info!("bridge: listening on {listen}");
         Ok(BridgeSource {
             core: BridgeCore::new(settings.clone(), &listen),
@@ -103,6 +171,8 @@ impl BridgeSource {
             _tx: tx,
             socket_path,
             shared: BridgeStatsHandle::default(),
+            auth,
+            counters_sent: None,
         })
     }
 
@@ -126,17 +196,62 @@ impl BridgeSource {
     fn handle(&mut self, input: Input, out: &mut Vec<SourceEvent>) {
         let now = self.clock.now_s();
         match input {
-            Input::Opened(id) => self.core.opened(SenderKey::Unix(id), now),
+            Input::Opened(id, uid) => self.core.opened(SenderKey::Unix(id), uid, now),
             Input::Data(id, bytes) => self.core.data(SenderKey::Unix(id), &bytes, now, out),
             Input::Closed(id, err) => {
                 self.core
                     .closed(SenderKey::Unix(id), err.as_deref(), now, out)
             }
-            Input::Datagram(peer, bytes) => self.core.datagram(peer, &bytes, now, out),
-            Input::Refused(why) => {
-                self.core.stats.refused_clients += 1;
-                tracing::warn!("bridge: {why}");
+            Input::Idle(id) => {
+                self.core.stats.idle_closed += 1;
+                let why = format!(
+                    "closed: no line for {} s (idle_timeout_s)",
+                    self.core.settings().idle_timeout_s
+                );
+                self.core.closed(SenderKey::Unix(id), Some(&why), now, out);
             }
+            Input::Datagram(peer, bytes) => match self.auth.as_mut() {
+                None => self.core.datagram(peer, &bytes, now, out),
+                Some(auth) => match auth.verify(&bytes, wall_clock_s()) {
+                    Ok(payload) => self.core.datagram(peer, payload, now, out),
+                    Err(refusal) => {
+                        *self
+                            .core
+                            .stats
+                            .refused_datagrams
+                            .entry(refusal.name())
+                            .or_default() += 1;
+                        let detail = format!(
+                            "datagram from {peer} refused ({}): {}",
+                            refusal.name(),
+                            refusal.explain()
+                        );
+                        self.core.warn_limited(Peer::Ip(peer.ip()), now, &detail);
+                    }
+                },
+            },
+            Input::Refused(uid, why) => {
+                self.core.stats.refused_clients += 1;
+                let peer = uid.map_or(Peer::UnknownUid, Peer::Uid);
+                self.core
+                    .warn_limited(peer, now, &format!("a client of {peer} refused: {why}"));
+            }
+        }
+    }
+
+    /// The counts for `status`, when they changed and the last ones are old enough.
+    fn send_counters(&mut self, now: f64, out: &mut Vec<SourceEvent>) {
+        let due = match &self.counters_sent {
+            None => self.core.stats != BridgeStats::default(),
+            Some((sent, t)) => *sent != self.core.stats && now - t >= COUNTERS_INTERVAL_S,
+        };
+        if due {
+            let counters = serde_json::to_value(&self.core.stats).unwrap_or(Value::Null);
+            out.push(SourceEvent::Counters {
+                source: NAME.to_string(),
+                counters,
+            });
+            self.counters_sent = Some((self.core.stats.clone(), now));
         }
     }
 }
@@ -176,6 +291,7 @@ impl Source for BridgeSource {
             }
             let now = self.clock.now_s();
             self.core.tick(now, out);
+            self.send_counters(now, out);
             if let Ok(mut shared) = self.shared.0.lock() {
                 shared.clone_from(&self.core.stats);
             }
@@ -203,28 +319,38 @@ impl Drop for BridgeSource {
 pub(super) async fn accept_loop(
     listener: tokio::net::UnixListener,
     tx: mpsc::Sender<Input>,
-    live: Arc<AtomicUsize>,
-    max_clients: usize,
+    limits: ClientLimits,
 ) {
+    let places = Arc::new(Mutex::new(Places::default()));
     let mut next_id = 1u64;
     loop {
         match listener.accept().await {
             Ok((stream, _)) => {
-                if live.load(Ordering::Acquire) >= max_clients {
+                let uid = stream.peer_cred().ok().map(|c| c.uid());
+                let taken = places.lock().map_or(Ok(()), |mut p| {
+                    p.take(uid, limits.max_clients, limits.max_clients_per_uid)
+                });
+                if let Err(why) = taken {
                     drop(stream);
-                    let why = format!("a client refused: {max_clients} connected (max_clients)");
-                    if tx.send(Input::Refused(why)).await.is_err() {
+                    if tx.send(Input::Refused(uid, why)).await.is_err() {
                         return;
                     }
                     continue;
                 }
-                live.fetch_add(1, Ordering::AcqRel);
                 let id = next_id;
                 next_id += 1;
-                if tx.send(Input::Opened(id)).await.is_err() {
+                if tx.send(Input::Opened(id, uid)).await.is_err() {
                     return;
                 }
-                tokio::spawn(read_loop(stream, id, tx.clone(), Arc::clone(&live)));
+                let places = Arc::clone(&places);
+                let idle = limits.idle_timeout;
+                let tx = tx.clone();
+                tokio::spawn(async move {
+                    read_loop(stream, id, tx, idle).await;
+                    if let Ok(mut p) = places.lock() {
+                        p.free(uid);
+                    }
+                });
             }
             Err(e) => {
                 // EMFILE and the like: wait instead of spinning
@@ -235,26 +361,33 @@ pub(super) async fn accept_loop(
     }
 }
 
+/// Reads a client until it closes, fails, or sends no complete line for `idle`: bytes
+/// without a newline do not count, so a trickle cannot hold a place either.
 pub(super) async fn read_loop(
     mut stream: tokio::net::UnixStream,
     id: u64,
     tx: mpsc::Sender<Input>,
-    live: Arc<AtomicUsize>,
+    idle: Duration,
 ) {
     let mut buf = vec![0u8; 16 * 1024];
-    let error = loop {
-        match stream.read(&mut buf).await {
-            Ok(0) => break None,
-            Ok(n) => {
+    let mut deadline = tokio::time::Instant::now() + idle;
+    let closed = loop {
+        match tokio::time::timeout_at(deadline, stream.read(&mut buf)).await {
+            Err(_) => break Input::Idle(id),
+            Ok(Ok(0)) => break Input::Closed(id, None),
+            Ok(Ok(n)) => {
+                if buf[..n].contains(&b'\n') {
+                    deadline = tokio::time::Instant::now() + idle;
+                }
                 if tx.send(Input::Data(id, buf[..n].to_vec())).await.is_err() {
-                    break None;
+                    return;
                 }
             }
-            Err(e) => break Some(e.to_string()),
+            Ok(Err(e)) => break Input::Closed(id, Some(e.to_string())),
         }
     };
-    live.fetch_sub(1, Ordering::AcqRel);
-    let _ = tx.send(Input::Closed(id, error)).await;
+    drop(stream);
+    let _ = tx.send(closed).await;
 }
 
 pub(super) async fn udp_loop(sock: tokio::net::UdpSocket, tx: mpsc::Sender<Input>) {

@@ -27,7 +27,8 @@ fn socket_path(src: &BridgeSource) -> PathBuf {
     }
 }
 
-/// Polls until `done` holds for what came out, or `limit` passes.
+/// Polls until `done` holds for what came out, or `limit` passes (the counts for status left
+/// out: `the_counts_reach_status` is about them).
 fn collect(
     src: &mut BridgeSource,
     limit: Duration,
@@ -37,6 +38,7 @@ fn collect(
     let mut got = Vec::new();
     while !done(&got) && Instant::now() < end {
         assert!(src.poll(Duration::from_millis(50), &mut got));
+        got.retain(|e| !matches!(e, SourceEvent::Counters { .. }));
     }
     got
 }
@@ -97,6 +99,14 @@ fn settings_from_toml_default_and_refuse_unknown_keys() {
     .unwrap();
     assert_eq!(s.mapping, Mapping::AzureKinect);
     assert_eq!(s.axes, Axes::XRightYDown);
+    // UDP is every account of the machine: a secret, or an explicit insecure_udp
+    let e = s.validate().unwrap_err();
+    assert_eq!(e.key(), Some("bridge.secret_file"), "{e}");
+    assert!(e.to_string().contains("every account"), "{e}");
+    let s = BridgeSettings {
+        insecure_udp: true,
+        ..s
+    };
     assert!(s.validate().is_ok());
     assert!(toml::from_str::<BridgeSettings>("listne = \"x\"").is_err());
     assert!(toml::from_str::<BridgeSettings>("mapping = \"openpose\"").is_err());
@@ -137,7 +147,7 @@ fn core() -> BridgeCore {
 
 fn feed(core: &mut BridgeCore, lines: &str) -> Vec<SourceEvent> {
     let mut out = Vec::new();
-    core.opened(SenderKey::Unix(1), 0.0);
+    core.opened(SenderKey::Unix(1), None, 0.0);
     core.data(SenderKey::Unix(1), lines.as_bytes(), 1.0, &mut out);
     out
 }
@@ -361,7 +371,7 @@ proptest! {
             &Listen::Unix("/p.sock".into()),
         );
         let mut out = Vec::new();
-        c.opened(SenderKey::Unix(1), 0.0);
+        c.opened(SenderKey::Unix(1), None, 0.0);
         for (i, ch) in chunks.iter().enumerate() {
             let _ = parse_line(ch);
             c.data(SenderKey::Unix(1), ch, i as f64, &mut out);
@@ -425,6 +435,7 @@ fn unix_client_nite_frames_come_out_in_metres() {
 fn udp_on_loopback_with_azure_axes() {
     let settings = BridgeSettings {
         listen: "udp:127.0.0.1:0".into(),
+        insecure_udp: true,
         mapping: Mapping::AzureKinect,
         ..BridgeSettings::default()
     };
@@ -682,6 +693,7 @@ fn the_python_client_over_udp_as_an_azure_kinect() {
     }
     let settings = BridgeSettings {
         listen: "udp:127.0.0.1:0".into(),
+        insecure_udp: true,
         ..BridgeSettings::default()
     };
     let mut src = BridgeSource::bind(&settings, MonotonicClock::new()).unwrap();
@@ -738,4 +750,120 @@ fn clients_beyond_max_clients_are_closed() {
         .unwrap();
     let got = collect(&mut src, Duration::from_secs(5), |e| count_frames(e) == 1);
     assert_eq!(count_frames(&got), 1);
+}
+
+// --- physical limits, UDP tags
+
+/// The NiTE frame with every coordinate multiplied by `k` (and `HEAD` at `head` when given).
+fn nite_scaled(k: f64, head: Option<[f64; 3]>) -> String {
+    let mut v: Value = serde_json::from_str(NITE_FRAME).unwrap();
+    for (name, p) in v["joints"].as_object_mut().unwrap() {
+        let q: Vec<f64> = p
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_f64().unwrap() * k)
+            .collect();
+        *p = serde_json::json!(match (name.as_str(), head) {
+            ("HEAD", Some(h)) => h.to_vec(),
+            _ => q,
+        });
+    }
+    v.to_string()
+}
+
+#[test]
+fn frames_outside_physical_limits_are_refused_and_counted() {
+    let mut c = core();
+    let hello = "{\"type\":\"hello\",\"mapping\":\"nite2\"}\n";
+    let mut out = Vec::new();
+    c.opened(SenderKey::Unix(1), Some(1000), 0.0);
+    let send = |c: &mut BridgeCore, line: String, t: f64, out: &mut Vec<SourceEvent>| {
+        c.data(SenderKey::Unix(1), format!("{line}\n").as_bytes(), t, out);
+    };
+    send(&mut c, hello.trim().to_string(), 0.0, &mut out);
+    send(&mut c, NITE_FRAME.to_string(), 0.0, &mut out);
+    // every joint ×10⁶, one joint at 10³⁰⁰, a skeleton scaled ×3 (bones 3× too long), one
+    // shrunk onto the camera, and the whole body 5 m away 33 ms later
+    send(&mut c, nite_scaled(1e6, None), 0.033, &mut out);
+    send(
+        &mut c,
+        nite_scaled(1.0, Some([0.0, 0.0, 1e300])),
+        0.066,
+        &mut out,
+    );
+    send(&mut c, nite_scaled(3.0, None), 0.1, &mut out);
+    send(&mut c, nite_scaled(1e-6, None), 0.133, &mut out);
+    let mut far = nite_scaled(1.0, None);
+    far = far
+        .replace("2500", "7500")
+        .replace("2480", "7480")
+        .replace("2450", "7450");
+    send(&mut c, far.clone(), 0.166, &mut out);
+    // the good stream carries on at once
+    send(&mut c, NITE_FRAME.to_string(), 0.2, &mut out);
+    let f = frames(&out);
+    assert_eq!(f.len(), 2, "only the good frames come out");
+    assert!(f
+        .iter()
+        .all(|f| close(f.joint(Joint::Head).unwrap(), [0.01, 0.62, 2.5])));
+    let refused = &c.stats().refused_frames;
+    assert_eq!(refused.get("too_far"), Some(&2), "{refused:?}");
+    assert_eq!(refused.get("bone_too_long"), Some(&1), "{refused:?}");
+    assert_eq!(refused.get("too_near"), Some(&1), "{refused:?}");
+    assert_eq!(refused.get("too_fast"), Some(&1), "{refused:?}");
+    assert_eq!(c.stats().frames, 2);
+    // a second later the far-away subject is believed: a refused burst never holds the
+    // stream back for longer than that
+    send(&mut c, far, 1.5, &mut out);
+    assert_eq!(frames(&out).len(), 3);
+}
+
+#[test]
+fn udp_tags_are_checked_and_replays_refused() {
+    let secret = b"0123456789abcdef0123".to_vec();
+    let sender = UdpAuth::new(secret.clone());
+    let mut daemon = UdpAuth::new(secret);
+    let now_s = 1_700_000_000.0;
+    let seq = (now_s * 1e6) as u64;
+    let payload = b"{\"type\":\"skeleton\",\"joints\":{}}\n";
+    let datagram = [sender.tag(seq, payload).as_bytes(), payload].concat();
+    assert_eq!(daemon.verify(&datagram, now_s), Ok(&payload[..]));
+    assert_eq!(daemon.verify(&datagram, now_s), Err(AuthRefusal::Replayed));
+    assert_eq!(
+        daemon.verify(payload, now_s),
+        Err(AuthRefusal::Unauthenticated)
+    );
+    // a changed payload, another secret, an old capture
+    let mut changed = [sender.tag(seq + 1, payload).as_bytes(), payload].concat();
+    let n = changed.len();
+    changed[n - 3] = b'[';
+    assert_eq!(daemon.verify(&changed, now_s), Err(AuthRefusal::BadTag));
+    let other = UdpAuth::new(b"another secret of 16+ bytes".to_vec());
+    let forged = [other.tag(seq + 2, payload).as_bytes(), payload].concat();
+    assert_eq!(daemon.verify(&forged, now_s), Err(AuthRefusal::BadTag));
+    let old = [sender.tag(seq + 3, payload).as_bytes(), payload].concat();
+    assert_eq!(daemon.verify(&old, now_s + 60.0), Err(AuthRefusal::Stale));
+    let next = [sender.tag(seq + 4, payload).as_bytes(), payload].concat();
+    assert!(daemon.verify(&next, now_s).is_ok());
+}
+
+#[test]
+fn secret_files_must_be_private_and_long_enough() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bridge.key");
+    std::fs::write(&path, "short\n").unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o640)).unwrap();
+    let e = UdpAuth::from_file(&path).unwrap_err();
+    assert_eq!(e.key(), Some("bridge.secret_file"));
+    assert!(e.to_string().contains("at least 16"), "{e}");
+    std::fs::write(&path, "a secret of more than sixteen bytes\n").unwrap();
+    assert!(UdpAuth::from_file(&path).is_ok());
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let e = UdpAuth::from_file(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("bridge.secret_file") && e.contains("every user"),
+        "{e}"
+    );
 }
