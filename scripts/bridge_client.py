@@ -7,13 +7,17 @@ loopback UDP socket. Python 3 standard library only.
   # a demo subject swaying 2 cm at 0.5 Hz, NiTE-style (mm, NiTE2 names), 30 frames/s:
   bridge_client.py --connect unix:/run/sescd/tracker.sock --demo --mapping nite2
 
-  # replay a file of JSON lines: skeleton messages, or bare {"joint": [x, y, z]} objects
-  bridge_client.py --connect udp:127.0.0.1:7789 --file frames.jsonl --rate 30
+  # replay a file of JSON lines: skeleton messages, or bare {"joint": [x, y, z]} objects, over
+  # UDP, each datagram tagged with the daemon's [bridge] secret_file (HMAC-SHA256)
+  bridge_client.py --connect udp:127.0.0.1:7789 --secret-file /etc/sescd/bridge.key \
+      --file frames.jsonl --rate 30
 
 Put your tracker's output in place of the demo: one {"type":"skeleton",...} line per frame.
 """
 
 import argparse
+import hashlib
+import hmac
 import json
 import math
 import socket
@@ -128,8 +132,19 @@ def file_frames(args):
             yield msg
 
 
+def read_secret(path):
+    """The shared secret: the file's bytes, surrounding whitespace removed (as the daemon reads it)."""
+    with open(path, "rb") as f:
+        secret = f.read().strip()
+    if len(secret) < 16:
+        sys.exit(f"{path}: the secret is {len(secret)} bytes, the daemon needs at least 16")
+    return secret
+
+
 class Connection:
-    def __init__(self, address):
+    def __init__(self, address, secret=None):
+        self.secret = secret
+        self.last_seq = 0
         if address.startswith("unix:"):
             self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
             self.sock.connect(address[len("unix:"):])
@@ -147,9 +162,19 @@ class Connection:
         # allow_nan=False: a lost joint is null (or left out), never NaN
         line = (json.dumps(msg, separators=(",", ":"), allow_nan=False) + "\n").encode()
         if self.udp:
-            self.sock.sendto(line, self.udp)
+            self.sock.sendto(self.tagged(line), self.udp)
         else:
             self.sock.sendall(line)
+
+    def tagged(self, payload):
+        """`SESC1 <seq> <hex HMAC-SHA256 of "<seq>\\n" + payload>\\n` + payload (docs/bridge.md);
+        seq is the Unix time in microseconds, kept growing."""
+        if self.secret is None:
+            return payload
+        self.last_seq = max(time.time_ns() // 1000, self.last_seq + 1)
+        seq = str(self.last_seq).encode()
+        tag = hmac.new(self.secret, seq + b"\n" + payload, hashlib.sha256).hexdigest()
+        return b"SESC1 " + seq + b" " + tag.encode() + b"\n" + payload
 
     def close(self):
         self.sock.close()
@@ -170,11 +195,15 @@ def main():
     ap.add_argument("--rate", type=float, default=30.0, help="frames per second")
     ap.add_argument("--count", type=int, help="stop after this many frames")
     ap.add_argument("--no-hello", action="store_true", help="send no hello line")
+    ap.add_argument("--secret-file",
+                    help="UDP: tag each datagram with this shared secret (the daemon's "
+                         "[bridge] secret_file)")
     args = ap.parse_args()
     if args.rate <= 0:
         sys.exit("--rate must be positive")
 
-    conn = Connection(args.connect)
+    secret = read_secret(args.secret_file) if args.secret_file else None
+    conn = Connection(args.connect, secret)
     if not args.no_hello:
         conn.send({"type": "hello", "version": 1, "tracker": args.tracker,
                    "mapping": args.mapping, "units": args.units, "axes": args.axes})
