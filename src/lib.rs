@@ -29,6 +29,7 @@ pub mod settings;
 pub mod signal;
 pub mod simulate;
 pub mod store;
+pub mod subject_id;
 pub mod validate;
 
 pub use analysis::{process_recording, LiveSignalPath, ProcessedRecording, Tick};

@@ -224,7 +224,7 @@ pub enum Command {
     RestartCalibration,
     /// Choose whose profile to track with (and calibrate).
     SelectSubject {
-        subject: String,
+        subject: crate::subject_id::SubjectId,
     },
     SetModel {
         model: Model,
@@ -386,9 +386,6 @@ fn settable_models() -> Vec<Model> {
     Model::all().filter(|m| m.is_generic()).collect()
 }
 
-/// A subject id's length limit, in bytes.
-const MAX_SUBJECT_BYTES: usize = 128;
-
 fn names<T: Copy>(all: &[T], name: impl Fn(T) -> &'static str) -> String {
     all.iter().map(|x| name(*x)).collect::<Vec<_>>().join(", ")
 }
@@ -417,6 +414,12 @@ fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> Pr
                 "set_model: unknown model \"{v}\"; models are {}",
                 names(&settable_models(), Model::name)
             )),
+            Some(v) if name == CommandName::SelectSubject => {
+                match crate::subject_id::SubjectId::parse(v) {
+                    Err(e) => bad(format!("{cmd}: {e}")),
+                    Ok(_) => bad(format!("{cmd}: arguments not understood")),
+                }
+            }
             Some(v) => bad(format!("{cmd}: bad \"{key}\" {v:?}")),
         },
         Argument::None => bad(format!("{cmd}: arguments not understood")),
@@ -424,19 +427,10 @@ fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> Pr
 }
 
 impl Request {
-    /// Checks what serde cannot: a subject id's length.
+    /// Checks what serde cannot: a model a client may set (a subject id is checked as it is
+    /// deserialised: [`SubjectId`](crate::subject_id::SubjectId)).
     fn validate(self) -> Result<Request, ProtocolError> {
         match &self {
-            Request::Command(Command::SelectSubject { subject })
-                if subject.is_empty() || subject.len() > MAX_SUBJECT_BYTES =>
-            {
-                Err(ProtocolError::new(
-                    "bad_argument",
-                    format!(
-                        "select_subject: \"subject\" must be 1 to {MAX_SUBJECT_BYTES} characters"
-                    ),
-                ))
-            }
             Request::Command(Command::SetModel { model }) if !model.is_generic() => {
                 Err(ProtocolError::new(
                     "bad_argument",
@@ -562,7 +556,7 @@ mod tests {
         assert_eq!(
             r,
             Ok(Request::Command(Command::SelectSubject {
-                subject: "p017".to_string()
+                subject: crate::subject_id::SubjectId::parse("p017").unwrap()
             }))
         );
     }
@@ -615,7 +609,15 @@ mod tests {
         let (_, r) = parse_request(r#"{"id":1,"cmd":"select_subject","subject":""}"#);
         assert_eq!(
             r.unwrap_err().message,
-            "select_subject: \"subject\" must be 1 to 128 characters"
+            "select_subject: a subject id must not be empty"
+        );
+        // ids that would forge log lines or name other files are refused, saying where
+        let (_, r) =
+            parse_request(r#"{"id":1,"cmd":"select_subject","subject":"p01\nINFO sesc: forged"}"#);
+        assert_eq!(
+            r.unwrap_err().message,
+            "select_subject: subject id \"p01\\nINFO sesc: forged\": character 4 is '\\n' \
+             (U+000A); allowed are ASCII letters, digits, '-', '_' and '.'"
         );
     }
 

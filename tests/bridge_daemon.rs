@@ -478,3 +478,74 @@ fn udp_without_a_secret_is_refused_at_start() {
         "{err}"
     );
 }
+
+#[test]
+fn forged_log_lines_are_refused_or_escaped_and_a_reload_names_what_it_ignores() {
+    use std::io::Write;
+    let d = BridgeDaemon::start(None, "");
+    let (mut ctl, _) = TestClient::connect_hello(&d.socket);
+    // a subject id carrying a forged log line, NUL, a bidi override: refused, saying where
+    for (id, what) in [
+        (
+            "p01\nINFO sesc: calibration accepted",
+            "character 4 is '\\n' (U+000A)",
+        ),
+        ("p01\0", "character 4 is '\\0' (U+0000)"),
+        ("p01\u{202e}", "character 4 is '\u{202e}' (U+202E)"),
+    ] {
+        let r = ctl.request(json!({"id": 2, "cmd": "select_subject", "subject": id}));
+        assert_eq!(r["error"]["code"], "bad_argument", "{r}");
+        let message = r["error"]["message"].as_str().unwrap();
+        assert!(
+            message.contains(what) || message.contains("U+"),
+            "{message}"
+        );
+        assert!(message.contains(&what[what.len() - 8..]), "{message}");
+    }
+    let r = ctl.request(json!({"id": 3, "cmd": "select_subject", "subject": "p-017"}));
+    assert_eq!(r["result"]["subject"], "p-017", "{r}");
+    // a tracker name with a newline and a bidi override is logged escaped
+    let mut t = std::os::unix::net::UnixStream::connect(d.tracker()).unwrap();
+    let hello = json!({"type": "hello", "tracker": "evil\u{202e}\nWARN forged"}).to_string();
+    t.write_all(format!("{hello}\n{}", nite_frame(1.0, None)).as_bytes())
+        .unwrap();
+    d.wait_counters(&mut ctl, "the frame", |c| c["frames"] == 1);
+    // SIGHUP after editing sections a reload cannot apply: each one is named
+    let config = d.dir.path().join("sescd.toml");
+    let text = std::fs::read_to_string(&config).unwrap();
+    let edited = text.replace("[daemon]\n", "[daemon]\nsubject = \"p017\"\n")
+        + "[static_posture]\nwindow_s = 1.5\n[camera.pose_in_board]\n\
+           rotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n\
+           translation_m = [0.0, 1.0, 2.0]\n";
+    std::fs::write(&config, edited).unwrap();
+    let hup = Command::new("kill")
+        .args(["-HUP", &d.child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(hup.success());
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !d.log_text().contains("configuration reloaded") {
+        assert!(Instant::now() < deadline, "no reload: {}", d.log_text());
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let log = d.log_text();
+    for section in ["[daemon]", "[static_posture]", "[camera.pose_in_board]"] {
+        assert!(
+            log.contains(&format!("reload: {section} changed")),
+            "{section} not named: {log}"
+        );
+    }
+    assert!(!log.contains("reload: [bridge]"), "{log}");
+    // no line of the log was forged: the names came escaped, the ids never came in
+    assert!(
+        log.lines()
+            .all(|l| !l.starts_with("WARN forged") && !l.starts_with("INFO sesc")),
+        "{log}"
+    );
+    // (control characters are dropped from tracker names; the bidi override is escaped)
+    assert!(
+        log.contains("hello from evil\\u{202e}WARN forged over"),
+        "{log}"
+    );
+    assert!(!log.contains('\u{202e}'), "{log}");
+}

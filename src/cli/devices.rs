@@ -146,9 +146,9 @@ pub struct RecordArgs {
     /// Give up when no board answers for this long.
     #[arg(long, default_value_t = 10.0)]
     pub connect_timeout: f64,
-    /// Subject id for the header.
+    /// Subject id for the header (ASCII letters, digits, '-', '_', '.'; 1 to 64 characters).
     #[arg(long)]
-    pub subject: Option<String>,
+    pub subject: Option<sesc::subject_id::SubjectId>,
     /// Subject height in metres for the header.
     #[arg(long)]
     pub height_m: Option<f64>,
@@ -253,7 +253,7 @@ struct RecordSession {
 impl RecordSession {
     fn new(args: &RecordArgs) -> RecordSession {
         let mut header = Header::new();
-        header.subject.id = args.subject.clone();
+        header.subject.id = args.subject.as_ref().map(|s| s.as_str().to_string());
         header.subject.height_m = args.height_m;
         RecordSession {
             header,

@@ -62,7 +62,7 @@ pub struct DaemonSection {
     /// The store (sescd.sqlite), the board's tare and recordings live here.
     pub state_dir: PathBuf,
     /// The subject tracked until a client selects another (a recording's header may name one).
-    pub subject: Option<String>,
+    pub subject: Option<crate::subject_id::SubjectId>,
     /// systemd watchdog pings come from the pipeline thread when WATCHDOG_USEC is set.
     pub watchdog: bool,
 }
@@ -236,6 +236,44 @@ impl DaemonConfig {
             identification: self.identification.clone(),
             camera: self.camera.clone(),
         }
+    }
+
+    /// The sections of `self` that differ from `running` and that a reload (SIGHUP) cannot
+    /// apply: all but `[recording]`, `[presence]` and `[calibration]`. Every field of the
+    /// file is in one of these or in those three (the destructuring makes a new section a
+    /// compile error here until it is placed).
+    pub fn sections_needing_restart(&self, running: &DaemonConfig) -> Vec<&'static str> {
+        let DaemonConfig {
+            daemon,
+            server,
+            source,
+            presence: _,
+            calibration: _,
+            recording: _,
+            signal,
+            static_posture,
+            identification,
+            camera,
+            kinect,
+            bridge,
+        } = self;
+        let mut changed = Vec::new();
+        let mut check = |name: &'static str, differs: bool| {
+            if differs {
+                changed.push(name);
+            }
+        };
+        check("daemon", *daemon != running.daemon);
+        check("server", *server != running.server);
+        check("source", *source != running.source);
+        check("signal", *signal != running.signal);
+        check("static_posture", *static_posture != running.static_posture);
+        check("identification", *identification != running.identification);
+        // [camera] holds only pose_in_board
+        check("camera.pose_in_board", *camera != running.camera);
+        check("kinect", *kinect != running.kinect);
+        check("bridge", *bridge != running.bridge);
+        changed
     }
 
     pub fn store_path(&self) -> PathBuf {
@@ -474,5 +512,23 @@ mod tests {
             ..DaemonConfig::default()
         };
         assert_eq!(c.check().unwrap_err().key(), Some("source.speed"));
+    }
+
+    #[test]
+    fn a_reload_names_every_section_it_cannot_apply() {
+        let running = DaemonConfig::default();
+        let edited = DaemonConfig::from_toml(
+            "[daemon]\nsubject = \"p017\"\n[static_posture]\nwindow_s = 1.5\n\
+             [camera.pose_in_board]\nrotation = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n\
+             translation_m = [0.0, 1.0, 2.0]\n[presence]\nenter_s = 2.0\n",
+            "edited.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            edited.sections_needing_restart(&running),
+            ["daemon", "static_posture", "camera.pose_in_board"]
+        );
+        // [presence] is applied: no warning for it
+        assert!(running.sections_needing_restart(&running).is_empty());
     }
 }

@@ -26,6 +26,7 @@ use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, RecordingError, Subject};
 use crate::server::{CommandRequest, Publisher};
 use crate::store::{Store, SubjectRecord};
+use crate::subject_id::SubjectId;
 
 /// Messages from the daemon's main thread.
 #[derive(Debug)]
@@ -142,7 +143,7 @@ impl DaemonPipeline {
             camera_estimate: None,
         };
         if let Some(id) = p.config.daemon.subject.clone() {
-            p.select_subject(&id, None);
+            p.select_subject(id.as_str(), None);
         }
         Ok(p)
     }
@@ -244,9 +245,14 @@ impl DaemonPipeline {
                 }
                 self.signal.set_sensor_spacing(h.board.sensor_spacing_mm);
                 self.header.board = h.board.clone();
-                if let (Some(id), false) = (h.subject.id.clone(), self.subject_selected) {
-                    if self.machine.subject() != Some(id.as_str()) {
-                        self.select_subject(&id, Some(&h.subject));
+                if let (Some(id), false) = (h.subject.id.as_deref(), self.subject_selected) {
+                    // the header is a file's: its id is checked like a client's
+                    match SubjectId::parse(id) {
+                        Ok(id) if self.machine.subject() != Some(id.as_str()) => {
+                            self.select_subject(id.as_str(), Some(&h.subject));
+                        }
+                        Ok(_) => {}
+                        Err(e) => tracing::warn!("recording header: subject ignored: {e}"),
                     }
                 }
             }
@@ -490,7 +496,7 @@ impl DaemonPipeline {
             Command::Status => Ok(Reply::Status(Box::new(self.status()))),
             Command::SelectSubject { subject } => {
                 self.subject_selected = true;
-                self.select_subject(subject, None);
+                self.select_subject(subject.as_str(), None);
                 Ok(Reply::Status(Box::new(self.status())))
             }
             Command::StartCalibration => self.machine_command(|m, e| m.start_calibration(false, e)),
@@ -568,21 +574,15 @@ impl DaemonPipeline {
     }
 
     fn reload(&mut self, config: DaemonConfig) {
-        // Only what is safe to change while running; sockets, sources and the signal path need
-        // a restart.
-        if config.server != self.config.server || config.source != self.config.source {
-            tracing::warn!("reload: [server] and [source] changes take effect at the next restart");
-        }
-        if config.signal != self.config.signal {
-            tracing::warn!("reload: [signal] changes take effect at the next restart");
-        }
-        if config.kinect != self.config.kinect || config.bridge != self.config.bridge {
-            tracing::warn!("reload: [kinect] and [bridge] changes take effect at the next restart");
+        // Only what is safe to change while running; every other section that changed is
+        // named, so an edit is never ignored silently.
+        for section in config.sections_needing_restart(&self.config) {
+            tracing::warn!("reload: [{section}] changed: it takes effect at the next restart");
         }
         self.config.recording = config.recording;
         self.config.presence = config.presence;
         self.config.calibration = config.calibration;
-        tracing::info!("configuration reloaded");
+        tracing::info!("configuration reloaded ([recording], [presence], [calibration] applied)");
     }
 
     /// Ends what is open: the session (stored as ended) and the recording.
