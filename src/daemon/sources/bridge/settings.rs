@@ -28,6 +28,9 @@ pub struct BridgeSettings {
     /// Unix clients at once from one user (peer credentials), so one account cannot take
     /// every place from the tracker.
     pub max_clients_per_uid: usize,
+    /// When not empty, only these users (peer credentials) may connect to the Unix socket,
+    /// whatever its file mode lets in.
+    pub allowed_uids: Vec<u32>,
     /// A Unix client that sends no complete line for this long is closed (idle connections
     /// would otherwise hold places for ever).
     pub idle_timeout_s: f64,
@@ -52,6 +55,7 @@ impl Default for BridgeSettings {
             max_line_bytes: 64 * 1024,
             max_clients: 8,
             max_clients_per_uid: 2,
+            allowed_uids: Vec::new(),
             idle_timeout_s: 5.0,
             silence_timeout_s: 1.0,
             secret_file: None,

@@ -59,8 +59,10 @@ impl Places {
 }
 
 /// The accept loop's limits, from the settings.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub(super) struct ClientLimits {
+    /// Empty: every user the socket's file mode lets in.
+    pub(super) allowed_uids: Vec<u32>,
     pub(super) max_clients: usize,
     pub(super) max_clients_per_uid: usize,
     pub(super) idle_timeout: Duration,
@@ -132,6 +134,7 @@ impl BridgeSource {
                     }
                 })?;
                 let limits = ClientLimits {
+                    allowed_uids: settings.allowed_uids.clone(),
                     max_clients: settings.max_clients,
                     max_clients_per_uid: settings.max_clients_per_uid,
                     idle_timeout: Duration::from_secs_f64(settings.idle_timeout_s),
@@ -327,9 +330,15 @@ pub(super) async fn accept_loop(
         match listener.accept().await {
             Ok((stream, _)) => {
                 let uid = stream.peer_cred().ok().map(|c| c.uid());
-                let taken = places.lock().map_or(Ok(()), |mut p| {
-                    p.take(uid, limits.max_clients, limits.max_clients_per_uid)
-                });
+                let allowed = limits.allowed_uids.is_empty()
+                    || uid.is_some_and(|u| limits.allowed_uids.contains(&u));
+                let taken = if allowed {
+                    places.lock().map_or(Ok(()), |mut p| {
+                        p.take(uid, limits.max_clients, limits.max_clients_per_uid)
+                    })
+                } else {
+                    Err("its user is not in allowed_uids".to_string())
+                };
                 if let Err(why) = taken {
                     drop(stream);
                     if tx.send(Input::Refused(uid, why)).await.is_err() {

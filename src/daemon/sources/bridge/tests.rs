@@ -867,3 +867,38 @@ fn secret_files_must_be_private_and_long_enough() {
         "{e}"
     );
 }
+
+#[test]
+fn users_outside_allowed_uids_are_refused() {
+    use std::io::Read;
+    use std::os::unix::fs::MetadataExt;
+    let dir = tempfile::tempdir().unwrap();
+    let me = std::fs::metadata(dir.path()).unwrap().uid();
+    let settings = BridgeSettings {
+        allowed_uids: vec![me.wrapping_add(1)],
+        ..unix_settings(dir.path())
+    };
+    let mut src = BridgeSource::bind(&settings, MonotonicClock::new()).unwrap();
+    let mut c = UnixStream::connect(socket_path(&src)).unwrap();
+    c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let mut out = Vec::new();
+    let end = Instant::now() + Duration::from_secs(10);
+    while src.stats().refused_clients == 0 && Instant::now() < end {
+        src.poll(Duration::from_millis(50), &mut out);
+    }
+    assert_eq!(src.stats().refused_clients, 1);
+    let mut buf = [0u8; 8];
+    assert_eq!(c.read(&mut buf).unwrap(), 0, "closed by the bridge");
+    // and our own uid allowed: taken
+    let settings = BridgeSettings {
+        allowed_uids: vec![me],
+        ..unix_settings(&dir.path().join("b"))
+    };
+    let mut src = BridgeSource::bind(&settings, MonotonicClock::new()).unwrap();
+    let mut c = UnixStream::connect(socket_path(&src)).unwrap();
+    c.write_all(b"{\"type\":\"skeleton\",\"joints\":{}}\n")
+        .unwrap();
+    let got = collect(&mut src, Duration::from_secs(10), |e| count_frames(e) == 1);
+    assert_eq!(count_frames(&got), 1);
+    assert_eq!(src.stats().refused_clients, 0);
+}
