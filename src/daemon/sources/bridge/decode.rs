@@ -63,7 +63,7 @@ pub(super) struct LogBudget {
 }
 
 impl LogBudget {
-    fn new(now: f64) -> LogBudget {
+    pub(super) fn new(now: f64) -> LogBudget {
         LogBudget {
             tokens: f64::from(LOGGED_BAD_LINES),
             refilled_t: now,
@@ -73,7 +73,7 @@ impl LogBudget {
     }
 
     /// Whether one more warning may be logged now (else it is counted as suppressed).
-    fn take(&mut self, now: f64) -> bool {
+    pub(super) fn take(&mut self, now: f64) -> bool {
         let refill = (now - self.refilled_t).max(0.0) / BAD_SUMMARY_INTERVAL_S;
         self.tokens = (self.tokens + refill).min(f64::from(LOGGED_BAD_LINES));
         self.refilled_t = now;
@@ -209,7 +209,8 @@ impl BridgeCore {
         self.update_counts();
     }
 
-    /// A Unix client closed (or its read failed: `error`).
+    /// A Unix client closed (or its read failed, or the daemon closed it: `error` says why,
+    /// as a whole sentence: "read failed: …").
     pub fn closed(
         &mut self,
         key: SenderKey,
@@ -226,12 +227,12 @@ impl BridgeCore {
             self.framed(&mut s, f, now, out);
         }
         match error {
-            Some(e) => tracing::info!("bridge: {}: read failed: {e}", s.who()),
+            Some(e) => tracing::info!("bridge: {}: {e}", s.who()),
             None => tracing::debug!("bridge: {} closed the connection", s.who()),
         }
         if s.streaming {
             let reason = match error {
-                Some(e) => format!("{}: read failed: {e}", s.who()),
+                Some(e) => format!("{}: {e}", s.who()),
                 None => format!("{} closed the connection", s.who()),
             };
             self.stop_streaming(&mut s, reason, out);
@@ -314,13 +315,17 @@ impl BridgeCore {
     /// Logs `detail` as a warning unless `peer` has used up its allowance (then it is counted
     /// and summarised every [`BAD_SUMMARY_INTERVAL_S`]).
     pub(super) fn warn_limited(&mut self, peer: Peer, now: f64, detail: &str) {
-        let budget = self
-            .budgets
-            .entry(peer)
-            .or_insert_with(|| LogBudget::new(now));
-        if budget.take(now) {
+        if self.log_allowed(peer, now) {
             tracing::warn!("bridge: {detail}");
         }
+    }
+
+    /// Whether `peer` may have one more log line now (else it is counted as suppressed).
+    pub(super) fn log_allowed(&mut self, peer: Peer, now: f64) -> bool {
+        self.budgets
+            .entry(peer)
+            .or_insert_with(|| LogBudget::new(now))
+            .take(now)
     }
 
     /// One line per peer whose warnings were suppressed since the last summary.
@@ -328,8 +333,8 @@ impl BridgeCore {
         for (peer, b) in &mut self.budgets {
             if b.suppressed > 0 && now - b.summarised_t >= BAD_SUMMARY_INTERVAL_S {
                 tracing::warn!(
-                    "bridge: {} more warnings about input from {peer} not logged (see status \
-                     for the counts by reason)",
+                    "bridge: {} more log lines about input from {peer} not logged (see \
+                     status for the counts by reason)",
                     b.suppressed
                 );
                 b.suppressed = 0;
@@ -421,6 +426,10 @@ impl BridgeCore {
                             s.tracker = tracker;
                         }
                         s.hello = conventions;
+                        // hellos cost a log line each: the peer's allowance, like warnings
+                        if !self.log_allowed(s.peer, now) {
+                            return;
+                        }
                         tracing::info!(
                             "bridge: hello from {} (mapping {}, units {}, axes {})",
                             s.who(),

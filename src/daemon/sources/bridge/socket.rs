@@ -208,7 +208,7 @@ impl BridgeSource {
             Input::Idle(id) => {
                 self.core.stats.idle_closed += 1;
                 let why = format!(
-                    "closed: no line for {} s (idle_timeout_s)",
+                    "closed by the daemon: no complete line for {} s (idle_timeout_s)",
                     self.core.settings().idle_timeout_s
                 );
                 self.core.closed(SenderKey::Unix(id), Some(&why), now, out);
@@ -392,7 +392,7 @@ pub(super) async fn read_loop(
                     return;
                 }
             }
-            Ok(Err(e)) => break Input::Closed(id, Some(e.to_string())),
+            Ok(Err(e)) => break Input::Closed(id, Some(format!("read failed: {e}"))),
         }
     };
     drop(stream);

@@ -902,3 +902,29 @@ fn users_outside_allowed_uids_are_refused() {
     assert_eq!(count_frames(&got), 1);
     assert_eq!(src.stats().refused_clients, 0);
 }
+
+#[test]
+fn log_allowances_belong_to_the_peer_not_the_connection() {
+    let mut b = LogBudget::new(0.0);
+    assert!((0..5).all(|_| b.take(0.0)), "a burst of 5");
+    assert!(!b.take(0.1));
+    assert!(!b.take(9.0));
+    assert!(b.take(10.2), "one more every 10 s");
+    assert!(!b.take(10.3));
+    // a client that reconnects is the same peer: no fresh allowance
+    let mut c = core();
+    for id in 1..=20 {
+        c.opened(SenderKey::Unix(id), Some(1000), 1.0);
+        c.data(SenderKey::Unix(id), b"not json\n", 1.0, &mut Vec::new());
+        c.closed(SenderKey::Unix(id), None, 1.0, &mut Vec::new());
+    }
+    assert_eq!(c.stats().bad_lines.get("not_json"), Some(&20));
+    assert!(
+        !c.log_allowed(Peer::Uid(1000), 1.0),
+        "the 20 lines used it up"
+    );
+    assert!(
+        c.log_allowed(Peer::Uid(1001), 1.0),
+        "another user has their own"
+    );
+}
