@@ -240,9 +240,22 @@ fn demo_client(connect: &str, count: u32, extra: &[&str]) -> std::process::Child
 /// Reads the raw stream until `want` skeletons came, each checked to be the demo subject
 /// (a person 2.5 m away: nothing absurd got through).
 fn demo_skeletons(c: &mut TestClient, want: usize) -> usize {
+    demo_stream(c, want).0
+}
+
+/// [`demo_skeletons`], and the CoM messages that came meanwhile: (t, com_board_mm).
+fn demo_stream(c: &mut TestClient, want: usize) -> (usize, Vec<(f64, [f64; 2])>) {
     let mut seen = 0;
+    let mut com = Vec::new();
     while seen < want {
         let m = c.next().expect("the daemon closed the stream");
+        if m["type"] == "com" {
+            let xy = &m["com_board_mm"];
+            com.push((
+                m["t"].as_f64().unwrap(),
+                [xy[0].as_f64().unwrap(), xy[1].as_f64().unwrap()],
+            ));
+        }
         if m["type"] == "raw" && m["source"] == "skeleton" {
             let head = &m["sample"]["joints"]["head"];
             let z = head[2].as_f64().unwrap_or(f64::NAN);
@@ -250,8 +263,14 @@ fn demo_skeletons(c: &mut TestClient, want: usize) -> usize {
             seen += 1;
         }
     }
-    seen
+    (seen, com)
 }
+
+/// A camera 2.5 m in front of the board, 1 m up, looking along the board's y: the demo subject
+/// stands on the board, so the CoM is streamed.
+const CAMERA_POSE: &str = "[camera.pose_in_board]\n\
+    rotation = [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]\n\
+    translation_m = [0.0, -2.5, 1.0]\n";
 
 /// A NiTE frame in mm (the demo subject's pose) with every coordinate × `k`, `head` overriding.
 fn nite_frame(k: f64, head: Option<[f64; 3]>) -> String {
@@ -285,26 +304,41 @@ fn absurd_coordinates_are_refused_while_the_good_tracker_streams() {
         eprintln!("skipping: no python3");
         return;
     }
-    let d = BridgeDaemon::start(None, "");
+    // [bridge] is last in the file: the camera's table after it is its own
+    let d = BridgeDaemon::start(None, CAMERA_POSE);
     let (mut raw, _) = TestClient::connect_hello(&d.socket);
-    raw.request(json!({"id": 1, "cmd": "subscribe", "streams": ["raw"]}));
+    raw.request(json!({"id": 1, "cmd": "subscribe", "streams": ["raw", "com"]}));
     let (mut ctl, _) = TestClient::connect_hello(&d.socket);
-    let mut good = demo_client(&format!("unix:{}", d.tracker().display()), 90, &[]);
-    // beside it, a sender of every joint ×10⁶ and of a head at 10³⁰⁰ (finite, absurd)
-    let mut bad = std::os::unix::net::UnixStream::connect(d.tracker()).unwrap();
-    for _ in 0..20 {
+    let mut good = demo_client(&format!("unix:{}", d.tracker().display()), 300, &[]);
+    // beside it, all along, a sender of every joint ×10⁶ and of a head at 10³⁰⁰ (finite, absurd)
+    let tracker = d.tracker();
+    let bad = std::thread::spawn(move || {
         use std::io::Write;
-        bad.write_all(nite_frame(1e6, None).as_bytes()).unwrap();
-        bad.write_all(nite_frame(1.0, Some([0.0, 0.0, 1e300])).as_bytes())
-            .unwrap();
-        std::thread::sleep(Duration::from_millis(20));
-    }
+        let mut bad = std::os::unix::net::UnixStream::connect(tracker).unwrap();
+        for _ in 0..40 {
+            bad.write_all(nite_frame(1e6, None).as_bytes()).unwrap();
+            bad.write_all(nite_frame(1.0, Some([0.0, 0.0, 1e300])).as_bytes())
+                .unwrap();
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        bad
+    });
     // every one of the good tracker's frames, and only the demo subject
-    assert_eq!(demo_skeletons(&mut raw, 90), 90);
+    let (seen, com) = demo_stream(&mut raw, 300);
+    assert_eq!(seen, 300);
     assert!(good.wait().unwrap().success());
+    let bad = bad.join().unwrap();
+    // the CoM never left the demo subject's 2 cm sway (it moved 1,470 km before issue 12)
+    assert!(com.len() > 30, "too few CoM ticks to judge: {com:?}");
+    for (t, xy) in &com {
+        assert!(
+            xy[0].abs() < 100.0 && xy[1].abs() < 100.0,
+            "CoM at {xy:?} mm, t = {t}"
+        );
+    }
     // the counts reach status within half a second of changing
-    let counters = d.wait_counters(&mut ctl, "90 frames and 40 refused", |c| {
-        c["frames"] == 90 && c["refused_frames"]["too_far"] == 40
+    let counters = d.wait_counters(&mut ctl, "300 frames and 80 refused", |c| {
+        c["frames"] == 300 && c["refused_frames"]["too_far"] == 80
     });
     assert_eq!(counters["bad_lines"], json!({}), "{counters}");
     let log = d.log_text();
