@@ -368,12 +368,15 @@ fn idle_and_hostile_connections_cannot_starve_the_tracker() {
     let tracker = d.tracker();
     let mut hostile = None;
     if is_root() {
-        // another account opens 8 connections that never send: it gets max_clients_per_uid
-        // (2) places, the other 6 are refused at once
+        // another account opens 8 connections and keeps them busy with blank lines (so the
+        // idle timeout does not free them): it gets max_clients_per_uid (2) places, the other
+        // 6 are refused at once, and max_clients (8) is never full
         std::fs::set_permissions(d.dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
         let script = format!(
             "import socket, time\nss = []\nfor i in range(8):\n    s = socket.socket(socket.AF_UNIX)\n    \
-             s.connect({:?})\n    ss.append(s)\ntime.sleep(120)\n",
+             s.connect({:?})\n    ss.append(s)\nfor _ in range(240):\n    for s in ss:\n        \
+             try:\n            s.send(b'\\n')\n        except OSError:\n            pass\n    \
+             time.sleep(0.5)\n",
             tracker.display().to_string()
         );
         hostile = Some(
@@ -406,7 +409,9 @@ fn idle_and_hostile_connections_cannot_starve_the_tracker() {
     assert!(good.wait().unwrap().success());
     let counters = d.wait_counters(&mut ctl, "60 frames", |c| c["frames"] == 60);
     if is_root() {
+        // the other account still holds its 2 places: it never had more
         assert_eq!(counters["refused_clients"], 6, "{counters}");
+        assert_eq!(counters["idle_closed"], 2, "{counters}");
         // the refusals were logged once per account, not once per connection
         let log = d.log_text();
         assert!(log.contains("a client of uid 65534 refused"), "{log}");
