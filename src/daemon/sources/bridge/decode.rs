@@ -106,8 +106,8 @@ pub(super) struct Sender {
     last_frame_t: f64,
     last_input_t: f64,
     peer: Peer,
-    /// The last frame let through: the reference of the speed limit.
-    reference: Option<SkeletonFrame>,
+    /// Where each joint was last let through: the reference of the speed limit.
+    track: JointTrack,
     facing_checked: u32,
     facing_away: u32,
     warned_facing: bool,
@@ -126,7 +126,7 @@ impl Sender {
             last_frame_t: now,
             last_input_t: now,
             peer,
-            reference: None,
+            track: JointTrack::default(),
             facing_checked: 0,
             facing_away: 0,
             warned_facing: false,
@@ -470,10 +470,7 @@ impl BridgeCore {
         for bad in &issues {
             self.bad(s, bad, false, now);
         }
-        let limits = check_frame(&frame).and_then(|()| match &s.reference {
-            Some(reference) => check_speed(&frame, reference),
-            None => Ok(()),
-        });
+        let limits = check_frame(&frame).and_then(|()| check_speed(&frame, &s.track));
         if let Err(refusal) = limits {
             // refused frames do not keep the sender streaming: nothing usable came
             *self
@@ -491,7 +488,7 @@ impl BridgeCore {
             self.warn_limited(s.peer, now, &detail);
             return;
         }
-        s.reference = Some(frame.clone());
+        s.track.update(&frame);
         self.check_plausible(s, &frame);
         self.stats.frames += 1;
         s.last_frame_t = now;

@@ -64,6 +64,18 @@ pub(super) fn build_frame(
                     .to_camera(conv.mapping, [p[0] * s, p[1] * s, p[2] * s])
             }
         };
+        // nearer than a depth camera measures: a lost joint sent as zeros, not a position;
+        // dropped before the missing joints are derived from it
+        if (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() < MIN_JOINT_DISTANCE_M {
+            issues.push(BadLine::new(
+                BadReason::TooNear,
+                format!(
+                    "joint {:?} dropped: nearer than {MIN_JOINT_DISTANCE_M} m to the camera",
+                    excerpt(name)
+                ),
+            ));
+            continue;
+        }
         match target {
             Target::Joint(j) => frame.set_joint(side(j), p),
             Target::Aux(a) => aux[a as usize] = Some(p),

@@ -8,7 +8,8 @@ use super::*;
 
 /// No depth camera sees a body beyond this (Kinect v1: 4 m, Azure Kinect: 5.5 m); twice that.
 pub const MAX_JOINT_DISTANCE_M: f64 = 10.0;
-/// Nearer than any depth camera measures (about 0.4 m for the Kinect v1).
+/// Nearer than any depth camera measures (about 0.4 m for the Kinect v1): such a joint is
+/// dropped alone when the frame is built (trackers send lost joints as zeros), not the frame.
 pub const MIN_JOINT_DISTANCE_M: f64 = 0.1;
 /// Twice the longest segment of a tall adult (shank or thigh, about 0.5 m); generous because
 /// trackers stretch occluded limbs.
@@ -50,8 +51,6 @@ const BONES: [(Joint, Joint); 18] = {
 pub enum Implausible {
     /// A joint farther from the camera than [`MAX_JOINT_DISTANCE_M`].
     TooFar,
-    /// A joint nearer than [`MIN_JOINT_DISTANCE_M`] (a scaled-down or zeroed skeleton).
-    TooNear,
     /// A bone longer than [`MAX_BONE_M`].
     BoneTooLong,
     /// A joint moved faster than [`MAX_JOINT_SPEED_M_S`] since the sender's last good frame.
@@ -62,7 +61,6 @@ impl Implausible {
     pub fn name(self) -> &'static str {
         match self {
             Implausible::TooFar => "too_far",
-            Implausible::TooNear => "too_near",
             Implausible::BoneTooLong => "bone_too_long",
             Implausible::TooFast => "too_fast",
         }
@@ -85,7 +83,7 @@ fn refusal(reason: Implausible, detail: String) -> Refusal {
     Refusal { reason, detail }
 }
 
-/// Checks where the joints are and how long the bones are (one frame alone).
+/// Checks how far the joints are and how long the bones are (one frame alone).
 pub fn check_frame(frame: &SkeletonFrame) -> Result<(), Refusal> {
     for j in Joint::ALL {
         let Some(p) = frame.joint(j) else { continue };
@@ -96,15 +94,6 @@ pub fn check_frame(frame: &SkeletonFrame) -> Result<(), Refusal> {
                 format!(
                     "{} is {d_m:.3e} m from the camera (at most {MAX_JOINT_DISTANCE_M} m): \
                      check the units",
-                    j.name()
-                ),
-            ));
-        }
-        if d_m < MIN_JOINT_DISTANCE_M {
-            return Err(refusal(
-                Implausible::TooNear,
-                format!(
-                    "{} is {d_m:.3} m from the camera (at least {MIN_JOINT_DISTANCE_M} m)",
                     j.name()
                 ),
             ));
@@ -129,19 +118,34 @@ pub fn check_frame(frame: &SkeletonFrame) -> Result<(), Refusal> {
     Ok(())
 }
 
-/// Checks how far each joint moved since `reference`, the sender's last frame let through.
-/// A reference older than a second is not used: the subject may really be elsewhere by now,
-/// and a refused burst never holds the good stream back for longer than that.
-pub fn check_speed(frame: &SkeletonFrame, reference: &SkeletonFrame) -> Result<(), Refusal> {
-    let dt_s = frame.t - reference.t;
-    if !(0.0..=SPEED_REFERENCE_MAX_AGE_S).contains(&dt_s) {
-        return Ok(());
+/// Each joint's last position let through, and when: the speed limit's reference.
+#[derive(Debug, Clone, Default)]
+pub struct JointTrack([Option<(f64, [f64; 3])>; JOINT_COUNT]);
+
+impl JointTrack {
+    /// Remembers the joints of a frame let through (a joint it lacks keeps its last place).
+    pub fn update(&mut self, frame: &SkeletonFrame) {
+        for j in Joint::ALL {
+            if let Some(p) = frame.joint(j) {
+                self.0[j.index()] = Some((frame.t, p));
+            }
+        }
     }
-    let allowed_m = MAX_JOINT_SPEED_M_S * dt_s.max(MIN_SPEED_DT_S);
+}
+
+/// Checks how far each joint moved since it was last let through (`track`). A position older
+/// than a second is not used: the subject may really be elsewhere by now, and a refused burst
+/// never holds the good stream back for longer than that.
+pub fn check_speed(frame: &SkeletonFrame, track: &JointTrack) -> Result<(), Refusal> {
     for j in Joint::ALL {
-        let (Some(p), Some(q)) = (frame.joint(j), reference.joint(j)) else {
+        let (Some(p), Some((t, q))) = (frame.joint(j), track.0[j.index()]) else {
             continue;
         };
+        let dt_s = frame.t - t;
+        if !(0.0..=SPEED_REFERENCE_MAX_AGE_S).contains(&dt_s) {
+            continue;
+        }
+        let allowed_m = MAX_JOINT_SPEED_M_S * dt_s.max(MIN_SPEED_DT_S);
         let moved_m = distance(p, q);
         if moved_m > allowed_m {
             return Err(refusal(

@@ -56,7 +56,7 @@ use tokio::sync::mpsc;
 
 use super::{Source, SourceEvent};
 use crate::daemon::clock::Clock;
-use crate::recording::{Joint, SkeletonFrame};
+use crate::recording::{Joint, SkeletonFrame, JOINT_COUNT};
 
 /// The wire format's version; a `hello` with a newer one is refused.
 pub const WIRE_VERSION: u64 = 1;

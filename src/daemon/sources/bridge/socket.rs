@@ -106,6 +106,13 @@ impl BridgeSource {
         let listen = settings.validate()?;
         let auth = match (&listen, &settings.secret_file) {
             (Listen::Udp(_), Some(path)) => Some(UdpAuth::from_file(path)?),
+            (Listen::Unix(_), Some(_)) => {
+                tracing::warn!(
+                    "bridge: secret_file is for UDP and is not used: the Unix socket is guarded \
+                     by its file mode and allowed_uids"
+                );
+                None
+            }
             _ => None,
         };
         let runtime = tokio::runtime::Builder::new_current_thread()
@@ -189,8 +196,8 @@ impl BridgeSource {
         self.core.stats.clone()
     }
 
-    /// The counts, readable from another thread while the source runs (not shown in status
-    /// yet: only the tests read them).
+    /// The counts, readable from another thread while the source runs (the daemon's status
+    /// gets them as `SourceEvent::Counters` instead).
     #[cfg(test)]
     pub fn stats_handle(&self) -> BridgeStatsHandle {
         self.shared.clone()

@@ -803,20 +803,26 @@ fn frames_outside_physical_limits_are_refused_and_counted() {
     // the good stream carries on at once
     send(&mut c, NITE_FRAME.to_string(), 0.2, &mut out);
     let f = frames(&out);
-    assert_eq!(f.len(), 2, "only the good frames come out");
-    assert!(f
-        .iter()
-        .all(|f| close(f.joint(Joint::Head).unwrap(), [0.01, 0.62, 2.5])));
+    assert_eq!(
+        f.len(),
+        3,
+        "the good frames, and the shrunk one without its joints"
+    );
+    assert!(f[1].joints.iter().all(Option::is_none), "{:?}", f[1]);
+    for f in [f[0], f[2]] {
+        assert!(close(f.joint(Joint::Head).unwrap(), [0.01, 0.62, 2.5]));
+    }
     let refused = &c.stats().refused_frames;
     assert_eq!(refused.get("too_far"), Some(&2), "{refused:?}");
     assert_eq!(refused.get("bone_too_long"), Some(&1), "{refused:?}");
-    assert_eq!(refused.get("too_near"), Some(&1), "{refused:?}");
     assert_eq!(refused.get("too_fast"), Some(&1), "{refused:?}");
-    assert_eq!(c.stats().frames, 2);
+    // joints at the camera are dropped one by one (a lost joint sent as zeros)
+    assert_eq!(c.stats().dropped.get("too_near"), Some(&15));
+    assert_eq!(c.stats().frames, 3);
     // a second later the far-away subject is believed: a refused burst never holds the
     // stream back for longer than that
     send(&mut c, far, 1.5, &mut out);
-    assert_eq!(frames(&out).len(), 3);
+    assert_eq!(frames(&out).len(), 4);
 }
 
 #[test]

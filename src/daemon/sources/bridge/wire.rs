@@ -22,6 +22,8 @@ pub enum BadReason {
     // parts of a line (the rest of the line is kept)
     UnknownJoint,
     BadCoordinate,
+    /// A joint at the camera (some trackers send a lost joint as `[0, 0, 0]`).
+    TooNear,
     BadConfidence,
     BadTime,
 }
@@ -43,6 +45,7 @@ impl BadReason {
             BadReason::NotLoopback => "not_loopback",
             BadReason::UnknownJoint => "unknown_joint",
             BadReason::BadCoordinate => "bad_coordinate",
+            BadReason::TooNear => "too_near",
             BadReason::BadConfidence => "bad_confidence",
             BadReason::BadTime => "bad_time",
         }
