@@ -28,6 +28,7 @@ use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, RecordingError, Subject};
 use crate::server::{CommandRequest, Publisher};
 use crate::store::{Store, SubjectRecord};
+use crate::subject_id::SubjectId;
 
 /// Messages from the daemon's main thread.
 #[derive(Debug)]
@@ -164,7 +165,7 @@ impl DaemonPipeline {
             camera_estimate: None,
         };
         if let Some(id) = p.config.daemon.subject.clone() {
-            p.select_subject(&id, None);
+            p.select_subject(id.as_str(), None);
         }
         Ok(p)
     }
@@ -273,9 +274,14 @@ impl DaemonPipeline {
                 }
                 self.signal.set_sensor_spacing(h.board.sensor_spacing_mm);
                 self.header.board = h.board.clone();
-                if let (Some(id), false) = (h.subject.id.clone(), self.subject_selected) {
-                    if self.machine.subject() != Some(id.as_str()) {
-                        self.select_subject(&id, Some(&h.subject));
+                if let (Some(id), false) = (h.subject.id.as_deref(), self.subject_selected) {
+                    // the header is a file's: its id is checked like a client's
+                    match SubjectId::parse(id) {
+                        Ok(id) if self.machine.subject() != Some(id.as_str()) => {
+                            self.select_subject(id.as_str(), Some(&h.subject));
+                        }
+                        Ok(_) => {}
+                        Err(e) => tracing::warn!("recording header: subject ignored: {e}"),
                     }
                 }
             }
@@ -294,6 +300,12 @@ impl DaemonPipeline {
             SourceEvent::Ended { source } => {
                 tracing::info!("{source}: ended");
                 self.set_source(source, false, "ended");
+            }
+            SourceEvent::Counters { source, counters } => {
+                if !self.sources.iter().any(|s| &s.source == source) {
+                    self.set_source(source, false, "listening");
+                }
+                self.source_status(source).counters = Some(counters.clone());
             }
         }
         if event.sample_t().is_some() {
@@ -335,6 +347,7 @@ impl DaemonPipeline {
                     source: name.to_string(),
                     connected: true,
                     detail: String::new(),
+                    counters: None,
                 });
                 self.sources.len() - 1
             }
@@ -590,7 +603,7 @@ impl DaemonPipeline {
             Command::Status => Ok(Reply::Status(Box::new(self.status()))),
             Command::SelectSubject { subject } => {
                 self.subject_selected = true;
-                self.select_subject(subject, None);
+                self.select_subject(subject.as_str(), None);
                 Ok(Reply::Status(Box::new(self.status())))
             }
             Command::StartCalibration => self.machine_command(|m, e| m.start_calibration(false, e)),
@@ -671,21 +684,15 @@ impl DaemonPipeline {
     }
 
     fn reload(&mut self, config: DaemonConfig) {
-        // Only what is safe to change while running; sockets, sources and the signal path need
-        // a restart.
-        if config.server != self.config.server || config.source != self.config.source {
-            tracing::warn!("reload: [server] and [source] changes take effect at the next restart");
-        }
-        if config.signal != self.config.signal {
-            tracing::warn!("reload: [signal] changes take effect at the next restart");
-        }
-        if config.kinect != self.config.kinect || config.bridge != self.config.bridge {
-            tracing::warn!("reload: [kinect] and [bridge] changes take effect at the next restart");
+        // Only what is safe to change while running; every other section that changed is
+        // named, so an edit is never ignored silently.
+        for section in config.sections_needing_restart(&self.config) {
+            tracing::warn!("reload: [{section}] changed: it takes effect at the next restart");
         }
         self.config.recording = config.recording;
         self.config.presence = config.presence;
         self.config.calibration = config.calibration;
-        tracing::info!("configuration reloaded");
+        tracing::info!("configuration reloaded ([recording], [presence], [calibration] applied)");
     }
 
     /// Ends what is open: the session (stored as ended) and the recording.
