@@ -137,7 +137,7 @@ struct Client {
 
 impl Client {
     fn connect(socket: &Path) -> Client {
-        let stream = UnixStream::connect(socket).unwrap();
+        let stream = connect_when_listening(socket);
         stream
             .set_read_timeout(Some(Duration::from_secs(60)))
             .unwrap();
@@ -750,4 +750,24 @@ fn a_store_write_that_fails_is_counted_in_status_and_the_daemon_goes_on() {
     assert_eq!(c.state(), "calibrating");
     drop(c);
     daemon.stop();
+}
+
+/// Connects, retrying while the daemon is between creating its socket file and listening on it
+/// (or a stale file from a killed daemon is still there): the file's existence is not readiness.
+fn connect_when_listening(socket: &Path) -> UnixStream {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        match UnixStream::connect(socket) {
+            Ok(s) => return s,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::NotFound
+                ) && Instant::now() < deadline =>
+            {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            Err(e) => panic!("{}: {e}", socket.display()),
+        }
+    }
 }

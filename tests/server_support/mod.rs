@@ -167,7 +167,7 @@ pub struct TestClient {
 
 impl TestClient {
     pub fn connect(path: &std::path::Path) -> TestClient {
-        let stream = UnixStream::connect(path).unwrap();
+        let stream = connect_when_listening(path);
         stream.set_read_timeout(Some(READ_TIMEOUT)).unwrap();
         TestClient {
             writer: stream.try_clone().unwrap(),
@@ -234,5 +234,25 @@ impl TestClient {
         let id = request["id"].as_i64().expect("an integer id");
         self.send(request);
         self.reply(id).0
+    }
+}
+
+/// Connects, retrying while the daemon is between creating its socket file and listening on it
+/// (or a stale file from a killed daemon is still there): the file's existence is not readiness.
+fn connect_when_listening(socket: &std::path::Path) -> UnixStream {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        match UnixStream::connect(socket) {
+            Ok(s) => return s,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::NotFound
+                ) && Instant::now() < deadline =>
+            {
+                std::thread::sleep(Duration::from_millis(20))
+            }
+            Err(e) => panic!("{}: {e}", socket.display()),
+        }
     }
 }
