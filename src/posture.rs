@@ -8,6 +8,15 @@
 //! counts as two directions (its frame's x and z axes), the 8 limbs as one each. Overlapping static
 //! windows that follow one another form one posture; a posture whose mean load is below
 //! `min_load_kg` is discarded.
+//!
+//! Two refinements keep one held posture one posture, and two postures two:
+//! - a static window whose mean direction of some segment differs from the posture's by
+//!   `angle_std_max_deg` or more starts a new posture, even when it overlaps: a transition
+//!   shorter than the window otherwise joins the postures before and after it into one;
+//! - a posture survives a gap of at most one window in which data is missing (a tracker stall,
+//!   a limb lost) or only the CoP moved (sway) when no segment moved in the gap and the static
+//!   window after it agrees: otherwise a dropout or a sway splits one held posture into two.
+//!   The gap's ticks are not part of the posture.
 
 use std::collections::VecDeque;
 
@@ -85,10 +94,24 @@ pub fn window_ticks(settings: &PostureSettings, rate_hz: f64) -> usize {
     ((settings.window_s * rate_hz).round() as usize).max(2)
 }
 
-fn window_is_static<'a>(
+/// What one window shows.
+#[derive(Debug, Clone, PartialEq)]
+enum WindowState {
+    /// A tick lacks the CoP, the load or the pose: the window says nothing about motion.
+    Incomplete,
+    /// Complete, and a segment moved.
+    Moving,
+    /// Complete, every segment still, but the CoP moved: sway, or a change of posture too
+    /// small to see in the segments.
+    Swaying,
+    /// Complete and still: the mean direction of each segment.
+    Static([Vector3<f64>; 10]),
+}
+
+fn window_state<'a>(
     window: impl Iterator<Item = &'a Tick>,
     settings: &PostureSettings,
-) -> bool {
+) -> WindowState {
     let mut cops = Vec::with_capacity(16);
     let mut dirs = Vec::with_capacity(16);
     for tick in window {
@@ -97,27 +120,59 @@ fn window_is_static<'a>(
                 cops.push(c);
                 dirs.push(directions(p));
             }
-            _ => return false,
+            _ => return WindowState::Incomplete,
         }
     }
-    for axis in 0..2 {
-        if population_std(cops.iter().map(|c| c[axis])) >= settings.cop_std_max_mm {
-            return false;
-        }
-    }
-    for seg in 0..10 {
+    let mut means = [Vector3::zeros(); 10];
+    for (seg, mean_out) in means.iter_mut().enumerate() {
         let sum: Vector3<f64> = dirs.iter().map(|d| d[seg]).sum();
         let Some(mean) = sum.try_normalize(1e-12) else {
-            return false;
+            return WindowState::Moving;
         };
         let angles = dirs
             .iter()
             .map(|d| d[seg].dot(&mean).clamp(-1.0, 1.0).acos().to_degrees());
         if population_std(angles) >= settings.angle_std_max_deg {
-            return false;
+            return WindowState::Moving;
+        }
+        // The std of unsigned angles from the mean misses a steady sweep through the mean
+        // (a 26° sweep has a std below 5°): the halves of a still window point the same way.
+        let half = dirs.len() / 2;
+        let first: Vector3<f64> = dirs[..half].iter().map(|d| d[seg]).sum();
+        let second: Vector3<f64> = dirs[dirs.len() - half..].iter().map(|d| d[seg]).sum();
+        if angle_deg(&first, &second) >= settings.angle_std_max_deg {
+            return WindowState::Moving;
+        }
+        *mean_out = mean;
+    }
+    for axis in 0..2 {
+        if population_std(cops.iter().map(|c| c[axis])) >= settings.cop_std_max_mm {
+            return WindowState::Swaying;
         }
     }
-    true
+    WindowState::Static(means)
+}
+
+#[cfg(test)]
+fn window_is_static<'a>(
+    window: impl Iterator<Item = &'a Tick>,
+    settings: &PostureSettings,
+) -> bool {
+    matches!(window_state(window, settings), WindowState::Static(_))
+}
+
+/// The angle between two directions of any length, degrees (0 if one is zero).
+fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    let n = a.norm() * b.norm();
+    if n < 1e-12 {
+        return 0.0;
+    }
+    (a.dot(b) / n).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Whether every segment's direction agrees within `limit_deg`.
+fn directions_agree(a: &[Vector3<f64>; 10], b: &[Vector3<f64>; 10], limit_deg: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| angle_deg(x, y) < limit_deg)
 }
 
 /// A posture being grown from overlapping static windows: tick indices `[start, end)`, the
@@ -133,6 +188,11 @@ struct OpenPosture {
 }
 
 impl OpenPosture {
+    /// The posture's mean direction of each segment so far.
+    fn mean_directions(&self) -> [Vector3<f64>; 10] {
+        directions(&self.pose_sum)
+    }
+
     fn add(&mut self, tick: &Tick) {
         let (Some(c), Some(l), Some(p)) = (tick.cop_mm, tick.load_kg, &tick.pose) else {
             return; // cannot happen: every tick of a static window is valid
@@ -165,6 +225,8 @@ pub struct StaticPostureDetector {
     next_index: u64,
     last_k: Option<i64>,
     open: Option<OpenPosture>,
+    /// The end of the last posture (tick index): no window before it starts a new one.
+    claimed_end: u64,
     emitted: usize,
     discarded_unloaded: usize,
 }
@@ -179,6 +241,7 @@ impl StaticPostureDetector {
             next_index: 0,
             last_k: None,
             open: None,
+            claimed_end: 0,
             emitted: 0,
             discarded_unloaded: 0,
         }
@@ -213,15 +276,38 @@ impl StaticPostureDetector {
             return closed;
         }
         let start = index + 1 - self.w as u64;
-        if self.open.as_ref().is_some_and(|o| start >= o.end) {
-            closed = closed.or(self.close());
+        let state = window_state(self.window.iter(), &self.settings);
+        if let Some(open) = &self.open {
+            let ends_it = match &state {
+                // a complete window after the posture that moved: the subject left it
+                WindowState::Moving => start >= open.end,
+                // missing data or sway with the segments still: bridged for at most one
+                // window
+                WindowState::Incomplete | WindowState::Swaying => {
+                    start >= open.end + self.w as u64
+                }
+                // still again, but elsewhere: a new posture
+                WindowState::Static(means) => !directions_agree(
+                    means,
+                    &open.mean_directions(),
+                    self.settings.angle_std_max_deg,
+                ),
+            };
+            if ends_it {
+                self.claimed_end = open.end;
+                closed = closed.or(self.close());
+            }
         }
-        if window_is_static(self.window.iter(), &self.settings) {
+        // A window sharing ticks with the posture just closed cannot start the next one: those
+        // ticks are the end of the last posture or the start of a movement, not a new posture.
+        let claimed = self.open.is_none() && start < self.claimed_end;
+        if let (WindowState::Static(_), false) = (&state, claimed) {
             let end = start + self.w as u64;
             match self.open.as_mut() {
-                // overlapping the open posture: extend it by the window's new ticks
+                // overlapping the open posture, or just after a bridged gap: extend it by the
+                // window's new ticks
                 Some(open) => {
-                    for i in open.end..end {
+                    for i in open.end.max(start)..end {
                         open.add(&self.window[(i - start) as usize]);
                     }
                     open.end = end;
@@ -347,26 +433,62 @@ mod tests {
             .collect()
     }
 
-    /// The definition, literally: every window evaluated, overlapping static windows united.
+    /// The definition, literally: every window evaluated, then overlapping (or gap-bridged)
+    /// static windows that agree united.
     /// (t_start, t_end, ticks, mean CoP) of each posture.
     type Span = (f64, f64, usize, [f64; 2]);
 
     fn naive(ticks: &[Tick], s: &PostureSettings) -> (Vec<Span>, usize) {
         let w = window_ticks(s, 15.0);
-        let starts: Vec<bool> = (0..=ticks.len() - w)
-            .map(|i| window_is_static(ticks[i..i + w].iter(), s))
+        let states: Vec<WindowState> = (0..=ticks.len() - w)
+            .map(|i| window_state(ticks[i..i + w].iter(), s))
             .collect();
-        let mut spans: Vec<(usize, usize)> = Vec::new();
-        for (i, _) in starts.iter().enumerate().filter(|(_, x)| **x) {
-            match spans.last_mut() {
-                Some((_, end)) if i < *end => *end = i + w,
-                _ => spans.push((i, i + w)),
+        let mean_directions = |members: &[usize]| -> [Vector3<f64>; 10] {
+            let mut sum = [Vector3::zeros(); 10];
+            for &k in members {
+                for (a, d) in sum
+                    .iter_mut()
+                    .zip(directions(ticks[k].pose.as_ref().unwrap()))
+                {
+                    *a += d;
+                }
+            }
+            sum
+        };
+        // Each posture: its tick indices (in order) and the end of its last window.
+        let mut spans: Vec<Vec<usize>> = Vec::new();
+        let mut open: Option<(Vec<usize>, usize)> = None;
+        let mut claimed_end = 0;
+        for (i, state) in states.iter().enumerate() {
+            if let Some((members, end)) = &open {
+                let ends_it = match state {
+                    WindowState::Moving => i >= *end,
+                    WindowState::Incomplete | WindowState::Swaying => i >= *end + w,
+                    WindowState::Static(m) => {
+                        !directions_agree(m, &mean_directions(members), s.angle_std_max_deg)
+                    }
+                };
+                if ends_it {
+                    claimed_end = *end;
+                    spans.push(open.take().unwrap().0);
+                }
+            }
+            if let WindowState::Static(_) = state {
+                match open.as_mut() {
+                    Some((members, end)) => {
+                        members.extend((*end).max(i)..i + w);
+                        *end = i + w;
+                    }
+                    None if i >= claimed_end => open = Some(((i..i + w).collect(), i + w)),
+                    None => {}
+                }
             }
         }
+        spans.extend(open.map(|o| o.0));
         let mut out = Vec::new();
         let mut discarded = 0;
-        for (a, b) in spans {
-            let span = &ticks[a..b];
+        for members in spans {
+            let span: Vec<&Tick> = members.iter().map(|&k| &ticks[k]).collect();
             let n = span.len() as f64;
             let load: f64 = span.iter().map(|t| t.load_kg.unwrap()).sum::<f64>() / n;
             if load < s.min_load_kg {
@@ -420,5 +542,60 @@ mod tests {
         assert_eq!(got.postures.len(), 2);
         assert_eq!(got.postures[0].ticks, 100);
         assert_eq!(got.postures[1].ticks, 100);
+    }
+
+    /// `n` still ticks at this torso angle, every one valid.
+    fn hold(k0: i64, n: i64, angle: f64) -> Vec<Tick> {
+        (k0..k0 + n)
+            .map(|k| Tick {
+                k,
+                t: k as f64 / 15.0,
+                load_kg: Some(70.0),
+                cop_mm: Some([1.0, 2.0]),
+                joints: [None; JOINT_COUNT] as JointPositions,
+                pose: Some(pose(angle)),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_transition_shorter_than_the_window_separates_two_postures() {
+        // A steady 23° sweep in 1 s between two 3 s holds: every window along it has an angle
+        // std below 5° (unsigned angles from the mean), yet these are two postures.
+        let mut ticks = hold(0, 45, 0.2);
+        ticks.extend(hold(45, 15, 0.0).into_iter().enumerate().map(|(i, mut t)| {
+            t.pose = Some(pose(0.2 - 0.4 * (i + 1) as f64 / 16.0));
+            t
+        }));
+        ticks.extend(hold(60, 45, -0.2));
+        let got = find_static_postures(&ticks, 15.0, &PostureSettings::default());
+        assert_eq!(
+            got.postures.len(),
+            2,
+            "{:?}",
+            got.postures
+                .iter()
+                .map(|p| (p.t_start, p.t_end))
+                .collect::<Vec<_>>()
+        );
+        assert!(got.postures[0].t_end < got.postures[1].t_start);
+    }
+
+    #[test]
+    fn a_short_dropout_inside_a_hold_keeps_one_posture() {
+        // A tracker stall of 0.6 s in a 4 s hold: one posture, without the missing ticks.
+        let mut ticks = hold(0, 60, 0.1);
+        for t in ticks.iter_mut().skip(25).take(9) {
+            t.pose = None;
+        }
+        let got = find_static_postures(&ticks, 15.0, &PostureSettings::default());
+        assert_eq!(got.postures.len(), 1);
+        assert_eq!(got.postures[0].ticks, 51);
+        // A gap longer than a window ends it.
+        for t in ticks.iter_mut().skip(25).take(20) {
+            t.pose = None;
+        }
+        let got = find_static_postures(&ticks, 15.0, &PostureSettings::default());
+        assert_eq!(got.postures.len(), 2);
     }
 }
