@@ -283,9 +283,7 @@ impl StaticPostureDetector {
                 WindowState::Moving => start >= open.end,
                 // missing data or sway with the segments still: bridged for at most one
                 // window
-                WindowState::Incomplete | WindowState::Swaying => {
-                    start >= open.end + self.w as u64
-                }
+                WindowState::Incomplete | WindowState::Swaying => start >= open.end + self.w as u64,
                 // still again, but elsewhere: a new posture
                 WindowState::Static(means) => !directions_agree(
                     means,

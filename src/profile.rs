@@ -5,6 +5,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 
+use crate::body::Limb;
 use crate::body::{BodyPose, ModelKind, SescModel};
 use crate::identify::QualityReport;
 use crate::literature::{literature_parameters, BodyMeasurements, LiteratureError};
@@ -14,8 +15,9 @@ use crate::settings::AnalysisSettings;
 
 /// The `format` of a profile file.
 pub const PROFILE_FORMAT: &str = "sesc-profile";
-/// The profile format version this code writes and reads.
-pub const PROFILE_VERSION: u64 = 1;
+/// The profile format version this code writes and reads. Version 2 added `body` (the
+/// subject's measured segment lengths); version 1 profiles still load, without it.
+pub const PROFILE_VERSION: u64 = 2;
 
 /// The subject as the profile records it.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -60,6 +62,57 @@ pub struct Profile {
     pub settings: AnalysisSettings,
     /// The calibration recordings, as given on the command line.
     pub recordings: Vec<String>,
+    /// The segment lengths measured on the calibration's skeletons (medians): what tells this
+    /// subject's recordings from another's. `None` in version 1 profiles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body: Option<BodyMeasurements>,
+}
+
+/// How much the segments measured on a recording may differ from the profile's before the
+/// recording is taken for another subject's: the median over the 9 segments of the relative
+/// differences. Measured on simulated sessions (docs/outputs.md, "Whose profile"): the same
+/// subject's sessions 0.2–0.5 % (one arm segment up to 8 %: the tracker's posture-dependent
+/// error), different subjects 4.9–27 %. The median ignores one or two noisy arm segments.
+pub const SEGMENT_LENGTH_TOLERANCE: f64 = 0.03;
+
+/// Why a profile does not belong to the subject of a recording (or of the daemon's board).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProfileMismatch {
+    #[error("the profile is subject \"{profile}\"'s, the recording's subject is \"{recording}\"")]
+    Subject { profile: String, recording: String },
+    #[error(
+        "the profile is {whose}, and the segments measured here differ from its lengths by {median_percent:.0} % (median; the limit is {tolerance_percent:.0} %): {lengths}",
+        whose = whose(.profile_subject),
+        lengths = .lengths.join(", ")
+    )]
+    Lengths {
+        profile_subject: Option<String>,
+        median_percent: f64,
+        tolerance_percent: f64,
+        /// "upper arm L 0.312 m here, 0.281 m in the profile (+11 %)"
+        lengths: Vec<String>,
+    },
+}
+
+fn whose(id: &Option<String>) -> String {
+    match id {
+        Some(id) => format!("subject \"{id}\"'s"),
+        None => "of a subject without an id".to_string(),
+    }
+}
+
+/// The segments compared: the 8 limbs and the trunk (hip centre → shoulder centre), metres.
+fn segment_lengths_m(body: &BodyMeasurements) -> Vec<(&'static str, f64)> {
+    let mut out: Vec<(&'static str, f64)> = Limb::ALL
+        .iter()
+        .map(|l| (l.name(), body.limb_lengths_m[l.index()]))
+        .collect();
+    let trunk = body.shoulder_centre_in_torso_m;
+    out.push((
+        "trunk",
+        (trunk[0] * trunk[0] + trunk[1] * trunk[1] + trunk[2] * trunk[2]).sqrt(),
+    ));
+    out
 }
 
 /// A profile file that could not be used.
@@ -103,7 +156,68 @@ impl Profile {
             report: identification.report.clone(),
             settings,
             recordings,
+            body: None,
         }
+    }
+
+    /// The profile with the segment lengths measured on its calibration.
+    pub fn with_body(mut self, body: Option<BodyMeasurements>) -> Profile {
+        self.body = body;
+        self
+    }
+
+    /// Whether this profile belongs to the subject `subject_id` whose skeletons measure `body`.
+    /// An id on only one side, or lengths on only one side, cannot disagree.
+    pub fn check_subject(
+        &self,
+        subject_id: Option<&str>,
+        body: Option<&BodyMeasurements>,
+    ) -> Result<(), ProfileMismatch> {
+        if let (Some(profile), Some(recording)) = (&self.subject.id, subject_id) {
+            if profile != recording {
+                return Err(ProfileMismatch::Subject {
+                    profile: profile.clone(),
+                    recording: recording.to_string(),
+                });
+            }
+        }
+        let (Some(ours), Some(theirs)) = (&self.body, body) else {
+            return Ok(());
+        };
+        let segments: Vec<(&str, f64, f64, f64)> = segment_lengths_m(ours)
+            .into_iter()
+            .zip(segment_lengths_m(theirs))
+            .map(|((name, profile_m), (_, measured_m))| {
+                (
+                    name,
+                    profile_m,
+                    measured_m,
+                    (measured_m - profile_m) / profile_m,
+                )
+            })
+            .collect();
+        let mut magnitudes: Vec<f64> = segments.iter().map(|s| s.3.abs()).collect();
+        magnitudes.sort_by(f64::total_cmp);
+        let median = magnitudes[magnitudes.len() / 2];
+        if median <= SEGMENT_LENGTH_TOLERANCE {
+            return Ok(());
+        }
+        let lengths = segments
+            .iter()
+            .filter(|s| s.3.abs() > SEGMENT_LENGTH_TOLERANCE)
+            .map(|(name, profile_m, measured_m, relative)| {
+                format!(
+                    "{name} {measured_m:.3} m here, {profile_m:.3} m in the profile ({:+.0} %)",
+                    100.0 * relative
+                )
+            })
+            .collect();
+        Err(ProfileMismatch::Lengths {
+            profile_subject: self.subject.id.clone(),
+            median_percent: 100.0 * median,
+            tolerance_percent: 100.0 * SEGMENT_LENGTH_TOLERANCE,
+            lengths,
+        })
     }
 
     pub fn parameters_m(&self) -> Vec<f64> {

@@ -46,7 +46,12 @@ fn identify_finds_each_held_posture_once_on_a_held_out_seed() {
         "--truth",
         &p(d, "truth.json"),
     ]);
-    ok(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "profile.json")]);
+    ok(&[
+        "identify",
+        &p(d, "calib.jsonl"),
+        "-o",
+        &p(d, "profile.json"),
+    ]);
     let truth = json(&d.join("truth.json"));
     let held: Vec<(f64, f64)> = truth["postures"]
         .as_array()
@@ -79,4 +84,130 @@ fn identify_finds_each_held_posture_once_on_a_held_out_seed() {
         "postures outside every hold: {extra:?}"
     );
     assert!(extra.len() <= 1, "{extra:?}");
+}
+
+fn sesc_err(args: &[&str]) -> (Option<i32>, String) {
+    let out = sesc(args);
+    (out.status.code(), String::from_utf8(out.stderr).unwrap())
+}
+
+/// Subject 1's calibration and profile, subject 1's second session, subject 2's session, and
+/// subject 2's session with its header claiming to be subject 1.
+fn two_subjects(d: &Path) {
+    for (seed, subject, name) in [
+        ("1", "1", "calib1"),
+        ("2", "1", "test1"),
+        ("3", "2", "test2"),
+    ] {
+        ok(&[
+            "simulate",
+            "--seed",
+            seed,
+            "--subject-seed",
+            subject,
+            "--postures",
+            "15",
+            "-o",
+            &p(d, &format!("{name}.jsonl")),
+        ]);
+    }
+    let text = std::fs::read_to_string(d.join("test2.jsonl")).unwrap();
+    let (header, rest) = text.split_once('\n').unwrap();
+    assert!(header.contains("\"id\":\"sim-2\""));
+    let forged = header.replace("\"id\":\"sim-2\"", "\"id\":\"sim-1\"");
+    std::fs::write(d.join("test2-as-1.jsonl"), format!("{forged}\n{rest}")).unwrap();
+    ok(&[
+        "identify",
+        &p(d, "calib1.jsonl"),
+        "-o",
+        &p(d, "subject1.json"),
+    ]);
+}
+
+#[test]
+fn another_subjects_profile_is_refused_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    two_subjects(d);
+    let profile = p(d, "subject1.json");
+    assert!(json(&d.join("subject1.json"))["body"]["limb_lengths_m"].is_array());
+
+    // The subject's own second session: accepted without a word.
+    let out = sesc(&["validate", &p(d, "test1.jsonl"), "--profile", &profile]);
+    assert!(out.status.success());
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    for cmd in ["validate", "replay"] {
+        let out_path = p(d, "com.jsonl");
+        let mut args = vec![cmd, "", "--profile", &profile];
+        if cmd == "replay" {
+            args.extend(["-o", &out_path]);
+        }
+        // Another subject by the header's id.
+        let rec = p(d, "test2.jsonl");
+        args[1] = &rec;
+        let (code, err) = sesc_err(&args);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(
+            err.contains("subject1.json")
+                && err.contains("subject \"sim-1\"'s")
+                && err.contains("\"sim-2\"")
+                && err.contains("--force"),
+            "{err}"
+        );
+        // Another subject whose header claims to be this one: the lengths tell.
+        let forged = p(d, "test2-as-1.jsonl");
+        args[1] = &forged;
+        let (code, err) = sesc_err(&args);
+        assert_eq!(code, Some(2), "{err}");
+        assert!(
+            err.contains("subject \"sim-1\"'s")
+                && err.contains("in the profile")
+                && err.contains("thigh"),
+            "{err}"
+        );
+        // --force: runs, and says so.
+        args.push("--force");
+        let out = sesc(&args);
+        assert!(out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("warning") && err.contains("--force"), "{err}");
+    }
+}
+
+#[test]
+fn a_version_1_profile_still_loads_with_a_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&[
+        "simulate",
+        "--seed",
+        "1",
+        "--postures",
+        "15",
+        "-o",
+        &p(d, "calib.jsonl"),
+    ]);
+    ok(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "v2.json")]);
+    let mut v = json(&d.join("v2.json"));
+    assert_eq!(v["version"], 2);
+    v["version"] = 1.into();
+    v.as_object_mut().unwrap().remove("body");
+    std::fs::write(d.join("v1.json"), v.to_string()).unwrap();
+    let out = sesc(&[
+        "validate",
+        &p(d, "calib.jsonl"),
+        "--profile",
+        &p(d, "v1.json"),
+    ]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("v1.json") && err.contains("version 1"),
+        "{err}"
+    );
 }

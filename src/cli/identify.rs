@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{identify, QualityReport};
+use sesc::literature::BodyMeasurements;
 use sesc::profile::{Profile, ProfileSubject};
 use sesc::recording::Subject;
 
@@ -67,8 +68,16 @@ pub fn run(args: Args) -> CliResult<()> {
     let mut postures = Vec::new();
     let mut subject: Option<Subject> = None;
     let mut discarded = 0;
+    let mut skeletons = Vec::new();
     for path in &args.recordings {
         let a = analyse(path, &settings)?;
+        skeletons.extend(
+            a.processed
+                .ticks
+                .iter()
+                .filter(|t| t.pose.is_some())
+                .map(|t| t.joints),
+        );
         let s = &a.processed.header.subject;
         match &subject {
             None => subject = Some(s.clone()),
@@ -101,7 +110,8 @@ pub fn run(args: Args) -> CliResult<()> {
             .iter()
             .map(|p| p.display().to_string())
             .collect(),
-    );
+    )
+    .with_body(BodyMeasurements::from_skeletons(&skeletons));
     profile.write(&args.output)?;
 
     if args.json {

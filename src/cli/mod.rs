@@ -159,6 +159,55 @@ pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> 
     })
 }
 
+/// The segment lengths measured on a recording's skeletons (medians over its ticks with a pose).
+pub fn measured_body(analysed: &Analysed) -> Option<BodyMeasurements> {
+    BodyMeasurements::from_skeletons(
+        analysed
+            .processed
+            .ticks
+            .iter()
+            .filter(|t| t.pose.is_some())
+            .map(|t| &t.joints),
+    )
+}
+
+/// Refuses a profile that is not the recording's subject's (by id or by measured segment
+/// lengths), unless `force`; then it only warns.
+pub fn check_profile_subject(
+    profile: &Profile,
+    profile_path: &Path,
+    analysed: &Analysed,
+    force: bool,
+) -> CliResult<()> {
+    if profile.body.is_none() {
+        eprintln!(
+            "sesc: warning: {}: a version 1 profile, without the subject's segment lengths: \
+cannot check that {} is this subject's (identify again to add them)",
+            profile_path.display(),
+            analysed.name
+        );
+    }
+    let subject_id = analysed.processed.header.subject.id.as_deref();
+    match profile.check_subject(subject_id, measured_body(analysed).as_ref()) {
+        Ok(()) => Ok(()),
+        Err(e) if force => {
+            eprintln!(
+                "sesc: warning: {} with the profile {} (--force): {e}",
+                analysed.name,
+                profile_path.display()
+            );
+            Ok(())
+        }
+        Err(e) => Err(format!(
+            "{}: not this subject's profile for {}: {e}. Use the subject's own profile, or --force \
+to use this one anyway",
+            profile_path.display(),
+            analysed.name
+        )
+        .into()),
+    }
+}
+
 /// The estimators asked for: the profile's SESC first, then each literature model measured on
 /// this recording's skeletons.
 pub fn estimators(
@@ -172,13 +221,7 @@ pub fn estimators(
     }
     if !models.is_empty() {
         let header = &analysed.processed.header;
-        let skeletons = analysed
-            .processed
-            .ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints);
-        let body = BodyMeasurements::from_skeletons(skeletons).ok_or_else(|| {
+        let body = measured_body(analysed).ok_or_else(|| {
             format!(
                 "{}: no skeleton with every joint the model needs, cannot measure segment lengths",
                 analysed.name

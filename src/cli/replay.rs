@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 use sesc::profile::Profile;
 
-use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
+use super::{
+    analyse, check_profile_subject, estimators, CliResult, LiteratureChoice, SettingsArgs,
+};
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -26,6 +28,10 @@ pub struct Args {
     /// Where to write the JSON lines ("-" for standard output).
     #[arg(short, long, value_name = "OUT.jsonl")]
     pub output: PathBuf,
+    /// Use the profile even when the recording's subject (id or measured segment lengths) is
+    /// not the profile's.
+    #[arg(long, requires = "profile")]
+    pub force: bool,
     #[command(flatten)]
     pub settings: SettingsArgs,
 }
@@ -52,6 +58,9 @@ pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let profile = args.profile.as_deref().map(Profile::read).transpose()?;
     let a = analyse(&args.recording, &settings)?;
+    if let (Some(profile), Some(path)) = (&profile, &args.profile) {
+        check_profile_subject(profile, path, &a, args.force)?;
+    }
     let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
     let estimator = estimators(&a, profile.as_ref(), &models)?.remove(0);
 

@@ -6,7 +6,9 @@ use sesc::profile::Profile;
 use sesc::validate::{validate, ValidationReport};
 
 use super::table::{num, render};
-use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
+use super::{
+    analyse, check_profile_subject, estimators, CliResult, LiteratureChoice, SettingsArgs,
+};
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -27,6 +29,10 @@ pub struct Args {
     /// JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Use the profile even when the recording's subject (id or measured segment lengths) is
+    /// not the profile's.
+    #[arg(long, requires = "profile")]
+    pub force: bool,
     #[command(flatten)]
     pub settings: SettingsArgs,
 }
@@ -35,6 +41,9 @@ pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let profile = args.profile.as_deref().map(Profile::read).transpose()?;
     let a = analyse(&args.recording, &settings)?;
+    if let (Some(profile), Some(path)) = (&profile, &args.profile) {
+        check_profile_subject(profile, path, &a, args.force)?;
+    }
     if a.detection.postures.is_empty() {
         return Err(format!(
             "{}: no static posture found: nothing to validate on",

@@ -79,5 +79,6 @@ pub fn profile(seed: u64, kind: ModelKind, board_offset: bool) -> Profile {
         },
         settings: AnalysisSettings::default(),
         recordings: vec![format!("calibration-{seed}.jsonl.zst")],
+        body: None,
     }
 }
