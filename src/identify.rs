@@ -211,6 +211,67 @@ pub struct ParameterReport {
     pub not_significant: bool,
 }
 
+/// What a subject does to excite parameter `name` (`r3`, or `r3L` for the left side): the
+/// postures that move its segment.
+pub fn excitation_advice(name: &str) -> String {
+    let side = match name.chars().last() {
+        Some('L') => "left ",
+        Some('R') => "right ",
+        _ => "",
+    };
+    let your = "your ";
+    let them = if side.is_empty() { "them" } else { "it" };
+    match name.trim_end_matches(['L', 'R']) {
+        "r1x" | "r1y" | "r1z" => "lean your trunk forward, back or sideways, or twist it".to_string(),
+        "r2" => format!("move {your}{side}upper arm{s}: raise {them} forward, sideways or up", s = plural(side)),
+        "r3" => format!("bend {your}{side}elbow{s} and point {your}{side}forearm{s} in new directions", s = plural(side)),
+        "r6" => format!("move {your}{side}thigh{s}: squat, or lift {knee}", s = plural(side), knee = if side.is_empty() { "one knee".to_string() } else { format!("the {side}knee") }),
+        "r7" => format!("move {your}{side}shank{s}: squat deeper, or stand on one leg with the {other}knee bent", s = plural(side), other = if side.is_empty() { "other " } else { side }),
+        _ => "hold a new posture still".to_string(),
+    }
+}
+
+fn plural(side: &str) -> &'static str {
+    if side.is_empty() {
+        "s"
+    } else {
+        ""
+    }
+}
+
+/// The parameters that fail the quality limits (κ or p flagged), each said in words with what
+/// to do: "forearms (r3): poorly identified (relative std 48 %, κ = 12.1, p = 0.33); hold more
+/// still postures that excite it: bend your elbows …".
+pub fn weak_parameters(report: &QualityReport) -> Vec<String> {
+    report
+        .parameters
+        .iter()
+        .filter(|p| p.poorly_identified || p.not_significant)
+        .map(|p| {
+            let mut why = Vec::new();
+            if let Some(r) = p.relative_std_percent {
+                why.push(format!("relative std {r:.0} %"));
+            }
+            if let Some(k) = p.kappa {
+                why.push(format!("κ = {k:.1}"));
+            }
+            why.push(format!("p = {:.2}", p.p));
+            let verdict = match (p.poorly_identified, p.not_significant) {
+                (true, true) => "poorly identified and not significant",
+                (true, false) => "poorly identified",
+                _ => "not significant",
+            };
+            format!(
+                "{} ({}): {verdict} ({}); hold more still postures that excite it: {}",
+                p.segment,
+                p.name,
+                why.join(", "),
+                excitation_advice(&p.name)
+            )
+        })
+        .collect()
+}
+
 /// One posture used in the identification.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PostureUsed {

@@ -13,7 +13,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("sesc: error: {e:#}");
-            ExitCode::from(2)
+            if e.is::<cli::QualityFailed>() {
+                ExitCode::from(cli::QUALITY_FAILED_STATUS)
+            } else {
+                ExitCode::from(cli::ERROR_STATUS)
+            }
         }
     }
 }

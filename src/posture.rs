@@ -95,6 +95,8 @@ pub fn window_ticks(settings: &PostureSettings, rate_hz: f64) -> usize {
 }
 
 /// What one window shows.
+// One value per window on the stack: boxing the large variant would allocate per tick.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 enum WindowState {
     /// A tick lacks the CoP, the load or the pose: the window says nothing about motion.
@@ -151,14 +153,6 @@ fn window_state<'a>(
         }
     }
     WindowState::Static(means)
-}
-
-#[cfg(test)]
-fn window_is_static<'a>(
-    window: impl Iterator<Item = &'a Tick>,
-    settings: &PostureSettings,
-) -> bool {
-    matches!(window_state(window, settings), WindowState::Static(_))
 }
 
 /// The angle between two directions of any length, degrees (0 if one is zero).

@@ -261,7 +261,7 @@ impl Profile {
             None => return Err(invalid("no \"format\" field".to_string())),
         }
         match value.get("version").and_then(|v| v.as_u64()) {
-            Some(v) if v <= PROFILE_VERSION && v >= 1 => {}
+            Some(v) if (1..=PROFILE_VERSION).contains(&v) => {}
             Some(v) => {
                 return Err(invalid(format!(
                     "version {v} is newer than this sesc reads ({PROFILE_VERSION})"

@@ -211,3 +211,63 @@ fn a_version_1_profile_still_loads_with_a_warning() {
         "{err}"
     );
 }
+
+/// 12 postures of subject 5: identified, but three parameters are not significant. Without
+/// --strict the profile is written and each weak segment is named with what to do; with it,
+/// status 3 and no profile.
+#[test]
+fn weak_identifications_are_said_in_words_and_refused_by_strict() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    ok(&[
+        "simulate",
+        "--seed",
+        "5",
+        "--postures",
+        "12",
+        "-o",
+        &p(d, "calib.jsonl"),
+    ]);
+    let out = sesc(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "weak.json")]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("fail the quality limits")
+            && err.contains("shanks (r7): not significant")
+            && err.contains("relative std")
+            && err.contains("stand on one leg"),
+        "{err}"
+    );
+    assert!(d.join("weak.json").exists());
+
+    let out = sesc(&[
+        "identify",
+        &p(d, "calib.jsonl"),
+        "-o",
+        &p(d, "strict.json"),
+        "--strict",
+    ]);
+    assert_eq!(out.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--strict") && err.contains("no profile written"),
+        "{err}"
+    );
+    assert!(!d.join("strict.json").exists());
+
+    // A good identification passes --strict.
+    ok(&["simulate", "--seed", "1", "-o", &p(d, "good.jsonl")]);
+    let out = sesc(&[
+        "identify",
+        &p(d, "good.jsonl"),
+        "-o",
+        &p(d, "good.json"),
+        "--strict",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(d.join("good.json").exists());
+}

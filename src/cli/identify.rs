@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use sesc::body::{ModelKind, SescModel};
-use sesc::identify::{identify, QualityReport};
+use sesc::identify::{identify, weak_parameters, QualityReport};
 use sesc::literature::BodyMeasurements;
 use sesc::profile::{Profile, ProfileSubject};
 use sesc::recording::Subject;
@@ -15,7 +15,10 @@ use super::{analyse, CliResult, SettingsArgs};
 #[command(
     after_help = "The subject holds ~40 different still postures on the board, a few seconds \
 each (arms, trunk lean and twist, squats, one-leg stance). Every posture found is listed; \
-parameters flagged κ>10 are poorly identified (move that segment more), p>0.01 not significant."
+parameters flagged κ>10 are poorly identified (move that segment more), p>0.01 not significant; \
+each is named below the table with the postures that would help.\n\n\
+Exit status: 0 identified (weak parameters only warned about), 2 an error (nothing identified), \
+3 with --strict: identified but a parameter fails the quality limits (no profile written)."
 )]
 pub struct Args {
     /// Calibration recordings (.jsonl or .jsonl.zst) of one subject.
@@ -33,6 +36,10 @@ pub struct Args {
     /// Print the quality report as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Exit with status 3, and write no profile, when any parameter fails the quality limits
+    /// (κ above identification.kappa_flag or p above identification.p_value_flag).
+    #[arg(long)]
+    pub strict: bool,
     #[command(flatten)]
     pub settings: SettingsArgs,
 }
@@ -112,7 +119,11 @@ pub fn run(args: Args) -> CliResult<()> {
             .collect(),
     )
     .with_body(BodyMeasurements::from_skeletons(&skeletons));
-    profile.write(&args.output)?;
+    let weak = weak_parameters(&identification.report);
+    let refused = args.strict && !weak.is_empty();
+    if !refused {
+        profile.write(&args.output)?;
+    }
 
     if args.json {
         println!("{}", serde_json::to_string_pretty(&identification.report)?);
@@ -121,7 +132,28 @@ pub fn run(args: Args) -> CliResult<()> {
             "{}",
             report_table(&identification.report, discarded, &names(&args.recordings))
         );
-        println!("profile written to {}", args.output.display());
+        if !refused {
+            println!("profile written to {}", args.output.display());
+        }
+    }
+    if !weak.is_empty() {
+        eprintln!(
+            "sesc: warning: {} of {} parameters fail the quality limits (κ > {}, p > {}):",
+            weak.len(),
+            identification.report.parameters.len(),
+            profile.settings.identification.kappa_flag,
+            profile.settings.identification.p_value_flag
+        );
+        for w in &weak {
+            eprintln!("  {w}");
+        }
+    }
+    if refused {
+        return Err(Box::new(super::QualityFailed(format!(
+            "--strict: {} parameters fail the quality limits; no profile written to {}",
+            weak.len(),
+            args.output.display()
+        ))));
     }
     Ok(())
 }

@@ -26,6 +26,23 @@ use sesc::settings::AnalysisSettings;
 /// An error for the user: one message, printed as `sesc: error: …`.
 pub type CliResult<T> = Result<T, Box<dyn std::error::Error>>;
 
+/// `identify --strict` refused a weak identification: exit status [`QUALITY_FAILED_STATUS`].
+#[derive(Debug)]
+pub struct QualityFailed(pub String);
+
+impl std::fmt::Display for QualityFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for QualityFailed {}
+
+/// Exit status of an error (nothing done).
+pub const ERROR_STATUS: u8 = 2;
+/// Exit status of `identify --strict` when a parameter fails the quality limits.
+pub const QUALITY_FAILED_STATUS: u8 = 3;
+
 #[derive(Parser, Debug)]
 #[command(
     name = "sesc",

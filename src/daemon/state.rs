@@ -153,15 +153,8 @@ fn excitation(postures: &[StaticPosture], model: &SescModel) -> Vec<f64> {
         .collect()
 }
 
-fn hint(parameter: &str) -> &'static str {
-    match parameter.trim_end_matches(['L', 'R']) {
-        "r1x" | "r1y" | "r1z" => "lean your trunk forward, back or sideways, or twist it",
-        "r2" => "move your upper arms: raise them forward, sideways or up",
-        "r3" => "bend your elbows and point your forearms in new directions",
-        "r6" => "move your thighs: squat, or lift one knee",
-        "r7" => "move your shanks: squat deeper, or stand on one leg with the other knee bent",
-        _ => "hold a new posture still",
-    }
+fn hint(parameter: &str) -> String {
+    crate::identify::excitation_advice(parameter)
 }
 
 /// Calibration progress: how well each parameter is excited and identified so far, and what
