@@ -130,6 +130,9 @@ pub(crate) struct StateMachine {
     subject: Option<String>,
     subject_info: Subject,
     profile: Option<Profile>,
+    /// The stored profile refused in this session (another person's lengths): given back at
+    /// the next session, to be checked again.
+    refused_profile: Option<Profile>,
     requested_model: Model,
     calibration: Option<Calibration>,
     present_ticks: u64,
@@ -270,6 +273,7 @@ impl StateMachine {
             subject: None,
             subject_info: Subject::default(),
             profile: None,
+            refused_profile: None,
             requested_model: Model::Sesc,
             calibration: None,
             present_ticks: 0,
@@ -301,6 +305,7 @@ impl StateMachine {
         self.subject = id;
         self.subject_info = info;
         self.profile = profile;
+        self.refused_profile = None;
         if changed && self.state == DaemonState::Calibrating {
             self.calibration = None;
         }
@@ -361,7 +366,8 @@ impl StateMachine {
     }
 
     fn enter_tracking_or_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
-        if self.profile.is_none() && self.calibration_settings.auto_start {
+        let refused = self.refused_profile.is_some();
+        if self.profile.is_none() && !refused && self.calibration_settings.auto_start {
             self.begin_calibration(t, effects);
         } else {
             let detail = if self.profile.is_some() {
@@ -434,6 +440,9 @@ impl StateMachine {
                 };
                 self.measurements.clear();
                 self.body = None;
+                if let Some(p) = self.refused_profile.take() {
+                    self.profile = Some(p);
+                }
                 effects.push(Effect::SessionStarted {
                     t: tick.t,
                     subject: self.subject.clone(),
@@ -468,6 +477,7 @@ impl StateMachine {
             self.measurements.push(tick.joints);
             if self.measurements.len().is_multiple_of(30) {
                 self.body = BodyMeasurements::from_skeletons(self.measurements.iter());
+                self.check_profile_body(tick.t, effects);
             }
         }
 
@@ -487,6 +497,29 @@ impl StateMachine {
                 literature: self.effective_model().is_literature(),
                 subject: self.subject.clone(),
             }));
+        }
+    }
+
+    /// Refuses the subject's stored profile when the segments measured on the board are not its
+    /// subject's: the operator selected the wrong person, or two people share an id. Tracking
+    /// goes on with the literature model; no calibration starts (it would be stored under the
+    /// wrong person's id).
+    fn check_profile_body(&mut self, t: f64, effects: &mut Vec<Effect>) {
+        let (Some(profile), Some(body)) = (&self.profile, &self.body) else {
+            return;
+        };
+        let Err(mismatch) = profile.check_subject(None, Some(body)) else {
+            return;
+        };
+        let detail = format!(
+            "refused subject {}'s stored profile: {mismatch}; literature model until the right \
+subject is selected",
+            self.subject.as_deref().unwrap_or("-")
+        );
+        tracing::warn!("{detail}");
+        self.refused_profile = self.profile.take();
+        if self.state == DaemonState::Tracking {
+            self.set_state(t, DaemonState::Tracking, Some(detail), effects);
         }
     }
 
@@ -587,7 +620,8 @@ impl StateMachine {
             id,
             self.settings.clone(),
             Vec::new(),
-        );
+        )
+        .with_body(self.body.clone());
         self.calibration = None;
         self.profile = Some(profile.clone());
         self.requested_model = Model::Sesc;

@@ -1,0 +1,175 @@
+//! The daemon's clinical checks, with the real binary, socket and store: another person's
+//! stored profile is refused on their measured segment lengths.
+
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+
+fn sesc() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sesc"))
+}
+
+fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
+    let path = dir.join(name);
+    let out = sesc()
+        .args(["simulate", "--seed", &seed.to_string()])
+        .args(["--subject-seed", &subject_seed.to_string()])
+        .args(["--postures", &postures.to_string(), "-o"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    path
+}
+
+/// `sesc daemon` replaying `recording` as fast as possible into the store in `dir/state`.
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+}
+
+impl Daemon {
+    fn start(dir: &Path, recording: &Path) -> Daemon {
+        let socket = dir.join("sescd.sock");
+        let _ = std::fs::remove_file(&socket);
+        let config = dir.join("sescd.toml");
+        std::fs::write(
+            &config,
+            format!(
+                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
+                 [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = 0.0\nstart_delay_s = 0.5\n",
+                dir.join("state"),
+                socket,
+                recording
+            ),
+        )
+        .unwrap();
+        let child = sesc()
+            .args(["daemon", "--config"])
+            .arg(&config)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while !socket.exists() {
+            assert!(
+                Instant::now() < deadline,
+                "the daemon did not create its socket"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Daemon { child, socket }
+    }
+
+    /// Everything on the state and com streams until the subject leaves.
+    fn one_session(&self) -> Vec<Value> {
+        let stream = UnixStream::connect(&self.socket).unwrap();
+        stream
+            .set_read_timeout(Some(Duration::from_secs(60)))
+            .unwrap();
+        let mut writer = stream.try_clone().unwrap();
+        let mut reader = BufReader::new(stream);
+        let req = json!({"id": 1, "cmd": "subscribe", "streams": ["state", "com"]});
+        writer.write_all(format!("{req}\n").as_bytes()).unwrap();
+        let mut seen = Vec::new();
+        let mut line = String::new();
+        while reader.read_line(&mut line).unwrap() > 0 {
+            let m: Value = serde_json::from_str(&line).unwrap();
+            line.clear();
+            let done = m["type"] == "state" && m["state"] == "idle";
+            seen.push(m);
+            if done {
+                break;
+            }
+        }
+        seen
+    }
+
+    /// Stops the daemon (SIGTERM); its stderr.
+    fn stop(mut self) -> String {
+        let ok = Command::new("kill")
+            .args(["-s", "TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(ok.success());
+        let mut err = String::new();
+        std::io::Read::read_to_string(self.child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        self.child.wait().unwrap();
+        err
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+#[test]
+fn a_stored_profile_is_refused_for_a_body_that_is_not_its_subjects() {
+    let dir = tempfile::tempdir().unwrap();
+    let calib = simulate(dir.path(), "calib.jsonl", 1, 1, 40);
+    // Subject 2 on the board while the header (the operator's selection) says sim-1.
+    let other = simulate(dir.path(), "other.jsonl", 3, 2, 8);
+    let text = std::fs::read_to_string(&other).unwrap();
+    let (header, rest) = text.split_once('\n').unwrap();
+    let forged = dir.path().join("other-as-1.jsonl");
+    std::fs::write(
+        &forged,
+        format!("{}\n{rest}", header.replace("sim-2", "sim-1")),
+    )
+    .unwrap();
+
+    let daemon = Daemon::start(dir.path(), &calib);
+    let seen = daemon.one_session();
+    assert!(seen.iter().any(|m| m["state"] == "identified"));
+    daemon.stop();
+
+    let daemon = Daemon::start(dir.path(), &forged);
+    let seen = daemon.one_session();
+    let err = daemon.stop();
+    let refusal = seen
+        .iter()
+        .position(|m| {
+            m["type"] == "state" && m["detail"].as_str().is_some_and(|d| d.contains("refused"))
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "no refusal in {:?}",
+                seen.iter()
+                    .filter(|m| m["type"] == "state")
+                    .collect::<Vec<_>>()
+            )
+        });
+    let detail = seen[refusal]["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("sim-1") && detail.contains("in the profile"),
+        "{detail}"
+    );
+    assert!(
+        err.contains("refused subject sim-1's stored profile"),
+        "{err}"
+    );
+    // After the refusal, the literature model; and no calibration under the wrong id.
+    let after: Vec<&Value> = seen[refusal..]
+        .iter()
+        .filter(|m| m["type"] == "com")
+        .collect();
+    assert!(
+        after.len() > 100,
+        "{} com messages after the refusal",
+        after.len()
+    );
+    assert!(after.iter().all(|c| c["literature"] == true));
+    assert!(!seen.iter().any(|m| m["state"] == "calibrating"));
+}
