@@ -8,7 +8,8 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    cli::init_logging(args.verbose);
+    let daemon = matches!(args.command, cli::Command::Daemon(_));
+    cli::init_logging(args.verbose, daemon);
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -1,5 +1,6 @@
 //! The daemon's clinical checks, with the real binary, socket and store: another person's
-//! stored profile is refused on their measured segment lengths.
+//! stored profile is refused on their measured segment lengths, and the default log level says
+//! what happened (sessions, states, calibration, shutdown).
 
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
@@ -55,6 +56,7 @@ impl Daemon {
         let child = sesc()
             .args(["daemon", "--config"])
             .arg(&config)
+            .env_remove("RUST_LOG")
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -116,7 +118,7 @@ impl Drop for Daemon {
 }
 
 #[test]
-fn a_stored_profile_is_refused_for_a_body_that_is_not_its_subjects() {
+fn the_log_tells_each_session_and_another_bodys_stored_profile_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let calib = simulate(dir.path(), "calib.jsonl", 1, 1, 40);
     // Subject 2 on the board while the header (the operator's selection) says sim-1.
@@ -133,7 +135,28 @@ fn a_stored_profile_is_refused_for_a_body_that_is_not_its_subjects() {
     let daemon = Daemon::start(dir.path(), &calib);
     let seen = daemon.one_session();
     assert!(seen.iter().any(|m| m["state"] == "identified"));
-    daemon.stop();
+    let log = daemon.stop();
+    // The default log level tells the session's story, not its ticks.
+    for line in [
+        "subject sim-1: no profile yet",
+        "session started at t = ",
+        "state calibrating at t = ",
+        "calibration: posture 1/40 accepted",
+        "state identified at t = ",
+        "cond(D) = ",
+        "state tracking at t = ",
+        "session ended: subject sim-1 left after ",
+        "state idle at t = ",
+        "SIGTERM: stopping",
+    ] {
+        assert!(log.contains(line), "no {line:?} in the log:\n{log}");
+    }
+    let ticks = seen.iter().filter(|m| m["type"] == "com").count();
+    assert!(
+        log.lines().count() < 150,
+        "{} log lines for {ticks} ticks:\n{log}",
+        log.lines().count()
+    );
 
     let daemon = Daemon::start(dir.path(), &forged);
     let seen = daemon.one_session();
@@ -158,6 +181,10 @@ fn a_stored_profile_is_refused_for_a_body_that_is_not_its_subjects() {
     );
     assert!(
         err.contains("refused subject sim-1's stored profile"),
+        "{err}"
+    );
+    assert!(
+        err.contains("subject sim-1: stored SESC profile found"),
         "{err}"
     );
     // After the refusal, the literature model; and no calibration under the wrong id.

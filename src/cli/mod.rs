@@ -258,8 +258,11 @@ pub fn estimators(
     Ok(out)
 }
 
-pub fn init_logging(verbose: u8) {
+/// Logs to stderr: warnings by default, the daemon's milestones (sessions, states,
+/// calibrations, shutdown) too for `sesc daemon`.
+pub fn init_logging(verbose: u8, daemon: bool) {
     let default = match verbose {
+        0 if daemon => "info",
         0 => "warn",
         1 => "debug",
         _ => "trace",

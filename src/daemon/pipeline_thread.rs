@@ -405,13 +405,20 @@ impl DaemonPipeline {
         let effects = std::mem::take(&mut self.effects);
         for e in effects {
             match e {
-                Effect::Publish(m) => self.publisher.publish(&m),
+                Effect::Publish(m) => {
+                    log_milestone(&m);
+                    self.publisher.publish(&m)
+                }
                 Effect::Mark { t, label } => {
                     if let Some(r) = self.recorder.as_mut() {
                         r.mark(t, &label);
                     }
                 }
                 Effect::SessionStarted { t, subject } => {
+                    tracing::info!(
+                        "session started at t = {t:.1} s, subject {}",
+                        subject.as_deref().unwrap_or("-")
+                    );
                     let recording = if self.config.recording.sessions || self.recording_on_demand {
                         match self.start_recording(t) {
                             Ok(p) => Some(p.display().to_string()),
@@ -436,7 +443,21 @@ impl DaemonPipeline {
                         }
                     }
                 }
-                Effect::SessionEnded { summary, .. } => self.end_session(SessionEnd::Left(summary)),
+                Effect::SessionEnded { summary, .. } => {
+                    tracing::info!(
+                        "session ended: subject {} left after {:.1} s, {} ticks ({} with a CoM, \
+model {}), mean CoM ({:.1}, {:.1}) mm, CoP path {:.0} mm",
+                        summary.subject.as_deref().unwrap_or("-"),
+                        summary.duration_s,
+                        summary.ticks,
+                        summary.com_ticks,
+                        summary.model.name(),
+                        summary.mean_com_board_mm[0],
+                        summary.mean_com_board_mm[1],
+                        summary.cop_path_mm
+                    );
+                    self.end_session(SessionEnd::Left(summary))
+                }
                 Effect::Identified { mut profile } => {
                     let recording = self
                         .recorder
@@ -625,5 +646,42 @@ impl DaemonPipeline {
             }
         }
         self.shutdown();
+    }
+}
+
+/// The milestones of the published stream, at info level (never per tick): state changes (with
+/// calibration start, identification and profile refusal in their detail) and each posture
+/// accepted.
+fn log_milestone(m: &ServerMessage) {
+    match m {
+        ServerMessage::State {
+            t,
+            state,
+            subject,
+            model,
+            detail,
+        } => tracing::info!(
+            "state {} at t = {t:.1} s, subject {}, model {}{}",
+            serde_json::to_value(state)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default(),
+            subject.as_deref().unwrap_or("-"),
+            model.map_or("-", |m| m.name()),
+            detail
+                .as_deref()
+                .map(|d| format!(": {d}"))
+                .unwrap_or_default()
+        ),
+        ServerMessage::Posture {
+            accepted,
+            target,
+            t_start,
+            t_end,
+            ..
+        } => tracing::info!(
+            "calibration: posture {accepted}/{target} accepted ({t_start:.1}–{t_end:.1} s)"
+        ),
+        _ => {}
     }
 }
