@@ -112,7 +112,7 @@ fn watch_json_prints_the_daemons_lines_and_exits_on_bye() {
 }
 
 #[test]
-fn watch_prints_a_human_line_per_message_using_sesc_socket() {
+fn watch_streams_prints_a_human_line_per_message_using_sesc_socket() {
     let mut server = TestServer::start();
     server.publish(&ServerMessage::State {
         t: 0.0,
@@ -122,7 +122,7 @@ fn watch_prints_a_human_line_per_message_using_sesc_socket() {
         detail: None,
     });
     let mut child = sesc()
-        .arg("watch")
+        .args(["watch", "--streams", "com,state,posture,quality"])
         .env("SESC_SOCKET", &server.path)
         .stdout(Stdio::piped())
         .spawn()
@@ -131,7 +131,7 @@ fn watch_prints_a_human_line_per_message_using_sesc_socket() {
     let hello = rx.recv_timeout(Duration::from_secs(10)).unwrap();
     assert!(hello.starts_with("connected to sescd"), "{hello}");
     assert!(hello.contains("state tracking"), "{hello}");
-    // The default streams include com and state; wait for the subscription to take.
+    // The streams include com and state; wait for the subscription to take.
     let (stop, ticker) = ticking(&server);
     let com_line = loop {
         let l = rx.recv_timeout(Duration::from_secs(10)).unwrap();
@@ -170,6 +170,88 @@ fn watch_prints_a_human_line_per_message_using_sesc_socket() {
     server.shutdown().0.unwrap();
     assert!(wait_exit(&mut child).success());
     let rest: Vec<String> = rx.iter().collect();
+    assert_eq!(
+        rest.last().map(String::as_str),
+        Some("daemon closed the connection: daemon shutting down")
+    );
+}
+
+/// Without --streams and with stdout a pipe: a status line at most once a second while com
+/// arrives at ~200 Hz, and at once on a state change (with the state's own line above it).
+#[test]
+fn watch_prints_a_status_line_at_most_once_a_second_when_not_a_terminal() {
+    let mut server = TestServer::start();
+    let started = Instant::now();
+    let mut child = sesc()
+        .args(["watch", "--socket"])
+        .arg(&server.path)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let rx = lines_of(&mut child);
+    let hello = rx.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(hello.starts_with("connected to sescd"), "{hello}");
+    let (stop, ticker) = ticking(&server);
+    // Three status lines with a CoM: at least two seconds of ~200 com messages a second.
+    let mut status = Vec::new();
+    while status.len() < 3 {
+        let l = rx.recv_timeout(Duration::from_secs(20)).unwrap();
+        assert!(
+            !l.starts_with("com "),
+            "a stream line without --streams: {l}"
+        );
+        if l.contains("CoM x=") {
+            status.push(l);
+        }
+    }
+    server.publish(&ServerMessage::State {
+        t: 9.5,
+        state: DaemonState::Calibrating,
+        subject: Some("p017".into()),
+        model: None,
+        detail: Some("asked by a client".into()),
+    });
+    let mut after = Vec::new();
+    loop {
+        let l = rx.recv_timeout(Duration::from_secs(20)).unwrap();
+        let done = l.starts_with("calibrating");
+        after.push(l);
+        if done {
+            break;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    ticker.join().unwrap();
+    let elapsed_s = started.elapsed().as_secs_f64();
+    server.shutdown().0.unwrap();
+    assert!(wait_exit(&mut child).success());
+    let rest: Vec<String> = rx.iter().collect();
+
+    assert!(
+        status
+            .iter()
+            .all(|l| l.contains("subject") && l.contains("model")),
+        "{status:?}"
+    );
+    // the state change: its line, then the status at once (not a second later)
+    assert!(
+        after
+            .iter()
+            .any(|l| l.starts_with("state   t=9.500 s  calibrating")),
+        "{after:?}"
+    );
+    assert!(after.last().unwrap().contains("subject p017"), "{after:?}");
+    // at most one status line per second of the run, plus the one of the state change
+    let all_status = status.len()
+        + after
+            .iter()
+            .chain(&rest)
+            .filter(|l| l.contains("CoM x="))
+            .count();
+    assert!(
+        (all_status as f64) <= elapsed_s + 2.0,
+        "{all_status} status lines in {elapsed_s:.1} s"
+    );
     assert_eq!(
         rest.last().map(String::as_str),
         Some("daemon closed the connection: daemon shutting down")

@@ -1,9 +1,9 @@
 //! `sesc watch` and `sesc ctl`: clients of the daemon's socket (docs/protocol.md).
 
-use std::io::{self, BufRead, BufReader, Write};
+use std::io::{self, BufRead, BufReader, IsTerminal, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
@@ -20,7 +20,10 @@ const SOCKET_ENV: &str = "SESC_SOCKET";
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "The socket is --socket, else $SESC_SOCKET, else /run/sescd/sescd.sock.\n\
-Lines (human form):\n  \
+By default one status line (state, subject, model, CoM, calibration progress), updated in place \
+on a terminal; state changes and accepted postures are printed above it as lines of their own. \
+When stdout is not a terminal, the status is printed at most once per second and on every state \
+change. --streams prints every message of those streams as a line instead:\n  \
 com     t=12.400 s  sesc    CoM x=  +12.3 y=  -45.6 mm  p017\n  \
 state   t=12.400 s  tracking  subject p017, model sesc\n\
 --json prints every line the daemon sends, as sent (hello, replies, messages, dropped, bye). \
@@ -30,10 +33,11 @@ pub struct WatchArgs {
     /// The daemon's socket.
     #[arg(long, value_name = "PATH")]
     pub socket: Option<PathBuf>,
-    /// Streams to subscribe to, comma-separated: com, cop, state, posture, quality, raw.
-    #[arg(long, value_name = "LIST", value_delimiter = ',', value_parser = parse_stream,
-          default_value = "com,state,posture,quality")]
-    pub streams: Vec<Stream>,
+    /// Print every message of these streams as a line (comma-separated: com, cop, state,
+    /// posture, quality, raw) instead of the one-line status.
+    #[arg(long, alias = "stream", value_name = "LIST", value_delimiter = ',',
+          value_parser = parse_stream)]
+    pub streams: Option<Vec<Stream>>,
     /// Print the raw JSON lines instead of the human form.
     #[arg(long)]
     pub json: bool,
@@ -322,11 +326,127 @@ fn json_name<T: serde::Serialize>(v: &T) -> String {
     }
 }
 
+/// The streams the status line is made of.
+const STATUS_STREAMS: [Stream; 4] = [Stream::Com, Stream::State, Stream::Posture, Stream::Quality];
+
+/// On a pipe or file, the status is written at most this often (and on every state change).
+const STATUS_INTERVAL: Duration = Duration::from_secs(1);
+
+/// The one-line status: what the latest messages say.
+#[derive(Default)]
+struct Status {
+    state: String,
+    subject: Option<String>,
+    model: Option<String>,
+    com: Option<String>,
+    progress: Option<String>,
+}
+
+impl Status {
+    /// Takes in a message; true when it changed the state.
+    fn update(&mut self, m: &ServerMessage) -> bool {
+        match m {
+            ServerMessage::Hello { state, .. } => self.state = json_name(state),
+            ServerMessage::State {
+                state,
+                subject,
+                model,
+                ..
+            } => {
+                let state = json_name(state);
+                let changed = state != self.state;
+                self.state = state;
+                self.subject.clone_from(subject);
+                self.model = model.map(|m| m.name().to_string());
+                if self.state != "calibrating" {
+                    self.progress = None;
+                }
+                if self.state == "idle" {
+                    self.com = None;
+                }
+                return changed;
+            }
+            ServerMessage::Com {
+                t,
+                com_board_mm,
+                literature,
+                ..
+            } => {
+                self.com = Some(format!(
+                    "t={t:.1} s  CoM x={:+7.1} y={:+7.1} mm{}",
+                    com_board_mm[0],
+                    com_board_mm[1],
+                    if *literature { " (literature)" } else { "" }
+                ))
+            }
+            ServerMessage::Quality {
+                accepted,
+                target,
+                condition_number,
+                suggestion,
+                ..
+            } => {
+                self.progress = Some(format!(
+                    "{accepted}/{target} postures, cond {}{}",
+                    condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
+                    suggestion
+                        .as_ref()
+                        .map_or(String::new(), |s| format!("; next: {s}"))
+                ))
+            }
+            _ => {}
+        }
+        false
+    }
+
+    fn line(&self) -> String {
+        let mut parts = vec![if self.state.is_empty() {
+            "-".to_string()
+        } else {
+            self.state.clone()
+        }];
+        parts.push(format!("subject {}", opt(&self.subject)));
+        parts.push(format!("model {}", self.model.as_deref().unwrap_or("-")));
+        parts.extend(self.com.clone());
+        parts.extend(self.progress.clone());
+        parts.join("  ")
+    }
+}
+
+/// Lines that stay in the scroll-back in status mode: state changes, postures, the end.
+fn status_event(m: &ServerMessage) -> Option<String> {
+    match m {
+        ServerMessage::State { .. }
+        | ServerMessage::Posture { .. }
+        | ServerMessage::Dropped { .. }
+        | ServerMessage::Bye { .. }
+        | ServerMessage::Reply { ok: false, .. } => human(m),
+        _ => None,
+    }
+}
+
+/// Writes the status: in place on a terminal (carriage return, clear to the end of the line),
+/// else as a line.
+fn write_status(out: &mut impl Write, line: &str, terminal: bool) -> io::Result<bool> {
+    let written = if terminal {
+        write!(out, "\r{line}\x1b[K").and_then(|()| out.flush())
+    } else {
+        writeln!(out, "{line}").and_then(|()| out.flush())
+    };
+    match written {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == io::ErrorKind::BrokenPipe => Ok(false),
+        Err(e) => Err(e),
+    }
+}
+
 pub fn run_watch(args: WatchArgs) -> CliResult<()> {
     let path = socket_path(args.socket);
     let (mut conn, raw, hello) = Connection::open(&path)?;
     let stdout = io::stdout();
+    let terminal = stdout.is_terminal();
     let mut out = stdout.lock();
+    let lines_mode = args.json || args.streams.is_some();
     let show = |out: &mut io::StdoutLock, raw: &str, m: &ServerMessage| -> io::Result<bool> {
         if args.json {
             emit(out, raw)
@@ -337,10 +457,18 @@ pub fn run_watch(args: WatchArgs) -> CliResult<()> {
     if !show(&mut out, &raw, &hello)? {
         return Ok(());
     }
-    let mut streams = args.streams.clone();
+    let mut streams = args
+        .streams
+        .clone()
+        .unwrap_or_else(|| STATUS_STREAMS.to_vec());
     streams.sort();
     streams.dedup();
     conn.send(1, Request::Subscribe { streams })?;
+    let mut status = StatusView {
+        status: Status::default(),
+        written: None,
+    };
+    status.status.update(&hello);
     while let Some((raw, m)) = conn.next()? {
         if let ServerMessage::Reply {
             id,
@@ -356,14 +484,66 @@ pub fn run_watch(args: WatchArgs) -> CliResult<()> {
                 return Err(format!("{}: subscribe refused: {e}", path.display()).into());
             }
         }
-        if !show(&mut out, &raw, &m)? {
+        if lines_mode {
+            if !show(&mut out, &raw, &m)? {
+                return Ok(());
+            }
+        } else if !status.show(&mut out, &m, terminal)? {
             return Ok(());
         }
         if matches!(m, ServerMessage::Bye { .. }) {
             break;
         }
     }
+    if !lines_mode && terminal {
+        let _ = writeln!(out);
+    }
     Ok(())
+}
+
+/// The status line and when it was last written.
+struct StatusView {
+    status: Status,
+    written: Option<(Instant, String)>,
+}
+
+impl StatusView {
+    /// Takes in a message and writes what it changes; false when stdout closed.
+    fn show(
+        &mut self,
+        out: &mut impl Write,
+        m: &ServerMessage,
+        terminal: bool,
+    ) -> io::Result<bool> {
+        let state_changed = self.status.update(m);
+        if let Some(event) = status_event(m) {
+            // above the status line: clear it, print the event, redraw below
+            let event = if terminal {
+                format!("\r\x1b[K{event}")
+            } else {
+                event
+            };
+            if !emit(out, &event)? {
+                return Ok(false);
+            }
+            if terminal {
+                self.written = None;
+            }
+        }
+        let line = self.status.line();
+        let due = match &self.written {
+            None => true,
+            Some((_, last)) if *last == line => false,
+            // a terminal redraws in place, at most 10 times a second
+            Some((at, _)) if terminal => at.elapsed() >= Duration::from_millis(100),
+            Some((at, _)) => state_changed || at.elapsed() >= STATUS_INTERVAL,
+        };
+        if !due || matches!(m, ServerMessage::Bye { .. }) {
+            return Ok(true);
+        }
+        self.written = Some((Instant::now(), line.clone()));
+        write_status(out, &line, terminal)
+    }
 }
 
 pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
