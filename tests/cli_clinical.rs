@@ -271,3 +271,87 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
     );
     assert!(d.join("good.json").exists());
 }
+
+/// The arguments and subcommands of one `--help` page that have no help text. Clap prints help
+/// beside the name or on the next line, indented by 10; a line of only "[default: …]" or
+/// "[possible values: …]" is no help.
+fn undocumented(page: &str) -> Vec<String> {
+    let lines: Vec<&str> = page.lines().collect();
+    let mut missing = Vec::new();
+    let mut in_section = false;
+    for (i, line) in lines.iter().enumerate() {
+        if ["Options:", "Arguments:", "Commands:"].contains(line) {
+            in_section = true;
+            continue;
+        }
+        if line.trim().is_empty() {
+            continue; // the long form separates items by blank lines
+        }
+        if !line.starts_with(' ') {
+            in_section = false; // another heading, or the text after the options
+            continue;
+        }
+        let item = line.trim_start();
+        let indent = line.len() - item.len();
+        if !in_section || indent > 6 {
+            continue;
+        }
+        let is_help = |text: &str| {
+            let text = text.trim();
+            !text.is_empty() && !text.starts_with('[')
+        };
+        let beside = item.split_once("  ").map(|(_, h)| h).unwrap_or("");
+        let below = lines
+            .get(i + 1)
+            .filter(|next| next.len() - next.trim_start().len() >= 10)
+            .copied()
+            .unwrap_or("");
+        if !is_help(beside) && !is_help(below) {
+            missing.push(item.to_string());
+        }
+    }
+    missing
+}
+
+/// `sesc --help` and each `sesc SUB --help` (and `sesc config SUB --help`): every subcommand and
+/// argument says what it is.
+#[test]
+fn every_subcommand_and_argument_has_help_text() {
+    fn subcommands(page: &str) -> Vec<String> {
+        page.split("Commands:")
+            .nth(1)
+            .map(|s| s.split("\n\n").next().unwrap_or(""))
+            .unwrap_or("")
+            .lines()
+            .filter_map(|l| l.split_whitespace().next())
+            .filter(|name| *name != "help")
+            .map(str::to_string)
+            .collect()
+    }
+    let top = ok(&["--help"]);
+    let mut pages = vec![(String::from("sesc"), top.clone())];
+    for sub in subcommands(&top) {
+        let page = ok(&[&sub, "--help"]);
+        for nested in subcommands(&page) {
+            pages.push((
+                format!("sesc {sub} {nested}"),
+                ok(&[&sub, &nested, "--help"]),
+            ));
+        }
+        pages.push((format!("sesc {sub}"), page));
+    }
+    assert!(pages.len() > 12, "{} help pages", pages.len());
+    let missing: Vec<String> = pages
+        .iter()
+        .flat_map(|(cmd, page)| {
+            undocumented(page)
+                .into_iter()
+                .map(move |a| format!("{cmd}: {a}"))
+        })
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "without help text:\n{}",
+        missing.join("\n")
+    );
+}

@@ -49,6 +49,7 @@ pub fn run_daemon(args: DaemonArgs) -> CliResult<()> {
 pub enum ConfigCommand {
     /// Check a configuration file: unknown keys and bad values are reported with the key.
     Check {
+        /// The TOML file to check (config/sescd.toml documents every key).
         #[arg(value_name = "FILE")]
         file: PathBuf,
     },

@@ -41,6 +41,7 @@ pub struct RenderArgs {
     /// the board frame's origin) stay put whatever the feet do.
     #[arg(long, value_name = "REC")]
     pub from: Option<PathBuf>,
+    /// The built-in scenario: standing still, or swaying.
     #[arg(long, value_enum, default_value = "standing")]
     pub scenario: Scenario,
     /// Length of the recording (s). With --from, from the recording's first skeleton.
@@ -64,6 +65,7 @@ pub struct RenderArgs {
     /// Share of returns dropped to "no value".
     #[arg(long, default_value_t = 0.02)]
     pub dropout: f64,
+    /// Seed of the sensor noise and dropouts.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// With --from: render the floor without the board.
@@ -74,12 +76,16 @@ pub struct RenderArgs {
     /// (Khoshelham & Oude Elberink 2012). The --no-* flags switch single ones off again.
     #[arg(long)]
     pub kinect_artefacts: bool,
+    /// With --kinect-artefacts: without the IR shadow band.
     #[arg(long, requires = "kinect_artefacts")]
     pub no_shadow: bool,
+    /// With --kinect-artefacts: without the lost and flying pixels at depth edges.
     #[arg(long, requires = "kinect_artefacts")]
     pub no_edge_artefacts: bool,
+    /// With --kinect-artefacts: without the holes.
     #[arg(long, requires = "kinect_artefacts")]
     pub no_holes: bool,
+    /// With --kinect-artefacts: without the z² depth noise.
     #[arg(long, requires = "kinect_artefacts")]
     pub no_z2_noise: bool,
 }
