@@ -355,3 +355,37 @@ fn every_subcommand_and_argument_has_help_text() {
         missing.join("\n")
     );
 }
+
+/// A file that is not a recording says so; a TOML error keeps its caret under the bad value
+/// and names its section; `config check` names the source kind as the file spells it.
+#[test]
+fn messages_say_what_the_file_is_and_where_it_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("notes.jsonl"), "shopping list\n").unwrap();
+    let (code, err) = sesc_err(&["validate", &p(d, "notes.jsonl"), "--model", "winter"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("notes.jsonl:1: not a sesc recording"), "{err}");
+
+    std::fs::write(
+        d.join("bad.toml"),
+        "[source]\nkind = \"replay\"\n\n[signal]\nrate_hz = \"fast\"\n",
+    )
+    .unwrap();
+    let (code, err) = sesc_err(&["config", "check", &p(d, "bad.toml")]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("bad.toml: in [signal]: TOML parse error at line 5"),
+        "{err}"
+    );
+    let value = err
+        .lines()
+        .find(|l| l.contains("rate_hz = "))
+        .expect("the line");
+    let caret = err.lines().find(|l| l.contains('^')).expect("the caret");
+    assert_eq!(caret.find('^'), value.find('"'), "{err}");
+
+    std::fs::write(d.join("good.toml"), "[source]\nkind = \"simulated\"\n").unwrap();
+    let out = ok(&["config", "check", &p(d, "good.toml")]);
+    assert!(out.contains("source simulated"), "{out}");
+}

@@ -91,7 +91,7 @@ fn line_one_must_be_the_header() {
     );
     assert_eq!(
         e.to_string(),
-        "mem:1: line 1 is a \"board\" record, not the header"
+        "mem:1: not a sesc recording: line 1 is a \"board\" record, not the header"
     );
     refuses("\n".repeat(3).as_str(), ErrorKind::NoHeader, 1);
     refuses("{\"format\":\"sesc-recording\"}\n", ErrorKind::NoHeader, 1);

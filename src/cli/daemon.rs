@@ -74,9 +74,12 @@ pub fn run_config(cmd: ConfigCommand) -> CliResult<()> {
                 }
             }
             println!(
-                "{}: ok (source {:?}, socket {}, state {})",
+                "{}: ok (source {}, socket {}, state {})",
                 file.display(),
-                c.source.kind,
+                serde_json::to_value(c.source.kind)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default(),
                 c.server.socket.display(),
                 c.daemon.state_dir.display()
             );

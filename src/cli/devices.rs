@@ -46,8 +46,8 @@ pub fn run_devices() -> CliResult<()> {
         }
     );
     println!(
-        "  automatic transport: {:?}",
-        choose_transport(TransportChoice::Auto, driver_dir)
+        "  automatic transport: {}",
+        choose_transport(TransportChoice::Auto, driver_dir).name()
     );
     match hidraw::list_boards() {
         Ok(boards) if boards.is_empty() => {

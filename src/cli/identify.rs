@@ -90,10 +90,10 @@ pub fn run(args: Args) -> CliResult<()> {
             None => subject = Some(s.clone()),
             Some(first) if first.id != s.id => {
                 tracing::warn!(
-                    "{}: subject id {:?} differs from the first recording's {:?}",
+                    "{}: subject id {} differs from the first recording's {}",
                     a.name,
-                    s.id,
-                    first.id
+                    s.id.as_deref().unwrap_or("(none)"),
+                    first.id.as_deref().unwrap_or("(none)")
                 );
             }
             Some(_) => {}

@@ -223,7 +223,7 @@ impl DaemonConfig {
             message,
         };
         let config: DaemonConfig =
-            toml::from_str(text).map_err(|e| invalid(one_line(&e.to_string())))?;
+            toml::from_str(text).map_err(|e| invalid(toml_error(text, &e)))?;
         config.check().map_err(|e| invalid(e.to_string()))?;
         Ok(config)
     }
@@ -413,12 +413,27 @@ impl DaemonConfig {
     }
 }
 
-fn one_line(s: &str) -> String {
-    s.lines()
-        .map(str::trim)
-        .filter(|l| !l.is_empty())
-        .collect::<Vec<_>>()
-        .join(" ")
+/// A TOML error as the toml crate renders it (the line, the caret under the bad value), with
+/// the section it is in named first.
+fn toml_error(text: &str, e: &toml::de::Error) -> String {
+    let rendered = e.to_string();
+    let rendered = rendered.trim_end();
+    match e.span().and_then(|span| section_at(text, span.start)) {
+        Some(section) => format!("in [{section}]: {rendered}"),
+        None => rendered.to_string(),
+    }
+}
+
+/// The `[section]` (or `[[section]]`) header last opened before byte `offset`.
+fn section_at(text: &str, offset: usize) -> Option<String> {
+    text.get(..offset)?
+        .lines()
+        .filter_map(|l| {
+            let l = l.trim();
+            let inner = l.strip_prefix('[')?.split(']').next()?;
+            Some(inner.trim_start_matches('[').trim().to_string())
+        })
+        .next_back()
 }
 
 #[cfg(test)]
@@ -474,5 +489,19 @@ mod tests {
             ..DaemonConfig::default()
         };
         assert_eq!(c.check().unwrap_err().key(), Some("source.speed"));
+    }
+
+    #[test]
+    fn toml_errors_keep_their_caret_and_name_the_section() {
+        let text = "[daemon]\nwatchdog = true\n\n[signal]\nrate_hz = \"x\"\n";
+        let e = DaemonConfig::from_toml(text, "sescd.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("sescd.toml: in [signal]: "), "{e}");
+        assert!(e.contains("line 5"), "{e}");
+        let caret = e.lines().find(|l| l.contains('^')).expect("a caret line");
+        let value = e.lines().find(|l| l.contains("rate_hz")).unwrap();
+        // the caret stands under the bad value
+        assert_eq!(caret.find('^'), value.find('"'), "{e}");
     }
 }

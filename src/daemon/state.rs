@@ -348,8 +348,11 @@ impl StateMachine {
         effects.push(Effect::Mark {
             t,
             label: format!(
-                "state {:?}{}",
-                state,
+                "state {}{}",
+                serde_json::to_value(state)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default(),
                 detail
                     .as_deref()
                     .map(|d| format!(": {d}"))
@@ -712,8 +715,8 @@ subject is selected",
             return Err(ProtocolError::new(
                 "wrong_state",
                 format!(
-                    "no SESC profile for subject {:?}: calibrate first",
-                    self.subject
+                    "no SESC profile for subject {}: calibrate first",
+                    self.subject.as_deref().unwrap_or("-")
                 ),
             ));
         }

@@ -89,6 +89,21 @@ impl RecordingError {
         self
     }
 
+    /// A first line that is there but no header says so first: the file is likely not a
+    /// recording at all. (An empty or cut-short file, or a bad header field, keeps its message.)
+    pub(crate) fn not_a_recording(mut self) -> Self {
+        let first_line_is_other = match self.inner.kind {
+            ErrorKind::NotJson | ErrorKind::NotAnObject => true,
+            ErrorKind::NoHeader => self.inner.line == Some(1),
+            _ => false,
+        };
+        if first_line_is_other {
+            self.inner.message = format!("not a sesc recording: {}", self.inner.message);
+            self.inner.context = None;
+        }
+        self
+    }
+
     /// What went wrong.
     pub fn kind(&self) -> ErrorKind {
         self.inner.kind

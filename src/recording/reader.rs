@@ -482,13 +482,15 @@ impl RecordingReader {
 
     /// Line 1, the header: its line read as JSON, then each section in turn.
     fn read_header(&mut self) -> Result<Header, RecordingError> {
-        let value = self.header_line()?;
+        let value = self
+            .header_line()
+            .map_err(RecordingError::not_a_recording)?;
         let ctx = Ctx {
             file: &self.name,
             line: 1,
             what: "header",
         };
-        let obj = header_object(&ctx, &value)?;
+        let obj = header_object(&ctx, &value).map_err(RecordingError::not_a_recording)?;
         let mut header = Header::new();
         header.version = header_version(&ctx, obj)?;
         let mut unknown = count_unknown(

@@ -29,6 +29,16 @@ pub enum Backend {
     Fakenect,
 }
 
+impl Backend {
+    /// The name users see: `libfreenect` or `fakenect`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Hardware => "libfreenect",
+            Backend::Fakenect => "fakenect",
+        }
+    }
+}
+
 /// The backend linked into this process.
 pub fn backend() -> Backend {
     if ffi::symbol_loaded(ffi::REAL_ONLY_PROBE_SYMBOL) {

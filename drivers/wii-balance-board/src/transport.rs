@@ -28,6 +28,17 @@ pub enum TransportKind {
     Emulator,
 }
 
+impl TransportKind {
+    /// The name users see (and `--transport` takes): `hidraw`, `evdev`, `emulator`.
+    pub fn name(self) -> &'static str {
+        match self {
+            TransportKind::Hidraw => "hidraw",
+            TransportKind::Evdev => "evdev",
+            TransportKind::Emulator => "emulator",
+        }
+    }
+}
+
 impl std::fmt::Display for TransportKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {

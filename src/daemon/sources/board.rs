@@ -55,7 +55,7 @@ impl<C: Connector + 'static> BoardDeviceSource<C> {
                 SourceEvent::Board(b)
             }
             BoardEvent::Connected { address, transport } => {
-                SourceEvent::connected(NAME, format!("{address} over {transport:?}"))
+                SourceEvent::connected(NAME, format!("{address} over {}", transport.name()))
             }
             BoardEvent::Disconnected { reason } => SourceEvent::disconnected(NAME, reason),
             BoardEvent::Rate { hz } => {

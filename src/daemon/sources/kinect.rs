@@ -180,8 +180,9 @@ impl KinectSkeletonSource {
                 out.push(SourceEvent::connected(
                     NAME,
                     format!(
-                        "Kinect {} ({backend:?}, connection {attempt})",
-                        self.settings.device_index
+                        "Kinect {} ({}, connection {attempt})",
+                        self.settings.device_index,
+                        backend.name()
                     ),
                 ))
             }
