@@ -50,6 +50,14 @@ pub enum InvalidSetting {
     NotPositive { key: &'static str, value: f64 },
     #[error("{key} must be ≥ 0, got {value}")]
     Negative { key: &'static str, value: f64 },
+    /// Outside a closed range, written as a range: "must be in 0..=1".
+    #[error("{key} must be in {min}..={max}, got {value}")]
+    OutOfRange {
+        key: &'static str,
+        value: f64,
+        min: f64,
+        max: f64,
+    },
     /// The camera's rotation is not one (what is wrong with it).
     #[error("{key} {defect}")]
     NotARotation { key: &'static str, defect: String },
@@ -62,6 +70,7 @@ impl InvalidSetting {
             InvalidSetting::Signal { key, .. }
             | InvalidSetting::NotPositive { key, .. }
             | InvalidSetting::Negative { key, .. }
+            | InvalidSetting::OutOfRange { key, .. }
             | InvalidSetting::NotARotation { key, .. } => key,
         }
     }
@@ -107,6 +116,16 @@ impl AnalysisSettings {
             if !(value.is_finite() && value > 0.0) {
                 return Err(InvalidSetting::NotPositive { key, value });
             }
+        }
+        // a probability
+        let p = self.identification.p_value_flag;
+        if p > 1.0 {
+            return Err(InvalidSetting::OutOfRange {
+                key: "identification.p_value_flag",
+                value: p,
+                min: 0.0,
+                max: 1.0,
+            });
         }
         let min_load_kg = self.static_posture.min_load_kg;
         if !(min_load_kg.is_finite() && min_load_kg >= 0.0) {

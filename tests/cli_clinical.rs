@@ -385,6 +385,15 @@ fn messages_say_what_the_file_is_and_where_it_is_wrong() {
     let caret = err.lines().find(|l| l.contains('^')).expect("the caret");
     assert_eq!(caret.find('^'), value.find('"'), "{err}");
 
+    // a range, written as one
+    std::fs::write(d.join("p.toml"), "[identification]\np_value_flag = 5.0\n").unwrap();
+    let (code, err) = sesc_err(&["config", "check", &p(d, "p.toml")]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("identification.p_value_flag must be in 0..=1, got 5"),
+        "{err}"
+    );
+
     std::fs::write(d.join("good.toml"), "[source]\nkind = \"simulated\"\n").unwrap();
     let out = ok(&["config", "check", &p(d, "good.toml")]);
     assert!(out.contains("source simulated"), "{out}");
