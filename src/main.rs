@@ -8,12 +8,17 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    cli::init_logging(args.verbose);
+    let daemon = matches!(args.command, cli::Command::Daemon(_));
+    cli::init_logging(args.verbose, daemon);
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("sesc: error: {e:#}");
-            ExitCode::from(2)
+            if e.is::<cli::QualityFailed>() {
+                ExitCode::from(cli::QUALITY_FAILED_STATUS)
+            } else {
+                ExitCode::from(cli::ERROR_STATUS)
+            }
         }
     }
 }

@@ -143,6 +143,9 @@ pub(crate) struct StateMachine {
     subject: Option<String>,
     subject_info: Subject,
     profile: Option<Profile>,
+    /// The stored profile refused in this session (another person's lengths): given back at
+    /// the next session, to be checked again.
+    refused_profile: Option<Profile>,
     requested_model: Model,
     calibration: Option<Calibration>,
     present_ticks: u64,
@@ -169,15 +172,8 @@ fn excitation(postures: &[StaticPosture], model: &SescModel) -> Vec<f64> {
         .collect()
 }
 
-fn hint(parameter: &str) -> &'static str {
-    match parameter.trim_end_matches(['L', 'R']) {
-        "r1x" | "r1y" | "r1z" => "lean your trunk forward, back or sideways, or twist it",
-        "r2" => "move your upper arms: raise them forward, sideways or up",
-        "r3" => "bend your elbows and point your forearms in new directions",
-        "r6" => "move your thighs: squat, or lift one knee",
-        "r7" => "move your shanks: squat deeper, or stand on one leg with the other knee bent",
-        _ => "hold a new posture still",
-    }
+fn hint(parameter: &str) -> String {
+    crate::identify::excitation_advice(parameter)
 }
 
 /// Calibration progress: how well each parameter is excited and identified so far, and what
@@ -293,6 +289,7 @@ impl StateMachine {
             subject: None,
             subject_info: Subject::default(),
             profile: None,
+            refused_profile: None,
             requested_model: Model::Sesc,
             calibration: None,
             present_ticks: 0,
@@ -331,6 +328,7 @@ impl StateMachine {
         self.subject = id;
         self.subject_info = info;
         self.profile = profile;
+        self.refused_profile = None;
         if changed && self.state == DaemonState::Calibrating {
             self.calibration = None;
         }
@@ -373,8 +371,11 @@ impl StateMachine {
         effects.push(Effect::Mark {
             t,
             label: format!(
-                "state {:?}{}",
-                state,
+                "state {}{}",
+                serde_json::to_value(state)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default(),
                 detail
                     .as_deref()
                     .map(|d| format!(": {d}"))
@@ -391,7 +392,8 @@ impl StateMachine {
     }
 
     fn enter_tracking_or_calibration(&mut self, t: f64, effects: &mut Vec<Effect>) {
-        if self.profile.is_none() && self.calibration_settings.auto_start {
+        let refused = self.refused_profile.is_some();
+        if self.profile.is_none() && !refused && self.calibration_settings.auto_start {
             self.begin_calibration(t, false, effects);
         } else {
             let detail = if self.profile.is_some() {
@@ -475,6 +477,9 @@ impl StateMachine {
                 };
                 self.measurements.clear();
                 self.body = None;
+                if let Some(p) = self.refused_profile.take() {
+                    self.profile = Some(p);
+                }
                 effects.push(Effect::SessionStarted {
                     t: tick.t,
                     subject: self.subject.clone(),
@@ -512,6 +517,7 @@ impl StateMachine {
             self.measurements.push(tick.joints);
             if self.measurements.len().is_multiple_of(30) {
                 self.body = BodyMeasurements::from_skeletons(self.measurements.iter());
+                self.check_profile_body(tick.t, effects);
             }
         }
 
@@ -531,6 +537,29 @@ impl StateMachine {
                 literature: self.effective_model().is_literature(),
                 subject: self.subject.clone(),
             }));
+        }
+    }
+
+    /// Refuses the subject's stored profile when the segments measured on the board are not its
+    /// subject's: the operator selected the wrong person, or two people share an id. Tracking
+    /// goes on with the literature model; no calibration starts (it would be stored under the
+    /// wrong person's id).
+    fn check_profile_body(&mut self, t: f64, effects: &mut Vec<Effect>) {
+        let (Some(profile), Some(body)) = (&self.profile, &self.body) else {
+            return;
+        };
+        let Err(mismatch) = profile.check_subject(None, Some(body)) else {
+            return;
+        };
+        let detail = format!(
+            "refused subject {}'s stored profile: {mismatch}; literature model until the right \
+subject is selected",
+            self.subject.as_deref().unwrap_or("-")
+        );
+        tracing::warn!("{detail}");
+        self.refused_profile = self.profile.take();
+        if self.state == DaemonState::Tracking {
+            self.set_state(t, DaemonState::Tracking, Some(detail), effects);
         }
     }
 
@@ -635,7 +664,8 @@ impl StateMachine {
             id,
             self.settings.clone(),
             Vec::new(),
-        );
+        )
+        .with_body(self.body.clone());
         self.calibration = None;
         effects.push(Effect::CalibrationEnded {
             outcome: "identified",
@@ -733,8 +763,8 @@ impl StateMachine {
             return Err(ProtocolError::new(
                 "wrong_state",
                 format!(
-                    "no SESC profile for subject {:?}: calibrate first",
-                    self.subject
+                    "no SESC profile for subject {}: calibrate first",
+                    self.subject.as_deref().unwrap_or("-")
                 ),
             ));
         }
