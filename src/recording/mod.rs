@@ -5,6 +5,7 @@
 //! across sources; [`RecordingWriter`] writes files the reader accepts. See docs/recording.md.
 
 mod error;
+mod fast;
 mod json;
 mod merge;
 mod reader;

@@ -1,6 +1,7 @@
 //! Streaming reader of recording files (plain JSON Lines or zstd-compressed).
 
 use super::error::{ErrorKind, RecordingError};
+use super::fast::fast_record;
 use super::json::{parse_line, ParseFailure};
 use super::merge::MergedRecords;
 use super::{monotonic_index, rotation_defect};
@@ -317,20 +318,65 @@ impl RecordingReader {
             if matches!(kind, Line::Eof) {
                 return Ok(None);
             }
+            // The common line goes straight into a record; anything else (and every error) is
+            // read again on the precise path, which names file, line and key.
+            if let Some(record) = self.fast_line() {
+                self.check_time(&record)?;
+                return Ok(Some(self.count(record)));
+            }
             // `None`: blank, or a dropped partial line (then the next read is `Eof`).
             let Some(value) = self.line_value(kind)? else {
                 continue;
             };
             if let Some(record) = self.record(&value)? {
-                match &record {
-                    Record::Board(_) => self.stats.board += 1,
-                    Record::Skeleton(_) => self.stats.skeleton += 1,
-                    Record::Accel(_) => self.stats.accel += 1,
-                    Record::Mark(_) => self.stats.mark += 1,
-                }
-                return Ok(Some(record));
+                return Ok(Some(self.count(record)));
             }
         }
+    }
+
+    /// The line just read as a record by the fast path ([`fast_record`]), if it takes it.
+    fn fast_line(&self) -> Option<Record> {
+        let text = std::str::from_utf8(&self.buf).ok()?;
+        fast_record(text)
+    }
+
+    fn count(&mut self, record: Record) -> Record {
+        match &record {
+            Record::Board(_) => self.stats.board += 1,
+            Record::Skeleton(_) => self.stats.skeleton += 1,
+            Record::Accel(_) => self.stats.accel += 1,
+            Record::Mark(_) => self.stats.mark += 1,
+        }
+        record
+    }
+
+    /// Refuses a record whose `t` is earlier than its source's previous one; else remembers it.
+    fn check_time(&mut self, record: &Record) -> Result<(), RecordingError> {
+        let Some(i) = monotonic_index(record.source()) else {
+            return Ok(());
+        };
+        let line = self.line_no;
+        let t = record.t();
+        if let Some((prev, prev_line)) = self.last_t[i] {
+            if t < prev {
+                let ty = record.source().name();
+                let what = format!("{ty} record");
+                let ctx = Ctx {
+                    file: &self.name,
+                    line,
+                    what: &what,
+                };
+                return Err(ctx.err(
+                    ErrorKind::TimeWentBackwards,
+                    "t",
+                    format!(
+                        "t {t} is earlier than the previous {ty} record's t {prev} (line {prev_line}); t must not decrease within a source"
+                    ),
+                ));
+            }
+        }
+        self.last_t[i] = Some((t, line));
+        Ok(())
     }
 
     /// Reads one line into `self.buf` (without its `\n`).
@@ -600,21 +646,7 @@ impl RecordingReader {
                     return Ok(None);
                 }
             };
-        if let Some(i) = monotonic_index(record.source()) {
-            let t = record.t();
-            if let Some((prev, prev_line)) = self.last_t[i] {
-                if t < prev {
-                    return Err(ctx.err(
-                        ErrorKind::TimeWentBackwards,
-                        "t",
-                        format!(
-                            "t {t} is earlier than the previous {ty} record's t {prev} (line {prev_line}); t must not decrease within a source"
-                        ),
-                    ));
-                }
-            }
-            self.last_t[i] = Some((t, line));
-        }
+        self.check_time(&record)?;
         self.stats.unknown_fields += unknown_fields;
         self.stats.unknown_joints += unknown_joints;
         Ok(Some(record))
@@ -882,3 +914,195 @@ impl Iterator for RecordingReader {
 }
 
 impl std::iter::FusedIterator for RecordingReader {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// The precise path alone on one record line: the record and its unknown counts.
+    fn precise(text: &str) -> Option<(Record, u64, u64)> {
+        let value = parse_line(text).ok()?;
+        let obj = value.as_object()?;
+        let ctx = Ctx {
+            file: "f",
+            line: 2,
+            what: "record",
+        };
+        let parsed = match obj.get("type")?.as_str()? {
+            "board" => parse_board(&ctx, obj),
+            "skeleton" => parse_skeleton(&ctx, obj),
+            "accel" => parse_accel(&ctx, obj),
+            "mark" => parse_mark(&ctx, obj),
+            _ => return None,
+        };
+        parsed.ok()
+    }
+
+    fn number() -> impl Strategy<Value = String> {
+        prop_oneof![
+            any::<f64>().prop_filter("finite", |v| v.is_finite()).prop_map(|v| format!("{v:?}")),
+            any::<f64>().prop_filter("finite", |v| v.is_finite()).prop_map(|v| format!("{v:e}")),
+            (-70000i64..70000).prop_map(|v| v.to_string()),
+            Just("-0".to_string()),
+            Just("1e999".to_string()),
+            Just("18446744073709551616".to_string()),
+            Just("0.30000000000000004".to_string()),
+            Just("1.5".to_string()),
+            Just("2".to_string()),
+        ]
+    }
+
+    fn joint_name() -> impl Strategy<Value = String> {
+        prop_oneof![
+            Just("head"),
+            Just("neck"),
+            Just("left_foot"),
+            Just("nose"),
+            Just("he\\u0061d")
+        ]
+        .prop_map(str::to_string)
+    }
+
+    fn value() -> impl Strategy<Value = String> {
+        prop_oneof![
+            number(),
+            Just("null".to_string()),
+            Just("\"x\"".to_string()),
+            Just("\"posture 1: \\\"arms\\\"\"".to_string()),
+            proptest::collection::vec(number(), 2..6).prop_map(|v| format!("[{}]", v.join(","))),
+            proptest::collection::vec(
+                (joint_name(), proptest::collection::vec(number(), 1..4)),
+                0..4
+            )
+            .prop_map(|js| {
+                let items: Vec<String> = js
+                    .iter()
+                    .map(|(j, v)| format!("\"{j}\":[{}]", v.join(",")))
+                    .collect();
+                format!("{{{}}}", items.join(","))
+            }),
+            proptest::collection::vec((joint_name(), number()), 0..4).prop_map(|js| {
+                let items: Vec<String> = js.iter().map(|(j, v)| format!("\"{j}\":{v}")).collect();
+                format!("{{{}}}", items.join(","))
+            }),
+        ]
+    }
+
+    fn key() -> impl Strategy<Value = String> {
+        prop_oneof![
+            Just("t"),
+            Just("kg"),
+            Just("raw"),
+            Just("temp"),
+            Just("battery"),
+            Just("device_t"),
+            Just("joints"),
+            Just("confidence"),
+            Just("mps2"),
+            Just("label"),
+            Just("extra"),
+            Just("\\u0074"),
+        ]
+        .prop_map(str::to_string)
+    }
+
+    fn record_type() -> impl Strategy<Value = String> {
+        prop_oneof![
+            Just("\"board\""),
+            Just("\"skeleton\""),
+            Just("\"accel\""),
+            Just("\"mark\""),
+            Just("\"gyro\""),
+            Just("\"b\\u006fard\""),
+        ]
+        .prop_map(str::to_string)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+        /// Whatever the fast path accepts, the precise path accepts as the same record, with no
+        /// unknown fields or joints (which only the precise path counts).
+        #[test]
+        fn the_fast_path_agrees_with_the_precise_path(
+            ty in record_type(),
+            type_at in 0usize..6,
+            fields in proptest::collection::vec((key(), value()), 0..6),
+        ) {
+            let mut items: Vec<String> =
+                fields.iter().map(|(k, v)| format!("\"{k}\":{v}")).collect();
+            items.insert(type_at.min(items.len()), format!("\"type\":{ty}"));
+            let line = format!("{{{}}}", items.join(","));
+            if let Some(fast) = fast_record(&line) {
+                let slow = precise(&line);
+                prop_assert_eq!(slow, Some((fast, 0, 0)), "{}", line);
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+        /// Well-formed records with numbers written every way JSON allows: the fast path takes
+        /// them (unless a number is out of range) and reads the same values.
+        #[test]
+        fn numbers_read_the_same_on_both_paths(
+            kg in proptest::collection::vec(number(), 4),
+            t in number(),
+            joint in proptest::collection::vec(number(), 3),
+            temp_null in any::<bool>(),
+        ) {
+            let temp = if temp_null { "null".to_string() } else { t.clone() };
+            let lines = [
+                format!(r#"{{"type":"board","t":{t},"kg":[{}],"temp":{temp}}}"#, kg.join(",")),
+                format!(r#"{{"joints":{{"neck":[{}]}},"t":{t},"type":"skeleton"}}"#, joint.join(",")),
+            ];
+            for line in lines {
+                let fast = fast_record(&line);
+                prop_assert_eq!(fast.is_some(), !line.contains("1e999"), "{}", &line);
+                if let Some(fast) = fast {
+                    prop_assert_eq!(precise(&line), Some((fast, 0, 0)), "{}", &line);
+                }
+            }
+        }
+    }
+
+    /// The writer's own lines, with every optional field, all take the fast path.
+    #[test]
+    fn written_records_take_the_fast_path() {
+        let mut b = BoardSample::new(0.125, [1.5, -0.25, 3e-5, 70.0]);
+        b.raw = Some([1, 2, 3, 65535]);
+        b.temp = Some(25.0);
+        b.battery = Some(0.8);
+        b.device_t = Some(1e9);
+        let mut s = SkeletonFrame::empty(0.2);
+        for j in Joint::ALL {
+            s.set_joint(j, [0.1, -0.2, 2.5]);
+            s.confidence[j.index()] = Some(0.75);
+        }
+        s.device_t = Some(3.0);
+        let records = [
+            Record::Board(b),
+            Record::Skeleton(s),
+            Record::Accel(AccelSample {
+                t: 0.3,
+                mps2: [0.1, -9.8, 0.2],
+                device_t: None,
+            }),
+            Record::Mark(Mark {
+                t: 0.4,
+                label: "posture 0: \"standing\"\n".into(),
+            }),
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.jsonl");
+        let mut w = crate::recording::RecordingWriter::create(&path, &Header::new()).unwrap();
+        for r in &records {
+            w.write(r).unwrap();
+        }
+        w.finish().unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (line, want) in text.lines().skip(1).zip(&records) {
+            assert_eq!(fast_record(line).as_ref(), Some(want), "{line}");
+        }
+    }
+}
