@@ -1,4 +1,4 @@
-//! `cargo bench`: replay of a 10-minute session, identification from 40 postures, one live tick.
+//! `cargo bench`: reading and replay of a 10-minute session, identification from 40 postures, one live tick.
 //! Figures are reported in docs/performance.md.
 
 use std::hint::black_box;
@@ -9,7 +9,7 @@ use sesc::analysis::process_recording;
 use sesc::body::{BodyPose, JointPositions, SescModel};
 use sesc::identify::{identify, IdentificationSettings};
 use sesc::posture::find_static_postures;
-use sesc::recording::{RecordingWriter, JOINT_COUNT};
+use sesc::recording::{RecordingReader, RecordingWriter, JOINT_COUNT};
 use sesc::settings::AnalysisSettings;
 use sesc::signal::SlidingZeroPhase;
 use sesc::simulate::{simulate, SimulationConfig};
@@ -41,6 +41,19 @@ fn benches(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("offline");
     g.sample_size(10);
+    // The reader and the merge alone: the parse's share of the replay.
+    g.bench_function("read_10_min_session", |b| {
+        b.iter(|| {
+            let reader = RecordingReader::open(&path).unwrap();
+            let mut n = 0usize;
+            let mut t = 0.0;
+            for r in reader.merged() {
+                t += r.unwrap().t();
+                n += 1;
+            }
+            black_box((n, t))
+        })
+    });
     g.bench_function("replay_10_min_session", |b| {
         b.iter(|| {
             let p =

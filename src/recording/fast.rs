@@ -1,53 +1,43 @@
-//! The fast path of the record parser: one line deserialised by serde straight into a
-//! [`Record`], with no JSON tree, no key strings and no per-field formatting.
+//! The fast path of the record parser: one line scanned straight into a [`Record`], with no
+//! JSON tree, no key strings and no per-field formatting.
 //!
 //! It accepts only the common case: a `board`, `skeleton`, `accel` or `mark` record whose every
-//! key is one its type knows, given once, with values of the right shape and range. Anything
-//! else (an error, an unknown field or joint, a duplicate key, an unknown `type`, the header)
-//! gives `None`, and the reader parses the line again on the precise path (`reader.rs`), which
-//! returns the same record or the error naming file, line and key. So a line accepted here must
-//! be one the precise path accepts with the same values and no unknown-field counts; the tests
-//! below and `tests/recording_reader.rs` compare the two.
+//! key is one its type knows, given once and without escapes, with values of the right shape
+//! and range. Anything else (an unknown field or joint, a repeated key, an escape in a key or in
+//! `type`, an unknown `type`, the header, any error) gives `None`, and the reader parses the line
+//! again on the precise path (`reader.rs`, serde_json), which returns the same record or the
+//! error naming file, line and key. So a line accepted here must be one the precise path accepts
+//! with the same values and no unknown-field counts; the property tests in `reader.rs` compare
+//! the two on generated lines.
+//!
+//! Numbers follow the JSON grammar exactly and are converted by `f64::from_str`, which rounds
+//! correctly, as serde_json does with the `float_roundtrip` feature this crate enables: the same
+//! text gives the same f64 on both paths. A number out of the f64 range fails here (serde_json
+//! refuses it too, with the key path).
 
-use std::fmt;
-
-use serde::de::{self, IgnoredAny, MapAccess, Visitor};
-use serde::Deserialize;
 use sesc_types::{AccelSample, BoardSample, Joint, Mark, Record, SkeletonFrame, JOINT_COUNT};
 
 /// The record on `text` (one line without its `\n`), or `None` to use the precise path.
 pub(crate) fn fast_record(text: &str) -> Option<Record> {
-    let mut de = serde_json::Deserializer::from_str(text);
-    let fields = Fields::deserialize(&mut de).ok()?;
-    de.end().ok()?;
+    let mut s = Scan {
+        b: text.as_bytes(),
+        i: 0,
+    };
+    let fields = s.fields()?;
+    s.ws();
+    if s.i != s.b.len() {
+        return None;
+    }
     fields.into_record()
 }
 
 /// The record types the fast path knows.
-#[derive(Deserialize, Clone, Copy, PartialEq)]
-#[serde(rename_all = "snake_case")]
+#[derive(Clone, Copy, PartialEq)]
 enum Type {
     Board,
     Skeleton,
     Accel,
     Mark,
-}
-
-/// Every key any record type knows; another key fails the fast path.
-#[derive(Deserialize, Clone, Copy)]
-#[serde(field_identifier, rename_all = "snake_case")]
-enum Key {
-    Type,
-    T,
-    Kg,
-    Raw,
-    Temp,
-    Battery,
-    DeviceT,
-    Joints,
-    Confidence,
-    Mps2,
-    Label,
 }
 
 /// A field: `None` absent, `Some(None)` given as `null`, `Some(Some(v))` given.
@@ -64,204 +54,309 @@ struct Fields {
     temp: Given<f64>,
     battery: Given<f64>,
     device_t: Given<f64>,
-    joints: Given<Joints>,
-    confidence: Given<Confidence>,
+    joints: Given<[Option<[f64; 3]>; JOINT_COUNT]>,
+    confidence: Given<[Option<f64>; JOINT_COUNT]>,
     mps2: Given<[f64; 3]>,
     label: Given<String>,
-    /// Any key given twice (the precise path keeps the last; it decides).
-    duplicate: bool,
-}
-
-/// A required field: given and not `null`.
-fn required<T>(v: Given<T>) -> Option<T> {
-    v.flatten()
-}
-
-/// An optional field: absent and `null` both mean not given.
-fn optional<T>(v: Given<T>) -> Option<T> {
-    v.flatten()
 }
 
 impl Fields {
+    /// The keys present other than `type`, as bits in the order of the fields above.
+    fn present(&self) -> u16 {
+        let bits = [
+            self.t.is_some(),
+            self.kg.is_some(),
+            self.raw.is_some(),
+            self.temp.is_some(),
+            self.battery.is_some(),
+            self.device_t.is_some(),
+            self.joints.is_some(),
+            self.confidence.is_some(),
+            self.mps2.is_some(),
+            self.label.is_some(),
+        ];
+        bits.iter()
+            .enumerate()
+            .fold(0, |acc, (i, &b)| acc | (u16::from(b) << i))
+    }
+
     fn into_record(self) -> Option<Record> {
-        if self.duplicate {
+        const T: u16 = 1;
+        const KG: u16 = 1 << 1;
+        const RAW: u16 = 1 << 2;
+        const TEMP: u16 = 1 << 3;
+        const BATTERY: u16 = 1 << 4;
+        const DEVICE_T: u16 = 1 << 5;
+        const JOINTS: u16 = 1 << 6;
+        const CONFIDENCE: u16 = 1 << 7;
+        const MPS2: u16 = 1 << 8;
+        const LABEL: u16 = 1 << 9;
+        let ty = self.ty?;
+        // A key another type has is an unknown field for this one: the precise path counts it.
+        let known = match ty {
+            Type::Board => T | KG | RAW | TEMP | BATTERY | DEVICE_T,
+            Type::Skeleton => T | JOINTS | CONFIDENCE | DEVICE_T,
+            Type::Accel => T | MPS2 | DEVICE_T,
+            Type::Mark => T | LABEL,
+        };
+        if self.present() & !known != 0 {
             return None;
         }
-        let t = required(self.t)?;
-        match self.ty? {
+        // Required fields must be given and not `null`; optional ones may be either.
+        let t = self.t.flatten()?;
+        Some(match ty {
             Type::Board => {
-                if self.joints.is_some()
-                    || self.confidence.is_some()
-                    || self.mps2.is_some()
-                    || self.label.is_some()
-                {
-                    return None;
-                }
-                let mut b = BoardSample::new(t, required(self.kg)?);
-                b.raw = optional(self.raw);
-                b.temp = optional(self.temp);
-                b.battery = optional(self.battery);
-                b.device_t = optional(self.device_t);
-                Some(Record::Board(b))
+                let mut b = BoardSample::new(t, self.kg.flatten()?);
+                b.raw = self.raw.flatten();
+                b.temp = self.temp.flatten();
+                b.battery = self.battery.flatten();
+                b.device_t = self.device_t.flatten();
+                Record::Board(b)
             }
             Type::Skeleton => {
-                if self.kg.is_some()
-                    || self.raw.is_some()
-                    || self.temp.is_some()
-                    || self.battery.is_some()
-                    || self.mps2.is_some()
-                    || self.label.is_some()
-                {
-                    return None;
-                }
                 let mut s = SkeletonFrame::empty(t);
-                s.joints = required(self.joints)?.0;
-                if let Some(c) = optional(self.confidence) {
-                    s.confidence = c.0;
+                s.joints = self.joints.flatten()?;
+                if let Some(c) = self.confidence.flatten() {
+                    s.confidence = c;
                 }
-                s.device_t = optional(self.device_t);
-                Some(Record::Skeleton(s))
+                s.device_t = self.device_t.flatten();
+                Record::Skeleton(s)
             }
-            Type::Accel => {
-                if self.kg.is_some()
-                    || self.raw.is_some()
-                    || self.temp.is_some()
-                    || self.battery.is_some()
-                    || self.joints.is_some()
-                    || self.confidence.is_some()
-                    || self.label.is_some()
-                {
-                    return None;
-                }
-                Some(Record::Accel(AccelSample {
-                    t,
-                    mps2: required(self.mps2)?,
-                    device_t: optional(self.device_t),
-                }))
-            }
-            Type::Mark => {
-                if self.kg.is_some()
-                    || self.raw.is_some()
-                    || self.temp.is_some()
-                    || self.battery.is_some()
-                    || self.device_t.is_some()
-                    || self.joints.is_some()
-                    || self.confidence.is_some()
-                    || self.mps2.is_some()
-                {
-                    return None;
-                }
-                Some(Record::Mark(Mark {
-                    t,
-                    label: required(self.label)?,
-                }))
-            }
-        }
+            Type::Accel => Record::Accel(AccelSample {
+                t,
+                mps2: self.mps2.flatten()?,
+                device_t: self.device_t.flatten(),
+            }),
+            Type::Mark => Record::Mark(Mark {
+                t,
+                label: self.label.flatten()?,
+            }),
+        })
     }
 }
 
-/// Reads the value of one key into its slot; a second value for the key is only noted.
-fn slot<'de, A: MapAccess<'de>, T: Deserialize<'de>>(
-    map: &mut A,
-    slot: &mut Given<T>,
-    duplicate: &mut bool,
-) -> Result<(), A::Error> {
+/// A cursor over one line's bytes. Every method returns `None` on anything it does not take.
+struct Scan<'a> {
+    b: &'a [u8],
+    i: usize,
+}
+
+/// Fills `slot` from `read` unless the key was already given (then the precise path decides:
+/// it keeps the last value).
+fn once<T>(slot: &mut Given<T>, read: impl FnOnce() -> Option<Option<T>>) -> Option<()> {
     if slot.is_some() {
-        *duplicate = true;
-        map.next_value::<IgnoredAny>()?;
-    } else {
-        *slot = Some(map.next_value()?);
+        return None;
     }
-    Ok(())
+    *slot = Some(read()?);
+    Some(())
 }
 
-impl<'de> Deserialize<'de> for Fields {
-    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        d.deserialize_map(FieldsVisitor)
-    }
-}
-
-struct FieldsVisitor;
-
-impl<'de> Visitor<'de> for FieldsVisitor {
-    type Value = Fields;
-
-    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("a record object")
+impl<'a> Scan<'a> {
+    fn peek(&self) -> Option<u8> {
+        self.b.get(self.i).copied()
     }
 
-    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Fields, A::Error> {
-        let mut f = Fields::default();
-        let dup = &mut f.duplicate;
-        while let Some(key) = map.next_key::<Key>()? {
-            match key {
-                Key::Type => {
-                    if f.ty.is_some() {
-                        *dup = true;
-                        map.next_value::<IgnoredAny>()?;
-                    } else {
-                        f.ty = Some(map.next_value()?);
-                    }
-                }
-                Key::T => slot(&mut map, &mut f.t, dup)?,
-                Key::Kg => slot(&mut map, &mut f.kg, dup)?,
-                Key::Raw => slot(&mut map, &mut f.raw, dup)?,
-                Key::Temp => slot(&mut map, &mut f.temp, dup)?,
-                Key::Battery => slot(&mut map, &mut f.battery, dup)?,
-                Key::DeviceT => slot(&mut map, &mut f.device_t, dup)?,
-                Key::Joints => slot(&mut map, &mut f.joints, dup)?,
-                Key::Confidence => slot(&mut map, &mut f.confidence, dup)?,
-                Key::Mps2 => slot(&mut map, &mut f.mps2, dup)?,
-                Key::Label => slot(&mut map, &mut f.label, dup)?,
+    /// JSON whitespace.
+    fn ws(&mut self) {
+        while let Some(b' ' | b'\t' | b'\n' | b'\r') = self.peek() {
+            self.i += 1;
+        }
+    }
+
+    fn eat(&mut self, c: u8) -> Option<()> {
+        self.ws();
+        (self.peek() == Some(c)).then(|| self.i += 1)
+    }
+
+    /// The next thing is `c` (after whitespace): consume it and say so.
+    fn next_is(&mut self, c: u8) -> bool {
+        self.ws();
+        let yes = self.peek() == Some(c);
+        if yes {
+            self.i += 1;
+        }
+        yes
+    }
+
+    /// A string without escapes (and without the control characters JSON forbids in strings).
+    fn plain_str(&mut self) -> Option<&'a str> {
+        self.eat(b'"')?;
+        let start = self.i;
+        loop {
+            match self.peek()? {
+                b'"' => break,
+                b'\\' => return None,
+                c if c < 0x20 => return None,
+                _ => self.i += 1,
             }
         }
-        Ok(f)
-    }
-}
-
-/// `joints`: known names only, each once, each an array of 3 numbers.
-struct Joints([Option<[f64; 3]>; JOINT_COUNT]);
-
-/// `confidence`: known names only, each once, each a number in [0, 1].
-struct Confidence([Option<f64>; JOINT_COUNT]);
-
-/// Fills a per-joint array from a JSON object; fails on an unknown name or a repeated one.
-struct PerJoint<T>(std::marker::PhantomData<T>);
-
-impl<'de, T: Deserialize<'de> + Copy> Visitor<'de> for PerJoint<T> {
-    type Value = [Option<T>; JOINT_COUNT];
-
-    fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str("an object of joints")
+        let s = &self.b[start..self.i];
+        self.i += 1;
+        // The line is a `&str` and the slice ends at ASCII quotes: always valid UTF-8.
+        std::str::from_utf8(s).ok()
     }
 
-    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+    /// `null`, else `read`.
+    fn nullable<T>(&mut self, read: impl FnOnce(&mut Self) -> Option<T>) -> Option<Option<T>> {
+        self.ws();
+        if self.b[self.i..].starts_with(b"null") {
+            self.i += 4;
+            return Some(None);
+        }
+        read(self).map(Some)
+    }
+
+    /// The text of one number as the JSON grammar has it:
+    /// `-? (0 | [1-9][0-9]*) (. [0-9]+)? ([eE] [+-]? [0-9]+)?`; and whether it is a bare integer.
+    fn number_text(&mut self) -> Option<(&'a str, bool)> {
+        self.ws();
+        let start = self.i;
+        let digits = |s: &mut Self| {
+            let from = s.i;
+            while s.peek().is_some_and(|c| c.is_ascii_digit()) {
+                s.i += 1;
+            }
+            s.i > from
+        };
+        if self.peek() == Some(b'-') {
+            self.i += 1;
+        }
+        match self.peek()? {
+            b'0' => self.i += 1,
+            b'1'..=b'9' => {
+                digits(self);
+            }
+            _ => return None,
+        }
+        let mut integer = true;
+        if self.peek() == Some(b'.') {
+            self.i += 1;
+            integer = false;
+            if !digits(self) {
+                return None;
+            }
+        }
+        if let Some(b'e' | b'E') = self.peek() {
+            self.i += 1;
+            integer = false;
+            if let Some(b'+' | b'-') = self.peek() {
+                self.i += 1;
+            }
+            if !digits(self) {
+                return None;
+            }
+        }
+        let text = std::str::from_utf8(&self.b[start..self.i]).ok()?;
+        Some((text, integer))
+    }
+
+    /// A finite number.
+    fn number(&mut self) -> Option<f64> {
+        let (text, _) = self.number_text()?;
+        let v: f64 = text.parse().ok()?;
+        v.is_finite().then_some(v)
+    }
+
+    /// An integer in 0..=65535 written as one (the precise path refuses `1.0` or `-0`).
+    fn count_u16(&mut self) -> Option<u16> {
+        let (text, integer) = self.number_text()?;
+        if !integer || text.starts_with('-') {
+            return None;
+        }
+        text.parse().ok()
+    }
+
+    /// `[v, v, ..., v]` of exactly N items.
+    fn array<T: Copy + Default, const N: usize>(
+        &mut self,
+        item: impl Fn(&mut Self) -> Option<T>,
+    ) -> Option<[T; N]> {
+        self.eat(b'[')?;
+        let mut out = [T::default(); N];
+        for (i, slot) in out.iter_mut().enumerate() {
+            if i > 0 {
+                self.eat(b',')?;
+            }
+            *slot = item(self)?;
+        }
+        self.eat(b']')?;
+        Some(out)
+    }
+
+    /// `{"joint": v, ...}`: known joint names only, each once.
+    fn per_joint<T: Copy>(
+        &mut self,
+        item: impl Fn(&mut Self) -> Option<T>,
+    ) -> Option<[Option<T>; JOINT_COUNT]> {
+        self.eat(b'{')?;
         let mut out = [None; JOINT_COUNT];
-        while let Some(joint) = map.next_key::<Joint>()? {
+        if self.next_is(b'}') {
+            return Some(out);
+        }
+        loop {
+            let joint = Joint::from_name(self.plain_str()?)?;
+            self.eat(b':')?;
             let slot = &mut out[joint.index()];
             if slot.is_some() {
-                return Err(de::Error::custom("a joint given twice"));
+                return None;
             }
-            *slot = Some(map.next_value()?);
+            *slot = Some(item(self)?);
+            if self.next_is(b'}') {
+                return Some(out);
+            }
+            self.eat(b',')?;
         }
-        Ok(out)
     }
-}
 
-impl<'de> Deserialize<'de> for Joints {
-    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        d.deserialize_map(PerJoint::<[f64; 3]>(std::marker::PhantomData))
-            .map(Joints)
+    fn record_type(&mut self) -> Option<Type> {
+        Some(match self.plain_str()? {
+            "board" => Type::Board,
+            "skeleton" => Type::Skeleton,
+            "accel" => Type::Accel,
+            "mark" => Type::Mark,
+            _ => return None,
+        })
     }
-}
 
-impl<'de> Deserialize<'de> for Confidence {
-    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        let c = d.deserialize_map(PerJoint::<f64>(std::marker::PhantomData))?;
-        if c.iter().flatten().all(|v| (0.0..=1.0).contains(v)) {
-            Ok(Confidence(c))
-        } else {
-            Err(de::Error::custom("a confidence outside [0, 1]"))
+    /// The top-level object.
+    fn fields(&mut self) -> Option<Fields> {
+        let mut f = Fields::default();
+        self.eat(b'{')?;
+        if self.next_is(b'}') {
+            return None;
+        }
+        loop {
+            let key = self.plain_str()?;
+            self.eat(b':')?;
+            match key {
+                "type" => {
+                    if f.ty.is_some() {
+                        return None;
+                    }
+                    f.ty = Some(self.record_type()?);
+                }
+                "t" => once(&mut f.t, || self.nullable(Self::number))?,
+                "kg" => once(&mut f.kg, || self.nullable(|s| s.array(Self::number)))?,
+                "raw" => once(&mut f.raw, || self.nullable(|s| s.array(Self::count_u16)))?,
+                "temp" => once(&mut f.temp, || self.nullable(Self::number))?,
+                "battery" => once(&mut f.battery, || self.nullable(Self::number))?,
+                "device_t" => once(&mut f.device_t, || self.nullable(Self::number))?,
+                "joints" => once(&mut f.joints, || {
+                    self.nullable(|s| s.per_joint(|s| s.array(Self::number)))
+                })?,
+                "confidence" => once(&mut f.confidence, || {
+                    self.nullable(|s| s.per_joint(|s| s.number().filter(|c| (0.0..=1.0).contains(c))))
+                })?,
+                "mps2" => once(&mut f.mps2, || self.nullable(|s| s.array(Self::number)))?,
+                "label" => once(&mut f.label, || {
+                    self.nullable(|s| s.plain_str().map(str::to_string))
+                })?,
+                _ => return None,
+            }
+            if self.next_is(b'}') {
+                return Some(f);
+            }
+            self.eat(b',')?;
         }
     }
 }
@@ -278,7 +373,7 @@ mod tests {
         want.raw = Some([1, 2, 3, 65535]);
         assert_eq!(b, Record::Board(want));
         let s = fast_record(
-            r#"{"t":1,"joints":{"head":[1,2,3],"left_foot":[4,5,6]},"confidence":{"head":0.5},"type":"skeleton"}"#,
+            r#" { "t" : 1 , "joints" : { "head" : [1,2,3] , "left_foot":[4,5,6]},"confidence":{"head":0.5},"type":"skeleton"} "#,
         )
         .unwrap();
         let Record::Skeleton(s) = s else { panic!() };
@@ -286,10 +381,10 @@ mod tests {
         assert_eq!(s.joint(Joint::LeftFoot), Some([4.0, 5.0, 6.0]));
         assert_eq!(s.confidence[Joint::Head.index()], Some(0.5));
         assert_eq!(
-            fast_record(r#"{"type":"mark","t":2,"label":"a \"b\""}"#),
+            fast_record(r#"{"type":"mark","t":2,"label":"posture 1: arms"}"#),
             Some(Record::Mark(Mark {
                 t: 2.0,
-                label: "a \"b\"".into()
+                label: "posture 1: arms".into()
             }))
         );
     }
@@ -299,11 +394,20 @@ mod tests {
         for line in [
             r#"{"type":"board","t":1,"kg":[1,2,3,4],"extra":1}"#,
             r#"{"type":"board","t":1,"t":2,"kg":[1,2,3,4]}"#,
+            r#"{"type":"board","type":"board","t":1,"kg":[1,2,3,4]}"#,
             r#"{"type":"board","t":1,"kg":[1,2,3]}"#,
+            r#"{"type":"board","t":1,"kg":[1,2,3,4,5]}"#,
             r#"{"type":"board","t":1,"kg":null}"#,
             r#"{"type":"board","t":1,"kg":[1,2,3,4],"raw":[1,2,3,70000]}"#,
+            r#"{"type":"board","t":1,"kg":[1,2,3,4],"raw":[1,2,3,4.0]}"#,
             r#"{"type":"board","t":1,"kg":[1,2,3,4],"joints":null}"#,
             r#"{"type":"board","t":1e999,"kg":[1,2,3,4]}"#,
+            r#"{"type":"board","t":01,"kg":[1,2,3,4]}"#,
+            r#"{"type":"board","t":1.,"kg":[1,2,3,4]}"#,
+            r#"{"type":"board","t":+1,"kg":[1,2,3,4]}"#,
+            r#"{"type":"board","t":NaN,"kg":[1,2,3,4]}"#,
+            r#"{"type":"b\u006fard","t":1,"kg":[1,2,3,4]}"#,
+            r#"{"type":"board","t":1,"kg":[1,2,3,4],}"#,
             r#"{"type":"skeleton","t":1,"joints":{"nose":[1,2,3]}}"#,
             r#"{"type":"skeleton","t":1,"joints":{"head":[1,2,3],"head":[1,2,3]}}"#,
             r#"{"type":"skeleton","t":1,"joints":{"head":[1,2,3]},"confidence":{"head":2}}"#,
@@ -311,7 +415,9 @@ mod tests {
             r#"{"type":"gyro","t":1}"#,
             r#"{"type":"header","format":"sesc-recording","version":1}"#,
             r#"[1,2]"#,
+            r#"{}"#,
             r#"{"type":"mark","t":1}"#,
+            r#"{"type":"mark","t":1,"label":"a\nb"}"#,
         ] {
             assert_eq!(fast_record(line), None, "{line}");
         }

@@ -948,6 +948,17 @@ mod tests {
             Just("1e999".to_string()),
             Just("18446744073709551616".to_string()),
             Just("0.30000000000000004".to_string()),
+            Just("1e-400".to_string()),
+            Just("-1e-400".to_string()),
+            Just("5e-324".to_string()),
+            Just("2.2250738585072011e-308".to_string()),
+            Just("1.7976931348623157e308".to_string()),
+            Just("1.8e308".to_string()),
+            Just("123456789012345678901234567890".to_string()),
+            Just("-9223372036854775809".to_string()),
+            Just("9007199254740993".to_string()),
+            Just("0.1E+2".to_string()),
+            Just("-0.0e-0".to_string()),
             Just("1.5".to_string()),
             Just("2".to_string()),
         ]
@@ -1057,16 +1068,15 @@ mod tests {
                 format!(r#"{{"joints":{{"neck":[{}]}},"t":{t},"type":"skeleton"}}"#, joint.join(",")),
             ];
             for line in lines {
-                let fast = fast_record(&line);
-                prop_assert_eq!(fast.is_some(), !line.contains("1e999"), "{}", &line);
-                if let Some(fast) = fast {
-                    prop_assert_eq!(precise(&line), Some((fast, 0, 0)), "{}", &line);
-                }
+                // Only a number out of the f64 range stops either path on these lines.
+                let fast = fast_record(&line).map(|r| (r, 0, 0));
+                prop_assert_eq!(&fast, &precise(&line), "{}", &line);
             }
         }
     }
 
-    /// The writer's own lines, with every optional field, all take the fast path.
+    /// The writer's own lines, with every optional field, all take the fast path (a label with
+    /// escapes is left to the precise path).
     #[test]
     fn written_records_take_the_fast_path() {
         let mut b = BoardSample::new(0.125, [1.5, -0.25, 3e-5, 70.0]);
@@ -1090,7 +1100,7 @@ mod tests {
             }),
             Record::Mark(Mark {
                 t: 0.4,
-                label: "posture 0: \"standing\"\n".into(),
+                label: "posture 0: standing, arms down".into(),
             }),
         ];
         let dir = tempfile::tempdir().unwrap();

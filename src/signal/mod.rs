@@ -7,20 +7,22 @@
 //!    joint) onto the grid `t_k = k / rate`, never across a gap longer than `max_gap_s`.
 //! 3. Offline, [`filtfilt_runs`] applies the zero-phase Butterworth
 //!    ([`butterworth::Butterworth2::filtfilt`], equal to `scipy.signal.filtfilt`) to each run of
-//!    valid ticks; live, [`sliding::SlidingZeroPhase`] approximates it with a sliding window and a
-//!    fixed lag.
+//!    valid ticks ([`streaming::StreamingZeroPhase`] gives the same in constant memory); live,
+//!    [`sliding::SlidingZeroPhase`] approximates it with a sliding window and a fixed lag.
 
 pub mod butterworth;
 pub mod cop;
 pub mod resample;
 mod settings;
 pub mod sliding;
+pub mod streaming;
 
 pub use butterworth::Butterworth2;
 pub use cop::{centre_of_pressure, total_load_kg, CentreOfPressure};
 pub use resample::{tick_time, GridResampler};
 pub use settings::SignalSettings;
 pub use sliding::SlidingZeroPhase;
+pub use streaming::StreamingZeroPhase;
 
 /// Errors of the signal path: all of them are invalid parameters, found at construction.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
