@@ -29,7 +29,8 @@ use crate::recording::JOINT_COUNT;
 pub(crate) use live::run_live;
 pub use live::LiveSignalPath;
 pub use offline::{
-    process_recording, process_records, ProcessError, ProcessedRecording, RecordCounts,
+    process_recording, process_records, process_records_whole_run, stream_recording,
+    stream_records, ProcessError, ProcessedRecording, RecordCounts, RecordingSummary, EXPIRY_LAG_S,
 };
 
 #[cfg(doc)]

@@ -1,7 +1,10 @@
 //! The whole-run path over a recording: every channel resampled onto t_k = k/15 s by the
 //! [`Assembler`], each valid run filtered forward and backward (equal to `scipy.signal.filtfilt`),
-//! and a [`Tick`] per grid tick.
+//! and a [`Tick`] per grid tick. [`stream_records`] does it in constant memory, handing each
+//! tick over once final; [`process_records_whole_run`] is the first, whole-session version,
+//! kept as the reference the streamed one is tested against.
 
+use std::collections::VecDeque;
 use std::path::Path;
 
 use super::assembler::{Assembler, GridChannel};
@@ -9,7 +12,7 @@ use super::Tick;
 use crate::recording::{
     CameraPose, Header, Mark, Record, RecordingError, RecordingReader, JOINT_COUNT,
 };
-use crate::signal::{filtfilt_runs, Butterworth2, SignalError, SignalSettings};
+use crate::signal::{filtfilt_runs, Butterworth2, SignalError, SignalSettings, StreamingZeroPhase};
 
 /// How many records of each kind went into the series.
 #[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
@@ -64,27 +67,10 @@ impl<const N: usize> GridChannel<N> {
     }
 }
 
-/// Processes a recording file (plain or `.zst`). `camera` is the pose used when the header
-/// gives none.
-pub fn process_recording(
-    path: &Path,
-    signal: &SignalSettings,
-    camera: Option<CameraPose>,
-) -> Result<ProcessedRecording, ProcessError> {
-    let reader = RecordingReader::open(path)?;
-    let header = reader.header().clone();
-    process_records(
-        &path.display().to_string(),
-        header,
-        reader.merged(),
-        signal,
-        camera,
-    )
-}
-
-/// Processes records already merged by `t`. `camera` is the pose used when the header gives
-/// none.
-pub fn process_records(
+/// The reference: [`process_records`] as it was first written, every channel of the whole
+/// recording held and each run filtered at once with [`filtfilt_runs`]. It holds the session in
+/// memory (about 2.5 kB a tick); the tests check the streamed path against it.
+pub fn process_records_whole_run(
     name: &str,
     header: Header,
     records: impl Iterator<Item = Result<Record, RecordingError>>,
@@ -156,4 +142,337 @@ fn filtered_ticks(
             Tick::from_channels(k, rate_hz, load[i].map(|v| v[0]), cop[i], &jp)
         })
         .collect()
+}
+
+/// A processed recording but its ticks, which [`stream_records`] hands over one by one.
+#[derive(Debug, Clone)]
+pub struct RecordingSummary {
+    pub header: Header,
+    pub camera_pose: CameraPose,
+    pub marks: Vec<Mark>,
+    pub counts: RecordCounts,
+}
+
+/// How far behind the newest sample a channel that has gone silent is declared invalid (the
+/// resampler's `expire`), so that the other channels' ticks need not wait for it. Records are
+/// merged by `t`, so every later sample is at least this recent unless the file holds a record
+/// more than this out of order across sources (the merge's window is 1 s); only then could the
+/// streamed ticks differ from the whole-run ones.
+pub const EXPIRY_LAG_S: f64 = 10.0;
+
+/// Processes a recording file (plain or `.zst`). `camera` is the pose used when the header
+/// gives none. Holds every tick; [`stream_recording`] does not.
+pub fn process_recording(
+    path: &Path,
+    signal: &SignalSettings,
+    camera: Option<CameraPose>,
+) -> Result<ProcessedRecording, ProcessError> {
+    let mut ticks = Vec::new();
+    let summary = stream_recording(path, signal, camera, |t| ticks.push(t))?;
+    Ok(summary.with_ticks(ticks))
+}
+
+/// Processes records already merged by `t`. `camera` is the pose used when the header gives
+/// none. Holds every tick; [`stream_records`] does not.
+pub fn process_records(
+    name: &str,
+    header: Header,
+    records: impl Iterator<Item = Result<Record, RecordingError>>,
+    signal: &SignalSettings,
+    camera: Option<CameraPose>,
+) -> Result<ProcessedRecording, ProcessError> {
+    let mut ticks = Vec::new();
+    let summary = stream_records(name, header, records, signal, camera, |t| ticks.push(t))?;
+    Ok(summary.with_ticks(ticks))
+}
+
+impl RecordingSummary {
+    fn with_ticks(self, ticks: Vec<Tick>) -> ProcessedRecording {
+        ProcessedRecording {
+            header: self.header,
+            camera_pose: self.camera_pose,
+            ticks,
+            marks: self.marks,
+            counts: self.counts,
+        }
+    }
+}
+
+/// [`process_recording`] in constant memory: each tick goes to `on_tick`, in order, as soon as
+/// it is final; the ticks are those of [`process_records_whole_run`] (see [`stream_records`]).
+pub fn stream_recording(
+    path: &Path,
+    signal: &SignalSettings,
+    camera: Option<CameraPose>,
+    on_tick: impl FnMut(Tick),
+) -> Result<RecordingSummary, ProcessError> {
+    let reader = RecordingReader::open(path)?;
+    let header = reader.header().clone();
+    stream_records(
+        &path.display().to_string(),
+        header,
+        reader.merged(),
+        signal,
+        camera,
+        on_tick,
+    )
+}
+
+/// [`process_records`] in constant memory: the resampled channels go through
+/// [`StreamingZeroPhase`] (the whole-run zero-phase filter to within 1e-17 of a value's size,
+/// exact at the end of every run) and each tick to `on_tick` once every channel has given its
+/// value. Held at any time: the records of the merge's window, the filters' settling ticks and
+/// [`EXPIRY_LAG_S`] of ticks, whatever the recording's length. On an error, the ticks before
+/// it have been given.
+pub fn stream_records(
+    name: &str,
+    header: Header,
+    records: impl Iterator<Item = Result<Record, RecordingError>>,
+    signal: &SignalSettings,
+    camera: Option<CameraPose>,
+    mut on_tick: impl FnMut(Tick),
+) -> Result<RecordingSummary, ProcessError> {
+    let camera_pose = header
+        .camera
+        .pose_in_board
+        .or(camera)
+        .ok_or_else(|| ProcessError::NoCameraPose(name.to_string()))?;
+    let settings_error = |e: SignalError| ProcessError::Settings(name.to_string(), e.to_string());
+    let filter = signal.butterworth().map_err(settings_error)?;
+    let input = Assembler::new(signal, header.board.sensor_spacing_mm, Some(camera_pose))
+        .map_err(settings_error)?;
+    let mut path = StreamedPath::new(input, filter, signal.rate_hz);
+    let mut marks = Vec::new();
+    let mut counts = RecordCounts::default();
+
+    for record in records {
+        match record? {
+            Record::Board(b) => {
+                counts.board += 1;
+                path.input.push_board(&b);
+            }
+            Record::Skeleton(s) => {
+                counts.skeleton += 1;
+                path.input.push_skeleton(&s);
+            }
+            Record::Accel(_) => {
+                counts.accel += 1;
+                continue;
+            }
+            Record::Mark(m) => {
+                counts.mark += 1;
+                marks.push(m);
+                continue;
+            }
+        }
+        path.advance(&mut on_tick);
+    }
+    path.finish(&mut on_tick);
+    Ok(RecordingSummary {
+        header,
+        camera_pose,
+        marks,
+        counts,
+    })
+}
+
+/// One channel group between its resampler and the ticks: its filter and the filtered ticks
+/// not yet in a tick.
+struct FilteredChannel<const N: usize> {
+    filter: StreamingZeroPhase<N>,
+    ready: VecDeque<(i64, Option<[f64; N]>)>,
+    scratch: Vec<(i64, Option<[f64; N]>)>,
+}
+
+impl<const N: usize> FilteredChannel<N> {
+    fn new(filter: Butterworth2) -> Self {
+        FilteredChannel {
+            filter: StreamingZeroPhase::new(filter),
+            ready: VecDeque::new(),
+            scratch: Vec::new(),
+        }
+    }
+
+    /// Moves the resampler's ticks through the filter.
+    fn feed(&mut self, grid: &mut GridChannel<N>) {
+        for (k, v) in grid.out.drain(..) {
+            self.filter.push(k, v, &mut self.scratch);
+        }
+        self.ready.extend(self.scratch.drain(..));
+    }
+
+    fn flush(&mut self) {
+        self.filter.flush(&mut self.scratch);
+        self.ready.extend(self.scratch.drain(..));
+    }
+
+    /// Every value before this tick is final: filtered, or the channel cannot give it (before
+    /// its first tick, or `unstarted` for a channel without a sample yet).
+    fn frontier(&self, grid: &GridChannel<N>, unstarted: i64) -> i64 {
+        self.filter
+            .frontier()
+            .or(grid.first_tick())
+            .unwrap_or(unstarted)
+    }
+
+    /// The filtered value of tick `k`; ticks are taken in order.
+    fn take(&mut self, k: i64) -> Option<[f64; N]> {
+        while let Some(&(j, v)) = self.ready.front() {
+            if j > k {
+                break;
+            }
+            self.ready.pop_front();
+            if j == k {
+                return v;
+            }
+        }
+        None
+    }
+
+    fn first_ready(&self) -> Option<i64> {
+        self.ready.front().map(|(k, _)| *k)
+    }
+}
+
+/// The first and last tick in a resampler's output, before it is drained.
+fn out_range<const N: usize>(g: &GridChannel<N>) -> Option<(i64, i64)> {
+    Some((g.out.first()?.0, g.out.last()?.0))
+}
+
+/// The assembler, a filter per channel group, and the ticks' bookkeeping.
+struct StreamedPath {
+    input: Assembler,
+    load: FilteredChannel<1>,
+    cop: FilteredChannel<2>,
+    joints: Vec<FilteredChannel<3>>,
+    rate_hz: f64,
+    /// The first and last tick a resampler gave on a sample (not by expiry): the whole-run
+    /// series spans these.
+    pushed: Option<(i64, i64)>,
+    /// The next tick to take from the channels.
+    next_k: Option<i64>,
+    /// Ticks taken after `pushed`'s end, all empty: given if a later sample reaches past them.
+    held_empty_from: Option<i64>,
+    /// Channels were expired up to here.
+    expired_to_s: f64,
+}
+
+impl StreamedPath {
+    fn new(input: Assembler, filter: Butterworth2, rate_hz: f64) -> Self {
+        StreamedPath {
+            input,
+            load: FilteredChannel::new(filter),
+            cop: FilteredChannel::new(filter),
+            joints: (0..JOINT_COUNT)
+                .map(|_| FilteredChannel::new(filter))
+                .collect(),
+            rate_hz,
+            pushed: None,
+            next_k: None,
+            held_empty_from: None,
+            expired_to_s: f64::NEG_INFINITY,
+        }
+    }
+
+    /// After a sample: notes the ticks it gave, filters them, expires silent channels, and
+    /// gives every tick now final.
+    fn advance(&mut self, on_tick: &mut impl FnMut(Tick)) {
+        let given = std::iter::once(out_range(&self.input.load))
+            .chain(std::iter::once(out_range(&self.input.cop)))
+            .chain(self.input.joints.iter().map(out_range))
+            .flatten();
+        for (lo, hi) in given {
+            self.pushed = Some(match self.pushed {
+                Some((a, b)) => (a.min(lo), b.max(hi)),
+                None => (lo, hi),
+            });
+        }
+        self.feed();
+        let now_s = self.input.latest_t() - EXPIRY_LAG_S;
+        if now_s - self.expired_to_s >= 1.0 / self.rate_hz {
+            self.input.expire(now_s);
+            self.expired_to_s = now_s;
+            self.feed();
+        }
+        // A channel without a sample yet can only give ticks at or after `now_s`.
+        let unstarted = (now_s * self.rate_hz).floor() as i64 - 1;
+        let frontier = std::iter::once(self.load.frontier(&self.input.load, unstarted))
+            .chain(std::iter::once(
+                self.cop.frontier(&self.input.cop, unstarted),
+            ))
+            .chain(
+                self.joints
+                    .iter()
+                    .zip(&self.input.joints)
+                    .map(|(f, g)| f.frontier(g, unstarted)),
+            )
+            .min()
+            .unwrap_or(unstarted);
+        self.take_ticks(frontier, on_tick);
+    }
+
+    fn feed(&mut self) {
+        self.load.feed(&mut self.input.load);
+        self.cop.feed(&mut self.input.cop);
+        for (f, g) in self.joints.iter_mut().zip(self.input.joints.iter_mut()) {
+            f.feed(g);
+        }
+    }
+
+    /// The end of the records: every filter ends its run, every tick left is given.
+    fn finish(&mut self, on_tick: &mut impl FnMut(Tick)) {
+        self.load.flush();
+        self.cop.flush();
+        for f in self.joints.iter_mut() {
+            f.flush();
+        }
+        self.take_ticks(i64::MAX, on_tick);
+    }
+
+    fn first_ready(&self) -> Option<i64> {
+        std::iter::once(self.load.first_ready())
+            .chain(std::iter::once(self.cop.first_ready()))
+            .chain(self.joints.iter().map(FilteredChannel::first_ready))
+            .flatten()
+            .min()
+    }
+
+    /// Takes every tick before `frontier` from the channels; gives those inside `pushed`.
+    fn take_ticks(&mut self, frontier: i64, on_tick: &mut impl FnMut(Tick)) {
+        loop {
+            let Some(k) = self.next_k.or_else(|| self.first_ready()) else {
+                return;
+            };
+            if k >= frontier {
+                return;
+            }
+            if frontier == i64::MAX && self.first_ready().is_none() {
+                return; // the end: nothing left
+            }
+            self.next_k = Some(k + 1);
+            let load = self.load.take(k).map(|v| v[0]);
+            let cop = self.cop.take(k);
+            let joints: [Option<[f64; 3]>; JOINT_COUNT] =
+                std::array::from_fn(|j| self.joints[j].take(k));
+            let Some((lo, hi)) = self.pushed else {
+                continue; // before any sample gave a tick: not part of the series
+            };
+            if k < lo {
+                continue;
+            }
+            if k > hi {
+                // Past every tick a sample gave: empty, and part of the series only if a later
+                // sample reaches past it.
+                self.held_empty_from.get_or_insert(k);
+                continue;
+            }
+            if let Some(from) = self.held_empty_from.take() {
+                let none = [None; JOINT_COUNT];
+                for e in from..k {
+                    on_tick(Tick::from_channels(e, self.rate_hz, None, None, &none));
+                }
+            }
+            on_tick(Tick::from_channels(k, self.rate_hz, load, cop, &joints));
+        }
+    }
 }

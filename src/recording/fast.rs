@@ -345,7 +345,9 @@ impl<'a> Scan<'a> {
                     self.nullable(|s| s.per_joint(|s| s.array(Self::number)))
                 })?,
                 "confidence" => once(&mut f.confidence, || {
-                    self.nullable(|s| s.per_joint(|s| s.number().filter(|c| (0.0..=1.0).contains(c))))
+                    self.nullable(|s| {
+                        s.per_joint(|s| s.number().filter(|c| (0.0..=1.0).contains(c)))
+                    })
                 })?,
                 "mps2" => once(&mut f.mps2, || self.nullable(|s| s.array(Self::number)))?,
                 "label" => once(&mut f.label, || {

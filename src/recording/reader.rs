@@ -941,8 +941,12 @@ mod tests {
 
     fn number() -> impl Strategy<Value = String> {
         prop_oneof![
-            any::<f64>().prop_filter("finite", |v| v.is_finite()).prop_map(|v| format!("{v:?}")),
-            any::<f64>().prop_filter("finite", |v| v.is_finite()).prop_map(|v| format!("{v:e}")),
+            any::<f64>()
+                .prop_filter("finite", |v| v.is_finite())
+                .prop_map(|v| format!("{v:?}")),
+            any::<f64>()
+                .prop_filter("finite", |v| v.is_finite())
+                .prop_map(|v| format!("{v:e}")),
             (-70000i64..70000).prop_map(|v| v.to_string()),
             Just("-0".to_string()),
             Just("1e999".to_string()),
