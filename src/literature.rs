@@ -47,54 +47,64 @@ fn median(v: &mut [f64]) -> f64 {
     }
 }
 
-impl BodyMeasurements {
-    /// Medians over every skeleton that has all the joints the model needs. `None` if none has.
-    pub fn from_skeletons<'a>(
-        skeletons: impl IntoIterator<Item = &'a JointPositions>,
-    ) -> Option<BodyMeasurements> {
-        // 8 limb lengths + 3 (shoulder centre) + 6 (shoulders) + 6 (hips) series
-        let mut series: Vec<Vec<f64>> = vec![Vec::new(); 8 + 3 + 6 + 6];
-        for joints in skeletons {
-            let Ok(pose) = BodyPose::from_joints(joints) else {
-                continue;
-            };
-            let mut lengths = [0.0; 8];
-            let mut ok = true;
-            for limb in Limb::ALL {
-                match (joints[limb.proximal().index()], distal_joint(joints, limb)) {
-                    (Some(p), Ok(d)) => lengths[limb.index()] = (d - p).norm(),
-                    _ => ok = false,
-                }
-            }
-            if !ok {
-                continue;
-            }
-            let to_torso = |j: Joint| -> Vector3<f64> {
-                let p = joints[j.index()].unwrap_or(pose.hip_centre_m);
-                pose.torso_frame.transpose() * (p - pose.hip_centre_m)
-            };
-            let ls = to_torso(Joint::LeftShoulder);
-            let rs = to_torso(Joint::RightShoulder);
-            let lh = to_torso(Joint::LeftHip);
-            let rh = to_torso(Joint::RightHip);
-            let sc = (ls + rs) / 2.0;
-            let values = lengths
-                .iter()
-                .copied()
-                .chain(sc.iter().copied())
-                .chain(ls.iter().copied())
-                .chain(rs.iter().copied())
-                .chain(lh.iter().copied())
-                .chain(rh.iter().copied());
-            for (s, v) in series.iter_mut().zip(values) {
-                s.push(v);
+/// The per-skeleton values [`BodyMeasurements`] takes the medians of, gathered one skeleton at
+/// a time (a stream of ticks need not be held for them: 23 numbers per skeleton).
+#[derive(Debug, Clone)]
+pub struct SkeletonSeries {
+    // 8 limb lengths + 3 (shoulder centre) + 6 (shoulders) + 6 (hips) series
+    series: Vec<Vec<f64>>,
+}
+
+impl Default for SkeletonSeries {
+    fn default() -> Self {
+        SkeletonSeries {
+            series: vec![Vec::new(); 8 + 3 + 6 + 6],
+        }
+    }
+}
+
+impl SkeletonSeries {
+    /// Adds one skeleton, if it has all the joints the model needs.
+    pub fn push(&mut self, joints: &JointPositions) {
+        let Ok(pose) = BodyPose::from_joints(joints) else {
+            return;
+        };
+        let mut lengths = [0.0; 8];
+        for limb in Limb::ALL {
+            match (joints[limb.proximal().index()], distal_joint(joints, limb)) {
+                (Some(p), Ok(d)) => lengths[limb.index()] = (d - p).norm(),
+                _ => return,
             }
         }
-        let frames = series[0].len();
+        let to_torso = |j: Joint| -> Vector3<f64> {
+            let p = joints[j.index()].unwrap_or(pose.hip_centre_m);
+            pose.torso_frame.transpose() * (p - pose.hip_centre_m)
+        };
+        let ls = to_torso(Joint::LeftShoulder);
+        let rs = to_torso(Joint::RightShoulder);
+        let lh = to_torso(Joint::LeftHip);
+        let rh = to_torso(Joint::RightHip);
+        let sc = (ls + rs) / 2.0;
+        let values = lengths
+            .iter()
+            .copied()
+            .chain(sc.iter().copied())
+            .chain(ls.iter().copied())
+            .chain(rs.iter().copied())
+            .chain(lh.iter().copied())
+            .chain(rh.iter().copied());
+        for (s, v) in self.series.iter_mut().zip(values) {
+            s.push(v);
+        }
+    }
+
+    /// The medians; `None` if no skeleton had every joint the model needs.
+    pub fn measurements(mut self) -> Option<BodyMeasurements> {
+        let frames = self.series[0].len();
         if frames == 0 {
             return None;
         }
-        let m: Vec<f64> = series.iter_mut().map(|s| median(s)).collect();
+        let m: Vec<f64> = self.series.iter_mut().map(|s| median(s)).collect();
         let v3 = |i: usize| [m[i], m[i + 1], m[i + 2]];
         Some(BodyMeasurements {
             limb_lengths_m: [m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7]],
@@ -103,6 +113,19 @@ impl BodyMeasurements {
             hips_in_torso_m: [v3(17), v3(20)],
             frames,
         })
+    }
+}
+
+impl BodyMeasurements {
+    /// Medians over every skeleton that has all the joints the model needs. `None` if none has.
+    pub fn from_skeletons<'a>(
+        skeletons: impl IntoIterator<Item = &'a JointPositions>,
+    ) -> Option<BodyMeasurements> {
+        let mut series = SkeletonSeries::default();
+        for joints in skeletons {
+            series.push(joints);
+        }
+        series.measurements()
     }
 
     fn length(&self, limb: Limb) -> f64 {

@@ -20,7 +20,7 @@ use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection};
 use sesc::profile::{Estimator, Profile};
-use sesc::recording::Sex;
+use sesc::recording::{Header, Sex};
 use sesc::settings::AnalysisSettings;
 
 /// An error for the user: one message, printed as `sesc: error: …`.
@@ -166,28 +166,44 @@ pub fn estimators(
     profile: Option<&Profile>,
     models: &[LiteratureChoice],
 ) -> CliResult<Vec<Estimator>> {
+    let skeletons = analysed
+        .processed
+        .ticks
+        .iter()
+        .filter(|t| t.pose.is_some())
+        .map(|t| &t.joints);
+    estimators_for(
+        &analysed.name,
+        &analysed.processed.header,
+        || BodyMeasurements::from_skeletons(skeletons),
+        profile,
+        models,
+    )
+}
+
+/// [`estimators`] for a recording called `name` with this header; `body` measures its
+/// skeletons (called only for a literature model).
+pub fn estimators_for(
+    name: &str,
+    header: &Header,
+    body: impl FnOnce() -> Option<BodyMeasurements>,
+    profile: Option<&Profile>,
+    models: &[LiteratureChoice],
+) -> CliResult<Vec<Estimator>> {
     let mut out = Vec::new();
     if let Some(p) = profile {
         out.push(Estimator::from_profile(p));
     }
     if !models.is_empty() {
-        let header = &analysed.processed.header;
-        let skeletons = analysed
-            .processed
-            .ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints);
-        let body = BodyMeasurements::from_skeletons(skeletons).ok_or_else(|| {
+        let body = body().ok_or_else(|| {
             format!(
-                "{}: no skeleton with every joint the model needs, cannot measure segment lengths",
-                analysed.name
+                "{name}: no skeleton with every joint the model needs, cannot measure segment lengths"
             )
         })?;
         for m in models {
-            let table = m.table(header.subject.sex, &analysed.name)?;
+            let table = m.table(header.subject.sex, name)?;
             let e = Estimator::literature(table, &body, header.subject.height_m)
-                .map_err(|e| format!("{}: {e}", analysed.name))?;
+                .map_err(|e| format!("{name}: {e}"))?;
             out.push(e);
         }
     }

@@ -5,7 +5,11 @@ use std::path::PathBuf;
 
 use sesc::profile::Profile;
 
-use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
+use sesc::analysis::stream_recording;
+use sesc::literature::SkeletonSeries;
+use sesc::posture::{StaticPosture, StaticPostureDetector};
+
+use super::{estimators_for, CliResult, LiteratureChoice, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -48,25 +52,65 @@ fn round(v: f64, digits: i32) -> f64 {
     (v * f).round() / f
 }
 
+/// The postures' tick spans, in order: tells, tick by tick, whether a tick is inside one.
+struct StaticSpans {
+    spans: Vec<(i64, i64)>,
+    next: usize,
+}
+
+impl StaticSpans {
+    fn new(postures: &[StaticPosture], rate_hz: f64) -> Self {
+        let tick = |t: f64| (t * rate_hz).round() as i64;
+        StaticSpans {
+            spans: postures
+                .iter()
+                .map(|p| (tick(p.t_start), tick(p.t_end)))
+                .collect(),
+            next: 0,
+        }
+    }
+
+    /// Whether tick `k` lies in a posture; `k` must not decrease from call to call.
+    fn contains(&mut self, k: i64) -> bool {
+        while self.spans.get(self.next).is_some_and(|&(_, end)| end < k) {
+            self.next += 1;
+        }
+        self.spans
+            .get(self.next)
+            .is_some_and(|&(start, _)| start <= k)
+    }
+}
+
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let profile = args.profile.as_deref().map(Profile::read).transpose()?;
-    let a = analyse(&args.recording, &settings)?;
+    let name = args.recording.display().to_string();
+    let rate = settings.signal.rate_hz;
     let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
-    let estimator = estimators(&a, profile.as_ref(), &models)?.remove(0);
+    let camera = settings.camera.pose_in_board;
 
-    // Ticks inside a static posture, for the `static` flag.
-    let mut is_static = vec![false; a.processed.ticks.len()];
-    if let Some(first) = a.processed.ticks.first() {
-        let rate = settings.signal.rate_hz;
-        for p in &a.detection.postures {
-            let i0 = ((p.t_start * rate).round() as i64 - first.k).max(0) as usize;
-            let i1 = ((p.t_end * rate).round() as i64 - first.k).max(0) as usize;
-            for s in is_static.iter_mut().take(i1 + 1).skip(i0) {
-                *s = true;
-            }
+    // Two passes over the file, neither holding the ticks (constant memory whatever the
+    // length): the first finds the static postures and, for a literature model, measures the
+    // skeletons; the second writes a line per tick.
+    let mut detector = StaticPostureDetector::new(&settings.static_posture, rate);
+    let mut postures = Vec::new();
+    let mut skeletons = SkeletonSeries::default();
+    let measure = !models.is_empty();
+    let summary = stream_recording(&args.recording, &settings.signal, camera, |tick| {
+        if measure && tick.pose.is_some() {
+            skeletons.push(&tick.joints);
         }
-    }
+        postures.extend(detector.push(tick));
+    })?;
+    postures.extend(detector.finish());
+    let estimator = estimators_for(
+        &name,
+        &summary.header,
+        || skeletons.measurements(),
+        profile.as_ref(),
+        &models,
+    )?
+    .remove(0);
 
     let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
@@ -77,9 +121,15 @@ pub fn run(args: Args) -> CliResult<()> {
         )
     };
     let mut out = BufWriter::new(sink);
+    let mut spans = StaticSpans::new(&postures, rate);
     let mut lines = 0u64;
-    for (tick, st) in a.processed.ticks.iter().zip(&is_static) {
-        let Some(pose) = &tick.pose else { continue };
+    let mut written: std::io::Result<()> = Ok(());
+    stream_recording(&args.recording, &settings.signal, camera, |tick| {
+        let is_static = spans.contains(tick.k);
+        let Some(pose) = &tick.pose else { return };
+        if written.is_err() {
+            return;
+        }
         let com = estimator.centre_of_mass(pose);
         let line = CentreOfMassLine {
             t: round(tick.t, 6),
@@ -87,27 +137,24 @@ pub fn run(args: Args) -> CliResult<()> {
             com_board_mm: [round(com.x * 1000.0, 3), round(com.y * 1000.0, 3)],
             cop_board_mm: tick.cop_mm.map(|c| [round(c[0], 3), round(c[1], 3)]),
             load_kg: tick.load_kg.map(|l| round(l, 3)),
-            is_static: *st,
+            is_static,
             model: estimator.name,
         };
-        serde_json::to_writer(&mut out, &line)?;
-        out.write_all(b"\n")?;
+        written = serde_json::to_writer(&mut out, &line)
+            .map_err(std::io::Error::from)
+            .and_then(|()| out.write_all(b"\n"));
         lines += 1;
-    }
+    })?;
+    written?;
     out.flush()?;
-    tracing::info!(
-        "{}: {} ticks written with {}",
-        a.name,
-        lines,
-        estimator.label
-    );
+    tracing::info!("{}: {} ticks written with {}", name, lines, estimator.label);
     if args.output.as_os_str() != "-" {
         eprintln!(
             "{}: {lines} ticks of CoM ({}) written to {} ({} static postures)",
-            a.name,
+            name,
             estimator.label,
             args.output.display(),
-            a.detection.postures.len()
+            postures.len()
         );
     }
     Ok(())

@@ -17,12 +17,11 @@
 
 use sesc_types::{AccelSample, BoardSample, Joint, Mark, Record, SkeletonFrame, JOINT_COUNT};
 
-/// The record on `text` (one line without its `\n`), or `None` to use the precise path.
-pub(crate) fn fast_record(text: &str) -> Option<Record> {
-    let mut s = Scan {
-        b: text.as_bytes(),
-        i: 0,
-    };
+/// The record on `line` (without its `\n`), or `None` to use the precise path. The line need
+/// not be checked as UTF-8 first: only ASCII is taken outside strings, keys and `type` must equal
+/// ASCII names, and a label is checked on its own.
+pub(crate) fn fast_record(line: &[u8]) -> Option<Record> {
+    let mut s = Scan { b: line, i: 0 };
     let fields = s.fields()?;
     s.ws();
     if s.i != s.b.len() {
@@ -192,7 +191,6 @@ impl<'a> Scan<'a> {
         }
         let s = &self.b[start..self.i];
         self.i += 1;
-        // The line is a `&str` and the slice ends at ASCII quotes: always valid UTF-8.
         std::str::from_utf8(s).ok()
     }
 
@@ -369,13 +367,14 @@ mod tests {
 
     #[test]
     fn parses_the_writers_records() {
-        let b = fast_record(r#"{"type":"board","t":0.5,"kg":[1,2.5,-3e-2,4],"raw":[1,2,3,65535]}"#)
-            .unwrap();
+        let b =
+            fast_record(br#"{"type":"board","t":0.5,"kg":[1,2.5,-3e-2,4],"raw":[1,2,3,65535]}"#)
+                .unwrap();
         let mut want = BoardSample::new(0.5, [1.0, 2.5, -0.03, 4.0]);
         want.raw = Some([1, 2, 3, 65535]);
         assert_eq!(b, Record::Board(want));
         let s = fast_record(
-            r#" { "t" : 1 , "joints" : { "head" : [1,2,3] , "left_foot":[4,5,6]},"confidence":{"head":0.5},"type":"skeleton"} "#,
+            br#" { "t" : 1 , "joints" : { "head" : [1,2,3] , "left_foot":[4,5,6]},"confidence":{"head":0.5},"type":"skeleton"} "#,
         )
         .unwrap();
         let Record::Skeleton(s) = s else { panic!() };
@@ -383,7 +382,7 @@ mod tests {
         assert_eq!(s.joint(Joint::LeftFoot), Some([4.0, 5.0, 6.0]));
         assert_eq!(s.confidence[Joint::Head.index()], Some(0.5));
         assert_eq!(
-            fast_record(r#"{"type":"mark","t":2,"label":"posture 1: arms"}"#),
+            fast_record(br#"{"type":"mark","t":2,"label":"posture 1: arms"}"#),
             Some(Record::Mark(Mark {
                 t: 2.0,
                 label: "posture 1: arms".into()
@@ -421,7 +420,16 @@ mod tests {
             r#"{"type":"mark","t":1}"#,
             r#"{"type":"mark","t":1,"label":"a\nb"}"#,
         ] {
-            assert_eq!(fast_record(line), None, "{line}");
+            assert_eq!(fast_record(line.as_bytes()), None, "{line}");
         }
+        // Not UTF-8: the precise path says so.
+        assert_eq!(
+            fast_record(b"{\"type\":\"mark\",\"t\":1,\"label\":\"\xff\"}"),
+            None
+        );
+        assert_eq!(
+            fast_record(b"{\"type\":\"skeleton\",\"t\":1,\"joints\":{\"h\xffad\":[1,2,3]}}"),
+            None
+        );
     }
 }

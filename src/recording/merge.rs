@@ -4,7 +4,8 @@
 //! milliseconds. [`MergedRecords`] holds records in a min-heap keyed by `(t, arrival number)` and
 //! emits the smallest once the largest `t` seen is more than the reorder window past it, then
 //! drains at the end. Equal `t` keep arrival order, so each source's own order is kept (its `t`
-//! never decreases). Memory is bounded by the records inside one window.
+//! never decreases). Memory is bounded by the records inside one window. The heap orders small
+//! keys; the records (a skeleton is ~1 kB) wait in a slab and are moved once in and once out.
 
 use super::error::RecordingError;
 use sesc_types::Record;
@@ -17,7 +18,8 @@ pub const DEFAULT_REORDER_WINDOW_S: f64 = 1.0;
 struct Pending {
     t: f64,
     seq: u64,
-    record: Record,
+    /// Where the record waits in `MergedRecords::slab`.
+    slot: usize,
 }
 
 impl PartialEq for Pending {
@@ -47,6 +49,9 @@ pub struct MergedRecords<I: Iterator<Item = Result<Record, RecordingError>>> {
     inner: I,
     window: f64,
     heap: BinaryHeap<Pending>,
+    /// The records in the heap, by slot; `free` lists the empty slots.
+    slab: Vec<Option<Record>>,
+    free: Vec<usize>,
     seq: u64,
     max_t: f64,
     last_emitted: Option<f64>,
@@ -67,6 +72,8 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
             inner,
             window: sanitize(window_s),
             heap: BinaryHeap::new(),
+            slab: Vec::new(),
+            free: Vec::new(),
             seq: 0,
             max_t: f64::NEG_INFINITY,
             last_emitted: None,
@@ -107,7 +114,29 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
             Some(last) if p.t < last => self.late += 1,
             _ => self.last_emitted = Some(p.t),
         }
-        Some(p.record)
+        self.free.push(p.slot);
+        self.slab[p.slot].take()
+    }
+
+    fn push(&mut self, record: Record) {
+        let t = record.t();
+        self.max_t = self.max_t.max(t);
+        let slot = match self.free.pop() {
+            Some(slot) => {
+                self.slab[slot] = Some(record);
+                slot
+            }
+            None => {
+                self.slab.push(Some(record));
+                self.slab.len() - 1
+            }
+        };
+        self.heap.push(Pending {
+            t,
+            seq: self.seq,
+            slot,
+        });
+        self.seq += 1;
     }
 
     fn ripe(&self) -> bool {
@@ -145,16 +174,7 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> Iterator for MergedReco
                 return self.pop().map(Ok);
             }
             match self.inner.next() {
-                Some(Ok(record)) => {
-                    let t = record.t();
-                    self.max_t = self.max_t.max(t);
-                    self.heap.push(Pending {
-                        t,
-                        seq: self.seq,
-                        record,
-                    });
-                    self.seq += 1;
-                }
+                Some(Ok(record)) => self.push(record),
                 Some(Err(e)) => self.pending_error = Some(e),
                 None => self.inner_done = true,
             }

@@ -336,8 +336,7 @@ impl RecordingReader {
 
     /// The line just read as a record by the fast path ([`fast_record`]), if it takes it.
     fn fast_line(&self) -> Option<Record> {
-        let text = std::str::from_utf8(&self.buf).ok()?;
-        fast_record(text)
+        fast_record(&self.buf)
     }
 
     fn count(&mut self, record: Record) -> Record {
@@ -1048,7 +1047,7 @@ mod tests {
                 fields.iter().map(|(k, v)| format!("\"{k}\":{v}")).collect();
             items.insert(type_at.min(items.len()), format!("\"type\":{ty}"));
             let line = format!("{{{}}}", items.join(","));
-            if let Some(fast) = fast_record(&line) {
+            if let Some(fast) = fast_record(line.as_bytes()) {
                 let slow = precise(&line);
                 prop_assert_eq!(slow, Some((fast, 0, 0)), "{}", line);
             }
@@ -1073,7 +1072,7 @@ mod tests {
             ];
             for line in lines {
                 // Only a number out of the f64 range stops either path on these lines.
-                let fast = fast_record(&line).map(|r| (r, 0, 0));
+                let fast = fast_record(line.as_bytes()).map(|r| (r, 0, 0));
                 prop_assert_eq!(&fast, &precise(&line), "{}", &line);
             }
         }
@@ -1116,7 +1115,7 @@ mod tests {
         w.finish().unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         for (line, want) in text.lines().skip(1).zip(&records) {
-            assert_eq!(fast_record(line).as_ref(), Some(want), "{line}");
+            assert_eq!(fast_record(line.as_bytes()).as_ref(), Some(want), "{line}");
         }
     }
 }
