@@ -15,10 +15,10 @@ use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use sesc::analysis::{process_recording, ProcessedRecording};
-use sesc::literature::BodyMeasurements;
+use sesc::analysis::{stream_recording, RecordingSummary};
+use sesc::literature::{BodyMeasurements, SkeletonSeries};
 use sesc::model::Table;
-use sesc::posture::{find_static_postures, PostureDetection};
+use sesc::posture::{PostureDetection, StaticPostureDetector};
 use sesc::profile::{Estimator, Profile};
 use sesc::recording::{Header, Sex};
 use sesc::settings::AnalysisSettings;
@@ -138,24 +138,42 @@ impl LiteratureChoice {
     }
 }
 
-/// A recording processed and its static postures found.
+/// A recording processed and its static postures found, in one streaming pass that keeps no
+/// tick (constant memory but for the skeleton values the literature models' medians need).
 pub struct Analysed {
     pub name: String,
-    pub processed: ProcessedRecording,
+    /// The header, the camera pose, the marks and the record counts.
+    pub processed: RecordingSummary,
     pub detection: PostureDetection,
+    /// The skeletons' values, for [`estimators`].
+    pub skeletons: SkeletonSeries,
 }
 
 pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> {
-    let processed = process_recording(path, &settings.signal, settings.camera.pose_in_board)?;
-    let detection = find_static_postures(
-        &processed.ticks,
-        settings.signal.rate_hz,
-        &settings.static_posture,
-    );
+    let rate_hz = settings.signal.rate_hz;
+    let mut detector = StaticPostureDetector::new(&settings.static_posture, rate_hz);
+    let mut postures = Vec::new();
+    let mut skeletons = SkeletonSeries::default();
+    let processed = stream_recording(
+        path,
+        &settings.signal,
+        settings.camera.pose_in_board,
+        |tick| {
+            if tick.pose.is_some() {
+                skeletons.push(&tick.joints);
+            }
+            postures.extend(detector.push(tick));
+        },
+    )?;
+    postures.extend(detector.finish());
     Ok(Analysed {
         name: path.display().to_string(),
         processed,
-        detection,
+        detection: PostureDetection {
+            postures,
+            discarded_unloaded: detector.discarded_unloaded(),
+        },
+        skeletons,
     })
 }
 
@@ -166,16 +184,10 @@ pub fn estimators(
     profile: Option<&Profile>,
     models: &[LiteratureChoice],
 ) -> CliResult<Vec<Estimator>> {
-    let skeletons = analysed
-        .processed
-        .ticks
-        .iter()
-        .filter(|t| t.pose.is_some())
-        .map(|t| &t.joints);
     estimators_for(
         &analysed.name,
         &analysed.processed.header,
-        || BodyMeasurements::from_skeletons(skeletons),
+        || analysed.skeletons.clone().measurements(),
         profile,
         models,
     )

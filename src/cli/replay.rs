@@ -6,10 +6,9 @@ use std::path::PathBuf;
 use sesc::profile::Profile;
 
 use sesc::analysis::stream_recording;
-use sesc::literature::SkeletonSeries;
-use sesc::posture::{StaticPosture, StaticPostureDetector};
+use sesc::posture::StaticPosture;
 
-use super::{estimators_for, CliResult, LiteratureChoice, SettingsArgs};
+use super::{analyse, estimators, CliResult, LiteratureChoice, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -84,34 +83,16 @@ impl StaticSpans {
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let profile = args.profile.as_deref().map(Profile::read).transpose()?;
-    let name = args.recording.display().to_string();
     let rate = settings.signal.rate_hz;
     let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
     let camera = settings.camera.pose_in_board;
 
     // Two passes over the file, neither holding the ticks (constant memory whatever the
-    // length): the first finds the static postures and, for a literature model, measures the
-    // skeletons; the second writes a line per tick.
-    let mut detector = StaticPostureDetector::new(&settings.static_posture, rate);
-    let mut postures = Vec::new();
-    let mut skeletons = SkeletonSeries::default();
-    let measure = !models.is_empty();
-    let summary = stream_recording(&args.recording, &settings.signal, camera, |tick| {
-        if measure && tick.pose.is_some() {
-            skeletons.push(&tick.joints);
-        }
-        postures.extend(detector.push(tick));
-    })?;
-    postures.extend(detector.finish());
-    let estimator = estimators_for(
-        &name,
-        &summary.header,
-        || skeletons.measurements(),
-        profile.as_ref(),
-        &models,
-    )?
-    .remove(0);
-
+    // length): the first finds the static postures and measures the skeletons, the second
+    // writes a line per tick.
+    let a = analyse(&args.recording, &settings)?;
+    let estimator = estimators(&a, profile.as_ref(), &models)?.remove(0);
+    let postures = a.detection.postures;
     let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())
     } else {
@@ -147,11 +128,16 @@ pub fn run(args: Args) -> CliResult<()> {
     })?;
     written?;
     out.flush()?;
-    tracing::info!("{}: {} ticks written with {}", name, lines, estimator.label);
+    tracing::info!(
+        "{}: {} ticks written with {}",
+        a.name,
+        lines,
+        estimator.label
+    );
     if args.output.as_os_str() != "-" {
         eprintln!(
             "{}: {lines} ticks of CoM ({}) written to {} ({} static postures)",
-            name,
+            a.name,
             estimator.label,
             args.output.display(),
             postures.len()

@@ -177,8 +177,9 @@ impl<'a> Scan<'a> {
         yes
     }
 
-    /// A string without escapes (and without the control characters JSON forbids in strings).
-    fn plain_str(&mut self) -> Option<&'a str> {
+    /// A string without escapes (and without the control characters JSON forbids in strings),
+    /// as bytes: keys and names are compared as bytes, a label is checked as UTF-8 on its own.
+    fn plain_str(&mut self) -> Option<&'a [u8]> {
         self.eat(b'"')?;
         let start = self.i;
         loop {
@@ -191,7 +192,7 @@ impl<'a> Scan<'a> {
         }
         let s = &self.b[start..self.i];
         self.i += 1;
-        std::str::from_utf8(s).ok()
+        Some(s)
     }
 
     /// `null`, else `read`.
@@ -244,7 +245,11 @@ impl<'a> Scan<'a> {
                 return None;
             }
         }
-        let text = std::str::from_utf8(&self.b[start..self.i]).ok()?;
+        let bytes = &self.b[start..self.i];
+        debug_assert!(bytes.is_ascii());
+        // SAFETY: every byte taken above is an ASCII digit, sign, '.' or 'e'/'E', so the slice
+        // is valid UTF-8. (The checked conversion cost 14 % of reading a recording.)
+        let text = unsafe { std::str::from_utf8_unchecked(bytes) };
         Some((text, integer))
     }
 
@@ -292,7 +297,8 @@ impl<'a> Scan<'a> {
             return Some(out);
         }
         loop {
-            let joint = Joint::from_name(self.plain_str()?)?;
+            let name = self.plain_str()?;
+            let joint = *Joint::ALL.iter().find(|j| j.name().as_bytes() == name)?;
             self.eat(b':')?;
             let slot = &mut out[joint.index()];
             if slot.is_some() {
@@ -308,10 +314,10 @@ impl<'a> Scan<'a> {
 
     fn record_type(&mut self) -> Option<Type> {
         Some(match self.plain_str()? {
-            "board" => Type::Board,
-            "skeleton" => Type::Skeleton,
-            "accel" => Type::Accel,
-            "mark" => Type::Mark,
+            b"board" => Type::Board,
+            b"skeleton" => Type::Skeleton,
+            b"accel" => Type::Accel,
+            b"mark" => Type::Mark,
             _ => return None,
         })
     }
@@ -327,29 +333,32 @@ impl<'a> Scan<'a> {
             let key = self.plain_str()?;
             self.eat(b':')?;
             match key {
-                "type" => {
+                b"type" => {
                     if f.ty.is_some() {
                         return None;
                     }
                     f.ty = Some(self.record_type()?);
                 }
-                "t" => once(&mut f.t, || self.nullable(Self::number))?,
-                "kg" => once(&mut f.kg, || self.nullable(|s| s.array(Self::number)))?,
-                "raw" => once(&mut f.raw, || self.nullable(|s| s.array(Self::count_u16)))?,
-                "temp" => once(&mut f.temp, || self.nullable(Self::number))?,
-                "battery" => once(&mut f.battery, || self.nullable(Self::number))?,
-                "device_t" => once(&mut f.device_t, || self.nullable(Self::number))?,
-                "joints" => once(&mut f.joints, || {
+                b"t" => once(&mut f.t, || self.nullable(Self::number))?,
+                b"kg" => once(&mut f.kg, || self.nullable(|s| s.array(Self::number)))?,
+                b"raw" => once(&mut f.raw, || self.nullable(|s| s.array(Self::count_u16)))?,
+                b"temp" => once(&mut f.temp, || self.nullable(Self::number))?,
+                b"battery" => once(&mut f.battery, || self.nullable(Self::number))?,
+                b"device_t" => once(&mut f.device_t, || self.nullable(Self::number))?,
+                b"joints" => once(&mut f.joints, || {
                     self.nullable(|s| s.per_joint(|s| s.array(Self::number)))
                 })?,
-                "confidence" => once(&mut f.confidence, || {
+                b"confidence" => once(&mut f.confidence, || {
                     self.nullable(|s| {
                         s.per_joint(|s| s.number().filter(|c| (0.0..=1.0).contains(c)))
                     })
                 })?,
-                "mps2" => once(&mut f.mps2, || self.nullable(|s| s.array(Self::number)))?,
-                "label" => once(&mut f.label, || {
-                    self.nullable(|s| s.plain_str().map(str::to_string))
+                b"mps2" => once(&mut f.mps2, || self.nullable(|s| s.array(Self::number)))?,
+                b"label" => once(&mut f.label, || {
+                    self.nullable(|s| {
+                        let text = std::str::from_utf8(s.plain_str()?).ok()?;
+                        Some(text.to_string())
+                    })
                 })?,
                 _ => return None,
             }
