@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{identify, weak_parameters, QualityReport};
-use sesc::literature::BodyMeasurements;
+use sesc::literature::SkeletonSeries;
 use sesc::profile::{Profile, ProfileSubject};
 use sesc::recording::Subject;
 
@@ -75,16 +75,10 @@ pub fn run(args: Args) -> CliResult<()> {
     let mut postures = Vec::new();
     let mut subject: Option<Subject> = None;
     let mut discarded = 0;
-    let mut skeletons = Vec::new();
+    let mut skeletons = SkeletonSeries::default();
     for path in &args.recordings {
         let a = analyse(path, &settings)?;
-        skeletons.extend(
-            a.processed
-                .ticks
-                .iter()
-                .filter(|t| t.pose.is_some())
-                .map(|t| t.joints),
-        );
+        skeletons.append(a.skeletons);
         let s = &a.processed.header.subject;
         match &subject {
             None => subject = Some(s.clone()),
@@ -118,7 +112,7 @@ pub fn run(args: Args) -> CliResult<()> {
             .map(|p| p.display().to_string())
             .collect(),
     )
-    .with_body(BodyMeasurements::from_skeletons(&skeletons));
+    .with_body(skeletons.measurements());
     let weak = weak_parameters(&identification.report);
     let refused = args.strict && !weak.is_empty();
     if !refused {

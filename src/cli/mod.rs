@@ -16,12 +16,12 @@ use std::path::{Path, PathBuf};
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use sesc::analysis::{process_recording, ProcessedRecording};
-use sesc::literature::BodyMeasurements;
+use sesc::analysis::{stream_recording, RecordingSummary};
+use sesc::literature::{BodyMeasurements, SkeletonSeries};
 use sesc::model::Table;
-use sesc::posture::{find_static_postures, PostureDetection};
+use sesc::posture::{PostureDetection, StaticPostureDetector};
 use sesc::profile::{Estimator, Profile};
-use sesc::recording::Sex;
+use sesc::recording::{Header, Sex};
 use sesc::settings::AnalysisSettings;
 
 /// An error for the user: one message, printed as `sesc: error: …`.
@@ -158,37 +158,48 @@ impl LiteratureChoice {
     }
 }
 
-/// A recording processed and its static postures found.
+/// A recording processed and its static postures found, in one streaming pass that keeps no
+/// tick (constant memory but for the skeleton values the literature models' medians need).
 pub struct Analysed {
     pub name: String,
-    pub processed: ProcessedRecording,
+    /// The header, the camera pose, the marks and the record counts.
+    pub processed: RecordingSummary,
     pub detection: PostureDetection,
+    /// The skeletons' values, for [`estimators`].
+    pub skeletons: SkeletonSeries,
 }
 
 pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> {
-    let processed = process_recording(path, &settings.signal, settings.camera.pose_in_board)?;
-    let detection = find_static_postures(
-        &processed.ticks,
-        settings.signal.rate_hz,
-        &settings.static_posture,
-    );
+    let rate_hz = settings.signal.rate_hz;
+    let mut detector = StaticPostureDetector::new(&settings.static_posture, rate_hz);
+    let mut postures = Vec::new();
+    let mut skeletons = SkeletonSeries::default();
+    let processed = stream_recording(
+        path,
+        &settings.signal,
+        settings.camera.pose_in_board,
+        |tick| {
+            if tick.pose.is_some() {
+                skeletons.push(&tick.joints);
+            }
+            postures.extend(detector.push(tick));
+        },
+    )?;
+    postures.extend(detector.finish());
     Ok(Analysed {
         name: path.display().to_string(),
         processed,
-        detection,
+        detection: PostureDetection {
+            postures,
+            discarded_unloaded: detector.discarded_unloaded(),
+        },
+        skeletons,
     })
 }
 
 /// The segment lengths measured on a recording's skeletons (medians over its ticks with a pose).
 pub fn measured_body(analysed: &Analysed) -> Option<BodyMeasurements> {
-    BodyMeasurements::from_skeletons(
-        analysed
-            .processed
-            .ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints),
-    )
+    analysed.skeletons.clone().measurements()
 }
 
 /// Refuses a profile that is not the recording's subject's (by id or by measured segment
@@ -235,22 +246,38 @@ pub fn estimators(
     profile: Option<&Profile>,
     models: &[LiteratureChoice],
 ) -> CliResult<Vec<Estimator>> {
+    estimators_for(
+        &analysed.name,
+        &analysed.processed.header,
+        || analysed.skeletons.clone().measurements(),
+        profile,
+        models,
+    )
+}
+
+/// [`estimators`] for a recording called `name` with this header; `body` measures its
+/// skeletons (called only for a literature model).
+pub fn estimators_for(
+    name: &str,
+    header: &Header,
+    body: impl FnOnce() -> Option<BodyMeasurements>,
+    profile: Option<&Profile>,
+    models: &[LiteratureChoice],
+) -> CliResult<Vec<Estimator>> {
     let mut out = Vec::new();
     if let Some(p) = profile {
         out.push(Estimator::from_profile(p));
     }
     if !models.is_empty() {
-        let header = &analysed.processed.header;
-        let body = measured_body(analysed).ok_or_else(|| {
+        let body = body().ok_or_else(|| {
             format!(
-                "{}: no skeleton with every joint the model needs, cannot measure segment lengths",
-                analysed.name
+                "{name}: no skeleton with every joint the model needs, cannot measure segment lengths"
             )
         })?;
         for m in models {
-            let table = m.table(header.subject.sex, &analysed.name)?;
+            let table = m.table(header.subject.sex, name)?;
             let e = Estimator::literature(table, &body, header.subject.height_m)
-                .map_err(|e| format!("{}: {e}", analysed.name))?;
+                .map_err(|e| format!("{name}: {e}"))?;
             out.push(e);
         }
     }
