@@ -370,3 +370,39 @@ fn record_from_the_emulated_board_through_the_driver() {
     assert!(e.contains("no Balance Board"), "{e}");
     assert!(!d.join("none.jsonl").exists());
 }
+
+/// `sesc replay … -o - | head -1`: the reader leaving early ends the command like any Unix filter
+/// (SIGPIPE), never with a panic on the closed pipe.
+#[test]
+fn a_reader_that_leaves_early_ends_the_output_without_a_panic() {
+    use std::io::{BufRead, BufReader};
+    use std::os::unix::process::ExitStatusExt;
+    let dir = tempfile::tempdir().unwrap();
+    let rec = p(dir.path(), "s.jsonl");
+    ok(&["simulate", "--seed", "3", "--postures", "6", "-o", &rec]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sesc"))
+        .args(["replay", &rec, "--model", "winter", "-o", "-"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with('{'), "{first}");
+    // the pipe's reading end is closed here, long before the replay's last line
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(
+        out.status.signal(),
+        Some(libc_sigpipe()),
+        "{:?}",
+        out.status
+    );
+}
+
+fn libc_sigpipe() -> i32 {
+    13 // SIGPIPE on Linux
+}
