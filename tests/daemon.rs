@@ -1,64 +1,16 @@
 //! The daemon as it runs: the real binary, a real Unix socket, a real SQLite store, in temporary
 //! directories, fed by replayed simulated recordings.
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
+mod server_support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
+use server_support::daemon::{daemon_command, sesc, simulate, spawn_until_hello, Client};
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
-
-fn sesc() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sesc"))
-}
-
-fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
-    let path = dir.join(name);
-    let out = sesc()
-        .args([
-            "simulate",
-            "--seed",
-            &seed.to_string(),
-            "--subject-seed",
-            &subject_seed.to_string(),
-        ])
-        .args(["--postures", &postures.to_string(), "-o"])
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    path
-}
-
-/// Waits until a connection to `socket` gets its hello: the file appears at `bind`, before the
-/// daemon accepts, so its existence alone is not readiness (a client connecting then could be
-/// refused).
-fn wait_for_hello(socket: &Path, child: &mut Child) {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            panic!("the daemon exited before listening: {status}");
-        }
-        if let Ok(s) = UnixStream::connect(socket) {
-            s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-            let mut line = String::new();
-            if BufReader::new(s).read_line(&mut line).is_ok()
-                && serde_json::from_str::<Value>(&line).is_ok_and(|v| v["type"] == "hello")
-            {
-                return;
-            }
-        }
-        assert!(Instant::now() < deadline, "the daemon never said hello");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 struct Daemon {
     child: Child,
@@ -72,8 +24,6 @@ impl Daemon {
         let socket = dir.join("sescd.sock");
         let state_dir = dir.join("state");
         let config = dir.join("sescd.toml");
-        // a socket left by a killed daemon: wait for the new one, not the stale file
-        let _ = std::fs::remove_file(&socket);
         std::fs::write(
             &config,
             format!(
@@ -84,16 +34,10 @@ impl Daemon {
             ),
         )
         .unwrap();
-        let child = sesc()
-            .args(["daemon", "--config"])
-            .arg(&config)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut child = child;
-        wait_for_hello(&socket, &mut child);
+        // spawn_until_hello removes a socket left by a killed daemon: it waits for the new one
+        let mut daemon = daemon_command(&config, Some("info"));
+        daemon.stderr(Stdio::piped());
+        let child = spawn_until_hello(daemon, &socket);
         Daemon {
             child,
             socket,
@@ -102,7 +46,9 @@ impl Daemon {
     }
 
     fn connect(&self) -> Client {
-        Client::connect(&self.socket)
+        let c = Client::connect(&self.socket);
+        assert_eq!(c.hello["version"], 1);
+        c
     }
 
     fn signal(&self, sig: &str) {
@@ -133,80 +79,6 @@ impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
-    }
-}
-
-struct Client {
-    stream: UnixStream,
-    reader: BufReader<UnixStream>,
-    next_id: u64,
-}
-
-impl Client {
-    fn connect(socket: &Path) -> Client {
-        let stream = connect_when_listening(socket);
-        stream
-            .set_read_timeout(Some(Duration::from_secs(30)))
-            .unwrap();
-        let reader = BufReader::new(stream.try_clone().unwrap());
-        let mut c = Client {
-            stream,
-            reader,
-            next_id: 1,
-        };
-        let hello = c.recv().expect("hello");
-        assert_eq!(hello["type"], "hello");
-        assert_eq!(hello["version"], 1);
-        c
-    }
-
-    fn recv(&mut self) -> Option<Value> {
-        let mut line = String::new();
-        match self.reader.read_line(&mut line) {
-            Ok(0) | Err(_) => None,
-            Ok(_) => Some(
-                serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad line {line:?}: {e}")),
-            ),
-        }
-    }
-
-    fn send_raw(&mut self, bytes: &[u8]) {
-        self.stream.write_all(bytes).unwrap();
-    }
-
-    /// Sends a request and returns its reply (stream messages before it are returned too).
-    fn request(&mut self, mut req: Value) -> (Value, Vec<Value>) {
-        let id = self.next_id;
-        self.next_id += 1;
-        req["id"] = json!(id);
-        self.send_raw(format!("{req}\n").as_bytes());
-        let mut others = Vec::new();
-        loop {
-            let m = self.recv().expect("connection closed before the reply");
-            if m["type"] == "reply" && m["id"] == json!(id) {
-                return (m, others);
-            }
-            others.push(m);
-        }
-    }
-
-    fn subscribe(&mut self, streams: &[&str]) -> Vec<Value> {
-        let (r, others) = self.request(json!({"cmd": "subscribe", "streams": streams}));
-        assert_eq!(r["ok"], true, "{r}");
-        others
-    }
-
-    /// Reads until `stop` says so; everything read.
-    fn read_until(&mut self, mut stop: impl FnMut(&Value) -> bool) -> Vec<Value> {
-        let mut all = Vec::new();
-        while let Some(m) = self.recv() {
-            let done = stop(&m);
-            all.push(m);
-            if done {
-                break;
-            }
-        }
-        all
     }
 }
 
@@ -467,14 +339,9 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
         ),
     )
     .unwrap();
-    let child = sesc()
-        .args(["daemon", "--config"])
-        .arg(&config)
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut child = child;
-    wait_for_hello(&socket, &mut child);
+    let mut daemon = daemon_command(&config, None);
+    daemon.stderr(Stdio::null());
+    let child = spawn_until_hello(daemon, &socket);
     let daemon = Daemon {
         child,
         socket: socket.clone(),
@@ -537,24 +404,4 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     }
     daemon.signal("TERM");
     assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
-}
-
-/// Connects, retrying while the daemon is between creating its socket file and listening on it
-/// (or a stale file from a killed daemon is still there): the file's existence is not readiness.
-fn connect_when_listening(socket: &Path) -> UnixStream {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        match UnixStream::connect(socket) {
-            Ok(s) => return s,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::NotFound
-                ) && Instant::now() < deadline =>
-            {
-                std::thread::sleep(Duration::from_millis(20))
-            }
-            Err(e) => panic!("{}: {e}", socket.display()),
-        }
-    }
 }

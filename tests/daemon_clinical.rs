@@ -2,34 +2,13 @@
 //! stored profile is refused on their measured segment lengths, and the default log level says
 //! what happened (sessions, states, calibration, shutdown).
 
-use std::io::{BufRead, BufReader, Write};
-use std::os::unix::net::UnixStream;
+mod server_support;
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
 
-use serde_json::{json, Value};
-
-fn sesc() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sesc"))
-}
-
-fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
-    let path = dir.join(name);
-    let out = sesc()
-        .args(["simulate", "--seed", &seed.to_string()])
-        .args(["--subject-seed", &subject_seed.to_string()])
-        .args(["--postures", &postures.to_string(), "-o"])
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    path
-}
+use serde_json::Value;
+use server_support::daemon::{daemon_command, simulate, spawn_until_hello, Client};
 
 /// `sesc daemon` replaying `recording` as fast as possible into the store in `dir/state`.
 struct Daemon {
@@ -40,7 +19,6 @@ struct Daemon {
 impl Daemon {
     fn start(dir: &Path, recording: &Path) -> Daemon {
         let socket = dir.join("sescd.sock");
-        let _ = std::fs::remove_file(&socket);
         let config = dir.join("sescd.toml");
         std::fs::write(
             &config,
@@ -53,46 +31,18 @@ impl Daemon {
             ),
         )
         .unwrap();
-        let child = sesc()
-            .args(["daemon", "--config"])
-            .arg(&config)
-            .env_remove("RUST_LOG")
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let deadline = Instant::now() + Duration::from_secs(60);
-        while !socket.exists() {
-            assert!(
-                Instant::now() < deadline,
-                "the daemon did not create its socket"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        // the default log level: RUST_LOG unset
+        let mut daemon = daemon_command(&config, None);
+        daemon.stderr(Stdio::piped());
+        let child = spawn_until_hello(daemon, &socket);
         Daemon { child, socket }
     }
 
     /// Everything on the state and com streams until the subject leaves.
     fn one_session(&self) -> Vec<Value> {
-        let stream = UnixStream::connect(&self.socket).unwrap();
-        stream
-            .set_read_timeout(Some(Duration::from_secs(60)))
-            .unwrap();
-        let mut writer = stream.try_clone().unwrap();
-        let mut reader = BufReader::new(stream);
-        let req = json!({"id": 1, "cmd": "subscribe", "streams": ["state", "com"]});
-        writer.write_all(format!("{req}\n").as_bytes()).unwrap();
-        let mut seen = Vec::new();
-        let mut line = String::new();
-        while reader.read_line(&mut line).unwrap() > 0 {
-            let m: Value = serde_json::from_str(&line).unwrap();
-            line.clear();
-            let done = m["type"] == "state" && m["state"] == "idle";
-            seen.push(m);
-            if done {
-                break;
-            }
-        }
+        let mut c = Client::connect(&self.socket);
+        let mut seen = c.subscribe(&["state", "com"]);
+        seen.extend(c.read_until(|m| m["type"] == "state" && m["state"] == "idle"));
         seen
     }
 

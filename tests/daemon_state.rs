@@ -3,37 +3,17 @@
 //! calibration cut short by a stop. The real binary, a real socket and store, in temporary
 //! directories, fed by replayed simulated recordings.
 
-use std::io::{BufRead, BufReader, Write};
+mod server_support;
+
 use std::os::unix::fs::PermissionsExt;
-use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
+use server_support::daemon::{daemon_command, sesc, simulate, spawn_until_hello, Client};
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
-
-fn sesc() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_sesc"))
-}
-
-fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
-    let path = dir.join(name);
-    let out = sesc()
-        .args(["simulate", "--seed", &seed.to_string()])
-        .args(["--subject-seed", &subject_seed.to_string()])
-        .args(["--postures", &postures.to_string(), "-o"])
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    path
-}
 
 /// A configuration file replaying `recording` into `state_dir`, served on `socket`.
 fn write_config(
@@ -61,25 +41,11 @@ struct Daemon {
 }
 
 impl Daemon {
-    /// Starts `sesc daemon --config config` and waits for `socket` to appear.
+    /// Starts `sesc daemon --config config` and waits for its hello on `socket`.
     fn start(config: &Path, socket: &Path) -> Daemon {
-        let _ = std::fs::remove_file(socket);
-        let child = sesc()
-            .args(["daemon", "--config"])
-            .arg(config)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while !socket.exists() {
-            assert!(
-                Instant::now() < deadline,
-                "the daemon did not create its socket"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        let mut daemon = daemon_command(config, Some("info"));
+        daemon.stderr(Stdio::null());
+        let child = spawn_until_hello(daemon, socket);
         Daemon {
             child,
             socket: socket.to_path_buf(),
@@ -129,77 +95,6 @@ impl Drop for Daemon {
     }
 }
 
-struct Client {
-    stream: UnixStream,
-    reader: BufReader<UnixStream>,
-    next_id: u64,
-}
-
-impl Client {
-    fn connect(socket: &Path) -> Client {
-        let stream = connect_when_listening(socket);
-        stream
-            .set_read_timeout(Some(Duration::from_secs(60)))
-            .unwrap();
-        let reader = BufReader::new(stream.try_clone().unwrap());
-        let mut c = Client {
-            stream,
-            reader,
-            next_id: 1,
-        };
-        assert_eq!(c.recv().expect("hello")["type"], "hello");
-        c
-    }
-
-    fn recv(&mut self) -> Option<Value> {
-        let mut line = String::new();
-        match self.reader.read_line(&mut line) {
-            Ok(0) | Err(_) => None,
-            Ok(_) => Some(serde_json::from_str(&line).unwrap()),
-        }
-    }
-
-    fn request(&mut self, mut req: Value) -> (Value, Vec<Value>) {
-        let id = self.next_id;
-        self.next_id += 1;
-        req["id"] = json!(id);
-        self.stream
-            .write_all(format!("{req}\n").as_bytes())
-            .unwrap();
-        let mut others = Vec::new();
-        loop {
-            let m = self.recv().expect("connection closed before the reply");
-            if m["type"] == "reply" && m["id"] == json!(id) {
-                return (m, others);
-            }
-            others.push(m);
-        }
-    }
-
-    fn subscribe(&mut self, streams: &[&str]) -> Vec<Value> {
-        let (r, others) = self.request(json!({"cmd": "subscribe", "streams": streams}));
-        assert_eq!(r["ok"], true, "{r}");
-        others
-    }
-
-    fn read_until(&mut self, mut stop: impl FnMut(&Value) -> bool) -> Vec<Value> {
-        let mut all = Vec::new();
-        while let Some(m) = self.recv() {
-            let done = stop(&m);
-            all.push(m);
-            if done {
-                return all;
-            }
-        }
-        panic!("the connection closed first: {all:?}");
-    }
-
-    fn state(&mut self) -> String {
-        let (r, _) = self.request(json!({"cmd": "status"}));
-        r["result"]["state"].as_str().unwrap().to_string()
-    }
-}
-
 /// Runs a second `sesc daemon` to completion (it must refuse at once).
 fn run_to_exit(config: &Path) -> Output {
     let mut child = sesc()
@@ -244,7 +139,7 @@ fn a_second_daemon_on_the_same_state_directory_refuses_and_changes_nothing() {
     let daemon = Daemon::start(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state"]);
-    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
     let recordings = files_in(&state.join("recordings"));
     assert_eq!(recordings.len(), 1, "{recordings:?}");
 
@@ -304,21 +199,15 @@ fn a_second_daemon_on_the_same_state_directory_refuses_and_changes_nothing() {
 
 /// Starts the daemon under `umask 000`, so every mode it ends up with is one it set itself.
 fn start_with_umask_000(config: &Path, socket: &Path) -> Daemon {
-    let _ = std::fs::remove_file(socket);
-    let child = Command::new("sh")
+    let mut daemon = Command::new("sh");
+    daemon
         .args(["-c", "umask 000; exec \"$0\" daemon --config \"$1\""])
         .arg(env!("CARGO_BIN_EXE_sesc"))
         .arg(config)
         .env("RUST_LOG", "info")
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while !socket.exists() {
-        assert!(Instant::now() < deadline, "no socket");
-        std::thread::sleep(Duration::from_millis(10));
-    }
+        .stderr(Stdio::null());
+    let child = spawn_until_hello(daemon, socket);
     Daemon {
         child,
         socket: socket.to_path_buf(),
@@ -336,7 +225,7 @@ fn health_data_gets_0750_and_0640_whatever_the_umask() {
     let daemon = start_with_umask_000(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state"]);
-    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
     // the daemon is writing: the WAL and its index exist now
     let db = state.join("sescd.sqlite");
     let recordings = files_in(&state.join("recordings"));
@@ -447,7 +336,7 @@ fn retention_deletes_old_and_excess_recordings_never_the_current_one_and_keeps_t
     let daemon = Daemon::start(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state"]);
-    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
     let deadline = Instant::now() + Duration::from_secs(60);
     while old.exists() {
         assert!(
@@ -492,7 +381,7 @@ fn sesc_store_reads_while_the_daemon_runs_and_leaves_its_session_open() {
     let daemon = Daemon::start(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state"]);
-    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
     // the session row is written by the store thread: wait for it
     let deadline = Instant::now() + Duration::from_secs(60);
     let listing = loop {
@@ -533,7 +422,7 @@ fn sesc_store_reads_while_the_daemon_runs_and_leaves_its_session_open() {
 fn calibrate(daemon: &Daemon) -> (Vec<Value>, Vec<Value>) {
     let mut c = daemon.connect();
     let mut seen = c.subscribe(&["state", "posture"]);
-    seen.extend(c.read_until(|m| {
+    seen.extend(c.wait_for(|m| {
         m["type"] == "state" && (m["state"] == "identified" || m["state"] == "idle")
     }));
     let postures = seen
@@ -572,7 +461,7 @@ fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
     let daemon = Daemon::start(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state", "posture"]);
-    c.read_until(|m| m["type"] == "posture" && m["accepted"] == 4);
+    c.wait_for(|m| m["type"] == "posture" && m["accepted"] == 4);
     let db = state.join("sescd.sqlite");
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
@@ -646,7 +535,7 @@ fn a_calibration_stopped_by_sigterm_keeps_every_accepted_posture_and_resumes() {
     let daemon = Daemon::start(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state", "posture"]);
-    let seen = c.read_until(|m| m["type"] == "posture" && m["accepted"] == 3);
+    let seen = c.wait_for(|m| m["type"] == "posture" && m["accepted"] == 3);
     drop(c);
     daemon.stop();
     // the shutdown drains the store thread: at least the 3 announced are stored
@@ -707,7 +596,7 @@ fn a_store_write_that_fails_is_counted_in_status_and_the_daemon_goes_on() {
     let daemon = Daemon::start(&config, &socket);
     let mut c = daemon.connect();
     c.subscribe(&["state"]);
-    c.read_until(|m| m["type"] == "state" && m["state"] == "calibrating");
+    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
     // another process holds the write lock: the next posture's write waits out the busy
     // timeout and fails
     let db = state.join("sescd.sqlite");
@@ -750,24 +639,4 @@ fn a_store_write_that_fails_is_counted_in_status_and_the_daemon_goes_on() {
     assert_eq!(c.state(), "calibrating");
     drop(c);
     daemon.stop();
-}
-
-/// Connects, retrying while the daemon is between creating its socket file and listening on it
-/// (or a stale file from a killed daemon is still there): the file's existence is not readiness.
-fn connect_when_listening(socket: &Path) -> UnixStream {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        match UnixStream::connect(socket) {
-            Ok(s) => return s,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::NotFound
-                ) && Instant::now() < deadline =>
-            {
-                std::thread::sleep(Duration::from_millis(20))
-            }
-            Err(e) => panic!("{}: {e}", socket.display()),
-        }
-    }
 }

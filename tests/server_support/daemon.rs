@@ -1,18 +1,77 @@
-//! The real `sesc daemon` replaying a simulated recording, for the attack tests: spawned with
-//! extra `[server]` lines, ready once a connection gets its hello.
+//! The real `sesc` binary: `sesc daemon` started from a config and ready once a connection gets
+//! its hello, its line-JSON client, simulated recordings from `sesc simulate`, and the CLI
+//! helpers (`run`, `ok`, `fails`, `p`).
 
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use serde_json::Value;
+use serde_json::{json, Value};
+
+use super::connect_when_listening;
 
 pub fn sesc() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_sesc"));
     c.env_remove("SESC_SOCKET");
     c
+}
+
+/// `sesc args…` run to completion.
+pub fn run(args: &[&str]) -> Output {
+    sesc().args(args).output().unwrap()
+}
+
+/// `sesc args…`, which must succeed; its stdout.
+pub fn ok(args: &[&str]) -> String {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "sesc {args:?} failed: {}\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        String::from_utf8_lossy(&out.stdout)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// `sesc args…`, which must fail with status 2 (a refusal); its stderr.
+pub fn fails(args: &[&str]) -> String {
+    let out = run(args);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "sesc {args:?} should fail with status 2"
+    );
+    String::from_utf8(out.stderr).unwrap()
+}
+
+/// `dir/name` as an argument.
+pub fn p(dir: &Path, name: &str) -> String {
+    dir.join(name).display().to_string()
+}
+
+/// `sesc daemon --config config` with stdout to null and `RUST_LOG` set to `log` (`None`: unset,
+/// the default level); stderr is the caller's choice.
+pub fn daemon_command(config: &Path, log: Option<&str>) -> Command {
+    let mut c = sesc();
+    c.args(["daemon", "--config"])
+        .arg(config)
+        .stdout(Stdio::null());
+    match log {
+        Some(level) => c.env("RUST_LOG", level),
+        None => c.env_remove("RUST_LOG"),
+    };
+    c
+}
+
+/// Spawns `daemon` (serving on `socket`) once a stale socket file from a killed daemon is gone,
+/// and waits for its hello.
+pub fn spawn_until_hello(mut daemon: Command, socket: &Path) -> Child {
+    let _ = std::fs::remove_file(socket);
+    let mut child = daemon.spawn().unwrap();
+    wait_for_hello(socket, &mut child);
+    child
 }
 
 /// `sesc simulate` into `dir/name`.
@@ -77,15 +136,9 @@ impl Daemon {
             ),
         )
         .unwrap();
-        let mut child = sesc()
-            .args(["daemon", "--config"])
-            .arg(&config)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        wait_for_hello(&socket, &mut child);
+        let mut daemon = daemon_command(&config, Some("warn"));
+        daemon.stderr(Stdio::null());
+        let child = spawn_until_hello(daemon, &socket);
         Daemon { child, socket }
     }
 
@@ -132,4 +185,106 @@ pub fn assert_every_tick(seen: &[Value]) {
         "{consecutive} of {} steps are one tick",
         steps.len()
     );
+}
+
+/// A daemon's line-JSON client: connected once the daemon listens, its hello checked and kept;
+/// requests get numbered ids.
+pub struct Client {
+    stream: UnixStream,
+    reader: BufReader<UnixStream>,
+    next_id: u64,
+    pub hello: Value,
+}
+
+impl Client {
+    pub fn connect(socket: &Path) -> Client {
+        let stream = connect_when_listening(socket);
+        stream
+            .set_read_timeout(Some(Duration::from_secs(60)))
+            .unwrap();
+        let reader = BufReader::new(stream.try_clone().unwrap());
+        let mut c = Client {
+            stream,
+            reader,
+            next_id: 1,
+            hello: Value::Null,
+        };
+        c.hello = c.recv().expect("hello");
+        assert_eq!(c.hello["type"], "hello");
+        c
+    }
+
+    /// The next message; None at the end of the connection.
+    pub fn recv(&mut self) -> Option<Value> {
+        let mut line = String::new();
+        match self.reader.read_line(&mut line) {
+            Ok(0) | Err(_) => None,
+            Ok(_) => Some(
+                serde_json::from_str(&line).unwrap_or_else(|e| panic!("bad line {line:?}: {e}")),
+            ),
+        }
+    }
+
+    pub fn send_raw(&mut self, bytes: &[u8]) {
+        self.stream.write_all(bytes).unwrap();
+    }
+
+    /// Sends a request and returns its reply (stream messages before it are returned too).
+    pub fn request(&mut self, mut req: Value) -> (Value, Vec<Value>) {
+        let id = self.next_id;
+        self.next_id += 1;
+        req["id"] = json!(id);
+        self.send_raw(format!("{req}\n").as_bytes());
+        let mut others = Vec::new();
+        loop {
+            let m = self.recv().expect("connection closed before the reply");
+            if m["type"] == "reply" && m["id"] == json!(id) {
+                return (m, others);
+            }
+            others.push(m);
+        }
+    }
+
+    pub fn subscribe(&mut self, streams: &[&str]) -> Vec<Value> {
+        let (r, others) = self.request(json!({"cmd": "subscribe", "streams": streams}));
+        assert_eq!(r["ok"], true, "{r}");
+        others
+    }
+
+    /// Reads until `stop` says so or the connection ends; everything read.
+    pub fn read_until(&mut self, mut stop: impl FnMut(&Value) -> bool) -> Vec<Value> {
+        let mut all = Vec::new();
+        while let Some(m) = self.recv() {
+            let done = stop(&m);
+            all.push(m);
+            if done {
+                break;
+            }
+        }
+        all
+    }
+
+    /// Reads until `stop` says so; everything read. Panics if the connection ends first.
+    pub fn wait_for(&mut self, mut stop: impl FnMut(&Value) -> bool) -> Vec<Value> {
+        let mut all = Vec::new();
+        while let Some(m) = self.recv() {
+            let done = stop(&m);
+            all.push(m);
+            if done {
+                return all;
+            }
+        }
+        panic!("the connection closed first: {all:?}");
+    }
+
+    /// Waits for a `state` message saying `state`; everything read.
+    pub fn wait_for_state(&mut self, state: &str) -> Vec<Value> {
+        self.wait_for(|m| m["type"] == "state" && m["state"] == state)
+    }
+
+    /// The daemon's state, from `status`.
+    pub fn state(&mut self) -> String {
+        let (r, _) = self.request(json!({"cmd": "status"}));
+        r["result"]["state"].as_str().unwrap().to_string()
+    }
 }

@@ -1,5 +1,7 @@
 //! A real server on a real socket in a temporary directory, a fake pipeline answering commands,
-//! and a blocking line client for the server tests.
+//! and a blocking line client for the server tests; in `daemon`, the real `sesc` binary (daemon,
+//! simulate, CLI runs) and its line client. Shared by several test binaries, each compiling it
+//! separately and using only part of it: hence `allow(dead_code)`.
 #![allow(dead_code)]
 
 use std::io::{self, BufRead, BufReader, Write};
@@ -239,7 +241,7 @@ impl TestClient {
 
 /// Connects, retrying while the daemon is between creating its socket file and listening on it
 /// (or a stale file from a killed daemon is still there): the file's existence is not readiness.
-fn connect_when_listening(socket: &std::path::Path) -> UnixStream {
+pub fn connect_when_listening(socket: &std::path::Path) -> UnixStream {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         match UnixStream::connect(socket) {
