@@ -1,40 +1,11 @@
 //! The `sesc` binary run as a user runs it: simulate → identify → validate → replay, and the
 //! refusals a user sees (with file, line and reason).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod server_support;
 
-fn sesc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sesc"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use std::path::PathBuf;
 
-fn ok(args: &[&str]) -> String {
-    let out = sesc(args);
-    assert!(
-        out.status.success(),
-        "sesc {args:?} failed: {}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        String::from_utf8_lossy(&out.stdout)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn fails(args: &[&str]) -> String {
-    let out = sesc(args);
-    assert_eq!(
-        out.status.code(),
-        Some(2),
-        "sesc {args:?} should fail with status 2"
-    );
-    String::from_utf8(out.stderr).unwrap()
-}
-
-fn p(dir: &Path, name: &str) -> String {
-    dir.join(name).display().to_string()
-}
+use server_support::daemon::{fails, ok, p, run, sesc};
 
 struct Sessions {
     _dir: tempfile::TempDir,
@@ -297,7 +268,7 @@ fn a_killed_writer_leaves_a_readable_recording() {
     // cut in the middle of a line near the end
     let cut = &text[..text.len() - 30];
     std::fs::write(d.join("cut.jsonl"), cut).unwrap();
-    let out = sesc(&["validate", &p(d, "cut.jsonl"), "--model", "winter"]);
+    let out = run(&["validate", &p(d, "cut.jsonl"), "--model", "winter"]);
     assert!(
         out.status.success(),
         "{}",
@@ -320,7 +291,7 @@ fn record_from_the_emulated_board_through_the_driver() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let rec = p(d, "board.jsonl");
-    let out = sesc(&[
+    let out = run(&[
         "record",
         "--board",
         "--emulate",
@@ -380,7 +351,7 @@ fn a_reader_that_leaves_early_ends_the_output_without_a_panic() {
     let dir = tempfile::tempdir().unwrap();
     let rec = p(dir.path(), "s.jsonl");
     ok(&["simulate", "--seed", "3", "--postures", "6", "-o", &rec]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_sesc"))
+    let mut child = sesc()
         .args(["replay", &rec, "--model", "winter", "-o", "-"])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())

@@ -1,30 +1,11 @@
 //! The `sesc` binary's clinical safety checks, run as a user runs them: postures counted as the
 //! subject held them, the wrong subject's profile refused, weak identifications said in words.
 
+mod server_support;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn sesc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_sesc"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = sesc(args);
-    assert!(
-        out.status.success(),
-        "sesc {args:?} failed: {}\n{}",
-        String::from_utf8_lossy(&out.stderr),
-        String::from_utf8_lossy(&out.stdout)
-    );
-    String::from_utf8(out.stdout).unwrap()
-}
-
-fn p(dir: &Path, name: &str) -> String {
-    dir.join(name).display().to_string()
-}
+use server_support::daemon::{ok, p, run};
 
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -87,7 +68,7 @@ fn identify_finds_each_held_posture_once_on_a_held_out_seed() {
 }
 
 fn sesc_err(args: &[&str]) -> (Option<i32>, String) {
-    let out = sesc(args);
+    let out = run(args);
     (out.status.code(), String::from_utf8(out.stderr).unwrap())
 }
 
@@ -133,7 +114,7 @@ fn another_subjects_profile_is_refused_unless_forced() {
     assert!(json(&d.join("subject1.json"))["body"]["limb_lengths_m"].is_array());
 
     // The subject's own second session: accepted without a word.
-    let out = sesc(&["validate", &p(d, "test1.jsonl"), "--profile", &profile]);
+    let out = run(&["validate", &p(d, "test1.jsonl"), "--profile", &profile]);
     assert!(out.status.success());
     assert!(
         out.stderr.is_empty(),
@@ -172,7 +153,7 @@ fn another_subjects_profile_is_refused_unless_forced() {
         );
         // --force: runs, and says so.
         args.push("--force");
-        let out = sesc(&args);
+        let out = run(&args);
         assert!(out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("warning") && err.contains("--force"), "{err}");
@@ -198,7 +179,7 @@ fn a_version_1_profile_still_loads_with_a_warning() {
     v["version"] = 1.into();
     v.as_object_mut().unwrap().remove("body");
     std::fs::write(d.join("v1.json"), v.to_string()).unwrap();
-    let out = sesc(&[
+    let out = run(&[
         "validate",
         &p(d, "calib.jsonl"),
         "--profile",
@@ -228,7 +209,7 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
         "-o",
         &p(d, "calib.jsonl"),
     ]);
-    let out = sesc(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "weak.json")]);
+    let out = run(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "weak.json")]);
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -240,7 +221,7 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
     );
     assert!(d.join("weak.json").exists());
 
-    let out = sesc(&[
+    let out = run(&[
         "identify",
         &p(d, "calib.jsonl"),
         "-o",
@@ -257,7 +238,7 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
 
     // A good identification passes --strict.
     ok(&["simulate", "--seed", "1", "-o", &p(d, "good.jsonl")]);
-    let out = sesc(&[
+    let out = run(&[
         "identify",
         &p(d, "good.jsonl"),
         "-o",
