@@ -93,7 +93,8 @@ pub fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: 
 }
 
 /// Waits until a connection to `socket` gets its hello: the file appears at `bind`, before the
-/// daemon accepts, so its existence alone is not readiness.
+/// daemon accepts, so its existence alone is not readiness (a client connecting then could be
+/// refused).
 pub fn wait_for_hello(socket: &Path, child: &mut Child) {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
@@ -103,9 +104,14 @@ pub fn wait_for_hello(socket: &Path, child: &mut Child) {
         if let Ok(s) = UnixStream::connect(socket) {
             s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
             let mut line = String::new();
-            if BufReader::new(s).read_line(&mut line).is_ok()
+            let mut reader = BufReader::new(s);
+            if reader.read_line(&mut line).is_ok()
                 && serde_json::from_str::<Value>(&line).is_ok_and(|v| v["type"] == "hello")
             {
+                // Hang up and wait for the daemon to close its side too, so that this probe no
+                // longer counts against the test's own connections (`max_clients_per_uid`).
+                let _ = reader.get_ref().shutdown(std::net::Shutdown::Write);
+                let _ = std::io::copy(&mut reader, &mut std::io::sink());
                 return;
             }
         }
