@@ -4,11 +4,13 @@
 mod server_support;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
-use server_support::daemon::{daemon_command, sesc, simulate, spawn_until_hello, Client};
+use server_support::daemon::{
+    assert_every_tick, daemon_command, sesc, signal, simulate, spawn_until_hello, Client,
+};
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
 
@@ -52,11 +54,7 @@ impl Daemon {
     }
 
     fn signal(&self, sig: &str) {
-        let ok = Command::new("kill")
-            .args(["-s", sig, &self.child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(ok.success());
+        signal(&self.child, sig);
     }
 
     /// Waits for the process to exit; its exit code.
@@ -186,28 +184,8 @@ fn bad_and_stuck_clients_do_not_disturb_a_good_one() {
 
     let mut seen = good.subscribe(&["com", "state"]);
     seen.extend(good.read_until(|m| m["type"] == "state" && m["state"] == "idle"));
-    assert!(
-        !seen.iter().any(|m| m["type"] == "dropped"),
-        "the good client lost messages"
-    );
-    let ticks: Vec<f64> = seen
-        .iter()
-        .filter(|m| m["type"] == "com")
-        .map(|m| m["t"].as_f64().unwrap())
-        .collect();
-    assert!(ticks.len() > 500, "{} ticks", ticks.len());
     // every tick, in order: consecutive 15 Hz ticks (the skeleton has stalls, which are gaps)
-    let steps: Vec<i64> = ticks
-        .windows(2)
-        .map(|w| ((w[1] - w[0]) * 15.0).round() as i64)
-        .collect();
-    assert!(steps.iter().all(|&s| s >= 1), "ticks out of order");
-    let consecutive = steps.iter().filter(|&&s| s == 1).count();
-    assert!(
-        consecutive as f64 > 0.97 * steps.len() as f64,
-        "{consecutive} of {}",
-        steps.len()
-    );
+    assert_every_tick(&seen, 500);
     // the noisy client still works
     let (r, _) = noisy.request(json!({"cmd": "status"}));
     assert_eq!(r["ok"], true);

@@ -11,7 +11,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
-use server_support::daemon::{daemon_command, sesc, simulate, spawn_until_hello, Client};
+use server_support::daemon::{daemon_command, sesc, signal, simulate, spawn_until_hello, Client};
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
 
@@ -41,6 +41,18 @@ struct Daemon {
 }
 
 impl Daemon {
+    /// Writes `config` (see `write_config`, no extra lines) and starts the daemon on it.
+    fn replay(
+        config: &Path,
+        state_dir: &Path,
+        socket: &Path,
+        recording: &Path,
+        speed: f64,
+    ) -> Daemon {
+        write_config(config, state_dir, socket, recording, speed, "");
+        Daemon::start(config, socket)
+    }
+
     /// Starts `sesc daemon --config config` and waits for its hello on `socket`.
     fn start(config: &Path, socket: &Path) -> Daemon {
         let mut daemon = daemon_command(config, Some("info"));
@@ -56,16 +68,20 @@ impl Daemon {
         Client::connect(&self.socket)
     }
 
+    /// A client subscribed to `state` once the daemon says `calibrating`.
+    fn calibrating(&self) -> Client {
+        let mut c = self.connect();
+        c.subscribe(&["state"]);
+        c.wait_for_state("calibrating");
+        c
+    }
+
     fn pid(&self) -> u32 {
         self.child.id()
     }
 
     fn signal(&self, sig: &str) {
-        let ok = Command::new("kill")
-            .args(["-s", sig, &self.child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(ok.success());
+        signal(&self.child, sig);
     }
 
     /// SIGTERM and wait (generously) for exit 0.
@@ -135,11 +151,8 @@ fn a_second_daemon_on_the_same_state_directory_refuses_and_changes_nothing() {
     let socket = dir.path().join("a.sock");
     let config = dir.path().join("a.toml");
     // real time: the session lasts a minute, long enough for three mistakes
-    write_config(&config, &state, &socket, &session, 1.0, "");
-    let daemon = Daemon::start(&config, &socket);
-    let mut c = daemon.connect();
-    c.subscribe(&["state"]);
-    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
+    let daemon = Daemon::replay(&config, &state, &socket, &session, 1.0);
+    let mut c = daemon.calibrating();
     let recordings = files_in(&state.join("recordings"));
     assert_eq!(recordings.len(), 1, "{recordings:?}");
 
@@ -223,9 +236,7 @@ fn health_data_gets_0750_and_0640_whatever_the_umask() {
     let config = dir.path().join("s.toml");
     write_config(&config, &state, &socket, &session, 4.0, "");
     let daemon = start_with_umask_000(&config, &socket);
-    let mut c = daemon.connect();
-    c.subscribe(&["state"]);
-    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
+    let c = daemon.calibrating();
     // the daemon is writing: the WAL and its index exist now
     let db = state.join("sescd.sqlite");
     let recordings = files_in(&state.join("recordings"));
@@ -334,9 +345,7 @@ fn retention_deletes_old_and_excess_recordings_never_the_current_one_and_keeps_t
         "max_age_days = 30\nmax_total_gb = 0.0001\n",
     );
     let daemon = Daemon::start(&config, &socket);
-    let mut c = daemon.connect();
-    c.subscribe(&["state"]);
-    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
+    let mut c = daemon.calibrating();
     let deadline = Instant::now() + Duration::from_secs(60);
     while old.exists() {
         assert!(
@@ -377,11 +386,8 @@ fn sesc_store_reads_while_the_daemon_runs_and_leaves_its_session_open() {
     let state = dir.path().join("state");
     let socket = dir.path().join("c.sock");
     let config = dir.path().join("c.toml");
-    write_config(&config, &state, &socket, &session, 1.0, "");
-    let daemon = Daemon::start(&config, &socket);
-    let mut c = daemon.connect();
-    c.subscribe(&["state"]);
-    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
+    let daemon = Daemon::replay(&config, &state, &socket, &session, 1.0);
+    let mut c = daemon.calibrating();
     // the session row is written by the store thread: wait for it
     let deadline = Instant::now() + Duration::from_secs(60);
     let listing = loop {
@@ -443,8 +449,7 @@ fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
     let fresh_state = dir.path().join("fresh");
     let socket = dir.path().join("f.sock");
     let config = dir.path().join("f.toml");
-    write_config(&config, &fresh_state, &socket, &second, 0.0, "");
-    let daemon = Daemon::start(&config, &socket);
+    let daemon = Daemon::replay(&config, &fresh_state, &socket, &second, 0.0);
     let (seen, postures) = calibrate(&daemon);
     assert!(
         seen.iter().any(|m| m["state"] == "identified"),
@@ -457,8 +462,7 @@ fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
     let state = dir.path().join("state");
     let socket = dir.path().join("k.sock");
     let config = dir.path().join("k.toml");
-    write_config(&config, &state, &socket, &first, 2.0, "");
-    let daemon = Daemon::start(&config, &socket);
+    let daemon = Daemon::replay(&config, &state, &socket, &first, 2.0);
     let mut c = daemon.connect();
     c.subscribe(&["state", "posture"]);
     c.wait_for(|m| m["type"] == "posture" && m["accepted"] == 4);
@@ -486,8 +490,7 @@ fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
 
     // restart on another recording of the same subject: the count resumes at k
     let config = dir.path().join("k2.toml");
-    write_config(&config, &state, &socket, &second, 0.0, "");
-    let daemon = Daemon::start(&config, &socket);
+    let daemon = Daemon::replay(&config, &state, &socket, &second, 0.0);
     let (seen, postures) = calibrate(&daemon);
     let calibrating = seen
         .iter()
@@ -531,8 +534,7 @@ fn a_calibration_stopped_by_sigterm_keeps_every_accepted_posture_and_resumes() {
     let state = dir.path().join("state");
     let socket = dir.path().join("t.sock");
     let config = dir.path().join("t.toml");
-    write_config(&config, &state, &socket, &first, 2.0, "");
-    let daemon = Daemon::start(&config, &socket);
+    let daemon = Daemon::replay(&config, &state, &socket, &first, 2.0);
     let mut c = daemon.connect();
     c.subscribe(&["state", "posture"]);
     let seen = c.wait_for(|m| m["type"] == "posture" && m["accepted"] == 3);
@@ -549,8 +551,7 @@ fn a_calibration_stopped_by_sigterm_keeps_every_accepted_posture_and_resumes() {
     assert!(k >= 3, "{k} stored, {seen:?}");
 
     let config = dir.path().join("t2.toml");
-    write_config(&config, &state, &socket, &second, 0.0, "");
-    let daemon = Daemon::start(&config, &socket);
+    let daemon = Daemon::replay(&config, &state, &socket, &second, 0.0);
     let (seen, postures) = calibrate(&daemon);
     assert_eq!(postures[0]["accepted"], json!(k + 1), "{:?}", postures[0]);
     assert!(seen.iter().any(|m| m["state"] == "identified"), "{seen:?}");
@@ -592,11 +593,8 @@ fn a_store_write_that_fails_is_counted_in_status_and_the_daemon_goes_on() {
     let state = dir.path().join("state");
     let socket = dir.path().join("e.sock");
     let config = dir.path().join("e.toml");
-    write_config(&config, &state, &socket, &calib, 1.0, "");
-    let daemon = Daemon::start(&config, &socket);
-    let mut c = daemon.connect();
-    c.subscribe(&["state"]);
-    c.wait_for(|m| m["type"] == "state" && m["state"] == "calibrating");
+    let daemon = Daemon::replay(&config, &state, &socket, &calib, 1.0);
+    let mut c = daemon.calibrating();
     // another process holds the write lock: the next posture's write waits out the busy
     // timeout and fails
     let db = state.join("sescd.sqlite");

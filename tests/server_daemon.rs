@@ -83,7 +83,7 @@ fn a_connect_close_flood_keeps_memory_bounded_and_the_good_client_gets_every_tic
         "RSS grew from {before} KiB to {after} KiB over 100000 connections"
     );
     let (seen, mut good) = good.join().unwrap();
-    assert_every_tick(&seen);
+    assert_every_tick(&seen, 300);
     assert_eq!(good.request(json!({"id": 2, "cmd": "status"}))["ok"], true);
 }
 
@@ -145,7 +145,7 @@ fn idle_connections_are_closed_and_one_user_cannot_take_every_place() {
         assert_eq!(busy.request(json!({"id": id, "cmd": "status"}))["ok"], true);
     }
     let (seen, mut good) = good.join().unwrap();
-    assert_every_tick(&seen);
+    assert_every_tick(&seen, 300);
     assert_eq!(good.request(json!({"id": 2, "cmd": "status"}))["ok"], true);
 }
 
@@ -201,7 +201,7 @@ fn a_slow_reader_loses_its_oldest_messages_and_stays_connected() {
     let (r, _) = slow.reply(2);
     assert_eq!(r["ok"], true, "{r}");
     let (seen, _) = good.join().unwrap();
-    assert_every_tick(&seen);
+    assert_every_tick(&seen, 300);
 }
 
 /// Every command that changes the daemon's state.
@@ -282,7 +282,7 @@ fn read_only_clients_are_refused_control_commands_and_the_token_grants_them() {
     // After the session (so the good client's ticks are the session's), the token's holder
     // may: every command reaches the pipeline (which may still say wrong_state).
     let (seen, _) = good.join().unwrap();
-    assert_every_tick(&seen);
+    assert_every_tick(&seen, 300);
     let r = c.request(json!({"id": 30, "cmd": "auth", "token": "correct-horse-battery-staple"}));
     assert_eq!(r["result"]["role"], "control", "{r}");
     for (id, mut cmd) in commands.into_iter().enumerate() {
@@ -360,7 +360,7 @@ fn another_user_can_read_but_not_control_and_has_room_when_ours_is_full() {
     let e = String::from_utf8_lossy(&out.stderr);
     assert!(e.contains("forbidden") && e.contains("uid 0"), "{e}");
     let (seen, _) = good.join().unwrap();
-    assert_every_tick(&seen);
+    assert_every_tick(&seen, 300);
 }
 
 #[test]

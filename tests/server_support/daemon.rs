@@ -166,10 +166,10 @@ impl Drop for Daemon {
     }
 }
 
-/// Checks that a good client got every tick of `com`: no `dropped`, times increasing, and the
+/// Checks that a good client got every tick of `com` (more than `min_ticks`): no `dropped`, times increasing, and the
 /// steps between them one 15 Hz tick (the simulated skeleton has a few stalls, which are gaps
 /// in the data, not in the delivery).
-pub fn assert_every_tick(seen: &[Value]) {
+pub fn assert_every_tick(seen: &[Value], min_ticks: usize) {
     assert!(
         !seen.iter().any(|m| m["type"] == "dropped"),
         "the good client lost messages"
@@ -179,7 +179,7 @@ pub fn assert_every_tick(seen: &[Value]) {
         .filter(|m| m["type"] == "com")
         .map(|m| m["t"].as_f64().unwrap())
         .collect();
-    assert!(ticks.len() > 300, "{} ticks", ticks.len());
+    assert!(ticks.len() > min_ticks, "{} ticks", ticks.len());
     let steps: Vec<i64> = ticks
         .windows(2)
         .map(|w| ((w[1] - w[0]) * 15.0).round() as i64)
@@ -191,6 +191,15 @@ pub fn assert_every_tick(seen: &[Value]) {
         "{consecutive} of {} steps are one tick",
         steps.len()
     );
+}
+
+/// `kill -s sig` to the process.
+pub fn signal(child: &Child, sig: &str) {
+    let ok = Command::new("kill")
+        .args(["-s", sig, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
 }
 
 /// A daemon's line-JSON client: connected once the daemon listens, its hello checked and kept;
