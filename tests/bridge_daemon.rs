@@ -8,6 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::json;
+use server_support::daemon::daemon_command;
 use server_support::TestClient;
 
 fn python3() -> bool {
@@ -42,10 +43,7 @@ fn a_nite_tracker_feeds_the_daemon_through_the_bridge() {
         ),
     )
     .unwrap();
-    let mut daemon = Command::new(env!("CARGO_BIN_EXE_sesc"))
-        .args(["daemon", "--config"])
-        .arg(&config)
-        .stdout(Stdio::null())
+    let mut daemon = daemon_command(&config, None)
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
@@ -148,11 +146,7 @@ impl BridgeDaemon {
         )
         .unwrap();
         let log = dir.path().join("daemon.log");
-        let child = Command::new(env!("CARGO_BIN_EXE_sesc"))
-            .args(["daemon", "--config"])
-            .arg(&config)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::null())
+        let child = daemon_command(&config, Some("info"))
             .stderr(std::fs::File::create(&log).unwrap())
             .spawn()
             .unwrap();
