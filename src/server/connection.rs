@@ -345,10 +345,12 @@ async fn connection(
         options: &options,
     };
     session.read_loop(rd, shutdown).await;
+    // The place is given back before the writer closes the socket: a client that has seen its
+    // connection end may connect again at once and find its place free.
+    drop(slot);
     drop(control_tx);
     let _ = (&mut writer.0).await;
     tracing::debug!("client {} disconnected", client.id);
-    drop(slot);
 }
 
 /// A connection as its reader sees it.
