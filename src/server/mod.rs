@@ -125,7 +125,7 @@ impl ServerConfig {
             if !(v.is_finite() && v > 0.0 && v < 86_400.0) {
                 return bad(
                     key,
-                    format!("{v} is not a duration in seconds (0 < s < 86400)"),
+                    format!("{v} is not a duration: must be more than 0 and less than 86400 s"),
                 );
             }
         }

@@ -28,7 +28,7 @@ pub use streaming::StreamingZeroPhase;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SignalError {
     /// The cut-off must be finite and in (0, sample_rate / 2).
-    #[error("Butterworth cut-off {cutoff_hz} Hz must be finite and in (0, {}) Hz for a sample rate of {sample_rate_hz} Hz", sample_rate_hz / 2.0)]
+    #[error("Butterworth cut-off {cutoff_hz} Hz must be more than 0 and less than {} Hz (half the sample rate of {sample_rate_hz} Hz)", sample_rate_hz / 2.0)]
     InvalidCutoff { cutoff_hz: f64, sample_rate_hz: f64 },
     /// A sample (or grid) rate must be finite and positive.
     #[error("rate {rate_hz} Hz must be finite and positive")]

@@ -71,7 +71,7 @@ impl BridgeSettings {
         if !(256..=16 * 1024 * 1024).contains(&self.max_line_bytes) {
             return Err(BridgeError::setting(
                 "bridge.max_line_bytes",
-                format!("{}: must be 256 ..= 16777216", self.max_line_bytes),
+                format!("{}: must be in 256..=16777216", self.max_line_bytes),
             ));
         }
         if self.max_clients == 0 {
