@@ -337,9 +337,14 @@ fn another_user_can_read_but_not_control_and_has_room_when_ours_is_full() {
     let refused = ctl(&daemon.socket, &["status"]);
     let e = String::from_utf8_lossy(&refused.stderr);
     assert!(e.contains("too many connections from uid 0"), "{e}");
+    // nobody runs a copy of the binary in the test's own 0755 directory: the build's target
+    // directory may sit under one only its owner can enter (a clone in a private temp dir).
+    let binary = dir.path().join("sesc");
+    std::fs::copy(env!("CARGO_BIN_EXE_sesc"), &binary).unwrap();
     let nobody = |args: &[&str]| {
         use std::os::unix::process::CommandExt;
-        sesc()
+        std::process::Command::new(&binary)
+            .env_remove("SESC_SOCKET")
             .arg("ctl")
             .arg("--socket")
             .arg(&daemon.socket)
