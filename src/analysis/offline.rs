@@ -67,6 +67,26 @@ impl<const N: usize> GridChannel<N> {
     }
 }
 
+/// What both offline paths start from: the camera pose (the header's, else the one given), the
+/// one filter design and the assembler; errors name the recording.
+fn prepare(
+    name: &str,
+    header: &Header,
+    signal: &SignalSettings,
+    camera: Option<CameraPose>,
+) -> Result<(CameraPose, Butterworth2, Assembler), ProcessError> {
+    let camera_pose = header
+        .camera
+        .pose_in_board
+        .or(camera)
+        .ok_or_else(|| ProcessError::NoCameraPose(name.to_string()))?;
+    let settings_error = |e: SignalError| ProcessError::Settings(name.to_string(), e.to_string());
+    let filter = signal.butterworth().map_err(settings_error)?;
+    let input = Assembler::new(signal, header.board.sensor_spacing_mm, Some(camera_pose))
+        .map_err(settings_error)?;
+    Ok((camera_pose, filter, input))
+}
+
 /// The reference: [`process_records`] as it was first written, every channel of the whole
 /// recording held and each run filtered at once with [`filtfilt_runs`]. It holds the session in
 /// memory (about 2.5 kB a tick); the tests check the streamed path against it.
@@ -77,15 +97,7 @@ pub fn process_records_whole_run(
     signal: &SignalSettings,
     camera: Option<CameraPose>,
 ) -> Result<ProcessedRecording, ProcessError> {
-    let camera_pose = header
-        .camera
-        .pose_in_board
-        .or(camera)
-        .ok_or_else(|| ProcessError::NoCameraPose(name.to_string()))?;
-    let settings_error = |e: SignalError| ProcessError::Settings(name.to_string(), e.to_string());
-    let filter = signal.butterworth().map_err(settings_error)?;
-    let mut input = Assembler::new(signal, header.board.sensor_spacing_mm, Some(camera_pose))
-        .map_err(settings_error)?;
+    let (camera_pose, filter, mut input) = prepare(name, &header, signal, camera)?;
     let mut marks = Vec::new();
     let mut counts = RecordCounts::default();
 
@@ -232,15 +244,7 @@ pub fn stream_records(
     camera: Option<CameraPose>,
     mut on_tick: impl FnMut(Tick),
 ) -> Result<RecordingSummary, ProcessError> {
-    let camera_pose = header
-        .camera
-        .pose_in_board
-        .or(camera)
-        .ok_or_else(|| ProcessError::NoCameraPose(name.to_string()))?;
-    let settings_error = |e: SignalError| ProcessError::Settings(name.to_string(), e.to_string());
-    let filter = signal.butterworth().map_err(settings_error)?;
-    let input = Assembler::new(signal, header.board.sensor_spacing_mm, Some(camera_pose))
-        .map_err(settings_error)?;
+    let (camera_pose, filter, input) = prepare(name, &header, signal, camera)?;
     let mut path = StreamedPath::new(input, filter, signal.rate_hz);
     let mut marks = Vec::new();
     let mut counts = RecordCounts::default();
