@@ -177,6 +177,11 @@ struct Writer {
     sessions: HashMap<SessionToken, i64>,
     /// Calibration tokens to the store's row ids.
     calibrations: HashMap<CalibrationToken, i64>,
+    /// Sessions and calibrations whose start could not be stored (the database locked by
+    /// another process, say): tried again at their next write, so a passing failure loses only
+    /// the writes made while it lasted, not the rest of the session or calibration.
+    unstarted_sessions: HashMap<SessionToken, (Option<String>, String, Option<String>)>,
+    unstarted_calibrations: HashMap<CalibrationToken, (String, String)>,
 }
 
 impl Writer {
@@ -186,6 +191,8 @@ impl Writer {
             errors,
             sessions: HashMap::new(),
             calibrations: HashMap::new(),
+            unstarted_sessions: HashMap::new(),
+            unstarted_calibrations: HashMap::new(),
         }
     }
 
@@ -212,26 +219,18 @@ impl Writer {
                 subject,
                 started_at,
                 recording,
-            } => match self.store.start_session(
-                subject.as_deref(),
-                &started_at,
-                recording.as_deref(),
-            ) {
-                Ok(id) => {
-                    tracing::info!(
-                        "session {id} started ({})",
-                        subject.as_deref().unwrap_or("no subject")
-                    );
-                    self.sessions.insert(token, id);
-                }
-                Err(e) => self.failed("session not stored", e),
-            },
+            } => self.start_session(token, subject, started_at, recording),
             StoreCommand::EndSession {
                 token,
                 ended_at,
                 summary,
             } => {
-                // A session whose start failed to store has no row to end (already counted).
+                if let Some((subject, started_at, recording)) =
+                    self.unstarted_sessions.remove(&token)
+                {
+                    self.start_session(token, subject, started_at, recording);
+                }
+                // A session whose start could not be stored even now has no row to end (counted).
                 let Some(id) = self.sessions.remove(&token) else {
                     return;
                 };
@@ -263,13 +262,7 @@ impl Writer {
                 token,
                 subject,
                 started_at,
-            } => match self.store.start_calibration(&subject, &started_at) {
-                Ok(id) => {
-                    tracing::info!("calibration {id} of {subject} started");
-                    self.calibrations.insert(token, id);
-                }
-                Err(e) => self.failed("calibration not stored", e),
-            },
+            } => self.start_calibration(token, subject, started_at),
             StoreCommand::AdoptCalibration { token, id } => {
                 tracing::info!("calibration {id} resumed");
                 self.calibrations.insert(token, id);
@@ -279,6 +272,9 @@ impl Writer {
                 index,
                 posture,
             } => {
+                if let Some((subject, started_at)) = self.unstarted_calibrations.remove(&token) {
+                    self.start_calibration(token, subject, started_at);
+                }
                 let Some(&id) = self.calibrations.get(&token) else {
                     return;
                 };
@@ -287,6 +283,9 @@ impl Writer {
                 }
             }
             StoreCommand::EndCalibration { token, outcome } => {
+                if let Some((subject, started_at)) = self.unstarted_calibrations.remove(&token) {
+                    self.start_calibration(token, subject, started_at);
+                }
                 let Some(id) = self.calibrations.remove(&token) else {
                     return;
                 };
@@ -294,6 +293,49 @@ impl Writer {
                     Ok(()) => tracing::info!("calibration {id} ended: {outcome}"),
                     Err(e) => self.failed("calibration end not stored", e),
                 }
+            }
+        }
+    }
+
+    fn start_session(
+        &mut self,
+        token: SessionToken,
+        subject: Option<String>,
+        started_at: String,
+        recording: Option<String>,
+    ) {
+        match self
+            .store
+            .start_session(subject.as_deref(), &started_at, recording.as_deref())
+        {
+            Ok(id) => {
+                tracing::info!(
+                    "session {id} started ({})",
+                    subject.as_deref().unwrap_or("no subject")
+                );
+                self.sessions.insert(token, id);
+            }
+            Err(e) => {
+                self.failed("session not stored (tried again at its end)", e);
+                self.unstarted_sessions
+                    .insert(token, (subject, started_at, recording));
+            }
+        }
+    }
+
+    fn start_calibration(&mut self, token: CalibrationToken, subject: String, started_at: String) {
+        match self.store.start_calibration(&subject, &started_at) {
+            Ok(id) => {
+                tracing::info!("calibration {id} of {subject} started");
+                self.calibrations.insert(token, id);
+            }
+            Err(e) => {
+                self.failed(
+                    "calibration not stored (tried again at its next posture)",
+                    e,
+                );
+                self.unstarted_calibrations
+                    .insert(token, (subject, started_at));
             }
         }
     }
