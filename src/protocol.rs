@@ -256,7 +256,35 @@ pub enum Command {
     StopRecording,
     /// Zero the Balance Board from a 2 s average of the empty board.
     Tare,
+    /// Add a subject to the store (refused when the id exists). Height and mass are what the
+    /// literature tables scale by, sex chooses de Leva's table; each optional, each checked
+    /// against [`SUBJECT_HEIGHT_RANGE_M`] / [`SUBJECT_MASS_RANGE_KG`].
+    CreateSubject {
+        subject: crate::subject_id::SubjectId,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        height_m: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        mass_kg: Option<f64>,
+        /// `f` or `m`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        sex: Option<String>,
+    },
+    /// Delete a subject and everything stored about them: identifications, sessions,
+    /// calibrations and the recordings those name (health data: nothing is kept). Refused for
+    /// the subject the daemon has selected.
+    DeleteSubject {
+        subject: crate::subject_id::SubjectId,
+    },
+    /// The subject's stored identifications, oldest first, the one in use marked.
+    Identifications {
+        subject: crate::subject_id::SubjectId,
+    },
 }
+
+/// Heights a subject may be given: beyond them a typing slip is far likelier than a person.
+pub const SUBJECT_HEIGHT_RANGE_M: std::ops::RangeInclusive<f64> = 0.5..=2.5;
+/// Masses a subject may be given (the Balance Board's own limit is 150 kg).
+pub const SUBJECT_MASS_RANGE_KG: std::ops::RangeInclusive<f64> = 10.0..=300.0;
 
 /// Every request's name, without its arguments: the one table of names (`sesc ctl` offers these,
 /// the server tells an unknown command from a bad argument with it).
@@ -275,6 +303,9 @@ pub enum CommandName {
     StartRecording,
     StopRecording,
     Tare,
+    CreateSubject,
+    DeleteSubject,
+    Identifications,
 }
 
 /// What a request takes besides its name.
@@ -288,7 +319,7 @@ pub enum Argument {
 }
 
 impl CommandName {
-    pub const ALL: [CommandName; 12] = [
+    pub const ALL: [CommandName; 15] = [
         CommandName::Subscribe,
         CommandName::Unsubscribe,
         CommandName::Auth,
@@ -301,6 +332,9 @@ impl CommandName {
         CommandName::StartRecording,
         CommandName::StopRecording,
         CommandName::Tare,
+        CommandName::CreateSubject,
+        CommandName::DeleteSubject,
+        CommandName::Identifications,
     ];
 
     /// The wire name (`start_calibration`).
@@ -318,6 +352,9 @@ impl CommandName {
             CommandName::StartRecording => "start_recording",
             CommandName::StopRecording => "stop_recording",
             CommandName::Tare => "tare",
+            CommandName::CreateSubject => "create_subject",
+            CommandName::DeleteSubject => "delete_subject",
+            CommandName::Identifications => "identifications",
         }
     }
 
@@ -331,7 +368,8 @@ impl CommandName {
             CommandName::Subscribe
             | CommandName::Unsubscribe
             | CommandName::Auth
-            | CommandName::Status => false,
+            | CommandName::Status
+            | CommandName::Identifications => false,
             CommandName::StartCalibration
             | CommandName::CancelCalibration
             | CommandName::RestartCalibration
@@ -339,7 +377,9 @@ impl CommandName {
             | CommandName::SetModel
             | CommandName::StartRecording
             | CommandName::StopRecording
-            | CommandName::Tare => true,
+            | CommandName::Tare
+            | CommandName::CreateSubject
+            | CommandName::DeleteSubject => true,
         }
     }
 
@@ -347,7 +387,10 @@ impl CommandName {
         match self {
             CommandName::Subscribe | CommandName::Unsubscribe => Argument::Streams,
             CommandName::Auth => Argument::Text("token"),
-            CommandName::SelectSubject => Argument::Text("subject"),
+            CommandName::SelectSubject
+            | CommandName::CreateSubject
+            | CommandName::DeleteSubject
+            | CommandName::Identifications => Argument::Text("subject"),
             CommandName::SetModel => Argument::Text("model"),
             CommandName::Status
             | CommandName::StartCalibration
@@ -374,6 +417,13 @@ impl CommandName {
             CommandName::StartRecording => "record until stop_recording",
             CommandName::StopRecording => "close the recording started on demand",
             CommandName::Tare => "zero the Balance Board (it must be empty for 2 s)",
+            CommandName::CreateSubject => {
+                "ARG: the new subject's id (height_m, mass_kg, sex: over the socket or the web API)"
+            }
+            CommandName::DeleteSubject => {
+                "ARG: the subject's id; deletes their profiles, sessions and recordings"
+            }
+            CommandName::Identifications => "ARG: the subject's id: their stored identifications",
         }
     }
 }
@@ -391,6 +441,9 @@ impl Command {
             Command::StartRecording => CommandName::StartRecording,
             Command::StopRecording => CommandName::StopRecording,
             Command::Tare => CommandName::Tare,
+            Command::CreateSubject { .. } => CommandName::CreateSubject,
+            Command::DeleteSubject { .. } => CommandName::DeleteSubject,
+            Command::Identifications { .. } => CommandName::Identifications,
         }
     }
 }
@@ -458,13 +511,23 @@ fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> Pr
                 ))
             }
         },
+        Argument::Text(_) if name == CommandName::CreateSubject => create_subject_error(obj)
+            .unwrap_or_else(|| bad(format!("{cmd}: arguments not understood"))),
         Argument::Text(key) => match obj.get(key).and_then(Value::as_str) {
             None => bad(format!("{cmd}: field \"{key}\" (a string) is missing")),
             Some(v) if name == CommandName::SetModel => bad(format!(
                 "set_model: unknown model \"{v}\"; models are {}",
                 names(&settable_models(), Model::name)
             )),
-            Some(v) if name == CommandName::SelectSubject => {
+            Some(v)
+                if matches!(
+                    name,
+                    CommandName::SelectSubject
+                        | CommandName::CreateSubject
+                        | CommandName::DeleteSubject
+                        | CommandName::Identifications
+                ) =>
+            {
                 match crate::subject_id::SubjectId::parse(v) {
                     Err(e) => bad(format!("{cmd}: {e}")),
                     Ok(_) => bad(format!("{cmd}: arguments not understood")),
@@ -474,6 +537,79 @@ fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> Pr
         },
         Argument::None => bad(format!("{cmd}: arguments not understood")),
     }
+}
+
+/// Why `create_subject`'s fields do not deserialise, naming the first bad field.
+fn create_subject_error(obj: &serde_json::Map<String, Value>) -> Option<ProtocolError> {
+    let bad = |m: String| {
+        Some(ProtocolError::new(
+            "bad_argument",
+            format!("create_subject: {m}"),
+        ))
+    };
+    match obj.get("subject") {
+        Some(Value::String(v)) => {
+            if let Err(e) = crate::subject_id::SubjectId::parse(v) {
+                return bad(e.to_string());
+            }
+        }
+        Some(other) => return bad(format!("field \"subject\" must be a string, not {other}")),
+        None => return bad("field \"subject\" (a string) is missing".into()),
+    }
+    for key in ["height_m", "mass_kg"] {
+        match obj.get(key) {
+            None | Some(Value::Null) | Some(Value::Number(_)) => {}
+            Some(other) => return bad(format!("field \"{key}\" must be a number, not {other}")),
+        }
+    }
+    match obj.get("sex") {
+        None | Some(Value::Null) | Some(Value::String(_)) => {}
+        Some(other) => return bad(format!("field \"sex\" must be \"f\" or \"m\", not {other}")),
+    }
+    let known = ["cmd", "subject", "height_m", "mass_kg", "sex"];
+    if let Some(k) = obj.keys().find(|k| !known.contains(&k.as_str())) {
+        return bad(format!(
+            "unknown field \"{k}\"; the fields are subject, height_m, mass_kg, sex"
+        ));
+    }
+    None
+}
+
+/// The first of a new subject's body fields out of range, as an error naming it.
+fn check_subject_body(
+    height_m: Option<f64>,
+    mass_kg: Option<f64>,
+    sex: Option<&str>,
+) -> Result<(), ProtocolError> {
+    let out_of = |key: &str, v: f64, r: &std::ops::RangeInclusive<f64>, unit: &str| {
+        ProtocolError::new(
+            "bad_argument",
+            format!(
+                "create_subject: field \"{key}\" is {v} {unit}, outside {}–{} {unit}",
+                r.start(),
+                r.end()
+            ),
+        )
+    };
+    if let Some(h) = height_m {
+        if !SUBJECT_HEIGHT_RANGE_M.contains(&h) {
+            return Err(out_of("height_m", h, &SUBJECT_HEIGHT_RANGE_M, "m"));
+        }
+    }
+    if let Some(m) = mass_kg {
+        if !SUBJECT_MASS_RANGE_KG.contains(&m) {
+            return Err(out_of("mass_kg", m, &SUBJECT_MASS_RANGE_KG, "kg"));
+        }
+    }
+    if let Some(s) = sex {
+        if s != "f" && s != "m" {
+            return Err(ProtocolError::new(
+                "bad_argument",
+                format!("create_subject: field \"sex\" is {s:?}; it is \"f\" or \"m\""),
+            ));
+        }
+    }
+    Ok(())
 }
 
 impl Request {
@@ -491,6 +627,12 @@ impl Request {
                     ),
                 ))
             }
+            Request::Command(Command::CreateSubject {
+                height_m,
+                mass_kg,
+                sex,
+                ..
+            }) => check_subject_body(*height_m, *mass_kg, sex.as_deref()).map(|()| self),
             _ => Ok(self),
         }
     }
@@ -535,6 +677,13 @@ impl Request {
         name: CommandName,
         obj: serde_json::Map<String, Value>,
     ) -> Result<Request, ProtocolError> {
+        // serde ignores unknown fields: a misspelt "height" must not create a subject without
+        // their height.
+        if name == CommandName::CreateSubject {
+            if let Some(e) = create_subject_error(&obj) {
+                return Err(e);
+            }
+        }
         match serde_json::from_value::<Request>(Value::Object(obj.clone())) {
             Ok(r) => r.validate(),
             Err(_) => Err(argument_error(name, &obj)),
@@ -669,6 +818,54 @@ mod tests {
             "select_subject: subject id \"p01\\nINFO sesc: forged\": character 4 is '\\n' \
              (U+000A); allowed are ASCII letters, digits, '-', '_' and '.'"
         );
+    }
+
+    #[test]
+    fn create_subject_checks_each_field_by_name() {
+        let (_, r) = parse_request(
+            r#"{"id":1,"cmd":"create_subject","subject":"p017","height_m":1.75,"mass_kg":70.5,"sex":"f"}"#,
+        );
+        assert_eq!(
+            r,
+            Ok(Request::Command(Command::CreateSubject {
+                subject: crate::subject_id::SubjectId::parse("p017").unwrap(),
+                height_m: Some(1.75),
+                mass_kg: Some(70.5),
+                sex: Some("f".into()),
+            }))
+        );
+        let message = |line: &str| parse_request(line).1.unwrap_err().message;
+        assert_eq!(
+            message(r#"{"cmd":"create_subject","subject":"p017","height_m":175}"#),
+            "create_subject: field \"height_m\" is 175 m, outside 0.5–2.5 m"
+        );
+        assert_eq!(
+            message(r#"{"cmd":"create_subject","subject":"p017","mass_kg":-3}"#),
+            "create_subject: field \"mass_kg\" is -3 kg, outside 10–300 kg"
+        );
+        assert_eq!(
+            message(r#"{"cmd":"create_subject","subject":"p017","height_m":"tall"}"#),
+            "create_subject: field \"height_m\" must be a number, not \"tall\""
+        );
+        assert_eq!(
+            message(r#"{"cmd":"create_subject","subject":"p017","sex":"x"}"#),
+            "create_subject: field \"sex\" is \"x\"; it is \"f\" or \"m\""
+        );
+        // a misspelt field is refused, not ignored
+        assert_eq!(
+            message(r#"{"cmd":"create_subject","subject":"p017","height":1.7}"#),
+            "create_subject: unknown field \"height\"; the fields are subject, height_m, \
+             mass_kg, sex"
+        );
+        assert!(message(r#"{"cmd":"create_subject","subject":"../etc"}"#)
+            .starts_with("create_subject: subject id \"../etc\""),);
+        assert_eq!(
+            message(r#"{"cmd":"create_subject"}"#),
+            "create_subject: field \"subject\" (a string) is missing"
+        );
+        assert!(CommandName::CreateSubject.changes_state());
+        assert!(CommandName::DeleteSubject.changes_state());
+        assert!(!CommandName::Identifications.changes_state());
     }
 
     #[test]

@@ -560,3 +560,291 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         "return window.sescDashboard.connected && document.getElementById('connection').textContent.startsWith('connected');",
     );
 }
+
+/// `path` through the API with the token (and a JSON body when given).
+fn api(addr: SocketAddr, method: &str, path: &str, body: Option<&Value>) -> web_support::Response {
+    let host = addr.to_string();
+    let auth = bearer();
+    let mut headers = vec![("Host", host.as_str()), ("Authorization", auth.as_str())];
+    let text = body.map(|b| b.to_string()).unwrap_or_default();
+    if body.is_some() {
+        headers.push(("Content-Type", "application/json"));
+    }
+    web_support::http(addr, method, path, &headers, text.as_bytes())
+}
+
+#[test]
+fn the_subjects_and_history_views_in_a_real_browser() {
+    if !chromium_or_skip("the_subjects_and_history_views_in_a_real_browser") {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // a short session of sim-1 replayed as fast as possible, recorded by the daemon
+    let recording = simulate(dir.path(), "short.jsonl", 3, 1, 6);
+    let source = format!(
+        "kind = \"replay\"\nreplay_path = {recording:?}\nspeed = 0.0\n[recording]\nsessions = true"
+    );
+    let mut d = WebDaemon::start(dir.path(), &source, &format!("token = \"{TOKEN}\""));
+
+    // the REST routes refuse what they must, naming the field or the reason
+    let r = api(
+        d.addr,
+        "POST",
+        "/api/v1/subjects",
+        Some(&json!({"subject": "p900", "height_m": 18.0})),
+    );
+    assert_eq!(r.status, 400, "{}", r.text());
+    assert_eq!(
+        r.json()["error"]["message"],
+        "create_subject: field \"height_m\" is 18 m, outside 0.5–2.5 m"
+    );
+    let host = d.addr.to_string();
+    let r = web_support::http(
+        d.addr,
+        "POST",
+        "/api/v1/subjects",
+        &[
+            ("Host", host.as_str()),
+            ("Content-Type", "application/json"),
+        ],
+        br#"{"subject":"p901"}"#,
+    );
+    assert_eq!(r.status, 401, "a change without the token: {}", r.text());
+    let r = api(d.addr, "DELETE", "/api/v1/subjects/nobody", None);
+    assert_eq!(r.status, 400, "{}", r.text());
+    assert!(
+        r.json()["error"]["message"]
+            .as_str()
+            .unwrap()
+            .ends_with("no subject \"nobody\""),
+        "{}",
+        r.text()
+    );
+
+    let browser = Browser::start();
+    browser.goto(&d.url(&format!("/#token={TOKEN}")));
+    browser.wait_until(
+        "the page to connect",
+        Duration::from_secs(20),
+        "return window.sescDashboard.connected && window.sescDashboard.role === 'control';",
+    );
+
+    // a subject created in the page
+    browser.click("nav button[data-view='subjects']");
+    browser.eval(
+        "document.getElementById('new-subject-id').value = 'p900';
+         document.getElementById('new-subject-height').value = '1.81';
+         document.getElementById('new-subject-mass').value = '76.5';
+         document.getElementById('new-subject-sex').value = 'm';
+         return null;",
+    );
+    browser.click("#create-subject");
+    browser.wait_until(
+        "the new subject in the list",
+        Duration::from_secs(10),
+        "return !!document.querySelector('#subject-list tr[data-subject=\"p900\"]');",
+    );
+    assert_eq!(browser.text("#subject-result"), "p900 created");
+    // the same id again: refused, and the page says why
+    browser.eval("document.getElementById('new-subject-id').value = 'p900'; return null;");
+    browser.click("#create-subject");
+    browser.wait_until(
+        "the refusal of a second p900",
+        Duration::from_secs(10),
+        "return document.getElementById('subject-result').textContent.includes('exists already');",
+    );
+
+    // the history: the replayed session, ended, opens its plot from its recording
+    browser.click("nav button[data-view='history']");
+    browser.wait_until(
+        "the ended session with its recording",
+        Duration::from_secs(60),
+        "const b = document.querySelector('#session-list button.open-session');
+         if (b) return true;
+         document.getElementById('history-subject').dispatchEvent(new Event('change'));
+         return false;",
+    );
+    let session: i64 = browser
+        .eval("return Number(document.querySelector('#session-list button.open-session').closest('tr').dataset.session);")
+        .as_i64()
+        .unwrap();
+    browser.click("#session-list button.open-session");
+    browser.wait_until(
+        "the session's series drawn",
+        Duration::from_secs(30),
+        "return !!window.sescDashboard.sessionSeries && window.sescDashboard.sessionPointsDrawn > 0;",
+    );
+    let series = browser.eval("return window.sescDashboard.sessionSeries;");
+    assert_eq!(series["session"], json!(session));
+    assert_eq!(series["subject"], "sim-1");
+    let ticks = series["ticks"].as_u64().unwrap();
+    let points = series["t_s"].as_array().unwrap().len() as u64;
+    assert!(ticks > 100, "{ticks} ticks");
+    assert!(points <= 1200 && points > 0, "{points} points");
+    // the CoP of a person standing on the board is under them
+    let cop = series["cop_board_mm"].as_array().unwrap();
+    let loaded = cop.iter().filter(|p| p.is_array()).count();
+    assert!(
+        loaded * 2 > cop.len(),
+        "{loaded} of {} with a CoP",
+        cop.len()
+    );
+    // the report is `sesc report SESSION_ID`'s, and the page frames it
+    let report = api(
+        d.addr,
+        "GET",
+        &format!("/api/v1/sessions/{session}/report"),
+        None,
+    );
+    assert_eq!(report.status, 200, "{}", report.text());
+    assert!(report
+        .text()
+        .contains(&format!("<p id=\"session\">Session {session} of the store")));
+    assert!(report
+        .header("content-security-policy")
+        .unwrap()
+        .contains("frame-ancestors 'self'"));
+    let src = browser.eval("return document.getElementById('session-report').getAttribute('src');");
+    assert!(
+        src.as_str()
+            .unwrap()
+            .starts_with(&format!("/api/v1/sessions/{session}/report")),
+        "{src}"
+    );
+    browser.screenshot(&screenshot_dir().join("history.png"));
+    let r = api(d.addr, "GET", "/api/v1/sessions/99999/series", None);
+    assert_eq!(r.status, 404, "{}", r.text());
+
+    // the daemon restarts: the page reconnects by itself, and p900 is still there
+    d.restart(|| {
+        browser.wait_until(
+            "the page to say it reconnects",
+            Duration::from_secs(10),
+            "return !window.sescDashboard.connected && \
+             document.getElementById('state').textContent === 'Reconnecting…';",
+        );
+    });
+    browser.wait_until(
+        "the page to reconnect",
+        Duration::from_secs(20),
+        "return window.sescDashboard.connected && window.sescDashboard.role === 'control';",
+    );
+    browser.click("nav button[data-view='subjects']");
+    browser.wait_until(
+        "p900 after the restart",
+        Duration::from_secs(10),
+        "return !!document.querySelector('#subject-list tr[data-subject=\"p900\"]');",
+    );
+    let row = browser.text("#subject-list tr[data-subject=\"p900\"]");
+    assert!(row.contains("1.81") && row.contains("76.5"), "{row}");
+
+    // select it: the banner names it; deleting the selected subject is refused
+    browser.click("#subject-list tr[data-subject=\"p900\"] button.select-subject");
+    browser.wait_until(
+        "p900 selected",
+        Duration::from_secs(10),
+        "return document.getElementById('subject').textContent === 'p900';",
+    );
+    browser.click("#subject-list tr[data-subject=\"p900\"] button.delete-subject");
+    assert_eq!(
+        browser.eval("return document.getElementById('delete-confirm').hidden;"),
+        json!(false),
+        "delete asks first"
+    );
+    browser.screenshot(&screenshot_dir().join("subjects.png"));
+    browser.click("#delete-yes");
+    browser.wait_until(
+        "the refusal to delete the selected subject",
+        Duration::from_secs(10),
+        "return document.getElementById('subject-result').textContent.includes('selected now');",
+    );
+    // sim-1's identifications, the one in use marked (or none yet, said so)
+    browser.click("#subject-list tr[data-subject=\"sim-1\"] button.show-identifications");
+    browser.wait_until(
+        "sim-1's identifications",
+        Duration::from_secs(10),
+        "return !document.getElementById('identifications').hidden;",
+    );
+    let listed = api(
+        d.addr,
+        "GET",
+        "/api/v1/subjects/sim-1/identifications",
+        None,
+    )
+    .json();
+    let n = listed["identifications"].as_array().unwrap().len();
+    let in_use =
+        browser.eval("return document.querySelectorAll('#identification-list tr.in-use').length;");
+    assert_eq!(in_use, json!(if n > 0 { 1 } else { 0 }), "{listed}");
+
+    // select sim-1, then p900 goes: asked twice, then gone from the page and the store
+    browser.click("#subject-list tr[data-subject=\"sim-1\"] button.select-subject");
+    browser.wait_until(
+        "sim-1 selected",
+        Duration::from_secs(10),
+        "return document.getElementById('subject').textContent === 'sim-1';",
+    );
+    browser.click("#subject-list tr[data-subject=\"p900\"] button.delete-subject");
+    browser.click("#delete-no");
+    assert!(
+        browser.eval("return !!document.querySelector('#subject-list tr[data-subject=\"p900\"]');")
+            == json!(true)
+    );
+    browser.click("#subject-list tr[data-subject=\"p900\"] button.delete-subject");
+    browser.click("#delete-yes");
+    browser.wait_until(
+        "p900 deleted",
+        Duration::from_secs(10),
+        "return document.getElementById('subject-result').textContent.startsWith('p900 deleted') && \
+         !document.querySelector('#subject-list tr[data-subject=\"p900\"]');",
+    );
+    let subjects = api(d.addr, "GET", "/api/v1/subjects", None).json();
+    assert!(
+        !subjects["subjects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s["id"] == "p900"),
+        "{subjects}"
+    );
+
+    // no console errors but Chromium's notes of the two refusals provoked above (a second
+    // p900: 400; deleting the selected subject: 409)
+    let expected = |m: &str| {
+        (m.contains("/api/v1/subjects - ") && m.contains("status of 400"))
+            || (m.contains("/api/v1/subjects/p900 - ") && m.contains("status of 409"))
+    };
+    let severe: Vec<_> = browser
+        .console()
+        .into_iter()
+        .filter(|(level, m)| level == "SEVERE" && !expected(m))
+        .collect();
+    assert!(severe.is_empty(), "console errors: {severe:?}");
+    assert_eq!(
+        browser.eval("return window.sescDashboard.errors;"),
+        json!([])
+    );
+    drop(d);
+
+    // a source without a board: the banner says so instead of showing frozen numbers
+    let no_board_dir = dir.path().join("no-board");
+    std::fs::create_dir(&no_board_dir).unwrap();
+    let text = std::fs::read_to_string(&recording).unwrap();
+    let skeleton_only: String = text
+        .lines()
+        .filter(|l| !l.contains("\"type\":\"board\""))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(skeleton_only.len() < text.len(), "no board records removed");
+    let skeletons = no_board_dir.join("skeletons.jsonl");
+    std::fs::write(&skeletons, skeleton_only).unwrap();
+    let source = format!("kind = \"replay\"\nreplay_path = {skeletons:?}\nspeed = 1.0");
+    let d = WebDaemon::start(&no_board_dir, &source, &format!("token = \"{TOKEN}\""));
+    browser.goto(&d.url(&format!("/#token={TOKEN}")));
+    browser.wait_until(
+        "the banner to say no board",
+        Duration::from_secs(20),
+        "return window.sescDashboard.connected && document.getElementById('presence').textContent === 'no board';",
+    );
+    browser.screenshot(&screenshot_dir().join("no-board.png"));
+}

@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use sesc::daemon::run::{load_config, run, Overrides};
+use std::sync::Arc;
+
+use sesc::daemon::run::{load_config, run_with_report, Overrides};
 
 use super::CliResult;
 
@@ -41,7 +43,13 @@ impl DaemonArgs {
 }
 
 pub fn run_daemon(args: DaemonArgs) -> CliResult<()> {
-    run(args.config.as_deref(), &args.overrides())?;
+    // The dashboard's session reports are `sesc report`'s, on this daemon's store.
+    let config = args.config.clone();
+    let state_dir = args.state_dir.clone();
+    let report: sesc::web::routes::ReportFn = Arc::new(move |session| {
+        super::report::session_html(session, config.as_deref(), state_dir.as_deref())
+    });
+    run_with_report(args.config.as_deref(), &args.overrides(), Some(report))?;
     Ok(())
 }
 

@@ -195,8 +195,51 @@ fn statokinesigram(s: &Stabilogram) -> String {
 }
 
 pub fn run(args: Args) -> CliResult<()> {
+    let (html, recording) = render(&args)?;
+    std::fs::write(&args.output, html).map_err(|e| format!("{}: {e}", args.output.display()))?;
+    eprintln!(
+        "{}: report written to {}",
+        recording.display(),
+        args.output.display()
+    );
+    if let Some(pdf) = &args.pdf {
+        print_pdf(&args.output, pdf)?;
+        eprintln!("{}: PDF written to {}", recording.display(), pdf.display());
+    }
+    Ok(())
+}
+
+/// The report of a store session, for the daemon's dashboard
+/// (`GET /api/v1/sessions/{id}/report`): what `sesc report SESSION_ID --config … --state-dir …`
+/// writes.
+pub fn session_html(
+    session_id: i64,
+    config: Option<&Path>,
+    state_dir: Option<&Path>,
+) -> Result<String, String> {
+    let args = Args {
+        input: session_id.to_string(),
+        from_s: None,
+        to_s: None,
+        profile: None,
+        model: None,
+        force: false,
+        output: PathBuf::new(),
+        pdf: None,
+        state_dir: state_dir.map(Path::to_path_buf),
+        settings: SettingsArgs {
+            config: config.map(Path::to_path_buf),
+        },
+    };
+    render(&args)
+        .map(|(html, _)| html)
+        .map_err(|e| e.to_string())
+}
+
+/// The report's HTML and the recording it reports.
+fn render(args: &Args) -> CliResult<(String, PathBuf)> {
     let settings = args.settings.load()?;
-    let source = resolve(&args)?;
+    let source = resolve(args)?;
     let recording = source.recording.clone();
     let profile: Option<(sesc::Profile, PathBuf)> = match (&args.profile, &source.profile) {
         (Some(path), _) => Some((sesc::Profile::read(path)?, path.clone())),
@@ -350,20 +393,10 @@ pub fn run(args: Args) -> CliResult<()> {
         html.push_str("</table>");
     }
     if let Some(history) = &source.history {
-        html.push_str(&trend_section(history, &cop_metrics, &args));
+        html.push_str(&trend_section(history, &cop_metrics, args));
     }
     html.push_str("<p>Definitions, units and sources: docs/posturography.md.</p></body></html>\n");
-    std::fs::write(&args.output, html).map_err(|e| format!("{}: {e}", args.output.display()))?;
-    eprintln!(
-        "{}: report written to {}",
-        recording.display(),
-        args.output.display()
-    );
-    if let Some(pdf) = &args.pdf {
-        print_pdf(&args.output, pdf)?;
-        eprintln!("{}: PDF written to {}", recording.display(), pdf.display());
-    }
-    Ok(())
+    Ok((html, recording))
 }
 
 /// (t, CoM x mm, CoP x mm) per tick with a CoM in the window.

@@ -668,7 +668,93 @@ model {}), mean CoM ({:.1}, {:.1}) mm, CoP path {:.0} mm",
                     })
                 }
             },
+            Command::CreateSubject {
+                subject,
+                height_m,
+                mass_kg,
+                sex,
+            } => {
+                let mut record = SubjectRecord::new(subject.as_str());
+                record.height_m = *height_m;
+                record.mass_kg = *mass_kg;
+                record.sex = match sex.as_deref() {
+                    Some("f") => Some(crate::recording::Sex::Female),
+                    Some("m") => Some(crate::recording::Sex::Male),
+                    _ => None,
+                };
+                let store = self.store_for(cmd)?;
+                match store.ask(|reply| StoreCommand::CreateSubject {
+                    record: record.clone(),
+                    reply,
+                }) {
+                    Some(Ok(())) => {}
+                    Some(Err(e)) => return Err(store_error(e)),
+                    None => return Err(store_stopped()),
+                }
+                let created = store
+                    .load_subject(subject.as_str())
+                    .record
+                    .unwrap_or(record);
+                Ok(Reply::Store(json!({ "subject": created.to_json() })))
+            }
+            Command::DeleteSubject { subject } => {
+                if self.machine.subject() == Some(subject.as_str()) {
+                    return Err(ProtocolError::new(
+                        "wrong_state",
+                        format!(
+                            "delete_subject: {subject} is the subject selected now; select \
+                             another first"
+                        ),
+                    ));
+                }
+                let recording_dir = self.config.recording_dir();
+                let store = self.store_for(cmd)?;
+                let gone = match store.ask(|reply| StoreCommand::DeleteSubject {
+                    id: subject.to_string(),
+                    recording_dir,
+                    reply,
+                }) {
+                    Some(Ok(gone)) => gone,
+                    Some(Err(e)) => return Err(store_error(e)),
+                    None => return Err(store_stopped()),
+                };
+                Ok(Reply::Store(json!({
+                    "deleted": subject.as_str(),
+                    "identifications": gone.rows.identifications,
+                    "sessions": gone.rows.sessions,
+                    "calibrations": gone.rows.calibrations,
+                    "recordings_deleted": gone.files_deleted,
+                    "recordings_left": gone.files_left,
+                })))
+            }
+            Command::Identifications { subject } => {
+                let store = self.store_for(cmd)?;
+                match store.ask(|reply| StoreCommand::Identifications {
+                    id: subject.to_string(),
+                    reply,
+                }) {
+                    Some(Ok(list)) => Ok(Reply::Store(crate::store::identifications_json(
+                        subject.as_str(),
+                        &list,
+                    ))),
+                    Some(Err(e)) => Err(store_error(e)),
+                    None => Err(store_stopped()),
+                }
+            }
         }
+    }
+
+    /// The store thread, or the error a store command gets from a daemon running without one.
+    fn store_for(&self, cmd: &Command) -> Result<&StoreThread, ProtocolError> {
+        self.store.as_ref().ok_or_else(|| {
+            ProtocolError::new(
+                "internal",
+                format!(
+                    "{}: the daemon runs without its store (see its log)",
+                    cmd.name().name()
+                ),
+            )
+        })
     }
 
     /// A command the state machine answers; its effects are applied.
@@ -802,4 +888,21 @@ fn log_milestone(m: &ServerMessage) {
         ),
         _ => {}
     }
+}
+
+/// A store refusal as a reply: what the client got wrong is `bad_argument`, the rest `internal`.
+fn store_error(e: crate::store::StoreError) -> ProtocolError {
+    use crate::store::StoreError as E;
+    let code = match &e {
+        E::NoSuchSubject { .. } | E::SubjectExists { .. } | E::Invalid { .. } => "bad_argument",
+        _ => "internal",
+    };
+    ProtocolError::new(code, e.to_string())
+}
+
+fn store_stopped() -> ProtocolError {
+    ProtocolError::new(
+        "internal",
+        "the store thread has stopped (see the daemon's log)",
+    )
 }

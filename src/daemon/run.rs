@@ -97,6 +97,16 @@ fn notify(state: &[sd_notify::NotifyState]) {
 
 /// Runs the daemon until SIGTERM or SIGINT.
 pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), DaemonError> {
+    run_with_report(config_path, overrides, None)
+}
+
+/// [`run`], the dashboard serving session reports made by `report` (`sesc daemon` hands in
+/// `sesc report`'s code, which lives in the binary).
+pub fn run_with_report(
+    config_path: Option<&Path>,
+    overrides: &Overrides,
+    report: Option<crate::web::routes::ReportFn>,
+) -> Result<(), DaemonError> {
     let config = load_config(config_path, overrides)?;
     // Reads the control token: a bad token file stops the start before anything is touched.
     let serve_options = config
@@ -176,6 +186,7 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
         ..serve_options
     };
     let store_path = config.store_path();
+    let signal_settings = config.signal;
     let served: Result<(), DaemonError> = runtime.block_on(async move {
         use tokio::signal::unix::{signal, SignalKind};
         let (shutdown_tx, shutdown_rx) = tokio::sync::watch::channel(false);
@@ -200,6 +211,8 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
                 store_path,
                 shutdown: shutdown_rx.clone(),
                 streams_open: Default::default(),
+                signal: signal_settings,
+                report,
             };
             let access = if w.token.is_some() {
                 "token required"

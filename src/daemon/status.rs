@@ -109,6 +109,8 @@ pub enum Reply {
     TareRequested {
         tare: String,
     },
+    /// The store commands (subjects, identifications): their JSON as the web API gives it.
+    Store(serde_json::Value),
 }
 
 impl Reply {

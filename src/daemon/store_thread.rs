@@ -18,7 +18,10 @@ use crossbeam_channel::{Receiver, Sender, TrySendError};
 use crate::daemon::recorder::{prune, Retention};
 use crate::posture::StaticPosture;
 use crate::profile::Profile;
-use crate::store::{now_rfc3339, OpenCalibration, Store, SubjectRecord};
+use crate::store::{
+    now_rfc3339, DeletedSubject, IdentificationRecord, OpenCalibration, Store, StoreError,
+    SubjectRecord,
+};
 
 /// Writes queued before the pipeline waits: far more than a session produces between two
 /// commits, so a full queue means SQLite is stuck (then the pipeline waits, and says so, rather
@@ -85,6 +88,31 @@ pub(crate) enum StoreCommand {
         token: CalibrationToken,
         outcome: &'static str,
     },
+    /// A subject created from a client (refused when the id exists).
+    CreateSubject {
+        record: SubjectRecord,
+        reply: Sender<Result<(), StoreError>>,
+    },
+    /// The subject's rows deleted, then the recordings they named inside `recording_dir`.
+    DeleteSubject {
+        id: String,
+        recording_dir: PathBuf,
+        reply: Sender<Result<SubjectDeletion, StoreError>>,
+    },
+    Identifications {
+        id: String,
+        reply: Sender<Result<Vec<IdentificationRecord>, StoreError>>,
+    },
+}
+
+/// A deleted subject: the rows, and the recording files deleted or left (with why).
+#[derive(Debug, Default)]
+pub(crate) struct SubjectDeletion {
+    pub rows: DeletedSubject,
+    pub files_deleted: Vec<String>,
+    /// Recordings named by the rows but not deleted: outside the recording directory, or the
+    /// deletion failed (the message says which).
+    pub files_left: Vec<String>,
 }
 
 /// The pipeline's handle on the store thread; dropping it flushes and joins.
@@ -144,6 +172,14 @@ impl StoreThread {
             reply,
         });
         answer.recv().unwrap_or_default()
+    }
+
+    /// Sends `cmd` made with a reply channel and waits for the answer (after every write
+    /// queued before it); None when the store thread has stopped.
+    pub fn ask<T>(&self, make: impl FnOnce(Sender<T>) -> StoreCommand) -> Option<T> {
+        let (reply, answer) = crossbeam_channel::bounded(1);
+        self.send(make(reply));
+        answer.recv().ok()
     }
 
     /// Writes that failed so far.
@@ -278,6 +314,24 @@ impl Writer {
                     self.failed("accepted posture not stored", e);
                 }
             }
+            StoreCommand::CreateSubject { record, reply } => {
+                let r = self.store.create_subject(&record);
+                match &r {
+                    Ok(()) => tracing::info!("subject {} created", record.id),
+                    Err(e) => tracing::warn!("subject {} not created: {e}", record.id),
+                }
+                let _ = reply.send(r);
+            }
+            StoreCommand::DeleteSubject {
+                id,
+                recording_dir,
+                reply,
+            } => {
+                let _ = reply.send(self.delete_subject(&id, &recording_dir));
+            }
+            StoreCommand::Identifications { id, reply } => {
+                let _ = reply.send(self.store.identifications(&id));
+            }
             StoreCommand::EndCalibration { token, outcome } => {
                 let id = self.calibration_id(token);
                 self.unstarted_calibrations.remove(&token);
@@ -350,6 +404,42 @@ impl Writer {
                     .insert(token, (subject, started_at));
             }
         }
+    }
+
+    fn delete_subject(
+        &mut self,
+        id: &str,
+        recording_dir: &std::path::Path,
+    ) -> Result<SubjectDeletion, StoreError> {
+        let rows = self.store.delete_subject(id)?;
+        let mut out = SubjectDeletion::default();
+        for name in &rows.recordings {
+            let path = std::path::Path::new(name);
+            // Only what the daemon itself wrote: a row naming a file elsewhere (a replayed
+            // recording) must not delete it.
+            if !path.is_absolute() || !path.starts_with(recording_dir) {
+                out.files_left
+                    .push(format!("{name}: outside {}", recording_dir.display()));
+                continue;
+            }
+            match std::fs::remove_file(path) {
+                Ok(()) => out.files_deleted.push(name.clone()),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => {
+                    self.failed(&format!("recording {name} of deleted subject {id}"), &e);
+                    out.files_left.push(format!("{name}: {e}"));
+                }
+            }
+        }
+        tracing::info!(
+            "subject {id} deleted: {} identifications, {} sessions, {} calibrations, {} recordings",
+            rows.identifications,
+            rows.sessions,
+            rows.calibrations,
+            out.files_deleted.len()
+        );
+        out.rows = rows;
+        Ok(out)
     }
 
     fn load(&self, id: &str) -> LoadedSubject {

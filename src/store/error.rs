@@ -63,6 +63,11 @@ pub enum StoreError {
         id: i64,
         state: &'static str,
     },
+    #[error("{path}: no subject {id:?}")]
+    NoSuchSubject { path: String, id: String },
+    /// `create_subject` with an id already stored.
+    #[error("{path}: subject {id:?} exists already")]
+    SubjectExists { path: String, id: String },
 }
 
 impl StoreError {
@@ -79,7 +84,9 @@ impl StoreError {
             | StoreError::InvalidProfile { path, .. }
             | StoreError::Invalid { path, .. }
             | StoreError::NoSuchSession { path, .. }
-            | StoreError::SessionNotOpen { path, .. } => path,
+            | StoreError::SessionNotOpen { path, .. }
+            | StoreError::NoSuchSubject { path, .. }
+            | StoreError::SubjectExists { path, .. } => path,
         }
     }
 

@@ -68,6 +68,21 @@ impl SubjectRecord {
     }
 }
 
+impl SubjectRecord {
+    /// The subject as the socket's replies and the web API give it.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "id": self.id,
+            "height_m": self.height_m,
+            "mass_kg": self.mass_kg,
+            "sex": self.sex.map(Sex::code),
+            "birth_year": self.birth_year,
+            "created_at": self.created_at,
+            "updated_at": self.updated_at,
+        })
+    }
+}
+
 /// The key fields of one stored identification (the whole profile: [`Store::latest_profile`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct IdentificationRecord {
@@ -82,6 +97,41 @@ pub struct IdentificationRecord {
     pub condition_number: f64,
     pub residual_rmse_mm: f64,
     pub recording: Option<String>,
+}
+
+/// What [`Store::delete_subject`] deleted.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DeletedSubject {
+    pub identifications: usize,
+    pub sessions: usize,
+    pub calibrations: usize,
+    pub calibration_postures: usize,
+    /// The recordings the deleted rows named (not yet pruned, and named by no other
+    /// subject's row), as stored.
+    pub recordings: Vec<String>,
+}
+
+/// A subject's identifications as the socket and the web API give them: oldest first, the
+/// latest marked `in_use` (the one the daemon tracks this subject with: `latest_profile`).
+pub fn identifications_json(subject: &str, list: &[IdentificationRecord]) -> serde_json::Value {
+    let latest = list.last().map(|r| r.id);
+    let list: Vec<serde_json::Value> = list
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "id": r.id,
+                "created_at": r.created_at,
+                "model": r.model,
+                "board_offset": r.board_offset,
+                "postures": r.postures,
+                "condition_number": r.condition_number,
+                "residual_rmse_mm": r.residual_rmse_mm,
+                "recording": r.recording,
+                "in_use": Some(r.id) == latest,
+            })
+        })
+        .collect();
+    serde_json::json!({ "subject": subject, "identifications": list })
 }
 
 /// One time a subject was on the board.
@@ -286,6 +336,85 @@ impl Store {
                 ],
             )?;
             Ok(())
+        })
+    }
+
+    /// Inserts a new subject; refused ([`StoreError::SubjectExists`]) when the id is stored,
+    /// so a typing slip in the page cannot overwrite another person's height and mass.
+    pub fn create_subject(&mut self, s: &SubjectRecord) -> Result<(), StoreError> {
+        if self.subject(&s.id)?.is_some() {
+            return Err(StoreError::SubjectExists {
+                path: self.name.clone(),
+                id: s.id.clone(),
+            });
+        }
+        self.upsert_subject(s)
+    }
+
+    /// Deletes the subject and every row about them (calibrations and their postures,
+    /// identifications, sessions) in one transaction: health data is not kept once its person
+    /// is deleted. Returns what was deleted, with the recordings the rows named, for the
+    /// caller to delete from disk (the store holds their names, not the files).
+    pub fn delete_subject(&mut self, id: &str) -> Result<DeletedSubject, StoreError> {
+        self.check_id(id)?;
+        let deleted = self.write(|tx| {
+            let exists: Option<i64> = tx
+                .query_row("SELECT 1 FROM subjects WHERE id = ?1", [id], |r| r.get(0))
+                .optional()?;
+            if exists.is_none() {
+                return Ok(None);
+            }
+            let mut recordings: Vec<String> = Vec::new();
+            for sql in [
+                "SELECT recording FROM sessions WHERE subject_id = ?1 AND recording IS NOT NULL
+                    AND recording_pruned_at IS NULL",
+                "SELECT recording FROM identifications WHERE subject_id = ?1
+                    AND recording IS NOT NULL",
+            ] {
+                let mut st = tx.prepare(sql)?;
+                for r in st.query_map([id], |r| r.get::<_, String>(0))? {
+                    let r = r?;
+                    if !recordings.contains(&r) {
+                        recordings.push(r);
+                    }
+                }
+            }
+            let calibration_postures = tx.execute(
+                "DELETE FROM calibration_postures WHERE calibration_id IN
+                    (SELECT id FROM calibrations WHERE subject_id = ?1)",
+                [id],
+            )?;
+            let calibrations =
+                tx.execute("DELETE FROM calibrations WHERE subject_id = ?1", [id])?;
+            let identifications =
+                tx.execute("DELETE FROM identifications WHERE subject_id = ?1", [id])?;
+            let sessions = tx.execute("DELETE FROM sessions WHERE subject_id = ?1", [id])?;
+            tx.execute("DELETE FROM subjects WHERE id = ?1", [id])?;
+            // A recording another subject's row still names (one on demand across two
+            // people) stays.
+            let mut shared = tx.prepare(
+                "SELECT EXISTS (SELECT 1 FROM sessions WHERE recording = ?1)
+                     OR EXISTS (SELECT 1 FROM identifications WHERE recording = ?1)",
+            )?;
+            let mut own = Vec::new();
+            for r in recordings {
+                if !shared.query_row([&r], |row| row.get::<_, bool>(0))? {
+                    own.push(r);
+                }
+            }
+            drop(shared);
+            let recordings = own;
+            Ok(Some(DeletedSubject {
+                identifications,
+                sessions,
+                calibrations,
+                calibration_postures,
+                recordings,
+            }))
+        })?;
+        deleted.ok_or_else(|| StoreError::NoSuchSubject {
+            path: self.name.clone(),
+            id: id.to_string(),
         })
     }
 
@@ -782,6 +911,51 @@ mod tests {
         s.ended_at = Some("2024-05-01T12:01:00Z".into());
         s.summary = Some(serde_json::json!({ "ticks": 3 }));
         assert!(!s.in_progress() && !s.interrupted());
+    }
+
+    #[test]
+    fn a_deleted_subject_leaves_no_row_and_others_keep_theirs() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut store = Store::open(&dir.path().join("s.sqlite")).unwrap();
+        let mut s = SubjectRecord::new("p017");
+        s.height_m = Some(1.7);
+        store.create_subject(&s).unwrap();
+        assert!(matches!(
+            store.create_subject(&SubjectRecord::new("p017")),
+            Err(StoreError::SubjectExists { .. })
+        ));
+        // the refused create changed nothing
+        assert_eq!(store.subject("p017").unwrap().unwrap().height_m, Some(1.7));
+        let t = "2024-05-01T12:00:00Z";
+        let a = store
+            .start_session(Some("p017"), t, Some("/rec/a.jsonl"))
+            .unwrap();
+        store.end_session(a, t, &serde_json::json!({})).unwrap();
+        store
+            .start_session(Some("p017"), t, Some("/rec/shared.jsonl"))
+            .unwrap();
+        let other = store
+            .start_session(Some("p018"), t, Some("/rec/shared.jsonl"))
+            .unwrap();
+        let cal = store.start_calibration("p017", t).unwrap();
+        assert!(cal > 0);
+
+        let gone = store.delete_subject("p017").unwrap();
+        assert_eq!(gone.sessions, 2);
+        assert_eq!(gone.calibrations, 1);
+        // the recording p018's session names too is not offered for deletion
+        assert_eq!(gone.recordings, ["/rec/a.jsonl"]);
+        assert!(store.subject("p017").unwrap().is_none());
+        assert!(store.sessions(Some("p017")).unwrap().is_empty());
+        assert!(store.open_calibration("p017").unwrap().is_none());
+        assert_eq!(store.sessions(Some("p018")).unwrap()[0].id, other);
+        assert!(store.subject("p018").unwrap().is_some());
+        match store.delete_subject("p017") {
+            Err(e @ StoreError::NoSuchSubject { .. }) => {
+                assert!(e.to_string().ends_with("no subject \"p017\""), "{e}")
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@ use axum::extract::{ConnectInfo, Path, Query, Request, State};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::get;
+use axum::routing::{delete, get};
 use axum::{Json, Router};
 use crossbeam_channel::{Sender, TrySendError};
 use futures_util::{SinkExt, StreamExt};
@@ -21,9 +21,10 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::sync::{oneshot, watch};
 
 use super::security::{admit, check_origin, presented_token, Admission, HostPolicy, WebToken};
-use crate::protocol::{Command, ProtocolError};
+use crate::protocol::{Command, CommandName, ProtocolError, Request as ProtocolRequest};
 use crate::server::{serve_connection, CommandRequest, Hub, Role, ServeOptions};
 use crate::server::{set_send_buffer, CLIENT_SEND_BUFFER_BYTES};
+use crate::signal::SignalSettings;
 use crate::store::Store;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
@@ -37,6 +38,18 @@ const CONTENT_SECURITY_POLICY: &str = "default-src 'self'; img-src 'self' data:;
 /// A WebSocket message from a page beyond this is refused by the WebSocket layer (the
 /// socket's own limit, 64 KiB a request, applies after it).
 const MAX_WS_MESSAGE_BYTES: usize = 256 * 1024;
+
+/// Makes a session's HTML report (`sesc report SESSION_ID`'s code, handed in by the command
+/// that runs the daemon: the report lives in the binary). Err is the message to show.
+pub type ReportFn = Arc<dyn Fn(i64) -> Result<String, String> + Send + Sync>;
+
+/// Points of a session's series at most: about one per pixel of a laptop's plot.
+pub const SERIES_MAX_POINTS: usize = 1200;
+
+/// The report is a self-contained page of its own (inline style and SVG): it may be framed by
+/// the dashboard, and loads nothing.
+const REPORT_CONTENT_SECURITY_POLICY: &str = "default-src 'none'; style-src 'unsafe-inline'; \
+     img-src data:; frame-ancestors 'self'; base-uri 'none'; form-action 'none'";
 
 /// What every handler shares.
 #[derive(Clone)]
@@ -52,6 +65,10 @@ pub struct WebState {
     pub shutdown: watch::Receiver<bool>,
     /// WebSockets open now (at most `options.max_clients`).
     pub streams_open: Arc<AtomicUsize>,
+    /// The daemon's signal settings: a session's series is filtered as its live path was.
+    pub signal: SignalSettings,
+    /// None: `/api/v1/sessions/{id}/report` answers 501.
+    pub report: Option<ReportFn>,
 }
 
 /// Serves the dashboard on `listener` until `shutdown` becomes true.
@@ -95,13 +112,16 @@ pub fn router(state: WebState) -> Router {
         )
         .route("/api/v1/status", get(status))
         .route("/api/v1/stream", get(stream))
-        .route("/api/v1/subjects", get(subjects))
+        .route("/api/v1/subjects", get(subjects).post(create_subject))
+        .route("/api/v1/subjects/{id}", delete(delete_subject))
         .route(
             "/api/v1/subjects/{id}/identifications",
             get(identifications),
         )
         .route("/api/v1/subjects/{id}/profile", get(profile))
         .route("/api/v1/sessions", get(sessions))
+        .route("/api/v1/sessions/{id}/series", get(session_series))
+        .route("/api/v1/sessions/{id}/report", get(session_report))
         .fallback(|| async { error(StatusCode::NOT_FOUND, "not_found", "no such page") })
         .layer(middleware::from_fn_with_state(state.clone(), guard))
         .with_state(state)
@@ -158,10 +178,8 @@ async fn guard(State(state): State<WebState>, mut request: Request, next: Next) 
     request.extensions_mut().insert(role);
     let mut response = next.run(request).await;
     let h = response.headers_mut();
-    h.insert(
-        header::CONTENT_SECURITY_POLICY,
-        HeaderValue::from_static(CONTENT_SECURITY_POLICY),
-    );
+    h.entry(header::CONTENT_SECURITY_POLICY)
+        .or_insert(HeaderValue::from_static(CONTENT_SECURITY_POLICY));
     h.insert(
         header::X_CONTENT_TYPE_OPTIONS,
         HeaderValue::from_static("nosniff"),
@@ -178,11 +196,90 @@ async fn guard(State(state): State<WebState>, mut request: Request, next: Next) 
 
 /// `GET /api/v1/status`: the pipeline's answer to `status`, as `sesc ctl status` prints it.
 async fn status(State(state): State<WebState>) -> Response {
-    let (tx, rx) = oneshot::channel();
-    let request = CommandRequest {
-        command: Command::Status,
-        reply: tx,
+    run_command(&state, Command::Status).await
+}
+
+/// A request's body as the socket would take it, `cmd` added: the same checks and the same
+/// error messages, naming the field.
+fn command_from_body(name: CommandName, mut body: Value) -> Result<Command, Response> {
+    let Some(obj) = body.as_object_mut() else {
+        return Err(error(
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+            format!("{}: the body is a JSON object", name.name()),
+        ));
     };
+    obj.insert("cmd".into(), Value::from(name.name()));
+    let line = body.to_string();
+    match crate::protocol::parse_request(&line).1 {
+        Ok(ProtocolRequest::Command(c)) => Ok(c),
+        Ok(_) => Err(error(
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+            "not a command",
+        )),
+        Err(e) => Err(error(StatusCode::BAD_REQUEST, &e.code, e.message)),
+    }
+}
+
+/// Only a request with the dashboard's token may change the store.
+fn needs_control(role: Role, what: &str) -> Result<(), Response> {
+    match role {
+        Role::Control => Ok(()),
+        Role::ReadOnly => Err(error(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            format!("{what} changes the store: it needs the dashboard's token"),
+        )),
+    }
+}
+
+/// `POST /api/v1/subjects` with `{"subject": ID, "height_m"?, "mass_kg"?, "sex"?}`:
+/// `create_subject`.
+async fn create_subject(
+    State(state): State<WebState>,
+    axum::Extension(role): axum::Extension<Role>,
+    body: axum::body::Bytes,
+) -> Response {
+    if let Err(r) = needs_control(role, "create_subject") {
+        return r;
+    }
+    let body: Value = match serde_json::from_slice(&body) {
+        Ok(v) => v,
+        Err(e) => {
+            return error(
+                StatusCode::BAD_REQUEST,
+                "bad_request",
+                format!("create_subject: the body is not JSON: {e}"),
+            )
+        }
+    };
+    match command_from_body(CommandName::CreateSubject, body) {
+        Ok(c) => run_command(&state, c).await,
+        Err(r) => r,
+    }
+}
+
+/// `DELETE /api/v1/subjects/{id}`: `delete_subject` (the page asks twice before).
+async fn delete_subject(
+    State(state): State<WebState>,
+    axum::Extension(role): axum::Extension<Role>,
+    Path(id): Path<String>,
+) -> Response {
+    if let Err(r) = needs_control(role, "delete_subject") {
+        return r;
+    }
+    match command_from_body(CommandName::DeleteSubject, json!({ "subject": id })) {
+        Ok(c) => run_command(&state, c).await,
+        Err(r) => r,
+    }
+}
+
+/// A command for the pipeline; its reply as JSON, its refusal as an error with a status that
+/// says whose fault it is.
+async fn run_command(state: &WebState, command: Command) -> Response {
+    let (tx, rx) = oneshot::channel();
+    let request = CommandRequest { command, reply: tx };
     match state.commands.try_send(request) {
         Err(TrySendError::Full(_)) => {
             return error(
@@ -202,7 +299,14 @@ async fn status(State(state): State<WebState>) -> Response {
     }
     match tokio::time::timeout(state.options.command_timeout, rx).await {
         Ok(Ok(Ok(result))) => Json(result).into_response(),
-        Ok(Ok(Err(e))) => error(StatusCode::SERVICE_UNAVAILABLE, &e.code, e.message),
+        Ok(Ok(Err(e))) => {
+            let status = match e.code.as_str() {
+                "bad_argument" | "bad_request" => StatusCode::BAD_REQUEST,
+                "wrong_state" => StatusCode::CONFLICT,
+                _ => StatusCode::SERVICE_UNAVAILABLE,
+            };
+            error(status, &e.code, e.message)
+        }
         Ok(Err(_)) => error(
             StatusCode::SERVICE_UNAVAILABLE,
             "internal",
@@ -235,15 +339,7 @@ where
 }
 
 fn subject_json(s: &crate::store::SubjectRecord) -> Value {
-    json!({
-        "id": s.id,
-        "height_m": s.height_m,
-        "mass_kg": s.mass_kg,
-        "sex": s.sex.map(|x| x.code()),
-        "birth_year": s.birth_year,
-        "created_at": s.created_at,
-        "updated_at": s.updated_at,
-    })
+    s.to_json()
 }
 
 /// `GET /api/v1/subjects`
@@ -260,24 +356,7 @@ async fn subjects(State(state): State<WebState>) -> Response {
 async fn identifications(State(state): State<WebState>, Path(id): Path<String>) -> Response {
     with_store(&state, move |store| {
         let list = store.identifications(&id)?;
-        let latest = list.last().map(|r| r.id);
-        let list: Vec<Value> = list
-            .iter()
-            .map(|r| {
-                json!({
-                    "id": r.id,
-                    "created_at": r.created_at,
-                    "model": r.model,
-                    "board_offset": r.board_offset,
-                    "postures": r.postures,
-                    "condition_number": r.condition_number,
-                    "residual_rmse_mm": r.residual_rmse_mm,
-                    "recording": r.recording,
-                    "in_use": Some(r.id) == latest,
-                })
-            })
-            .collect();
-        Ok(json!({ "subject": id, "identifications": list }))
+        Ok(crate::store::identifications_json(&id, &list))
     })
     .await
 }
@@ -322,6 +401,154 @@ async fn sessions(State(state): State<WebState>, Query(q): Query<SessionsQuery>)
         Ok(json!({ "sessions": list }))
     })
     .await
+}
+
+/// The session `id` as a path segment: a positive integer, or the error naming it.
+fn session_id(text: &str) -> Result<i64, Response> {
+    text.parse::<i64>()
+        .ok()
+        .filter(|id| *id > 0)
+        .ok_or_else(|| {
+            error(
+                StatusCode::BAD_REQUEST,
+                "bad_argument",
+                format!(
+                    "session id {text:?}: a positive integer (GET /api/v1/sessions lists them)"
+                ),
+            )
+        })
+}
+
+/// Why a session has no series or report: unknown, no recording, pruned (404), or the
+/// recording's error.
+enum SeriesError {
+    NotFound(String),
+    Failed(String),
+}
+
+/// `GET /api/v1/sessions/{id}/series`: the session's CoP and CoM from its recording, through
+/// the offline signal path with the daemon's signal settings, decimated to at most
+/// [`SERIES_MAX_POINTS`]. The CoM is the subject's latest stored SESC's; with none the series
+/// has no CoM (a literature CoM is not drawn as if it were the subject's).
+async fn session_series(State(state): State<WebState>, Path(id): Path<String>) -> Response {
+    let id = match session_id(&id) {
+        Ok(id) => id,
+        Err(r) => return r,
+    };
+    let path = state.store_path.clone();
+    let signal = state.signal;
+    let result = tokio::task::spawn_blocking(move || series(&path, &signal, id)).await;
+    match result {
+        Ok(Ok(v)) => Json(v).into_response(),
+        Ok(Err(SeriesError::NotFound(m))) => error(StatusCode::NOT_FOUND, "not_found", m),
+        Ok(Err(SeriesError::Failed(m))) => error(StatusCode::SERVICE_UNAVAILABLE, "store", m),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()),
+    }
+}
+
+fn series(
+    store_path: &std::path::Path,
+    signal: &SignalSettings,
+    id: i64,
+) -> Result<Value, SeriesError> {
+    let failed = |e: &dyn std::fmt::Display| SeriesError::Failed(e.to_string());
+    let store = Store::open_read_only(store_path).map_err(|e| failed(&e))?;
+    let session = store
+        .sessions(None)
+        .map_err(|e| failed(&e))?
+        .into_iter()
+        .find(|s| s.id == id)
+        .ok_or_else(|| SeriesError::NotFound(format!("no session {id}")))?;
+    let recording = match (&session.recording, &session.recording_pruned_at) {
+        (None, _) => {
+            return Err(SeriesError::NotFound(format!(
+                "session {id} was not recorded"
+            )))
+        }
+        (Some(r), Some(when)) => {
+            return Err(SeriesError::NotFound(format!(
+                "session {id}: its recording {r} was deleted by the retention policy at {when}"
+            )))
+        }
+        (Some(r), None) => PathBuf::from(r),
+    };
+    let profile = match &session.subject_id {
+        Some(s) => store
+            .latest_profile(s)
+            .map_err(|e| failed(&e))?
+            .map(|(_, p)| p),
+        None => None,
+    };
+    let estimator = profile
+        .as_ref()
+        .map(crate::profile::Estimator::from_profile);
+    let mut t_s = Vec::new();
+    let mut cop_mm = Vec::new();
+    let mut com_mm = Vec::new();
+    crate::analysis::stream_recording(&recording, signal, None, |tick| {
+        t_s.push(tick.t);
+        cop_mm.push(tick.cop_mm);
+        let com = match (&estimator, &tick.pose) {
+            (Some(e), Some(pose)) => {
+                let c = e.centre_of_mass(pose);
+                Some([c.x * 1000.0, c.y * 1000.0])
+            }
+            _ => None,
+        };
+        com_mm.push(com);
+    })
+    .map_err(|e| failed(&e))?;
+    let n = t_s.len();
+    let stride = n.div_ceil(SERIES_MAX_POINTS).max(1);
+    let pick = |v: &[Option<[f64; 2]>]| -> Vec<Option<[f64; 2]>> {
+        v.iter().step_by(stride).copied().collect()
+    };
+    Ok(json!({
+        "session": id,
+        "subject": session.subject_id,
+        "recording": recording.display().to_string(),
+        "ticks": n,
+        "every_nth_tick": stride,
+        "t_s": t_s.iter().step_by(stride).copied().collect::<Vec<f64>>(),
+        "cop_board_mm": pick(&cop_mm),
+        "com_board_mm": if estimator.is_some() { json!(pick(&com_mm)) } else { Value::Null },
+        "com_model": if estimator.is_some() { json!("sesc") } else { Value::Null },
+        "com_why_none": if estimator.is_some() {
+            Value::Null
+        } else {
+            json!("no stored identification of this subject: no CoM of their own to draw")
+        },
+    }))
+}
+
+/// `GET /api/v1/sessions/{id}/report`: the HTML report of `sesc report SESSION_ID`.
+async fn session_report(State(state): State<WebState>, Path(id): Path<String>) -> Response {
+    let id = match session_id(&id) {
+        Ok(id) => id,
+        Err(r) => return r,
+    };
+    let Some(report) = state.report.clone() else {
+        return error(
+            StatusCode::NOT_IMPLEMENTED,
+            "unavailable",
+            "this daemon was started without the report (run it as `sesc daemon`)",
+        );
+    };
+    match tokio::task::spawn_blocking(move || report(id)).await {
+        Ok(Ok(html)) => (
+            [
+                (header::CONTENT_TYPE, "text/html; charset=utf-8"),
+                (
+                    header::CONTENT_SECURITY_POLICY,
+                    REPORT_CONTENT_SECURITY_POLICY,
+                ),
+            ],
+            html,
+        )
+            .into_response(),
+        Ok(Err(m)) => error(StatusCode::NOT_FOUND, "report", m),
+        Err(e) => error(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()),
+    }
 }
 
 /// `GET /api/v1/stream`: the socket protocol over a WebSocket, one JSON message per text

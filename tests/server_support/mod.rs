@@ -56,6 +56,9 @@ pub fn fake_pipeline(rx: crossbeam_channel::Receiver<CommandRequest>) {
                 continue;
             }
             Command::StartRecording | Command::StopRecording | Command::Tare => Ok(Value::Null),
+            Command::CreateSubject { subject, .. }
+            | Command::DeleteSubject { subject }
+            | Command::Identifications { subject } => Ok(json!({ "subject": subject })),
         };
         let _ = reply.send(answer);
     }

@@ -208,7 +208,7 @@ function setRole(role) {
   $("access").textContent = control
     ? "you may control the daemon"
     : "read-only: open the page with its token (#token=…) to calibrate";
-  for (const b of document.querySelectorAll("button[data-cmd]")) b.disabled = !control;
+  for (const b of document.querySelectorAll("button[data-cmd], button[data-needs-control]")) b.disabled = !control;
 }
 
 // The foot joints into the board frame with the camera pose in use (status → camera).
@@ -555,8 +555,12 @@ function showNumbers(now) {
   $("load").textContent = copFresh && cop.load_kg !== null ? fmt(cop.load_kg) : "–";
   $("distance").textContent =
     comFresh && copXY ? fmt(Math.hypot(com.com_board_mm[0] - copXY[0], com.com_board_mm[1] - copXY[1])) : "–";
+  // A source status says it is disconnected: named at once, before its stream goes stale.
+  const down = (re) => dash.sources.some((x) => re.test(x.source) && x.connected === false);
   let presence = "";
   if (!dash.connected) presence = "";
+  else if (down(/board/)) presence = "no board";
+  else if (down(/kinect|bridge|skeleton|camera/)) presence = "no camera";
   else if (!copFresh) presence = "no board";
   else if (cop.load_kg === null) presence = "no board";
   else if (!copXY) presence = "nobody on the board";
@@ -705,6 +709,277 @@ for (const b of document.querySelectorAll("button[data-cmd]")) {
         out.className = "error";
         out.textContent = `${b.dataset.cmd}: ${e.code ? e.code + ": " : ""}${e.message}`;
       });
+  });
+}
+
+// ---- the Subjects and History views: the store through the REST routes ----
+
+// GET/POST/DELETE on the API with the token; resolves to the JSON body, rejects with the
+// server's {code, message}.
+function api(path, options = {}) {
+  const headers = { Accept: "application/json" };
+  const t = token();
+  if (t) headers.Authorization = `Bearer ${t}`;
+  if (options.body !== undefined) headers["Content-Type"] = "application/json";
+  return fetch(path, {
+    method: options.method || "GET",
+    headers,
+    body: options.body === undefined ? undefined : JSON.stringify(options.body),
+  }).then((r) =>
+    r.json().then((body) => {
+      if (!r.ok) throw body.error || { code: String(r.status), message: r.statusText };
+      return body;
+    }),
+  );
+}
+
+function cell(tr, text, cls) {
+  const td = document.createElement("td");
+  td.textContent = text;
+  if (cls) td.className = cls;
+  tr.appendChild(td);
+  return td;
+}
+
+function button(td, label, onClick, needsControl = true) {
+  const b = document.createElement("button");
+  b.type = "button";
+  b.textContent = label;
+  if (needsControl) {
+    b.dataset.needsControl = "true";
+    b.disabled = dash.role !== "control";
+  }
+  b.addEventListener("click", onClick);
+  td.appendChild(b);
+  return b;
+}
+
+const day = (rfc3339) => (rfc3339 ? rfc3339.replace("T", " ").slice(0, 16) : "–");
+
+function showResult(id, text, isError) {
+  const out = $(id);
+  out.className = isError ? "error" : "";
+  out.textContent = text;
+}
+
+function loadSubjects() {
+  return api("/api/v1/subjects")
+    .then((r) => {
+      dash.subjects = r.subjects;
+      const body = document.querySelector("#subject-list tbody");
+      body.replaceChildren();
+      for (const s of r.subjects) {
+        const tr = document.createElement("tr");
+        tr.dataset.subject = s.id;
+        if (dash.state !== null && $("subject").textContent === s.id) tr.className = "selected";
+        cell(tr, s.id);
+        cell(tr, fmt(s.height_m, 2), "num");
+        cell(tr, fmt(s.mass_kg, 1), "num");
+        cell(tr, s.sex || "–");
+        cell(tr, day(s.created_at));
+        const actions = cell(tr, "");
+        button(actions, "Select", () => selectSubject(s.id)).className = "select-subject";
+        button(actions, "Identifications", () => loadIdentifications(s.id), false).className = "show-identifications";
+        button(actions, "Delete", () => askDelete(s.id)).className = "delete-subject";
+        body.appendChild(tr);
+      }
+      const pick = $("history-subject");
+      const chosen = pick.value;
+      pick.replaceChildren(new Option("every subject", ""));
+      for (const s of r.subjects) pick.appendChild(new Option(s.id, s.id));
+      pick.value = r.subjects.some((s) => s.id === chosen) ? chosen : "";
+    })
+    .catch((e) => showResult("subject-result", `subjects: ${e.code}: ${e.message}`, true));
+}
+
+function selectSubject(id) {
+  request("select_subject", { subject: id })
+    .then(() => {
+      showResult("subject-result", `${id} selected`, false);
+      $("subject").textContent = id;
+      loadSubjects();
+    })
+    .catch((e) => showResult("subject-result", `select_subject: ${e.code}: ${e.message}`, true));
+}
+
+function loadIdentifications(id) {
+  api(`/api/v1/subjects/${encodeURIComponent(id)}/identifications`)
+    .then((r) => {
+      $("identifications").hidden = false;
+      $("identifications-subject").textContent = id;
+      const body = document.querySelector("#identification-list tbody");
+      body.replaceChildren();
+      if (!r.identifications.length) {
+        const tr = document.createElement("tr");
+        cell(tr, "not identified yet").colSpan = 6;
+        body.appendChild(tr);
+      }
+      for (const i of r.identifications) {
+        const tr = document.createElement("tr");
+        if (i.in_use) tr.className = "selected in-use";
+        cell(tr, day(i.created_at));
+        cell(tr, String(i.postures), "num");
+        cell(tr, fmt(i.condition_number, 1), "num");
+        cell(tr, fmt(i.residual_rmse_mm, 1), "num");
+        cell(tr, i.model + (i.board_offset ? " + offset" : ""));
+        cell(tr, i.in_use ? "✔ in use" : "");
+        body.appendChild(tr);
+      }
+    })
+    .catch((e) => showResult("subject-result", `identifications: ${e.code}: ${e.message}`, true));
+}
+
+// Deleting is asked twice: the Delete button, then this panel's own button.
+function askDelete(id) {
+  const sessions = "their sessions, identifications and recordings";
+  $("delete-question").textContent = `Delete ${id} and ${sessions}? This cannot be undone.`;
+  $("delete-confirm").hidden = false;
+  $("delete-confirm").dataset.subject = id;
+}
+$("delete-no").addEventListener("click", () => {
+  $("delete-confirm").hidden = true;
+});
+$("delete-yes").addEventListener("click", () => {
+  const id = $("delete-confirm").dataset.subject;
+  $("delete-confirm").hidden = true;
+  api(`/api/v1/subjects/${encodeURIComponent(id)}`, { method: "DELETE" })
+    .then((r) => {
+      showResult(
+        "subject-result",
+        `${id} deleted: ${r.identifications} identifications, ${r.sessions} sessions, ` +
+          `${r.recordings_deleted.length} recordings`,
+        false,
+      );
+      if ($("identifications-subject").textContent === id) $("identifications").hidden = true;
+      loadSubjects();
+    })
+    .catch((e) => showResult("subject-result", `delete_subject: ${e.code}: ${e.message}`, true));
+});
+
+$("subject-form").addEventListener("submit", (ev) => {
+  ev.preventDefault();
+  const body = { subject: $("new-subject-id").value.trim() };
+  const h = $("new-subject-height").value;
+  const m = $("new-subject-mass").value;
+  const sex = $("new-subject-sex").value;
+  if (h !== "") body.height_m = Number(h);
+  if (m !== "") body.mass_kg = Number(m);
+  if (sex) body.sex = sex;
+  api("/api/v1/subjects", { method: "POST", body })
+    .then((r) => {
+      showResult("subject-result", `${r.subject.id} created`, false);
+      $("subject-form").reset();
+      loadSubjects();
+    })
+    .catch((e) => showResult("subject-result", `create_subject: ${e.code}: ${e.message}`, true));
+});
+
+function loadSessions() {
+  const subject = $("history-subject").value;
+  const q = subject ? `?subject=${encodeURIComponent(subject)}` : "";
+  return api(`/api/v1/sessions${q}`)
+    .then((r) => {
+      const body = document.querySelector("#session-list tbody");
+      body.replaceChildren();
+      // newest first: the therapist looks for today's
+      for (const s of r.sessions.slice().reverse()) {
+        const tr = document.createElement("tr");
+        tr.dataset.session = String(s.id);
+        const sum = s.summary || {};
+        cell(tr, String(s.id), "num");
+        cell(tr, s.subject || "–");
+        cell(tr, day(s.started_at));
+        cell(tr, fmt(sum.duration_s, 0), "num");
+        cell(tr, sum.model || "–");
+        let words = "–";
+        if (s.in_progress) words = "in progress";
+        else if (s.interrupted) words = "interrupted (the daemon stopped)";
+        else if (sum.ticks !== undefined) words = `${sum.com_ticks} of ${sum.ticks} ticks with a CoM, CoP path ${fmt(sum.cop_path_mm, 0)} mm`;
+        cell(tr, words);
+        const actions = cell(tr, "");
+        if (s.recording && !s.recording_pruned_at && !s.in_progress) {
+          button(actions, "Open", () => openSession(s.id), false).className = "open-session";
+        } else if (s.recording_pruned_at) {
+          actions.textContent = "recording deleted (retention)";
+        }
+        body.appendChild(tr);
+      }
+      dash.sessionsListed = r.sessions.length;
+    })
+    .catch((e) => showResult("session-view-note", `sessions: ${e.code}: ${e.message}`, true));
+}
+$("history-subject").addEventListener("change", loadSessions);
+
+function openSession(id) {
+  $("session-view").hidden = false;
+  $("session-view-id").textContent = String(id);
+  showResult("session-view-note", "loading the recording…", false);
+  dash.sessionSeries = null;
+  api(`/api/v1/sessions/${id}/series`)
+    .then((r) => {
+      dash.sessionSeries = r;
+      const note = r.com_board_mm
+        ? `${r.ticks} ticks at 15 Hz (every ${r.every_nth_tick}. drawn); CoM from the subject's own SESC`
+        : `${r.ticks} ticks at 15 Hz; ${r.com_why_none}`;
+      showResult("session-view-note", note, false);
+      drawSessionSeries("session-ap", 1, r);
+      drawSessionSeries("session-ml", 0, r);
+    })
+    .catch((e) => showResult("session-view-note", `session ${id}: ${e.code}: ${e.message}`, true));
+  // the report is a page of its own; the frame's address carries the token (never shown)
+  const t = token();
+  $("session-report").src = `/api/v1/sessions/${id}/report` + (t ? `?token=${encodeURIComponent(t)}` : "");
+}
+
+function drawSessionSeries(id, axis, r) {
+  const canvas = $(id);
+  const g = canvas.getContext("2d");
+  const w = canvas.width;
+  const h = canvas.height;
+  g.clearRect(0, 0, w, h);
+  const t = r.t_s;
+  if (!t.length) return;
+  const lines = [[r.cop_board_mm, getComputedStyle(document.documentElement).getPropertyValue("--cop")]];
+  if (r.com_board_mm) lines.push([r.com_board_mm, getComputedStyle(document.documentElement).getPropertyValue("--com")]);
+  let lo = Infinity;
+  let hi = -Infinity;
+  for (const [v] of lines) for (const p of v) if (p) { lo = Math.min(lo, p[axis]); hi = Math.max(hi, p[axis]); }
+  if (!isFinite(lo)) return;
+  const pad = Math.max(5, (hi - lo) * 0.1);
+  lo -= pad;
+  hi += pad;
+  const x = (s) => 50 + ((s - t[0]) / Math.max(1e-9, t[t.length - 1] - t[0])) * (w - 60);
+  const y = (v) => h - 20 - ((v - lo) / (hi - lo)) * (h - 30);
+  g.fillStyle = "#444";
+  g.font = "14px system-ui";
+  g.fillText(`${hi.toFixed(0)} mm`, 2, 14);
+  g.fillText(`${lo.toFixed(0)} mm`, 2, h - 22);
+  g.fillText(`${t[0].toFixed(0)} s`, 50, h - 4);
+  g.fillText(`${t[t.length - 1].toFixed(0)} s`, w - 60, h - 4);
+  g.lineWidth = 2;
+  let points = 0;
+  for (const [v, colour] of lines) {
+    g.strokeStyle = colour;
+    g.beginPath();
+    let pen = false;
+    for (let i = 0; i < t.length; i++) {
+      const p = v[i];
+      if (!p) { pen = false; continue; }
+      if (pen) g.lineTo(x(t[i]), y(p[axis]));
+      else g.moveTo(x(t[i]), y(p[axis]));
+      pen = true;
+      points += 1;
+    }
+    g.stroke();
+  }
+  dash.sessionPointsDrawn = (dash.sessionPointsDrawn || 0) + points;
+}
+
+// the views that read the store load when shown
+for (const tab of document.querySelectorAll(".tab")) {
+  tab.addEventListener("click", () => {
+    if (tab.dataset.view === "subjects") loadSubjects();
+    if (tab.dataset.view === "history") loadSubjects().then(loadSessions);
   });
 }
 
