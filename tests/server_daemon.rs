@@ -212,6 +212,9 @@ fn control_commands() -> Vec<Value> {
         .map(|c| match c {
             CommandName::SelectSubject => json!({"cmd": c.name(), "subject": "p099"}),
             CommandName::SetModel => json!({"cmd": c.name(), "model": "winter"}),
+            CommandName::CreateSubject | CommandName::DeleteSubject => {
+                json!({"cmd": c.name(), "subject": "p098"})
+            }
             _ => json!({"cmd": c.name()}),
         })
         .collect()
@@ -244,7 +247,7 @@ fn read_only_clients_are_refused_control_commands_and_the_token_grants_them() {
     let good = good_client(&daemon.socket);
     let (mut c, _) = TestClient::connect_hello(&daemon.socket);
     let commands = control_commands();
-    assert_eq!(commands.len(), 8);
+    assert_eq!(commands.len(), 10);
     for (id, mut cmd) in commands.iter().cloned().enumerate() {
         cmd["id"] = json!(id);
         let r = c.request(cmd.clone());
@@ -289,6 +292,13 @@ fn read_only_clients_are_refused_control_commands_and_the_token_grants_them() {
         cmd["id"] = json!(100 + id);
         let r = c.request(cmd.clone());
         assert_ne!(r["error"]["code"], "forbidden", "{cmd}: {r}");
+        // the store commands went through: p098 created, then deleted
+        if cmd["cmd"] == "create_subject" {
+            assert_eq!(r["result"]["subject"]["id"], "p098", "{r}");
+        }
+        if cmd["cmd"] == "delete_subject" {
+            assert_eq!(r["result"]["deleted"], "p098", "{r}");
+        }
     }
     let out = ctl(
         &daemon.socket,
