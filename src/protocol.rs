@@ -92,6 +92,20 @@ pub struct SegmentQuality {
     pub kappa: Option<f64>,
 }
 
+/// A static posture's mean pose in the board frame: the SESC's own quantities (docs/body.md),
+/// not joint positions; a thumbnail draws the limbs along these directions with nominal
+/// lengths.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PostureFigure {
+    /// `d1`, the hip centre, metres.
+    pub hip_centre_m: [f64; 3],
+    /// `A1`'s columns: the trunk's right, anterior and upward (along the trunk) unit axes.
+    pub torso_axes: [[f64; 3]; 3],
+    /// Unit directions, proximal to distal: upper arm L, R, forearm L, R, thigh L, R, shank L,
+    /// R (`body::Limb::ALL`'s order).
+    pub limb_directions: [[f64; 3]; 8],
+}
+
 /// What a connection may do (its `hello` says which it has; `auth` may raise it).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -163,6 +177,10 @@ pub enum ServerMessage {
         /// Postures accepted so far and the number aimed at.
         accepted: usize,
         target: usize,
+        /// The posture's mean pose (what the store keeps of it), for a thumbnail. Absent from
+        /// daemons before it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        pose: Option<PostureFigure>,
     },
     /// Stream `quality`: calibration progress.
     Quality {

@@ -298,6 +298,14 @@ fn a_non_loopback_address_without_a_token_stops_the_start() {
     );
 }
 
+/// The browser tests run one after the other, not as parallel test threads: their waits
+/// follow a replay in real time, and two Chromiums beside two daemons on a 2-core machine
+/// would compete for it.
+fn one_browser_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    BROWSER.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Screenshots of the views, for the README and for a person checking the page by eye.
 fn screenshot_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("web-screenshots")
@@ -309,9 +317,11 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    // a simulated subject who holds 40 postures (the quality gate passes after ~22), played at
-    // 6 times real time once the page is open
-    let recording = simulate(dir.path(), "calibration.jsonl", 1, 1, 40);
+    // a simulated subject who holds 70 postures (the quality gate passes after ~22), played at
+    // 6 times real time once the page is open: long enough that on a loaded machine the
+    // subject is still on the board at the last check (with 40 the replay ran out first)
+    let _one_browser = one_browser_at_a_time();
+    let recording = simulate(dir.path(), "calibration.jsonl", 1, 1, 70);
     let source =
         format!("kind = \"replay\"\nreplay_path = {recording:?}\nspeed = 6.0\nstart_delay_s = 5.0");
     let mut d = WebDaemon::start(dir.path(), &source, &format!("token = \"{TOKEN}\""));
@@ -350,6 +360,15 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         Duration::from_secs(60),
         "return Number(document.getElementById('postures-accepted').textContent) >= 2;",
     );
+    // each accepted posture a thumbnail from the pose the message carries
+    browser.wait_until(
+        "the postures' thumbnails",
+        Duration::from_secs(10),
+        "return document.querySelectorAll('#posture-list canvas.thumbnail').length >= 2;",
+    );
+    let pose = browser.eval("return window.sescDashboard.postures[0].pose;");
+    let up = pose["torso_axes"][2][2].as_f64().expect("the trunk's axis");
+    assert!(up > 0.8, "a standing subject's trunk points up: {pose}");
     browser.screenshot(&screenshot_dir().join("calibration.png"));
 
     browser.click("nav button[data-view='live']");
@@ -487,10 +506,16 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         }
         std::thread::sleep(Duration::from_millis(150));
     }
-    let distance: f64 = browser
-        .text("#distance")
-        .parse()
-        .expect("a CoM–CoP distance");
+    let distance: f64 = browser.text("#distance").parse().unwrap_or_else(|_| {
+        panic!(
+            "no CoM–CoP distance: {}",
+            browser.eval(
+                "const d = window.sescDashboard; return [document.getElementById('state').textContent, \
+                 document.getElementById('presence').textContent, d.lastCop, d.lastCom && d.lastCom.t, \
+                 performance.now() - d.comReceivedAt, performance.now() - d.copReceivedAt, d.sources];"
+            )
+        )
+    });
     assert!((0.0..200.0).contains(&distance), "{distance} mm");
     let load: f64 = browser.text("#load").parse().expect("a load");
     assert!(load > 20.0, "{load} kg");
@@ -578,6 +603,7 @@ fn the_subjects_and_history_views_in_a_real_browser() {
     if !chromium_or_skip("the_subjects_and_history_views_in_a_real_browser") {
         return;
     }
+    let _one_browser = one_browser_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     // a short session of sim-1 replayed as fast as possible, recorded by the daemon
     let recording = simulate(dir.path(), "short.jsonl", 3, 1, 6);

@@ -643,6 +643,7 @@ subject is selected",
             mean_load_kg: p.mean_load_kg,
             accepted,
             target: cs.target_postures,
+            pose: Some(posture_figure(&p.mean_pose)),
         }));
         Some(accepted)
     }
@@ -790,6 +791,17 @@ subject is selected",
             postures_accepted: self.calibration.as_ref().map(|c| c.postures.len()),
             t: self.last_t,
         }
+    }
+}
+
+/// A posture's mean pose as the protocol sends it.
+fn posture_figure(pose: &crate::body::BodyPose) -> crate::protocol::PostureFigure {
+    let v = |x: &nalgebra::Vector3<f64>| [x.x, x.y, x.z];
+    let a = &pose.torso_frame;
+    crate::protocol::PostureFigure {
+        hip_centre_m: v(&pose.hip_centre_m),
+        torso_axes: [0, 1, 2].map(|c| [a[(0, c)], a[(1, c)], a[(2, c)]]),
+        limb_directions: pose.limb_directions.map(|d| v(&d)),
     }
 }
 

@@ -333,7 +333,10 @@ function showCalibration() {
   list.replaceChildren(
     ...dash.postures.map((x) => {
       const li = document.createElement("li");
-      li.textContent = `posture ${x.index}: mean CoP ${fmt(x.mean_cop_mm[0])}, ${fmt(x.mean_cop_mm[1])} mm, ${fmt(x.mean_load_kg)} kg`;
+      if (x.pose) li.appendChild(postureThumbnail(x));
+      const words = document.createElement("span");
+      words.textContent = `posture ${x.index}: mean CoP ${fmt(x.mean_cop_mm[0])}, ${fmt(x.mean_cop_mm[1])} mm, ${fmt(x.mean_load_kg)} kg`;
+      li.appendChild(words);
       return li;
     })
   );
@@ -597,6 +600,73 @@ function frame() {
     lastDrawnComAt = dash.comReceivedAt;
   }
   requestAnimationFrame(frame);
+}
+
+// ---- the Calibration view's thumbnails: each accepted posture's mean pose, front view, over
+// the board seen from above with its mean CoP ----
+
+// Nominal segment lengths (m) for drawing the pose's directions: an outline, not the subject.
+const THUMB_LENGTHS_M = { trunk: 0.5, shoulder: 0.19, hip: 0.09, head: 0.12, upperArm: 0.3, forearm: 0.27, thigh: 0.43, shank: 0.42 };
+
+function postureThumbnail(x) {
+  const canvas = document.createElement("canvas");
+  canvas.className = "thumbnail";
+  canvas.width = 120;
+  canvas.height = 225;
+  canvas.setAttribute("aria-label", `posture ${x.index}: stick figure and mean CoP`);
+  const g = canvas.getContext("2d");
+  const p = x.pose;
+  const L = THUMB_LENGTHS_M;
+  const add = (a, d, k) => [a[0] + d[0] * k, a[1] + d[1] * k, a[2] + d[2] * k];
+  const [ax, , az] = p.torso_axes;
+  const hip = p.hip_centre_m;
+  const neck = add(hip, az, L.trunk);
+  const side = { L: -1, R: 1 }; // +x is the subject's right
+  const limbs = { upperArmL: 0, upperArmR: 1, forearmL: 2, forearmR: 3, thighL: 4, thighR: 5, shankL: 6, shankR: 7 };
+  // front view as you face the subject: their right on your left; 70 px a metre, feet at the
+  // figure's bottom edge
+  const s = 70;
+  const px = (q) => [60 - (q[0] - hip[0]) * s, 140 - q[2] * s];
+  const segments = [[hip, neck]];
+  for (const k of ["L", "R"]) {
+    const shoulder = add(neck, ax, side[k] * L.shoulder);
+    const elbow = add(shoulder, p.limb_directions[limbs["upperArm" + k]], L.upperArm);
+    const wrist = add(elbow, p.limb_directions[limbs["forearm" + k]], L.forearm);
+    const hipJoint = add(hip, ax, side[k] * L.hip);
+    const knee = add(hipJoint, p.limb_directions[limbs["thigh" + k]], L.thigh);
+    const ankle = add(knee, p.limb_directions[limbs["shank" + k]], L.shank);
+    segments.push([neck, shoulder], [shoulder, elbow], [elbow, wrist], [hip, hipJoint], [hipJoint, knee], [knee, ankle]);
+  }
+  g.strokeStyle = "#111";
+  g.lineWidth = 3;
+  g.lineCap = "round";
+  g.beginPath();
+  for (const [a, b] of segments) {
+    const [x0, y0] = px(a);
+    const [x1, y1] = px(b);
+    g.moveTo(x0, y0);
+    g.lineTo(x1, y1);
+  }
+  g.stroke();
+  const head = px(add(neck, az, L.head));
+  g.beginPath();
+  g.arc(head[0], head[1], 7, 0, 2 * Math.PI);
+  g.stroke();
+  // the board from above (as you face the subject), its mean CoP
+  const bw = 110;
+  const k = bw / BOARD_OUTLINE_MM[0];
+  const bh = BOARD_OUTLINE_MM[1] * k;
+  const top = 150;
+  g.strokeStyle = "#777";
+  g.lineWidth = 1;
+  g.strokeRect(5, top, bw, bh);
+  const c = x.mean_cop_mm;
+  g.fillStyle = getComputedStyle(document.documentElement).getPropertyValue("--cop");
+  g.beginPath();
+  g.arc(5 + bw / 2 - c[0] * k, top + bh / 2 - c[1] * k, 4, 0, 2 * Math.PI);
+  g.fill();
+  dash.thumbnailsDrawn = (dash.thumbnailsDrawn || 0) + 1;
+  return canvas;
 }
 
 // ---- the Body view: the skeleton front and side, limbs coloured by identification ----
