@@ -180,7 +180,7 @@ pub enum ServerMessage {
         /// The posture's mean pose (what the store keeps of it), for a thumbnail. Absent from
         /// daemons before it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
-        pose: Option<PostureFigure>,
+        pose: Option<Box<PostureFigure>>,
     },
     /// Stream `quality`: calibration progress.
     Quality {

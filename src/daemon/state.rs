@@ -643,7 +643,7 @@ subject is selected",
             mean_load_kg: p.mean_load_kg,
             accepted,
             target: cs.target_postures,
-            pose: Some(posture_figure(&p.mean_pose)),
+            pose: Some(Box::new(posture_figure(&p.mean_pose))),
         }));
         Some(accepted)
     }
