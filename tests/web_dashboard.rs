@@ -322,8 +322,11 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     // subject is still on the board at the last check (with 40 the replay ran out first)
     let _one_browser = one_browser_at_a_time();
     let recording = simulate(dir.path(), "calibration.jsonl", 1, 1, 70);
-    let source =
-        format!("kind = \"replay\"\nreplay_path = {recording:?}\nspeed = 6.0\nstart_delay_s = 5.0");
+    // 12 s before the replay starts: the page is open and shows "Idle" first even when the
+    // browser takes seconds to start on a loaded machine (5 s was not always enough)
+    let source = format!(
+        "kind = \"replay\"\nreplay_path = {recording:?}\nspeed = 6.0\nstart_delay_s = 12.0"
+    );
     let mut d = WebDaemon::start(dir.path(), &source, &format!("token = \"{TOKEN}\""));
     // a page that stops reading (a slow tablet): subscribed to everything, read later
     let stream_path = format!("/api/v1/stream?token={TOKEN}");
