@@ -35,7 +35,7 @@ fn a_nite_tracker_feeds_the_daemon_through_the_bridge() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
              board = \"emulated\"\nskeleton = \"bridge\"\n[bridge]\nlisten = \"unix:{}\"\n",
             dir.path().join("state"),
             socket,
@@ -138,7 +138,7 @@ impl BridgeDaemon {
         std::fs::write(
             &config,
             format!(
-                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
                  board = \"emulated\"\nskeleton = \"bridge\"\n[bridge]\nlisten = {listen:?}\n{bridge}\n",
                 dir.path().join("state"),
                 socket,
@@ -492,7 +492,7 @@ fn udp_without_a_secret_is_refused_at_start() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
              board = \"none\"\nskeleton = \"bridge\"\n[bridge]\nlisten = \"udp:127.0.0.1:0\"\n",
             dir.path().join("state"),
             dir.path().join("sescd.sock"),

@@ -29,7 +29,7 @@ impl Daemon {
         std::fs::write(
             &config,
             format!(
-                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
                  [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = {speed}\nstart_delay_s = 0.5\n\
                  [recording]\nsessions = {record_sessions}\nflush_interval_s = 0.2\n",
                 state_dir, socket, recording
@@ -311,7 +311,7 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\nskeleton = \"none\"\n",
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\nskeleton = \"none\"\n",
             dir.path().join("state"),
             socket
         ),

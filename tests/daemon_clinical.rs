@@ -23,7 +23,7 @@ impl Daemon {
         std::fs::write(
             &config,
             format!(
-                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
                  [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = 0.0\nstart_delay_s = 0.5\n",
                 dir.join("state"),
                 socket,

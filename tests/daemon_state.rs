@@ -27,7 +27,7 @@ fn write_config(
     std::fs::write(
         path,
         format!(
-            "[daemon]\nstate_dir = {state_dir:?}\n[server]\nsocket = {socket:?}\nwrite_timeout_s = 60.0\n\
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {state_dir:?}\n[server]\nsocket = {socket:?}\nwrite_timeout_s = 60.0\n\
              [source]\nkind = \"replay\"\nreplay_path = {recording:?}\nspeed = {speed}\nstart_delay_s = 0.5\n\
              [recording]\nsessions = true\nflush_interval_s = 0.2\n{extra_recording}\n"
         ),
@@ -271,7 +271,7 @@ fn recordings_started_in_the_same_second_get_their_own_files() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {state:?}\n[server]\nsocket = {socket:?}\n\
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {state:?}\n[server]\nsocket = {socket:?}\n\
              [source]\nkind = \"replay\"\nreplay_path = {session:?}\nspeed = 1.0\nstart_delay_s = 0.5\n\
              [recording]\nflush_interval_s = 0.2\n"
         ),

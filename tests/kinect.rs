@@ -163,7 +163,7 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\n\
              board = \"emulated\"\nskeleton = \"kinect\"\n[kinect]\nforest_dir = {:?}\n",
             dir.path().join("state"),
             socket,

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use server_support::daemon::{assert_every_tick, sesc, simulate, Daemon};
+use server_support::daemon::{assert_every_tick, sesc, simulate, tcp_listening_ports, Daemon};
 use server_support::TestClient;
 use sesc::protocol::CommandName;
 
@@ -70,6 +70,12 @@ fn a_connect_close_flood_keeps_memory_bounded_and_the_good_client_gets_every_tic
     let session = simulate(dir.path(), "session.jsonl", 3, 2, 10);
     // speed 2: ~60 s of session in ~30 s, the flood inside it
     let daemon = Daemon::start(dir.path(), &session, 2.0, "");
+    // test daemons run side by side: none may take the dashboard's port (the check itself
+    // sees a port this process listens on)
+    let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let probe_port = probe.local_addr().unwrap().port();
+    assert!(tcp_listening_ports(std::process::id()).contains(&probe_port));
+    assert_eq!(tcp_listening_ports(daemon.child.id()), Vec::<u16>::new());
     let good = good_client(&daemon.socket);
     // Warm up (thread stacks, the allocator's arenas), then measure across a longer flood: with
     // finished connections piling up this grew by ~0.4 KiB a connection (40 MiB here).
@@ -379,7 +385,7 @@ fn a_token_file_every_user_can_read_stops_the_start_with_the_key_named() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {socket:?}\ntoken_file = {token:?}\n",
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {socket:?}\ntoken_file = {token:?}\n",
             dir.path().join("state")
         ),
     )

@@ -120,6 +120,36 @@ pub fn wait_for_hello(socket: &Path, child: &mut Child) {
     }
 }
 
+/// The TCP ports process `pid` listens on: its socket inodes (`/proc/PID/fd`) matched against
+/// the LISTEN entries of `/proc/net/tcp` and `tcp6`. Test daemons write `[web] enabled =
+/// false` (the dashboard's default port is one for the machine, and test daemons run side by
+/// side); this is how a test sees that they did.
+pub fn tcp_listening_ports(pid: u32) -> Vec<u16> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+        .filter_map(|l| {
+            let l = l.to_string_lossy().into_owned();
+            Some(l.strip_prefix("socket:[")?.strip_suffix(']')?.to_string())
+        })
+        .collect();
+    let mut ports = Vec::new();
+    for table in ["/proc/net/tcp", "/proc/net/tcp6"] {
+        let Ok(text) = std::fs::read_to_string(table) else {
+            continue;
+        };
+        for line in text.lines().skip(1) {
+            // sl local_address rem_address st tx:rx tr:when retrnsmt uid timeout inode
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() > 9 && f[3] == "0A" && inodes.iter().any(|i| i == f[9]) {
+                let port = f[1].rsplit(':').next().unwrap();
+                ports.push(u16::from_str_radix(port, 16).unwrap());
+            }
+        }
+    }
+    ports
+}
+
 pub struct Daemon {
     pub child: Child,
     pub socket: PathBuf,
@@ -133,7 +163,7 @@ impl Daemon {
         std::fs::write(
             &config,
             format!(
-                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n{server}\n\
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n{server}\n\
                  [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = {speed}\n\
                  start_delay_s = 1.0\n",
                 dir.join("state"),
