@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use server_support::daemon::{assert_every_tick, sesc, simulate, tcp_listening_ports, Daemon};
+use server_support::daemon::{
+    assert_every_tick, sesc, simulate, spawn_until_hello_within, tcp_listening_ports, Daemon,
+};
 use server_support::TestClient;
 use sesc::protocol::CommandName;
 
@@ -402,4 +404,35 @@ fn a_token_file_every_user_can_read_stops_the_start_with_the_key_named() {
         "{e}"
     );
     assert!(!socket.exists(), "nothing was started");
+}
+
+#[test]
+fn a_daemon_that_never_says_hello_is_killed_and_its_stderr_shown() {
+    // a child that writes to stderr and then never listens: the harness must not leave it
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = std::process::Command::new("sh");
+    child
+        .args(["-c", "echo 'the last words' >&2; exec sleep 600"])
+        .stderr(std::process::Stdio::piped());
+    let socket = dir.path().join("never.sock");
+    let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        spawn_until_hello_within(child, &socket, Duration::from_secs(2))
+    }));
+    let message = *failed
+        .expect_err("no hello, so a panic")
+        .downcast::<String>()
+        .unwrap();
+    assert!(message.contains("never said hello"), "{message}");
+    assert!(message.contains("the last words"), "{message}");
+    let pid: u32 = message
+        .split("pid ")
+        .nth(1)
+        .and_then(|r| r.split(',').next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no pid in {message:?}"));
+    // killed and reaped: not even a zombie is left
+    assert!(
+        !Path::new(&format!("/proc/{pid}")).exists(),
+        "pid {pid} still exists"
+    );
 }

@@ -66,12 +66,54 @@ pub fn daemon_command(config: &Path, log: Option<&str>) -> Command {
 }
 
 /// Spawns `daemon` (serving on `socket`) once a stale socket file from a killed daemon is gone,
-/// and waits for its hello.
-pub fn spawn_until_hello(mut daemon: Command, socket: &Path) -> Child {
+/// and waits (up to 60 s) for its hello.
+pub fn spawn_until_hello(daemon: Command, socket: &Path) -> Child {
+    spawn_until_hello_within(daemon, socket, Duration::from_secs(60))
+}
+
+/// [`spawn_until_hello`] with its own limit. When the hello does not come (the limit, an exit
+/// first, a panic while waiting) the child is killed and reaped before the panic, which
+/// carries its stderr's tail when that is piped: a failed start leaves no daemon behind.
+pub fn spawn_until_hello_within(mut daemon: Command, socket: &Path, limit: Duration) -> Child {
     let _ = std::fs::remove_file(socket);
-    let mut child = daemon.spawn().unwrap();
-    wait_for_hello(socket, &mut child);
-    child
+    let mut guard = KillUnlessHello(Some(daemon.spawn().unwrap()));
+    let child = guard.0.as_mut().unwrap();
+    if let Err(why) = wait_for_hello(socket, child, limit) {
+        let mut child = guard.0.take().unwrap();
+        let pid = child.id();
+        let tail = kill_and_reap(&mut child);
+        panic!("the daemon (pid {pid}, now killed) {why}; its stderr ends:\n{tail}");
+    }
+    guard.0.take().unwrap()
+}
+
+/// Holds a child until its hello: dropped with the child still inside (a panic while
+/// waiting), it kills and reaps it and prints its stderr's tail.
+struct KillUnlessHello(Option<Child>);
+
+impl Drop for KillUnlessHello {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            let pid = child.id();
+            let tail = kill_and_reap(&mut child);
+            eprintln!(
+                "the daemon (pid {pid}) was killed before its hello; its stderr ends:\n{tail}"
+            );
+        }
+    }
+}
+
+/// Kills `child`, waits for it, and returns the last 20 lines of its stderr (when piped).
+fn kill_and_reap(child: &mut Child) -> String {
+    let _ = child.kill();
+    let _ = child.wait();
+    let Some(mut stderr) = child.stderr.take() else {
+        return "(not piped)".into();
+    };
+    let mut text = String::new();
+    let _ = std::io::Read::read_to_string(&mut stderr, &mut text);
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(20)..].join("\n")
 }
 
 /// `sesc simulate` into `dir/name`.
@@ -94,12 +136,12 @@ pub fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: 
 
 /// Waits until a connection to `socket` gets its hello: the file appears at `bind`, before the
 /// daemon accepts, so its existence alone is not readiness (a client connecting then could be
-/// refused).
-pub fn wait_for_hello(socket: &Path, child: &mut Child) {
-    let deadline = Instant::now() + Duration::from_secs(60);
+/// refused). Err: why it never came (the child exited, or `limit` passed).
+fn wait_for_hello(socket: &Path, child: &mut Child, limit: Duration) -> Result<(), String> {
+    let deadline = Instant::now() + limit;
     loop {
         if let Some(status) = child.try_wait().unwrap() {
-            panic!("the daemon exited before listening: {status}");
+            return Err(format!("exited before listening: {status}"));
         }
         if let Ok(s) = UnixStream::connect(socket) {
             s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
@@ -112,10 +154,16 @@ pub fn wait_for_hello(socket: &Path, child: &mut Child) {
                 // longer counts against the test's own connections (`max_clients_per_uid`).
                 let _ = reader.get_ref().shutdown(std::net::Shutdown::Write);
                 let _ = std::io::copy(&mut reader, &mut std::io::sink());
-                return;
+                return Ok(());
             }
         }
-        assert!(Instant::now() < deadline, "the daemon never said hello");
+        if Instant::now() >= deadline {
+            return Err(format!(
+                "never said hello on {} within {} s",
+                socket.display(),
+                limit.as_secs_f64()
+            ));
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
 }
