@@ -383,3 +383,89 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     daemon.signal("TERM");
     assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
 }
+
+#[test]
+fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
+    // The first tree is a named pipe: its load waits until this test writes to it, so the
+    // forest is still loading for as long as the test wants, without a timed assertion.
+    let dir = tempfile::tempdir().unwrap();
+    let forest = dir.path().join("forest");
+    std::fs::create_dir(&forest).unwrap();
+    let first = forest.join("forest1-tree_20.txt.bz2");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&first)
+        .status()
+        .unwrap();
+    assert!(made.success(), "mkfifo {}", first.display());
+    for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
+        std::fs::write(forest.join(f), b"").unwrap();
+    }
+    let socket = dir.path().join("sescd.sock");
+    let config = dir.path().join("sescd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n\
+             [source]\nkind = \"devices\"\nboard = \"none\"\nskeleton = \"kinect\"\n\
+             [kinect]\nforest_dir = {forest:?}\n",
+            dir.path().join("state"),
+            socket
+        ),
+    )
+    .unwrap();
+    let mut daemon = daemon_command(&config, None);
+    daemon.stderr(Stdio::null());
+    // the hello comes although the forest cannot have loaded: nothing was written to the pipe
+    let child = spawn_until_hello(daemon, &socket);
+    let daemon = Daemon {
+        child,
+        socket: socket.clone(),
+        state_dir: dir.path().join("state"),
+    };
+    let mut c = daemon.connect();
+    let kinect = |c: &mut Client| {
+        let (r, _) = c.request(json!({"cmd": "status"}));
+        r["result"]["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["source"] == "kinect")
+            .cloned()
+    };
+    // the source's thread announces the load on its first poll
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let loading = loop {
+        if let Some(k) = kinect(&mut c) {
+            break k;
+        }
+        assert!(Instant::now() < deadline, "no kinect entry in status");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(loading["state"], "loading", "{loading}");
+    assert_eq!(loading["connected"], false, "{loading}");
+    assert!(
+        loading["detail"]
+            .as_str()
+            .unwrap()
+            .contains("loading the body-part forest"),
+        "{loading}"
+    );
+    // now the pipe gives something that is not bzip2: the load fails, the source says why and
+    // stops, the daemon goes on
+    std::fs::write(&first, b"not a forest").unwrap();
+    let failed = loop {
+        let k = kinect(&mut c).unwrap();
+        if k["state"] != "loading" {
+            break k;
+        }
+        assert!(Instant::now() < deadline, "still loading: {k}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(failed["state"], "disconnected", "{failed}");
+    let detail = failed["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("kinect.forest_dir") && detail.contains("forest1-tree_20.txt.bz2"),
+        "{failed}"
+    );
+    assert_eq!(c.state(), "idle");
+}

@@ -183,8 +183,9 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
         .unwrap();
     wait_for_socket(&socket);
     let mut c = TestClient::connect(&socket);
-    // the hello waits for the forest to load: from its bz2 source on a fresh machine (no cache
-    // yet), which took more than 30 s on a loaded 2-core CI machine
+    // the hello comes at once; the forest loads meanwhile on the Kinect's thread, from its bz2
+    // source on a fresh machine (no cache yet), which took more than 30 s on a loaded 2-core
+    // CI machine: the skeletons' deadline covers that
     c.writer
         .set_read_timeout(Some(Duration::from_secs(120)))
         .unwrap();
@@ -192,7 +193,7 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
     c.request(json!({"id": 1, "cmd": "subscribe", "streams": ["raw"]}));
     let mut skeletons = 0;
     let mut accels = 0;
-    let deadline = Instant::now() + Duration::from_secs(60);
+    let deadline = Instant::now() + Duration::from_secs(180);
     while skeletons < 30 && Instant::now() < deadline {
         let Some(m) = c.next() else { break };
         if m["type"] == "raw" && m["source"] == "skeleton" {

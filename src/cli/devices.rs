@@ -161,7 +161,13 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
     let clock = MonotonicClock::new();
     let (sink, events) = SampleSink::channel(8192);
     let stop = StopFlag::new();
-    let built = sources::from_config(&spec, clock, &TareRequest::default())?;
+    // the forest before the devices' timeout starts
+    let built = sources::from_config(
+        &spec,
+        clock,
+        &TareRequest::default(),
+        sources::ForestLoad::Now,
+    )?;
     let mut threads = Vec::new();
     for s in built.sources {
         threads.push(sources::spawn(s, sink.clone(), stop.clone())?);
@@ -350,7 +356,9 @@ impl RecordSession {
                 }
             }
             SourceEvent::Connected { source, detail } => eprintln!("{source} connected: {detail}"),
-            SourceEvent::Tare { source, detail } => eprintln!("{source}: {detail}"),
+            SourceEvent::Tare { source, detail } | SourceEvent::Loading { source, detail } => {
+                eprintln!("{source}: {detail}")
+            }
             SourceEvent::Disconnected { source, reason } => {
                 eprintln!("{source}: {reason}");
                 self.last_reason = format!("{source}: {reason}");

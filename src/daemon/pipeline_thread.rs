@@ -19,8 +19,8 @@ use crate::daemon::recorder::SessionRecorder;
 use crate::daemon::sources::{SourceEvent, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
 use crate::daemon::status::{
-    CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
-    Status,
+    CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceState,
+    SourceStatus, Status,
 };
 use crate::daemon::store_thread::{CalibrationToken, SessionToken, StoreCommand, StoreThread};
 use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
@@ -287,11 +287,15 @@ impl DaemonPipeline {
             }
             SourceEvent::Connected { source, detail } => {
                 tracing::info!("{source}: connected ({detail})");
-                self.set_source(source, true, detail);
+                self.set_source(source, SourceState::Connected, detail);
             }
             SourceEvent::Disconnected { source, reason } => {
                 tracing::warn!("{source}: disconnected ({reason})");
-                self.set_source(source, false, reason);
+                self.set_source(source, SourceState::Disconnected, reason);
+            }
+            SourceEvent::Loading { source, detail } => {
+                tracing::info!("{source}: {detail}");
+                self.set_source(source, SourceState::Loading, detail);
             }
             SourceEvent::Tare { source, detail } => {
                 tracing::info!("{source}: {detail}");
@@ -299,11 +303,11 @@ impl DaemonPipeline {
             }
             SourceEvent::Ended { source } => {
                 tracing::info!("{source}: ended");
-                self.set_source(source, false, "ended");
+                self.set_source(source, SourceState::Ended, "ended");
             }
             SourceEvent::Counters { source, counters } => {
                 if !self.sources.iter().any(|s| &s.source == source) {
-                    self.set_source(source, false, "listening");
+                    self.set_source(source, SourceState::Listening, "listening");
                 }
                 self.source_status(source).counters = Some(counters.clone());
             }
@@ -345,6 +349,7 @@ impl DaemonPipeline {
             None => {
                 self.sources.push(SourceStatus {
                     source: name.to_string(),
+                    state: SourceState::Connected,
                     connected: true,
                     detail: String::new(),
                     counters: None,
@@ -355,9 +360,10 @@ impl DaemonPipeline {
         &mut self.sources[i]
     }
 
-    fn set_source(&mut self, name: &str, connected: bool, detail: &str) {
+    fn set_source(&mut self, name: &str, state: SourceState, detail: &str) {
         let s = self.source_status(name);
-        s.connected = connected;
+        s.state = state;
+        s.connected = state == SourceState::Connected;
         s.detail = detail.to_string();
     }
 

@@ -135,7 +135,13 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
 
     let mono = MonotonicClock::new();
     let tare = TareRequest::default();
-    let built = sources::from_config(&config.sources(), mono, &tare)?;
+    // the forest loads on the Kinect's thread: clients get their hello meanwhile
+    let built = sources::from_config(
+        &config.sources(),
+        mono,
+        &tare,
+        sources::ForestLoad::OnSourceThread,
+    )?;
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);
     let (ctl_tx, ctl_rx) = crossbeam_channel::unbounded();

@@ -30,10 +30,27 @@ pub(crate) struct PipelineCounters {
     pub store_errors: u64,
 }
 
+/// What a source is doing, as `status` shows it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceState {
+    /// Getting ready (the Kinect's forest loading): nothing streams yet.
+    Loading,
+    Connected,
+    /// Lost (a device retries by itself) or, with the reason in `detail`, stopped for good.
+    Disconnected,
+    /// A finite source (replay, simulated session) reached its end.
+    Ended,
+    /// Waiting for a peer (the bridge before its first tracker).
+    Listening,
+}
+
 /// One source as `status` shows it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SourceStatus {
     pub source: String,
+    pub state: SourceState,
+    /// `state` is `connected` (kept for the clients that read it).
     pub connected: bool,
     pub detail: String,
     /// The source's own counts (the bridge: refused lines, frames and datagrams by reason).

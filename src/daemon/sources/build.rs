@@ -90,13 +90,25 @@ pub struct Built {
     pub board: bool,
 }
 
+/// When the Kinect's forest (seconds from bzip2 without its cache) is loaded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ForestLoad {
+    /// In [`from_config`], before it returns (`sesc record`: its device timeout starts after).
+    Now,
+    /// On the source's thread, the source `loading` meanwhile (the daemon: it listens and
+    /// greets clients first). Missing files still stop [`from_config`].
+    OnSourceThread,
+}
+
 /// Builds the sources of `spec`. Device samples are stamped with `mono`; the board watches
-/// `tare`. The Kinect's forest is loaded here, before any thread starts, so a missing forest
-/// stops the caller with a message that says where to get it.
+/// `tare`. The Kinect's forest files are checked here, before any thread starts, so a missing
+/// forest stops the caller with a message that says where to get it; `forest` says when it
+/// is loaded.
 pub fn from_config(
     spec: &SourcesSpec,
     mono: MonotonicClock,
     tare: &TareRequest,
+    forest: ForestLoad,
 ) -> Result<Built, SourceError> {
     match spec {
         SourcesSpec::Simulated {
@@ -137,7 +149,7 @@ pub fn from_config(
                 sources.extend(board_source(b, mono, tare));
             }
             if let Some(s) = skeleton {
-                sources.push(skeleton_source(s, mono)?);
+                sources.push(skeleton_source(s, mono, forest)?);
             }
             if sources.is_empty() {
                 tracing::warn!("source.kind = \"devices\" but no device is configured");
@@ -203,8 +215,13 @@ fn board_source(
 fn skeleton_source(
     spec: &SkeletonSpec,
     mono: MonotonicClock,
+    forest: ForestLoad,
 ) -> Result<Box<dyn Source>, SourceError> {
     Ok(match spec {
+        SkeletonSpec::Kinect(settings) if forest == ForestLoad::OnSourceThread => {
+            settings.check_forest_files()?;
+            Box::new(KinectSkeletonSource::loading(settings.clone(), mono))
+        }
         SkeletonSpec::Kinect(settings) => {
             let started = std::time::Instant::now();
             let forest = Arc::new(settings.load_forest()?);

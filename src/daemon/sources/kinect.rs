@@ -78,11 +78,12 @@ impl KinectSettings {
         self.tracker.check().map_err(KinectConfigError::Tracker)
     }
 
-    /// That the forest's three files are there (a quick check before the slow load).
+    /// That the forest's three files are there (a quick check before the slow load; what is
+    /// in them, and whether they can be read, the load itself says).
     pub fn check_forest_files(&self) -> Result<(), KinectConfigError> {
         match Forest::files_in(&self.forest_dir)
             .into_iter()
-            .find(|f| !f.is_file())
+            .find(|f| !f.exists())
         {
             Some(missing) => Err(KinectConfigError::Forest {
                 dir: self.forest_dir.clone(),
@@ -145,38 +146,110 @@ pub fn skeleton_frame(t: f64, e: &depth_tracker::fit::SkeletonEstimate) -> Skele
     s
 }
 
+/// Where the source's forest is.
+enum ForestSlot {
+    /// Not loaded yet: the first poll says so (`SourceEvent::Loading`), the next one loads it.
+    Unannounced,
+    Announced,
+    // the tracker is large (its buffers): boxed, the other states stay small
+    Loaded {
+        forest: Arc<Forest>,
+        tracker: Box<Tracker>,
+    },
+}
+
 /// A Kinect through libfreenect and the built-in tracker.
 pub(crate) struct KinectSkeletonSource {
     settings: KinectSettings,
-    forest: Arc<Forest>,
+    forest: ForestSlot,
     clock: MonotonicClock,
     kinect: Option<Kinect>,
-    tracker: Tracker,
     ended: bool,
 }
 
 impl KinectSkeletonSource {
+    /// With its forest already loaded.
     pub fn new(
         settings: KinectSettings,
         forest: Arc<Forest>,
         clock: MonotonicClock,
     ) -> KinectSkeletonSource {
-        let tracker = Tracker::new(forest.clone(), settings.tracker.clone());
+        let tracker = Box::new(Tracker::new(forest.clone(), settings.tracker.clone()));
         KinectSkeletonSource {
             settings,
-            forest,
+            forest: ForestSlot::Loaded { forest, tracker },
             clock,
             kinect: None,
-            tracker,
             ended: false,
         }
     }
 
+    /// Loading its forest on its own thread (seconds from bzip2 on a fresh machine), so the
+    /// daemon listens meanwhile; `status` shows the source `loading` until then.
+    pub fn loading(settings: KinectSettings, clock: MonotonicClock) -> KinectSkeletonSource {
+        KinectSkeletonSource {
+            settings,
+            forest: ForestSlot::Unannounced,
+            clock,
+            kinect: None,
+            ended: false,
+        }
+    }
+
+    /// Announces, then loads, the forest; false when it cannot be loaded (the source ends:
+    /// the reason is in `status` and the log).
+    fn load_forest(&mut self, out: &mut Vec<SourceEvent>) -> bool {
+        match self.forest {
+            ForestSlot::Loaded { .. } => true,
+            ForestSlot::Unannounced => {
+                out.push(SourceEvent::Loading {
+                    source: NAME.into(),
+                    detail: format!(
+                        "loading the body-part forest from {}",
+                        self.settings.forest_dir.display()
+                    ),
+                });
+                self.forest = ForestSlot::Announced;
+                true
+            }
+            ForestSlot::Announced => {
+                let started = std::time::Instant::now();
+                match self.settings.load_forest() {
+                    Ok(forest) => {
+                        tracing::info!(
+                            "kinect: forest loaded from {} in {:.1} s",
+                            self.settings.forest_dir.display(),
+                            started.elapsed().as_secs_f64()
+                        );
+                        let forest = Arc::new(forest);
+                        let tracker =
+                            Box::new(Tracker::new(forest.clone(), self.settings.tracker.clone()));
+                        self.forest = ForestSlot::Loaded { forest, tracker };
+                        true
+                    }
+                    Err(e) => {
+                        tracing::error!("kinect: {e}; the Kinect source has stopped");
+                        out.push(SourceEvent::disconnected(
+                            NAME,
+                            format!("{e}; the Kinect source has stopped"),
+                        ));
+                        self.ended = true;
+                        false
+                    }
+                }
+            }
+        }
+    }
+
     fn handle(&mut self, event: Event, out: &mut Vec<SourceEvent>) {
+        // events come only from a driver, opened once the forest is loaded
+        let ForestSlot::Loaded { forest, tracker } = &mut self.forest else {
+            return;
+        };
         match event {
             Event::Connected { backend, attempt } => {
                 // a new connection may be a camera moved: start the scene over
-                self.tracker = Tracker::new(self.forest.clone(), self.settings.tracker.clone());
+                **tracker = Tracker::new(forest.clone(), self.settings.tracker.clone());
                 out.push(SourceEvent::connected(
                     NAME,
                     format!(
@@ -195,7 +268,7 @@ impl KinectSkeletonSource {
             }
             Event::Accel(a) => {
                 if let Some(mps2) = a.mps2 {
-                    self.tracker.push_accel(mps2);
+                    tracker.push_accel(mps2);
                     out.push(SourceEvent::Accel(AccelSample {
                         t: self.clock.seconds_at(a.host_time),
                         mps2,
@@ -205,7 +278,7 @@ impl KinectSkeletonSource {
             }
             Event::DepthFrame(f) => {
                 let t = self.clock.seconds_at(f.host_time);
-                let tracked = self.tracker.track(&f.raw, t);
+                let tracked = tracker.track(&f.raw, t);
                 if let Some(c) = &tracked.camera {
                     out.push(SourceEvent::CameraPose(*c));
                 }
@@ -228,6 +301,9 @@ impl Source for KinectSkeletonSource {
     fn poll(&mut self, timeout: Duration, out: &mut Vec<SourceEvent>) -> bool {
         if self.ended {
             return false;
+        }
+        if !matches!(self.forest, ForestSlot::Loaded { .. }) {
+            return self.load_forest(out);
         }
         if self.kinect.is_none() {
             let config = kinect_v1::Config {
@@ -297,5 +373,33 @@ mod tests {
         );
         assert_eq!(f.confidence[5], Some(1.0), "confidence clamped to 0..1");
         assert_eq!(f.joints.iter().flatten().count(), 1);
+    }
+
+    /// The first poll says the forest is loading (before the slow part), the next loads it;
+    /// a forest that does not load ends the source with the reason, never a panic.
+    #[test]
+    fn the_source_says_loading_first_and_why_it_stopped() {
+        let dir = tempfile::tempdir().unwrap();
+        let settings = KinectSettings {
+            forest_dir: dir.path().to_path_buf(),
+            ..KinectSettings::default()
+        };
+        let mut source = KinectSkeletonSource::loading(settings, MonotonicClock::new());
+        let mut out = Vec::new();
+        assert!(source.poll(Duration::from_millis(1), &mut out));
+        assert!(
+            matches!(&out[..], [SourceEvent::Loading { source, .. }] if source == "kinect"),
+            "{out:?}"
+        );
+        out.clear();
+        assert!(!source.poll(Duration::from_millis(1), &mut out));
+        let [SourceEvent::Disconnected { reason, .. }] = &out[..] else {
+            panic!("{out:?}");
+        };
+        assert!(
+            reason.contains("kinect.forest_dir") && reason.contains("has stopped"),
+            "{reason}"
+        );
+        assert!(!source.poll(Duration::from_millis(1), &mut out), "ended");
     }
 }

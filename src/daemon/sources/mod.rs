@@ -24,8 +24,8 @@ use std::time::Duration;
 
 pub(crate) use board::BoardDeviceSource;
 pub use build::{
-    from_config, BoardDevice, BoardSpec, Built, EmulatedLoads, SkeletonSpec, SourceError,
-    SourcesSpec,
+    from_config, BoardDevice, BoardSpec, Built, EmulatedLoads, ForestLoad, SkeletonSpec,
+    SourceError, SourcesSpec,
 };
 pub use channel::{SampleSink, StopFlag, TareRequest};
 pub(crate) use playback::{ReplaySource, SimulatedSource};
@@ -46,6 +46,11 @@ pub enum SourceEvent {
     Accel(AccelSample),
     /// The device (or recording) is streaming.
     Connected {
+        source: String,
+        detail: String,
+    },
+    /// It is getting ready (the Kinect's forest loading) and streams nothing yet.
+    Loading {
         source: String,
         detail: String,
     },
