@@ -379,3 +379,32 @@ fn messages_say_what_the_file_is_and_where_it_is_wrong() {
     let out = ok(&["config", "check", &p(d, "good.toml")]);
     assert!(out.contains("source simulated"), "{out}");
 }
+
+/// `--profile`, `--model` and `--force` are one argument group: the same help on every command
+/// that takes them, and one refusal of `--force` without a profile.
+#[test]
+fn the_model_flags_read_the_same_on_every_command() {
+    // the flag's line and its description, up to the next blank line
+    fn entry(cmd: &str, page: &str, flag: &str) -> String {
+        let start = page
+            .find(&format!("      {flag}"))
+            .unwrap_or_else(|| panic!("sesc {cmd} --help has no {flag}:\n{page}"));
+        page[start..].split("\n\n").next().unwrap().to_string()
+    }
+    let commands = ["replay", "export", "metrics", "report"];
+    let pages: Vec<String> = commands.iter().map(|c| ok(&[c, "--help"])).collect();
+    for flag in ["--profile", "--model", "--force"] {
+        let first = entry(commands[0], &pages[0], flag);
+        for (cmd, page) in commands.iter().zip(&pages).skip(1) {
+            assert_eq!(entry(cmd, page, flag), first, "sesc {cmd} {flag}");
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let rec = p(dir.path(), "any.jsonl");
+    let (code, err) = sesc_err(&["export", &rec, "--force", "-o", &p(dir.path(), "x.csv")]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--force is about a profile"), "{err}");
+    let (code, err) = sesc_err(&["metrics", &rec, "--force"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("are for --signal com"), "{err}");
+}

@@ -6,9 +6,8 @@ use std::path::{Path, PathBuf};
 use sesc::recording::{Joint, Record, RecordingReader};
 use sesc::signal::centre_of_pressure;
 
-use super::{
-    analyse, check_profile_subject, estimators, CliResult, LiteratureChoice, SettingsArgs,
-};
+use super::model_args::{ModelArgs, FORCE_WITHOUT_PROFILE};
+use super::{analyse, CliResult, SettingsArgs};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
@@ -39,15 +38,9 @@ pub struct Args {
     pub recording: PathBuf,
     #[arg(long, value_enum, default_value = "csv")]
     pub format: Format,
-    /// The subject's profile for the CoM columns (without it or --model they stay empty).
-    #[arg(long, value_name = "PROFILE.json", conflicts_with = "model")]
-    pub profile: Option<PathBuf>,
-    /// A literature model for the CoM columns instead of a profile.
-    #[arg(long, value_enum)]
-    pub model: Option<LiteratureChoice>,
-    /// Use the profile even when it is not the recording's subject's.
-    #[arg(long, requires = "profile")]
-    pub force: bool,
+    // the CoM columns' model: without --profile or --model they stay empty
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Where to write the ticks.
     #[arg(short, long, value_name = "OUT.csv")]
     pub output: PathBuf,
@@ -87,18 +80,11 @@ pub fn tick_header() -> String {
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let name = args.recording.display().to_string();
-    let profile = args
-        .profile
-        .as_deref()
-        .map(sesc::Profile::read)
-        .transpose()?;
-    let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
-    let estimator = if profile.is_some() || !models.is_empty() {
+    let estimator = if args.model.is_given() {
         let a = analyse(&args.recording, &settings)?;
-        if let (Some(p), Some(path)) = (&profile, &args.profile) {
-            check_profile_subject(p, path, &a, args.force)?;
-        }
-        Some(estimators(&a, profile.as_ref(), &models)?.remove(0))
+        Some(args.model.estimator(&a, None)?)
+    } else if args.model.force {
+        return Err(FORCE_WITHOUT_PROFILE.into());
     } else {
         eprintln!(
             "sesc: note: no --profile or --model: the CoM columns of {} are empty",

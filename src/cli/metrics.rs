@@ -9,9 +9,8 @@ use sesc::posturography::{
 use sesc::recording::{Joint, Record, RecordingReader};
 use sesc::signal::centre_of_pressure;
 
-use super::{
-    analyse, check_profile_subject, estimators, table, CliResult, LiteratureChoice, SettingsArgs,
-};
+use super::model_args::ModelArgs;
+use super::{analyse, table, CliResult, SettingsArgs};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SignalChoice {
@@ -39,15 +38,9 @@ pub struct Args {
     /// Which trace: the CoP, or the CoM's ground projection (needs --profile or --model).
     #[arg(long, value_enum, default_value = "cop")]
     pub signal: SignalChoice,
-    /// The subject's profile from `sesc identify` (for --signal com).
-    #[arg(long, value_name = "PROFILE.json", conflicts_with = "model")]
-    pub profile: Option<PathBuf>,
-    /// A literature model instead of a profile (for --signal com).
-    #[arg(long, value_enum)]
-    pub model: Option<LiteratureChoice>,
-    /// Use the profile even when it is not the recording's subject's.
-    #[arg(long, requires = "profile")]
-    pub force: bool,
+    // for --signal com
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -123,8 +116,8 @@ pub fn compute(args: &Args) -> CliResult<Metrics> {
     let pre = PreprocessSettings::default();
     match args.signal {
         SignalChoice::Cop => {
-            if args.profile.is_some() || args.model.is_some() {
-                return Err("--profile and --model are for --signal com".into());
+            if args.model.is_given() || args.model.force {
+                return Err("--profile, --model and --force are for --signal com".into());
             }
             let (t, x) = cop_samples(
                 &args.recording,
@@ -145,18 +138,8 @@ pub fn compute(args: &Args) -> CliResult<Metrics> {
             })
         }
         SignalChoice::Com => {
-            let profile = match (&args.loaded_profile, &args.profile) {
-                (Some(loaded), _) => Some((**loaded).clone()),
-                (None, Some(path)) => Some((sesc::Profile::read(path)?, path.clone())),
-                (None, None) => None,
-            };
-            let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
             let a = analyse(&args.recording, &settings)?;
-            if let Some((p, path)) = &profile {
-                check_profile_subject(p, path, &a, args.force)?;
-            }
-            let profile = profile.map(|(p, _)| p);
-            let estimator = estimators(&a, profile.as_ref(), &models)?.remove(0);
+            let estimator = args.model.estimator(&a, args.loaded_profile.as_deref())?;
             let height_m = a.processed.header.subject.height_m.unwrap_or(1.70);
             let spacing = a.processed.header.board.sensor_spacing_mm;
             let mut samples = Vec::new();

@@ -6,6 +6,7 @@ mod export;
 mod identify;
 mod kinect;
 mod metrics;
+mod model_args;
 mod replay;
 mod report;
 mod simulate;

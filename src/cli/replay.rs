@@ -3,14 +3,11 @@
 use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 
-use sesc::profile::Profile;
-
 use sesc::analysis::stream_recording;
 use sesc::posture::StaticPosture;
 
-use super::{
-    analyse, check_profile_subject, estimators, CliResult, LiteratureChoice, SettingsArgs,
-};
+use super::model_args::ModelArgs;
+use super::{analyse, CliResult, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -22,19 +19,11 @@ pub struct Args {
     /// The recording (.jsonl or .jsonl.zst).
     #[arg(value_name = "REC")]
     pub recording: PathBuf,
-    /// The subject's profile from `sesc identify`.
-    #[arg(long, value_name = "PROFILE.json", conflicts_with = "model")]
-    pub profile: Option<PathBuf>,
-    /// A literature model instead of a profile.
-    #[arg(long, value_enum)]
-    pub model: Option<LiteratureChoice>,
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// Where to write the JSON lines ("-" for standard output).
     #[arg(short, long, value_name = "OUT.jsonl")]
     pub output: PathBuf,
-    /// Use the profile even when the recording's subject (id or measured segment lengths) is
-    /// not the profile's.
-    #[arg(long, requires = "profile")]
-    pub force: bool,
     #[command(flatten)]
     pub settings: SettingsArgs,
 }
@@ -88,19 +77,14 @@ impl StaticSpans {
 
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
-    let profile = args.profile.as_deref().map(Profile::read).transpose()?;
     let rate = settings.signal.rate_hz;
-    let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
     let camera = settings.camera.pose_in_board;
 
     // Two passes over the file, neither holding the ticks (constant memory whatever the
     // length): the first finds the static postures and measures the skeletons, the second
     // writes a line per tick.
     let a = analyse(&args.recording, &settings)?;
-    if let (Some(profile), Some(path)) = (&profile, &args.profile) {
-        check_profile_subject(profile, path, &a, args.force)?;
-    }
-    let estimator = estimators(&a, profile.as_ref(), &models)?.remove(0);
+    let estimator = args.model.estimator(&a, None)?;
     let postures = a.detection.postures;
     let sink: Box<dyn Write> = if args.output.as_os_str() == "-" {
         Box::new(std::io::stdout().lock())

@@ -10,7 +10,8 @@ use sesc::store::{SessionRecord, Store};
 use sesc::posturography::{preprocess, Domain, PreprocessSettings, Stabilogram};
 
 use super::metrics::{self, SignalChoice};
-use super::{CliResult, LiteratureChoice, SettingsArgs};
+use super::model_args::ModelArgs;
+use super::{CliResult, SettingsArgs};
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -31,15 +32,9 @@ pub struct Args {
     /// End of the window (excluded), seconds.
     #[arg(long = "to", value_name = "T1")]
     pub to_s: Option<f64>,
-    /// The subject's profile: its CoM against the CoP, its quality in the report.
-    #[arg(long, value_name = "PROFILE.json", conflicts_with = "model")]
-    pub profile: Option<PathBuf>,
-    /// A literature model for the CoM instead of a profile.
-    #[arg(long, value_enum)]
-    pub model: Option<LiteratureChoice>,
-    /// Use the profile (--profile, or the store's) even when it is not the recording's subject's.
-    #[arg(long)]
-    pub force: bool,
+    // the CoM against the CoP; a profile's quality is in the report too
+    #[command(flatten)]
+    pub model: ModelArgs,
     /// The HTML file to write.
     #[arg(short, long, value_name = "report.html")]
     pub output: PathBuf,
@@ -198,24 +193,26 @@ pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let source = resolve(&args)?;
     let recording = source.recording.clone();
-    let profile: Option<(sesc::Profile, PathBuf)> = match (&args.profile, &source.profile) {
-        (Some(path), _) => Some((sesc::Profile::read(path)?, path.clone())),
-        (None, Some(p)) if args.model.is_none() => Some(p.clone()),
-        _ => None,
-    };
-    let with_com = profile.is_some() || args.model.is_some();
+    let profile: Option<(sesc::Profile, PathBuf)> =
+        match (args.model.read_profile()?, &source.profile) {
+            (Some(p), _) => Some(p),
+            (None, Some(p)) if args.model.model.is_none() => Some(p.clone()),
+            _ => None,
+        };
+    let with_com = profile.is_some() || args.model.model.is_some();
     let margs = |signal| metrics::Args {
         recording: recording.clone(),
         from_s: args.from_s,
         to_s: args.to_s,
         signal,
-        profile: None,
         model: if signal == SignalChoice::Com {
-            args.model
+            ModelArgs {
+                profile: None,
+                ..args.model.clone()
+            }
         } else {
-            None
+            ModelArgs::default()
         },
-        force: args.force && signal == SignalChoice::Com,
         json: true,
         settings: args.settings.clone(),
         loaded_profile: if signal == SignalChoice::Com {
@@ -371,8 +368,9 @@ fn com_vs_cop(
     args: &metrics::Args,
     settings: &sesc::settings::AnalysisSettings,
 ) -> CliResult<Vec<(f64, f64, f64)>> {
+    // metrics::compute checked the profile's subject (and warned) already
     let profile = args.loaded_profile.as_ref().map(|b| &b.0);
-    let models: Vec<LiteratureChoice> = args.model.into_iter().collect();
+    let models: Vec<super::LiteratureChoice> = args.model.model.into_iter().collect();
     let a = super::analyse(&args.recording, settings)?;
     let e = super::estimators(&a, profile, &models)?.remove(0);
     let mut rows = Vec::new();
@@ -522,7 +520,7 @@ marked pruned)",
         }
     };
     if let Some(sub) = &subject_id {
-        if args.profile.is_none() && args.model.is_none() {
+        if !args.model.is_given() {
             source.profile = store.latest_profile(sub)?.map(|(pid, p)| {
                 (
                     p,
@@ -591,9 +589,7 @@ fn trend_section(h: &History, current: &metrics::Metrics, args: &Args) -> String
                         from_s: args.from_s,
                         to_s: args.to_s,
                         signal: SignalChoice::Cop,
-                        profile: None,
-                        model: None,
-                        force: false,
+                        model: ModelArgs::default(),
                         json: true,
                         settings: args.settings.clone(),
                         loaded_profile: None,
