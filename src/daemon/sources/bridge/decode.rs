@@ -235,7 +235,7 @@ impl BridgeCore {
                 Some(e) => format!("{}: {e}", s.who()),
                 None => format!("{} closed the connection", s.who()),
             };
-            self.stop_streaming(&mut s, reason, out);
+            self.stop_streaming(&mut s, reason, false, out);
         }
         self.update_counts();
     }
@@ -300,7 +300,7 @@ impl BridgeCore {
         for key in silent {
             if let Some(mut s) = self.senders.remove(&key) {
                 let reason = format!("no frames from {} for {timeout} s", s.who());
-                self.stop_streaming(&mut s, reason, out);
+                self.stop_streaming(&mut s, reason, true, out);
                 self.senders.insert(key, s);
             }
         }
@@ -363,10 +363,21 @@ impl BridgeCore {
         self.stats.streaming = self.senders.values().filter(|s| s.streaming).count();
     }
 
-    fn stop_streaming(&mut self, s: &mut Sender, reason: String, out: &mut Vec<SourceEvent>) {
+    /// A sender stops streaming. The last one gives `Disconnected` (the pipeline logs it as a
+    /// warning); one that went `silent` beside others is warned about here, once, so a tracker
+    /// that stops is in the log before its connection is cut (`idle_timeout_s`).
+    fn stop_streaming(
+        &mut self,
+        s: &mut Sender,
+        reason: String,
+        silent: bool,
+        out: &mut Vec<SourceEvent>,
+    ) {
         s.streaming = false;
         let others = self.senders.values().any(|o| o.streaming);
-        if others {
+        if others && silent {
+            tracing::warn!("bridge: {reason} (other senders still streaming)");
+        } else if others {
             tracing::info!("bridge: {reason} (other senders still streaming)");
         } else if self.connected {
             self.connected = false;

@@ -934,3 +934,60 @@ fn log_allowances_belong_to_the_peer_not_the_connection() {
         "another user has their own"
     );
 }
+
+/// The log lines written while `f` runs (warnings and above), as text.
+fn warnings_during(f: impl FnOnce()) -> String {
+    #[derive(Clone, Default)]
+    struct Capture(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+    impl Write for Capture {
+        fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(bytes);
+            Ok(bytes.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let capture = Capture::default();
+    let writer = capture.clone();
+    let subscriber = tracing_subscriber::fmt()
+        .with_max_level(tracing::Level::WARN)
+        .with_ansi(false)
+        .with_writer(move || writer.clone())
+        .finish();
+    tracing::subscriber::with_default(subscriber, f);
+    let bytes = capture.0.lock().unwrap().clone();
+    String::from_utf8(bytes).unwrap()
+}
+
+#[test]
+fn a_tracker_that_goes_silent_beside_another_is_warned_about_once_by_its_escaped_name() {
+    let mut c = core();
+    let mut out = Vec::new();
+    let frame = b"{\"type\":\"skeleton\",\"joints\":{}}\n";
+    let hello = "{\"type\":\"hello\",\"tracker\":\"cam\\u202e\\nWARN forged\"}\n";
+    c.opened(SenderKey::Unix(1), None, 0.0);
+    c.opened(SenderKey::Unix(2), None, 0.0);
+    c.data(SenderKey::Unix(1), frame, 0.1, &mut out);
+    c.data(SenderKey::Unix(2), hello.as_bytes(), 0.1, &mut out);
+    c.data(SenderKey::Unix(2), frame, 0.1, &mut out);
+    let timeout = BridgeSettings::default().silence_timeout_s;
+    let log = warnings_during(|| {
+        // sender 1 goes on, sender 2 stops: past the silence timeout, then once more
+        for t in [0.5, timeout + 0.2, timeout + 0.4] {
+            c.data(SenderKey::Unix(1), frame, t, &mut out);
+            c.tick(t, &mut out);
+        }
+    });
+    let lines: Vec<&str> = log.lines().filter(|l| l.contains("no frames")).collect();
+    assert_eq!(lines.len(), 1, "{log}");
+    assert!(lines[0].contains("WARN"), "{log}");
+    // the name is the sender's: escaped, it cannot forge a log line of its own
+    assert!(lines[0].contains("cam\\u{202e}"), "{log}");
+    assert!(!log.lines().any(|l| l.starts_with("WARN forged")), "{log}");
+    assert!(
+        !out.iter()
+            .any(|e| matches!(e, SourceEvent::Disconnected { .. })),
+        "sender 1 still streams: {out:?}"
+    );
+}
