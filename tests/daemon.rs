@@ -23,22 +23,49 @@ struct Daemon {
 impl Daemon {
     /// Starts `sesc daemon` replaying `recording` with extra TOML lines in [source] and [recording].
     fn start(dir: &Path, recording: &Path, speed: f64, record_sessions: bool) -> Daemon {
+        let sections = format!(
+            "[source]\nkind = \"replay\"\nreplay_path = {recording:?}\nspeed = {speed}\n\
+             start_delay_s = 0.5\n[recording]\nsessions = {record_sessions}\nflush_interval_s = 0.2\n"
+        );
+        Daemon::with_config(
+            dir,
+            "write_timeout_s = 60.0\n",
+            &sections,
+            Some("info"),
+            Stdio::piped(),
+        )
+    }
+
+    /// Starts `sesc daemon` in devices mode with `devices` (TOML lines) in `[source]` and
+    /// `extra` (whole sections) after it, the log level unset, stderr to null.
+    fn devices(dir: &Path, devices: &str, extra: &str) -> Daemon {
+        let sections = format!("[source]\nkind = \"devices\"\n{devices}\n{extra}");
+        Daemon::with_config(dir, "", &sections, None, Stdio::null())
+    }
+
+    /// Writes `dir/sescd.toml` (state and socket in `dir`, no dashboard, `server` lines in
+    /// [server], then `sections`) and starts `sesc daemon` on it with `RUST_LOG` = `log`.
+    fn with_config(
+        dir: &Path,
+        server: &str,
+        sections: &str,
+        log: Option<&str>,
+        stderr: Stdio,
+    ) -> Daemon {
         let socket = dir.join("sescd.sock");
         let state_dir = dir.join("state");
         let config = dir.join("sescd.toml");
         std::fs::write(
             &config,
             format!(
-                "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
-                 [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = {speed}\nstart_delay_s = 0.5\n\
-                 [recording]\nsessions = {record_sessions}\nflush_interval_s = 0.2\n",
-                state_dir, socket, recording
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {state_dir:?}\n[server]\n\
+                 socket = {socket:?}\n{server}{sections}"
             ),
         )
         .unwrap();
         // spawn_until_hello removes a socket left by a killed daemon: it waits for the new one
-        let mut daemon = daemon_command(&config, Some("info"));
-        daemon.stderr(Stdio::piped());
+        let mut daemon = daemon_command(&config, log);
+        daemon.stderr(stderr);
         let child = spawn_until_hello(daemon, &socket);
         Daemon {
             child,
@@ -306,25 +333,7 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     // source.kind = "devices" with the driver's emulated board: real driver code, real
     // daemon, real socket; no skeleton, so the state stays idle while the CoP streams.
     let dir = tempfile::tempdir().unwrap();
-    let socket = dir.path().join("sescd.sock");
-    let config = dir.path().join("sescd.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\nskeleton = \"none\"\n",
-            dir.path().join("state"),
-            socket
-        ),
-    )
-    .unwrap();
-    let mut daemon = daemon_command(&config, None);
-    daemon.stderr(Stdio::null());
-    let child = spawn_until_hello(daemon, &socket);
-    let daemon = Daemon {
-        child,
-        socket: socket.clone(),
-        state_dir: dir.path().join("state"),
-    };
+    let daemon = Daemon::devices(dir.path(), "board = \"emulated\"\nskeleton = \"none\"", "");
     let mut c = daemon.connect();
     c.subscribe(&["cop"]);
     // the simulated board starts empty (~2 s) then the subject's ~91 kg: wait for a load
@@ -400,28 +409,12 @@ fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
     for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
         std::fs::write(forest.join(f), b"").unwrap();
     }
-    let socket = dir.path().join("sescd.sock");
-    let config = dir.path().join("sescd.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n\
-             [source]\nkind = \"devices\"\nboard = \"none\"\nskeleton = \"kinect\"\n\
-             [kinect]\nforest_dir = {forest:?}\n",
-            dir.path().join("state"),
-            socket
-        ),
-    )
-    .unwrap();
-    let mut daemon = daemon_command(&config, None);
-    daemon.stderr(Stdio::null());
     // the hello comes although the forest cannot have loaded: nothing was written to the pipe
-    let child = spawn_until_hello(daemon, &socket);
-    let daemon = Daemon {
-        child,
-        socket: socket.clone(),
-        state_dir: dir.path().join("state"),
-    };
+    let daemon = Daemon::devices(
+        dir.path(),
+        "board = \"none\"\nskeleton = \"kinect\"",
+        &format!("[kinect]\nforest_dir = {forest:?}\n"),
+    );
     let mut c = daemon.connect();
     let kinect = |c: &mut Client| {
         let (r, _) = c.request(json!({"cmd": "status"}));
