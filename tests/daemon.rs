@@ -23,22 +23,49 @@ struct Daemon {
 impl Daemon {
     /// Starts `sesc daemon` replaying `recording` with extra TOML lines in [source] and [recording].
     fn start(dir: &Path, recording: &Path, speed: f64, record_sessions: bool) -> Daemon {
+        let sections = format!(
+            "[source]\nkind = \"replay\"\nreplay_path = {recording:?}\nspeed = {speed}\n\
+             start_delay_s = 0.5\n[recording]\nsessions = {record_sessions}\nflush_interval_s = 0.2\n"
+        );
+        Daemon::with_config(
+            dir,
+            "write_timeout_s = 60.0\n",
+            &sections,
+            Some("info"),
+            Stdio::piped(),
+        )
+    }
+
+    /// Starts `sesc daemon` in devices mode with `devices` (TOML lines) in `[source]` and
+    /// `extra` (whole sections) after it, the log level unset, stderr to null.
+    fn devices(dir: &Path, devices: &str, extra: &str) -> Daemon {
+        let sections = format!("[source]\nkind = \"devices\"\n{devices}\n{extra}");
+        Daemon::with_config(dir, "", &sections, None, Stdio::null())
+    }
+
+    /// Writes `dir/sescd.toml` (state and socket in `dir`, no dashboard, `server` lines in
+    /// [server], then `sections`) and starts `sesc daemon` on it with `RUST_LOG` = `log`.
+    fn with_config(
+        dir: &Path,
+        server: &str,
+        sections: &str,
+        log: Option<&str>,
+        stderr: Stdio,
+    ) -> Daemon {
         let socket = dir.join("sescd.sock");
         let state_dir = dir.join("state");
         let config = dir.join("sescd.toml");
         std::fs::write(
             &config,
             format!(
-                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\nwrite_timeout_s = 60.0\n\
-                 [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = {speed}\nstart_delay_s = 0.5\n\
-                 [recording]\nsessions = {record_sessions}\nflush_interval_s = 0.2\n",
-                state_dir, socket, recording
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {state_dir:?}\n[server]\n\
+                 socket = {socket:?}\n{server}{sections}"
             ),
         )
         .unwrap();
         // spawn_until_hello removes a socket left by a killed daemon: it waits for the new one
-        let mut daemon = daemon_command(&config, Some("info"));
-        daemon.stderr(Stdio::piped());
+        let mut daemon = daemon_command(&config, log);
+        daemon.stderr(stderr);
         let child = spawn_until_hello(daemon, &socket);
         Daemon {
             child,
@@ -306,25 +333,7 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     // source.kind = "devices" with the driver's emulated board: real driver code, real
     // daemon, real socket; no skeleton, so the state stays idle while the CoP streams.
     let dir = tempfile::tempdir().unwrap();
-    let socket = dir.path().join("sescd.sock");
-    let config = dir.path().join("sescd.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n[source]\nkind = \"devices\"\nboard = \"emulated\"\nskeleton = \"none\"\n",
-            dir.path().join("state"),
-            socket
-        ),
-    )
-    .unwrap();
-    let mut daemon = daemon_command(&config, None);
-    daemon.stderr(Stdio::null());
-    let child = spawn_until_hello(daemon, &socket);
-    let daemon = Daemon {
-        child,
-        socket: socket.clone(),
-        state_dir: dir.path().join("state"),
-    };
+    let daemon = Daemon::devices(dir.path(), "board = \"emulated\"\nskeleton = \"none\"", "");
     let mut c = daemon.connect();
     c.subscribe(&["cop"]);
     // the simulated board starts empty (~2 s) then the subject's ~91 kg: wait for a load
@@ -382,4 +391,74 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     }
     daemon.signal("TERM");
     assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
+}
+
+#[test]
+fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
+    // The first tree is a named pipe: its load waits until this test writes to it, so the
+    // forest is still loading for as long as the test wants, without a timed assertion.
+    let dir = tempfile::tempdir().unwrap();
+    let forest = dir.path().join("forest");
+    std::fs::create_dir(&forest).unwrap();
+    let first = forest.join("forest1-tree_20.txt.bz2");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&first)
+        .status()
+        .unwrap();
+    assert!(made.success(), "mkfifo {}", first.display());
+    for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
+        std::fs::write(forest.join(f), b"").unwrap();
+    }
+    // the hello comes although the forest cannot have loaded: nothing was written to the pipe
+    let daemon = Daemon::devices(
+        dir.path(),
+        "board = \"none\"\nskeleton = \"kinect\"",
+        &format!("[kinect]\nforest_dir = {forest:?}\n"),
+    );
+    let mut c = daemon.connect();
+    let kinect = |c: &mut Client| {
+        let (r, _) = c.request(json!({"cmd": "status"}));
+        r["result"]["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["source"] == "kinect")
+            .cloned()
+    };
+    // the source's thread announces the load on its first poll
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let loading = loop {
+        if let Some(k) = kinect(&mut c) {
+            break k;
+        }
+        assert!(Instant::now() < deadline, "no kinect entry in status");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(loading["state"], "loading", "{loading}");
+    assert_eq!(loading["connected"], false, "{loading}");
+    assert!(
+        loading["detail"]
+            .as_str()
+            .unwrap()
+            .contains("loading the body-part forest"),
+        "{loading}"
+    );
+    // now the pipe gives something that is not bzip2: the load fails, the source says why and
+    // stops, the daemon goes on
+    std::fs::write(&first, b"not a forest").unwrap();
+    let failed = loop {
+        let k = kinect(&mut c).unwrap();
+        if k["state"] != "loading" {
+            break k;
+        }
+        assert!(Instant::now() < deadline, "still loading: {k}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(failed["state"], "disconnected", "{failed}");
+    let detail = failed["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("kinect.forest_dir") && detail.contains("forest1-tree_20.txt.bz2"),
+        "{failed}"
+    );
+    assert_eq!(c.state(), "idle");
 }

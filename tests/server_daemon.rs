@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 
-use server_support::daemon::{assert_every_tick, sesc, simulate, Daemon};
+use server_support::daemon::{
+    assert_every_tick, sesc, simulate, spawn_until_hello_within, tcp_listening_ports, Daemon,
+};
 use server_support::TestClient;
 use sesc::protocol::CommandName;
 
@@ -70,6 +72,12 @@ fn a_connect_close_flood_keeps_memory_bounded_and_the_good_client_gets_every_tic
     let session = simulate(dir.path(), "session.jsonl", 3, 2, 10);
     // speed 2: ~60 s of session in ~30 s, the flood inside it
     let daemon = Daemon::start(dir.path(), &session, 2.0, "");
+    // test daemons run side by side: none may take the dashboard's port (the check itself
+    // sees a port this process listens on)
+    let probe = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let probe_port = probe.local_addr().unwrap().port();
+    assert!(tcp_listening_ports(std::process::id()).contains(&probe_port));
+    assert_eq!(tcp_listening_ports(daemon.child.id()), Vec::<u16>::new());
     let good = good_client(&daemon.socket);
     // Warm up (thread stacks, the allocator's arenas), then measure across a longer flood: with
     // finished connections piling up this grew by ~0.4 KiB a connection (40 MiB here).
@@ -389,7 +397,7 @@ fn a_token_file_every_user_can_read_stops_the_start_with_the_key_named() {
     std::fs::write(
         &config,
         format!(
-            "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {socket:?}\ntoken_file = {token:?}\n",
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {socket:?}\ntoken_file = {token:?}\n",
             dir.path().join("state")
         ),
     )
@@ -406,4 +414,35 @@ fn a_token_file_every_user_can_read_stops_the_start_with_the_key_named() {
         "{e}"
     );
     assert!(!socket.exists(), "nothing was started");
+}
+
+#[test]
+fn a_daemon_that_never_says_hello_is_killed_and_its_stderr_shown() {
+    // a child that writes to stderr and then never listens: the harness must not leave it
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = std::process::Command::new("sh");
+    child
+        .args(["-c", "echo 'the last words' >&2; exec sleep 600"])
+        .stderr(std::process::Stdio::piped());
+    let socket = dir.path().join("never.sock");
+    let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        spawn_until_hello_within(child, &socket, Duration::from_secs(2))
+    }));
+    let message = *failed
+        .expect_err("no hello, so a panic")
+        .downcast::<String>()
+        .unwrap();
+    assert!(message.contains("never said hello"), "{message}");
+    assert!(message.contains("the last words"), "{message}");
+    let pid: u32 = message
+        .split("pid ")
+        .nth(1)
+        .and_then(|r| r.split(',').next())
+        .and_then(|p| p.parse().ok())
+        .unwrap_or_else(|| panic!("no pid in {message:?}"));
+    // killed and reaped: not even a zombie is left
+    assert!(
+        !Path::new(&format!("/proc/{pid}")).exists(),
+        "pid {pid} still exists"
+    );
 }

@@ -66,12 +66,54 @@ pub fn daemon_command(config: &Path, log: Option<&str>) -> Command {
 }
 
 /// Spawns `daemon` (serving on `socket`) once a stale socket file from a killed daemon is gone,
-/// and waits for its hello.
-pub fn spawn_until_hello(mut daemon: Command, socket: &Path) -> Child {
+/// and waits (up to 60 s) for its hello.
+pub fn spawn_until_hello(daemon: Command, socket: &Path) -> Child {
+    spawn_until_hello_within(daemon, socket, Duration::from_secs(60))
+}
+
+/// [`spawn_until_hello`] with its own limit. When the hello does not come (the limit, an exit
+/// first, a panic while waiting) the child is killed and reaped before the panic, which
+/// carries its stderr's tail when that is piped: a failed start leaves no daemon behind.
+pub fn spawn_until_hello_within(mut daemon: Command, socket: &Path, limit: Duration) -> Child {
     let _ = std::fs::remove_file(socket);
-    let mut child = daemon.spawn().unwrap();
-    wait_for_hello(socket, &mut child);
-    child
+    let mut guard = KillUnlessHello(Some(daemon.spawn().unwrap()));
+    let child = guard.0.as_mut().unwrap();
+    if let Err(why) = wait_for_hello(socket, child, limit) {
+        let mut child = guard.0.take().unwrap();
+        let pid = child.id();
+        let tail = kill_and_reap(&mut child);
+        panic!("the daemon (pid {pid}, now killed) {why}; its stderr ends:\n{tail}");
+    }
+    guard.0.take().unwrap()
+}
+
+/// Holds a child until its hello: dropped with the child still inside (a panic while
+/// waiting), it kills and reaps it and prints its stderr's tail.
+struct KillUnlessHello(Option<Child>);
+
+impl Drop for KillUnlessHello {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            let pid = child.id();
+            let tail = kill_and_reap(&mut child);
+            eprintln!(
+                "the daemon (pid {pid}) was killed before its hello; its stderr ends:\n{tail}"
+            );
+        }
+    }
+}
+
+/// Kills `child`, waits for it, and returns the last 20 lines of its stderr (when piped).
+fn kill_and_reap(child: &mut Child) -> String {
+    let _ = child.kill();
+    let _ = child.wait();
+    let Some(mut stderr) = child.stderr.take() else {
+        return "(not piped)".into();
+    };
+    let mut text = String::new();
+    let _ = std::io::Read::read_to_string(&mut stderr, &mut text);
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(20)..].join("\n")
 }
 
 /// `sesc simulate` into `dir/name`.
@@ -94,12 +136,12 @@ pub fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: 
 
 /// Waits until a connection to `socket` gets its hello: the file appears at `bind`, before the
 /// daemon accepts, so its existence alone is not readiness (a client connecting then could be
-/// refused).
-pub fn wait_for_hello(socket: &Path, child: &mut Child) {
-    let deadline = Instant::now() + Duration::from_secs(60);
+/// refused). Err: why it never came (the child exited, or `limit` passed).
+fn wait_for_hello(socket: &Path, child: &mut Child, limit: Duration) -> Result<(), String> {
+    let deadline = Instant::now() + limit;
     loop {
         if let Some(status) = child.try_wait().unwrap() {
-            panic!("the daemon exited before listening: {status}");
+            return Err(format!("exited before listening: {status}"));
         }
         if let Ok(s) = UnixStream::connect(socket) {
             s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
@@ -112,12 +154,48 @@ pub fn wait_for_hello(socket: &Path, child: &mut Child) {
                 // longer counts against the test's own connections (`max_clients_per_uid`).
                 let _ = reader.get_ref().shutdown(std::net::Shutdown::Write);
                 let _ = std::io::copy(&mut reader, &mut std::io::sink());
-                return;
+                return Ok(());
             }
         }
-        assert!(Instant::now() < deadline, "the daemon never said hello");
+        if Instant::now() >= deadline {
+            return Err(format!(
+                "never said hello on {} within {} s",
+                socket.display(),
+                limit.as_secs_f64()
+            ));
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// The TCP ports process `pid` listens on: its socket inodes (`/proc/PID/fd`) matched against
+/// the LISTEN entries of `/proc/net/tcp` and `tcp6`. Test daemons write `[web] enabled =
+/// false` (the dashboard's default port is one for the machine, and test daemons run side by
+/// side); this is how a test sees that they did.
+pub fn tcp_listening_ports(pid: u32) -> Vec<u16> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+        .filter_map(|l| {
+            let l = l.to_string_lossy().into_owned();
+            Some(l.strip_prefix("socket:[")?.strip_suffix(']')?.to_string())
+        })
+        .collect();
+    let mut ports = Vec::new();
+    for table in ["/proc/net/tcp", "/proc/net/tcp6"] {
+        let Ok(text) = std::fs::read_to_string(table) else {
+            continue;
+        };
+        for line in text.lines().skip(1) {
+            // sl local_address rem_address st tx:rx tr:when retrnsmt uid timeout inode
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() > 9 && f[3] == "0A" && inodes.iter().any(|i| i == f[9]) {
+                let port = f[1].rsplit(':').next().unwrap();
+                ports.push(u16::from_str_radix(port, 16).unwrap());
+            }
+        }
+    }
+    ports
 }
 
 pub struct Daemon {
@@ -133,7 +211,7 @@ impl Daemon {
         std::fs::write(
             &config,
             format!(
-                "[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n{server}\n\
+                "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n{server}\n\
                  [source]\nkind = \"replay\"\nreplay_path = {:?}\nspeed = {speed}\n\
                  start_delay_s = 1.0\n",
                 dir.join("state"),
