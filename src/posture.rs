@@ -110,24 +110,56 @@ enum WindowState {
     Static([Vector3<f64>; 10]),
 }
 
-fn window_state<'a>(
-    window: impl Iterator<Item = &'a Tick>,
-    settings: &PostureSettings,
-) -> WindowState {
-    let mut cops = Vec::with_capacity(16);
-    let mut dirs = Vec::with_capacity(16);
-    for tick in window {
+/// What the detector keeps of a tick: nothing of an incomplete one (no CoP, load or pose), of a
+/// complete one its time, CoP, load and pose (a third of a [`Tick`], which also holds the joints).
+#[derive(Debug, Clone)]
+struct Complete {
+    t: f64,
+    cop_mm: [f64; 2],
+    load_kg: f64,
+    pose: BodyPose,
+}
+
+impl Complete {
+    fn of(tick: &Tick) -> Option<Complete> {
         match (tick.cop_mm, tick.load_kg, &tick.pose) {
-            (Some(c), Some(_), Some(p)) => {
-                cops.push(c);
-                dirs.push(directions(p));
-            }
-            _ => return WindowState::Incomplete,
+            (Some(cop_mm), Some(load_kg), Some(pose)) => Some(Complete {
+                t: tick.t,
+                cop_mm,
+                load_kg,
+                pose: *pose,
+            }),
+            _ => None,
         }
+    }
+}
+
+/// The buffers [`window_state`] fills for each window, kept by the detector so that a window
+/// allocates nothing.
+#[derive(Debug, Default)]
+struct WindowScratch {
+    cops: Vec<[f64; 2]>,
+    dirs: Vec<[Vector3<f64>; 10]>,
+    angles: Vec<f64>,
+}
+
+fn window_state<'a>(
+    window: impl Iterator<Item = &'a Option<Complete>>,
+    settings: &PostureSettings,
+    scratch: &mut WindowScratch,
+) -> WindowState {
+    let WindowScratch { cops, dirs, angles } = scratch;
+    cops.clear();
+    dirs.clear();
+    for tick in window {
+        let Some(c) = tick else {
+            return WindowState::Incomplete;
+        };
+        cops.push(c.cop_mm);
+        dirs.push(directions(&c.pose));
     }
     let mut means = [Vector3::zeros(); 10];
     // Each angle computed once (`population_std` goes over its values three times).
-    let mut angles = Vec::with_capacity(dirs.len());
     for (seg, mean_out) in means.iter_mut().enumerate() {
         let sum: Vector3<f64> = dirs.iter().map(|d| d[seg]).sum();
         let Some(mean) = sum.try_normalize(1e-12) else {
@@ -191,10 +223,11 @@ impl OpenPosture {
         directions(&self.pose_sum)
     }
 
-    fn add(&mut self, tick: &Tick) {
-        let (Some(c), Some(l), Some(p)) = (tick.cop_mm, tick.load_kg, &tick.pose) else {
-            return; // cannot happen: every tick of a static window is valid
+    fn add(&mut self, tick: &Option<Complete>) {
+        let Some(tick) = tick else {
+            return; // cannot happen: every tick of a static window is complete
         };
+        let (c, l, p) = (tick.cop_mm, tick.load_kg, &tick.pose);
         self.ticks += 1;
         self.t_end = tick.t;
         self.cop_sum[0] += c[0];
@@ -218,7 +251,9 @@ impl OpenPosture {
 pub struct StaticPostureDetector {
     settings: PostureSettings,
     w: usize,
-    window: VecDeque<Tick>,
+    /// The last `w` ticks, as much of each as a window needs.
+    window: VecDeque<Option<Complete>>,
+    scratch: WindowScratch,
     /// Index the next pushed tick gets.
     next_index: u64,
     last_k: Option<i64>,
@@ -236,6 +271,7 @@ impl StaticPostureDetector {
             settings: settings.clone(),
             w,
             window: VecDeque::with_capacity(w + 1),
+            scratch: WindowScratch::default(),
             next_index: 0,
             last_k: None,
             open: None,
@@ -257,7 +293,7 @@ impl StaticPostureDetector {
 
     /// Feeds the next tick; returns the posture that this tick closed, if any. A tick that does
     /// not follow the previous one (k jumps) starts afresh.
-    pub fn push(&mut self, tick: Tick) -> Option<StaticPosture> {
+    pub fn push(&mut self, tick: &Tick) -> Option<StaticPosture> {
         let mut closed = None;
         if self.last_k.is_some_and(|k| tick.k != k + 1) {
             closed = self.finish();
@@ -266,7 +302,7 @@ impl StaticPostureDetector {
         self.last_k = Some(tick.k);
         let index = self.next_index;
         self.next_index += 1;
-        self.window.push_back(tick);
+        self.window.push_back(Complete::of(tick));
         if self.window.len() > self.w {
             self.window.pop_front();
         }
@@ -274,7 +310,7 @@ impl StaticPostureDetector {
             return closed;
         }
         let start = index + 1 - self.w as u64;
-        let state = window_state(self.window.iter(), &self.settings);
+        let state = window_state(self.window.iter(), &self.settings, &mut self.scratch);
         if let Some(open) = &self.open {
             let ends_it = match &state {
                 // a complete window after the posture that moved: the subject left it
@@ -309,6 +345,8 @@ impl StaticPostureDetector {
                     open.end = end;
                 }
                 None => {
+                    // every tick of a static window is complete
+                    let t_start = self.window[0].as_ref().map_or(f64::NAN, |c| c.t);
                     let zero = BodyPose {
                         hip_centre_m: nalgebra::Vector3::zeros(),
                         torso_frame: nalgebra::Matrix3::zeros(),
@@ -316,8 +354,8 @@ impl StaticPostureDetector {
                     };
                     let mut open = OpenPosture {
                         end,
-                        t_start: self.window[0].t,
-                        t_end: self.window[0].t,
+                        t_start,
+                        t_end: t_start,
                         ticks: 0,
                         cop_sum: [0.0; 2],
                         load_sum: 0.0,
@@ -375,10 +413,7 @@ pub fn find_static_postures(
     settings: &PostureSettings,
 ) -> PostureDetection {
     let mut detector = StaticPostureDetector::new(settings, rate_hz);
-    let mut postures: Vec<StaticPosture> = ticks
-        .iter()
-        .filter_map(|t| detector.push(t.clone()))
-        .collect();
+    let mut postures: Vec<StaticPosture> = ticks.iter().filter_map(|t| detector.push(t)).collect();
     postures.extend(detector.finish());
     PostureDetection {
         postures,
@@ -437,7 +472,11 @@ mod tests {
     fn naive(ticks: &[Tick], s: &PostureSettings) -> (Vec<Span>, usize) {
         let w = window_ticks(s, 15.0);
         let states: Vec<WindowState> = (0..=ticks.len() - w)
-            .map(|i| window_state(ticks[i..i + w].iter(), s))
+            .map(|i| {
+                let window: Vec<Option<Complete>> =
+                    ticks[i..i + w].iter().map(Complete::of).collect();
+                window_state(window.iter(), s, &mut WindowScratch::default())
+            })
             .collect();
         let mean_directions = |members: &[usize]| -> [Vector3<f64>; 10] {
             let mut sum = [Vector3::zeros(); 10];

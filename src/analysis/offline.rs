@@ -87,9 +87,10 @@ fn prepare(
     Ok((camera_pose, filter, input))
 }
 
-/// One record counted and taken: a sample into the assembler (then true), a mark kept.
+/// One record counted and taken: a sample into the assembler (then true), a mark kept. By
+/// reference: a record is ~1 kB and stays where the reader put it.
 fn take_record(
-    record: Record,
+    record: &Record,
     input: &mut Assembler,
     counts: &mut RecordCounts,
     marks: &mut Vec<Mark>,
@@ -97,12 +98,12 @@ fn take_record(
     match record {
         Record::Board(b) => {
             counts.board += 1;
-            input.push_board(&b);
+            input.push_board(b);
             true
         }
         Record::Skeleton(s) => {
             counts.skeleton += 1;
-            input.push_skeleton(&s);
+            input.push_skeleton(s);
             true
         }
         Record::Accel(_) => {
@@ -111,7 +112,7 @@ fn take_record(
         }
         Record::Mark(m) => {
             counts.mark += 1;
-            marks.push(m);
+            marks.push(m.clone());
             false
         }
     }
@@ -132,7 +133,7 @@ pub fn process_records_whole_run(
     let mut counts = RecordCounts::default();
 
     for record in records {
-        take_record(record?, &mut input, &mut counts, &mut marks);
+        take_record(&record?, &mut input, &mut counts, &mut marks);
     }
 
     let ticks = match input.k_range() {
@@ -237,34 +238,48 @@ pub fn stream_recording(
     let reader = RecordingReader::open(path)?;
     let header = reader.header().clone();
     let name = path.display().to_string();
+    let mut stream = Stream::new(&name, header, signal, camera)?;
+    let mut on_tick = on_tick;
     // The file is read, parsed and merged on a second thread, the records handed over in
     // batches through a bounded channel: memory stays bounded, the records and any error come
     // in the same order as from the reader itself, and an error or the end of the analysis
-    // stops the reader (its sends fail once the receiver is gone).
+    // stops the reader (its sends fail once the receiver is gone). The records are taken where
+    // they lie in the batch, and the emptied batches go back to the reader to be filled again.
     let dispatch = tracing::dispatcher::get_default(|d| d.clone());
     std::thread::scope(|scope| {
         let (tx, rx) = crossbeam_channel::bounded::<Vec<RecordResult>>(READ_AHEAD_BATCHES);
+        let (empty_tx, empty_rx) =
+            crossbeam_channel::bounded::<Vec<RecordResult>>(READ_AHEAD_BATCHES + 1);
         let read = std::thread::Builder::new()
             .name("recording reader".into())
             .spawn_scoped(scope, move || {
-                tracing::dispatcher::with_default(&dispatch, || read_ahead(reader, tx))
+                tracing::dispatcher::with_default(&dispatch, || read_ahead(reader, tx, empty_rx))
             });
-        match read {
-            Ok(_) => stream_records(
-                &name,
-                header,
-                rx.into_iter().flatten(),
-                signal,
-                camera,
-                on_tick,
-            ),
+        if let Err(e) = read {
             // No thread to be had: read here.
-            Err(e) => {
-                tracing::debug!("no reader thread ({e}): reading on this one");
-                let reader = RecordingReader::open(path)?;
-                stream_records(&name, header, reader.merged(), signal, camera, on_tick)
+            tracing::debug!("no reader thread ({e}): reading on this one");
+            for record in RecordingReader::open(path)?.merged() {
+                stream.take(&record?, &mut on_tick);
             }
+            return Ok(stream.finish(&mut on_tick));
         }
+        for mut batch in rx.iter() {
+            for i in 0..batch.len() {
+                if batch[i].is_err() {
+                    // the reader's last item: it stops after an error
+                    if let Err(e) = batch.swap_remove(i) {
+                        return Err(e.into());
+                    }
+                }
+                if let Ok(record) = &batch[i] {
+                    stream.take(record, &mut on_tick);
+                }
+            }
+            batch.clear();
+            // The reader allocates a new one if it finds none (or is gone).
+            let _ = empty_tx.try_send(batch);
+        }
+        Ok(stream.finish(&mut on_tick))
     })
 }
 
@@ -275,14 +290,23 @@ const READ_AHEAD_BATCH: usize = 512;
 const READ_AHEAD_BATCHES: usize = 4;
 
 /// The reader thread: the merged records in batches until the end, an error, or a receiver
-/// that is gone.
-fn read_ahead(reader: RecordingReader, tx: crossbeam_channel::Sender<Vec<RecordResult>>) {
-    let mut batch = Vec::with_capacity(READ_AHEAD_BATCH);
+/// that is gone; a batch the receiver gave back is filled before a new one is allocated.
+fn read_ahead(
+    reader: RecordingReader,
+    tx: crossbeam_channel::Sender<Vec<RecordResult>>,
+    empty: crossbeam_channel::Receiver<Vec<RecordResult>>,
+) {
+    let next_batch = || {
+        empty
+            .try_recv()
+            .unwrap_or_else(|_| Vec::with_capacity(READ_AHEAD_BATCH))
+    };
+    let mut batch = next_batch();
     for record in reader.merged() {
         let failed = record.is_err();
         batch.push(record);
         if failed || batch.len() == READ_AHEAD_BATCH {
-            let full = std::mem::replace(&mut batch, Vec::with_capacity(READ_AHEAD_BATCH));
+            let full = std::mem::replace(&mut batch, next_batch());
             if tx.send(full).is_err() || failed {
                 return;
             }
@@ -290,6 +314,56 @@ fn read_ahead(reader: RecordingReader, tx: crossbeam_channel::Sender<Vec<RecordR
     }
     if !batch.is_empty() {
         let _ = tx.send(batch);
+    }
+}
+
+/// The streamed analysis between its records and its ticks: the path, the marks and counts.
+struct Stream {
+    header: Header,
+    camera_pose: CameraPose,
+    path: StreamedPath,
+    marks: Vec<Mark>,
+    counts: RecordCounts,
+}
+
+impl Stream {
+    fn new(
+        name: &str,
+        header: Header,
+        signal: &SignalSettings,
+        camera: Option<CameraPose>,
+    ) -> Result<Stream, ProcessError> {
+        let (camera_pose, filter, input) = prepare(name, &header, signal, camera)?;
+        Ok(Stream {
+            header,
+            camera_pose,
+            path: StreamedPath::new(input, filter, signal.rate_hz),
+            marks: Vec::new(),
+            counts: RecordCounts::default(),
+        })
+    }
+
+    /// The next record (merged by `t`); gives every tick it made final.
+    fn take(&mut self, record: &Record, on_tick: &mut impl FnMut(Tick)) {
+        if take_record(
+            record,
+            &mut self.path.input,
+            &mut self.counts,
+            &mut self.marks,
+        ) {
+            self.path.advance(on_tick);
+        }
+    }
+
+    /// The end of the records: every tick left is given.
+    fn finish(mut self, on_tick: &mut impl FnMut(Tick)) -> RecordingSummary {
+        self.path.finish(on_tick);
+        RecordingSummary {
+            header: self.header,
+            camera_pose: self.camera_pose,
+            marks: self.marks,
+            counts: self.counts,
+        }
     }
 }
 
@@ -307,23 +381,11 @@ pub fn stream_records(
     camera: Option<CameraPose>,
     mut on_tick: impl FnMut(Tick),
 ) -> Result<RecordingSummary, ProcessError> {
-    let (camera_pose, filter, input) = prepare(name, &header, signal, camera)?;
-    let mut path = StreamedPath::new(input, filter, signal.rate_hz);
-    let mut marks = Vec::new();
-    let mut counts = RecordCounts::default();
-
+    let mut stream = Stream::new(name, header, signal, camera)?;
     for record in records {
-        if take_record(record?, &mut path.input, &mut counts, &mut marks) {
-            path.advance(&mut on_tick);
-        }
+        stream.take(&record?, &mut on_tick);
     }
-    path.finish(&mut on_tick);
-    Ok(RecordingSummary {
-        header,
-        camera_pose,
-        marks,
-        counts,
-    })
+    Ok(stream.finish(&mut on_tick))
 }
 
 /// One channel group between its resampler and the ticks: its filter and the filtered ticks
@@ -345,6 +407,9 @@ impl<const N: usize> FilteredChannel<N> {
 
     /// Moves the resampler's ticks through the filter.
     fn feed(&mut self, grid: &mut GridChannel<N>) {
+        if grid.out.is_empty() {
+            return; // most records touch one or two of the 23 channels
+        }
         for (k, v) in grid.out.drain(..) {
             self.filter.push(k, v, &mut self.scratch);
         }

@@ -192,7 +192,7 @@ pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> 
             if tick.pose.is_some() {
                 skeletons.push(&tick.joints);
             }
-            postures.extend(detector.push(tick));
+            postures.extend(detector.push(&tick));
         },
     )?;
     postures.extend(detector.finish());

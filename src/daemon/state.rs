@@ -606,7 +606,7 @@ subject is selected",
         effects: &mut Vec<Effect>,
     ) -> Option<usize> {
         let cal = self.calibration.as_mut()?;
-        let Some(posture) = cal.detector.push(tick.clone()) else {
+        let Some(posture) = cal.detector.push(tick) else {
             if tick.t - cal.started_t > cs.max_duration_s {
                 let n = cal.postures.len();
                 self.give_up(
