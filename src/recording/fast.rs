@@ -215,16 +215,42 @@ fn divide_by_power_of_ten(m: u64, k: u32) -> f64 {
 }
 
 /// Decimal digits from `b[i]` on, accumulated into `mantissa` (wrapping: past 19 significant
-/// digits the caller does not use it); the index after them.
+/// digits the caller does not use it); the index after them. Eight digits at a time while eight
+/// follow (the writer's numbers have up to 17), then one at a time: `m · 10^8 + eight` wraps to
+/// the same u64 as eight steps of `m · 10 + d`.
 #[inline(always)]
 fn digits(b: &[u8], mut i: usize, mantissa: &mut u64) -> usize {
     let mut m = *mantissa;
+    while let Some(eight) = b.get(i..i + 8).and_then(eight_digits) {
+        m = m.wrapping_mul(100_000_000).wrapping_add(eight);
+        i += 8;
+    }
     while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
         m = m.wrapping_mul(10).wrapping_add(u64::from(d));
         i += 1;
     }
     *mantissa = m;
     i
+}
+
+/// The value of eight ASCII digits, the first the most significant; `None` unless all eight
+/// are digits. Branch-free on the eight bytes as one little-endian u64 (the first digit in
+/// the lowest byte).
+#[inline(always)]
+fn eight_digits(bytes: &[u8]) -> Option<u64> {
+    let v = u64::from_le_bytes(bytes.try_into().ok()?);
+    // Every byte in 0x30..=0x39: its high nibble is 3, and adding 6 does not carry into it.
+    let all_digits = (v & 0xF0F0_F0F0_F0F0_F0F0)
+        | (v.wrapping_add(0x0606_0606_0606_0606) & 0xF0F0_F0F0_F0F0_F0F0) >> 4;
+    if all_digits != 0x3333_3333_3333_3333 {
+        return None;
+    }
+    let d = v - 0x3030_3030_3030_3030;
+    // Pairs, then fours, then the eight: each step joins neighbours (the lower byte is the
+    // more significant digit) into one value in the lower half of a twice-as-wide lane.
+    let pairs = (d.wrapping_mul(10) + (d >> 8)) & 0x00FF_00FF_00FF_00FF;
+    let fours = (pairs.wrapping_mul(100) + (pairs >> 16)) & 0x0000_FFFF_0000_FFFF;
+    Some((fours.wrapping_mul(10_000) + (fours >> 32)) & 0xFFFF_FFFF)
 }
 
 /// A cursor over one line's bytes. Every method returns `None` on anything it does not take.
@@ -610,6 +636,61 @@ mod tests {
             "only {exact} of {} converted without from_str",
             texts.len()
         );
+    }
+
+    /// Eight digits at a time give the same index and the same (wrapping) mantissa as one at a
+    /// time, whatever follows them and however many there are.
+    #[test]
+    fn digits_eight_at_a_time_equal_one_at_a_time() {
+        let one_at_a_time = |b: &[u8], mut i: usize| {
+            let mut m = 0u64;
+            while let Some(&c) = b.get(i).filter(|c| c.is_ascii_digit()) {
+                m = m.wrapping_mul(10).wrapping_add(u64::from(c - b'0'));
+                i += 1;
+            }
+            (i, m)
+        };
+        let mut state = 0x0d19_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        // digits, and bytes next to '0' and '9' that are not digits
+        let alphabet = b"0123456789/:.e-, ]\x00\xff";
+        for _ in 0..50_000 {
+            let len = (next() % 40) as usize;
+            let text: Vec<u8> = (0..len)
+                .map(|j| {
+                    if j < (next() % 30) as usize {
+                        b'0' + (next() % 10) as u8
+                    } else {
+                        alphabet[(next() % alphabet.len() as u64) as usize]
+                    }
+                })
+                .collect();
+            let start = (next() % (len as u64 + 1)) as usize;
+            let mut m = 0u64;
+            let end = digits(&text, start, &mut m);
+            assert_eq!(
+                (end, m),
+                one_at_a_time(&text, start),
+                "{text:?} from {start}"
+            );
+        }
+        assert_eq!(eight_digits(b"12345678"), Some(12_345_678));
+        assert_eq!(eight_digits(b"99999999"), Some(99_999_999));
+        assert_eq!(eight_digits(b"00000000"), Some(0));
+        for bad in [
+            b"1234567/",
+            b"1234567:",
+            b"/2345678",
+            b":2345678",
+            b"1234 678",
+        ] {
+            assert_eq!(eight_digits(bad), None, "{bad:?}");
+        }
     }
 
     #[test]
