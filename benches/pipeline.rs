@@ -34,40 +34,63 @@ fn ten_minute_recording(dir: &std::path::Path) -> std::path::PathBuf {
     path
 }
 
+/// The reader and the merge over the whole file: records and the sum of their `t`.
+fn read_once(path: &std::path::Path) -> (usize, f64) {
+    let reader = RecordingReader::open(path).unwrap();
+    let mut n = 0usize;
+    let mut t = 0.0;
+    for r in reader.merged() {
+        t += r.unwrap().t();
+        n += 1;
+    }
+    (n, t)
+}
+
+/// The replay: every tick, the static postures, the CoM of every pose.
+fn replay_once(path: &std::path::Path, settings: &AnalysisSettings) -> (usize, f64) {
+    let p = process_recording(path, &settings.signal, settings.camera.pose_in_board).unwrap();
+    let d = find_static_postures(&p.ticks, 15.0, &settings.static_posture);
+    let params = [0.0, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015];
+    let mut acc = 0.0;
+    for t in &p.ticks {
+        if let Some(pose) = &t.pose {
+            acc += SescModel::REDUCED.centre_of_mass(pose, &params).x;
+        }
+    }
+    (d.postures.len(), acc)
+}
+
 fn benches(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
     let path = ten_minute_recording(dir.path());
     let settings = AnalysisSettings::default();
 
+    // A fixed number of runs of one offline workload, without criterion, for `perf stat` (its
+    // instruction count does not depend on the machine's load; docs/performance.md):
+    // SESC_BENCH_FIXED=read|replay|setup SESC_BENCH_ITERATIONS=N, then exit.
+    if let Ok(which) = std::env::var("SESC_BENCH_FIXED") {
+        let n: usize = std::env::var("SESC_BENCH_ITERATIONS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(10);
+        for _ in 0..n {
+            match which.as_str() {
+                "read" => drop(black_box(read_once(&path))),
+                "replay" => drop(black_box(replay_once(&path, &settings))),
+                "setup" => {}
+                other => panic!("SESC_BENCH_FIXED={other}: read, replay or setup"),
+            }
+        }
+        eprintln!("{which}: {n} runs");
+        std::process::exit(0);
+    }
+
     let mut g = c.benchmark_group("offline");
     g.sample_size(10);
     // The reader and the merge alone: the parse's share of the replay.
-    g.bench_function("read_10_min_session", |b| {
-        b.iter(|| {
-            let reader = RecordingReader::open(&path).unwrap();
-            let mut n = 0usize;
-            let mut t = 0.0;
-            for r in reader.merged() {
-                t += r.unwrap().t();
-                n += 1;
-            }
-            black_box((n, t))
-        })
-    });
+    g.bench_function("read_10_min_session", |b| b.iter(|| read_once(&path)));
     g.bench_function("replay_10_min_session", |b| {
-        b.iter(|| {
-            let p =
-                process_recording(&path, &settings.signal, settings.camera.pose_in_board).unwrap();
-            let d = find_static_postures(&p.ticks, 15.0, &settings.static_posture);
-            let params = [0.0, 0.02, 0.23, 0.011, 0.004, 0.045, 0.015];
-            let mut acc = 0.0;
-            for t in &p.ticks {
-                if let Some(pose) = &t.pose {
-                    acc += SescModel::REDUCED.centre_of_mass(pose, &params).x;
-                }
-            }
-            black_box((d.postures.len(), acc))
-        })
+        b.iter(|| replay_once(&path, &settings))
     });
     g.finish();
 
