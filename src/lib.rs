@@ -15,6 +15,7 @@
 //! that the binary, the tests and the benches drive the real thing.
 
 pub mod analysis;
+pub mod assessment;
 pub mod body;
 pub mod c3d;
 pub mod daemon;

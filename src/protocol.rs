@@ -9,7 +9,21 @@
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+pub use crate::assessment::{
+    AssessmentResult, Audience, Condition as AssessmentCondition, Cue, Kind as AssessmentKind,
+    Options as AssessmentOptions, Phase as AssessmentPhase,
+};
 pub use crate::model::Model;
+
+/// What an `assessment` message reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AssessmentEvent {
+    Prompt,
+    Phase,
+    Finished,
+    Cancelled,
+}
 
 /// `protocol` field of the hello.
 pub const PROTOCOL_NAME: &str = "sesc";
@@ -34,16 +48,19 @@ pub enum Stream {
     Quality,
     /// Raw samples as they arrive from the sources.
     Raw,
+    /// A guided assessment's prompts, phases and result (docs/assessments.md).
+    Assessment,
 }
 
 impl Stream {
-    pub const ALL: [Stream; 6] = [
+    pub const ALL: [Stream; 7] = [
         Stream::Com,
         Stream::Cop,
         Stream::State,
         Stream::Posture,
         Stream::Quality,
         Stream::Raw,
+        Stream::Assessment,
     ];
 
     pub fn name(self) -> &'static str {
@@ -54,6 +71,7 @@ impl Stream {
             Stream::Posture => "posture",
             Stream::Quality => "quality",
             Stream::Raw => "raw",
+            Stream::Assessment => "assessment",
         }
     }
 
@@ -180,6 +198,32 @@ pub enum ServerMessage {
         t: f64,
         sample: Value,
     },
+    /// Stream `assessment`: what a guided assessment says and where it stands. `event` is
+    /// `prompt` (with `audience`, `text`, `cue`), `phase` (with `phase`, `remaining_s`),
+    /// `finished` (with `result` and the stored row's `assessment_id` when stored) or
+    /// `cancelled` (with `text`, the reason).
+    Assessment {
+        t: f64,
+        event: AssessmentEvent,
+        kind: AssessmentKind,
+        subject: String,
+        /// 0-based trial, of `trials`.
+        trial: usize,
+        trials: usize,
+        condition: Option<AssessmentCondition>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        phase: Option<AssessmentPhase>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        remaining_s: Option<f64>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        audience: Option<Audience>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        text: Option<String>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        cue: Option<Cue>,
+        #[serde(skip_serializing_if = "Option::is_none")]
+        result: Option<Box<AssessmentResult>>,
+    },
     /// The answer to a request.
     Reply {
         id: Value,
@@ -205,6 +249,7 @@ impl ServerMessage {
             ServerMessage::Posture { .. } => Some(Stream::Posture),
             ServerMessage::Quality { .. } => Some(Stream::Quality),
             ServerMessage::Raw { .. } => Some(Stream::Raw),
+            ServerMessage::Assessment { .. } => Some(Stream::Assessment),
             _ => None,
         }
     }
@@ -256,6 +301,18 @@ pub enum Command {
     StopRecording,
     /// Zero the Balance Board from a 2 s average of the empty board.
     Tare,
+    /// Start a guided assessment of the subject on the board.
+    AssessStart {
+        kind: AssessmentKind,
+        #[serde(default)]
+        options: AssessmentOptions,
+    },
+    /// The therapist confirms the next condition (e.g. the foam is in place).
+    AssessConfirm,
+    /// Stop the running assessment, keep no result.
+    AssessCancel,
+    /// The running assessment's progress (null when none runs).
+    AssessStatus,
 }
 
 /// Every request's name, without its arguments: the one table of names (`sesc ctl` offers these,
@@ -275,6 +332,10 @@ pub enum CommandName {
     StartRecording,
     StopRecording,
     Tare,
+    AssessStart,
+    AssessConfirm,
+    AssessCancel,
+    AssessStatus,
 }
 
 /// What a request takes besides its name.
@@ -288,7 +349,7 @@ pub enum Argument {
 }
 
 impl CommandName {
-    pub const ALL: [CommandName; 12] = [
+    pub const ALL: [CommandName; 16] = [
         CommandName::Subscribe,
         CommandName::Unsubscribe,
         CommandName::Auth,
@@ -301,6 +362,10 @@ impl CommandName {
         CommandName::StartRecording,
         CommandName::StopRecording,
         CommandName::Tare,
+        CommandName::AssessStart,
+        CommandName::AssessConfirm,
+        CommandName::AssessCancel,
+        CommandName::AssessStatus,
     ];
 
     /// The wire name (`start_calibration`).
@@ -318,6 +383,10 @@ impl CommandName {
             CommandName::StartRecording => "start_recording",
             CommandName::StopRecording => "stop_recording",
             CommandName::Tare => "tare",
+            CommandName::AssessStart => "assess_start",
+            CommandName::AssessConfirm => "assess_confirm",
+            CommandName::AssessCancel => "assess_cancel",
+            CommandName::AssessStatus => "assess_status",
         }
     }
 
@@ -331,7 +400,8 @@ impl CommandName {
             CommandName::Subscribe
             | CommandName::Unsubscribe
             | CommandName::Auth
-            | CommandName::Status => false,
+            | CommandName::Status
+            | CommandName::AssessStatus => false,
             CommandName::StartCalibration
             | CommandName::CancelCalibration
             | CommandName::RestartCalibration
@@ -339,7 +409,10 @@ impl CommandName {
             | CommandName::SetModel
             | CommandName::StartRecording
             | CommandName::StopRecording
-            | CommandName::Tare => true,
+            | CommandName::Tare
+            | CommandName::AssessStart
+            | CommandName::AssessConfirm
+            | CommandName::AssessCancel => true,
         }
     }
 
@@ -349,13 +422,17 @@ impl CommandName {
             CommandName::Auth => Argument::Text("token"),
             CommandName::SelectSubject => Argument::Text("subject"),
             CommandName::SetModel => Argument::Text("model"),
+            CommandName::AssessStart => Argument::Text("kind"),
             CommandName::Status
             | CommandName::StartCalibration
             | CommandName::CancelCalibration
             | CommandName::RestartCalibration
             | CommandName::StartRecording
             | CommandName::StopRecording
-            | CommandName::Tare => Argument::None,
+            | CommandName::Tare
+            | CommandName::AssessConfirm
+            | CommandName::AssessCancel
+            | CommandName::AssessStatus => Argument::None,
         }
     }
 
@@ -374,6 +451,12 @@ impl CommandName {
             CommandName::StartRecording => "record until stop_recording",
             CommandName::StopRecording => "close the recording started on demand",
             CommandName::Tare => "zero the Balance Board (it must be empty for 2 s)",
+            CommandName::AssessStart => {
+                "ARG: quiet_standing, mctsib, limits_of_stability or weight_bearing"
+            }
+            CommandName::AssessConfirm => "the therapist confirms the next condition",
+            CommandName::AssessCancel => "stop the running assessment, keep no result",
+            CommandName::AssessStatus => "the running assessment's progress",
         }
     }
 }
@@ -391,6 +474,10 @@ impl Command {
             Command::StartRecording => CommandName::StartRecording,
             Command::StopRecording => CommandName::StopRecording,
             Command::Tare => CommandName::Tare,
+            Command::AssessStart { .. } => CommandName::AssessStart,
+            Command::AssessConfirm => CommandName::AssessConfirm,
+            Command::AssessCancel => CommandName::AssessCancel,
+            Command::AssessStatus => CommandName::AssessStatus,
         }
     }
 }
@@ -444,6 +531,22 @@ fn names<T: Copy>(all: &[T], name: impl Fn(T) -> &'static str) -> String {
 fn argument_error(name: CommandName, obj: &serde_json::Map<String, Value>) -> ProtocolError {
     let cmd = name.name();
     let bad = |m: String| ProtocolError::new("bad_argument", m);
+    if name == CommandName::AssessStart {
+        return match obj.get("kind").and_then(Value::as_str) {
+            None => bad(format!("{cmd}: field \"kind\" (a string) is missing")),
+            Some(k) if AssessmentKind::from_name(k).is_none() => bad(format!(
+                "{cmd}: unknown kind \"{k}\"; kinds are {}",
+                names(&AssessmentKind::ALL, AssessmentKind::name)
+            )),
+            Some(_) => match obj
+                .get("options")
+                .map(|o| serde_json::from_value::<AssessmentOptions>(o.clone()))
+            {
+                Some(Err(e)) => bad(format!("{cmd}: options: {e}")),
+                _ => bad(format!("{cmd}: arguments not understood")),
+            },
+        };
+    }
     match name.argument() {
         Argument::Streams => match obj.get("streams").and_then(Value::as_array) {
             None => bad(format!("{cmd}: field \"streams\" (an array) is missing")),
@@ -618,6 +721,7 @@ mod tests {
                 Argument::None => None,
                 Argument::Streams => Some("com,raw"),
                 Argument::Text("model") => Some("winter"),
+                Argument::Text("kind") => Some("mctsib"),
                 Argument::Text(_) => Some("p017"),
             };
             let r = Request::from_parts(name, arg).unwrap();
@@ -644,7 +748,8 @@ mod tests {
         let (_, r) = parse_request(r#"{"id":1,"cmd":"subscribe","streams":["com","video"]}"#);
         assert_eq!(
             r.unwrap_err().message,
-            "subscribe: unknown stream \"video\"; streams are com, cop, state, posture, quality, raw"
+            "subscribe: unknown stream \"video\"; streams are com, cop, state, posture, quality, raw, \
+             assessment"
         );
         let (_, r) = parse_request(r#"{"id":1,"cmd":"set_model","model":"magic"}"#);
         assert_eq!(
@@ -669,6 +774,38 @@ mod tests {
             "select_subject: subject id \"p01\\nINFO sesc: forged\": character 4 is '\\n' \
              (U+000A); allowed are ASCII letters, digits, '-', '_' and '.'"
         );
+    }
+
+    #[test]
+    fn assessment_commands_parse_and_their_errors_name_the_field() {
+        let (_, r) = parse_request(
+            r#"{"id":1,"cmd":"assess_start","kind":"quiet_standing","options":{"trial_s":10}}"#,
+        );
+        assert_eq!(
+            r,
+            Ok(Request::Command(Command::AssessStart {
+                kind: AssessmentKind::QuietStanding,
+                options: AssessmentOptions {
+                    trial_s: Some(10.0),
+                    settle_s: None
+                }
+            }))
+        );
+        let (_, r) = parse_request(r#"{"id":1,"cmd":"assess_start","kind":"hop"}"#);
+        assert_eq!(
+            r.unwrap_err().message,
+            "assess_start: unknown kind \"hop\"; kinds are quiet_standing, mctsib, \
+             limits_of_stability, weight_bearing"
+        );
+        let (_, r) =
+            parse_request(r#"{"id":1,"cmd":"assess_start","kind":"mctsib","options":{"trial":3}}"#);
+        let e = r.unwrap_err().message;
+        assert!(
+            e.starts_with("assess_start: options: unknown field `trial`"),
+            "{e}"
+        );
+        assert!(!CommandName::AssessStatus.changes_state());
+        assert!(CommandName::AssessConfirm.changes_state());
     }
 
     #[test]

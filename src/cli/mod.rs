@@ -1,5 +1,6 @@
 //! Argument parsing and the shared pieces of the subcommands.
 
+mod assessments;
 mod daemon;
 mod devices;
 mod export;
@@ -104,6 +105,8 @@ pub enum Command {
     Export(export::Args),
     /// A self-contained HTML balance report of a recording's window (plots, measures, profile).
     Report(report::Args),
+    /// A subject's guided assessments from the store, or one measure's trend (--measure).
+    Assessments(assessments::Args),
 }
 
 /// Settings shared by the analysis commands.
@@ -335,5 +338,6 @@ pub fn run(cli: Cli) -> CliResult<()> {
         Command::Metrics(a) => metrics::run(a),
         Command::Export(a) => export::run(a),
         Command::Report(a) => report::run(a),
+        Command::Assessments(a) => assessments::run(a),
     }
 }

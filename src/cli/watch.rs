@@ -283,6 +283,40 @@ fn human(m: &ServerMessage) -> Option<String> {
             model.map_or("-", |m| m.name()),
             detail.as_ref().map_or(String::new(), |d| format!(": {d}")),
         ),
+        ServerMessage::Assessment {
+            t,
+            event,
+            kind,
+            trial,
+            trials,
+            condition,
+            phase,
+            remaining_s,
+            text,
+            result,
+            ..
+        } => {
+            let what = match (event, phase, text, result) {
+                (_, _, _, Some(r)) => format!(
+                    "finished: {} measures, {} not computed",
+                    r.measures.values.len(),
+                    r.measures.errors.len()
+                ),
+                (_, Some(p), _, _) => format!(
+                    "{}{}",
+                    json_name(p),
+                    remaining_s.map_or(String::new(), |r| format!(" for {r:.0} s"))
+                ),
+                (_, _, Some(text), _) => format!("{}: {text}", json_name(event)),
+                _ => json_name(event),
+            };
+            format!(
+                "assess  t={t:.3} s  {} trial {}/{trials} {}  {what}",
+                kind.name(),
+                trial + 1,
+                condition.map_or(String::new(), |c| c.key()),
+            )
+        }
         ServerMessage::Posture {
             t,
             index,

@@ -90,6 +90,9 @@ pub enum SourceKind {
     Simulated,
     /// A recording replayed into the pipeline.
     Replay,
+    /// The simulated subject standing on the board and following the assessments' prompts
+    /// (`source.subject_seed`, `source.seed`, `source.speed`).
+    Guided,
     /// The devices: the Balance Board (and, with its driver, the Kinect).
     Devices,
 }
@@ -439,6 +442,12 @@ impl DaemonConfig {
                 subject_seed: s.subject_seed,
                 seed: s.seed,
                 sessions: s.sessions,
+                speed: s.speed,
+                start_delay_s: s.start_delay_s,
+            },
+            SourceKind::Guided => SourcesSpec::Guided {
+                subject_seed: s.subject_seed,
+                seed: s.seed,
                 speed: s.speed,
                 start_delay_s: s.start_delay_s,
             },

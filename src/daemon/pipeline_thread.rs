@@ -13,17 +13,21 @@ use crossbeam_channel::{select, Receiver};
 use serde_json::{json, Value};
 
 use crate::analysis::{LiveSignalPath, Tick};
+use crate::assessment::{self, Assessment, Audience, LoadSample, TickSample};
 use crate::daemon::clock::{Clock, ManualClock};
 use crate::daemon::config::DaemonConfig;
 use crate::daemon::recorder::SessionRecorder;
-use crate::daemon::sources::{SourceEvent, TareRequest};
+use crate::daemon::sources::{SourceEvent, SubjectCue, TareRequest};
 use crate::daemon::state::{Effect, StateMachine};
 use crate::daemon::status::{
     CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceStatus,
     Status,
 };
 use crate::daemon::store_thread::{CalibrationToken, SessionToken, StoreCommand, StoreThread};
-use crate::protocol::{Command, DaemonState, ProtocolError, ServerMessage, Stream};
+use crate::protocol::{
+    AssessmentEvent, AssessmentKind, AssessmentOptions, Command, DaemonState, ProtocolError,
+    ServerMessage, Stream,
+};
 use crate::recording::CameraPoseEstimate;
 use crate::recording::{Header, RecordingError, Subject};
 use crate::server::{CommandRequest, Publisher};
@@ -72,6 +76,25 @@ pub struct DaemonPipeline {
     camera_pose_given: bool,
     /// The latest pose a skeleton source worked out from the scene.
     camera_estimate: Option<CameraPoseEstimate>,
+    /// The guided assessment running, and when it started (wall clock, RFC 3339).
+    assessment: Option<(Assessment, String)>,
+    assessment_events: Vec<assessment::Event>,
+    /// Where the assessment's prompts reach a simulated subject that follows them.
+    subject_cue: Option<SubjectCue>,
+}
+
+/// The parts of an `assessment` message that differ by event.
+struct AssessmentMessage {
+    t: f64,
+    event: AssessmentEvent,
+    trial: usize,
+    condition: assessment::Condition,
+    phase: Option<assessment::Phase>,
+    remaining_s: Option<f64>,
+    audience: Option<Audience>,
+    text: Option<String>,
+    cue: Option<assessment::Cue>,
+    result: Option<Box<assessment::AssessmentResult>>,
 }
 
 /// How often the recording retention runs while the daemon is up (also at start and after
@@ -163,6 +186,9 @@ impl DaemonPipeline {
             tare: None,
             camera_pose_given: camera.is_some(),
             camera_estimate: None,
+            assessment: None,
+            assessment_events: Vec::new(),
+            subject_cue: None,
         };
         if let Some(id) = p.config.daemon.subject.clone() {
             p.select_subject(id.as_str(), None);
@@ -173,6 +199,11 @@ impl DaemonPipeline {
     /// Lets the `tare` command reach the board source.
     pub(crate) fn set_tare_request(&mut self, tare: TareRequest) {
         self.tare = Some(tare);
+    }
+
+    /// Lets the assessments' prompts reach a simulated subject that follows them.
+    pub(crate) fn set_subject_cue(&mut self, cue: SubjectCue) {
+        self.subject_cue = Some(cue);
     }
 
     /// Looks the subject up in the store (profile, body data) and hands it to the machine;
@@ -252,6 +283,9 @@ impl DaemonPipeline {
             SourceEvent::Board(b) => {
                 self.counters.board_samples += 1;
                 self.signal.push_board(b);
+                if let Some((a, _)) = self.assessment.as_mut() {
+                    a.on_load(LoadSample { t_s: b.t, kg: b.kg });
+                }
             }
             SourceEvent::Skeleton(s) => {
                 self.counters.skeleton_frames += 1;
@@ -417,14 +451,267 @@ impl DaemonPipeline {
     fn process_ticks(&mut self) {
         let ticks = std::mem::take(&mut self.ticks);
         let mut effects = std::mem::take(&mut self.effects);
+        let mut assessment_events = std::mem::take(&mut self.assessment_events);
         for t in &ticks {
             self.counters.ticks += 1;
+            let n = effects.len();
             self.machine.on_tick(t, &mut effects);
+            if let Some((a, _)) = self.assessment.as_mut() {
+                // the CoM the machine published for this tick (the model it tracks with)
+                let com_mm = effects[n..].iter().find_map(|e| match e {
+                    Effect::Publish(ServerMessage::Com { com_board_mm, .. }) => Some(*com_board_mm),
+                    _ => None,
+                });
+                let foot = |j: crate::recording::Joint| t.joints[j as usize].map(|p| [p.x, p.y]);
+                a.on_tick(
+                    TickSample {
+                        t_s: t.t,
+                        com_mm,
+                        feet_m: [
+                            foot(crate::recording::Joint::LeftFoot),
+                            foot(crate::recording::Joint::RightFoot),
+                        ],
+                    },
+                    &mut assessment_events,
+                );
+            }
+        }
+        if let (Some(c), Some(t)) = (&self.subject_cue, ticks.last()) {
+            c.processed(t.t);
         }
         self.ticks = ticks;
         self.ticks.clear();
         self.effects = effects;
         self.apply_effects();
+        self.assessment_events = assessment_events;
+        self.apply_assessment_events();
+        let state = self.machine.state();
+        if self.assessment.is_some()
+            && !matches!(state, DaemonState::Tracking | DaemonState::Identified)
+        {
+            let reason = format!(
+                "the subject left the board (state {})",
+                serde_json::to_value(state)
+                    .ok()
+                    .and_then(|v| v.as_str().map(str::to_string))
+                    .unwrap_or_default()
+            );
+            self.cancel_assessment(&reason);
+        }
+    }
+
+    fn cancel_assessment(&mut self, reason: &str) {
+        let t = self.machine.status().t;
+        if let Some((a, _)) = self.assessment.as_mut() {
+            tracing::warn!("assessment {} cancelled: {reason}", a.kind().name());
+            a.cancel(t, reason, &mut self.assessment_events);
+        }
+        self.apply_assessment_events();
+    }
+
+    /// Publishes what the assessment said, cues a simulated subject, stores a result.
+    fn apply_assessment_events(&mut self) {
+        let events = std::mem::take(&mut self.assessment_events);
+        for e in events {
+            let Some((a, started_at)) = self.assessment.as_ref() else {
+                break;
+            };
+            let p = a.progress();
+            let mut m = AssessmentMessage {
+                t: p.started_t,
+                event: AssessmentEvent::Phase,
+                trial: p.trial,
+                condition: p.condition,
+                phase: None,
+                remaining_s: None,
+                audience: None,
+                text: None,
+                cue: None,
+                result: None,
+            };
+            let mut done = false;
+            match e {
+                assessment::Event::Prompt {
+                    t,
+                    audience,
+                    text,
+                    cue,
+                } => {
+                    tracing::info!(
+                        "assessment {} prompt to the {}: {text}",
+                        p.kind.name(),
+                        if audience == Audience::Subject {
+                            "subject"
+                        } else {
+                            "therapist"
+                        }
+                    );
+                    if let (Audience::Subject, Some(c)) = (audience, &self.subject_cue) {
+                        c.say(t, cue);
+                    }
+                    m.t = t;
+                    m.event = AssessmentEvent::Prompt;
+                    m.audience = Some(audience);
+                    m.text = Some(text);
+                    m.cue = Some(cue);
+                }
+                assessment::Event::Phase {
+                    t,
+                    phase,
+                    trial,
+                    condition,
+                    remaining_s,
+                } => {
+                    m.t = t;
+                    m.phase = Some(phase);
+                    m.remaining_s = remaining_s;
+                    m.trial = trial;
+                    m.condition = condition;
+                }
+                assessment::Event::Finished(result) => {
+                    done = true;
+                    m.t = result.t_to_s;
+                    m.event = AssessmentEvent::Finished;
+                    self.store_assessment(&result, started_at.clone());
+                    m.result = Some(result);
+                }
+                assessment::Event::Cancelled { t, reason } => {
+                    done = true;
+                    m.t = t;
+                    m.event = AssessmentEvent::Cancelled;
+                    m.text = Some(reason);
+                }
+            }
+            let m = ServerMessage::Assessment {
+                t: m.t,
+                event: m.event,
+                kind: p.kind,
+                subject: p.subject,
+                trial: m.trial,
+                trials: p.trials,
+                condition: Some(m.condition),
+                phase: m.phase,
+                remaining_s: m.remaining_s,
+                audience: m.audience,
+                text: m.text,
+                cue: m.cue,
+                result: m.result,
+            };
+            self.publisher.publish(&m);
+            if done {
+                self.assessment = None;
+            }
+        }
+    }
+
+    fn store_assessment(&self, result: &assessment::AssessmentResult, started_at: String) {
+        let recording = self
+            .recorder
+            .as_ref()
+            .map(|r| r.path().display().to_string());
+        tracing::info!(
+            "assessment {} of {} finished: {} measures, {} not computed",
+            result.kind.name(),
+            result.subject,
+            result.measures.values.len(),
+            result.measures.errors.len()
+        );
+        let Some(store) = &self.store else { return };
+        store.send(StoreCommand::AddAssessment(Box::new(
+            crate::store::NewAssessment {
+                subject_id: result.subject.clone(),
+                started_at,
+                ended_at: now_rfc3339(),
+                kind: result.kind.name().to_string(),
+                conditions: json!({
+                    "options": result.options,
+                    "trials": result.trials,
+                }),
+                measures: json!({
+                    "values": result.measures.values,
+                    "errors": result.measures.errors,
+                    "los_polygon_mm": result.los_polygon_mm,
+                }),
+                recording,
+                t_from_s: result.t_from_s,
+                t_to_s: result.t_to_s,
+            },
+        )));
+    }
+
+    fn assess_start(
+        &mut self,
+        kind: AssessmentKind,
+        options: AssessmentOptions,
+    ) -> Result<Reply, ProtocolError> {
+        let wrong = |m: String| Err(ProtocolError::new("wrong_state", m));
+        if let Some((a, _)) = &self.assessment {
+            return wrong(format!(
+                "assessment {} is running: assess_cancel it first",
+                a.kind().name()
+            ));
+        }
+        // the options first: a bad one is the client's mistake whatever the state
+        options
+            .resolve(kind)
+            .map_err(|e| ProtocolError::new("bad_argument", format!("assess_start: {e}")))?;
+        let state = self.machine.state();
+        match state {
+            DaemonState::Tracking | DaemonState::Identified => {}
+            DaemonState::Idle => {
+                return wrong(
+                    "nobody is on the board: an assessment starts once the subject stands on \
+                     the board and is tracked"
+                        .into(),
+                )
+            }
+            DaemonState::SubjectPresent => {
+                return wrong("the subject has just stepped on: wait until they are tracked".into())
+            }
+            DaemonState::Calibrating => {
+                return wrong(
+                    "the subject is calibrating: finish or cancel_calibration first".into(),
+                )
+            }
+        }
+        let Some(subject) = self.machine.subject().map(str::to_string) else {
+            return wrong(
+                "no subject is selected: select_subject first (the result is stored under \
+                 their id)"
+                    .into(),
+            );
+        };
+        let setup = assessment::Setup {
+            kind,
+            options,
+            subject,
+            height_m: self.machine.subject_height_m(),
+            sensor_spacing_mm: self.header.board.sensor_spacing_mm,
+            min_load_kg: self.config.presence.min_load_kg,
+        };
+        let t = self.machine.status().t;
+        let mut events = std::mem::take(&mut self.assessment_events);
+        let started = Assessment::start(setup, t, &mut events);
+        self.assessment_events = events;
+        match started {
+            Ok(a) => {
+                tracing::info!("assessment {} started at t = {t:.1} s", kind.name());
+                self.assessment = Some((a, now_rfc3339()));
+                self.apply_assessment_events();
+                Ok(self.assessment_reply())
+            }
+            Err(e) if e.starts_with("options.") => Err(ProtocolError::new(
+                "bad_argument",
+                format!("assess_start: {e}"),
+            )),
+            Err(e) => wrong(e),
+        }
+    }
+
+    fn assessment_reply(&self) -> Reply {
+        Reply::Assessment {
+            assessment: self.assessment.as_ref().map(|(a, _)| a.progress()),
+        }
     }
 
     fn start_recording(&mut self, t0_hint: f64) -> Result<std::path::PathBuf, RecordingError> {
@@ -652,6 +939,33 @@ model {}), mean CoM ({:.1}, {:.1}) mm, CoP path {:.0} mm",
                     None => Err(ProtocolError::new("wrong_state", "not recording")),
                 }
             }
+            Command::AssessStart { kind, options } => self.assess_start(*kind, *options),
+            Command::AssessConfirm => {
+                let t = self.machine.status().t;
+                let Some((a, _)) = self.assessment.as_mut() else {
+                    return Err(ProtocolError::new(
+                        "wrong_state",
+                        "no assessment is running: assess_start one first",
+                    ));
+                };
+                let mut events = std::mem::take(&mut self.assessment_events);
+                let r = a.confirm(t, &mut events);
+                self.assessment_events = events;
+                self.apply_assessment_events();
+                r.map_err(|e| ProtocolError::new("wrong_state", e))?;
+                Ok(self.assessment_reply())
+            }
+            Command::AssessCancel => {
+                if self.assessment.is_none() {
+                    return Err(ProtocolError::new(
+                        "wrong_state",
+                        "no assessment is running",
+                    ));
+                }
+                self.cancel_assessment("cancelled by assess_cancel");
+                Ok(self.assessment_reply())
+            }
+            Command::AssessStatus => Ok(self.assessment_reply()),
             Command::Tare => match (&self.tare, self.machine.state()) {
                 (None, _) => Err(ProtocolError::new(
                     "wrong_state",
@@ -701,6 +1015,7 @@ model {}), mean CoM ({:.1}, {:.1}) mm, CoP path {:.0} mm",
             },
             sources: self.sources.clone(),
             camera,
+            assessment: self.assessment.as_ref().map(|(a, _)| a.progress()),
         }
     }
 

@@ -143,6 +143,9 @@ pub fn run(config_path: Option<&Path>, overrides: &Overrides) -> Result<(), Daem
     if built.board {
         pipeline.set_tare_request(tare);
     }
+    if let Some(cue) = built.cue.clone() {
+        pipeline.set_subject_cue(cue);
+    }
 
     let watchdog = config.daemon.watchdog && sd_notify::watchdog_enabled().is_some();
     let pipeline_thread = std::thread::Builder::new()

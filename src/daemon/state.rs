@@ -306,6 +306,11 @@ impl StateMachine {
         self.state
     }
 
+    /// The subject's height, as the store or a recording's header gave it.
+    pub fn subject_height_m(&self) -> Option<f64> {
+        self.subject_info.height_m
+    }
+
     pub fn subject(&self) -> Option<&str> {
         self.subject.as_deref()
     }

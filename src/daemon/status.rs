@@ -90,6 +90,8 @@ pub struct Status {
     pub counters: PipelineCounters,
     pub sources: Vec<SourceStatus>,
     pub camera: Option<CameraStatus>,
+    /// The guided assessment running, if any.
+    pub assessment: Option<crate::assessment::Progress>,
 }
 
 /// What a command answers.
@@ -108,6 +110,10 @@ pub enum Reply {
     },
     TareRequested {
         tare: String,
+    },
+    /// The assessment commands: the running one's progress (None: none runs any more).
+    Assessment {
+        assessment: Option<crate::assessment::Progress>,
     },
 }
 

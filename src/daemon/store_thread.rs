@@ -85,6 +85,8 @@ pub(crate) enum StoreCommand {
         token: CalibrationToken,
         outcome: &'static str,
     },
+    /// A finished guided assessment.
+    AddAssessment(Box<crate::store::NewAssessment>),
 }
 
 /// The pipeline's handle on the store thread; dropping it flushes and joins.
@@ -254,6 +256,10 @@ impl Writer {
                 retention,
                 keep,
             } => self.prune(&dir, retention, keep),
+            StoreCommand::AddAssessment(a) => match self.store.add_assessment(&a) {
+                Ok(id) => tracing::info!("assessment {id} ({}) of {} stored", a.kind, a.subject_id),
+                Err(e) => self.failed("the assessment could not be stored", e),
+            },
             StoreCommand::LoadSubject { id, reply } => {
                 let _ = reply.send(self.load(&id));
             }

@@ -13,6 +13,7 @@
 //! source off never changes the draws of another.
 
 mod body;
+mod guided;
 mod posture;
 mod rng;
 mod session;
@@ -25,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::recording::{CameraPose, Header, Joint, Record, DEFAULT_SENSOR_SPACING_MM};
 
+pub use guided::GuidedSubject;
 pub use session::simulate;
 pub use truth::{
     TrueCamera, TrueComFractions, TrueFeet, TrueLengths, TrueMasses, TruePosture, TrueSubject,

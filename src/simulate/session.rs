@@ -119,14 +119,14 @@ impl Timeline {
 
 /// Quiet-standing sway: rotation angles about the board x (AP) and y (ML) axes through the ankles.
 #[derive(Debug, Clone)]
-struct SwayModel {
+pub(super) struct SwayModel {
     /// (amplitude rad, angular frequency rad/s, phase) per component.
     ap: Vec<(f64, f64, f64)>,
     ml: Vec<(f64, f64, f64)>,
 }
 
 impl SwayModel {
-    fn generate(seed: u64, s: &Sway, lever: f64) -> SwayModel {
+    pub(super) fn generate(seed: u64, s: &Sway, lever: f64) -> SwayModel {
         let mut rng = stream_rng(seed, session::SWAY);
         let mut axis = |rms: f64| {
             let mut c: Vec<(f64, f64, f64)> = (0..s.components)
@@ -149,9 +149,15 @@ impl SwayModel {
     }
 
     fn rotation(&self, t: f64) -> Matrix3<f64> {
+        let (ap, ml) = self.angles(t);
+        rot_x(ap) * rot_y(ml)
+    }
+
+    /// The sway's rotation angles about the board x and y axes at `t`, rad.
+    pub(super) fn angles(&self, t: f64) -> (f64, f64) {
         let sum =
             |c: &[(f64, f64, f64)]| c.iter().map(|(a, w, p)| a * (w * t + p).sin()).sum::<f64>();
-        rot_x(sum(&self.ap)) * rot_y(sum(&self.ml))
+        (sum(&self.ap), sum(&self.ml))
     }
 }
 
@@ -502,7 +508,7 @@ fn posture_marks(track: &Track, records: &mut Vec<Record>) -> Vec<TruePosture> {
 }
 
 /// The recording's header: the subject as a tester would note them, the board, the camera.
-fn header(config: &SimulationConfig, body: &Body, id: String) -> Header {
+pub(super) fn header(config: &SimulationConfig, body: &Body, id: String) -> Header {
     let mut header = Header::new();
     header.started_at = Some(config.started_at.clone());
     header.subject = Subject {

@@ -11,6 +11,7 @@
 //! `daemon::lock`). Other processes read it with [`Store::open_read_only`], which changes
 //! nothing: no migration, no session marked interrupted.
 
+mod assessment;
 mod calibration;
 mod error;
 pub mod schema;
@@ -24,6 +25,7 @@ use rusqlite::{params, Connection, OpenFlags, OptionalExtension, Row, Transactio
 use crate::profile::{Profile, ProfileError};
 use crate::recording::Sex;
 
+pub use assessment::{AssessmentRecord, NewAssessment};
 pub use calibration::OpenCalibration;
 pub use error::StoreError;
 pub use schema::LATEST_VERSION;

@@ -95,6 +95,25 @@ CREATE TABLE calibration_postures (
 );
 "#,
     },
+    Migration {
+        version: 4,
+        description: "assessments (guided balance assessments and their measures)",
+        sql: r#"
+CREATE TABLE assessments (
+    id          INTEGER PRIMARY KEY AUTOINCREMENT,
+    subject_id  TEXT NOT NULL REFERENCES subjects(id),
+    started_at  TEXT NOT NULL,
+    ended_at    TEXT NOT NULL,
+    kind        TEXT NOT NULL CHECK (length(kind) > 0),
+    conditions  TEXT NOT NULL CHECK (json_valid(conditions)),
+    measures    TEXT NOT NULL CHECK (json_valid(measures)),
+    recording   TEXT,
+    t_from_s    REAL NOT NULL,
+    t_to_s      REAL NOT NULL CHECK (t_to_s >= t_from_s)
+);
+CREATE INDEX assessments_by_subject ON assessments (subject_id, kind, id);
+"#,
+    },
 ];
 
 /// The schema version this code writes: the last migration's.

@@ -55,7 +55,13 @@ pub fn fake_pipeline(rx: crossbeam_channel::Receiver<CommandRequest>) {
                 drop(reply);
                 continue;
             }
-            Command::StartRecording | Command::StopRecording | Command::Tare => Ok(Value::Null),
+            Command::StartRecording
+            | Command::StopRecording
+            | Command::Tare
+            | Command::AssessStart { .. }
+            | Command::AssessConfirm
+            | Command::AssessCancel
+            | Command::AssessStatus => Ok(Value::Null),
         };
         let _ = reply.send(answer);
     }

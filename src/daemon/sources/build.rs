@@ -10,7 +10,8 @@ use wii_balance_board::{SourceConfig, TransportChoice};
 use super::bridge::{BridgeError, BridgeSettings, BridgeSource};
 use super::kinect::{KinectConfigError, KinectSettings, KinectSkeletonSource};
 use super::{
-    BoardDeviceSource, RecordingSkeletonSource, ReplaySource, SimulatedSource, Source, TareRequest,
+    BoardDeviceSource, GuidedSource, RecordingSkeletonSource, ReplaySource, SimulatedSource,
+    Source, SubjectCue, TareRequest,
 };
 use crate::daemon::clock::{Clock, MonotonicClock};
 
@@ -66,6 +67,13 @@ pub enum SourcesSpec {
         repeat: bool,
         start_delay_s: f64,
     },
+    /// The simulated subject on the board, following the assessments' prompts.
+    Guided {
+        subject_seed: u64,
+        seed: u64,
+        speed: f64,
+        start_delay_s: f64,
+    },
     Devices {
         board: Option<BoardSpec>,
         skeleton: Option<SkeletonSpec>,
@@ -88,6 +96,8 @@ pub struct Built {
     pub clock: Option<Arc<dyn Clock>>,
     /// The tare request reaches a board (the `tare` command has somewhere to go).
     pub board: bool,
+    /// A simulated subject listens to the assessments' prompts here.
+    pub cue: Option<SubjectCue>,
 }
 
 /// Builds the sources of `spec`. Device samples are stamped with `mono`; the board watches
@@ -115,6 +125,7 @@ pub fn from_config(
             ))],
             clock: None,
             board: false,
+            cue: None,
         }),
         SourcesSpec::Replay {
             path,
@@ -130,7 +141,28 @@ pub fn from_config(
             ))],
             clock: None,
             board: false,
+            cue: None,
         }),
+        SourcesSpec::Guided {
+            subject_seed,
+            seed,
+            speed,
+            start_delay_s,
+        } => {
+            let cue = SubjectCue::default();
+            Ok(Built {
+                sources: vec![Box::new(GuidedSource::new(
+                    *subject_seed,
+                    *seed,
+                    *speed,
+                    *start_delay_s,
+                    cue.clone(),
+                ))],
+                clock: None,
+                board: false,
+                cue: Some(cue),
+            })
+        }
         SourcesSpec::Devices { board, skeleton } => {
             let mut sources: Vec<Box<dyn Source>> = Vec::new();
             if let Some(b) = board {
@@ -146,6 +178,7 @@ pub fn from_config(
                 sources,
                 clock: Some(Arc::new(mono)),
                 board: board.is_some(),
+                cue: None,
             })
         }
     }

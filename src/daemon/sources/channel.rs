@@ -90,6 +90,49 @@ impl TareRequest {
     }
 }
 
+/// What the subject is being asked to do (an assessment's prompt, as a [`Cue`]), from the
+/// pipeline to a source that plays a subject who follows it (the guided simulated subject). A
+/// person hears the prompt; this is the simulator's ear.
+#[derive(Debug, Clone, Default)]
+pub struct SubjectCue(Arc<std::sync::Mutex<CueState>>);
+
+#[derive(Debug, Default)]
+struct CueState {
+    said: u64,
+    cue: Option<(f64, crate::assessment::Cue)>,
+    /// The newest tick the pipeline has processed (a listener stays close behind what it hears).
+    processed_t: Option<f64>,
+}
+
+impl SubjectCue {
+    /// The pipeline has processed its ticks up to `t`.
+    pub fn processed(&self, t: f64) {
+        let mut g = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        g.processed_t = Some(t);
+    }
+
+    pub fn processed_t(&self) -> Option<f64> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).processed_t
+    }
+
+    /// The prompt said at `t` (the pipeline's timeline).
+    pub fn say(&self, t: f64, cue: crate::assessment::Cue) {
+        let mut g = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        g.said += 1;
+        g.cue = Some((t, cue));
+    }
+
+    /// The latest cue if it is newer than `seen` (which is updated).
+    pub fn take_new(&self, seen: &mut u64) -> Option<(f64, crate::assessment::Cue)> {
+        let g = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        if g.said == *seen {
+            return None;
+        }
+        *seen = g.said;
+        g.cue
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

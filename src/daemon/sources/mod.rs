@@ -16,6 +16,7 @@ mod board;
 pub mod bridge;
 mod build;
 mod channel;
+mod guided;
 pub mod kinect;
 mod playback;
 mod recorded_skeleton;
@@ -27,7 +28,8 @@ pub use build::{
     from_config, BoardDevice, BoardSpec, Built, EmulatedLoads, SkeletonSpec, SourceError,
     SourcesSpec,
 };
-pub use channel::{SampleSink, StopFlag, TareRequest};
+pub use channel::{SampleSink, StopFlag, SubjectCue, TareRequest};
+pub(crate) use guided::GuidedSource;
 pub(crate) use playback::{ReplaySource, SimulatedSource};
 pub(crate) use recorded_skeleton::RecordingSkeletonSource;
 

@@ -1,0 +1,296 @@
+//! The guided assessments end to end: the real daemon binary, its socket and store, with the
+//! guided simulated subject (`source.kind = "guided"`) following the prompts at 10× real time.
+//! Each kind runs, is stored, and `sesc assessments` lists it; the values are checked against
+//! what the simulated subject does (more sway eyes closed and on foam, leans of 70 % of its
+//! support, even weight bearing).
+
+mod server_support;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::{json, Value};
+use server_support::daemon::{daemon_command, ok, sesc, spawn_until_hello, Client};
+
+struct Daemon {
+    child: Child,
+    socket: PathBuf,
+    state_dir: PathBuf,
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start(dir: &Path) -> Daemon {
+    let socket = dir.join("sescd.sock");
+    let state_dir = dir.join("state");
+    let config = dir.join("sescd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[daemon]\nstate_dir = {state_dir:?}\n[server]\nsocket = {socket:?}\n\
+             write_timeout_s = 60.0\n[source]\nkind = \"guided\"\nspeed = 10.0\n\
+             start_delay_s = 1.0\nsubject_seed = 1\nseed = 1\n\
+             [calibration]\nauto_start = false\n\
+             [recording]\nsessions = true\nflush_interval_s = 0.2\n"
+        ),
+    )
+    .unwrap();
+    let mut daemon = daemon_command(&config, Some("info"));
+    daemon.stderr(Stdio::null());
+    let child = spawn_until_hello(daemon, &socket);
+    Daemon {
+        child,
+        socket,
+        state_dir,
+    }
+}
+
+/// Runs `kind` to its end, confirming each condition when asked; the `finished` message.
+fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
+    let (r, before) =
+        client.request(json!({"cmd": "assess_start", "kind": kind, "options": options}));
+    assert_eq!(r["ok"], true, "{r}");
+    assert_eq!(r["result"]["assessment"]["kind"], kind, "{r}");
+    // the first prompts are published before the reply
+    let mut pending: std::collections::VecDeque<Value> = before.into();
+    let mut seen = Vec::new();
+    loop {
+        let m = match pending.pop_front() {
+            Some(m) => m,
+            None => client.recv().expect("the daemon closed the connection"),
+        };
+        if m["type"] != "assessment" {
+            continue;
+        }
+        seen.push(m.clone());
+        match m["event"].as_str().unwrap() {
+            "finished" => return (m["result"].clone(), seen),
+            "cancelled" => panic!("{kind} cancelled: {m}"),
+            "prompt" if m["audience"] == "therapist" => {
+                // confirming is refused while a trial runs, accepted when asked for
+                let (r, more) = client.request(json!({"cmd": "assess_confirm"}));
+                assert_eq!(r["ok"], true, "{r}");
+                pending.extend(more);
+                let (r, more) = client.request(json!({"cmd": "assess_confirm"}));
+                assert_eq!(r["error"]["code"], "wrong_state", "{r}");
+                pending.extend(more);
+            }
+            _ => {}
+        }
+    }
+}
+
+fn value(result: &Value, name: &str) -> f64 {
+    result["measures"]["values"][name]["value"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no {name}: {}", result["measures"]["errors"]))
+}
+
+fn stored(state_dir: &Path, n: usize) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let out = ok(&[
+            "assessments",
+            "sim-1",
+            "--json",
+            "--state-dir",
+            state_dir.to_str().unwrap(),
+        ]);
+        let v: Value = serde_json::from_str(&out).unwrap();
+        if v.as_array().unwrap().len() >= n || Instant::now() > deadline {
+            return v;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = start(dir.path());
+    let mut client = Client::connect(&d.socket);
+
+    // nobody on the board yet: refused, saying why
+    let (r, _) = client.request(json!({"cmd": "assess_start", "kind": "quiet_standing"}));
+    assert_eq!(r["ok"], false, "{r}");
+    assert_eq!(r["error"]["code"], "wrong_state");
+    assert!(
+        r["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("nobody is on the board"),
+        "{r}"
+    );
+    let (r, _) = client.request(json!({"cmd": "assess_start", "kind": "quiet_standing",
+                                       "options": {"trial_s": 0.1}}));
+    assert_eq!(r["error"]["code"], "bad_argument", "{r}");
+
+    client.subscribe(&["state", "assessment"]);
+    client.wait_for_state("tracking");
+
+    // quiet standing, eyes open then closed
+    let (qs, seen) = run(
+        &mut client,
+        "quiet_standing",
+        json!({"trial_s": 20, "settle_s": 3}),
+    );
+    assert!(
+        seen.iter()
+            .any(|m| m["event"] == "prompt"
+                && m["text"].as_str().unwrap().contains("close your eyes"))
+    );
+    // the simulated sway is 1.6× larger eyes closed; over 20 s its slowest components (0.1 Hz)
+    // make one window's spread vary, and the CoM adds the tracker's noise: the margins are wide
+    for (signal, factor) in [("cop", 1.1), ("com", 1.0)] {
+        let spread = |c: &str| {
+            value(&qs, &format!("{c}.{signal}.rms_AP"))
+                + value(&qs, &format!("{c}.{signal}.rms_ML"))
+        };
+        let (eo, ec) = (spread("eo_firm"), spread("ec_firm"));
+        eprintln!(
+            "quiet standing {signal} rms_ML + rms_AP: eyes open {eo:.3} cm, closed {ec:.3} cm"
+        );
+        assert!(
+            ec > factor * eo,
+            "{signal}: eyes closed {ec} cm vs open {eo} cm"
+        );
+    }
+    // the CoP's speed; the CoM's (15 Hz, from the skeleton) is dominated by the tracker's noise,
+    // so its quotient is near 1 and is not checked
+    let q = value(&qs, "romberg.firm.cop.mean_velocity_ML_AND_AP");
+    eprintln!("Romberg quotient of the CoP's mean velocity: {q:.2}");
+    assert!(q > 1.1 && q < 4.0, "Romberg quotient {q}");
+
+    // status shows the running assessment; mCTSIB waits for each confirmation
+    let (r, _) = client.request(json!({"cmd": "assess_start", "kind": "mctsib",
+                                       "options": {"trial_s": 10, "settle_s": 3}}));
+    assert_eq!(r["ok"], true, "{r}");
+    let (s, _) = client.request(json!({"cmd": "status"}));
+    assert_eq!(s["result"]["assessment"]["kind"], "mctsib", "{s}");
+    assert_eq!(
+        s["result"]["assessment"]["phase"], "awaiting_confirm",
+        "{s}"
+    );
+    let (r, _) = client.request(json!({"cmd": "assess_start", "kind": "mctsib"}));
+    assert!(
+        r["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("is running"),
+        "{r}"
+    );
+    let (r, _) = client.request(json!({"cmd": "assess_cancel"}));
+    assert_eq!(r["ok"], true, "{r}");
+    let (m, _) = run(&mut client, "mctsib", json!({"trial_s": 10, "settle_s": 3}));
+    let eo_firm = value(&m, "eo_firm.cop.rms_AP");
+    let ec_foam = value(&m, "ec_foam.cop.rms_AP");
+    eprintln!("mCTSIB cop rms_AP: eo firm {eo_firm:.3} cm, ec foam {ec_foam:.3} cm");
+    assert!(
+        ec_foam > 2.0 * eo_firm,
+        "foam eyes closed {ec_foam} vs {eo_firm}"
+    );
+    assert!(value(&m, "romberg.foam.cop.rms_AP") > 1.1);
+
+    // limits of stability
+    let (los, _) = run(&mut client, "limits_of_stability", json!({"trial_s": 5}));
+    let foot_mm = 0.152 * 1000.0 * 1.75;
+    for d in [
+        "forward",
+        "forward_right",
+        "right",
+        "backward_right",
+        "backward",
+        "backward_left",
+        "left",
+        "forward_left",
+    ] {
+        let e = value(&los, &format!("lean_{d}.excursion_mm"));
+        let pct = value(&los, &format!("lean_{d}.excursion_pct_support"));
+        let dc = value(&los, &format!("lean_{d}.directional_control_pct"));
+        eprintln!("lean {d}: {e:.1} mm, {pct:.0} % of the support, directional control {dc:.0} %");
+        assert!(e > 10.0 && e < foot_mm, "{d}: excursion {e} mm");
+        assert!(pct > 35.0 && pct < 110.0, "{d}: {pct} % of the support");
+        // the 15 Hz CoM from the skeleton jitters sideways: a lean's directional control is
+        // well below a force plate's, and can be negative along AP (docs/assessments.md)
+        assert!(dc <= 100.0, "{d}: directional control {dc} %");
+    }
+    let dc = value(&los, "los.mean_directional_control_pct");
+    assert!(dc > 0.0 && dc <= 100.0, "mean directional control {dc} %");
+    assert!(value(&los, "lean_forward.excursion_mm") > value(&los, "lean_backward.excursion_mm"));
+    let area = value(&los, "los.area_mm2");
+    eprintln!("LoS area {area:.0} mm²");
+    assert!(area > 1000.0, "{area}");
+    assert_eq!(los["los_polygon_mm"].as_array().unwrap().len(), 8);
+
+    // weight-bearing symmetry: the simulated subject stands evenly
+    let (wb, _) = run(&mut client, "weight_bearing", json!({"trial_s": 6}));
+    let right = value(&wb, "right_share_pct");
+    eprintln!(
+        "weight bearing: {right:.1} % on the right, sd {:.2} %",
+        value(&wb, "share_sd_pct")
+    );
+    assert!(right > 40.0 && right < 60.0, "{right} % on the right");
+    assert!(value(&wb, "share_sd_pct") < 5.0);
+
+    // a cancelled one is not stored
+    let (r, _) = client.request(json!({"cmd": "assess_start", "kind": "weight_bearing"}));
+    assert_eq!(r["ok"], true, "{r}");
+    let (r, _) = client.request(json!({"cmd": "assess_cancel"}));
+    assert_eq!(r["ok"], true, "{r}");
+    assert!(r["result"]["assessment"].is_null(), "{r}");
+
+    let list = stored(&d.state_dir, 4);
+    let kinds: Vec<&str> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["kind"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            "quiet_standing",
+            "mctsib",
+            "limits_of_stability",
+            "weight_bearing"
+        ]
+    );
+    let first = &list[0];
+    assert!(
+        first["recording"].as_str().unwrap().contains("sim-1"),
+        "{first}"
+    );
+    assert!(first["t_to_s"].as_f64().unwrap() > first["t_from_s"].as_f64().unwrap());
+    assert_eq!(first["conditions"]["trials"][1]["key"], "ec_firm");
+    assert_eq!(
+        first["measures"]["values"]["romberg.firm.cop.mean_velocity_ML_AND_AP"]["unit"],
+        "ratio"
+    );
+
+    // the trend of one measure over the assessments that have it
+    let out = ok(&[
+        "assessments",
+        "sim-1",
+        "--json",
+        "--measure",
+        "romberg.firm.cop.mean_velocity_ML_AND_AP",
+        "--state-dir",
+        d.state_dir.to_str().unwrap(),
+    ]);
+    let trend: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(trend["points"].as_array().unwrap().len(), 2, "{trend}");
+    assert_eq!(trend["unit"], "ratio");
+    let out = sesc()
+        .args(["assessments", "nobody", "--state-dir"])
+        .arg(&d.state_dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("\"nobody\" is not in the store"));
+}
