@@ -2,7 +2,8 @@
 //! with the quiet-standing sway of [`Sway`](super::Sway), scaled by the condition (more with the
 //! eyes closed, more on foam), and leans toward a direction when asked. Produced as it goes (not
 //! a whole session ahead), so a prompt changes what comes next. Board and skeleton records only;
-//! no dropouts, stalls or accelerometer (docs/simulator.md, "The guided subject").
+//! no dropouts, stalls or accelerometer (docs/assessments.md, "The simulated subject that follows
+//! the prompts").
 
 use nalgebra::Matrix2;
 use rand::Rng;
@@ -19,9 +20,9 @@ use crate::assessment::{Cue, Eyes, Surface};
 use crate::posturography::com::{base_of_support, distance_along};
 use crate::recording::{BoardSample, CameraPose, Header, Joint, Record, SkeletonFrame};
 
-/// Sway relative to quiet standing with the eyes open on the firm board. Healthy adults'
-/// Romberg quotients of CoP sway are around 1.2–2 (e.g. Lê & Kapoula 2006; Agrawal et al.
-/// 2011 for foam): the simulated subject sits inside that range.
+/// Sway relative to quiet standing with the eyes open on the firm board: more with the eyes
+/// closed, more on foam, most on foam with the eyes closed (the order the mCTSIB expects of a
+/// healthy adult; the sizes are the simulator's choice, not fitted to data).
 pub const SWAY_EYES_CLOSED: f64 = 1.6;
 pub const SWAY_FOAM: f64 = 1.8;
 pub const SWAY_FOAM_EYES_CLOSED: f64 = 2.8;
