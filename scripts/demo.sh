@@ -45,6 +45,35 @@ wait "$DAEMON" && echo "sescd stopped cleanly (SIGTERM, exit 0)"
 trap - EXIT
 echo "session recordings:"; ls -1 "$OUT/state/recordings"
 
+echo; echo "== a guided assessment (docs/assessments.md): quiet standing, eyes open then closed, 30 s each,"
+echo "   on the simulated subject that follows the prompts (config/demo-assess.toml, 12x real time)"
+"$SESC" daemon --config config/demo-assess.toml > "$OUT/daemon-assess.log" 2>&1 &
+DAEMON=$!
+trap 'kill "$DAEMON" 2>/dev/null || true' EXIT
+for _ in $(seq 100); do [ -S "$OUT/sescd.sock" ] && break; sleep 0.1; done
+for _ in $(seq 300); do
+    "$SESC" ctl --socket "$OUT/sescd.sock" status 2>/dev/null | grep -q '"tracking"' && break
+    sleep 0.1
+done
+echo "\$ sesc watch --socket $OUT/sescd.sock --streams assessment"
+exec 3< <("$SESC" watch --socket "$OUT/sescd.sock" --streams assessment)
+WATCH=$!
+sleep 0.5
+run "$SESC" ctl --socket "$OUT/sescd.sock" assess_start quiet_standing
+while IFS= read -r line <&3; do
+    echo "$line"
+    case "$line" in *finished*|*cancelled*) break ;; esac
+done
+kill "$WATCH" 2>/dev/null || true
+exec 3<&-
+kill -TERM "$DAEMON"
+wait "$DAEMON" && echo "sescd stopped cleanly (SIGTERM, exit 0)"
+trap - EXIT
+run "$SESC" assessments sim-1 --state-dir "$OUT/state"
+run "$SESC" assessments sim-1 --state-dir "$OUT/state" --measure romberg.firm.cop.mean_velocity_ML_AND_AP
+"$SESC" assessments sim-1 --state-dir "$OUT/state" --json > "$OUT/assessments.json"
+echo "every measure of the assessment, with its unit: $OUT/assessments.json"
+
 echo; echo "== the offline analysis"
 run "$SESC" simulate --seed 1 -o "$OUT/calib.jsonl.zst" --truth "$OUT/calib-truth.json"
 run "$SESC" simulate --seed 2 --subject-seed 1 -o "$OUT/session.jsonl.zst" --truth "$OUT/session-truth.json"

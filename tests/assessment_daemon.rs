@@ -5,6 +5,7 @@
 //! support, even weight bearing).
 
 mod server_support;
+mod web_support;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
@@ -17,6 +18,8 @@ struct Daemon {
     child: Child,
     socket: PathBuf,
     state_dir: PathBuf,
+    /// The dashboard's address.
+    web: std::net::SocketAddr,
 }
 
 impl Drop for Daemon {
@@ -30,11 +33,14 @@ fn start(dir: &Path) -> Daemon {
     let socket = dir.join("sescd.sock");
     let state_dir = dir.join("state");
     let config = dir.join("sescd.toml");
+    let web: std::net::SocketAddr = format!("127.0.0.1:{}", web_support::free_port())
+        .parse()
+        .unwrap();
     std::fs::write(
         &config,
         format!(
             "[daemon]\nstate_dir = {state_dir:?}\n[server]\nsocket = {socket:?}\n\
-             write_timeout_s = 60.0\n[source]\nkind = \"guided\"\nspeed = 10.0\n\
+             write_timeout_s = 60.0\n[web]\nlisten = \"{web}\"\n[source]\nkind = \"guided\"\nspeed = 10.0\n\
              start_delay_s = 1.0\nsubject_seed = 1\nseed = 1\n\
              [calibration]\nauto_start = false\n\
              [recording]\nsessions = true\nflush_interval_s = 0.2\n"
@@ -43,11 +49,13 @@ fn start(dir: &Path) -> Daemon {
     .unwrap();
     let mut daemon = daemon_command(&config, Some("info"));
     daemon.stderr(Stdio::null());
-    let child = spawn_until_hello(daemon, &socket);
+    let mut child = spawn_until_hello(daemon, &socket);
+    web_support::wait_for_port(web, &mut child);
     Daemon {
         child,
         socket,
         state_dir,
+        web,
     }
 }
 
@@ -272,6 +280,11 @@ fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
         first["measures"]["values"]["romberg.firm.cop.mean_velocity_ML_AND_AP"]["unit"],
         "ratio"
     );
+
+    // the dashboard's route lists the same
+    let r = web_support::get(d.web, "/api/v1/subjects/sim-1/assessments", &[]);
+    let body = r.json();
+    assert_eq!(body["assessments"], list, "{}", r.text());
 
     // the trend of one measure over the assessments that have it
     let out = ok(&[

@@ -54,7 +54,15 @@ fn hello_comes_first_with_the_version_and_the_current_state() {
     assert_eq!(hello["daemon"], env!("CARGO_PKG_VERSION"));
     assert_eq!(
         hello["streams"],
-        json!(["com", "cop", "state", "posture", "quality", "raw", "assessment"])
+        json!([
+            "com",
+            "cop",
+            "state",
+            "posture",
+            "quality",
+            "raw",
+            "assessment"
+        ])
     );
     assert_eq!(hello["state"], "idle");
 

@@ -101,6 +101,7 @@ pub fn router(state: WebState) -> Router {
             get(identifications),
         )
         .route("/api/v1/subjects/{id}/profile", get(profile))
+        .route("/api/v1/subjects/{id}/assessments", get(assessments))
         .route("/api/v1/sessions", get(sessions))
         .fallback(|| async { error(StatusCode::NOT_FOUND, "not_found", "no such page") })
         .layer(middleware::from_fn_with_state(state.clone(), guard))
@@ -290,6 +291,17 @@ async fn profile(State(state): State<WebState>, Path(id): Path<String>) -> Respo
             Some((pid, p)) => json!({ "subject": id, "id": pid, "profile": p }),
             None => json!({ "subject": id, "id": null, "profile": null }),
         })
+    })
+    .await
+}
+
+/// `GET /api/v1/subjects/{id}/assessments`: the subject's guided assessments, oldest first, as
+/// `sesc assessments SUBJECT --json` lists them (docs/assessments.md).
+async fn assessments(State(state): State<WebState>, Path(id): Path<String>) -> Response {
+    with_store(&state, move |store| {
+        let list = store.assessments(&id, None)?;
+        let list = serde_json::to_value(&list).unwrap_or(Value::Null);
+        Ok(json!({ "subject": id, "assessments": list }))
     })
     .await
 }
