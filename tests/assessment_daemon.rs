@@ -12,7 +12,7 @@ use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
-use server_support::daemon::{daemon_command, ok, sesc, spawn_until_hello, Client};
+use server_support::daemon::{daemon_command, ok, sesc, signal, spawn_until_hello, Client};
 
 struct Daemon {
     child: Child,
@@ -299,6 +299,46 @@ fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
     let trend: Value = serde_json::from_str(&out).unwrap();
     assert_eq!(trend["points"].as_array().unwrap().len(), 2, "{trend}");
     assert_eq!(trend["unit"], "ratio");
+
+    // the report of the session shows the latest LoS polygon and the trends (the daemon
+    // stopped first, so the recording is complete)
+    signal(&d.child, "TERM");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while std::fs::metadata(&d.socket).is_ok() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let from = first["t_from_s"].as_f64().unwrap();
+    let html = dir.path().join("report.html");
+    ok(&[
+        "report",
+        first["recording"].as_str().unwrap(),
+        "--state-dir",
+        d.state_dir.to_str().unwrap(),
+        "--from",
+        &from.to_string(),
+        "--to",
+        &(from + 20.0).to_string(),
+        "-o",
+        html.to_str().unwrap(),
+    ]);
+    let page = std::fs::read_to_string(&html).unwrap();
+    let polygon = page
+        .split("<polygon points=\"")
+        .nth(1)
+        .and_then(|p| p.split('"').next())
+        .expect("a LoS polygon");
+    assert_eq!(polygon.split(' ').count(), 8, "{polygon}");
+    assert!(page.contains("id=\"los-polygon\""));
+    for name in [
+        "romberg.firm.cop.mean_velocity_ML_AND_AP",
+        "los.area_mm2",
+        "right_share_pct",
+    ] {
+        assert!(
+            page.contains(&format!("id=\"trend-{name}\"")),
+            "no trend of {name}"
+        );
+    }
     let out = sesc()
         .args(["assessments", "nobody", "--state-dir"])
         .arg(&d.state_dir)

@@ -1,5 +1,6 @@
 //! Argument parsing and the shared pieces of the subcommands.
 
+mod assessment_report;
 mod assessments;
 mod daemon;
 mod devices;

@@ -55,7 +55,7 @@ pub struct Args {
     pub settings: SettingsArgs,
 }
 
-fn esc(s: &str) -> String {
+pub(super) fn esc(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")
@@ -351,6 +351,16 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     if let Some(history) = &source.history {
         html.push_str(&trend_section(history, &cop_metrics, &args));
+    }
+    if let Some(subject) = source
+        .history
+        .as_ref()
+        .and_then(|h| h.subject_id.as_deref())
+    {
+        html.push_str(&super::assessment_report::section(
+            Path::new(&source.store_name),
+            subject,
+        ));
     }
     html.push_str("<p>Definitions, units and sources: docs/posturography.md.</p></body></html>\n");
     std::fs::write(&args.output, html).map_err(|e| format!("{}: {e}", args.output.display()))?;
@@ -678,7 +688,12 @@ the same window.</p>",
 }
 
 /// A small plot of one measure per session, in session order; the last point is this one.
-fn trend_plot(name: &str, title: &str, unit: &str, series: &[(String, Option<f64>)]) -> String {
+pub(super) fn trend_plot(
+    name: &str,
+    title: &str,
+    unit: &str,
+    series: &[(String, Option<f64>)],
+) -> String {
     let (w, h, pad) = (300.0, 140.0, 30.0);
     let vals: Vec<f64> = series.iter().filter_map(|s| s.1).collect();
     let lo = vals.iter().copied().fold(f64::INFINITY, f64::min);
