@@ -107,6 +107,8 @@ pub struct Status {
     pub counters: PipelineCounters,
     pub sources: Vec<SourceStatus>,
     pub camera: Option<CameraStatus>,
+    /// The guided assessment running, if any.
+    pub assessment: Option<crate::assessment::Progress>,
 }
 
 /// What a command answers.
@@ -128,6 +130,10 @@ pub enum Reply {
     },
     /// The store commands (subjects, identifications): their JSON as the web API gives it.
     Store(serde_json::Value),
+    /// The assessment commands: the running one's progress (None: none runs any more).
+    Assessment {
+        assessment: Option<crate::assessment::Progress>,
+    },
 }
 
 impl Reply {

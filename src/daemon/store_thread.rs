@@ -103,6 +103,8 @@ pub(crate) enum StoreCommand {
         id: String,
         reply: Sender<Result<Vec<IdentificationRecord>, StoreError>>,
     },
+    /// A finished guided assessment.
+    AddAssessment(Box<crate::store::NewAssessment>),
 }
 
 /// A deleted subject: the rows, and the recording files deleted or left (with why).
@@ -290,6 +292,10 @@ impl Writer {
                 retention,
                 keep,
             } => self.prune(&dir, retention, keep),
+            StoreCommand::AddAssessment(a) => match self.store.add_assessment(&a) {
+                Ok(id) => tracing::info!("assessment {id} ({}) of {} stored", a.kind, a.subject_id),
+                Err(e) => self.failed("the assessment could not be stored", e),
+            },
             StoreCommand::LoadSubject { id, reply } => {
                 let _ = reply.send(self.load(&id));
             }
@@ -432,10 +438,12 @@ impl Writer {
             }
         }
         tracing::info!(
-            "subject {id} deleted: {} identifications, {} sessions, {} calibrations, {} recordings",
+            "subject {id} deleted: {} identifications, {} sessions, {} calibrations, {} assessments, \
+             {} recordings",
             rows.identifications,
             rows.sessions,
             rows.calibrations,
+            rows.assessments,
             out.files_deleted.len()
         );
         out.rows = rows;

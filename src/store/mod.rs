@@ -11,6 +11,7 @@
 //! `daemon::lock`). Other processes read it with [`Store::open_read_only`], which changes
 //! nothing: no migration, no session marked interrupted.
 
+mod assessment;
 mod calibration;
 mod error;
 pub mod schema;
@@ -24,6 +25,7 @@ use rusqlite::{params, Connection, OpenFlags, OptionalExtension, Row, Transactio
 use crate::profile::{Profile, ProfileError};
 use crate::recording::Sex;
 
+pub use assessment::{AssessmentRecord, NewAssessment};
 pub use calibration::OpenCalibration;
 pub use error::StoreError;
 pub use schema::LATEST_VERSION;
@@ -106,6 +108,7 @@ pub struct DeletedSubject {
     pub sessions: usize,
     pub calibrations: usize,
     pub calibration_postures: usize,
+    pub assessments: usize,
     /// The recordings the deleted rows named (not yet pruned, and named by no other
     /// subject's row), as stored.
     pub recordings: Vec<String>,
@@ -352,7 +355,7 @@ impl Store {
     }
 
     /// Deletes the subject and every row about them (calibrations and their postures,
-    /// identifications, sessions) in one transaction: health data is not kept once its person
+    /// identifications, sessions, assessments) in one transaction: health data is not kept once its person
     /// is deleted. Returns what was deleted, with the recordings the rows named, for the
     /// caller to delete from disk (the store holds their names, not the files).
     pub fn delete_subject(&mut self, id: &str) -> Result<DeletedSubject, StoreError> {
@@ -369,6 +372,8 @@ impl Store {
                 "SELECT recording FROM sessions WHERE subject_id = ?1 AND recording IS NOT NULL
                     AND recording_pruned_at IS NULL",
                 "SELECT recording FROM identifications WHERE subject_id = ?1
+                    AND recording IS NOT NULL",
+                "SELECT recording FROM assessments WHERE subject_id = ?1
                     AND recording IS NOT NULL",
             ] {
                 let mut st = tx.prepare(sql)?;
@@ -389,12 +394,14 @@ impl Store {
             let identifications =
                 tx.execute("DELETE FROM identifications WHERE subject_id = ?1", [id])?;
             let sessions = tx.execute("DELETE FROM sessions WHERE subject_id = ?1", [id])?;
+            let assessments = tx.execute("DELETE FROM assessments WHERE subject_id = ?1", [id])?;
             tx.execute("DELETE FROM subjects WHERE id = ?1", [id])?;
             // A recording another subject's row still names (one on demand across two
             // people) stays.
             let mut shared = tx.prepare(
                 "SELECT EXISTS (SELECT 1 FROM sessions WHERE recording = ?1)
-                     OR EXISTS (SELECT 1 FROM identifications WHERE recording = ?1)",
+                     OR EXISTS (SELECT 1 FROM identifications WHERE recording = ?1)
+                     OR EXISTS (SELECT 1 FROM assessments WHERE recording = ?1)",
             )?;
             let mut own = Vec::new();
             for r in recordings {
@@ -409,6 +416,7 @@ impl Store {
                 sessions,
                 calibrations,
                 calibration_postures,
+                assessments,
                 recordings,
             }))
         })?;
@@ -939,12 +947,31 @@ mod tests {
             .unwrap();
         let cal = store.start_calibration("p017", t).unwrap();
         assert!(cal > 0);
+        let assessment = |subject: &str, recording: &str| NewAssessment {
+            subject_id: subject.into(),
+            started_at: t.into(),
+            ended_at: t.into(),
+            kind: "quiet_standing".into(),
+            conditions: serde_json::json!({}),
+            measures: serde_json::json!({}),
+            recording: Some(recording.into()),
+            t_from_s: 0.0,
+            t_to_s: 30.0,
+        };
+        store
+            .add_assessment(&assessment("p017", "/rec/assess.jsonl"))
+            .unwrap();
+        store
+            .add_assessment(&assessment("p018", "/rec/shared.jsonl"))
+            .unwrap();
 
+        // the assessments table references the subject: a delete that forgot it would fail
         let gone = store.delete_subject("p017").unwrap();
         assert_eq!(gone.sessions, 2);
         assert_eq!(gone.calibrations, 1);
-        // the recording p018's session names too is not offered for deletion
-        assert_eq!(gone.recordings, ["/rec/a.jsonl"]);
+        assert_eq!(gone.assessments, 1);
+        // the recording p018's rows name too is not offered for deletion
+        assert_eq!(gone.recordings, ["/rec/a.jsonl", "/rec/assess.jsonl"]);
         assert!(store.subject("p017").unwrap().is_none());
         assert!(store.sessions(Some("p017")).unwrap().is_empty());
         assert!(store.open_calibration("p017").unwrap().is_none());
