@@ -30,6 +30,12 @@ use sesc::validate::validate;
 
 const TUNING: [u64; 6] = [1, 2, 3, 4, 5, 6];
 const HELD_OUT: [u64; 10] = [1001, 1002, 1003, 1004, 1005, 1006, 1007, 1008, 1009, 1010];
+/// Subjects not looked at while the quality flags, the predicted rmse and the window rejection
+/// were chosen (docs/accuracy.md): the set the current numbers are reported on.
+const FRESH: [u64; 20] = [
+    3001, 3002, 3003, 3004, 3005, 3006, 3007, 3008, 3009, 3010, 3011, 3012, 3013, 3014, 3015, 3016,
+    3017, 3018, 3019, 3020,
+];
 
 /// One method: a name, whether it identifies the board offset, and its estimator options
 /// (None: the Winter literature model, nothing identified).
@@ -48,7 +54,7 @@ const METHODS: [Method; 7] = [
         huber_k: None,
     },
     Method {
-        name: "LS (paper; sesc default)",
+        name: "LS (paper; --estimator paper)",
         board_offset: false,
         prior: false,
         huber_k: None,
@@ -78,7 +84,7 @@ const METHODS: [Method; 7] = [
         huber_k: Some(2.0),
     },
     Method {
-        name: "MAP + Huber + offset",
+        name: "MAP + Huber + offset (default)",
         board_offset: true,
         prior: true,
         huber_k: Some(2.0),
@@ -94,6 +100,11 @@ struct Score {
     truth_mm: f64,
     /// measured / predicted (None for the literature model or a failed identification).
     ratio: Option<f64>,
+    /// Parameters the quality flags name (κ/p for a fit without a prior, std against the
+    /// prior's and relative std with one): a refusal by `--strict` and the daemon's gate.
+    flagged: usize,
+    /// The largest posterior/prior std ratio of a body parameter (fits with a prior).
+    max_sd_ratio: Option<f64>,
 }
 
 struct Sessions {
@@ -177,6 +188,8 @@ fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Scor
             ap_mm: r.ap_rmse_mm,
             truth_mm: truth,
             ratio: None,
+            flagged: 0,
+            max_sd_ratio: None,
         });
     }
     let model = SescModel::new(ModelKind::Reduced, m.board_offset);
@@ -195,6 +208,23 @@ fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Scor
         &options,
     )
     .ok()?;
+    if std::env::var_os("ACCURACY_DEBUG").is_some() && m.prior && m.huber_k.is_some() {
+        let cells: Vec<String> = id
+            .report
+            .parameters
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} {:.4} r{:.2} rel{:.0}",
+                    p.name,
+                    p.value_m,
+                    p.sd_ratio_to_prior.unwrap_or(f64::NAN),
+                    p.relative_std_percent.unwrap_or(f64::NAN)
+                )
+            })
+            .collect();
+        eprintln!("{} postures: {}", calibration.len(), cells.join(" | "));
+    }
     let r = validate("sesc", &s.validation, |pose| {
         model.centre_of_mass(pose, &id.parameters_m)
     });
@@ -212,6 +242,14 @@ fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Scor
             .estimation
             .predicted_validation_rmse_mm
             .map(|p| r.rmse_mm / p),
+        flagged: sesc::identify::weak_parameters(&id.report).len(),
+        max_sd_ratio: id
+            .report
+            .parameters
+            .iter()
+            .filter(|p| p.name != "ox" && p.name != "oy")
+            .filter_map(|p| p.sd_ratio_to_prior)
+            .reduce(f64::max),
     })
 }
 
@@ -244,8 +282,9 @@ fn main() {
     let subjects: &[u64] = match set_name.as_str() {
         "tuning" => &TUNING,
         "held-out" => &HELD_OUT,
+        "fresh" => &FRESH,
         other => {
-            eprintln!("accuracy_heldout: --set {other}: expected tuning or held-out");
+            eprintln!("accuracy_heldout: --set {other}: expected tuning, held-out or fresh");
             std::process::exit(2);
         }
     };
@@ -253,7 +292,7 @@ fn main() {
     let settings = AnalysisSettings::default();
 
     // scores[count][method][subject]
-    let counts = [40usize, 12];
+    let counts = [40usize, 20, 12];
     let mut scores: Vec<Vec<Vec<Option<Score>>>> =
         vec![vec![Vec::new(); METHODS.len()]; counts.len()];
     for &subject in subjects {
@@ -280,9 +319,9 @@ fn main() {
     for (ci, &count) in counts.iter().enumerate() {
         println!("### {count} calibration postures\n");
         println!(
-            "| method | total vs CoP | ML | AP | total vs true CoM | measured/predicted | failed |"
+            "| method | total vs CoP | ML | AP | total vs true CoM | measured/predicted | within 30 % | flagged (refused by --strict) | failed |"
         );
-        println!("|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|");
         for (mi, m) in METHODS.iter().enumerate() {
             let ok: Vec<Score> = scores[ci][mi].iter().flatten().copied().collect();
             let failed = scores[ci][mi].len() - ok.len();
@@ -299,8 +338,20 @@ fn main() {
                 let hi = ratios.iter().copied().fold(0.0, f64::max);
                 format!("{a:.2} ± {b:.2} ({lo:.2}–{hi:.2})")
             };
+            let within = if ratios.is_empty() {
+                "–".to_string()
+            } else {
+                let n = ratios.iter().filter(|r| (0.7..=1.3).contains(*r)).count();
+                format!("{n}/{}", ratios.len())
+            };
+            let refused = if m.name.starts_with("Winter") {
+                "–".to_string()
+            } else {
+                let n = ok.iter().filter(|s| s.flagged > 0).count();
+                format!("{n}/{}", ok.len())
+            };
             println!(
-                "| {} | {} | {} | {} | {} | {ratio} | {failed} |",
+                "| {} | {} | {} | {} | {} | {ratio} | {within} | {refused} | {failed} |",
                 m.name,
                 f(|s| s.total_mm),
                 f(|s| s.ml_mm),
@@ -325,10 +376,19 @@ fn main() {
                     .iter()
                     .enumerate()
                     .map(|(mi, _)| match scores[ci][mi][si] {
-                        Some(s) => match s.ratio {
-                            Some(r) => format!("{:.1} [{r:.2}]", s.total_mm),
-                            None => format!("{:.1}", s.total_mm),
-                        },
+                        Some(s) => {
+                            let mut c = format!("{:.1}", s.total_mm);
+                            if let Some(r) = s.ratio {
+                                c += &format!(" [{r:.2}]");
+                            }
+                            if let Some(q) = s.max_sd_ratio {
+                                c += &format!(" sd/prior≤{q:.2}");
+                            }
+                            if s.flagged > 0 {
+                                c += &format!(" ({} flagged)", s.flagged);
+                            }
+                            c
+                        }
                         None => "failed".to_string(),
                     })
                     .collect();

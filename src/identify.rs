@@ -23,6 +23,15 @@ pub struct IdentificationSettings {
     pub kappa_flag: f64,
     /// p above this flags a parameter as not significant (0.01 in the paper).
     pub p_value_flag: f64,
+    /// A fit with a prior (map-robust) flags a parameter whose posterior std is above this
+    /// fraction of its prior std: the data taught little beyond the population's value. κ and
+    /// p are not used there (a value near 0, r1x, has a large κ and p however well it is known).
+    pub prior_max_sd_ratio: f64,
+    /// A fit with a prior also flags a parameter whose relative std is above this, where its
+    /// value is not near 0 (|value| at least [`NEAR_ZERO_PRIOR_SDS`] prior stds: a value the
+    /// population's spread could put at 0 has a meaningless relative std; offsets are never
+    /// flagged).
+    pub prior_max_relative_std_percent: f64,
 }
 
 impl Default for IdentificationSettings {
@@ -32,9 +41,19 @@ impl Default for IdentificationSettings {
             max_condition_number: 100.0,
             kappa_flag: 10.0,
             p_value_flag: 0.01,
+            prior_max_sd_ratio: PRIOR_MAX_SD_RATIO,
+            prior_max_relative_std_percent: PRIOR_MAX_RELATIVE_STD_PERCENT,
         }
     }
 }
+
+/// The default of [`IdentificationSettings::prior_max_sd_ratio`] (docs/accuracy.md, "The
+/// quality flags of a prior fit": chosen on the tuning subjects).
+pub const PRIOR_MAX_SD_RATIO: f64 = 0.98;
+/// A value within this many prior stds of 0 is "near 0": its relative std is not tested.
+pub const NEAR_ZERO_PRIOR_SDS: f64 = 2.0;
+/// The default of [`IdentificationSettings::prior_max_relative_std_percent`].
+pub const PRIOR_MAX_RELATIVE_STD_PERCENT: f64 = 30.0;
 
 /// Why an identification was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -209,6 +228,17 @@ pub struct ParameterReport {
     pub poorly_identified: bool,
     /// p above the limit.
     pub not_significant: bool,
+    /// The prior's std of this parameter (fits with a prior only), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_sd_m: Option<f64>,
+    /// Posterior std / prior std at the fit's posture misfit σ (fits with a prior only): 1
+    /// where the postures taught nothing about the parameter, smaller the more they did.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sd_ratio_to_prior: Option<f64>,
+    /// A fit with a prior: the ratio above `prior_max_sd_ratio` (the value is the prior's
+    /// more than the data's).
+    #[serde(default)]
+    pub prior_dominated: bool,
 }
 
 /// What a subject does to excite parameter `name` (`r3`, or `r3L` for the left side): the
@@ -246,8 +276,29 @@ pub fn weak_parameters(report: &QualityReport) -> Vec<String> {
     report
         .parameters
         .iter()
-        .filter(|p| p.poorly_identified || p.not_significant)
+        .filter(|p| p.poorly_identified || p.not_significant || p.prior_dominated)
         .map(|p| {
+            if let Some(ratio) = p.sd_ratio_to_prior {
+                // a fit with a prior: what the data taught, and the relative std where it counts
+                let mut why = vec![format!("std {:.0} % of the prior's", 100.0 * ratio)];
+                if p.poorly_identified {
+                    if let Some(r) = p.relative_std_percent {
+                        why.push(format!("relative std {r:.0} %"));
+                    }
+                }
+                let verdict = match (p.prior_dominated, p.poorly_identified) {
+                    (true, true) => "mostly the prior's value, and poorly identified",
+                    (true, false) => "mostly the prior's value (the postures taught little)",
+                    _ => "poorly identified",
+                };
+                return format!(
+                    "{} ({}): {verdict} ({}); hold more still postures that excite it: {}",
+                    p.segment,
+                    p.name,
+                    why.join(", "),
+                    excitation_advice(&p.name)
+                );
+            }
             let mut why = Vec::new();
             if let Some(r) = p.relative_std_percent {
                 why.push(format!("relative std {r:.0} %"));
@@ -338,10 +389,75 @@ pub struct EstimationReport {
     /// The per-axis standard deviation of a posture's CoP − CoM misfit the fit estimates, m.
     #[serde(default)]
     pub posture_sd_m: Option<f64>,
-    /// The rms horizontal CoM error this fit predicts on postures it has not seen: the
-    /// leave-one-posture-out residuals' rms, mm (see docs/accuracy.md).
+    /// The rms horizontal CoM error this fit predicts on postures it has not seen: the larger
+    /// of `leave_one_out_rmse_mm` and `catalogue_rmse_mm`, mm (see docs/accuracy.md).
     #[serde(default)]
     pub predicted_validation_rmse_mm: Option<f64>,
+    /// The leave-one-posture-out residuals' rms, mm (the prediction of profiles before it).
+    #[serde(default)]
+    pub leave_one_out_rmse_mm: Option<f64>,
+    /// √(2σ² + mean over a catalogue of held postures of tr(B·Σ·Bᵀ)), mm: the error expected
+    /// on postures unlike the calibration's.
+    #[serde(default)]
+    pub catalogue_rmse_mm: Option<f64>,
+}
+
+/// The catalogue of postures a person holds (the simulator's 14 categories, three rounds, one
+/// generic subject), for the predicted validation rmse; the SESC regressor depends on the
+/// segments' directions only, so one subject's postures serve for all.
+pub fn typical_poses() -> &'static [crate::body::BodyPose] {
+    static CATALOGUE: std::sync::OnceLock<Vec<crate::body::BodyPose>> = std::sync::OnceLock::new();
+    CATALOGUE.get_or_init(|| match crate::simulate::posture_catalogue(0, 0, 3) {
+        Ok(v) => v.into_iter().map(|(_, p)| p).collect(),
+        Err(e) => {
+            tracing::warn!("no posture catalogue ({e}): the prediction is leave-one-out only");
+            Vec::new()
+        }
+    })
+}
+
+/// How `sesc identify` and the daemon's calibration estimate the parameters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimationMethod {
+    /// The board offset identified too, a prior towards the Winter SESC of the subject's
+    /// measured segments, Huber weights on the postures (docs/accuracy.md): the default.
+    #[default]
+    MapRobust,
+    /// The paper's plain least squares.
+    Paper,
+}
+
+/// The Huber threshold of `map-robust`, in robust per-axis standard deviations of a posture's
+/// residual (chosen on the tuning subjects, docs/accuracy.md).
+pub const MAP_ROBUST_HUBER_K: f64 = 2.0;
+
+impl EstimationMethod {
+    /// The model this method identifies: map-robust always adds the board offset.
+    pub fn model(self, model: SescModel) -> SescModel {
+        match self {
+            EstimationMethod::MapRobust => SescModel::new(model.kind, true),
+            EstimationMethod::Paper => model,
+        }
+    }
+
+    /// The options of this method for `model`, given the literature SESC per side (r1x r1y r1z
+    /// r2L r2R r3L r3R r6L r6R r7L r7R) the prior is centred on; without it map-robust fits
+    /// without a prior (and so with the paper's κ/p flags).
+    pub fn options(
+        self,
+        model: &SescModel,
+        literature_per_side_m: Option<&[f64; 11]>,
+    ) -> EstimationOptions {
+        match self {
+            EstimationMethod::Paper => EstimationOptions::default(),
+            EstimationMethod::MapRobust => EstimationOptions {
+                prior: literature_per_side_m
+                    .map(|l| literature_prior(l, model, &PriorSpread::default())),
+                huber_k: Some(MAP_ROBUST_HUBER_K),
+            },
+        }
+    }
 }
 
 /// A successful identification.
@@ -632,7 +748,13 @@ pub fn identify_with(
     let (d, y) = configuration_matrix(postures, &model);
     let (system, ls, weights, sigma) = estimate(&d, &y, options)?;
     let data_residual = &y - &d * &ls.x;
-    if ls.condition_number.is_nan() || ls.condition_number > settings.max_condition_number {
+    // With a prior every parameter is determined (its prior row); what the data leave
+    // undetermined shows as a posterior std near the prior's (`prior_dominated`), so cond(D)
+    // refuses only fits without a prior.
+    let prior = options.prior.as_ref();
+    if ls.condition_number.is_nan()
+        || (prior.is_none() && ls.condition_number > settings.max_condition_number)
+    {
         return Err(IdentificationError::RankDeficient {
             condition_number: ls.condition_number,
             limit: settings.max_condition_number,
@@ -643,6 +765,17 @@ pub fn identify_with(
         });
     }
     let finite = |v: f64| if v.is_finite() { Some(v) } else { None };
+    // What the data taught: the posterior std over the prior's at the fit's own posture misfit
+    // σ, √((D̃ᵀD̃)⁻¹_jj)·a_j with a_j = σ/sd_j the prior row's coefficient. 1 where the postures
+    // say nothing about parameter j, never above (data only add information).
+    let gram = gram_inverse(&system.d);
+    let rows = d.nrows();
+    let information_ratio: Vec<f64> = (0..model.parameter_count())
+        .map(|j| match (&gram, options.prior.is_some()) {
+            (Some(g), true) => g[(j, j)].max(0.0).sqrt() * system.d[(rows + j, j)],
+            _ => f64::NAN,
+        })
+        .collect();
     let parameters = model
         .parameters()
         .iter()
@@ -658,11 +791,25 @@ pub fn identify_with(
             t: finite(ls.t[j]),
             p: ls.p[j],
             // An offset of 0 is an answer (the board needs none), not a weak parameter: the
-            // offset terms are never flagged; their std is in the report.
+            // offset terms are never flagged; their std is in the report. With a prior, κ and
+            // p are not the test (see `prior_flags`).
             poorly_identified: !is_offset(info.name)
-                && (ls.kappa[j].is_nan() || ls.kappa[j] > settings.kappa_flag),
+                && match prior {
+                    None => ls.kappa[j].is_nan() || ls.kappa[j] > settings.kappa_flag,
+                    Some(pr) => {
+                        ls.x[j].abs() >= NEAR_ZERO_PRIOR_SDS * pr.sd_m[j]
+                            && !(ls.relative_std_percent[j]
+                                <= settings.prior_max_relative_std_percent)
+                    }
+                },
             not_significant: !is_offset(info.name)
+                && prior.is_none()
                 && (ls.p[j].is_nan() || ls.p[j] > settings.p_value_flag),
+            prior_sd_m: prior.map(|pr| pr.sd_m[j]),
+            sd_ratio_to_prior: prior.map(|_| information_ratio[j]),
+            prior_dominated: !is_offset(info.name)
+                && prior.is_some()
+                && !(information_ratio[j] <= settings.prior_max_sd_ratio),
         })
         .collect();
     let used = postures
@@ -680,10 +827,8 @@ pub fn identify_with(
             ],
         })
         .collect();
-    let rows = d.nrows();
     // σ² of a posture's misfit from the data residuals over the data's residual degrees of
     // freedom (rows − the data rows' leverages).
-    let gram = gram_inverse(&system.d);
     let edf = gram
         .as_ref()
         .map(|g| {
@@ -713,6 +858,34 @@ pub fn identify_with(
         Some((sum / (rows / 2) as f64).sqrt() * 1000.0)
     });
     let _ = sigma;
+    // What leave-one-out misses with few postures: postures unlike the calibration's. The
+    // parameters' covariance propagated over a catalogue of postures a person holds (the
+    // simulator's 14 categories), tr(B_c·Σ·B_cᵀ) averaged, plus the posture misfit 2σ² (two
+    // axes), is the expected squared error on such a posture; the prediction is the larger of
+    // the two (docs/accuracy.md, "Predicted validation rmse").
+    let catalogue = typical_poses();
+    let parameter_term_m2 = (!catalogue.is_empty()).then(|| {
+        catalogue
+            .iter()
+            .map(|pose| {
+                let b = model.regressor(pose);
+                (0..2)
+                    .map(|axis| {
+                        let row = b.row(axis);
+                        (row * &ls.covariance * row.transpose())[(0, 0)]
+                    })
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / catalogue.len() as f64
+    });
+    let catalogue_rmse_mm =
+        parameter_term_m2.map(|v| (v + 2.0 * sigma_data_sq).max(0.0).sqrt() * 1000.0);
+    let loo_rmse_mm = predicted;
+    let predicted = match (loo_rmse_mm, catalogue_rmse_mm) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, b) => a.or(b),
+    };
     let estimation = EstimationReport {
         prior: options.prior.clone(),
         huber_k: options.huber_k,
@@ -723,6 +896,8 @@ pub fn identify_with(
         },
         posture_sd_m: Some(sigma_data_sq.sqrt()),
         predicted_validation_rmse_mm: predicted,
+        leave_one_out_rmse_mm: loo_rmse_mm,
+        catalogue_rmse_mm,
     };
     let report = QualityReport {
         model,
@@ -902,7 +1077,7 @@ mod tests {
             sum += r.norm_squared();
         }
         let want = (sum / p.len() as f64).sqrt() * 1000.0;
-        let got = a.report.estimation.predicted_validation_rmse_mm.unwrap();
+        let got = a.report.estimation.leave_one_out_rmse_mm.unwrap();
         assert!((got - want).abs() < 1e-8 * want, "{got} vs {want}");
     }
 
@@ -968,6 +1143,72 @@ mod tests {
             w.iter().enumerate().all(|(i, &v)| i == 7 || v > 0.5),
             "{w:?}"
         );
+    }
+
+    /// `postures` with a few mm of CoP misfit (the data's σ sets how much a prior row weighs).
+    fn noisy_postures(n: usize, arms_move: bool) -> Vec<StaticPosture> {
+        let mut p = postures(n, arms_move, &TRUTH);
+        for (i, q) in p.iter_mut().enumerate() {
+            q.mean_cop_mm[0] += 4.0 * (i as f64 * 1.7).sin();
+            q.mean_cop_mm[1] += 4.0 * (i as f64 * 0.9).cos();
+        }
+        p
+    }
+
+    fn map_robust(model: &SescModel) -> EstimationOptions {
+        // a literature SESC 20 % off the truth, per side
+        let t = TRUTH.map(|v| 1.2 * v);
+        let per_side = [
+            t[0], t[1], t[2], t[3], t[3], t[4], t[4], t[5], t[5], t[6], t[6],
+        ];
+        EstimationMethod::MapRobust.options(model, Some(&per_side))
+    }
+
+    #[test]
+    fn the_prior_fit_passes_a_good_calibration_and_names_what_a_weak_one_lacks() {
+        let model = EstimationMethod::MapRobust.model(SescModel::REDUCED);
+        let s = IdentificationSettings::default();
+        let good = identify_with(
+            &noisy_postures(40, true),
+            model,
+            &s,
+            None,
+            &map_robust(&model),
+        )
+        .unwrap();
+        assert!(
+            weak_parameters(&good.report).is_empty(),
+            "{:?}",
+            weak_parameters(&good.report)
+        );
+        let r2 = &good.report.parameters[3];
+        assert!(r2.sd_ratio_to_prior.unwrap() < 0.5, "{r2:?}");
+        // arms never moving: the paper's fit is refused (cond), the prior fit is identified
+        // but says the arms are the prior's values
+        let still = noisy_postures(40, false);
+        assert!(identify(&still, model, &s, None).is_err());
+        let weak = identify_with(&still, model, &s, None, &map_robust(&model)).unwrap();
+        let names: Vec<&str> = weak
+            .report
+            .parameters
+            .iter()
+            .filter(|p| p.prior_dominated)
+            .map(|p| p.name.as_str())
+            .collect();
+        assert_eq!(names, ["r2", "r3"], "{:?}", weak.report.parameters);
+        let words = weak_parameters(&weak.report);
+        assert_eq!(words.len(), 2, "{words:?}");
+        assert!(words[0].contains("mostly the prior's value"), "{words:?}");
+        assert!(words[0].contains("upper arms"), "{words:?}");
+        // every ratio in (0, 1]: data only add information
+        for p in &weak.report.parameters {
+            let r = p.sd_ratio_to_prior.unwrap();
+            assert!(r > 0.0 && r <= 1.0 + 1e-9, "{p:?}");
+        }
+        // the offsets are never flagged, whatever their value
+        assert!(weak.report.parameters[7..]
+            .iter()
+            .all(|p| !p.prior_dominated && !p.poorly_identified && !p.not_significant));
     }
 
     #[test]

@@ -304,6 +304,22 @@ pub struct Estimator {
     pub parameters_m: Vec<f64>,
 }
 
+/// The estimator options of `method` for `model` with a subject's measured segments: the
+/// prior of map-robust is centred on Winter's SESC of these segments (none without them, with
+/// a warning). `sesc identify` and the daemon's calibration both use it.
+pub fn estimation_options(
+    method: crate::identify::EstimationMethod,
+    model: &SescModel,
+    body: Option<&BodyMeasurements>,
+    height_m: Option<f64>,
+) -> crate::identify::EstimationOptions {
+    let winter = body.and_then(|b| literature_parameters(Table::Winter, b, height_m).ok());
+    if method == crate::identify::EstimationMethod::MapRobust && winter.is_none() {
+        tracing::warn!("no segment lengths measured: identifying without the prior");
+    }
+    method.options(model, winter.as_ref())
+}
+
 impl Estimator {
     pub fn from_profile(profile: &Profile) -> Estimator {
         Estimator {

@@ -111,6 +111,14 @@ impl AnalysisSettings {
                 "identification.p_value_flag",
                 self.identification.p_value_flag,
             ),
+            (
+                "identification.prior_max_sd_ratio",
+                self.identification.prior_max_sd_ratio,
+            ),
+            (
+                "identification.prior_max_relative_std_percent",
+                self.identification.prior_max_relative_std_percent,
+            ),
         ];
         for (key, value) in positive {
             if !(value.is_finite() && value > 0.0) {

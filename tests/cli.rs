@@ -49,6 +49,8 @@ fn a_whole_analysis_from_the_command_line() {
         &p(d, "calib.jsonl.zst"),
         "-o",
         &p(d, "subject.json"),
+        "--estimator",
+        "paper",
     ]);
     assert!(
         table.contains("cond(D)") && table.contains("r1z") && table.contains("profile written"),
@@ -60,15 +62,15 @@ fn a_whole_analysis_from_the_command_line() {
     assert_eq!(profile["parameters"].as_array().unwrap().len(), 7);
     assert!(profile["report"]["postures"].as_array().unwrap().len() >= 30);
 
-    // issue 13's estimator: offset, prior and Huber weights; in the profile's report
-    ok(&[
+    // issue 13's estimator, the default (no flag): offset, prior and Huber weights; in the
+    // profile's report, with the prior fit's flags
+    let table = ok(&[
         "identify",
         &p(d, "calib.jsonl.zst"),
         "-o",
         &p(d, "map.json"),
-        "--estimator",
-        "map-robust",
     ]);
+    assert!(table.contains("std/prior"), "{table}");
     let map: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("map.json")).unwrap()).unwrap();
     assert_eq!(map["parameters"].as_array().unwrap().len(), 9);
@@ -77,6 +79,10 @@ fn a_whole_analysis_from_the_command_line() {
     assert_eq!(est["prior"]["mean_m"].as_array().unwrap().len(), 9);
     assert_eq!(est["huber_k"], 2.0);
     assert!(est["predicted_validation_rmse_mm"].as_f64().unwrap() > 0.0);
+    let ratio = map["report"]["parameters"][6]["sd_ratio_to_prior"]
+        .as_f64()
+        .unwrap();
+    assert!(ratio > 0.0 && ratio <= 1.0, "{ratio}");
     let rmse_of = |profile: &str| -> f64 {
         let r: serde_json::Value = serde_json::from_str(&ok(&[
             "validate",

@@ -193,7 +193,8 @@ fn a_version_1_profile_still_loads_with_a_warning() {
     );
 }
 
-/// 12 postures of subject 5: identified, but three parameters are not significant. Without
+/// 12 postures of subject 5, the paper's estimator: identified, but three parameters are not
+/// significant. Without
 /// --strict the profile is written and each weak segment is named with what to do; with it,
 /// status 3 and no profile.
 #[test]
@@ -209,7 +210,15 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
         "-o",
         &p(d, "calib.jsonl"),
     ]);
-    let out = run(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "weak.json")]);
+    // the paper's flags (κ, p); the prior fit's are tested in identify::tests
+    let out = run(&[
+        "identify",
+        &p(d, "calib.jsonl"),
+        "-o",
+        &p(d, "weak.json"),
+        "--estimator",
+        "paper",
+    ]);
     assert!(out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -227,6 +236,8 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
         "-o",
         &p(d, "strict.json"),
         "--strict",
+        "--estimator",
+        "paper",
     ]);
     assert_eq!(out.status.code(), Some(3));
     let err = String::from_utf8_lossy(&out.stderr);
@@ -236,7 +247,7 @@ fn weak_identifications_are_said_in_words_and_refused_by_strict() {
     );
     assert!(!d.join("strict.json").exists());
 
-    // A good identification passes --strict.
+    // A good identification passes --strict (the default estimator, map-robust).
     ok(&["simulate", "--seed", "1", "-o", &p(d, "good.jsonl")]);
     let out = run(&[
         "identify",

@@ -3,13 +3,9 @@
 use std::path::PathBuf;
 
 use sesc::body::{ModelKind, SescModel};
-use sesc::identify::{
-    identify_with, literature_prior, weak_parameters, EstimationOptions, PriorSpread, QualityReport,
-};
+use sesc::identify::{identify_with, weak_parameters, EstimationMethod, QualityReport};
 use sesc::literature::SkeletonSeries;
-use sesc::model::Table;
-use sesc::profile::Estimator;
-use sesc::profile::{Profile, ProfileSubject};
+use sesc::profile::{estimation_options, Profile, ProfileSubject};
 use sesc::recording::Subject;
 
 use super::table::{num, render};
@@ -19,8 +15,10 @@ use super::{analyse, CliResult, SettingsArgs};
 #[command(
     after_help = "The subject holds ~40 different still postures on the board, a few seconds \
 each (arms, trunk lean and twist, squats, one-leg stance). Every posture found is listed; \
-parameters flagged κ>10 are poorly identified (move that segment more), p>0.01 not significant; \
-each is named below the table with the postures that would help.\n\n\
+with the default estimator (map-robust) a parameter is flagged when its std is above 70 % of its \
+prior's (the postures taught little: move that segment more) or, where its value is not near 0, \
+its relative std above 30 %; with --estimator paper, κ>10 poorly identified, p>0.01 not \
+significant. Each is named below the table with the postures that would help.\n\n\
 Exit status: 0 identified (weak parameters only warned about), 2 an error (nothing identified), \
 3 with --strict: identified but a parameter fails the quality limits (no profile written)."
 )]
@@ -34,13 +32,12 @@ pub struct Args {
     /// The SESC parametrisation: reduced (7 parameters, left/right symmetric) or per-side (11).
     #[arg(long, value_enum, default_value = "reduced")]
     pub model: ModelChoice,
-    /// How the parameters are estimated: `paper` (the default): the paper's plain least
-    /// squares; `map-robust` (smaller CoM errors on held-out simulated subjects,
-    /// docs/accuracy.md): the board offset identified too, a prior towards the Winter SESC of
-    /// the subject's measured segments, Huber weights on the postures. Its κ and p flags are
-    /// the paper's, which misfire on a parameter whose value is near 0 (r1x once the offset is
-    /// identified).
-    #[arg(long, value_enum, default_value = "paper")]
+    /// How the parameters are estimated: `map-robust` (the default; smaller CoM errors on
+    /// held-out simulated subjects, docs/accuracy.md): the board offset identified too, a prior
+    /// towards the Winter SESC of the subject's measured segments, Huber weights on the
+    /// postures; its flags compare each parameter's posterior std with its prior's. `paper`:
+    /// the paper's plain least squares with its κ and p flags.
+    #[arg(long, value_enum, default_value = "map-robust")]
     pub estimator: EstimatorChoice,
     /// With `--estimator paper`: also identify a constant offset of the CoM's ground projection
     /// (absorbs camera-pose errors). `map-robust` always identifies it.
@@ -50,7 +47,9 @@ pub struct Args {
     #[arg(long)]
     pub json: bool,
     /// Exit with status 3, and write no profile, when any parameter fails the quality limits
-    /// (κ above identification.kappa_flag or p above identification.p_value_flag).
+    /// (map-robust: std above identification.prior_max_sd_ratio of the prior's, or relative std
+    /// above identification.prior_max_relative_std_percent; paper: κ above
+    /// identification.kappa_flag or p above identification.p_value_flag).
     #[arg(long)]
     pub strict: bool,
     #[command(flatten)]
@@ -66,9 +65,14 @@ pub enum EstimatorChoice {
     Paper,
 }
 
-/// The Huber threshold of `map-robust`, in robust per-axis standard deviations of a posture's
-/// residual (chosen on the tuning subjects, docs/accuracy.md).
-pub const HUBER_K: f64 = 2.0;
+impl EstimatorChoice {
+    fn method(self) -> EstimationMethod {
+        match self {
+            EstimatorChoice::MapRobust => EstimationMethod::MapRobust,
+            EstimatorChoice::Paper => EstimationMethod::Paper,
+        }
+    }
+}
 
 /// A SESC parametrisation on the command line, by its name.
 #[derive(Clone, Copy, Debug)]
@@ -96,8 +100,8 @@ impl clap::ValueEnum for ModelChoice {
 
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
-    let robust = args.estimator == EstimatorChoice::MapRobust;
-    let model = SescModel::new(args.model.0, args.board_offset || robust);
+    let method = args.estimator.method();
+    let model = method.model(SescModel::new(args.model.0, args.board_offset));
 
     let mut postures = Vec::new();
     let mut subject: Option<Subject> = None;
@@ -127,23 +131,7 @@ pub fn run(args: Args) -> CliResult<()> {
     }
     let subject = subject.unwrap_or_default();
     let body = skeletons.measurements();
-    let options = if robust {
-        // The prior's centre: Winter's table on the segments measured on these recordings.
-        let prior = body.as_ref().and_then(|b| {
-            let w = Estimator::literature(Table::Winter, b, subject.height_m).ok()?;
-            let per_side: [f64; 11] = w.parameters_m.try_into().ok()?;
-            Some(literature_prior(&per_side, &model, &PriorSpread::default()))
-        });
-        if prior.is_none() {
-            tracing::warn!("no segment lengths measured: identifying without the prior");
-        }
-        EstimationOptions {
-            prior,
-            huber_k: Some(HUBER_K),
-        }
-    } else {
-        EstimationOptions::default()
-    };
+    let options = estimation_options(method, &model, body.as_ref(), subject.height_m);
     let identification = identify_with(
         &postures,
         model,
@@ -182,12 +170,20 @@ pub fn run(args: Args) -> CliResult<()> {
         }
     }
     if !weak.is_empty() {
+        let limits = &profile.settings.identification;
+        let which = if identification.report.estimation.prior.is_some() {
+            format!(
+                "std > {:.0} % of the prior's, relative std > {} %",
+                100.0 * limits.prior_max_sd_ratio,
+                limits.prior_max_relative_std_percent
+            )
+        } else {
+            format!("κ > {}, p > {}", limits.kappa_flag, limits.p_value_flag)
+        };
         eprintln!(
-            "sesc: warning: {} of {} parameters fail the quality limits (κ > {}, p > {}):",
+            "sesc: warning: {} of {} parameters fail the quality limits ({which}):",
             weak.len(),
             identification.report.parameters.len(),
-            profile.settings.identification.kappa_flag,
-            profile.settings.identification.p_value_flag
         );
         for w in &weak {
             eprintln!("  {w}");
@@ -273,8 +269,16 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
         .iter()
         .map(|p| {
             let mut flags = Vec::new();
+            let prior_fit = p.sd_ratio_to_prior.is_some();
+            if p.prior_dominated {
+                flags.push("std near the prior's: mostly the prior's value");
+            }
             if p.poorly_identified {
-                flags.push("κ>10: poorly identified");
+                flags.push(if prior_fit {
+                    "relative std high: poorly identified"
+                } else {
+                    "κ>10: poorly identified"
+                });
             }
             if p.not_significant {
                 flags.push("p>0.01: not significant");
@@ -286,6 +290,7 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
                 num(p.value_per_height, 4),
                 format!("{:.5}", p.std_m),
                 num(p.relative_std_percent, 1),
+                num(p.sd_ratio_to_prior, 2),
                 num(p.kappa, 2),
                 num(p.t, 1),
                 format!("{:.2e}", p.p),
@@ -301,6 +306,7 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
             "/height",
             "std (m)",
             "rel std %",
+            "std/prior",
             "κ",
             "t",
             "p",

@@ -9,8 +9,8 @@ use crate::analysis::Tick;
 use crate::body::SescModel;
 use crate::daemon::status::{MachineStatus, SessionTotals};
 use crate::identify::{
-    configuration_matrix, identify, lacking_excitation, solve_least_squares, Identification,
-    IdentificationError, IdentificationSettings,
+    configuration_matrix, identify_with, lacking_excitation, solve_least_squares, EstimationMethod,
+    Identification, IdentificationError, IdentificationSettings,
 };
 use crate::literature::BodyMeasurements;
 use crate::model::Model;
@@ -57,9 +57,14 @@ pub struct CalibrationSettings {
     /// ...and calibration gives up at this many, or after `max_duration_s`.
     pub max_postures: usize,
     pub max_duration_s: f64,
-    /// The quality gate: cond(D) and every κ at most these.
+    /// The quality gate of `estimator = "paper"`: cond(D) and every κ at most these.
     pub gate_max_condition_number: f64,
     pub gate_max_kappa: f64,
+    /// How the parameters are estimated: "map-robust" (the default: board offset, a prior
+    /// towards the Winter SESC of the measured segments, Huber weights; its gate is
+    /// identification.prior_max_sd_ratio and prior_max_relative_std_percent on every body
+    /// parameter) or "paper" (plain least squares, the κ gate above).
+    pub estimator: EstimationMethod,
 }
 
 impl Default for CalibrationSettings {
@@ -73,6 +78,7 @@ impl Default for CalibrationSettings {
             max_duration_s: 900.0,
             gate_max_condition_number: 30.0,
             gate_max_kappa: 30.0,
+            estimator: EstimationMethod::MapRobust,
         }
     }
 }
@@ -232,15 +238,27 @@ fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings
     }
 }
 
-/// The identification from these postures, if it passes the quality gate (cond(D) and every κ);
-/// else why not.
+/// The identification from these postures, if it passes the quality gate (with a prior:
+/// every body parameter's std against its prior's and its relative std; the paper's method:
+/// cond(D) and every κ); else why not.
 fn quality_gate(
     postures: &[StaticPosture],
     cs: &CalibrationSettings,
     id_settings: &IdentificationSettings,
+    body: Option<&BodyMeasurements>,
     height_m: Option<f64>,
 ) -> Result<Identification, String> {
-    match identify(postures, cs.model, id_settings, height_m) {
+    let model = cs.estimator.model(cs.model);
+    let options = crate::profile::estimation_options(cs.estimator, &model, body, height_m);
+    match identify_with(postures, model, id_settings, height_m, &options) {
+        Ok(id) if id.report.estimation.prior.is_some() => {
+            let weak = crate::identify::weak_parameters(&id.report);
+            if weak.is_empty() {
+                Ok(id)
+            } else {
+                Err(weak.join("; "))
+            }
+        }
         Ok(id) => {
             let worst = id
                 .report
@@ -586,7 +604,13 @@ subject is selected",
             max_condition_number: cs.gate_max_condition_number,
             ..self.settings.identification.clone()
         };
-        match quality_gate(&cal.postures, &cs, &id_settings, self.subject_info.height_m) {
+        match quality_gate(
+            &cal.postures,
+            &cs,
+            &id_settings,
+            self.body.as_ref(),
+            self.subject_info.height_m,
+        ) {
             Ok(id) => self.identified(tick.t, &id, accepted, effects),
             Err(why) if accepted >= cs.max_postures => self.give_up(
                 tick.t,

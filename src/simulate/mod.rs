@@ -511,3 +511,34 @@ fn joint_array(joints: &BTreeMap<String, [f64; 3]>) -> Option<[body::V3; body::N
 
 #[cfg(test)]
 mod tests;
+
+/// Postures a person can hold, for planning and prediction (`identify`'s predicted validation
+/// rmse): `rounds` rounds of the simulator's 14 posture categories after quiet standing, drawn
+/// for subject `subject_seed` without any tracker error, as the identification sees them.
+pub fn posture_catalogue(
+    subject_seed: u64,
+    seed: u64,
+    rounds: usize,
+) -> Result<Vec<(String, crate::body::BodyPose)>, SimulationError> {
+    let body = body::Body::generate(subject_seed);
+    let feet = posture::Feet::sample(&mut rng::stream_rng(seed, rng::session::FEET), &body);
+    let lib = posture::library(
+        &mut rng::stream_rng(seed, rng::session::POSTURES),
+        1 + 14 * rounds,
+        &body,
+        &feet,
+    )
+    .map_err(SimulationError::Posture)?;
+    lib.into_iter()
+        .map(|(spec, pose)| {
+            let mut joints: crate::body::JointPositions = Default::default();
+            for (i, j) in Joint::CANONICAL.iter().enumerate() {
+                joints[j.index()] = Some(pose.joints[i]);
+            }
+            match crate::body::BodyPose::from_joints(&joints) {
+                Ok(p) => Ok((spec.label, p)),
+                Err(e) => Err(SimulationError::Posture(format!("{}: {e}", spec.label))),
+            }
+        })
+        .collect()
+}

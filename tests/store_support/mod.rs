@@ -75,6 +75,9 @@ pub fn profile(seed: u64, kind: ModelKind, board_offset: bool) -> Profile {
                     p: 1e-6,
                     poorly_identified: false,
                     not_significant: false,
+                    prior_sd_m: None,
+                    sd_ratio_to_prior: None,
+                    prior_dominated: false,
                 })
                 .collect(),
         },
