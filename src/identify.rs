@@ -797,9 +797,9 @@ pub fn identify_with(
                 && match prior {
                     None => ls.kappa[j].is_nan() || ls.kappa[j] > settings.kappa_flag,
                     Some(pr) => {
+                        let rel = ls.relative_std_percent[j];
                         ls.x[j].abs() >= NEAR_ZERO_PRIOR_SDS * pr.sd_m[j]
-                            && !(ls.relative_std_percent[j]
-                                <= settings.prior_max_relative_std_percent)
+                            && (rel.is_nan() || rel > settings.prior_max_relative_std_percent)
                     }
                 },
             not_significant: !is_offset(info.name)
@@ -809,7 +809,8 @@ pub fn identify_with(
             sd_ratio_to_prior: prior.map(|_| information_ratio[j]),
             prior_dominated: !is_offset(info.name)
                 && prior.is_some()
-                && !(information_ratio[j] <= settings.prior_max_sd_ratio),
+                && (information_ratio[j].is_nan()
+                    || information_ratio[j] > settings.prior_max_sd_ratio),
         })
         .collect();
     let used = postures
