@@ -126,7 +126,10 @@ fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profi
         .latest_profile("sim-1")
         .unwrap()
         .expect("a stored profile");
-    assert_eq!(profile.parameters.len(), 7);
+    // the default estimator, map-robust: the reduced SESC and the board offset, with a prior
+    assert_eq!(profile.parameters.len(), 9);
+    assert!(profile.model.board_offset);
+    assert!(profile.report.estimation.prior.is_some());
     let sessions = store.sessions(Some("sim-1")).unwrap();
     assert_eq!(sessions.len(), 1);
     assert!(sessions[0].ended_at.is_some());
