@@ -365,6 +365,12 @@ pub struct ConditionResult {
     /// Per measured frame, per joint: the error along the viewing ray to the true joint (m,
     /// tracked − true; positive = too far from the camera), or `None`.
     pub depth_errors: Vec<[Option<f64>; 15]>,
+    /// Per measured frame, per joint: tracked − true in the board frame (m: x along the
+    /// board, the subject's left→right as seen from the camera's side of the board; y towards
+    /// the subject's back; z up), to tell which way a joint is off…
+    pub board_frame_errors: Vec<[Option<[f64; 3]>; 15]>,
+    /// …and the same for the joint stage's raw estimates, before the kinematic fit.
+    pub raw_board_frame_errors: Vec<[Option<[f64; 3]>; 15]>,
     /// Per hold: the largest joint displacement between consecutive measured frames (m).
     pub max_jump_m: Vec<(Family, f64)>,
     /// Camera pose error at the end (translation m, rotation degrees), board present and found.
@@ -385,6 +391,10 @@ pub struct ConditionResult {
 
 fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 fn lerp_pose(a: &Pose, b: &Pose, w: f64) -> Pose {
@@ -531,6 +541,13 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
     }
     let mut frames = Vec::new();
     let mut depth_errors = Vec::new();
+    let mut board_frame_errors = Vec::new();
+    let mut raw_board_frame_errors = Vec::new();
+    let in_board = |q: [f64; 3], t: [f64; 3]| -> [f64; 3] {
+        let d = [0, 1, 2].map(|k| q[k] - t[k]);
+        c.rotation
+            .map(|row| row[0] * d[0] + row[1] * d[1] + row[2] * d[2])
+    };
     let mut jumps: Vec<(Family, f64)> = poses.iter().map(|(f, _)| (*f, 0.0)).collect();
     let mut last: Option<(usize, [Option<[f64; 3]>; 15])> = None;
     let mut board_found_frames = 0;
@@ -562,6 +579,12 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
         let err: [Option<f64>; 15] =
             std::array::from_fn(|j| joints[j].map(|q| dist(q, pose.joints[j])));
         frames.push((*family, err));
+        board_frame_errors.push(std::array::from_fn(|j| {
+            joints[j].map(|q| in_board(q, pose.joints[j]))
+        }));
+        raw_board_frame_errors.push(std::array::from_fn(|j| {
+            out.raw_joints[j].map(|q| in_board(q, pose.joints[j]))
+        }));
         depth_errors.push(std::array::from_fn(|j| {
             let t = pose.joints[j];
             let n = dist(t, [0.0; 3]).max(1e-9);
@@ -604,6 +627,8 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
         condition: c.clone(),
         frames,
         depth_errors,
+        board_frame_errors,
+        raw_board_frame_errors,
         max_jump_m: jumps,
         camera_error,
         board_error,
@@ -775,7 +800,7 @@ pub fn table(results: &[ConditionResult]) -> String {
 /// which is the part a per-joint depth offset could remove.
 pub fn per_joint_table(results: &[ConditionResult]) -> String {
     let mut out = String::from(
-        "| joint | given % | rms mm | p95 mm | mean along the ray mm |\n|---|---|---|---|---|\n",
+        "| joint | given % | rms mm | p95 mm | mean along the ray mm | mean error x / y / z mm (board frame) | raw (before the fit) rms mm, mean x / y / z mm |\n|---|---|---|---|---|---|---|\n",
     );
     for (j, joint) in Joint::CANONICAL.iter().enumerate() {
         let mut e: Vec<f64> = results
@@ -794,13 +819,30 @@ pub fn per_joint_table(results: &[ConditionResult]) -> String {
         e.sort_by(f64::total_cmp);
         let p95 = e[((e.len() as f64 * 0.95).ceil() as usize).clamp(1, e.len()) - 1];
         let along = d.iter().sum::<f64>() / d.len().max(1) as f64;
+        let mean_vec = |v: &[[f64; 3]]| {
+            let n = v.len().max(1) as f64;
+            [0, 1, 2].map(|k| v.iter().map(|x| x[k]).sum::<f64>() / n * 1e3)
+        };
+        let fitted: Vec<[f64; 3]> = results
+            .iter()
+            .flat_map(|r| r.board_frame_errors.iter().filter_map(move |f| f[j]))
+            .collect();
+        let raw: Vec<[f64; 3]> = results
+            .iter()
+            .flat_map(|r| r.raw_board_frame_errors.iter().filter_map(move |f| f[j]))
+            .collect();
+        let raw_rms =
+            (raw.iter().map(|x| dot3(*x, *x)).sum::<f64>() / raw.len().max(1) as f64).sqrt();
+        let [fx, fy, fz] = mean_vec(&fitted);
+        let [rx, ry, rz] = mean_vec(&raw);
         out.push_str(&format!(
-            "| {} | {:.1} | {:.0} | {:.0} | {:+.0} |\n",
+            "| {} | {:.1} | {:.0} | {:.0} | {:+.0} | {fx:+.0} / {fy:+.0} / {fz:+.0} | {:.0}, {rx:+.0} / {ry:+.0} / {rz:+.0} |\n",
             joint.name(),
             100.0 * e.len() as f64 / n.max(1) as f64,
             rms * 1e3,
             p95 * 1e3,
-            along * 1e3
+            along * 1e3,
+            raw_rms * 1e3,
         ));
     }
     out

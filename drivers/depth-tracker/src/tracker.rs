@@ -98,6 +98,9 @@ pub struct TrackedFrame {
     pub status: FrameStatus,
     pub person_pixels: usize,
     pub labelled_pixels: usize,
+    /// The joint stage's estimates before the fit (camera frame, m), for diagnostics: what
+    /// the forest's labels gave, against what the kinematic fit made of them.
+    pub raw_joints: [Option<[f64; 3]>; 15],
     pub times: StageTimes,
 }
 
@@ -445,6 +448,7 @@ impl Tracker {
             status: FrameStatus::Tracked,
             person_pixels: self.person.pixels.len(),
             labelled_pixels: self.kept.len(),
+            raw_joints: raw_joints.joints.map(|j| j.map(|e| e.position_m)),
             times,
         }
     }
@@ -472,6 +476,7 @@ impl Tracker {
             status,
             person_pixels: 0,
             labelled_pixels: 0,
+            raw_joints: [None; 15],
             times,
         }
     }
