@@ -80,6 +80,14 @@ pub struct FitConfig {
     /// A missing elbow or knee is placed from its root and end with the fixed bone lengths
     /// (two-link inverse kinematics, bent as last seen) instead of leaving the limb without it.
     pub predict_missing_mid: bool,
+    /// A knee is placed in its leg's plane (hip, foot and the body's forward): on the hip–foot
+    /// line where the fixed thigh and shank lengths put it, moved forward by the raw knee's
+    /// forward offset (at most what the lengths allow, at least `knee_behind_max_m` behind).
+    /// The forest's knee labels of heavy subjects, whose thighs touch, stray across the view
+    /// (issue 10: knee p95 over 200 mm); hips and feet do not.
+    pub knee_in_leg_plane: bool,
+    /// How far behind the hip–foot line a knee may be (m): a hyper-extended knee.
+    pub knee_behind_max_m: f64,
     /// Adaptive (One-Euro) smoothing after the Kalman filter: cut-off (Hz) of a still joint…
     pub smooth_min_cutoff_hz: f64,
     /// …raised by this much per m/s of the joint's speed (Hz·s/m), so that motion is not
@@ -117,6 +125,8 @@ impl Default for FitConfig {
             limb_gate_ratio: 1.3,
             reach_gate_ratio: 1.1,
             predict_missing_mid: true,
+            knee_in_leg_plane: true,
+            knee_behind_max_m: 0.02,
             smooth_min_cutoff_hz: 0.5,
             smooth_beta: 4.0,
             smooth_speed_cutoff_hz: 1.0,
@@ -592,6 +602,9 @@ impl SkeletonFitter {
         if self.config.predict_missing_mid {
             self.predict_mids(&mut x, &mut w, &mut present, &mut out.confidence, dt);
         }
+        if self.config.knee_in_leg_plane {
+            self.knees_in_leg_plane(&mut x, &present);
+        }
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
         if present[lh] && present[rh] {
             x[PELVIS] = mid(x[lh], x[rh]);
@@ -727,6 +740,44 @@ impl SkeletonFitter {
             confidence[m] = w[m];
             present[m] = true;
             self.counters.predicted[m] += 1;
+        }
+    }
+
+    /// See [`FitConfig::knee_in_leg_plane`].
+    fn knees_in_leg_plane(&self, x: &mut [[f64; 3]; NODES], present: &[bool; NODES]) {
+        let up = normalize_or_keep(self.config.up);
+        let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
+        if !(present[lh] && present[rh]) {
+            return; // no body frame to tell forward from sideways
+        }
+        let lat = sub(x[rh], x[lh]);
+        let lateral = normalize_or_keep(sub(lat, scale(up, dot(lat, up))));
+        let forward = sesc_types::vec3::cross(up, lateral);
+        for &(r, m, e, upper, lower, knee) in &LIMBS {
+            let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
+            else {
+                continue;
+            };
+            if !(knee && present[r] && present[m] && present[e]) {
+                continue;
+            }
+            let d = sub(x[e], x[r]);
+            let n = norm(d);
+            if n < 0.5 * (l1 + l2) {
+                continue; // a deep squat or a wrong foot: no line to put the knee on
+            }
+            let axis = scale(d, 1.0 / n);
+            let front = sub(forward, scale(axis, dot(forward, axis)));
+            if norm(front) < 0.3 {
+                continue; // the leg points forward: its plane is not defined by forward
+            }
+            let front = normalize_or_keep(front);
+            // along the line where the lengths put the knee, and how far off it they allow
+            let n_in = n.min(l1 + l2);
+            let along = ((n_in * n_in + l1 * l1 - l2 * l2) / (2.0 * n_in)).clamp(0.0, l1);
+            let reach = (l1 * l1 - along * along).max(0.0).sqrt();
+            let offset = dot(sub(x[m], x[r]), front).clamp(-self.config.knee_behind_max_m, reach);
+            x[m] = add(add(x[r], scale(axis, along)), scale(front, offset));
         }
     }
 

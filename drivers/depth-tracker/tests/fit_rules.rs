@@ -438,3 +438,50 @@ fn no_joint_jumps_farther_than_a_body_can_move_in_a_frame() {
         free * 1e3
     );
 }
+
+/// A knee is placed in its leg's plane: a raw knee strayed 12 cm sideways (the forest's knee
+/// labels on touching thighs) comes back within 3 cm, a bent knee stays bent forward.
+#[test]
+fn a_knee_strayed_sideways_is_put_back_in_the_leg_plane() {
+    let straight = Pose::standing(2.5, 0.85);
+    let mut bent = straight;
+    // the left knee bent 40°: thigh forward, shank back down to the foot below the hip
+    let (hip, knee, foot) = (Joint::LeftHip, Joint::LeftKnee, Joint::LeftFoot);
+    let thigh = dist(straight[hip], straight[knee]);
+    let shank = dist(straight[knee], straight[foot]);
+    let a = 20f64.to_radians();
+    bent[knee] = [
+        bent[hip][0],
+        bent[hip][1] - thigh * a.cos(),
+        bent[hip][2] - thigh * a.sin(), // towards the camera: the subject's front
+    ];
+    bent[foot] = [
+        bent[knee][0],
+        bent[knee][1] - shank * a.cos(),
+        bent[knee][2] + shank * a.sin(),
+    ];
+    for (name, pose) in [("straight", straight), ("bent", bent)] {
+        let run = |config: FitConfig| {
+            let mut noise = Noise(31);
+            let (mut f, mut t) = warmed(config, &pose, &mut noise);
+            let mut worst: f64 = 0.0;
+            for _ in 0..20 {
+                let mut raw = noise.raw(&pose, 0.003);
+                // 12 cm towards the other leg, as a steady bias the gates cannot see
+                raw[knee as usize].as_mut().unwrap().position_m[0] -= 0.12;
+                let e = f.update_joints(&raw, t);
+                t += DT;
+                worst = worst.max(dist(e.joints[knee as usize].unwrap(), pose[knee]));
+            }
+            worst
+        };
+        // warmed on the true pose, so only the stray knee differs
+        let placed = run(FitConfig::default());
+        let free = run(FitConfig {
+            knee_in_leg_plane: false,
+            ..FitConfig::default()
+        });
+        assert!(placed < 0.03, "{name}: knee {:.0} mm off", placed * 1e3);
+        assert!(free > 0.06, "{name}: without the rule {:.0} mm", free * 1e3);
+    }
+}
