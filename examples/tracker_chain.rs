@@ -6,17 +6,26 @@
 //! on the tracked joints. The figures in docs/tracker.md come from this program:
 //!
 //! ```text
-//! cargo run --release --example tracker_chain -- [FOREST_DIR] [CALIB_POSTURES] [HELD_OUT_POSTURES]
+//! cargo run --release --example tracker_chain -- [FOREST_DIR] [CALIB_POSTURES] [HELD_OUT_POSTURES] \
+//!     [--subject N] [--estimator paper|map-robust|both]
 //! ```
+//! `--subject N`: the simulated subject's seed (default 1, the one the tracker's rules were
+//! looked at on; any other is a subject the chain has not seen). `--estimator map-robust`: the
+//! SESC identified as `sesc identify --estimator map-robust` does (the board offset, a prior
+//! towards the Winter SESC of the tracked segments, Huber weights); `paper`: the paper's least
+//! squares; `both` (the default): one row each, on the same rendered and tracked sessions.
 
 use std::sync::Arc;
 
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::render::{render_raw, Pose, RenderOptions};
 use sesc::analysis::{process_records, ProcessedRecording};
+use sesc::body::ModelKind;
 use sesc::body::{BodyPose, Limb, SescModel};
 use sesc::daemon::sources::kinect::skeleton_frame;
-use sesc::identify::{identify, IdentificationSettings};
+use sesc::identify::{
+    identify_with, literature_prior, EstimationOptions, IdentificationSettings, PriorSpread,
+};
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection, StaticPosture};
@@ -41,9 +50,13 @@ fn depth_chain_noise() -> NoiseConfig {
     }
 }
 
-fn session(seed: u64, postures: usize) -> SimulatedSession {
+/// The Huber threshold of `sesc identify --estimator map-robust` (`cli::identify::HUBER_K`,
+/// which the binary keeps to itself).
+const HUBER_K: f64 = 2.0;
+
+fn session(seed: u64, subject_seed: u64, postures: usize) -> SimulatedSession {
     let mut c = SimulationConfig::new(seed);
-    c.subject_seed = 1;
+    c.subject_seed = subject_seed;
     c.postures = postures;
     c.noise = depth_chain_noise();
     simulate(&c).expect("simulation")
@@ -249,7 +262,28 @@ fn report(name: &str, r: &ValidationReport) {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
+    let mut args: Vec<String> = vec!["tracker_chain".into()];
+    let mut subject_seed: u64 = 1;
+    let mut estimators = vec![false, true];
+    let mut it = std::env::args().skip(1);
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--subject" => {
+                subject_seed = it
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .expect("--subject N (a seed)")
+            }
+            "--estimator" => match it.next().as_deref() {
+                Some("map-robust") => estimators = vec![true],
+                Some("paper") => estimators = vec![false],
+                Some("both") => estimators = vec![false, true],
+                other => panic!("--estimator paper|map-robust|both, not {other:?}"),
+            },
+            _ => args.push(a),
+        }
+    }
+    eprintln!("subject seed {subject_seed}");
     let forest_dir = args
         .get(1)
         .map(std::path::PathBuf::from)
@@ -259,8 +293,8 @@ fn main() {
     let held_out_postures: usize = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(15);
     let forest = Arc::new(Forest::load_dir(&forest_dir).expect("forest"));
     let settings = AnalysisSettings::default();
-    let calib = session(11, calib_postures);
-    let held_out = session(12, held_out_postures);
+    let calib = session(11, subject_seed, calib_postures);
+    let held_out = session(12, subject_seed, held_out_postures);
     let started = std::time::Instant::now();
     let (calib_tracked, calib_err) = tracked(&calib, &forest);
     let (held_tracked, held_err) = tracked(&held_out, &forest);
@@ -364,7 +398,7 @@ fn main() {
     println!("\nCoM error on the held-out session's static postures:\n");
     println!("| chain | postures | rmse mm | AP mm | ML mm | R² AP | R² ML |");
     println!("|---|---|---|---|---|---|---|");
-    for (label, c, (ph, dh), (_, dc)) in [
+    for (label, c, (ph, dh), (pc, dc)) in [
         ("true joints", &calib, &true_held, &true_calib),
         (
             "depth tracker",
@@ -373,22 +407,54 @@ fn main() {
             &tracked_calib,
         ),
     ] {
-        match identify(
-            &dc.postures,
-            SescModel::REDUCED,
-            &IdentificationSettings::default(),
-            c.header.subject.height_m,
-        ) {
-            Ok(id) => {
-                let r = validate("sesc", &dh.postures, |pose| {
-                    SescModel::REDUCED.centre_of_mass(pose, &id.parameters_m)
+        for &robust in &estimators {
+            let name = if robust { "map-robust" } else { "paper" };
+            let model = SescModel::new(ModelKind::Reduced, robust);
+            let options = if robust {
+                // as `sesc identify --estimator map-robust`: the prior's centre is Winter's table
+                // on the segments measured on the calibration session's (tracked) skeletons
+                let prior = BodyMeasurements::from_skeletons(
+                    pc.ticks
+                        .iter()
+                        .filter(|t| t.pose.is_some())
+                        .map(|t| &t.joints),
+                )
+                .and_then(|b| {
+                    let w =
+                        Estimator::literature(Table::Winter, &b, c.header.subject.height_m).ok()?;
+                    let per_side: [f64; 11] = w.parameters_m.try_into().ok()?;
+                    Some(literature_prior(&per_side, &model, &PriorSpread::default()))
                 });
-                report(
-                    &format!("{label}: SESC ({} calibration postures)", dc.postures.len()),
-                    &r,
-                );
+                EstimationOptions {
+                    prior,
+                    huber_k: Some(HUBER_K),
+                }
+            } else {
+                EstimationOptions::default()
+            };
+            match identify_with(
+                &dc.postures,
+                model,
+                &IdentificationSettings::default(),
+                c.header.subject.height_m,
+                &options,
+            ) {
+                Ok(id) => {
+                    let r = validate("sesc", &dh.postures, |pose| {
+                        model.centre_of_mass(pose, &id.parameters_m)
+                    });
+                    report(
+                        &format!(
+                            "{label}: SESC {name} ({} calibration postures)",
+                            dc.postures.len()
+                        ),
+                        &r,
+                    );
+                }
+                Err(e) => {
+                    println!("| {label}: SESC {name} | identification failed: {e} | | | | | |")
+                }
             }
-            Err(e) => println!("| {label}: SESC | identification failed: {e} | | | | | |"),
         }
         if let Some(body) = BodyMeasurements::from_skeletons(
             ph.ticks
