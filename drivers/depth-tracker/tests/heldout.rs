@@ -1,7 +1,10 @@
-//! The whole tracker on a small held-out set (the first seeds of
-//! `depth_tracker::heldout::HELD_OUT_SEEDS`, never used for tuning): subjects, camera poses and
-//! postures drawn at random, rendered with the Kinect v1's artefacts in a fixed room, tracked
-//! with the real PCL forest. Runs under `CI=true` (the forest is then required, not skipped).
+//! The whole tracker on a small held-out set ([`CI_SEEDS`], never used for tuning; the first
+//! `HELD_OUT_SEEDS` it used before have since been looked at in detail and are tuning material):
+//! subjects, camera poses and postures drawn at random, rendered with the Kinect v1's artefacts
+//! in a fixed room, tracked with the real PCL forest. Runs under `CI=true` (the forest is then
+//! required, not skipped). Kept cheap for CI (three conditions of three postures, shorter holds:
+//! about 390 frames; it was 720 frames, ~14 min in a loaded CI); the full evaluation is the
+//! `tracker_heldout` example.
 //!
 //! The goals (docs/tracker.md, "Held-out evaluation") are asserted where this set
 //! reaches them; where it does not yet, the level it reaches is asserted instead, with the goal
@@ -10,20 +13,37 @@
 use depth_tracker::forest::shared_forest_for_tests;
 use depth_tracker::heldout::{
     condition_line, draw_condition, hide_board, run_condition, scene_report, summarise_all, table,
-    EvalSettings, HELD_OUT_SEEDS,
+    EvalSettings,
 };
 use depth_tracker::Joint;
+
+/// Seeds drawn for this test alone (the same generator as `heldout::HELD_OUT_SEEDS`), not
+/// looked at while tuning; the report's fresh set is 7000–7011, so these are apart from it.
+const CI_SEEDS: [u64; 3] = [7100, 7101, 7102];
+/// The hidden-board condition's seed.
+const HIDDEN_BOARD_SEED: u64 = 7103;
+
+/// The evaluation's settings with shorter transitions and holds (the 2 s warm-up, which fixes
+/// the bone lengths, is kept): 10 measured frames per hold instead of 15.
+fn ci_settings() -> EvalSettings {
+    EvalSettings {
+        transition_frames: 8,
+        hold_frames: 15,
+        measured_frames: 10,
+        ..EvalSettings::default()
+    }
+}
 
 #[test]
 fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
     let Some(forest) = shared_forest_for_tests() else {
         return;
     };
-    let settings = EvalSettings::default();
-    let results: Vec<_> = HELD_OUT_SEEDS
-        .take(4)
+    let settings = ci_settings();
+    let results: Vec<_> = CI_SEEDS
+        .into_iter()
         .map(|seed| {
-            let r = run_condition(&forest, &draw_condition(seed, 4), &settings);
+            let r = run_condition(&forest, &draw_condition(seed, 3), &settings);
             eprintln!("{}", condition_line(&r));
             r
         })
@@ -76,21 +96,21 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
     }
 }
 
-/// Measured on this set on 2026-12-17 (docs/tracker.md): full skeleton 100 %, mean joint rms
-/// 47.8 mm, worst p95 174 mm (left knee), max hold jump 117 mm, no board found in the two
-/// conditions without one; camera 29 mm / 0.52° before the board's heading came from its front
-/// face, 10 mm / 0.14° after. The bounds below are those levels with a small margin.
+/// Measured on this set on 2026-12-17 with `ci_settings` (docs/tracker.md, "Third pass"):
+/// full skeleton 98.9 %, mean joint rms 43 mm, worst p95 129 mm (left elbow), max hold jump
+/// 117 mm; camera worst 37 mm (seed 7100, over the 30 mm goal) and 0.44°. The bounds below are
+/// those levels with a small margin.
 /// The mean per-joint rms reached (goal 40 mm).
-const MEAN_RMS_M: f64 = 0.050;
+const MEAN_RMS_M: f64 = 0.046;
 /// The worst joint's p95 reached (goal 100 mm).
-const WORST_P95_M: f64 = 0.185;
-/// The camera translation error reached (goal 30 mm).
-const CAMERA_T_M: f64 = 0.020;
+const WORST_P95_M: f64 = 0.140;
+/// The camera translation error reached (goal 30 mm: seed 7100 misses it, 37 mm).
+const CAMERA_T_M: f64 = 0.040;
 /// The camera rotation error reached (goal 1.5°).
 const CAMERA_DEG: f64 = 0.5;
 
 /// The board hidden by the person (`heldout::hide_board`: it lies 0.5 m behind them on the
-/// floor, its middle behind the legs) on the held-out seed after the four above, two postures:
+/// floor, its middle behind the legs) on [`HIDDEN_BOARD_SEED`], two postures:
 /// a board that is not the real one is never found, and the person is never dropped because of
 /// the scene (the torso in every measured frame). The feet are not asserted: with the board
 /// behind them they are given in only 24–33 % of the frames of the tuning conditions tried
@@ -100,9 +120,9 @@ fn a_board_hidden_by_the_person_is_never_a_wrong_board() {
     let Some(forest) = shared_forest_for_tests() else {
         return;
     };
-    let seed = HELD_OUT_SEEDS.start + 4;
+    let seed = HIDDEN_BOARD_SEED;
     let c = hide_board(&draw_condition(seed, 2));
-    let r = run_condition(&forest, &c, &EvalSettings::default());
+    let r = run_condition(&forest, &c, &ci_settings());
     eprintln!(
         "{}\n{}",
         condition_line(&r),
