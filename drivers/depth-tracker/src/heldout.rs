@@ -366,8 +366,8 @@ pub struct ConditionResult {
     /// tracked − true; positive = too far from the camera), or `None`.
     pub depth_errors: Vec<[Option<f64>; 15]>,
     /// Per measured frame, per joint: tracked − true in the board frame (m: x along the
-    /// board, the subject's left→right as seen from the camera's side of the board; y towards
-    /// the subject's back; z up), to tell which way a joint is off…
+    /// board; y towards the camera, the subject's front; z up), to tell which way a joint is
+    /// off…
     pub board_frame_errors: Vec<[Option<[f64; 3]>; 15]>,
     /// …and the same for the joint stage's raw estimates, before the kinematic fit.
     pub raw_board_frame_errors: Vec<[Option<[f64; 3]>; 15]>,
