@@ -23,13 +23,11 @@ use sesc::analysis::{process_records, ProcessedRecording};
 use sesc::body::ModelKind;
 use sesc::body::{BodyPose, Limb, SescModel};
 use sesc::daemon::sources::kinect::skeleton_frame;
-use sesc::identify::{
-    identify_with, literature_prior, EstimationOptions, IdentificationSettings, PriorSpread,
-};
+use sesc::identify::{identify_with, EstimationMethod, IdentificationSettings};
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
 use sesc::posture::{find_static_postures, PostureDetection, StaticPosture};
-use sesc::profile::Estimator;
+use sesc::profile::{estimation_options, Estimator};
 use sesc::recording::{Record, Sex};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, NoiseConfig, SimulatedSession, SimulationConfig};
@@ -49,10 +47,6 @@ fn depth_chain_noise() -> NoiseConfig {
         ..NoiseConfig::realistic()
     }
 }
-
-/// The Huber threshold of `sesc identify --estimator map-robust` (`cli::identify::HUBER_K`,
-/// which the binary keeps to itself).
-const HUBER_K: f64 = 2.0;
 
 fn session(seed: u64, subject_seed: u64, postures: usize) -> SimulatedSession {
     let mut c = SimulationConfig::new(seed);
@@ -410,28 +404,21 @@ fn main() {
         for &robust in &estimators {
             let name = if robust { "map-robust" } else { "paper" };
             let model = SescModel::new(ModelKind::Reduced, robust);
-            let options = if robust {
-                // as `sesc identify --estimator map-robust`: the prior's centre is Winter's table
-                // on the segments measured on the calibration session's (tracked) skeletons
-                let prior = BodyMeasurements::from_skeletons(
-                    pc.ticks
-                        .iter()
-                        .filter(|t| t.pose.is_some())
-                        .map(|t| &t.joints),
-                )
-                .and_then(|b| {
-                    let w =
-                        Estimator::literature(Table::Winter, &b, c.header.subject.height_m).ok()?;
-                    let per_side: [f64; 11] = w.parameters_m.try_into().ok()?;
-                    Some(literature_prior(&per_side, &model, &PriorSpread::default()))
-                });
-                EstimationOptions {
-                    prior,
-                    huber_k: Some(HUBER_K),
-                }
+            let method = if robust {
+                EstimationMethod::MapRobust
             } else {
-                EstimationOptions::default()
+                EstimationMethod::Paper
             };
+            // as `sesc identify`: map-robust's prior is centred on Winter's table of the segments
+            // measured on the calibration session's (tracked) skeletons
+            let body = BodyMeasurements::from_skeletons(
+                pc.ticks
+                    .iter()
+                    .filter(|t| t.pose.is_some())
+                    .map(|t| &t.joints),
+            );
+            let options =
+                estimation_options(method, &model, body.as_ref(), c.header.subject.height_m);
             match identify_with(
                 &dc.postures,
                 model,
