@@ -574,6 +574,16 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
 
     // the daemon restarts: the page says so and reconnects by itself
     drop(socket);
+    restart_and_reconnect(
+        &mut d,
+        &browser,
+        "document.getElementById('connection').textContent.startsWith('connected')",
+    );
+}
+
+/// Restarts the daemon under the open page: the page says "Reconnecting…" while it is down,
+/// then is connected again with `and_then` (a JavaScript condition) true.
+fn restart_and_reconnect(d: &mut WebDaemon, browser: &web_support::Browser, and_then: &str) {
     d.restart(|| {
         browser.wait_until(
             "the page to say it reconnects",
@@ -585,7 +595,7 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     browser.wait_until(
         "the page to reconnect",
         Duration::from_secs(20),
-        "return window.sescDashboard.connected && document.getElementById('connection').textContent.startsWith('connected');",
+        &format!("return window.sescDashboard.connected && {and_then};"),
     );
 }
 
@@ -745,19 +755,7 @@ fn the_subjects_and_history_views_in_a_real_browser() {
     assert_eq!(r.status, 404, "{}", r.text());
 
     // the daemon restarts: the page reconnects by itself, and p900 is still there
-    d.restart(|| {
-        browser.wait_until(
-            "the page to say it reconnects",
-            Duration::from_secs(10),
-            "return !window.sescDashboard.connected && \
-             document.getElementById('state').textContent === 'Reconnecting…';",
-        );
-    });
-    browser.wait_until(
-        "the page to reconnect",
-        Duration::from_secs(20),
-        "return window.sescDashboard.connected && window.sescDashboard.role === 'control';",
-    );
+    restart_and_reconnect(&mut d, &browser, "window.sescDashboard.role === 'control'");
     browser.click("nav button[data-view='subjects']");
     browser.wait_until(
         "p900 after the restart",

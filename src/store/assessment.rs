@@ -6,8 +6,9 @@ use serde_json::Value;
 
 use super::{ensure_subject, now_rfc3339, Store, StoreError};
 
-/// An assessment to store.
-#[derive(Debug, Clone, PartialEq)]
+/// A finished assessment, to store or as stored; it serialises as the CLI's `--json` and the dashboard's
+/// route give it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct NewAssessment {
     pub subject_id: String,
     pub started_at: String,
@@ -30,21 +31,7 @@ pub struct NewAssessment {
 pub struct AssessmentRecord {
     pub id: i64,
     #[serde(flatten)]
-    pub assessment: NewAssessmentView,
-}
-
-/// [`NewAssessment`] as it serialises (the CLI's `--json` and the dashboard's route).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct NewAssessmentView {
-    pub subject_id: String,
-    pub started_at: String,
-    pub ended_at: String,
-    pub kind: String,
-    pub conditions: Value,
-    pub measures: Value,
-    pub recording: Option<String>,
-    pub t_from_s: f64,
-    pub t_to_s: f64,
+    pub assessment: NewAssessment,
 }
 
 impl Store {
@@ -91,7 +78,7 @@ impl Store {
         subject_id: &str,
         kind: Option<&str>,
     ) -> Result<Vec<AssessmentRecord>, StoreError> {
-        type Row = (i64, NewAssessmentView, String, String);
+        type Row = (i64, NewAssessment, String, String);
         let rows: Vec<Row> = self.collect(
             "SELECT id, subject_id, started_at, ended_at, kind, conditions, measures, recording,
                     t_from_s, t_to_s
@@ -100,7 +87,7 @@ impl Store {
             |r| {
                 Ok((
                     r.get(0)?,
-                    NewAssessmentView {
+                    NewAssessment {
                         subject_id: r.get(1)?,
                         started_at: r.get(2)?,
                         ended_at: r.get(3)?,
