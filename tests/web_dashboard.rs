@@ -853,25 +853,34 @@ fn the_subjects_and_history_views_in_a_real_browser() {
     );
     drop(d);
 
-    // a source without a board: the banner says so instead of showing frozen numbers
-    let no_board_dir = dir.path().join("no-board");
-    std::fs::create_dir(&no_board_dir).unwrap();
+    // a source without a board, then one without a camera: the banner says which instead of
+    // showing frozen numbers
     let text = std::fs::read_to_string(&recording).unwrap();
-    let skeleton_only: String = text
-        .lines()
-        .filter(|l| !l.contains("\"type\":\"board\""))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    assert!(skeleton_only.len() < text.len(), "no board records removed");
-    let skeletons = no_board_dir.join("skeletons.jsonl");
-    std::fs::write(&skeletons, skeleton_only).unwrap();
-    let source = format!("kind = \"replay\"\nreplay_path = {skeletons:?}\nspeed = 1.0");
-    let d = WebDaemon::start(&no_board_dir, &source, &format!("token = \"{TOKEN}\""));
-    browser.goto(&d.url(&format!("/#token={TOKEN}")));
-    browser.wait_until(
-        "the banner to say no board",
-        Duration::from_secs(20),
-        "return window.sescDashboard.connected && document.getElementById('presence').textContent === 'no board';",
-    );
-    browser.screenshot(&screenshot_dir().join("no-board.png"));
+    for (name, removed, presence) in [
+        ("no-board", "\"type\":\"board\"", "no board"),
+        ("no-camera", "\"type\":\"skeleton\"", "no camera"),
+    ] {
+        let case_dir = dir.path().join(name);
+        std::fs::create_dir(&case_dir).unwrap();
+        let kept: String = text
+            .lines()
+            .filter(|l| !l.contains(removed))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert!(kept.len() < text.len(), "no {removed} records removed");
+        let replayed = case_dir.join("replayed.jsonl");
+        std::fs::write(&replayed, kept).unwrap();
+        let source = format!("kind = \"replay\"\nreplay_path = {replayed:?}\nspeed = 1.0");
+        let d = WebDaemon::start(&case_dir, &source, &format!("token = \"{TOKEN}\""));
+        browser.goto(&d.url(&format!("/#token={TOKEN}")));
+        browser.wait_until(
+            &format!("the banner to say {presence}"),
+            Duration::from_secs(20),
+            &format!(
+                "return window.sescDashboard.connected && \
+                 document.getElementById('presence').textContent === '{presence}';"
+            ),
+        );
+        browser.screenshot(&screenshot_dir().join(format!("{name}.png")));
+    }
 }
