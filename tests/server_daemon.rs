@@ -223,6 +223,7 @@ fn control_commands() -> Vec<Value> {
             CommandName::CreateSubject | CommandName::DeleteSubject => {
                 json!({"cmd": c.name(), "subject": "p098"})
             }
+            CommandName::AssessStart => json!({"cmd": c.name(), "kind": "quiet_standing"}),
             _ => json!({"cmd": c.name()}),
         })
         .collect()
@@ -255,7 +256,8 @@ fn read_only_clients_are_refused_control_commands_and_the_token_grants_them() {
     let good = good_client(&daemon.socket);
     let (mut c, _) = TestClient::connect_hello(&daemon.socket);
     let commands = control_commands();
-    assert_eq!(commands.len(), 10);
+    // 8 for the pipeline, 2 for the store, 3 for the assessments
+    assert_eq!(commands.len(), 13);
     for (id, mut cmd) in commands.iter().cloned().enumerate() {
         cmd["id"] = json!(id);
         let r = c.request(cmd.clone());
