@@ -60,6 +60,8 @@ fn a_fresh_database_gets_the_latest_schema_in_wal_mode() {
     assert_eq!(
         names,
         [
+            "assessments",
+            "assessments_by_subject",
             "calibration_postures",
             "calibrations",
             "calibrations_open",
