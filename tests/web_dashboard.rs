@@ -393,14 +393,15 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     );
     browser.screenshot(&screenshot_dir().join("live-tracking.png"));
 
-    // identified: the calibration view shows the stored profile's quality report
+    // identified: the calibration view shows the stored profile's quality report (the default
+    // map-robust fit: the 7 body parameters and the board's offset ox, oy)
     browser.click("nav button[data-view='calibration']");
     browser.wait_until(
         "the quality report",
         // fetched from the store once identified; 10 s was not enough beside a full test run
         Duration::from_secs(30),
         "return !document.getElementById('report').hidden && \
-         document.querySelectorAll('#report-parameters tbody tr').length === 7;",
+         document.querySelectorAll('#report-parameters tbody tr').length === 9;",
     );
     let verdict = browser.text("#report-verdict");
     assert!(verdict.contains("passed"), "{verdict}");
