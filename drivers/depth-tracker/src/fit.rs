@@ -763,7 +763,8 @@ impl SkeletonFitter {
             }
             let d = sub(x[e], x[r]);
             let n = norm(d);
-            if n < 0.5 * (l1 + l2) {
+            // (written so that NaN and zero lengths also leave the knee where it is)
+            if !(l1 > 0.0 && l2 > 0.0 && n > 1e-6 && n >= 0.5 * (l1 + l2)) {
                 continue; // a deep squat or a wrong foot: no line to put the knee on
             }
             let axis = scale(d, 1.0 / n);
@@ -777,7 +778,10 @@ impl SkeletonFitter {
             let along = ((n_in * n_in + l1 * l1 - l2 * l2) / (2.0 * n_in)).clamp(0.0, l1);
             let reach = (l1 * l1 - along * along).max(0.0).sqrt();
             let offset = dot(sub(x[m], x[r]), front).clamp(-self.config.knee_behind_max_m, reach);
-            x[m] = add(add(x[r], scale(axis, along)), scale(front, offset));
+            let placed = add(add(x[r], scale(axis, along)), scale(front, offset));
+            if finite(placed) {
+                x[m] = placed;
+            }
         }
     }
 
