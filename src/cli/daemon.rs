@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use sesc::daemon::run::{load_config, run_with_report, Overrides};
+use sesc::web::routes::ReportOf;
 
 use super::CliResult;
 
@@ -43,11 +44,16 @@ impl DaemonArgs {
 }
 
 pub fn run_daemon(args: DaemonArgs) -> CliResult<()> {
-    // The dashboard's session reports are `sesc report`'s, on this daemon's store.
+    // The dashboard's session and assessment reports are `sesc report`'s, on this daemon's
+    // store.
     let config = args.config.clone();
     let state_dir = args.state_dir.clone();
-    let report: sesc::web::routes::ReportFn = Arc::new(move |session| {
-        super::report::session_html(session, config.as_deref(), state_dir.as_deref())
+    let report: sesc::web::routes::ReportFn = Arc::new(move |of| {
+        let (config, state_dir) = (config.as_deref(), state_dir.as_deref());
+        match of {
+            ReportOf::Session(id) => super::report::session_html(id, config, state_dir),
+            ReportOf::Assessment(id) => super::report::assessment_html(id, config, state_dir),
+        }
     });
     run_with_report(args.config.as_deref(), &args.overrides(), Some(report))?;
     Ok(())

@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use sesc::store::{SessionRecord, Store};
+use sesc::store::{AssessmentRecord, SessionRecord, Store};
 
 use sesc::posturography::{preprocess, Domain, PreprocessSettings, Stabilogram};
 
@@ -13,19 +13,24 @@ use super::metrics::{self, SignalChoice};
 use super::model_args::ModelArgs;
 use super::{CliResult, SettingsArgs};
 
-#[derive(clap::Args, Debug)]
+#[derive(clap::Args, Debug, Clone)]
 #[command(
     after_help = "REC|SESSION_ID: a recording file, or a session id of the daemon's store \
 (`sesc store sessions`; the store is opened read-only, safe while the daemon runs). From a session \
 id, the session's recording is reported with its subject's latest profile from the store for the \
 CoM (--profile or --model instead), and the trend of the key measures over the subject's earlier \
 sessions whose recordings still exist. From REC, the trend is drawn when --state-dir or --config \
-is given and the store knows the recording's subject. See docs/posturography.md."
+is given and the store knows the recording's subject. With --assessment ID instead of \
+REC|SESSION_ID: that guided assessment's own recording over its own time range (`sesc \
+assessments SUBJECT` lists the ids). See docs/posturography.md and docs/assessments.md."
 )]
 pub struct Args {
     /// A recording (.jsonl or .jsonl.zst), or a session id of the daemon's store.
-    #[arg(value_name = "REC|SESSION_ID")]
-    pub input: String,
+    #[arg(value_name = "REC|SESSION_ID", required_unless_present = "assessment")]
+    pub input: Option<String>,
+    /// A guided assessment's id in the store: its recording and time range are reported.
+    #[arg(long, value_name = "ID", conflicts_with_all = ["input", "from_s", "to_s"])]
+    pub assessment: Option<i64>,
     /// Start of the window, seconds of the recording (the trend uses the same window).
     #[arg(long = "from", value_name = "T0")]
     pub from_s: Option<f64>,
@@ -213,7 +218,33 @@ pub fn session_html(
     state_dir: Option<&Path>,
 ) -> Result<String, String> {
     let args = Args {
-        input: session_id.to_string(),
+        input: Some(session_id.to_string()),
+        assessment: None,
+        from_s: None,
+        to_s: None,
+        model: ModelArgs::default(),
+        output: PathBuf::new(),
+        pdf: None,
+        state_dir: state_dir.map(Path::to_path_buf),
+        settings: SettingsArgs {
+            config: config.map(Path::to_path_buf),
+        },
+    };
+    render(&args)
+        .map(|(html, _)| html)
+        .map_err(|e| e.to_string())
+}
+
+/// The report of a stored guided assessment, for the dashboard
+/// (`GET /api/v1/assessments/{id}/report`): what `sesc report --assessment ID` writes.
+pub fn assessment_html(
+    assessment_id: i64,
+    config: Option<&Path>,
+    state_dir: Option<&Path>,
+) -> Result<String, String> {
+    let args = Args {
+        input: None,
+        assessment: Some(assessment_id),
         from_s: None,
         to_s: None,
         model: ModelArgs::default(),
@@ -233,6 +264,19 @@ pub fn session_html(
 fn render(args: &Args) -> CliResult<(String, PathBuf)> {
     let settings = args.settings.load()?;
     let source = resolve(args)?;
+    // an assessment's report is over its own time range
+    let windowed;
+    let args = match &source.assessment {
+        Some(a) => {
+            windowed = Args {
+                from_s: Some(a.assessment.t_from_s),
+                to_s: Some(a.assessment.t_to_s),
+                ..args.clone()
+            };
+            &windowed
+        }
+        None => args,
+    };
     let recording = source.recording.clone();
     let profile: Option<(sesc::Profile, PathBuf)> =
         match (args.model.read_profile()?, &source.profile) {
@@ -295,6 +339,9 @@ fn render(args: &Args) -> CliResult<(String, PathBuf)> {
             "<p id=\"session\">Session {id} of the store {}</p>",
             esc(&source.store_name)
         );
+    }
+    if let Some(a) = &source.assessment {
+        html.push_str(&assessment_summary(a));
     }
     if let Some((p, path)) = &profile {
         let r = &p.report;
@@ -387,7 +434,9 @@ fn render(args: &Args) -> CliResult<(String, PathBuf)> {
         }
         html.push_str("</table>");
     }
-    if let Some(history) = &source.history {
+    // an assessment's window means nothing in another session's recording: its trends are
+    // the assessments' own (below)
+    if let (Some(history), None) = (&source.history, &source.assessment) {
         html.push_str(&trend_section(history, &cop_metrics, args));
     }
     if let Some(subject) = source
@@ -440,6 +489,129 @@ struct Source {
     /// The subject's latest profile from the store, with the name messages give it.
     profile: Option<(sesc::Profile, PathBuf)>,
     history: Option<History>,
+    /// `--assessment ID`: the stored assessment reported.
+    assessment: Option<AssessmentRecord>,
+}
+
+/// The assessment's kind, times, trials and stored measures, at the top of its report.
+fn assessment_summary(a: &AssessmentRecord) -> String {
+    let v = &a.assessment;
+    let mut html = format!(
+        "<h2>Assessment {}</h2><p id=\"assessment\" data-assessment=\"{}\">Guided assessment {} \
+({}) of subject {}, started {}, ended {}; the window is its own: {:.2} s to {:.2} s of the \
+recording.</p>",
+        a.id,
+        a.id,
+        a.id,
+        esc(&v.kind),
+        esc(&v.subject_id),
+        esc(&v.started_at),
+        esc(&v.ended_at),
+        v.t_from_s,
+        v.t_to_s
+    );
+    if let Some(trials) = v.conditions["trials"].as_array() {
+        html.push_str("<table class=\"trials\"><tr><th>trial</th><th>measured from (s)</th><th>to (s)</th></tr>");
+        for t in trials {
+            let _ = write!(
+                html,
+                "<tr><td>{}</td><td class=\"v\">{:.2}</td><td class=\"v\">{:.2}</td></tr>",
+                esc(t["key"].as_str().unwrap_or("?")),
+                t["t_from_s"].as_f64().unwrap_or(f64::NAN),
+                t["t_to_s"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+        html.push_str("</table>");
+    }
+    if let Some(values) = v.measures["values"].as_object() {
+        html.push_str(
+            "<details><summary>The measures the daemon stored</summary><table \
+class=\"assessment-measures\"><tr><th>measure</th><th>value</th><th>unit</th></tr>",
+        );
+        for (name, m) in values {
+            let _ = write!(
+                html,
+                "<tr><td>{}</td><td class=\"v\">{:.4}</td><td>{}</td></tr>",
+                esc(name),
+                m["value"].as_f64().unwrap_or(f64::NAN),
+                esc(m["unit"].as_str().unwrap_or(""))
+            );
+        }
+        html.push_str("</table></details>");
+    }
+    html
+}
+
+/// `--assessment ID`: the assessment's recording (where the store says, relative to the
+/// state directory), refused by name when the id is unknown or the recording is gone.
+fn resolve_assessment(args: &Args, id: i64) -> CliResult<Source> {
+    let overrides = sesc::daemon::run::Overrides {
+        state_dir: args.state_dir.clone(),
+        ..Default::default()
+    };
+    let config = sesc::daemon::run::load_config(args.settings.config.as_deref(), &overrides)?;
+    let state_dir = config.daemon.state_dir.clone();
+    let store_path = config.store_path();
+    let store_name = store_path.display().to_string();
+    let store = Store::open_read_only(&store_path)
+        .map_err(|e| format!("--assessment {id}: cannot open the store: {e}"))?;
+    let a = store.assessment(id)?.ok_or_else(|| {
+        format!(
+            "--assessment {id}: the store {store_name} has no assessment {id} (`sesc assessments \
+SUBJECT` lists them)"
+        )
+    })?;
+    let Some(name) = a.assessment.recording.clone() else {
+        return Err(format!(
+            "--assessment {id}: assessment {id} has no recording (the daemon records sessions with \
+[recording] sessions = true)"
+        )
+        .into());
+    };
+    let session = store
+        .sessions(None)?
+        .into_iter()
+        .find(|s| s.recording.as_deref() == Some(name.as_str()));
+    if let Some(at) = session
+        .as_ref()
+        .and_then(|s| s.recording_pruned_at.as_ref())
+    {
+        return Err(format!(
+            "--assessment {id}: its recording {name} was deleted by the recording retention at {at}"
+        )
+        .into());
+    }
+    let recording = recording_path(&name, &state_dir);
+    if !recording.exists() {
+        return Err(format!(
+            "--assessment {id}: its recording {} is gone (deleted or moved)",
+            recording.display()
+        )
+        .into());
+    }
+    let subject = a.assessment.subject_id.clone();
+    let profile = if args.model.is_given() {
+        None
+    } else {
+        store.latest_profile(&subject)?.map(|(pid, p)| {
+            (
+                p,
+                PathBuf::from(format!("{store_name}, identification {pid}")),
+            )
+        })
+    };
+    Ok(Source {
+        recording,
+        session_id: session.map(|s| s.id),
+        store_name,
+        profile,
+        history: Some(History {
+            subject_id: Some(subject),
+            state_dir,
+            earlier: Vec::new(),
+        }),
+        assessment: Some(a),
+    })
 }
 
 /// The subject's sessions before this one (all of them but this recording's, from REC).
@@ -462,11 +634,15 @@ fn recording_path(name: &str, state_dir: &Path) -> PathBuf {
 /// The recording of REC|SESSION_ID: a file that exists is a recording; otherwise an integer is
 /// a session id of the store (`--state-dir`, `--config`'s daemon.state_dir, /var/lib/sescd).
 fn resolve(args: &Args) -> CliResult<Source> {
-    let as_file = PathBuf::from(&args.input);
+    if let Some(id) = args.assessment {
+        return resolve_assessment(args, id);
+    }
+    let input = args.input.as_deref().unwrap_or_default();
+    let as_file = PathBuf::from(input);
     let session_id = if as_file.exists() {
         None
     } else {
-        args.input.parse::<i64>().ok()
+        input.parse::<i64>().ok()
     };
     let mut source = Source {
         recording: as_file.clone(),
@@ -474,6 +650,7 @@ fn resolve(args: &Args) -> CliResult<Source> {
         store_name: String::new(),
         profile: None,
         history: None,
+        assessment: None,
     };
     if session_id.is_none() && args.state_dir.is_none() && args.settings.config.is_none() {
         return Ok(source);
@@ -495,11 +672,9 @@ fn resolve(args: &Args) -> CliResult<Source> {
             return Ok(source);
         }
         (Some(id), Err(e)) => {
-            return Err(format!(
-                "{}: not a file, and session {id} cannot be looked up: {e}",
-                args.input
+            return Err(
+                format!("{input}: not a file, and session {id} cannot be looked up: {e}").into(),
             )
-            .into())
         }
         (None, Err(e)) => return Err(e.into()),
     };
@@ -508,9 +683,8 @@ fn resolve(args: &Args) -> CliResult<Source> {
         Some(id) => {
             let s = sessions.iter().find(|s| s.id == id).ok_or_else(|| {
                 format!(
-                    "{}: not a file, and the store {store_name} has no session {id} \
-(`sesc store sessions` lists them)",
-                    args.input
+                    "{input}: not a file, and the store {store_name} has no session {id} \
+(`sesc store sessions` lists them)"
                 )
             })?;
             source.recording = match (&s.recording, &s.recording_pruned_at) {
@@ -669,8 +843,8 @@ the same window.</p>",
             esc(subject),
             points.len()
         );
-        let label = match (args.input.parse::<i64>(), &args.input) {
-            (Ok(_), i) => i.clone(),
+        let label = match args.input.as_deref() {
+            Some(i) if i.parse::<i64>().is_ok() => i.to_string(),
             _ => "this".into(),
         };
         for (name, title) in TREND_MEASURES {

@@ -78,31 +78,49 @@ impl Store {
         subject_id: &str,
         kind: Option<&str>,
     ) -> Result<Vec<AssessmentRecord>, StoreError> {
+        self.assessments_where(
+            "subject_id = ?1 AND (?2 IS NULL OR kind = ?2)",
+            params![subject_id, kind],
+        )
+    }
+
+    /// The assessment with this id (None: no such row).
+    pub fn assessment(&self, id: i64) -> Result<Option<AssessmentRecord>, StoreError> {
+        Ok(self
+            .assessments_where("id = ?1", params![id])?
+            .into_iter()
+            .next())
+    }
+
+    fn assessments_where(
+        &self,
+        condition: &str,
+        params: &[&dyn rusqlite::ToSql],
+    ) -> Result<Vec<AssessmentRecord>, StoreError> {
         type Row = (i64, NewAssessment, String, String);
-        let rows: Vec<Row> = self.collect(
+        let sql = format!(
             "SELECT id, subject_id, started_at, ended_at, kind, conditions, measures, recording,
                     t_from_s, t_to_s
-             FROM assessments WHERE subject_id = ?1 AND (?2 IS NULL OR kind = ?2) ORDER BY id",
-            params![subject_id, kind],
-            |r| {
-                Ok((
-                    r.get(0)?,
-                    NewAssessment {
-                        subject_id: r.get(1)?,
-                        started_at: r.get(2)?,
-                        ended_at: r.get(3)?,
-                        kind: r.get(4)?,
-                        conditions: Value::Null,
-                        measures: Value::Null,
-                        recording: r.get(7)?,
-                        t_from_s: r.get(8)?,
-                        t_to_s: r.get(9)?,
-                    },
-                    r.get(5)?,
-                    r.get(6)?,
-                ))
-            },
-        )?;
+             FROM assessments WHERE {condition} ORDER BY id"
+        );
+        let rows: Vec<Row> = self.collect(&sql, params, |r| {
+            Ok((
+                r.get(0)?,
+                NewAssessment {
+                    subject_id: r.get(1)?,
+                    started_at: r.get(2)?,
+                    ended_at: r.get(3)?,
+                    kind: r.get(4)?,
+                    conditions: Value::Null,
+                    measures: Value::Null,
+                    recording: r.get(7)?,
+                    t_from_s: r.get(8)?,
+                    t_to_s: r.get(9)?,
+                },
+                r.get(5)?,
+                r.get(6)?,
+            ))
+        })?;
         rows.into_iter()
             .map(|(id, mut view, conditions, measures)| {
                 let parse = |text: &str, what: &str| {
@@ -192,6 +210,14 @@ mod tests {
             ]
         );
         assert!(s.measure_trend("p1", "no.such").unwrap().is_empty());
+        // one by its id, whoever's it is
+        let one = s.assessment(b).unwrap().expect("assessment b");
+        assert_eq!(one.id, b);
+        assert_eq!(
+            one.assessment.measures["values"]["eo_firm.cop.rms_ML"]["value"],
+            0.5
+        );
+        assert_eq!(s.assessment(b + 100).unwrap(), None);
     }
 
     #[test]
