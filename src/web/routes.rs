@@ -29,6 +29,7 @@ use crate::store::Store;
 
 const INDEX_HTML: &str = include_str!("assets/index.html");
 const APP_JS: &str = include_str!("assets/app.js");
+const ASSESS_JS: &str = include_str!("assets/assess.js");
 const STYLE_CSS: &str = include_str!("assets/style.css");
 
 /// The page may load only its own files and talk only to its own host.
@@ -39,9 +40,18 @@ const CONTENT_SECURITY_POLICY: &str = "default-src 'self'; img-src 'self' data:;
 /// socket's own limit, 64 KiB a request, applies after it).
 const MAX_WS_MESSAGE_BYTES: usize = 256 * 1024;
 
-/// Makes a session's HTML report (`sesc report SESSION_ID`'s code, handed in by the command
-/// that runs the daemon: the report lives in the binary). Err is the message to show.
-pub type ReportFn = Arc<dyn Fn(i64) -> Result<String, String> + Send + Sync>;
+/// What a report is of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReportOf {
+    /// `sesc report SESSION_ID`
+    Session(i64),
+    /// `sesc report --assessment ID`: the assessment's recording over its own time range.
+    Assessment(i64),
+}
+
+/// Makes a session's or an assessment's HTML report (`sesc report`'s code, handed in by the
+/// command that runs the daemon: the report lives in the binary). Err is the message to show.
+pub type ReportFn = Arc<dyn Fn(ReportOf) -> Result<String, String> + Send + Sync>;
 
 /// Points of a session's series at most: about one per pixel of a laptop's plot.
 pub const SERIES_MAX_POINTS: usize = 1200;
@@ -107,6 +117,10 @@ pub fn router(state: WebState) -> Router {
             get(|| async { asset("text/javascript; charset=utf-8", APP_JS) }),
         )
         .route(
+            "/assess.js",
+            get(|| async { asset("text/javascript; charset=utf-8", ASSESS_JS) }),
+        )
+        .route(
             "/style.css",
             get(|| async { asset("text/css; charset=utf-8", STYLE_CSS) }),
         )
@@ -120,6 +134,8 @@ pub fn router(state: WebState) -> Router {
         )
         .route("/api/v1/subjects/{id}/profile", get(profile))
         .route("/api/v1/subjects/{id}/assessments", get(assessments))
+        .route("/api/v1/assessments/kinds", get(assessment_kinds))
+        .route("/api/v1/assessments/{id}/report", get(assessment_report))
         .route("/api/v1/sessions", get(sessions))
         .route("/api/v1/sessions/{id}/series", get(session_series))
         .route("/api/v1/sessions/{id}/report", get(session_report))
@@ -385,6 +401,31 @@ async fn assessments(State(state): State<WebState>, Path(id): Path<String>) -> R
     .await
 }
 
+/// `GET /api/v1/assessments/kinds`: each kind's trials and the daemon's default lengths, so
+/// the page shows the defaults `assess_start` applies without copying them.
+async fn assessment_kinds() -> Response {
+    use crate::assessment::kinds::{self, Kind, Options};
+    let list: Vec<Value> = Kind::ALL
+        .into_iter()
+        .map(|kind| {
+            let trials = kinds::plan(kind, &Options::default()).unwrap_or_default();
+            json!({
+                "kind": kind.name(),
+                "default_trial_s": kind.default_trial_s(),
+                "default_settle_s": kind.default_settle_s(),
+                "trials": trials.iter().map(|t| t.condition.key()).collect::<Vec<_>>(),
+                "needs_confirm": trials.iter().any(|t| t.needs_confirm),
+            })
+        })
+        .collect();
+    Json(json!({
+        "kinds": list,
+        "trial_s": {"min": kinds::MIN_TRIAL_S, "max": kinds::MAX_TRIAL_S},
+        "settle_s": {"min": 1.0, "max": 60.0},
+    }))
+    .into_response()
+}
+
 #[derive(serde::Deserialize)]
 struct SessionsQuery {
     subject: Option<String>,
@@ -535,10 +576,29 @@ fn series(
 
 /// `GET /api/v1/sessions/{id}/report`: the HTML report of `sesc report SESSION_ID`.
 async fn session_report(State(state): State<WebState>, Path(id): Path<String>) -> Response {
-    let id = match session_id(&id) {
-        Ok(id) => id,
-        Err(r) => return r,
-    };
+    match session_id(&id) {
+        Ok(id) => report(state, ReportOf::Session(id)).await,
+        Err(r) => r,
+    }
+}
+
+/// `GET /api/v1/assessments/{id}/report`: the HTML report of `sesc report --assessment ID`.
+async fn assessment_report(State(state): State<WebState>, Path(id): Path<String>) -> Response {
+    match id.parse::<i64>().ok().filter(|id| *id > 0) {
+        Some(id) => report(state, ReportOf::Assessment(id)).await,
+        None => error(
+            StatusCode::BAD_REQUEST,
+            "bad_argument",
+            format!(
+                "assessment id {id:?}: a positive integer (GET /api/v1/subjects/{{id}}/assessments \
+                 lists them)"
+            ),
+        ),
+    }
+}
+
+/// The report `of`, framed by the page (its own CSP), or the report's error (404).
+async fn report(state: WebState, of: ReportOf) -> Response {
     let Some(report) = state.report.clone() else {
         return error(
             StatusCode::NOT_IMPLEMENTED,
@@ -546,7 +606,7 @@ async fn session_report(State(state): State<WebState>, Path(id): Path<String>) -
             "this daemon was started without the report (run it as `sesc daemon`)",
         );
     };
-    match tokio::task::spawn_blocking(move || report(id)).await {
+    match tokio::task::spawn_blocking(move || report(of)).await {
         Ok(Ok(html)) => (
             [
                 (header::CONTENT_TYPE, "text/html; charset=utf-8"),

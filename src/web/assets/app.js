@@ -60,6 +60,18 @@ const dash = {
 window.sescDashboard = dash;
 window.addEventListener("error", (e) => dash.errors.push(String(e.message)));
 
+// What the other views (assess.js) hook onto: every message, every status, the role.
+const hooks = { message: [], status: [], role: [] };
+const runHooks = (kind, value) => {
+  for (const f of hooks[kind]) {
+    try {
+      f(value);
+    } catch (e) {
+      dash.errors.push(`${kind} hook: ${e.message}`);
+    }
+  }
+};
+
 // The token: from the address (#token=…) once, then kept for this tab only.
 (function takeToken() {
   const m = /(?:^#|&)token=([^&]*)/.exec(location.hash);
@@ -139,7 +151,7 @@ function onMessage(msg) {
       dash.hello = msg;
       setConnected(true);
       showState({ state: msg.state });
-      request("subscribe", { streams: ["com", "cop", "state", "posture", "quality", "raw"] }).catch(() => {});
+      request("subscribe", { streams: ["com", "cop", "state", "posture", "quality", "raw", "assessment"] }).catch(() => {});
       request("status").then(onStatus).catch(() => {});
       if (token()) {
         request("auth", { token: token() })
@@ -200,6 +212,7 @@ function onMessage(msg) {
     default:
       break; // newer message types: ignored (protocol versioning)
   }
+  runHooks("message", msg);
 }
 
 function setRole(role) {
@@ -209,6 +222,7 @@ function setRole(role) {
     ? "you may control the daemon"
     : "read-only: open the page with its token (#token=…) to calibrate";
   for (const b of document.querySelectorAll("button[data-cmd], button[data-needs-control]")) b.disabled = !control;
+  runHooks("role", role);
 }
 
 // The foot joints into the board frame with the camera pose in use (status → camera).
@@ -234,6 +248,7 @@ function onSkeleton(joints) {
 }
 
 function onStatus(s) {
+  runHooks("status", s);
   if (s.camera) dash.camera = s.camera;
   if (Array.isArray(s.sources)) dash.sources = s.sources;
   const m = s.machine || s;
@@ -1057,6 +1072,9 @@ for (const tab of document.querySelectorAll(".tab")) {
 setInterval(() => {
   if (dash.connected) request("status").then(onStatus).catch(() => {});
 }, 2000);
+
+// assess.js (loaded after this file) works through these.
+window.sescPage = { request, api, token, fmt, on: (kind, f) => hooks[kind].push(f) };
 
 setConnected(false);
 $("state").textContent = "Connecting…";
