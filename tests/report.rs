@@ -340,3 +340,147 @@ fn pdf_is_printed_by_headless_chromium() {
         .expect("/Count in the page tree");
     assert_eq!(count, pages, "the page tree's /Count");
 }
+
+/// The HTML of one `<table class="measures" data-signal="SIGNAL">`.
+fn measures_table(html: &str, signal: &str) -> String {
+    let from = html
+        .find(&format!(
+            "<table class=\"measures\" data-signal=\"{signal}\">"
+        ))
+        .unwrap_or_else(|| panic!("no {signal} measures"));
+    let rest = &html[from..];
+    rest[..rest.find("</table>").unwrap()].to_string()
+}
+
+#[test]
+fn an_assessment_id_reports_its_own_recording_and_window() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("state");
+    let recordings = state.join("recordings");
+    std::fs::create_dir_all(&recordings).unwrap();
+    let rec = recordings.join("sim-7.jsonl");
+    ok(sesc()
+        .args(["simulate", "--seed", "3", "--subject-seed", "7"])
+        .args(["--postures", "3", "-o"])
+        .arg(&rec));
+    let mut store = Store::open(&state.join("sescd.sqlite")).unwrap();
+    let session = store
+        .start_session(Some("sim-7"), START, Some(rec.to_str().unwrap()))
+        .unwrap();
+    store
+        .end_session(session, END, &serde_json::json!({}))
+        .unwrap();
+    let assessment = |recording: Option<&str>| sesc::store::NewAssessment {
+        subject_id: "sim-7".into(),
+        started_at: START.into(),
+        ended_at: END.into(),
+        kind: "quiet_standing".into(),
+        conditions: serde_json::json!({"trials": [
+            {"key": "eo_firm", "t_from_s": 6.0, "t_to_s": 10.0},
+            {"key": "ec_firm", "t_from_s": 11.0, "t_to_s": 15.0}]}),
+        measures: serde_json::json!({"values": {"romberg.firm.cop.rms_AP":
+            {"value": 1.25, "unit": "ratio"}}, "errors": {}}),
+        recording: recording.map(str::to_string),
+        t_from_s: 5.0,
+        t_to_s: 15.0,
+    };
+    let id = store
+        .add_assessment(&assessment(Some(rec.to_str().unwrap())))
+        .unwrap();
+    let unrecorded = store.add_assessment(&assessment(None)).unwrap();
+    let missing = recordings.join("missing.jsonl");
+    let lost = store
+        .add_assessment(&assessment(Some(missing.to_str().unwrap())))
+        .unwrap();
+    let gone = recordings.join("gone.jsonl");
+    store
+        .start_session(Some("sim-7"), START, Some(gone.to_str().unwrap()))
+        .unwrap();
+    store
+        .mark_recording_pruned(gone.to_str().unwrap(), END)
+        .unwrap();
+    let pruned = store
+        .add_assessment(&assessment(Some(gone.to_str().unwrap())))
+        .unwrap();
+    drop(store);
+
+    // the assessment's recording over its own window, without --from/--to
+    let html = dir.path().join("assessment.html");
+    ok(sesc()
+        .args(["report", "--assessment", &id.to_string(), "--state-dir"])
+        .arg(&state)
+        .arg("-o")
+        .arg(&html));
+    let page = std::fs::read_to_string(&html).unwrap();
+    assert!(
+        page.contains(&format!("data-assessment=\"{id}\"")),
+        "{page}"
+    );
+    assert!(page.contains("its own: 5.00 s to 15.00 s"), "{page}");
+    assert!(
+        page.contains("romberg.firm.cop.rms_AP"),
+        "the stored measures"
+    );
+    assert!(page.contains("<td>ec_firm</td>"), "the trials");
+    assert!(page.contains(&format!("<p id=\"session\">Session {session} of")));
+    // the same CoP measures as the recording's report over --from 5 --to 15
+    let windowed = dir.path().join("windowed.html");
+    ok(sesc()
+        .arg("report")
+        .arg(&rec)
+        .args(["--from", "5", "--to", "15", "-o"])
+        .arg(&windowed));
+    let windowed = std::fs::read_to_string(&windowed).unwrap();
+    assert_eq!(
+        measures_table(&page, "cop"),
+        measures_table(&windowed, "cop")
+    );
+    let whole = dir.path().join("whole.html");
+    ok(sesc().arg("report").arg(&rec).arg("-o").arg(&whole));
+    assert_ne!(
+        measures_table(&page, "cop"),
+        measures_table(&std::fs::read_to_string(&whole).unwrap(), "cop"),
+        "the window changes the measures"
+    );
+
+    // refusals name the id and why
+    let report = |id: i64| {
+        fails(
+            sesc()
+                .args(["report", "--assessment", &id.to_string(), "--state-dir"])
+                .arg(&state)
+                .args(["-o"])
+                .arg(dir.path().join("r.html")),
+        )
+    };
+    let e = report(99);
+    assert!(
+        e.contains("--assessment 99") && e.contains("has no assessment 99"),
+        "{e}"
+    );
+    let e = report(unrecorded);
+    assert!(
+        e.contains(&format!("assessment {unrecorded} has no recording")),
+        "{e}"
+    );
+    let e = report(lost);
+    assert!(
+        e.contains(&format!("--assessment {lost}")) && e.contains("is gone"),
+        "{e}"
+    );
+    let e = report(pruned);
+    assert!(
+        e.contains(&format!("--assessment {pruned}"))
+            && e.contains("deleted by the recording retention at"),
+        "{e}"
+    );
+    assert!(!dir.path().join("r.html").exists());
+    // its window is its own: --from/--to and a recording beside it are refused
+    let e = fails(
+        sesc()
+            .args(["report", "--assessment", "1", "--from", "3", "-o", "x.html"])
+            .arg("--state-dir")
+            .arg(&state),
+    );
+    assert!(e.contains("--from") && e.contains("--assessment"), "{e}");
+}
