@@ -73,6 +73,10 @@ run "$SESC" assessments sim-1 --state-dir "$OUT/state"
 run "$SESC" assessments sim-1 --state-dir "$OUT/state" --measure romberg.firm.cop.mean_velocity_ML_AND_AP
 "$SESC" assessments sim-1 --state-dir "$OUT/state" --json > "$OUT/assessments.json"
 echo "every measure of the assessment, with its unit: $OUT/assessments.json"
+# the newest assessment's id, and its report: its own recording over its own time range
+ASSESSMENT=$(grep -o '"id": [0-9]*' "$OUT/assessments.json" | tail -n 1 | grep -o '[0-9]*$')
+run "$SESC" report --assessment "$ASSESSMENT" --state-dir "$OUT/state" -o "$OUT/assessment-report.html"
+echo "the report of assessment $ASSESSMENT: $OUT/assessment-report.html"
 
 echo; echo "== the offline analysis"
 run "$SESC" simulate --seed 1 -o "$OUT/calib.jsonl.zst" --truth "$OUT/calib-truth.json"

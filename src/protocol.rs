@@ -218,7 +218,8 @@ pub enum ServerMessage {
     },
     /// Stream `assessment`: what a guided assessment says and where it stands. `event` is
     /// `prompt` (with `audience`, `text`, `cue`), `phase` (with `phase`, `remaining_s`),
-    /// `finished` (with `result` and the stored row's `assessment_id` when stored) or
+    /// `finished` (with `result`; the stored row's id is not known yet, the store writes
+    /// later: its kind and time range find it in the subject's list) or
     /// `cancelled` (with `text`, the reason).
     Assessment {
         t: f64,
