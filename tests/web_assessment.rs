@@ -143,9 +143,9 @@ fn an_assessment_runs_from_the_page_in_a_real_browser() {
     }
     let _one = one_browser_at_a_time();
     let dir = tempfile::tempdir().unwrap();
-    // the subject steps on 20 s after the daemon starts: the page is open before (a refusal
+    // the subject steps on 15 s after the daemon starts: the page is open before (a refusal
     // first), then everything runs at 10× real time
-    let d = start(dir.path(), 10.0, 20.0, &format!("token = \"{TOKEN}\""));
+    let d = start(dir.path(), 10.0, 15.0, &format!("token = \"{TOKEN}\""));
     let browser = Browser::start();
     browser.goto(&d.url(&format!("/#token={TOKEN}")));
     browser.wait_until(
