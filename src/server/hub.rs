@@ -26,6 +26,11 @@ fn bit(s: Stream) -> u8 {
     1 << (s as u8)
 }
 
+/// The 15 Hz and raw streams, whose next message soon replaces a lost one.
+fn is_periodic(s: Stream) -> bool {
+    matches!(s, Stream::Com | Stream::Cop | Stream::Raw)
+}
+
 fn streams_of(mask: u8) -> Vec<Stream> {
     Stream::ALL
         .iter()
@@ -124,7 +129,10 @@ impl Client {
         }
         let mut dropped = false;
         if outbox.items.len() >= self.capacity {
-            outbox.items.pop_front();
+            // The periodic streams go first: a slow dashboard may lose CoM points, but not the
+            // state change, posture or assessment prompt between them (rare, and not repeated).
+            let oldest_periodic = outbox.items.iter().position(|q| is_periodic(q.stream));
+            outbox.items.remove(oldest_periodic.unwrap_or(0));
             outbox.dropped += 1;
             dropped = true;
         }
@@ -363,6 +371,55 @@ mod tests {
         assert_eq!(hub.clients(), 1);
         drop(reg);
         assert_eq!(hub.clients(), 0);
+    }
+
+    fn state(t: f64) -> ServerMessage {
+        ServerMessage::State {
+            t,
+            state: DaemonState::Tracking,
+            subject: None,
+            model: None,
+            detail: None,
+        }
+    }
+
+    #[test]
+    fn a_full_queue_drops_periodic_messages_before_events() {
+        let hub = Arc::new(Hub::new(3));
+        let reg = hub.register();
+        reg.client.subscribe(&[Stream::Com, Stream::State]);
+        hub.publish(&state(0.0));
+        hub.publish(&com(1.0));
+        hub.publish(&state(2.0));
+        // full: the CoM at 1 goes, not the older state at 0
+        hub.publish(&com(3.0));
+        // full of [state 0, state 2, com 3]: the CoM at 3 goes
+        hub.publish(&com(4.0));
+        let mut q = VecDeque::new();
+        assert_eq!(reg.client.take(&mut q), 2);
+        let kinds: Vec<(Stream, f64)> = q
+            .iter()
+            .map(|q| match serde_json::from_str(&q.line).unwrap() {
+                ServerMessage::Com { t, .. } => (Stream::Com, t),
+                ServerMessage::State { t, .. } => (Stream::State, t),
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(
+            kinds,
+            vec![
+                (Stream::State, 0.0),
+                (Stream::State, 2.0),
+                (Stream::Com, 4.0)
+            ]
+        );
+        // a queue of events only still drops its oldest
+        q.clear();
+        for t in 5..9 {
+            hub.publish(&state(t as f64));
+        }
+        assert_eq!(reg.client.take(&mut q), 1);
+        assert_eq!(q.len(), 3);
     }
 
     #[test]
