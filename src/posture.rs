@@ -143,9 +143,12 @@ struct WindowScratch {
     angles: Vec<f64>,
 }
 
+/// What a window shows. `still_cos` is [`certainly_still_cos`] of the settings' angle limit
+/// (or `+∞`, to take every angle's `acos`: the same state).
 fn window_state<'a>(
     window: impl Iterator<Item = &'a Option<Complete>>,
     settings: &PostureSettings,
+    still_cos: f64,
     scratch: &mut WindowScratch,
 ) -> WindowState {
     let WindowScratch { cops, dirs, angles } = scratch;
@@ -165,13 +168,18 @@ fn window_state<'a>(
         let Some(mean) = sum.try_normalize(1e-12) else {
             return WindowState::Moving;
         };
-        angles.clear();
-        angles.extend(
-            dirs.iter()
-                .map(|d| d[seg].dot(&mean).clamp(-1.0, 1.0).acos().to_degrees()),
-        );
-        if population_std(angles.iter().copied()) >= settings.angle_std_max_deg {
-            return WindowState::Moving;
+        // Every angle within 2·limit of the mean bounds their std below the limit (the std of
+        // values in [0, m] is at most m / 2): the check is passed without the acos of each.
+        let certainly_still = dirs.iter().all(|d| d[seg].dot(&mean) >= still_cos);
+        if !certainly_still {
+            angles.clear();
+            angles.extend(
+                dirs.iter()
+                    .map(|d| d[seg].dot(&mean).clamp(-1.0, 1.0).acos().to_degrees()),
+            );
+            if population_std(angles.iter().copied()) >= settings.angle_std_max_deg {
+                return WindowState::Moving;
+            }
         }
         // The std of unsigned angles from the mean misses a steady sweep through the mean
         // (a 26° sweep has a std below 5°): the halves of a still window point the same way.
@@ -189,6 +197,18 @@ fn window_state<'a>(
         }
     }
     WindowState::Static(means)
+}
+
+/// A cosine above which an angle (`acos` of it, in degrees) is certainly below `2·limit` with a
+/// margin of a thousandth for the rounding of `acos` and of the std; `+∞` (no angle is taken
+/// as certainly small) when that bound is not below 180° or the limit is not positive.
+fn certainly_still_cos(angle_std_max_deg: f64) -> f64 {
+    let bound_deg = 2.0 * angle_std_max_deg * (1.0 - 1e-3);
+    if bound_deg > 0.0 && bound_deg < 180.0 {
+        bound_deg.to_radians().cos()
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// The angle between two directions of any length, degrees (0 if one is zero).
@@ -254,6 +274,8 @@ pub struct StaticPostureDetector {
     /// The last `w` ticks, as much of each as a window needs.
     window: VecDeque<Option<Complete>>,
     scratch: WindowScratch,
+    /// [`certainly_still_cos`] of the angle limit.
+    still_cos: f64,
     /// Index the next pushed tick gets.
     next_index: u64,
     last_k: Option<i64>,
@@ -272,6 +294,7 @@ impl StaticPostureDetector {
             w,
             window: VecDeque::with_capacity(w + 1),
             scratch: WindowScratch::default(),
+            still_cos: certainly_still_cos(settings.angle_std_max_deg),
             next_index: 0,
             last_k: None,
             open: None,
@@ -310,7 +333,12 @@ impl StaticPostureDetector {
             return closed;
         }
         let start = index + 1 - self.w as u64;
-        let state = window_state(self.window.iter(), &self.settings, &mut self.scratch);
+        let state = window_state(
+            self.window.iter(),
+            &self.settings,
+            self.still_cos,
+            &mut self.scratch,
+        );
         if let Some(open) = &self.open {
             let ends_it = match &state {
                 // a complete window after the posture that moved: the subject left it
@@ -475,7 +503,12 @@ mod tests {
             .map(|i| {
                 let window: Vec<Option<Complete>> =
                     ticks[i..i + w].iter().map(Complete::of).collect();
-                window_state(window.iter(), s, &mut WindowScratch::default())
+                window_state(
+                    window.iter(),
+                    s,
+                    f64::INFINITY,
+                    &mut WindowScratch::default(),
+                )
             })
             .collect();
         let mean_directions = |members: &[usize]| -> [Vector3<f64>; 10] {
@@ -561,6 +594,67 @@ mod tests {
         }
     }
 
+    /// Passing the angle check without the `acos` of each angle (every angle certainly within
+    /// twice the limit) gives the state the full check gives, bit for bit, on windows whose
+    /// angles spread from well inside to well outside the limit.
+    #[test]
+    fn the_certainly_still_shortcut_gives_the_full_checks_state() {
+        let settings = PostureSettings::default();
+        let still_cos = certainly_still_cos(settings.angle_std_max_deg);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let (mut shortcut, mut full_check, mut moving, mut static_) = (0, 0, 0, 0);
+        for _ in 0..3000 {
+            // A spread of up to ±0.35 rad (±20°) about a random lean of one limb.
+            let lean = rng.random_range(-1.0..1.0);
+            let spread = rng.random_range(0.0..0.35);
+            let window: Vec<Option<Complete>> = (0..15)
+                .map(|k| {
+                    Complete::of(&Tick {
+                        k,
+                        t: k as f64 / 15.0,
+                        load_kg: Some(70.0),
+                        cop_mm: Some([0.0, 0.0]),
+                        joints: [None; JOINT_COUNT] as JointPositions,
+                        pose: Some(pose(lean + rng.random_range(-spread..=spread))),
+                    })
+                })
+                .collect();
+            let got = window_state(
+                window.iter(),
+                &settings,
+                still_cos,
+                &mut WindowScratch::default(),
+            );
+            let want = window_state(
+                window.iter(),
+                &settings,
+                f64::INFINITY,
+                &mut WindowScratch::default(),
+            );
+            assert_eq!(got, want, "lean {lean}, spread {spread}");
+            let dirs: Vec<Vector3<f64>> = window
+                .iter()
+                .map(|c| c.as_ref().unwrap().pose.limb_directions[0])
+                .collect();
+            let mean = dirs.iter().sum::<Vector3<f64>>().normalize();
+            if dirs.iter().all(|d| d.dot(&mean) >= still_cos) {
+                shortcut += 1;
+            } else {
+                full_check += 1;
+            }
+            match want {
+                WindowState::Moving => moving += 1,
+                WindowState::Static(_) => static_ += 1,
+                _ => {}
+            }
+        }
+        // Both ways were taken, and both outcomes seen.
+        assert!(
+            shortcut > 100 && full_check > 100,
+            "{shortcut} {full_check}"
+        );
+        assert!(moving > 100 && static_ > 100, "{moving} {static_}");
+    }
     #[test]
     fn a_jump_in_k_closes_the_posture() {
         let settings = PostureSettings::default();
