@@ -400,6 +400,11 @@ pub struct EstimationReport {
     /// on postures unlike the calibration's.
     #[serde(default)]
     pub catalogue_rmse_mm: Option<f64>,
+    /// The posture misfit σ the prior rows were weighted with (`(σ/sd_j)·R_j = (σ/sd_j)·mean_j`),
+    /// m: with the posture weights it gives the information form of the same estimate
+    /// (`calibration_plan`). Absent without a prior and in older profiles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_row_sigma_m: Option<f64>,
 }
 
 /// The catalogue of postures a person holds (the simulator's 14 categories, three rounds, one
@@ -671,6 +676,7 @@ fn estimate(
     let max_iterations = if iterative { 50 } else { 1 };
     let mut last = None;
     for _ in 0..max_iterations {
+        let used = (weights.clone(), sigma);
         let prior = options.prior.as_ref().map(|p| (p, sigma));
         let system = augmented_system(d, y, &weights, prior);
         let ls = solve_least_squares(&system.d, &system.y)?;
@@ -706,14 +712,17 @@ fn estimate(
             .zip(&weights)
             .all(|(a, b)| (a - b).abs() < 1e-9)
             && (new_sigma - sigma).abs() < 1e-9 * sigma;
-        last = Some((system, ls));
+        last = Some((system, ls, used));
         if !iterative || settled {
             break;
         }
         weights = new_weights;
         sigma = new_sigma;
     }
-    let (system, ls) = last.ok_or_else(|| IdentificationError::Numerical("no iteration".into()))?;
+    // The weights and σ the returned system was built with (not the next iteration's, should
+    // the limit stop it unsettled): the statistics and the online update must match the system.
+    let (system, ls, (weights, sigma)) =
+        last.ok_or_else(|| IdentificationError::Numerical("no iteration".into()))?;
     Ok((system, ls, weights, sigma))
 }
 
@@ -858,7 +867,6 @@ pub fn identify_with(
         }
         Some((sum / (rows / 2) as f64).sqrt() * 1000.0)
     });
-    let _ = sigma;
     // What leave-one-out misses with few postures: postures unlike the calibration's. The
     // parameters' covariance propagated over a catalogue of postures a person holds (the
     // simulator's 14 categories), tr(B_c·Σ·B_cᵀ) averaged, plus the posture misfit 2σ² (two
@@ -899,6 +907,7 @@ pub fn identify_with(
         predicted_validation_rmse_mm: predicted,
         leave_one_out_rmse_mm: loo_rmse_mm,
         catalogue_rmse_mm,
+        prior_row_sigma_m: options.prior.as_ref().map(|_| sigma),
     };
     let report = QualityReport {
         model,

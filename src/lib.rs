@@ -18,6 +18,7 @@ pub mod analysis;
 pub mod assessment;
 pub mod body;
 pub mod c3d;
+pub mod calibration_plan;
 pub mod daemon;
 pub mod identify;
 pub mod literature;

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::recording::{CameraPose, Header, Joint, Record, DEFAULT_SENSOR_SPACING_MM};
 
 pub use guided::GuidedSubject;
+pub use posture::{PostureRequest, Side};
 pub use session::simulate;
 pub use truth::{
     TrueCamera, TrueComFractions, TrueFeet, TrueLengths, TrueMasses, TruePosture, TrueSubject,
@@ -322,6 +323,10 @@ pub struct SimulationConfig {
     pub sensor_spacing_mm: [f64; 2],
     /// The header's `started_at`.
     pub started_at: String,
+    /// The postures asked for after quiet standing, in order (a subject following prompts);
+    /// `None`: the library's shuffled rounds of its 14 categories. With requests, `postures`
+    /// must be 1 + their number.
+    pub requests: Option<Vec<PostureRequest>>,
 }
 
 impl SimulationConfig {
@@ -337,6 +342,7 @@ impl SimulationConfig {
             timing: TimingConfig::default(),
             sensor_spacing_mm: DEFAULT_SENSOR_SPACING_MM,
             started_at: "2026-01-01T09:00:00Z".to_string(),
+            requests: None,
         }
     }
 
@@ -344,6 +350,26 @@ impl SimulationConfig {
         let bad = |m: &str| Err(SimulationError::InvalidConfig(m.to_string()));
         if self.postures == 0 {
             return bad("postures must be at least 1");
+        }
+        if let Some(r) = &self.requests {
+            if r.len() + 1 != self.postures {
+                return Err(SimulationError::InvalidConfig(format!(
+                    "requests: {} postures asked for after quiet standing, but postures = {} (must be 1 + requests)",
+                    r.len(),
+                    self.postures
+                )));
+            }
+            if let Some((i, bad_request)) = r
+                .iter()
+                .enumerate()
+                .find(|(_, q)| q.category > posture::CATEGORIES)
+            {
+                return Err(SimulationError::InvalidConfig(format!(
+                    "requests[{i}]: category {} does not exist (0–{})",
+                    bad_request.category,
+                    posture::CATEGORIES
+                )));
+            }
         }
         let r = &self.camera_pose.rotation;
         for i in 0..3 {
@@ -522,11 +548,42 @@ pub fn posture_catalogue(
     seed: u64,
     rounds: usize,
 ) -> Result<Vec<(String, crate::body::BodyPose)>, SimulationError> {
+    held_poses(subject_seed, seed, 1 + 14 * rounds, None)
+}
+
+/// The postures a subject holds when asked for `requests` (after quiet standing, which comes
+/// first), without tracker error: what a prompt's regressor rows are expected to be.
+pub fn requested_poses(
+    subject_seed: u64,
+    seed: u64,
+    requests: &[PostureRequest],
+) -> Result<Vec<(String, crate::body::BodyPose)>, SimulationError> {
+    if let Some((i, r)) = requests
+        .iter()
+        .enumerate()
+        .find(|(_, r)| r.category > posture::CATEGORIES)
+    {
+        return Err(SimulationError::InvalidConfig(format!(
+            "requests[{i}]: category {} does not exist (0–{})",
+            r.category,
+            posture::CATEGORIES
+        )));
+    }
+    held_poses(subject_seed, seed, 1 + requests.len(), Some(requests))
+}
+
+fn held_poses(
+    subject_seed: u64,
+    seed: u64,
+    count: usize,
+    requests: Option<&[PostureRequest]>,
+) -> Result<Vec<(String, crate::body::BodyPose)>, SimulationError> {
     let body = body::Body::generate(subject_seed);
     let feet = posture::Feet::sample(&mut rng::stream_rng(seed, rng::session::FEET), &body);
-    let lib = posture::library(
+    let lib = posture::library_of(
         &mut rng::stream_rng(seed, rng::session::POSTURES),
-        1 + 14 * rounds,
+        count,
+        requests,
         &body,
         &feet,
     )

@@ -407,7 +407,7 @@ fn arms_label(l: ArmKind, r: ArmKind) -> String {
 }
 
 /// Number of posture categories after the initial quiet standing.
-const CATEGORIES: usize = 14;
+pub(crate) const CATEGORIES: usize = 14;
 
 fn neutral(rng: &mut impl Rng, feet: &Feet) -> PostureSpec {
     let down = ArmKind::Down;
@@ -431,18 +431,38 @@ fn neutral(rng: &mut impl Rng, feet: &Feet) -> PostureSpec {
     }
 }
 
-fn sample_category(cat: usize, rng: &mut impl Rng, feet: &Feet) -> PostureSpec {
+/// A posture a simulated subject is asked to hold: one of the library's categories (0 quiet
+/// standing, 1–14 as `sample_category`), with the side where the category has one (lean right
+/// or left, twist left or right); `None` leaves the side to chance, as the library does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PostureRequest {
+    pub category: usize,
+    /// For categories 9 (trunk lean: `Right` leans right) and 10 (twist: `Left` twists left).
+    pub side: Option<Side>,
+}
+
+/// A side of the subject's body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Left,
+    Right,
+}
+
+fn sample_category(cat: usize, rng: &mut impl Rng, feet: &Feet, side: Option<Side>) -> PostureSpec {
     use ArmKind::*;
     let mut p = neutral(rng, feet);
     let arms = |p: &mut PostureSpec, rng: &mut _, l: ArmKind, r: ArmKind| {
         p.arms = [l.sample(rng), r.sample(rng)];
         arms_label(l, r)
     };
-    let sign = |rng: &mut _| -> f64 {
-        if Rng::random_bool(rng, 0.5) {
-            1.0
-        } else {
-            -1.0
+    // The coin is thrown even when the side is asked for, so the draws after it are the same.
+    let sign = |rng: &mut _, positive: self::Side| -> f64 {
+        let coin = Rng::random_bool(rng, 0.5);
+        match side {
+            Some(s) if s == positive => 1.0,
+            Some(_) => -1.0,
+            None if coin => 1.0,
+            None => -1.0,
         }
     };
     p.label = match cat {
@@ -483,7 +503,7 @@ fn sample_category(cat: usize, rng: &mut impl Rng, feet: &Feet) -> PostureSpec {
             format!("trunk lean back {:.0}°, {a}", -p.pitch / DEG)
         }
         9 => {
-            let s = sign(rng);
+            let s = sign(rng, self::Side::Right);
             p.roll = s * rng.random_range(10.0..25.0) * DEG;
             // Leaning right raises the left arm over the head, and the reverse.
             let a = if s > 0.0 {
@@ -495,7 +515,7 @@ fn sample_category(cat: usize, rng: &mut impl Rng, feet: &Feet) -> PostureSpec {
             format!("trunk lean {side} {:.0}°, {a}", p.roll.abs() / DEG)
         }
         10 => {
-            let s = sign(rng);
+            let s = sign(rng, self::Side::Left);
             p.yaw = s * rng.random_range(15.0..30.0) * DEG;
             let k = pick(rng, &[Forward, Side, Bent]);
             let a = arms(&mut p, rng, k, k);
@@ -587,11 +607,26 @@ pub(crate) fn library(
     body: &Body,
     feet: &Feet,
 ) -> Result<Vec<(PostureSpec, Pose)>, String> {
+    library_of(rng, count, None, body, feet)
+}
+
+/// The library, or with `requests` the postures asked for (after quiet standing, `count` =
+/// 1 + requests).
+pub(crate) fn library_of(
+    rng: &mut impl Rng,
+    count: usize,
+    requests: Option<&[PostureRequest]>,
+    body: &Body,
+    feet: &Feet,
+) -> Result<Vec<(PostureSpec, Pose)>, String> {
     let mut out = Vec::with_capacity(count);
     let mut deck: Vec<usize> = Vec::new();
     for i in 0..count {
+        let request = requests.and_then(|r| i.checked_sub(1).and_then(|k| r.get(k)));
         let cat = if i == 0 {
             0
+        } else if let Some(r) = request {
+            r.category
         } else {
             if deck.is_empty() {
                 deck = (1..=CATEGORIES).collect();
@@ -604,7 +639,7 @@ pub(crate) fn library(
             let mut spec = if cat == 0 {
                 neutral(rng, feet)
             } else {
-                sample_category(cat, rng, feet)
+                sample_category(cat, rng, feet, request.and_then(|r| r.side))
             };
             if cat == 0 {
                 spec.label = "standing, arms down".to_string();

@@ -266,9 +266,10 @@ impl Track {
     fn build(config: &SimulationConfig) -> Result<Track, SimulationError> {
         let body = Body::generate(config.subject_seed);
         let feet = Feet::sample(&mut stream_rng(config.seed, session::FEET), &body);
-        let lib = posture::library(
+        let lib = posture::library_of(
             &mut stream_rng(config.seed, session::POSTURES),
             config.postures,
+            config.requests.as_deref(),
             &body,
             &feet,
         )

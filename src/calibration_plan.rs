@@ -1,0 +1,528 @@
+//! Calibration in 90 seconds (issue 13): the map-robust fit kept live in information form as
+//! postures are accepted, the next posture suggested for the information it adds, and the
+//! rule that says the calibration is complete (docs/accuracy.md, "Calibration in 90 seconds").
+//!
+//! The fit is `identify::identify_with`'s map-robust one: the information matrix
+//! `Λ = diag(1/sd²) + Σᵢ wᵢ·DᵢᵀDᵢ/σ²` and `η = μ/sd² + Σᵢ wᵢ·Dᵢᵀyᵢ/σ²` (prior mean μ and sd,
+//! posture weights wᵢ and misfit σ), so that `Λ·R = η` is the same estimate as the batch
+//! solve. The Huber weights and σ are the batch fit's, refreshed by a full solve at each
+//! posture (n ≤ ~50: cheap); Λ is rebuilt from them. What the daemon shows is what its gate
+//! tests.
+//!
+//! A suggestion is one of [`PROMPTS`], postures a person holds when asked in words. Each
+//! prompt's expected information `E[BᵀB]` is averaged over draws of the simulator's posture of
+//! that kind (the regressor B depends on the segments' directions only; the subject enters
+//! through the prior, centred on and scaled by their measured segments). The prompt chosen is
+//! the one, among those not just asked for, that most increases `log det Λ` (D-optimal: the
+//! volume of the posterior's uncertainty shrinks the most, whatever the parameters' units).
+
+use std::sync::OnceLock;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::body::{BodyPose, SescModel};
+use crate::identify::{
+    configuration_matrix, identify_with, typical_poses, weak_parameters, EstimationOptions,
+    Identification, IdentificationSettings, ParameterPrior,
+};
+use crate::posture::StaticPosture;
+use crate::simulate::{PostureRequest, Side};
+
+/// A posture a person is asked to hold, in words, and the simulator's posture of that kind.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prompt {
+    /// Short and stable, for logs and tables: `arms-forward`.
+    pub key: &'static str,
+    /// What the subject is told.
+    pub words: &'static str,
+    pub request: PostureRequest,
+}
+
+const fn prompt(
+    key: &'static str,
+    words: &'static str,
+    category: usize,
+    side: Option<Side>,
+) -> Prompt {
+    Prompt {
+        key,
+        words,
+        request: PostureRequest { category, side },
+    }
+}
+
+/// The postures a suggestion chooses from: the simulator's 14 categories after quiet standing,
+/// the sided ones split by side.
+pub const PROMPTS: [Prompt; 17] = [
+    prompt("stand", "stand still, arms hanging down", 0, None),
+    prompt("arms-forward", "raise both arms forward", 1, None),
+    prompt("arms-sideways", "raise both arms out to the sides", 2, None),
+    prompt("arms-up", "raise both arms straight up", 3, None),
+    prompt(
+        "elbows-bent",
+        "bend both elbows, hands up in front or to the sides",
+        4,
+        None,
+    ),
+    prompt(
+        "arms-different",
+        "hold your two arms differently: one forward, the other another way",
+        5,
+        None,
+    ),
+    prompt(
+        "one-arm-up",
+        "raise one arm up and keep the other low",
+        6,
+        None,
+    ),
+    prompt("lean-forward", "lean the trunk forward", 7, None),
+    prompt("lean-back", "lean the trunk back", 8, None),
+    prompt(
+        "lean-left",
+        "lean the trunk to the left, right arm over your head",
+        9,
+        Some(Side::Left),
+    ),
+    prompt(
+        "lean-right",
+        "lean the trunk to the right, left arm over your head",
+        9,
+        Some(Side::Right),
+    ),
+    prompt(
+        "twist-left",
+        "twist the trunk to the left, arms out",
+        10,
+        Some(Side::Left),
+    ),
+    prompt(
+        "twist-right",
+        "twist the trunk to the right, arms out",
+        10,
+        Some(Side::Right),
+    ),
+    prompt(
+        "squat",
+        "bend the knees into a half squat, trunk and arms forward",
+        11,
+        None,
+    ),
+    prompt(
+        "stand-on-left",
+        "stand on your left leg, right knee raised",
+        12,
+        None,
+    ),
+    prompt(
+        "stand-on-right",
+        "stand on your right leg, left knee raised",
+        13,
+        None,
+    ),
+    prompt(
+        "combination",
+        "lean, twist a little and bend the knees slightly, arms as you like",
+        14,
+        None,
+    ),
+];
+
+/// Draws of each prompt's posture averaged for its expected information.
+const DRAWS_PER_PROMPT: usize = 8;
+/// The generic subject and the seed the prompts' postures are drawn for (never a subject of
+/// the evaluations: 0 is not a subject seed they use).
+const CATALOGUE_SUBJECT: u64 = 0;
+const CATALOGUE_SEED: u64 = 77;
+
+/// Each prompt's postures (as the identification sees them), drawn once.
+pub fn prompt_poses() -> &'static [Vec<BodyPose>] {
+    static POSES: OnceLock<Vec<Vec<BodyPose>>> = OnceLock::new();
+    POSES.get_or_init(|| {
+        PROMPTS
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let asked = [p.request; DRAWS_PER_PROMPT];
+                match crate::simulate::requested_poses(
+                    CATALOGUE_SUBJECT,
+                    CATALOGUE_SEED + i as u64,
+                    &asked,
+                ) {
+                    // the first is the quiet standing every simulated session starts with
+                    Ok(v) => v.into_iter().skip(1).map(|(_, pose)| pose).collect(),
+                    Err(e) => {
+                        tracing::warn!("prompt {}: no postures ({e}); never suggested", p.key);
+                        Vec::new()
+                    }
+                }
+            })
+            .collect()
+    })
+}
+
+/// `E[BᵀB]` of prompt `i` for `model`, over the horizontal rows (x, y) of its regressor.
+fn expected_information(model: &SescModel, i: usize) -> Option<DMatrix<f64>> {
+    let poses = prompt_poses().get(i)?;
+    if poses.is_empty() {
+        return None;
+    }
+    let c = model.parameter_count();
+    let mut m = DMatrix::zeros(c, c);
+    for pose in poses {
+        let b = model.regressor(pose).rows(0, 2).into_owned();
+        m += b.transpose() * b;
+    }
+    Some(m / poses.len() as f64)
+}
+
+/// When a calibration is complete.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StopRule {
+    /// No body parameter's posterior sd above this fraction of its prior sd.
+    pub max_sd_ratio: f64,
+    /// The predicted validation rmse (`identify`'s: leave-one-out or the catalogue's, the
+    /// larger) at most this, mm.
+    pub max_predicted_rmse_mm: f64,
+    /// The parameters' share of that prediction, √(mean over the catalogue of tr(B·Σ·Bᵀ)), at
+    /// most this, mm: what more postures could still remove (the rest, the posture misfit σ,
+    /// they cannot).
+    pub max_parameter_rmse_mm: f64,
+}
+
+impl Default for StopRule {
+    /// Chosen on the tuning subjects 1–6 and 2001–2002 (docs/accuracy.md, "Calibration in 90
+    /// seconds").
+    fn default() -> Self {
+        StopRule {
+            max_sd_ratio: crate::identify::PRIOR_MAX_SD_RATIO,
+            max_predicted_rmse_mm: 15.0,
+            max_parameter_rmse_mm: 5.0,
+        }
+    }
+}
+
+/// The next posture to hold, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Suggestion {
+    /// Index into [`PROMPTS`].
+    pub prompt: usize,
+    /// The increase of log det Λ the prompt is expected to bring.
+    pub log_det_gain: f64,
+}
+
+impl Suggestion {
+    pub fn words(&self) -> &'static str {
+        PROMPTS[self.prompt].words
+    }
+}
+
+/// Why an online fit could not start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OnlineError {
+    #[error("the online calibration needs a prior (map-robust with measured segment lengths)")]
+    NoPrior,
+    #[error("the prior has {found} means and sds for a model of {needed} parameters")]
+    PriorSize { found: usize, needed: usize },
+}
+
+/// The map-robust fit, updated at each accepted posture.
+#[derive(Debug, Clone)]
+pub struct OnlineCalibration {
+    model: SescModel,
+    options: EstimationOptions,
+    prior: ParameterPrior,
+    settings: IdentificationSettings,
+    height_m: Option<f64>,
+    postures: Vec<StaticPosture>,
+    weights: Vec<f64>,
+    sigma_m: f64,
+    information: DMatrix<f64>,
+    eta: DVector<f64>,
+    identification: Option<Identification>,
+    last_suggested: Option<usize>,
+}
+
+/// The posture misfit assumed before the batch fit can estimate it: the estimator's own start
+/// (`identify`'s σ iteration starts there too).
+const START_SIGMA_M: f64 = 0.01;
+
+impl OnlineCalibration {
+    /// A calibration of `model` with `options` (which must carry the prior); `settings` are the
+    /// identification's (its flags are the gate's).
+    pub fn new(
+        model: SescModel,
+        options: EstimationOptions,
+        settings: IdentificationSettings,
+        height_m: Option<f64>,
+    ) -> Result<OnlineCalibration, OnlineError> {
+        let prior = options.prior.clone().ok_or(OnlineError::NoPrior)?;
+        let c = model.parameter_count();
+        if prior.mean_m.len() != c || prior.sd_m.len() != c {
+            return Err(OnlineError::PriorSize {
+                found: prior.mean_m.len().min(prior.sd_m.len()),
+                needed: c,
+            });
+        }
+        let mut online = OnlineCalibration {
+            model,
+            options,
+            prior,
+            settings,
+            height_m,
+            postures: Vec::new(),
+            weights: Vec::new(),
+            sigma_m: START_SIGMA_M,
+            information: DMatrix::zeros(c, c),
+            eta: DVector::zeros(c),
+            identification: None,
+            last_suggested: None,
+        };
+        online.rebuild();
+        Ok(online)
+    }
+
+    /// Adds an accepted posture: the batch fit refreshes the weights and σ (from the fewest
+    /// postures it accepts), then Λ and η are rebuilt with them.
+    pub fn push(&mut self, posture: StaticPosture) {
+        self.postures.push(posture);
+        self.refresh();
+    }
+
+    /// Starts from postures kept from a calibration cut short.
+    pub fn extend(&mut self, postures: impl IntoIterator<Item = StaticPosture>) {
+        self.postures.extend(postures);
+        self.refresh();
+    }
+
+    fn refresh(&mut self) {
+        // the batch fit at any count it can do (with a prior: half the parameters + 1), so the
+        // live numbers are the gate's as soon as there are any
+        let early = IdentificationSettings {
+            min_postures: 1,
+            ..self.settings.clone()
+        };
+        self.identification = identify_with(
+            &self.postures,
+            self.model,
+            &early,
+            self.height_m,
+            &self.options,
+        )
+        .ok();
+        match &self.identification {
+            Some(id) => {
+                let e = &id.report.estimation;
+                self.weights = if e.posture_weights.len() == self.postures.len() {
+                    e.posture_weights.clone()
+                } else {
+                    vec![1.0; self.postures.len()]
+                };
+                self.sigma_m = e.prior_row_sigma_m.unwrap_or(self.sigma_m);
+            }
+            None => self.weights = vec![1.0; self.postures.len()],
+        }
+        self.rebuild();
+    }
+
+    fn rebuild(&mut self) {
+        let c = self.model.parameter_count();
+        let mut information = DMatrix::from_diagonal(&DVector::from_iterator(
+            c,
+            self.prior.sd_m.iter().map(|s| 1.0 / (s * s)),
+        ));
+        let mut eta = DVector::from_iterator(
+            c,
+            self.prior
+                .mean_m
+                .iter()
+                .zip(&self.prior.sd_m)
+                .map(|(m, s)| m / (s * s)),
+        );
+        let (d, y) = configuration_matrix(&self.postures, &self.model);
+        let s2 = self.sigma_m * self.sigma_m;
+        for (i, w) in self.weights.iter().enumerate() {
+            let di = d.rows(2 * i, 2);
+            let yi = y.rows(2 * i, 2);
+            information += di.transpose() * di * (w / s2);
+            eta += di.transpose() * yi * (w / s2);
+        }
+        self.information = information;
+        self.eta = eta;
+    }
+
+    pub fn postures(&self) -> &[StaticPosture] {
+        &self.postures
+    }
+
+    pub fn model(&self) -> SescModel {
+        self.model
+    }
+
+    /// The batch fit of the postures so far (None before it can be made).
+    pub fn identification(&self) -> Option<&Identification> {
+        self.identification.as_ref()
+    }
+
+    /// Λ, in 1/m².
+    pub fn information(&self) -> &DMatrix<f64> {
+        &self.information
+    }
+
+    /// The posture misfit σ the information is scaled by, m.
+    pub fn sigma_m(&self) -> f64 {
+        self.sigma_m
+    }
+
+    fn covariance(&self) -> Option<DMatrix<f64>> {
+        self.information.clone().cholesky().map(|ch| ch.inverse())
+    }
+
+    /// The estimate `Λ⁻¹·η`, m (the prior's mean before any posture).
+    pub fn estimate_m(&self) -> Option<Vec<f64>> {
+        let ch = self.information.clone().cholesky()?;
+        Some(ch.solve(&self.eta).iter().copied().collect())
+    }
+
+    /// Each parameter's posterior sd, √(Λ⁻¹)_jj, m.
+    pub fn posterior_sd_m(&self) -> Option<Vec<f64>> {
+        let cov = self.covariance()?;
+        Some(
+            (0..cov.nrows())
+                .map(|j| cov[(j, j)].max(0.0).sqrt())
+                .collect(),
+        )
+    }
+
+    /// Posterior sd / prior sd per parameter: 1 before a posture moved it.
+    pub fn sd_ratio_to_prior(&self) -> Option<Vec<f64>> {
+        let sd = self.posterior_sd_m()?;
+        Some(
+            sd.iter()
+                .zip(&self.prior.sd_m)
+                .map(|(a, b)| a / b)
+                .collect(),
+        )
+    }
+
+    pub fn prior(&self) -> &ParameterPrior {
+        &self.prior
+    }
+
+    /// The parameters' share of the predicted CoM error on postures a person holds,
+    /// √(mean over `identify::typical_poses` of tr(B·Λ⁻¹·Bᵀ)) over the horizontal rows, mm.
+    pub fn parameter_rmse_mm(&self) -> Option<f64> {
+        let cov = self.covariance()?;
+        let poses = typical_poses();
+        if poses.is_empty() {
+            return None;
+        }
+        let sum: f64 = poses
+            .iter()
+            .map(|pose| {
+                let b = self.model.regressor(pose).rows(0, 2).into_owned();
+                (&b * &cov * b.transpose()).trace()
+            })
+            .sum();
+        Some((sum / poses.len() as f64).max(0.0).sqrt() * 1000.0)
+    }
+
+    /// The predicted validation rmse of the batch fit so far, mm.
+    pub fn predicted_rmse_mm(&self) -> Option<f64> {
+        self.identification
+            .as_ref()
+            .and_then(|id| id.report.estimation.predicted_validation_rmse_mm)
+    }
+
+    /// The prompt that most increases log det Λ, never the one suggested last (the subject has
+    /// just held it). Remembered, so the next call skips it.
+    pub fn suggest(&mut self) -> Option<Suggestion> {
+        let s = self.best_prompt(self.last_suggested)?;
+        self.last_suggested = Some(s.prompt);
+        Some(s)
+    }
+
+    /// The best prompt except `skip`, without remembering it.
+    pub fn best_prompt(&self, skip: Option<usize>) -> Option<Suggestion> {
+        let base = log_det(&self.information)?;
+        let s2 = self.sigma_m * self.sigma_m;
+        (0..PROMPTS.len())
+            .filter(|&i| Some(i) != skip)
+            .filter_map(|i| {
+                let m = expected_information(&self.model, i)?;
+                let gain = log_det(&(&self.information + m / s2))? - base;
+                Some(Suggestion {
+                    prompt: i,
+                    log_det_gain: gain,
+                })
+            })
+            .max_by(|a, b| a.log_det_gain.total_cmp(&b.log_det_gain))
+    }
+
+    /// Ok when the stop rule holds: the identification's flags clean (as `identify --strict`
+    /// and the daemon's gate), every body parameter's sd ratio at most the rule's, the
+    /// predicted rmse and the parameters' share of it under theirs. Else what is lacking.
+    pub fn complete(&self, rule: &StopRule) -> Result<(), String> {
+        let Some(id) = &self.identification else {
+            return Err(format!(
+                "{} postures: too few to identify yet",
+                self.postures.len()
+            ));
+        };
+        if self.postures.len() < self.settings.min_postures {
+            return Err(format!(
+                "{} of at least {} postures",
+                self.postures.len(),
+                self.settings.min_postures
+            ));
+        }
+        let mut lacking = weak_parameters(&id.report);
+        for p in &id.report.parameters {
+            if let Some(r) = p.sd_ratio_to_prior {
+                if !p.prior_dominated && r > rule.max_sd_ratio && !is_offset(&p.name) {
+                    lacking.push(format!(
+                        "{} ({}): std {:.0} % of the prior's, above {:.0} %",
+                        p.segment,
+                        p.name,
+                        100.0 * r,
+                        100.0 * rule.max_sd_ratio
+                    ));
+                }
+            }
+        }
+        match self.predicted_rmse_mm() {
+            Some(v) if v <= rule.max_predicted_rmse_mm => {}
+            Some(v) => lacking.push(format!(
+                "predicted rmse {v:.1} mm above {:.1} mm",
+                rule.max_predicted_rmse_mm
+            )),
+            None => lacking.push("no predicted rmse".to_string()),
+        }
+        match self.parameter_rmse_mm() {
+            Some(v) if v <= rule.max_parameter_rmse_mm => {}
+            Some(v) => lacking.push(format!(
+                "the parameters' share of the error {v:.1} mm above {:.1} mm",
+                rule.max_parameter_rmse_mm
+            )),
+            None => lacking.push("no parameter uncertainty".to_string()),
+        }
+        if lacking.is_empty() {
+            Ok(())
+        } else {
+            Err(lacking.join("; "))
+        }
+    }
+}
+
+fn is_offset(name: &str) -> bool {
+    name == "ox" || name == "oy"
+}
+
+fn log_det(m: &DMatrix<f64>) -> Option<f64> {
+    let ch = m.clone().cholesky()?;
+    Some(2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>())
+}
+
+#[cfg(test)]
+mod tests;
