@@ -76,8 +76,18 @@ pub const PROMPTS: [Prompt; 17] = [
         6,
         None,
     ),
-    prompt("lean-forward", "lean the trunk forward", 7, None),
-    prompt("lean-back", "lean the trunk back", 8, None),
+    prompt(
+        "lean-forward",
+        "lean the trunk forward, arms down, forward or elbows bent",
+        7,
+        None,
+    ),
+    prompt(
+        "lean-back",
+        "lean the trunk back, arms down, forward or elbows bent",
+        8,
+        None,
+    ),
     prompt(
         "lean-left",
         "lean the trunk to the left, right arm over your head",
@@ -189,6 +199,10 @@ pub struct StopRule {
     /// most this, mm: what more postures could still remove (the rest, the posture misfit σ,
     /// they cannot).
     pub max_parameter_rmse_mm: f64,
+    /// Or, for a subject whose posture misfit alone is above the target: the parameters' share
+    /// at most this fraction of the predicted rmse (more postures would take at most
+    /// 1 − √(1 − f²) off it: 5.6 % at 0.33).
+    pub max_parameter_fraction: f64,
 }
 
 impl Default for StopRule {
@@ -199,16 +213,18 @@ impl Default for StopRule {
             max_sd_ratio: crate::identify::PRIOR_MAX_SD_RATIO,
             max_predicted_rmse_mm: 15.0,
             max_parameter_rmse_mm: 5.0,
+            max_parameter_fraction: 0.33,
         }
     }
 }
 
-/// The next posture to hold, and why.
+/// The next posture to hold.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Suggestion {
     /// Index into [`PROMPTS`].
     pub prompt: usize,
-    /// The increase of log det Λ the prompt is expected to bring.
+    /// The increase of log det Λ the prompt is expected to bring (its information, whatever
+    /// the choice was made on).
     pub log_det_gain: f64,
 }
 
@@ -413,19 +429,7 @@ impl OnlineCalibration {
     /// The parameters' share of the predicted CoM error on postures a person holds,
     /// √(mean over `identify::typical_poses` of tr(B·Λ⁻¹·Bᵀ)) over the horizontal rows, mm.
     pub fn parameter_rmse_mm(&self) -> Option<f64> {
-        let cov = self.covariance()?;
-        let poses = typical_poses();
-        if poses.is_empty() {
-            return None;
-        }
-        let sum: f64 = poses
-            .iter()
-            .map(|pose| {
-                let b = self.model.regressor(pose).rows(0, 2).into_owned();
-                (&b * &cov * b.transpose()).trace()
-            })
-            .sum();
-        Some((sum / poses.len() as f64).max(0.0).sqrt() * 1000.0)
+        parameter_rmse_mm(&self.model, &self.covariance()?)
     }
 
     /// The predicted validation rmse of the batch fit so far, mm.
@@ -435,29 +439,61 @@ impl OnlineCalibration {
             .and_then(|id| id.report.estimation.predicted_validation_rmse_mm)
     }
 
-    /// The prompt that most increases log det Λ, never the one suggested last (the subject has
-    /// just held it). Remembered, so the next call skips it.
-    pub fn suggest(&mut self) -> Option<Suggestion> {
-        let s = self.best_prompt(self.last_suggested)?;
+    /// The prompt expected to help the stop rule most, never the one suggested last (the
+    /// subject has just held it); remembered, so the next call skips it.
+    pub fn suggest(&mut self, rule: &StopRule) -> Option<Suggestion> {
+        let s = self.best_prompt(rule, self.last_suggested)?;
         self.last_suggested = Some(s.prompt);
         Some(s)
     }
 
-    /// The best prompt except `skip`, without remembering it.
-    pub fn best_prompt(&self, skip: Option<usize>) -> Option<Suggestion> {
+    /// The best prompt except `skip`, without remembering it. While some body parameter's sd
+    /// ratio is above the rule's limit: the prompt that brings the largest of those ratios
+    /// lowest (the flag the gate tests); then the one that brings the parameters' share of the
+    /// predicted error lowest (the average CoM variance over held postures, I-optimal). Each
+    /// prompt's effect is Λ + E[BᵀB]/σ² inverted (9 × 9, 17 prompts: cheap).
+    pub fn best_prompt(&self, rule: &StopRule, skip: Option<usize>) -> Option<Suggestion> {
         let base = log_det(&self.information)?;
         let s2 = self.sigma_m * self.sigma_m;
+        let body: Vec<usize> = self
+            .model
+            .parameters()
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| !is_offset(p.name))
+            .map(|(j, _)| j)
+            .collect();
+        let ratios = self.sd_ratio_to_prior()?;
+        let flagged: Vec<usize> = body
+            .iter()
+            .copied()
+            .filter(|&j| ratios[j] > rule.max_sd_ratio)
+            .collect();
         (0..PROMPTS.len())
             .filter(|&i| Some(i) != skip)
             .filter_map(|i| {
                 let m = expected_information(&self.model, i)?;
-                let gain = log_det(&(&self.information + m / s2))? - base;
-                Some(Suggestion {
-                    prompt: i,
-                    log_det_gain: gain,
-                })
+                let after = &self.information + m / s2;
+                let gain = log_det(&after)? - base;
+                let cov = after.cholesky()?.inverse();
+                let score = if flagged.is_empty() {
+                    parameter_rmse_mm(&self.model, &cov)?
+                } else {
+                    flagged
+                        .iter()
+                        .map(|&j| cov[(j, j)].max(0.0).sqrt() / self.prior.sd_m[j])
+                        .fold(0.0, f64::max)
+                };
+                Some((
+                    score,
+                    Suggestion {
+                        prompt: i,
+                        log_det_gain: gain,
+                    },
+                ))
             })
-            .max_by(|a, b| a.log_det_gain.total_cmp(&b.log_det_gain))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, s)| s)
     }
 
     /// Ok when the stop rule holds: the identification's flags clean (as `identify --strict`
@@ -491,21 +527,19 @@ impl OnlineCalibration {
                 }
             }
         }
-        match self.predicted_rmse_mm() {
-            Some(v) if v <= rule.max_predicted_rmse_mm => {}
-            Some(v) => lacking.push(format!(
-                "predicted rmse {v:.1} mm above {:.1} mm",
-                rule.max_predicted_rmse_mm
+        match (self.predicted_rmse_mm(), self.parameter_rmse_mm()) {
+            (Some(total), Some(share))
+                if (total <= rule.max_predicted_rmse_mm && share <= rule.max_parameter_rmse_mm)
+                    || share <= rule.max_parameter_fraction * total => {}
+            (Some(total), Some(share)) => lacking.push(format!(
+                "predicted rmse {total:.1} mm, of which the parameters' uncertainty {share:.1} mm: \
+                 more postures would still lower it (complete at ≤ {:.0} mm with ≤ {:.0} mm from \
+                 the parameters, or ≤ {:.0} % of it)",
+                rule.max_predicted_rmse_mm,
+                rule.max_parameter_rmse_mm,
+                100.0 * rule.max_parameter_fraction
             )),
-            None => lacking.push("no predicted rmse".to_string()),
-        }
-        match self.parameter_rmse_mm() {
-            Some(v) if v <= rule.max_parameter_rmse_mm => {}
-            Some(v) => lacking.push(format!(
-                "the parameters' share of the error {v:.1} mm above {:.1} mm",
-                rule.max_parameter_rmse_mm
-            )),
-            None => lacking.push("no parameter uncertainty".to_string()),
+            _ => lacking.push("no predicted rmse yet".to_string()),
         }
         if lacking.is_empty() {
             Ok(())
@@ -513,6 +547,21 @@ impl OnlineCalibration {
             Err(lacking.join("; "))
         }
     }
+}
+
+fn parameter_rmse_mm(model: &SescModel, cov: &DMatrix<f64>) -> Option<f64> {
+    let poses = typical_poses();
+    if poses.is_empty() {
+        return None;
+    }
+    let sum: f64 = poses
+        .iter()
+        .map(|pose| {
+            let b = model.regressor(pose).rows(0, 2).into_owned();
+            (&b * cov * b.transpose()).trace()
+        })
+        .sum();
+    Some((sum / poses.len() as f64).max(0.0).sqrt() * 1000.0)
 }
 
 fn is_offset(name: &str) -> bool {

@@ -106,8 +106,21 @@ pub struct SegmentQuality {
     /// Spread of the segment's horizontal direction over the accepted postures (0: never moved,
     /// ~1: moved through large angles).
     pub excitation: f64,
-    /// κ of the parameter once an identification is possible (None before).
+    /// κ of the parameter once an identification is possible (None before): of the fit the
+    /// gate tests (with `map-robust`, the prior fit's, where κ is not the flag; see
+    /// `sd_ratio_to_prior`).
     pub kappa: Option<f64>,
+    /// The fit with a prior (`map-robust`): the parameter's posterior std at the fit's posture
+    /// misfit, m (absent with the paper's estimator and from daemons before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub posterior_sd_m: Option<f64>,
+    /// The prior's std, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior_sd_m: Option<f64>,
+    /// Posterior std / prior std: 1 while the postures have taught nothing about it; the gate
+    /// wants every body parameter at most `identification.prior_max_sd_ratio`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sd_ratio_to_prior: Option<f64>,
 }
 
 /// A static posture's mean pose in the board frame: the SESC's own quantities (docs/body.md),
@@ -207,8 +220,19 @@ pub enum ServerMessage {
         target: usize,
         condition_number: Option<f64>,
         segments: Vec<SegmentQuality>,
-        /// What the subject should do next ("move your forearms: reach forward").
+        /// What the subject should do next ("raise both arms forward").
         suggestion: Option<String>,
+        /// The rms CoM error the fit so far predicts on postures it has not seen, mm
+        /// (`map-robust`; absent before a fit and from daemons before it).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        predicted_rmse_mm: Option<f64>,
+        /// The parameters' uncertainty's share of that prediction, mm: what more postures can
+        /// still remove.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        parameter_rmse_mm: Option<f64>,
+        /// The stop rule holds: the calibration is complete (the gate passes).
+        #[serde(default)]
+        complete: bool,
     },
     /// Stream `raw`: one source sample, as it would be recorded.
     Raw {

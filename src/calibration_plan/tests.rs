@@ -123,8 +123,8 @@ fn before_any_posture_the_estimate_is_the_prior() {
 fn with_the_arms_never_raised_an_arm_posture_is_suggested() {
     let mut on = online();
     on.extend(postures(1, true));
-    let s = on.suggest().unwrap();
-    // the prompt's postures raise the upper arms well away from hanging straight down
+    let s = on.suggest(&StopRule::default()).unwrap();
+    // the prompt's postures move the upper arms away from hanging straight down
     let raised = prompt_poses()[s.prompt]
         .iter()
         .map(|q| {
@@ -134,30 +134,30 @@ fn with_the_arms_never_raised_an_arm_posture_is_suggested() {
         .sum::<f64>()
         / DRAWS_PER_PROMPT as f64;
     assert!(
-        raised > 0.5,
+        raised > 0.2,
         "suggested {} ({}): arms raised {raised:.2}",
         PROMPTS[s.prompt].key,
         s.words()
     );
     assert!(s.words().contains("arm"), "{}", s.words());
-    // a prompt that leaves the arms down adds less
-    let lean = PROMPTS.iter().position(|p| p.key == "lean-back").unwrap();
+    // it brings the arms' sd ratios lower than a prompt that leaves the arms down
     let s2 = on.sigma_m().powi(2);
-    let gain = |i: usize| {
-        log_det(&(on.information() + expected_information(&model(), i).unwrap() / s2)).unwrap()
-            - log_det(on.information()).unwrap()
+    let worst_arm_ratio = |key: &str| {
+        let i = PROMPTS.iter().position(|p| p.key == key).unwrap();
+        let after = on.information() + expected_information(&model(), i).unwrap() / s2;
+        let cov = after.cholesky().unwrap().inverse();
+        [3, 4]
+            .map(|j| cov[(j, j)].sqrt() / on.prior().sd_m[j])
+            .into_iter()
+            .fold(0.0, f64::max)
     };
-    assert!(
-        gain(lean) < s.log_det_gain,
-        "{} vs {}",
-        gain(lean),
-        s.log_det_gain
-    );
-    assert!((gain(s.prompt) - s.log_det_gain).abs() < 1e-9);
+    let chosen = worst_arm_ratio(PROMPTS[s.prompt].key);
+    assert!(chosen < worst_arm_ratio("lean-back"), "{chosen}");
+    assert!(chosen < 0.98, "{chosen}");
     // the same prompt is not asked twice in a row
-    let next = on.suggest().unwrap();
+    let next = on.suggest(&StopRule::default()).unwrap();
     assert_ne!(next.prompt, s.prompt);
-    assert!(next.log_det_gain > 0.0 && next.log_det_gain <= s.log_det_gain + 1e-12);
+    assert!(next.log_det_gain > 0.0);
 }
 
 #[test]

@@ -7,6 +7,7 @@
 
 use crate::analysis::Tick;
 use crate::body::SescModel;
+use crate::calibration_plan::{OnlineCalibration, StopRule, PROMPTS};
 use crate::daemon::status::{MachineStatus, SessionTotals};
 use crate::identify::{
     configuration_matrix, identify_with, lacking_excitation, solve_least_squares, EstimationMethod,
@@ -65,6 +66,9 @@ pub struct CalibrationSettings {
     /// identification.prior_max_sd_ratio and prior_max_relative_std_percent on every body
     /// parameter) or "paper" (plain least squares, the κ gate above).
     pub estimator: EstimationMethod,
+    /// With "map-robust": when the calibration is complete, beyond those flags (the predicted
+    /// rmse and the parameters' share of it; docs/accuracy.md, "Calibration in 90 seconds").
+    pub stop_rule: StopRule,
 }
 
 impl Default for CalibrationSettings {
@@ -79,6 +83,7 @@ impl Default for CalibrationSettings {
             gate_max_condition_number: 30.0,
             gate_max_kappa: 30.0,
             estimator: EstimationMethod::MapRobust,
+            stop_rule: StopRule::default(),
         }
     }
 }
@@ -126,6 +131,8 @@ struct Calibration {
     started_t: f64,
     postures: Vec<StaticPosture>,
     detector: StaticPostureDetector,
+    /// The prompt suggested last (`calibration_plan::PROMPTS`), not suggested again next.
+    last_prompt: Option<usize>,
 }
 
 /// The running totals of a session, for its summary.
@@ -199,6 +206,9 @@ fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings
             segment: info.segment.to_string(),
             excitation: exc[j],
             kappa: ls.as_ref().map(|l| l.kappa[j]).filter(|k| k.is_finite()),
+            posterior_sd_m: None,
+            prior_sd_m: None,
+            sd_ratio_to_prior: None,
         })
         .collect();
     let body_parts = || segments.iter().filter(|s| !s.parameter.starts_with('o'));
@@ -235,7 +245,78 @@ fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings
             .filter(|c| c.is_finite()),
         segments,
         suggestion: Some(suggestion),
+        predicted_rmse_mm: None,
+        parameter_rmse_mm: None,
+        complete: false,
     }
+}
+
+/// What a map-robust calibration tells the subject and its gate, from the online fit
+/// (`calibration_plan`): per body parameter the posterior std and its ratio to the prior's,
+/// the predicted rmse, the next posture chosen for what it adds, and whether the stop rule
+/// holds (then the identification to store). None without a prior (no segments measured yet,
+/// or the paper's estimator): the paper's feedback and gate apply.
+fn planned_feedback(
+    t: f64,
+    postures: &[StaticPosture],
+    cs: &CalibrationSettings,
+    id_settings: &IdentificationSettings,
+    body: Option<&BodyMeasurements>,
+    height_m: Option<f64>,
+    last_prompt: Option<usize>,
+) -> Option<(ServerMessage, Option<usize>, Result<Identification, String>)> {
+    let model = cs.estimator.model(cs.model);
+    let options = crate::profile::estimation_options(cs.estimator, &model, body, height_m);
+    options.prior.as_ref()?;
+    let mut online = OnlineCalibration::new(model, options, id_settings.clone(), height_m).ok()?;
+    online.extend(postures.iter().cloned());
+    let gate = online.complete(&cs.stop_rule).and_then(|()| {
+        online
+            .identification()
+            .cloned()
+            .ok_or_else(|| "no identification".to_string())
+    });
+    let exc = excitation(postures, &model);
+    let sd = online.posterior_sd_m();
+    let ratios = online.sd_ratio_to_prior();
+    let report = online.identification().map(|id| &id.report);
+    // the board's offsets are not segments: the subject cannot move them
+    let segments = model
+        .parameters()
+        .iter()
+        .enumerate()
+        .filter(|(_, p)| p.name != "ox" && p.name != "oy")
+        .map(|(j, info)| SegmentQuality {
+            parameter: info.name.to_string(),
+            segment: info.segment.to_string(),
+            excitation: exc[j],
+            kappa: report.and_then(|r| r.parameters[j].kappa),
+            posterior_sd_m: sd.as_ref().map(|v| v[j]),
+            prior_sd_m: Some(online.prior().sd_m[j]),
+            sd_ratio_to_prior: ratios.as_ref().map(|v| v[j]),
+        })
+        .collect();
+    let complete = gate.is_ok();
+    let next = (!complete)
+        .then(|| online.best_prompt(&cs.stop_rule, last_prompt))
+        .flatten();
+    let suggestion = match (&next, complete) {
+        (_, true) => "calibration complete".to_string(),
+        (Some(s), _) => PROMPTS[s.prompt].words.to_string(),
+        (None, _) => "hold a new, different posture still".to_string(),
+    };
+    let message = ServerMessage::Quality {
+        t,
+        accepted: postures.len(),
+        target: cs.target_postures,
+        condition_number: report.map(|r| r.condition_number).filter(|c| c.is_finite()),
+        segments,
+        suggestion: Some(suggestion),
+        predicted_rmse_mm: online.predicted_rmse_mm(),
+        parameter_rmse_mm: online.parameter_rmse_mm(),
+        complete,
+    };
+    Some((message, next.map(|s| s.prompt), gate))
 }
 
 /// The identification from these postures, if it passes the quality gate (with a prior:
@@ -441,6 +522,7 @@ impl StateMachine {
             started_t: t,
             postures,
             detector: StaticPostureDetector::new(&self.settings.static_posture, self.rate_hz),
+            last_prompt: None,
         });
         effects.push(Effect::CalibrationStarted { resumed });
         let target = self.calibration_settings.target_postures;
@@ -593,36 +675,55 @@ subject is selected",
         let Some(accepted) = self.accept_posture(tick, &cs, effects) else {
             return;
         };
-        let Some(cal) = self.calibration.as_ref() else {
-            return;
-        };
-        effects.push(Effect::Publish(quality_feedback(
-            tick.t,
-            &cal.postures,
-            &cs,
-        )));
-        if accepted < cs.min_postures {
-            return;
-        }
         let id_settings = IdentificationSettings {
             min_postures: cs.min_postures,
             max_condition_number: cs.gate_max_condition_number,
             ..self.settings.identification.clone()
         };
-        match quality_gate(
+        let Some(cal) = self.calibration.as_mut() else {
+            return;
+        };
+        let height_m = self.subject_info.height_m;
+        let gate = match planned_feedback(
+            tick.t,
             &cal.postures,
             &cs,
             &id_settings,
             self.body.as_ref(),
-            self.subject_info.height_m,
+            height_m,
+            cal.last_prompt,
         ) {
-            Ok(id) => self.identified(tick.t, &id, accepted, effects),
-            Err(why) if accepted >= cs.max_postures => self.give_up(
+            Some((message, prompt, gate)) => {
+                effects.push(Effect::Publish(message));
+                cal.last_prompt = prompt;
+                (accepted >= cs.min_postures).then_some(gate)
+            }
+            None => {
+                effects.push(Effect::Publish(quality_feedback(
+                    tick.t,
+                    &cal.postures,
+                    &cs,
+                )));
+                (accepted >= cs.min_postures).then(|| {
+                    quality_gate(
+                        &cal.postures,
+                        &cs,
+                        &id_settings,
+                        self.body.as_ref(),
+                        height_m,
+                    )
+                })
+            }
+        };
+        match gate {
+            None => {}
+            Some(Ok(id)) => self.identified(tick.t, &id, accepted, effects),
+            Some(Err(why)) if accepted >= cs.max_postures => self.give_up(
                 tick.t,
                 format!("{accepted} postures, the quality gate still fails: {why}"),
                 effects,
             ),
-            Err(why) => tracing::debug!("calibration goes on ({accepted} postures): {why}"),
+            Some(Err(why)) => tracing::debug!("calibration goes on ({accepted} postures): {why}"),
         }
     }
 

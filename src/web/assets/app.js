@@ -682,6 +682,8 @@ const LIMBS = [
 ];
 // κ above identification.kappa_flag (10 by default) is flagged "poorly identified"
 const KAPPA_IDENTIFIED = 10;
+// identification.prior_max_sd_ratio's default
+const PRIOR_MAX_SD_RATIO = 0.98;
 const EXCITED = 0.2;
 const LIMB_COLOURS = { grey: "#999999", amber: "#E69F00", green: "#009E73" };
 
@@ -700,7 +702,9 @@ function limbColour(family) {
   if (!q) return "grey";
   const segs = q.segments.filter((s) => matches(s.parameter));
   if (!segs.length) return "grey";
-  const rank = (s) => (s.kappa !== null && s.kappa < KAPPA_IDENTIFIED ? 2 : s.excitation >= EXCITED ? 1 : 0);
+  // a prior fit (map-robust) says how much the postures taught by the sd ratio, not κ
+  const taught = (s) => (s.sd_ratio_to_prior != null ? s.sd_ratio_to_prior <= PRIOR_MAX_SD_RATIO : s.kappa !== null && s.kappa < KAPPA_IDENTIFIED);
+  const rank = (s) => (taught(s) ? 2 : s.excitation >= EXCITED ? 1 : 0);
   return ["grey", "amber", "green"][Math.min(...segs.map(rank))];
 }
 

@@ -1,0 +1,356 @@
+//! Calibration in 90 seconds (issue 13; docs/accuracy.md): a simulated subject who holds the
+//! posture `sesc::calibration_plan` suggests each time, against today's sequence (the
+//! simulator's shuffled rounds of its 14 categories), on the same subject, feet, noise and
+//! seed.
+//!
+//! For every subject: the planned calibration is simulated again at each step with the
+//! postures asked for so far (quiet standing first), through sesc's offline signal path and
+//! static-posture detector, the postures found fed to `OnlineCalibration`; it stops when the
+//! stop rule holds (or at 40 postures). Today's sequence is one 40-posture session, its
+//! postures fed in order, with today's gate (20 postures, then the prior fit's flags) and with
+//! the new stop rule. Each fit is validated on a second session of the same subject (seed +
+//! 100 000, 40 postures of the library) it never saw: rms distance of the CoM projection to
+//! the mean CoP.
+//!
+//! ```text
+//! cargo run --release --example calibration_plan -- [--set tuning|fresh] [--per-subject]
+//! ```
+
+use sesc::analysis::process_records;
+use sesc::body::{ModelKind, SescModel};
+use sesc::calibration_plan::{OnlineCalibration, StopRule, PROMPTS};
+use sesc::identify::{weak_parameters, EstimationMethod};
+use sesc::literature::BodyMeasurements;
+use sesc::posture::{find_static_postures, StaticPosture};
+use sesc::settings::AnalysisSettings;
+use sesc::simulate::{simulate, NoiseConfig, PostureRequest, SimulationConfig, Truth};
+use sesc::validate::validate;
+
+/// Every choice of the stop rule was made on these.
+const TUNING: [u64; 8] = [1, 2, 3, 4, 5, 6, 2001, 2002];
+/// Run once the rule was chosen, to report.
+const FRESH: [u64; 10] = [3051, 3052, 3053, 3054, 3055, 3056, 3057, 3058, 3059, 3060];
+const MAX_POSTURES: usize = 40;
+/// Today's gate: identification first tried at `calibration.min_postures`.
+const TODAY_MIN_POSTURES: usize = 20;
+/// The daemon measures the segments on its first 150 skeleton ticks.
+const BODY_TICKS: usize = 150;
+
+struct Session {
+    postures: Vec<StaticPosture>,
+    body: Option<BodyMeasurements>,
+    truth: Truth,
+    height_m: Option<f64>,
+}
+
+fn session(
+    subject: u64,
+    seed: u64,
+    requests: Option<Vec<PostureRequest>>,
+    settings: &AnalysisSettings,
+) -> Session {
+    let mut c = SimulationConfig::new(seed);
+    c.subject_seed = subject;
+    c.noise = NoiseConfig::kinect();
+    if let Some(r) = requests {
+        c.postures = 1 + r.len();
+        c.requests = Some(r);
+    }
+    let s = simulate(&c).expect("simulation");
+    let p = process_records(
+        "sim",
+        s.header.clone(),
+        s.records.iter().cloned().map(Ok),
+        &settings.signal,
+        settings.camera.pose_in_board,
+    )
+    .expect("processing");
+    let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
+    let body = BodyMeasurements::from_skeletons(
+        p.ticks
+            .iter()
+            .filter(|t| t.pose.is_some())
+            .take(BODY_TICKS)
+            .map(|t| &t.joints),
+    );
+    // the session ends standing still after its last hold: a posture the subject would not
+    // have held yet, so it is left out
+    let last_end = s.truth.postures.last().map_or(f64::INFINITY, |h| h.t_end);
+    let postures = d
+        .postures
+        .into_iter()
+        .filter(|q| 0.5 * (q.t_start + q.t_end) <= last_end + 0.5)
+        .collect();
+    Session {
+        postures,
+        body,
+        truth: s.truth,
+        height_m: s.header.subject.height_m,
+    }
+}
+
+fn online(s: &Session, settings: &AnalysisSettings) -> OnlineCalibration {
+    let model = EstimationMethod::MapRobust.model(SescModel::new(ModelKind::Reduced, false));
+    let options = sesc::profile::estimation_options(
+        EstimationMethod::MapRobust,
+        &model,
+        s.body.as_ref(),
+        s.height_m,
+    );
+    OnlineCalibration::new(model, options, settings.identification.clone(), s.height_m)
+        .expect("a prior from the measured segments")
+}
+
+/// Where a calibration stopped: postures, seconds from stepping on to the end of the last
+/// posture used, and the validation rmse of the fit there (None: it never stopped).
+#[derive(Clone, Copy, Default)]
+struct Stop {
+    postures: usize,
+    seconds: f64,
+    rmse_mm: Option<f64>,
+    stopped: bool,
+}
+
+fn validation_rmse(cal: &OnlineCalibration, validation: &[StaticPosture]) -> Option<f64> {
+    let id = cal.identification()?;
+    let model = cal.model();
+    Some(
+        validate("sesc", validation, |pose| {
+            model.centre_of_mass(pose, &id.parameters_m)
+        })
+        .rmse_mm,
+    )
+}
+
+fn stop_here(cal: &OnlineCalibration, truth: &Truth, validation: &[StaticPosture]) -> Stop {
+    let last = cal.postures().last();
+    Stop {
+        postures: cal.postures().len(),
+        seconds: last.map_or(0.0, |p| p.t_end - truth.subject_on_s),
+        rmse_mm: validation_rmse(cal, validation),
+        stopped: true,
+    }
+}
+
+struct SubjectResult {
+    subject: u64,
+    today: Stop,
+    random_rule: Stop,
+    planned: Stop,
+    random_12_mm: Option<f64>,
+    planned_12_mm: Option<f64>,
+    random_40_mm: Option<f64>,
+    planned_keys: Vec<&'static str>,
+}
+
+fn run_subject(
+    subject: u64,
+    rule: &StopRule,
+    settings: &AnalysisSettings,
+    debug: bool,
+) -> SubjectResult {
+    let validation = session(subject, subject + 100_000, None, settings).postures;
+
+    // today's sequence: one session, its postures in order
+    let random = session(subject, subject, None, settings);
+    let mut cal = online(&random, settings);
+    let (mut today, mut random_rule) = (Stop::default(), Stop::default());
+    let mut random_12_mm = None;
+    for p in random.postures.iter().take(MAX_POSTURES) {
+        cal.push(p.clone());
+        let n = cal.postures().len();
+        if n == 12 {
+            random_12_mm = validation_rmse(&cal, &validation);
+        }
+        let flags_clean = cal
+            .identification()
+            .is_some_and(|id| weak_parameters(&id.report).is_empty());
+        if !today.stopped && n >= TODAY_MIN_POSTURES && flags_clean {
+            today = stop_here(&cal, &random.truth, &validation);
+        }
+        if !random_rule.stopped && cal.complete(rule).is_ok() {
+            random_rule = stop_here(&cal, &random.truth, &validation);
+        }
+    }
+    let random_40_mm = validation_rmse(&cal, &validation);
+    for s in [&mut today, &mut random_rule] {
+        if !s.stopped {
+            *s = Stop {
+                stopped: false,
+                ..stop_here(&cal, &random.truth, &validation)
+            };
+        }
+    }
+
+    // planned: each step the session again with the postures asked for so far
+    let mut requests: Vec<PostureRequest> = Vec::new();
+    let mut keys = Vec::new();
+    let mut last_prompt = None;
+    let mut planned_12_mm = None;
+    let mut stop: Option<Stop> = None;
+    let planned = loop {
+        let s = session(subject, subject, Some(requests.clone()), settings);
+        let mut cal = online(&s, settings);
+        cal.extend(s.postures.iter().cloned());
+        let n = cal.postures().len();
+        if n >= 12 && planned_12_mm.is_none() {
+            planned_12_mm = validation_rmse(&cal, &validation);
+        }
+        let done = cal.complete(rule);
+        if debug {
+            eprintln!(
+                "  {subject} step {} ({n} postures): predicted {:?} parameter share {:?}: {}",
+                requests.len(),
+                cal.predicted_rmse_mm().map(|v| (v * 10.0).round() / 10.0),
+                cal.parameter_rmse_mm().map(|v| (v * 10.0).round() / 10.0),
+                done.as_ref().err().map_or("complete", |w| w.as_str())
+            );
+        }
+        // go on past the stop to 12 postures, for the fixed-count comparison only
+        if done.is_ok() && stop.is_none() {
+            stop = Some(stop_here(&cal, &s.truth, &validation));
+        }
+        if let Some(found) = stop.filter(|_| planned_12_mm.is_some()) {
+            break found;
+        }
+        let unstopped = || Stop {
+            stopped: false,
+            ..stop_here(&cal, &s.truth, &validation)
+        };
+        if requests.len() + 1 >= MAX_POSTURES {
+            break stop.unwrap_or_else(unstopped);
+        }
+        let Some(next) = cal.best_prompt(rule, last_prompt) else {
+            break stop.unwrap_or_else(unstopped);
+        };
+        last_prompt = Some(next.prompt);
+        requests.push(PROMPTS[next.prompt].request);
+        keys.push(PROMPTS[next.prompt].key);
+    };
+    SubjectResult {
+        subject,
+        today,
+        random_rule,
+        planned,
+        random_12_mm,
+        planned_12_mm,
+        random_40_mm,
+        planned_keys: keys,
+    }
+}
+
+fn mean_sd(v: &[f64]) -> String {
+    if v.is_empty() {
+        return "–".to_string();
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    format!("{m:.1} ± {sd:.1}")
+}
+
+fn cell(s: &Stop) -> String {
+    format!(
+        "{}{} / {:.0} s / {}",
+        s.postures,
+        if s.stopped { "" } else { " (not stopped)" },
+        s.seconds,
+        s.rmse_mm.map_or("–".to_string(), |v| format!("{v:.1} mm"))
+    )
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let value = |flag: &str| {
+        args.iter()
+            .position(|a| a == flag)
+            .and_then(|i| args.get(i + 1))
+            .cloned()
+    };
+    let set = value("--set").unwrap_or_else(|| "fresh".to_string());
+    let subjects: &[u64] = match set.as_str() {
+        "tuning" => &TUNING,
+        "fresh" => &FRESH,
+        other => {
+            eprintln!("calibration_plan: --set {other}: expected tuning or fresh");
+            std::process::exit(2);
+        }
+    };
+    let per_subject = args.iter().any(|a| a == "--per-subject");
+    let debug = std::env::var_os("PLAN_DEBUG").is_some();
+    let settings = AnalysisSettings::default();
+    let rule = StopRule::default();
+    println!(
+        "set {set} ({} subjects), kinect() errors; stop rule: sd ratio ≤ {}, predicted rmse ≤ {} mm with the parameters' share ≤ {} mm, or that share ≤ {} of it",
+        subjects.len(),
+        rule.max_sd_ratio,
+        rule.max_predicted_rmse_mm,
+        rule.max_parameter_rmse_mm,
+        rule.max_parameter_fraction
+    );
+    let mut results = Vec::new();
+    for &subject in subjects {
+        let r = run_subject(subject, &rule, &settings, debug);
+        if debug {
+            eprintln!("{} done", r.subject);
+        }
+        if per_subject {
+            println!(
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                r.subject,
+                cell(&r.today),
+                cell(&r.random_rule),
+                cell(&r.planned),
+                r.random_12_mm.map_or("–".into(), |v| format!("{v:.1}")),
+                r.planned_12_mm.map_or("–".into(), |v| format!("{v:.1}")),
+                r.random_40_mm.map_or("–".into(), |v| format!("{v:.1}")),
+            );
+            println!("    planned: {}", r.planned_keys.join(", "));
+        }
+        results.push(r);
+    }
+    let column = |f: &dyn Fn(&SubjectResult) -> Stop| {
+        let stops: Vec<Stop> = results.iter().map(f).collect();
+        let postures: Vec<f64> = stops.iter().map(|s| s.postures as f64).collect();
+        let seconds: Vec<f64> = stops.iter().map(|s| s.seconds).collect();
+        let rmse: Vec<f64> = stops.iter().filter_map(|s| s.rmse_mm).collect();
+        let stopped = stops.iter().filter(|s| s.stopped).count();
+        let under15 = rmse.iter().filter(|v| **v <= 15.0).count();
+        let under12 = rmse.iter().filter(|v| **v <= 12.0).count();
+        (
+            mean_sd(&postures),
+            mean_sd(&seconds),
+            mean_sd(&rmse),
+            format!("{stopped}/{}", stops.len()),
+            format!("{under15}/{} / {under12}/{}", rmse.len(), rmse.len()),
+        )
+    };
+    println!("\n| | postures | seconds | validation rmse mm | stopped | ≤ 15 / ≤ 12 mm |");
+    println!("|---|---|---|---|---|---|");
+    for (name, f) in [
+        (
+            "today: random sequence, gate at ≥ 20",
+            &(|r: &SubjectResult| r.today) as &dyn Fn(&SubjectResult) -> Stop,
+        ),
+        ("random sequence, new stop rule", &|r: &SubjectResult| {
+            r.random_rule
+        }),
+        ("suggested postures, new stop rule", &|r: &SubjectResult| {
+            r.planned
+        }),
+    ] {
+        let (p, s, e, st, u) = column(f);
+        println!("| {name} | {p} | {s} | {e} | {st} | {u} |");
+    }
+    let fixed = |f: &dyn Fn(&SubjectResult) -> Option<f64>| {
+        let v: Vec<f64> = results.iter().filter_map(f).collect();
+        let under = v.iter().filter(|x| **x <= 15.0).count();
+        format!("{} ({under}/{} ≤ 15 mm)", mean_sd(&v), v.len())
+    };
+    println!(
+        "\nat 12 postures: random {}; suggested {}; random at 40: {}",
+        fixed(&|r| r.random_12_mm),
+        fixed(&|r| r.planned_12_mm),
+        fixed(&|r| r.random_40_mm)
+    );
+}
