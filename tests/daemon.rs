@@ -140,6 +140,18 @@ fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profi
     assert!(postures >= 20, "{postures} postures");
     let quality = seen.iter().rfind(|m| m["type"] == "quality").unwrap();
     assert_eq!(quality["segments"].as_array().unwrap().len(), 7);
+    // the map-robust fit the gate passed: complete, its predicted rmse, every body parameter's
+    // sd against its prior's
+    assert_eq!(quality["complete"], true, "{quality}");
+    assert_eq!(quality["suggestion"], "calibration complete", "{quality}");
+    assert!(
+        quality["predicted_rmse_mm"].as_f64().unwrap() > 0.0,
+        "{quality}"
+    );
+    for s in quality["segments"].as_array().unwrap() {
+        let r = s["sd_ratio_to_prior"].as_f64().unwrap();
+        assert!(r > 0.0 && r <= 0.98, "{s}");
+    }
     let (status, _) = client.request(json!({"cmd": "status"}));
     assert_eq!(status["result"]["has_profile"], true);
     daemon.signal("TERM");

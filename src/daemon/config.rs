@@ -427,6 +427,32 @@ impl DaemonConfig {
                 ),
             ));
         }
+        let rule = &c.stop_rule;
+        for (key, v, max) in [
+            ("calibration.stop_rule.max_sd_ratio", rule.max_sd_ratio, 1.0),
+            (
+                "calibration.stop_rule.max_predicted_rmse_mm",
+                rule.max_predicted_rmse_mm,
+                f64::INFINITY,
+            ),
+            (
+                "calibration.stop_rule.max_parameter_rmse_mm",
+                rule.max_parameter_rmse_mm,
+                f64::INFINITY,
+            ),
+            (
+                "calibration.stop_rule.max_parameter_fraction",
+                rule.max_parameter_fraction,
+                1.0,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(ConfigError::invalid(
+                    key,
+                    format!("{key} must be positive and finite, at most {max}, got {v}"),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -538,6 +564,24 @@ mod tests {
             .replace("# translation_m =", "translation_m =");
         let c = DaemonConfig::from_toml(&uncommented, "uncommented").unwrap();
         assert!(c.camera.pose_in_board.is_some());
+    }
+
+    #[test]
+    fn a_stop_rule_that_could_never_hold_is_refused_by_key() {
+        let e = DaemonConfig::from_toml(
+            "[calibration.stop_rule]\nmax_parameter_fraction = 0.0\n",
+            "s.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("calibration.stop_rule.max_parameter_fraction"),
+            "{e}"
+        );
+        let e = DaemonConfig::from_toml("[calibration.stop_rule]\nmax_sd_ratio = 1.5\n", "s.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("calibration.stop_rule.max_sd_ratio"), "{e}");
     }
 
     #[test]
