@@ -228,3 +228,56 @@ fn blending_is_continuous_and_ends_on_the_postures() {
         }
     }
 }
+
+#[test]
+fn requested_postures_are_held_in_order_and_a_wrong_count_is_refused() {
+    let body = Body::generate(4);
+    let feet = Feet::sample(&mut stream_rng(4, 99), &body);
+    let asked = [
+        PostureRequest {
+            category: 9,
+            side: Some(super::Side::Left),
+        },
+        PostureRequest {
+            category: 12,
+            side: None,
+        },
+        PostureRequest {
+            category: 10,
+            side: Some(super::Side::Right),
+        },
+    ];
+    let lib = library_of(&mut stream_rng(4, 98), 4, Some(&asked), &body, &feet).unwrap();
+    let labels: Vec<&str> = lib.iter().map(|(s, _)| s.label.as_str()).collect();
+    assert!(labels[0].starts_with("standing"), "{labels:?}");
+    assert!(labels[1].starts_with("trunk lean left"), "{labels:?}");
+    assert!(
+        labels[2].starts_with("single-leg stance on left"),
+        "{labels:?}"
+    );
+    assert!(labels[3].starts_with("trunk twist right"), "{labels:?}");
+    // without requests the library is what it always was
+    let plain = library(&mut stream_rng(4, 98), 6, &body, &feet).unwrap();
+    let same = library_of(&mut stream_rng(4, 98), 6, None, &body, &feet).unwrap();
+    assert_eq!(plain.len(), same.len());
+    for (a, b) in plain.iter().zip(&same) {
+        assert_eq!(a.0, b.0);
+    }
+    let mut config = super::SimulationConfig::new(1);
+    config.requests = Some(asked.to_vec());
+    let e = super::simulate(&config).unwrap_err().to_string();
+    assert!(e.contains("requests") && e.contains("postures = 40"), "{e}");
+    config.postures = 4;
+    config.requests = Some(vec![
+        PostureRequest {
+            category: 15,
+            side: None,
+        };
+        3
+    ]);
+    let e = super::simulate(&config).unwrap_err().to_string();
+    assert!(
+        e.contains("requests[0]") && e.contains("category 15"),
+        "{e}"
+    );
+}
