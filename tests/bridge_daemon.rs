@@ -157,8 +157,8 @@ impl BridgeDaemon {
             log,
         };
         let deadline = Instant::now() + Duration::from_secs(60);
-        // the sources are built (the emulated board's session simulated) before the server
-        // answers: the bridge listening says the daemon is up
+        // the sources are built (the bridge bound) before the server answers: the bridge
+        // listening says the daemon is up
         let up = |d: &BridgeDaemon| match listen.strip_prefix("unix:") {
             Some(_) => tracker.exists(),
             None => d.log_text().contains("bridge: listening on udp:"),

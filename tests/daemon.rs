@@ -338,6 +338,37 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     let dir = tempfile::tempdir().unwrap();
     let daemon = Daemon::devices(dir.path(), "board = \"emulated\"\nskeleton = \"none\"", "");
     let mut c = daemon.connect();
+    // the hello came before the board's session was simulated (on the board's thread): the
+    // source is `loading` until it is, then `connected`
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let board = loop {
+        let (status, _) = c.request(json!({"cmd": "status"}));
+        let board = status["result"]["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["source"] == "board")
+            .cloned();
+        if let Some(b) = board {
+            break b;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no board entry in status: {status}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    match board["state"].as_str() {
+        Some("loading") => assert!(
+            board["detail"]
+                .as_str()
+                .unwrap()
+                .contains("simulating the emulated board's session"),
+            "{board}"
+        ),
+        Some("connected") => {}
+        _ => panic!("the board is neither loading nor connected: {board}"),
+    }
     c.subscribe(&["cop"]);
     // the simulated board starts empty (~2 s) then the subject's ~91 kg: wait for a load
     let cops =

@@ -166,7 +166,7 @@ pub fn run_record(args: RecordArgs) -> CliResult<()> {
         &spec,
         clock,
         &TareRequest::default(),
-        sources::ForestLoad::Now,
+        sources::SlowLoad::Now,
     )?;
     let mut threads = Vec::new();
     for s in built.sources {

@@ -145,12 +145,13 @@ pub fn run_with_report(
 
     let mono = MonotonicClock::new();
     let tare = TareRequest::default();
-    // the forest loads on the Kinect's thread: clients get their hello meanwhile
+    // the forest loads on the Kinect's thread, the emulated board's session is simulated on
+    // the board's: clients get their hello meanwhile
     let built = sources::from_config(
         &config.sources(),
         mono,
         &tare,
-        sources::ForestLoad::OnSourceThread,
+        sources::SlowLoad::OnSourceThread,
     )?;
     let (sink, events) = SampleSink::channel(config.source.channel_capacity);
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded(64);

@@ -8,10 +8,11 @@ use std::sync::Arc;
 use wii_balance_board::{SourceConfig, TransportChoice};
 
 use super::bridge::{BridgeError, BridgeSettings, BridgeSource};
+use super::deferred::DeferredSource;
 use super::kinect::{KinectConfigError, KinectSettings, KinectSkeletonSource};
 use super::{
-    BoardDeviceSource, GuidedSource, RecordingSkeletonSource, ReplaySource, SimulatedSource,
-    Source, SubjectCue, TareRequest,
+    BoardDeviceSource, Delivery, GuidedSource, RecordingSkeletonSource, ReplaySource,
+    SimulatedSource, Source, SubjectCue, TareRequest,
 };
 use crate::daemon::clock::{Clock, MonotonicClock};
 
@@ -100,25 +101,26 @@ pub struct Built {
     pub cue: Option<SubjectCue>,
 }
 
-/// When the Kinect's forest (seconds from bzip2 without its cache) is loaded.
+/// When the slow part of building a source happens: the Kinect's forest (seconds from bzip2
+/// without its cache), the emulated board's simulated session (seconds of simulation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ForestLoad {
+pub enum SlowLoad {
     /// In [`from_config`], before it returns (`sesc record`: its device timeout starts after).
     Now,
     /// On the source's thread, the source `loading` meanwhile (the daemon: it listens and
-    /// greets clients first). Missing files still stop [`from_config`].
+    /// greets clients first). Missing forest files still stop [`from_config`].
     OnSourceThread,
 }
 
 /// Builds the sources of `spec`. Device samples are stamped with `mono`; the board watches
 /// `tare`. The Kinect's forest files are checked here, before any thread starts, so a missing
-/// forest stops the caller with a message that says where to get it; `forest` says when it
-/// is loaded.
+/// forest stops the caller with a message that says where to get it; `slow` says when the
+/// forest is loaded and the emulated board's session simulated.
 pub fn from_config(
     spec: &SourcesSpec,
     mono: MonotonicClock,
     tare: &TareRequest,
-    forest: ForestLoad,
+    slow: SlowLoad,
 ) -> Result<Built, SourceError> {
     match spec {
         SourcesSpec::Simulated {
@@ -178,10 +180,10 @@ pub fn from_config(
         SourcesSpec::Devices { board, skeleton } => {
             let mut sources: Vec<Box<dyn Source>> = Vec::new();
             if let Some(b) = board {
-                sources.extend(board_source(b, mono, tare));
+                sources.extend(board_source(b, mono, tare, slow));
             }
             if let Some(s) = skeleton {
-                sources.push(skeleton_source(s, mono, forest)?);
+                sources.push(skeleton_source(s, mono, slow)?);
             }
             if sources.is_empty() {
                 tracing::warn!("source.kind = \"devices\" but no device is configured");
@@ -196,14 +198,34 @@ pub fn from_config(
     }
 }
 
-/// The board source (None: an emulated board that cannot be built, logged).
+/// The board source (None: an emulated board that cannot be built now, logged).
 fn board_source(
     spec: &BoardSpec,
     mono: MonotonicClock,
     tare: &TareRequest,
+    slow: SlowLoad,
 ) -> Option<Box<dyn Source>> {
     let tare_path = spec.tare_path.clone();
     let tare = tare.clone();
+    if let (
+        BoardDevice::Emulated(EmulatedLoads::Simulated { seed, subject_seed }),
+        SlowLoad::OnSourceThread,
+    ) = (&spec.device, slow)
+    {
+        let detail = format!(
+            "simulating the emulated board's session (seed {seed}, subject seed {subject_seed})"
+        );
+        let spec = spec.clone();
+        return Some(Box::new(DeferredSource::new(
+            "board",
+            detail,
+            Delivery::DropOldest,
+            Box::new(move || {
+                board_source(&spec, mono, &tare, SlowLoad::Now)
+                    .ok_or_else(|| "the emulated board could not be built (see the log)".into())
+            }),
+        )));
+    }
     Some(match &spec.device {
         BoardDevice::System(choice) => Box::new(BoardDeviceSource::new(
             wii_balance_board::SystemConnector::new(*choice),
@@ -248,10 +270,10 @@ fn board_source(
 fn skeleton_source(
     spec: &SkeletonSpec,
     mono: MonotonicClock,
-    forest: ForestLoad,
+    slow: SlowLoad,
 ) -> Result<Box<dyn Source>, SourceError> {
     Ok(match spec {
-        SkeletonSpec::Kinect(settings) if forest == ForestLoad::OnSourceThread => {
+        SkeletonSpec::Kinect(settings) if slow == SlowLoad::OnSourceThread => {
             settings.check_forest_files()?;
             Box::new(KinectSkeletonSource::loading(settings.clone(), mono))
         }

@@ -16,6 +16,7 @@ mod board;
 pub mod bridge;
 mod build;
 mod channel;
+mod deferred;
 mod guided;
 pub mod kinect;
 mod playback;
@@ -25,8 +26,8 @@ use std::time::Duration;
 
 pub(crate) use board::BoardDeviceSource;
 pub use build::{
-    from_config, BoardDevice, BoardSpec, Built, EmulatedLoads, ForestLoad, SkeletonSpec,
-    SourceError, SourcesSpec,
+    from_config, BoardDevice, BoardSpec, Built, EmulatedLoads, SkeletonSpec, SlowLoad, SourceError,
+    SourcesSpec,
 };
 pub use channel::{SampleSink, StopFlag, SubjectCue, TareRequest};
 pub(crate) use guided::GuidedSource;
