@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 use server_support::daemon::{
     assert_every_tick, daemon_command, sesc, signal, simulate, spawn_until_hello, Client,
+    StderrDrain,
 };
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
@@ -18,6 +19,9 @@ struct Daemon {
     child: Child,
     socket: PathBuf,
     state_dir: PathBuf,
+    /// Its stderr when piped, read all along (a full pipe would block the daemon); its tail
+    /// is printed when a test fails.
+    stderr: Option<StderrDrain>,
 }
 
 impl Daemon {
@@ -66,11 +70,13 @@ impl Daemon {
         // spawn_until_hello removes a socket left by a killed daemon: it waits for the new one
         let mut daemon = daemon_command(&config, log);
         daemon.stderr(stderr);
-        let child = spawn_until_hello(daemon, &socket);
+        let mut child = spawn_until_hello(daemon, &socket);
+        let stderr = StderrDrain::start(&mut child);
         Daemon {
             child,
             socket,
             state_dir,
+            stderr,
         }
     }
 
@@ -93,10 +99,21 @@ impl Daemon {
             }
             if start.elapsed() > limit {
                 let _ = self.child.kill();
-                panic!("the daemon did not exit within {limit:?}");
+                panic!(
+                    "the daemon did not exit within {limit:?}; its stderr ends:\n{}",
+                    self.stderr_tail()
+                );
             }
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+}
+
+impl Daemon {
+    fn stderr_tail(&self) -> String {
+        self.stderr
+            .as_ref()
+            .map_or("(not piped)".into(), |s| s.tail(40))
     }
 }
 
@@ -104,6 +121,9 @@ impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        if std::thread::panicking() {
+            eprintln!("the daemon's stderr ends:\n{}", self.stderr_tail());
+        }
     }
 }
 

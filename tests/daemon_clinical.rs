@@ -8,12 +8,13 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
 use serde_json::Value;
-use server_support::daemon::{daemon_command, simulate, spawn_until_hello, Client};
+use server_support::daemon::{daemon_command, simulate, spawn_until_hello, Client, StderrDrain};
 
 /// `sesc daemon` replaying `recording` as fast as possible into the store in `dir/state`.
 struct Daemon {
     child: Child,
     socket: PathBuf,
+    stderr: Option<StderrDrain>,
 }
 
 impl Daemon {
@@ -34,8 +35,14 @@ impl Daemon {
         // the default log level: RUST_LOG unset
         let mut daemon = daemon_command(&config, None);
         daemon.stderr(Stdio::piped());
-        let child = spawn_until_hello(daemon, &socket);
-        Daemon { child, socket }
+        let mut child = spawn_until_hello(daemon, &socket);
+        // read all along: a full pipe would block the daemon
+        let stderr = StderrDrain::start(&mut child);
+        Daemon {
+            child,
+            socket,
+            stderr,
+        }
     }
 
     /// Everything on the state and com streams until the subject leaves.
@@ -53,10 +60,8 @@ impl Daemon {
             .status()
             .unwrap();
         assert!(ok.success());
-        let mut err = String::new();
-        std::io::Read::read_to_string(self.child.stderr.as_mut().unwrap(), &mut err).unwrap();
         self.child.wait().unwrap();
-        err
+        self.stderr.take().unwrap().finish()
     }
 }
 

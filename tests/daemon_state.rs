@@ -11,7 +11,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
-use server_support::daemon::{daemon_command, sesc, signal, simulate, spawn_until_hello, Client};
+use server_support::daemon::{
+    daemon_command, sesc, signal, simulate, spawn_until_hello, Client, StderrDrain,
+};
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
 
@@ -120,15 +122,26 @@ fn run_to_exit(config: &Path) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // read while it runs: a daemon that did not refuse would fill the pipe and block
+    let stderr = StderrDrain::start(&mut child).unwrap();
     let deadline = Instant::now() + Duration::from_secs(60);
     while child.try_wait().unwrap().is_none() {
         if Instant::now() > deadline {
             let _ = child.kill();
-            panic!("the second daemon did not exit: it should have refused to start");
+            let _ = child.wait();
+            panic!(
+                "the second daemon did not exit: it should have refused to start; its stderr \
+                 ends:\n{}",
+                stderr.tail(20)
+            );
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    child.wait_with_output().unwrap()
+    Output {
+        status: child.wait().unwrap(),
+        stdout: Vec::new(),
+        stderr: stderr.finish().into_bytes(),
+    }
 }
 
 fn files_in(dir: &Path) -> Vec<PathBuf> {

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use kinect_v1::render::{render_fakenect_dir, Pose, RenderOptions};
 use serde_json::json;
+use server_support::daemon::StderrDrain;
 use server_support::TestClient;
 use sesc::recording::{Joint, Record, RecordingReader};
 
@@ -181,6 +182,8 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // read all along: the info log would fill the pipe and block the daemon
+    let stderr = StderrDrain::start(&mut child).unwrap();
     wait_for_socket(&socket);
     let mut c = TestClient::connect(&socket);
     // the hello comes at once; the forest loads meanwhile on the Kinect's thread, from its bz2
@@ -235,8 +238,7 @@ fn the_daemon_streams_kinect_skeletons_through_the_fake_library() {
         assert!(Instant::now() < deadline, "no exit after SIGTERM");
         std::thread::sleep(Duration::from_millis(20));
     };
-    let mut log = String::new();
-    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut log).unwrap();
+    let log = stderr.finish();
     assert_eq!(code, Some(0), "{log}");
     assert!(log.contains("camera pose from the scene"), "{log}");
 }

@@ -116,6 +116,66 @@ fn kill_and_reap(child: &mut Child) -> String {
     lines[lines.len().saturating_sub(20)..].join("\n")
 }
 
+/// The most of a child's stderr a [`StderrDrain`] keeps (its end).
+const STDERR_KEEP_BYTES: usize = 1 << 20;
+
+/// A child's piped stderr read on a thread to its end, so a chatty child (a daemon logging at
+/// info) never blocks on a full pipe; the last [`STDERR_KEEP_BYTES`] are kept for messages.
+pub struct StderrDrain {
+    text: std::sync::Arc<std::sync::Mutex<String>>,
+    reader: Option<std::thread::JoinHandle<()>>,
+}
+
+impl StderrDrain {
+    /// Takes `child`'s stderr (None when it was not piped) and starts reading it.
+    pub fn start(child: &mut Child) -> Option<StderrDrain> {
+        let stderr = child.stderr.take()?;
+        let text = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let kept = text.clone();
+        let reader = std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines() {
+                let Ok(line) = line else { break };
+                let mut t = kept.lock().unwrap();
+                t.push_str(&line);
+                t.push('\n');
+                if t.len() > STDERR_KEEP_BYTES {
+                    // drop whole lines from the front
+                    let over = t.len() - STDERR_KEEP_BYTES;
+                    let cut = t.as_bytes()[over..]
+                        .iter()
+                        .position(|&b| b == b'\n')
+                        .map_or(t.len(), |i| over + i + 1);
+                    t.drain(..cut);
+                }
+            }
+        });
+        Some(StderrDrain {
+            text,
+            reader: Some(reader),
+        })
+    }
+
+    /// What was read so far.
+    pub fn text(&self) -> String {
+        self.text.lock().unwrap().clone()
+    }
+
+    /// The last `n` lines read so far.
+    pub fn tail(&self, n: usize) -> String {
+        let text = self.text();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(n)..].join("\n")
+    }
+
+    /// Everything kept, once the child has closed its stderr (call after it exited).
+    pub fn finish(mut self) -> String {
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
+        self.text()
+    }
+}
+
 /// `sesc simulate` into `dir/name`.
 pub fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
     let path = dir.join(name);
