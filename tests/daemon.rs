@@ -359,9 +359,10 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     let daemon = Daemon::devices(dir.path(), "board = \"emulated\"\nskeleton = \"none\"", "");
     let mut c = daemon.connect();
     // the hello came before the board's session was simulated (on the board's thread): the
-    // source is `loading` until it is, then `connected`
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let board = loop {
+    // source is `loading` until it is, then `connected` (the simulation took over a minute in
+    // a debug build on the loaded 2-core machine: the deadline is a hang guard)
+    let deadline = Instant::now() + Duration::from_secs(300);
+    loop {
         let (status, _) = c.request(json!({"cmd": "status"}));
         let board = status["result"]["sources"]
             .as_array()
@@ -370,24 +371,23 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
             .find(|s| s["source"] == "board")
             .cloned();
         if let Some(b) = board {
-            break b;
+            match b["state"].as_str() {
+                Some("loading") => assert!(
+                    b["detail"]
+                        .as_str()
+                        .unwrap()
+                        .contains("simulating the emulated board's session"),
+                    "{b}"
+                ),
+                Some("connected") => break,
+                _ => panic!("the board is neither loading nor connected: {b}"),
+            }
         }
         assert!(
             Instant::now() < deadline,
-            "no board entry in status: {status}"
+            "the board is not connected: {status}"
         );
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    match board["state"].as_str() {
-        Some("loading") => assert!(
-            board["detail"]
-                .as_str()
-                .unwrap()
-                .contains("simulating the emulated board's session"),
-            "{board}"
-        ),
-        Some("connected") => {}
-        _ => panic!("the board is neither loading nor connected: {board}"),
+        std::thread::sleep(Duration::from_millis(50));
     }
     c.subscribe(&["cop"]);
     // the simulated board starts empty (~2 s) then the subject's ~91 kg: wait for a load
