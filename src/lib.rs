@@ -27,6 +27,7 @@ pub mod posturography;
 pub mod profile;
 pub mod protocol;
 pub mod recording;
+pub mod regular_file;
 pub mod server;
 pub mod settings;
 pub mod signal;

@@ -237,10 +237,11 @@ impl Profile {
 
     pub fn read(path: &Path) -> Result<Profile, ProfileError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io {
-            path: name.clone(),
-            source,
-        })?;
+        let text =
+            crate::regular_file::read_to_string(path).map_err(|source| ProfileError::Io {
+                path: name.clone(),
+                source,
+            })?;
         Self::from_json(&text, &name)
     }
 

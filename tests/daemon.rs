@@ -447,10 +447,36 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
 }
 
+/// Runs `command` to its end, killed after a minute: a guard against a hang (a named pipe
+/// opened for reading waits for a writer), not a measurement.
+fn output_within_a_minute(mut command: std::process::Command) -> std::process::Output {
+    let mut child = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = StderrDrain::start(&mut child).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{command:?} hangs; its stderr: {}", stderr.tail(20));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::process::Output {
+        status,
+        stdout: Vec::new(),
+        stderr: stderr.finish().into_bytes(),
+    }
+}
+
 #[test]
-fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
-    // The first tree is a named pipe: its load waits until this test writes to it, so the
-    // forest is still loading for as long as the test wants, without a timed assertion.
+fn a_forest_file_that_is_a_named_pipe_is_refused_at_once_by_the_check_and_the_daemon() {
     let dir = tempfile::tempdir().unwrap();
     let forest = dir.path().join("forest");
     std::fs::create_dir(&forest).unwrap();
@@ -463,7 +489,50 @@ fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
     for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
         std::fs::write(forest.join(f), b"").unwrap();
     }
-    // the hello comes although the forest cannot have loaded: nothing was written to the pipe
+    let config = dir.path().join("sescd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n\
+             [source]\nkind = \"devices\"\nboard = \"none\"\nskeleton = \"kinect\"\n\
+             [kinect]\nforest_dir = {forest:?}\n",
+            dir.path().join("state"),
+            dir.path().join("sescd.sock"),
+        ),
+    )
+    .unwrap();
+    let mut check = sesc();
+    check.args(["config", "check"]).arg(&config);
+    let mut daemon = daemon_command(&config, None);
+    daemon.stdout(Stdio::null());
+    for (what, out) in [
+        ("config check", output_within_a_minute(check)),
+        ("daemon", output_within_a_minute(daemon)),
+    ] {
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {e}");
+        assert!(
+            e.contains("kinect.forest_dir")
+                && e.contains(&first.display().to_string())
+                && e.contains("named pipe (FIFO), not a regular file"),
+            "{what}: {e}"
+        );
+    }
+}
+
+#[test]
+fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
+    // the forest's files are there but the first is not a forest: the daemon starts and greets
+    // (the load runs on the Kinect's thread), and the load's failure is the source's, not the
+    // daemon's
+    let dir = tempfile::tempdir().unwrap();
+    let forest = dir.path().join("forest");
+    std::fs::create_dir(&forest).unwrap();
+    let first = forest.join("forest1-tree_20.txt.bz2");
+    std::fs::write(&first, b"not a forest").unwrap();
+    for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
+        std::fs::write(forest.join(f), b"").unwrap();
+    }
     let daemon = Daemon::devices(
         dir.path(),
         "board = \"none\"\nskeleton = \"kinect\"",
@@ -479,36 +548,30 @@ fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
             .find(|s| s["source"] == "kinect")
             .cloned()
     };
-    // the source's thread announces the load on its first poll
+    // the source's thread announces the load on its first poll (the source's own unit test
+    // sees `loading` first), then fails: the source says why and stops, the daemon goes on
     let deadline = Instant::now() + Duration::from_secs(60);
-    let loading = loop {
-        if let Some(k) = kinect(&mut c) {
-            break k;
-        }
-        assert!(Instant::now() < deadline, "no kinect entry in status");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert_eq!(loading["state"], "loading", "{loading}");
-    assert_eq!(loading["connected"], false, "{loading}");
-    assert!(
-        loading["detail"]
-            .as_str()
-            .unwrap()
-            .contains("loading the body-part forest"),
-        "{loading}"
-    );
-    // now the pipe gives something that is not bzip2: the load fails, the source says why and
-    // stops, the daemon goes on
-    std::fs::write(&first, b"not a forest").unwrap();
     let failed = loop {
-        let k = kinect(&mut c).unwrap();
-        if k["state"] != "loading" {
-            break k;
+        if let Some(k) = kinect(&mut c) {
+            if k["state"] != "loading" {
+                break k;
+            }
+            assert!(
+                k["detail"]
+                    .as_str()
+                    .unwrap()
+                    .contains("loading the body-part forest"),
+                "{k}"
+            );
         }
-        assert!(Instant::now() < deadline, "still loading: {k}");
+        assert!(
+            Instant::now() < deadline,
+            "no failed kinect entry in status"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     assert_eq!(failed["state"], "disconnected", "{failed}");
+    assert_eq!(failed["connected"], false, "{failed}");
     let detail = failed["detail"].as_str().unwrap();
     assert!(
         detail.contains("kinect.forest_dir") && detail.contains("forest1-tree_20.txt.bz2"),

@@ -70,9 +70,13 @@ pub fn run_config(cmd: ConfigCommand) -> CliResult<()> {
             let kinect = c.source.kind == sesc::daemon::config::SourceKind::Devices
                 && c.source.skeleton == sesc::daemon::config::SkeletonChoice::Kinect;
             if kinect {
-                // the forest is not loaded here (seconds); its files must be there and readable
+                // the forest is not loaded here (seconds); its files must be there, regular
+                // files (a named pipe would hang the load) and readable
+                c.kinect
+                    .check_forest_files()
+                    .map_err(|e| format!("{}: {e}", file.display()))?;
                 for f in depth_tracker::Forest::files_in(&c.kinect.forest_dir) {
-                    std::fs::File::open(&f).map_err(|e| {
+                    sesc::regular_file::open_regular(&f).map_err(|e| {
                         format!(
                             "{}: kinect.forest_dir: {}: {e} (docs/tracker.md says where to get the forest)",
                             file.display(),

@@ -227,10 +227,11 @@ pub struct DaemonConfig {
 
 impl DaemonConfig {
     pub fn from_file(path: &Path) -> Result<DaemonConfig, SettingsError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SettingsError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
+        let text =
+            crate::regular_file::read_to_string(path).map_err(|source| SettingsError::Io {
+                path: path.display().to_string(),
+                source,
+            })?;
         Self::from_toml(&text, &path.display().to_string())
     }
 

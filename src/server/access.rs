@@ -124,7 +124,8 @@ impl Token {
                 mode & 0o777
             ));
         }
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = crate::regular_file::read_to_string(path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
         let token = text.lines().next().unwrap_or("").trim();
         Token::new(token).map_err(|e| format!("{}: {e} on its first line", path.display()))
     }

@@ -218,6 +218,15 @@ impl JsonTareStore {
     }
 
     fn read(&self) -> Result<TareFile, TareError> {
+        // opening a named pipe for reading would wait for a writer: the driver thread would hang
+        if let Ok(meta) = std::fs::metadata(&self.path) {
+            if !meta.is_file() {
+                return Err(TareError::Store(format!(
+                    "{}: not a regular file (a directory or a named pipe?)",
+                    self.path.display()
+                )));
+            }
+        }
         match std::fs::read_to_string(&self.path) {
             Ok(text) => serde_json::from_str(&text)
                 .map_err(|e| TareError::Store(format!("{}: {e}", self.path.display()))),
@@ -343,6 +352,26 @@ mod tests {
         assert!(text.contains("\"version\": 1"), "{text}");
         std::fs::write(&path, "{not json").unwrap();
         assert!(matches!(again.load("x"), Err(TareError::Store(_))));
+    }
+
+    /// Without the check the load would wait for a writer forever (the test would hang).
+    #[test]
+    fn json_store_refuses_a_named_pipe_without_waiting() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tare.json");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&path)
+            .status()
+            .unwrap();
+        assert!(made.success());
+        let mut store = JsonTareStore::new(&path);
+        let Err(TareError::Store(why)) = store.load("aa") else {
+            panic!("a named pipe loaded");
+        };
+        assert!(
+            why.contains("tare.json") && why.contains("not a regular file"),
+            "{why}"
+        );
     }
 
     #[test]

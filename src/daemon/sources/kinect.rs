@@ -78,19 +78,22 @@ impl KinectSettings {
         self.tracker.check().map_err(KinectConfigError::Tracker)
     }
 
-    /// That the forest's three files are there (a quick check before the slow load; what is
-    /// in them, and whether they can be read, the load itself says).
+    /// That the forest's three files are there and are regular files (a quick check before
+    /// the slow load, which would wait forever on a named pipe; what is in them, and whether
+    /// they can be read, the load itself says).
     pub fn check_forest_files(&self) -> Result<(), KinectConfigError> {
-        match Forest::files_in(&self.forest_dir)
-            .into_iter()
-            .find(|f| !f.exists())
-        {
-            Some(missing) => Err(KinectConfigError::Forest {
+        for f in Forest::files_in(&self.forest_dir) {
+            let reason = match crate::regular_file::check_regular(&f) {
+                Ok(()) => continue,
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => "is missing".to_string(),
+                Err(e) => e.to_string(),
+            };
+            return Err(KinectConfigError::Forest {
                 dir: self.forest_dir.clone(),
-                reason: format!("{} is missing", missing.display()),
-            }),
-            None => Ok(()),
+                reason: format!("{} {reason}", f.display()),
+            });
         }
+        Ok(())
     }
 
     /// Loads the forest from `forest_dir` (through the cache in `forest_cache_dir` when set),

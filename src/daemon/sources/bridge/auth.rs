@@ -93,7 +93,8 @@ impl UdpAuth {
                  daemon's group only (chmod 0640)"
             )));
         }
-        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let bytes =
+            crate::regular_file::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
         let secret = bytes.trim_ascii().to_vec();
         if secret.len() < MIN_SECRET_BYTES {
             return Err(bad(format!(
