@@ -513,7 +513,7 @@ impl CommandName {
             CommandName::StopRecording => "close the recording started on demand",
             CommandName::Tare => "zero the Balance Board (it must be empty for 2 s)",
             CommandName::CreateSubject => {
-                "ARG: the new subject's id (height_m, mass_kg, sex: over the socket or the web API)"
+                "ARG: the new subject's id (--height-m, --mass-kg, --sex: optional)"
             }
             CommandName::DeleteSubject => {
                 "ARG: the subject's id; deletes their profiles, sessions and recordings"

@@ -324,3 +324,55 @@ fn ctl_sends_one_command_and_prints_the_reply() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("bad_argument"));
 }
+
+#[test]
+fn ctl_create_subject_sends_height_mass_and_sex_checked_before_connecting() {
+    let server = TestServer::start();
+    let out = ctl(
+        &server,
+        &[
+            "create_subject",
+            "p018",
+            "--height-m",
+            "1.72",
+            "--mass-kg",
+            "64.5",
+            "--sex",
+            "f",
+        ],
+    );
+    assert!(out.status.success(), "{out:?}");
+    // the fake pipeline echoes the fields it received
+    let result: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        result,
+        serde_json::json!({"subject": "p018", "height_m": 1.72, "mass_kg": 64.5, "sex": "f"})
+    );
+    let out = ctl(&server, &["create_subject", "p019"]);
+    let result: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(result["height_m"], Value::Null, "{result}");
+
+    // refused by the protocol's own checks, naming the field; no daemon needed for that
+    let nowhere = tempfile::tempdir().unwrap();
+    let refused = |args: &[&str]| {
+        let out = sesc()
+            .arg("ctl")
+            .args(args)
+            .arg("--socket")
+            .arg(nowhere.path().join("none.sock"))
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        String::from_utf8(out.stderr).unwrap()
+    };
+    let e = refused(&["create_subject", "p018", "--height-m", "17.2"]);
+    assert!(e.contains("height_m") && e.contains("17.2"), "{e}");
+    let e = refused(&["create_subject", "p018", "--mass-kg", "3"]);
+    assert!(e.contains("mass_kg"), "{e}");
+    let e = refused(&["create_subject", "p018", "--sex", "x"]);
+    assert!(e.contains("sex") && e.contains("\"f\" or \"m\""), "{e}");
+    let e = refused(&["create_subject", "--sex", "f"]);
+    assert!(e.contains("needs an argument"), "{e}");
+    let e = refused(&["status", "--height-m", "1.7"]);
+    assert!(e.contains("--height-m is for create_subject only"), "{e}");
+}

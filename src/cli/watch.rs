@@ -46,7 +46,8 @@ pub struct WatchArgs {
 #[derive(clap::Args, Debug)]
 #[command(
     after_help = "Examples:\n  sesc ctl status\n  sesc ctl select_subject p017\n  \
-sesc ctl set_model winter\nThe reply's result is printed as JSON; an error reply is reported and \
+sesc ctl set_model winter\n  sesc ctl create_subject p018 --height-m 1.72 --mass-kg 64.5 --sex f\n\
+The reply's result is printed as JSON; an error reply is reported and \
 the exit status is 2."
 )]
 pub struct CtlArgs {
@@ -66,6 +67,50 @@ pub struct CtlArgs {
     pub command: CommandName,
     /// Its argument (select_subject: the subject's id; set_model: sesc, winter or deleva).
     pub arg: Option<String>,
+    /// create_subject: the subject's height in metres (0.5–2.5; the literature tables scale
+    /// by it).
+    #[arg(long, value_name = "M")]
+    pub height_m: Option<f64>,
+    /// create_subject: the subject's mass in kilograms (10–300).
+    #[arg(long, value_name = "KG")]
+    pub mass_kg: Option<f64>,
+    /// create_subject: the subject's sex, f or m (chooses de Leva's table).
+    #[arg(long, value_name = "f|m")]
+    pub sex: Option<String>,
+}
+
+/// The request `sesc ctl` sends: `create_subject` with its optional fields, checked by the
+/// protocol's own parser (as the daemon will), before any connection.
+fn ctl_request(args: &CtlArgs) -> Result<Request, String> {
+    let name = args.command.name();
+    let refuse = |e: sesc::protocol::ProtocolError| format!("{name}: {}: {}", e.code, e.message);
+    let fields = [
+        ("height_m", args.height_m.map(Value::from)),
+        ("mass_kg", args.mass_kg.map(Value::from)),
+        ("sex", args.sex.clone().map(Value::from)),
+    ];
+    if args.command != CommandName::CreateSubject {
+        if let Some((key, _)) = fields.iter().find(|(_, v)| v.is_some()) {
+            return Err(format!(
+                "{name}: --{} is for create_subject only",
+                key.replace('_', "-")
+            ));
+        }
+        return Request::from_parts(args.command, args.arg.as_deref()).map_err(refuse);
+    }
+    // the id's own refusal (missing, bad characters) first, as for the other commands
+    Request::from_parts(args.command, args.arg.as_deref()).map_err(refuse)?;
+    let mut obj = serde_json::Map::new();
+    obj.insert("cmd".into(), Value::from(name));
+    obj.insert("subject".into(), Value::from(args.arg.clone()));
+    for (key, v) in fields {
+        if let Some(v) = v {
+            obj.insert(key.into(), v);
+        }
+    }
+    sesc::protocol::parse_request(&Value::Object(obj).to_string())
+        .1
+        .map_err(refuse)
 }
 
 fn parse_stream(s: &str) -> Result<Stream, String> {
@@ -616,8 +661,7 @@ impl StatusView {
 
 pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
     let name = args.command.name();
-    let request = Request::from_parts(args.command, args.arg.as_deref())
-        .map_err(|e| format!("{name}: {}: {}", e.code, e.message))?;
+    let request = ctl_request(&args)?;
     let path = socket_path(args.socket);
     let (mut conn, _, _) = Connection::open(&path)?;
     conn.reader

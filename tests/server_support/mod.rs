@@ -62,9 +62,17 @@ pub fn fake_pipeline(rx: crossbeam_channel::Receiver<CommandRequest>) {
             | Command::AssessConfirm
             | Command::AssessCancel
             | Command::AssessStatus => Ok(Value::Null),
-            Command::CreateSubject { subject, .. }
-            | Command::DeleteSubject { subject }
-            | Command::Identifications { subject } => Ok(json!({ "subject": subject })),
+            Command::CreateSubject {
+                subject,
+                height_m,
+                mass_kg,
+                sex,
+            } => Ok(
+                json!({ "subject": subject, "height_m": height_m, "mass_kg": mass_kg, "sex": sex }),
+            ),
+            Command::DeleteSubject { subject } | Command::Identifications { subject } => {
+                Ok(json!({ "subject": subject }))
+            }
         };
         let _ = reply.send(answer);
     }
