@@ -16,6 +16,7 @@
 
 pub mod routes;
 pub mod security;
+pub mod series_cache;
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;

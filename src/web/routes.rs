@@ -21,6 +21,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::sync::{oneshot, watch};
 
 use super::security::{admit, check_origin, presented_token, Admission, HostPolicy, WebToken};
+use super::series_cache::{SeriesCache, SeriesKey, SERIES_CACHE};
 use crate::protocol::{Command, CommandName, ProtocolError, Request as ProtocolRequest};
 use crate::server::{serve_connection, CommandRequest, Hub, Role, ServeOptions};
 use crate::server::{set_send_buffer, CLIENT_SEND_BUFFER_BYTES};
@@ -484,13 +485,16 @@ fn series(
         }
         (Some(r), None) => PathBuf::from(r),
     };
-    let profile = match &session.subject_id {
-        Some(s) => store
-            .latest_profile(s)
-            .map_err(|e| failed(&e))?
-            .map(|(_, p)| p),
+    let stored = match &session.subject_id {
+        Some(s) => store.latest_profile(s).map_err(|e| failed(&e))?,
         None => None,
     };
+    // the whole recording through the signal path is read again only when it changed
+    let key = SeriesKey::of(id, &recording, stored.as_ref().map(|(i, _)| *i), *signal);
+    if let Some(cached) = key.as_ref().and_then(|k| lock_series_cache().get(k)) {
+        return Ok(cached);
+    }
+    let profile = stored.map(|(_, p)| p);
     let estimator = profile
         .as_ref()
         .map(crate::profile::Estimator::from_profile);
@@ -515,7 +519,7 @@ fn series(
     let pick = |v: &[Option<[f64; 2]>]| -> Vec<Option<[f64; 2]>> {
         v.iter().step_by(stride).copied().collect()
     };
-    Ok(json!({
+    let series = json!({
         "session": id,
         "subject": session.subject_id,
         "recording": recording.display().to_string(),
@@ -530,7 +534,18 @@ fn series(
         } else {
             json!("no stored identification of this subject: no CoM of their own to draw")
         },
-    }))
+    });
+    if let Some(k) = key {
+        lock_series_cache().put(k, series.clone());
+    }
+    Ok(series)
+}
+
+/// The cache, also after a panic while it was held (it holds only finished series).
+fn lock_series_cache() -> std::sync::MutexGuard<'static, SeriesCache> {
+    SERIES_CACHE
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// `GET /api/v1/sessions/{id}/report`: the HTML report of `sesc report SESSION_ID`.
@@ -650,4 +665,62 @@ async fn relay(socket: WebSocket, state: WebState, role: Role, who: String) {
     drop(wr);
     let _ = tokio::time::timeout(Duration::from_secs(3), server).await;
     down.abort();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A second request for an unchanged recording is the first one's series: the recording
+    /// is replaced by garbage of the same size and modification time, and the series comes
+    /// back unchanged; once the recording changes, it is read again (and its error given).
+    #[test]
+    fn the_series_of_an_unchanged_recording_is_not_read_again() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = crate::simulate::SimulationConfig::new(7);
+        config.postures = 2;
+        let session = crate::simulate::simulate(&config).unwrap();
+        let recording = dir.path().join("s.jsonl");
+        let mut w = crate::recording::RecordingWriter::create(&recording, &session.header).unwrap();
+        for r in &session.records {
+            w.write(r).unwrap();
+        }
+        w.finish().unwrap();
+        let store_path = dir.path().join("store.sqlite");
+        let mut store = Store::open(&store_path).unwrap();
+        let id = store
+            .start_session(
+                Some("sim-1"),
+                "2026-01-01T00:00:00Z",
+                Some(recording.to_str().unwrap()),
+            )
+            .unwrap();
+        drop(store);
+        let signal = SignalSettings::default();
+        let Ok(first) = series(&store_path, &signal, id) else {
+            panic!("no series")
+        };
+        assert!(first["ticks"].as_u64().unwrap() > 100, "{}", first["ticks"]);
+
+        let modified = std::fs::metadata(&recording).unwrap().modified().unwrap();
+        let size = std::fs::metadata(&recording).unwrap().len() as usize;
+        std::fs::write(&recording, vec![b'x'; size]).unwrap();
+        let f = std::fs::File::options()
+            .write(true)
+            .open(&recording)
+            .unwrap();
+        f.set_modified(modified).unwrap();
+        drop(f);
+        let Ok(again) = series(&store_path, &signal, id) else {
+            panic!("the unchanged recording was read again")
+        };
+        assert_eq!(again, first);
+
+        std::fs::write(&recording, vec![b'x'; size + 1]).unwrap();
+        match series(&store_path, &signal, id) {
+            Err(SeriesError::Failed(m)) => assert!(m.contains("s.jsonl"), "{m}"),
+            Err(SeriesError::NotFound(m)) => panic!("{m}"),
+            Ok(_) => panic!("a changed recording was not read again"),
+        }
+    }
 }
