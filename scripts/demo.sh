@@ -83,12 +83,31 @@ run "$SESC" replay "$OUT/session.jsonl.zst" --profile "$OUT/subject.json" -o "$O
 echo; echo "first CoM lines of $OUT/com.jsonl:"; head -n 3 "$OUT/com.jsonl"
 
 echo; echo "== posturography and exports (docs/posturography.md)"
-run "$SESC" metrics "$OUT/session.jsonl.zst" --from 100 --to 130
-run "$SESC" metrics "$OUT/session.jsonl.zst" --from 100 --to 130 --signal com --profile "$OUT/subject.json" --json
+# A 30 s window whose CoM has no tracker stall (a gap > 0.25 s between skeletons): the
+# spectral and diffusion descriptors refuse one, by name. The first such window from 10 s on,
+# in 10 s steps; without one, 100-130 s and the stall said.
+FROM=""
+for f in $(seq 10 10 190); do
+    if "$SESC" metrics "$OUT/session.jsonl.zst" --from "$f" --to $((f + 30)) --signal com \
+        --profile "$OUT/subject.json" --json | grep -q '"errors":{}'; then
+        FROM=$f
+        break
+    fi
+done
+if [ -n "$FROM" ]; then
+    echo "window $FROM-$((FROM + 30)) s: the first 30 s window without a tracker stall, so every descriptor is computed"
+else
+    FROM=100
+    echo "window 100-130 s: every 30 s window has a tracker stall longer than 0.25 s, so the CoM's"
+    echo "spectral and diffusion descriptors are not computed (each says why below)"
+fi
+TO=$((FROM + 30))
+run "$SESC" metrics "$OUT/session.jsonl.zst" --from "$FROM" --to "$TO"
+run "$SESC" metrics "$OUT/session.jsonl.zst" --from "$FROM" --to "$TO" --signal com --profile "$OUT/subject.json" --json
 run "$SESC" export "$OUT/session.jsonl.zst" --format csv --profile "$OUT/subject.json" -o "$OUT/ticks.csv" --board-csv "$OUT/board.csv"
 echo; echo "first lines of $OUT/ticks.csv (cut at 160 characters):"; head -n 3 "$OUT/ticks.csv" | cut -c1-160
 run "$SESC" export "$OUT/session.jsonl.zst" --format c3d --profile "$OUT/subject.json" -o "$OUT/session.c3d"
-run "$SESC" report "$OUT/session.jsonl.zst" --from 100 --to 130 --profile "$OUT/subject.json" -o "$OUT/report.html"
+run "$SESC" report "$OUT/session.jsonl.zst" --from "$FROM" --to "$TO" --profile "$OUT/subject.json" -o "$OUT/report.html"
 
 echo; echo "== the Kinect path, without a Kinect (a rendered depth recording through the real driver)"
 FOREST="${SESC_FOREST_DIR:-}"
