@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 use server_support::daemon::{
-    assert_every_tick, daemon_command, sesc, signal, simulate, spawn_until_hello, Client,
-    StderrDrain,
+    assert_every_tick, daemon_command, output_within, sesc, signal, simulate, spawn_until_hello,
+    Client, StderrDrain,
 };
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
@@ -447,34 +447,6 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     assert_eq!(daemon.wait(Duration::from_secs(5)).0, Some(0));
 }
 
-/// Runs `command` to its end, killed after a minute: a guard against a hang (a named pipe
-/// opened for reading waits for a writer), not a measurement.
-fn output_within_a_minute(mut command: std::process::Command) -> std::process::Output {
-    let mut child = command
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = StderrDrain::start(&mut child).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("{command:?} hangs; its stderr: {}", stderr.tail(20));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    std::process::Output {
-        status,
-        stdout: Vec::new(),
-        stderr: stderr.finish().into_bytes(),
-    }
-}
-
 #[test]
 fn a_forest_file_that_is_a_named_pipe_is_refused_at_once_by_the_check_and_the_daemon() {
     let dir = tempfile::tempdir().unwrap();
@@ -503,11 +475,14 @@ fn a_forest_file_that_is_a_named_pipe_is_refused_at_once_by_the_check_and_the_da
     .unwrap();
     let mut check = sesc();
     check.args(["config", "check"]).arg(&config);
-    let mut daemon = daemon_command(&config, None);
-    daemon.stdout(Stdio::null());
+    let daemon = daemon_command(&config, None);
+    // a named pipe opened for reading would wait for a writer: a hang guard
     for (what, out) in [
-        ("config check", output_within_a_minute(check)),
-        ("daemon", output_within_a_minute(daemon)),
+        (
+            "config check",
+            output_within(check, Duration::from_secs(60)),
+        ),
+        ("daemon", output_within(daemon, Duration::from_secs(60))),
     ] {
         let e = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{what}: {e}");

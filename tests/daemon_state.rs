@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 use server_support::daemon::{
-    daemon_command, sesc, signal, simulate, spawn_until_hello, Client, StderrDrain,
+    daemon_command, output_within, sesc, signal, simulate, spawn_until_hello, Client,
 };
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
@@ -115,33 +115,10 @@ impl Drop for Daemon {
 
 /// Runs a second `sesc daemon` to completion (it must refuse at once).
 fn run_to_exit(config: &Path) -> Output {
-    let mut child = sesc()
-        .args(["daemon", "--config"])
-        .arg(config)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // read while it runs: a daemon that did not refuse would fill the pipe and block
-    let stderr = StderrDrain::start(&mut child).unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!(
-                "the second daemon did not exit: it should have refused to start; its stderr \
-                 ends:\n{}",
-                stderr.tail(20)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    Output {
-        status: child.wait().unwrap(),
-        stdout: Vec::new(),
-        stderr: stderr.finish().into_bytes(),
-    }
+    let mut daemon = sesc();
+    daemon.args(["daemon", "--config"]).arg(config);
+    // a daemon that did not refuse would run on: the limit ends it, with its stderr's tail
+    output_within(daemon, Duration::from_secs(60))
 }
 
 fn files_in(dir: &Path) -> Vec<PathBuf> {

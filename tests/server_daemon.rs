@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 use server_support::daemon::{
-    assert_every_tick, sesc, simulate, spawn_until_hello_within, tcp_listening_ports, Daemon,
-    StderrDrain,
+    assert_every_tick, output_within, sesc, simulate, spawn_until_hello_within,
+    tcp_listening_ports, Daemon,
 };
 use server_support::TestClient;
 use sesc::protocol::CommandName;
@@ -453,31 +453,15 @@ fn a_daemon_that_never_says_hello_is_killed_and_its_stderr_shown() {
 #[test]
 fn a_child_writing_more_than_a_pipe_holds_to_stderr_is_not_blocked() {
     // ~2.2 MB, far more than a pipe's 64 kB: unread, the child would block on its writes
-    let mut child = std::process::Command::new("sh")
-        .args([
-            "-c",
-            "yes 'a log line of about fifty bytes, again and again' | head -n 40000 >&2; \
-             echo 'the last line' >&2",
-        ])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = StderrDrain::start(&mut child).expect("piped");
-    // a guard against a hang, not a measurement
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!("the child is blocked writing to its stderr");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    };
-    assert!(status.success());
-    let kept = stderr.finish();
+    let mut child = std::process::Command::new("sh");
+    child.args([
+        "-c",
+        "yes 'a log line of about fifty bytes, again and again' | head -n 40000 >&2; \
+         echo 'the last line' >&2",
+    ]);
+    let out = output_within(child, Duration::from_secs(60));
+    assert!(out.status.success());
+    let kept = String::from_utf8(out.stderr).unwrap();
     // the end is kept, in whole lines, at most a megabyte of it
     assert!(
         kept.ends_with("again and again\nthe last line\n"),

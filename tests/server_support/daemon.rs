@@ -176,6 +176,38 @@ impl StderrDrain {
     }
 }
 
+/// Runs `command` to its end, stdout to null, stderr read all along ([`StderrDrain`]); killed
+/// after `limit`, a guard against a hang (a named pipe opened for reading, a full pipe), not a
+/// measurement. Its `stdout` is empty.
+pub fn output_within(mut command: Command, limit: Duration) -> Output {
+    let mut child = command
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = StderrDrain::start(&mut child).unwrap();
+    let deadline = Instant::now() + limit;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "{command:?} did not end within {limit:?}; its stderr ends:\n{}",
+                stderr.tail(20)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Output {
+        status,
+        stdout: Vec::new(),
+        stderr: stderr.finish().into_bytes(),
+    }
+}
+
 /// `sesc simulate` into `dir/name`.
 pub fn simulate(dir: &Path, name: &str, seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
     let path = dir.join(name);
