@@ -496,7 +496,7 @@ fn a_forest_file_that_is_a_named_pipe_is_refused_at_once_by_the_check_and_the_da
 }
 
 #[test]
-fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
+fn clients_get_their_hello_and_a_forest_that_does_not_load_stops_only_the_kinect() {
     // the forest's files are there but the first is not a forest: the daemon starts and greets
     // (the load runs on the Kinect's thread), and the load's failure is the source's, not the
     // daemon's
