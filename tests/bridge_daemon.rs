@@ -167,6 +167,26 @@ impl BridgeDaemon {
             assert!(Instant::now() < deadline, "no sockets: {}", d.log_text());
             std::thread::sleep(Duration::from_millis(20));
         }
+        // the emulated board's session is simulated on its own thread after the hello (over a
+        // minute in a debug build on a loaded machine): the CoM needs its loads, so wait for it
+        // (a hang guard, not a measurement)
+        let (mut c, _) = TestClient::connect_hello(&d.socket);
+        let deadline = Instant::now() + Duration::from_secs(300);
+        loop {
+            let status = c.request(json!({"id": 1, "cmd": "status"}));
+            let board = status["result"]["sources"]
+                .as_array()
+                .and_then(|s| s.iter().find(|s| s["source"] == "board"))
+                .map(|s| s["state"].clone());
+            if board == Some(json!("connected")) {
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the emulated board is not connected: {status}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
         d
     }
 
