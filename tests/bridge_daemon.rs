@@ -167,8 +167,8 @@ impl BridgeDaemon {
             assert!(Instant::now() < deadline, "no sockets: {}", d.log_text());
             std::thread::sleep(Duration::from_millis(20));
         }
-        // the emulated board's session is simulated on its own thread after the hello (over a
-        // minute in a debug build on a loaded machine): the CoM needs its loads, so wait for it
+        // the emulated board's session is simulated on its own thread after the hello (seconds
+        // in a debug build, more on a loaded machine): the CoM needs its loads, so wait for it
         // (a hang guard, not a measurement)
         let (mut c, _) = TestClient::connect_hello(&d.socket);
         let deadline = Instant::now() + Duration::from_secs(300);

@@ -359,8 +359,8 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     let daemon = Daemon::devices(dir.path(), "board = \"emulated\"\nskeleton = \"none\"", "");
     let mut c = daemon.connect();
     // the hello came before the board's session was simulated (on the board's thread): the
-    // source is `loading` until it is, then `connected` (the simulation took over a minute in
-    // a debug build on the loaded 2-core machine: the deadline is a hang guard)
+    // source is `loading` until it is, then `connected` (8.7 s in a debug build here; beside
+    // the other daemon tests no CoP came within one 60 s read: the deadline is a hang guard)
     let deadline = Instant::now() + Duration::from_secs(300);
     loop {
         let (status, _) = c.request(json!({"cmd": "status"}));
