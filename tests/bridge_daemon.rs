@@ -157,8 +157,8 @@ impl BridgeDaemon {
             log,
         };
         let deadline = Instant::now() + Duration::from_secs(60);
-        // the sources are built (the emulated board's session simulated) before the server
-        // answers: the bridge listening says the daemon is up
+        // the sources are built (the bridge bound) before the server answers: the bridge
+        // listening says the daemon is up
         let up = |d: &BridgeDaemon| match listen.strip_prefix("unix:") {
             Some(_) => tracker.exists(),
             None => d.log_text().contains("bridge: listening on udp:"),
@@ -166,6 +166,26 @@ impl BridgeDaemon {
         while !(d.socket.exists() && up(&d)) {
             assert!(Instant::now() < deadline, "no sockets: {}", d.log_text());
             std::thread::sleep(Duration::from_millis(20));
+        }
+        // the emulated board's session is simulated on its own thread after the hello (seconds
+        // in a debug build, more on a loaded machine): the CoM needs its loads, so wait for it
+        // (a hang guard, not a measurement)
+        let (mut c, _) = TestClient::connect_hello(&d.socket);
+        let deadline = Instant::now() + Duration::from_secs(300);
+        loop {
+            let status = c.request(json!({"id": 1, "cmd": "status"}));
+            let board = status["result"]["sources"]
+                .as_array()
+                .and_then(|s| s.iter().find(|s| s["source"] == "board"))
+                .map(|s| s["state"].clone());
+            if board == Some(json!("connected")) {
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the emulated board is not connected: {status}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
         }
         d
     }

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
 use server_support::daemon::{
-    assert_every_tick, daemon_command, sesc, signal, simulate, spawn_until_hello, Client,
+    assert_every_tick, daemon_command, output_within, sesc, signal, simulate, spawn_until_hello,
+    Client, StderrDrain,
 };
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
@@ -18,6 +19,9 @@ struct Daemon {
     child: Child,
     socket: PathBuf,
     state_dir: PathBuf,
+    /// Its stderr when piped, read all along (a full pipe would block the daemon); its tail
+    /// is printed when a test fails.
+    stderr: Option<StderrDrain>,
 }
 
 impl Daemon {
@@ -66,11 +70,13 @@ impl Daemon {
         // spawn_until_hello removes a socket left by a killed daemon: it waits for the new one
         let mut daemon = daemon_command(&config, log);
         daemon.stderr(stderr);
-        let child = spawn_until_hello(daemon, &socket);
+        let mut child = spawn_until_hello(daemon, &socket);
+        let stderr = StderrDrain::start(&mut child);
         Daemon {
             child,
             socket,
             state_dir,
+            stderr,
         }
     }
 
@@ -93,10 +99,21 @@ impl Daemon {
             }
             if start.elapsed() > limit {
                 let _ = self.child.kill();
-                panic!("the daemon did not exit within {limit:?}");
+                panic!(
+                    "the daemon did not exit within {limit:?}; its stderr ends:\n{}",
+                    self.stderr_tail()
+                );
             }
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+}
+
+impl Daemon {
+    fn stderr_tail(&self) -> String {
+        self.stderr
+            .as_ref()
+            .map_or("(not piped)".into(), |s| s.tail(40))
     }
 }
 
@@ -104,6 +121,9 @@ impl Drop for Daemon {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        if std::thread::panicking() {
+            eprintln!("the daemon's stderr ends:\n{}", self.stderr_tail());
+        }
     }
 }
 
@@ -350,6 +370,37 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
     let dir = tempfile::tempdir().unwrap();
     let daemon = Daemon::devices(dir.path(), "board = \"emulated\"\nskeleton = \"none\"", "");
     let mut c = daemon.connect();
+    // the hello came before the board's session was simulated (on the board's thread): the
+    // source is `loading` until it is, then `connected` (8.7 s in a debug build here; beside
+    // the other daemon tests no CoP came within one 60 s read: the deadline is a hang guard)
+    let deadline = Instant::now() + Duration::from_secs(300);
+    loop {
+        let (status, _) = c.request(json!({"cmd": "status"}));
+        let board = status["result"]["sources"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["source"] == "board")
+            .cloned();
+        if let Some(b) = board {
+            match b["state"].as_str() {
+                Some("loading") => assert!(
+                    b["detail"]
+                        .as_str()
+                        .unwrap()
+                        .contains("simulating the emulated board's session"),
+                    "{b}"
+                ),
+                Some("connected") => break,
+                _ => panic!("the board is neither loading nor connected: {b}"),
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the board is not connected: {status}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     c.subscribe(&["cop"]);
     // the simulated board starts empty (~2 s) then the subject's ~91 kg: wait for a load
     let cops =
@@ -409,9 +460,7 @@ fn devices_mode_streams_the_emulated_board_through_the_driver() {
 }
 
 #[test]
-fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
-    // The first tree is a named pipe: its load waits until this test writes to it, so the
-    // forest is still loading for as long as the test wants, without a timed assertion.
+fn a_forest_file_that_is_a_named_pipe_is_refused_at_once_by_the_check_and_the_daemon() {
     let dir = tempfile::tempdir().unwrap();
     let forest = dir.path().join("forest");
     std::fs::create_dir(&forest).unwrap();
@@ -424,7 +473,53 @@ fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
     for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
         std::fs::write(forest.join(f), b"").unwrap();
     }
-    // the hello comes although the forest cannot have loaded: nothing was written to the pipe
+    let config = dir.path().join("sescd.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[web]\nenabled = false\n[daemon]\nstate_dir = {:?}\n[server]\nsocket = {:?}\n\
+             [source]\nkind = \"devices\"\nboard = \"none\"\nskeleton = \"kinect\"\n\
+             [kinect]\nforest_dir = {forest:?}\n",
+            dir.path().join("state"),
+            dir.path().join("sescd.sock"),
+        ),
+    )
+    .unwrap();
+    let mut check = sesc();
+    check.args(["config", "check"]).arg(&config);
+    let daemon = daemon_command(&config, None);
+    // a named pipe opened for reading would wait for a writer: a hang guard
+    for (what, out) in [
+        (
+            "config check",
+            output_within(check, Duration::from_secs(60)),
+        ),
+        ("daemon", output_within(daemon, Duration::from_secs(60))),
+    ] {
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{what}: {e}");
+        assert!(
+            e.contains("kinect.forest_dir")
+                && e.contains(&first.display().to_string())
+                && e.contains("named pipe (FIFO), not a regular file"),
+            "{what}: {e}"
+        );
+    }
+}
+
+#[test]
+fn clients_get_their_hello_and_a_forest_that_does_not_load_stops_only_the_kinect() {
+    // the forest's files are there but the first is not a forest: the daemon starts and greets
+    // (the load runs on the Kinect's thread), and the load's failure is the source's, not the
+    // daemon's
+    let dir = tempfile::tempdir().unwrap();
+    let forest = dir.path().join("forest");
+    std::fs::create_dir(&forest).unwrap();
+    let first = forest.join("forest1-tree_20.txt.bz2");
+    std::fs::write(&first, b"not a forest").unwrap();
+    for f in ["forest2-tree_20.txt.bz2", "forest3-tree_20.txt.bz2"] {
+        std::fs::write(forest.join(f), b"").unwrap();
+    }
     let daemon = Daemon::devices(
         dir.path(),
         "board = \"none\"\nskeleton = \"kinect\"",
@@ -440,36 +535,30 @@ fn clients_get_their_hello_while_the_kinects_forest_is_still_loading() {
             .find(|s| s["source"] == "kinect")
             .cloned()
     };
-    // the source's thread announces the load on its first poll
+    // the source's thread announces the load on its first poll (the source's own unit test
+    // sees `loading` first), then fails: the source says why and stops, the daemon goes on
     let deadline = Instant::now() + Duration::from_secs(60);
-    let loading = loop {
-        if let Some(k) = kinect(&mut c) {
-            break k;
-        }
-        assert!(Instant::now() < deadline, "no kinect entry in status");
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    assert_eq!(loading["state"], "loading", "{loading}");
-    assert_eq!(loading["connected"], false, "{loading}");
-    assert!(
-        loading["detail"]
-            .as_str()
-            .unwrap()
-            .contains("loading the body-part forest"),
-        "{loading}"
-    );
-    // now the pipe gives something that is not bzip2: the load fails, the source says why and
-    // stops, the daemon goes on
-    std::fs::write(&first, b"not a forest").unwrap();
     let failed = loop {
-        let k = kinect(&mut c).unwrap();
-        if k["state"] != "loading" {
-            break k;
+        if let Some(k) = kinect(&mut c) {
+            if k["state"] != "loading" {
+                break k;
+            }
+            assert!(
+                k["detail"]
+                    .as_str()
+                    .unwrap()
+                    .contains("loading the body-part forest"),
+                "{k}"
+            );
         }
-        assert!(Instant::now() < deadline, "still loading: {k}");
+        assert!(
+            Instant::now() < deadline,
+            "no failed kinect entry in status"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     assert_eq!(failed["state"], "disconnected", "{failed}");
+    assert_eq!(failed["connected"], false, "{failed}");
     let detail = failed["detail"].as_str().unwrap();
     assert!(
         detail.contains("kinect.forest_dir") && detail.contains("forest1-tree_20.txt.bz2"),

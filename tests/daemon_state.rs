@@ -11,7 +11,9 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
-use server_support::daemon::{daemon_command, sesc, signal, simulate, spawn_until_hello, Client};
+use server_support::daemon::{
+    daemon_command, output_within, sesc, signal, simulate, spawn_until_hello, Client,
+};
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
 
@@ -113,22 +115,10 @@ impl Drop for Daemon {
 
 /// Runs a second `sesc daemon` to completion (it must refuse at once).
 fn run_to_exit(config: &Path) -> Output {
-    let mut child = sesc()
-        .args(["daemon", "--config"])
-        .arg(config)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            panic!("the second daemon did not exit: it should have refused to start");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
+    let mut daemon = sesc();
+    daemon.args(["daemon", "--config"]).arg(config);
+    // a daemon that did not refuse would run on: the limit ends it, with its stderr's tail
+    output_within(daemon, Duration::from_secs(60))
 }
 
 fn files_in(dir: &Path) -> Vec<PathBuf> {
