@@ -8,11 +8,18 @@
 //! against the measured CoP (the paper's protocol) and against the simulator's true CoM.
 //!
 //! Subject sets: `tuning` = subjects 1–6 (every choice of docs/accuracy.md was made on these),
-//! `held-out` = subjects 1001–1010 (looked at only to report).
+//! `held-out` = subjects 1001–1010 (looked at only to report), `fresh` = 3001–3020 (reported on
+//! once, then looked at for the prediction and the window rejection), `fresh2` = 3021–3040
+//! (never used while tuning).
+//!
+//! Beside the methods: the default with the CoM-acceleration window test on
+//! (`--com-offset-max-mm`, 10 mm unless given) and with no window tests (the load-trend test
+//! off too), and for each fit the per-sample CoM standard deviation's coverage: the share of
+//! the validation session's ticks (both axes) whose true error lies within ±1.96 σ.
 //!
 //! ```text
 //! cargo run --release --example accuracy_heldout -- [--noise realistic|kinect|none]
-//!     [--set tuning|held-out] [--per-subject]
+//!     [--set tuning|held-out|fresh|fresh2] [--per-subject] [--com-offset-max-mm MM]
 //! ```
 
 use sesc::analysis::process_records;
@@ -22,10 +29,11 @@ use sesc::identify::{
 };
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
+use sesc::posture::PostureSettings;
 use sesc::posture::{find_static_postures, StaticPosture};
-use sesc::profile::Estimator;
+use sesc::profile::{ComUncertainty, Estimator};
 use sesc::settings::AnalysisSettings;
-use sesc::simulate::{simulate, NoiseConfig, SimulationConfig, Truth};
+use sesc::simulate::{simulate, true_com_m, NoiseConfig, SimulationConfig, Truth};
 use sesc::validate::validate;
 
 const TUNING: [u64; 6] = [1, 2, 3, 4, 5, 6];
@@ -36,6 +44,11 @@ const FRESH: [u64; 20] = [
     3001, 3002, 3003, 3004, 3005, 3006, 3007, 3008, 3009, 3010, 3011, 3012, 3013, 3014, 3015, 3016,
     3017, 3018, 3019, 3020,
 ];
+/// Subjects never used while tuning anything of this page's current build.
+const FRESH2: [u64; 20] = [
+    3021, 3022, 3023, 3024, 3025, 3026, 3027, 3028, 3029, 3030, 3031, 3032, 3033, 3034, 3035, 3036,
+    3037, 3038, 3039, 3040,
+];
 
 /// One method: a name, whether it identifies the board offset, and its estimator options
 /// (None: the Winter literature model, nothing identified).
@@ -44,50 +57,84 @@ struct Method {
     board_offset: bool,
     prior: bool,
     huber_k: Option<f64>,
+    /// Which posture windows are refused where the CoP is not the CoM.
+    windows: Windows,
 }
 
-const METHODS: [Method; 7] = [
+/// The window tests of the static-posture detector a method's postures were found with.
+#[derive(Clone, Copy, PartialEq)]
+enum Windows {
+    /// The default settings: the load-trend test on, the CoM-acceleration test off.
+    Default,
+    /// The default plus the CoM-acceleration test at `--com-offset-max-mm` (default 10 mm).
+    ComTest,
+    /// Neither test (the detector before issue 13's window rejection).
+    Off,
+}
+
+const METHODS: [Method; 9] = [
     Method {
         name: "Winter (literature)",
         board_offset: false,
         prior: false,
         huber_k: None,
+        windows: Windows::Default,
     },
     Method {
         name: "LS (paper; --estimator paper)",
         board_offset: false,
         prior: false,
         huber_k: None,
+        windows: Windows::Default,
     },
     Method {
         name: "LS + offset (--board-offset)",
         board_offset: true,
         prior: false,
         huber_k: None,
+        windows: Windows::Default,
     },
     Method {
         name: "MAP prior",
         board_offset: false,
         prior: true,
         huber_k: None,
+        windows: Windows::Default,
     },
     Method {
         name: "MAP prior + offset",
         board_offset: true,
         prior: true,
         huber_k: None,
+        windows: Windows::Default,
     },
     Method {
         name: "Huber + offset",
         board_offset: true,
         prior: false,
         huber_k: Some(2.0),
+        windows: Windows::Default,
     },
     Method {
         name: "MAP + Huber + offset (default)",
         board_offset: true,
         prior: true,
         huber_k: Some(2.0),
+        windows: Windows::Default,
+    },
+    Method {
+        name: "default + CoM-acceleration window test",
+        board_offset: true,
+        prior: true,
+        huber_k: Some(2.0),
+        windows: Windows::ComTest,
+    },
+    Method {
+        name: "default, no window tests",
+        board_offset: true,
+        prior: true,
+        huber_k: Some(2.0),
+        windows: Windows::Off,
     },
 ];
 
@@ -105,17 +152,33 @@ struct Score {
     flagged: usize,
     /// The largest posterior/prior std ratio of a body parameter (fits with a prior).
     max_sd_ratio: Option<f64>,
+    /// The share of validation ticks × axes whose true CoM error is within ±1.96 σ_CoM.
+    coverage: Option<f64>,
+}
+
+/// The postures of one session with each set of window tests.
+struct Detected {
+    default: Vec<StaticPosture>,
+    com_test: Vec<StaticPosture>,
+    off: Vec<StaticPosture>,
 }
 
 struct Sessions {
-    calibration: Vec<StaticPosture>,
-    validation: Vec<StaticPosture>,
+    calibration: Detected,
+    validation: Detected,
     validation_truth: Truth,
+    /// The validation session's poses at its ticks and the true CoM there, m.
+    validation_ticks: Vec<(sesc::body::BodyPose, [f64; 3])>,
     body: BodyMeasurements,
     height_m: Option<f64>,
 }
 
-fn sessions(subject: u64, noise: &NoiseConfig, settings: &AnalysisSettings) -> Sessions {
+fn sessions(
+    subject: u64,
+    noise: &NoiseConfig,
+    settings: &AnalysisSettings,
+    com_offset_max_mm: f64,
+) -> Sessions {
     let run = |seed: u64| {
         let mut c = SimulationConfig::new(seed);
         c.subject_seed = subject;
@@ -129,21 +192,62 @@ fn sessions(subject: u64, noise: &NoiseConfig, settings: &AnalysisSettings) -> S
             settings.camera.pose_in_board,
         )
         .expect("processing");
-        let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
+        let rate = settings.signal.rate_hz;
+        let on = find_static_postures(&p.ticks, rate, &settings.static_posture);
+        let com_settings = PostureSettings {
+            com_offset_max_mm,
+            ..settings.static_posture.clone()
+        };
+        let com_test = find_static_postures(&p.ticks, rate, &com_settings);
+        let off_settings = PostureSettings {
+            com_offset_max_mm: 0.0,
+            load_trend_max_kg: 0.0,
+            ..settings.static_posture.clone()
+        };
+        let off = find_static_postures(&p.ticks, rate, &off_settings);
+        if std::env::var_os("ACCURACY_DEBUG").is_some() {
+            eprintln!(
+                "seed {seed}: {} postures by default ({:?}), {} with the CoM test ({:?}), {} \
+                 without window tests",
+                on.postures.len(),
+                on.refused_windows,
+                com_test.postures.len(),
+                com_test.refused_windows,
+                off.postures.len(),
+            );
+        }
         let body = BodyMeasurements::from_skeletons(
             p.ticks
                 .iter()
                 .filter(|t| t.pose.is_some())
                 .map(|t| &t.joints),
         );
-        (s, d.postures, body)
+        let posed: Vec<(f64, sesc::body::BodyPose)> = p
+            .ticks
+            .iter()
+            .filter_map(|t| t.pose.map(|pose| (t.t, pose)))
+            .collect();
+        let times: Vec<f64> = posed.iter().map(|x| x.0).collect();
+        let truth = true_com_m(&c, &times).expect("true CoM");
+        let ticks = posed.into_iter().map(|x| x.1).zip(truth).collect();
+        (
+            s,
+            Detected {
+                default: on.postures,
+                com_test: com_test.postures,
+                off: off.postures,
+            },
+            body,
+            ticks,
+        )
     };
-    let (cal, calibration, body) = run(subject);
-    let (val, validation, _) = run(subject + 100_000);
+    let (cal, calibration, body, _) = run(subject);
+    let (val, validation, _, validation_ticks) = run(subject + 100_000);
     Sessions {
         calibration,
         validation,
         validation_truth: val.truth,
+        validation_ticks,
         body: body.expect("skeletons measured"),
         height_m: cal.header.subject.height_m,
     }
@@ -174,11 +278,17 @@ fn truth_rmse_mm(
     (sum / n.max(1.0)).sqrt()
 }
 
-fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Score> {
+fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
+    let (calibration, validation) = match m.windows {
+        Windows::Default => (&s.calibration.default, &s.validation.default),
+        Windows::ComTest => (&s.calibration.com_test, &s.validation.com_test),
+        Windows::Off => (&s.calibration.off, &s.validation.off),
+    };
+    let calibration = &calibration[..count.min(calibration.len())];
     let winter = Estimator::literature(Table::Winter, &s.body, s.height_m).ok()?;
     if !m.prior && m.huber_k.is_none() && m.name.starts_with("Winter") {
-        let r = validate("winter", &s.validation, |pose| winter.centre_of_mass(pose));
-        let truth = truth_rmse_mm(&s.validation_truth, &s.validation, |p| {
+        let r = validate("winter", validation, |pose| winter.centre_of_mass(pose));
+        let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
             let c = winter.centre_of_mass(&p.mean_pose) * 1000.0;
             [c.x, c.y]
         });
@@ -190,6 +300,7 @@ fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Scor
             ratio: None,
             flagged: 0,
             max_sd_ratio: None,
+            coverage: None,
         });
     }
     let model = SescModel::new(ModelKind::Reduced, m.board_offset);
@@ -225,10 +336,24 @@ fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Scor
             .collect();
         eprintln!("{} postures: {}", calibration.len(), cells.join(" | "));
     }
-    let r = validate("sesc", &s.validation, |pose| {
+    let r = validate("sesc", validation, |pose| {
         model.centre_of_mass(pose, &id.parameters_m)
     });
-    let truth = truth_rmse_mm(&s.validation_truth, &s.validation, |p| {
+    let coverage = ComUncertainty::from_report(&id.report).map(|u| {
+        let mut inside = 0usize;
+        let mut all = 0usize;
+        for (pose, truth) in &s.validation_ticks {
+            let c = model.centre_of_mass(pose, &id.parameters_m);
+            let sd = u.com_sd_mm(&model, pose);
+            for axis in 0..2 {
+                let e_mm = (c[axis] - truth[axis]) * 1000.0;
+                all += 1;
+                inside += usize::from(e_mm.abs() <= 1.96 * sd[axis]);
+            }
+        }
+        inside as f64 / all.max(1) as f64
+    });
+    let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
         let c = model.centre_of_mass(&p.mean_pose, &id.parameters_m) * 1000.0;
         [c.x, c.y]
     });
@@ -250,6 +375,7 @@ fn score(m: &Method, s: &Sessions, calibration: &[StaticPosture]) -> Option<Scor
             .filter(|p| p.name != "ox" && p.name != "oy")
             .filter_map(|p| p.sd_ratio_to_prior)
             .reduce(f64::max),
+        coverage,
     })
 }
 
@@ -283,30 +409,45 @@ fn main() {
         "tuning" => &TUNING,
         "held-out" => &HELD_OUT,
         "fresh" => &FRESH,
+        "fresh2" => &FRESH2,
         other => {
-            eprintln!("accuracy_heldout: --set {other}: expected tuning, held-out or fresh");
+            eprintln!(
+                "accuracy_heldout: --set {other}: expected tuning, held-out, fresh or fresh2"
+            );
             std::process::exit(2);
         }
     };
     let per_subject = args.iter().any(|a| a == "--per-subject");
     let settings = AnalysisSettings::default();
+    // The CoM-acceleration test's threshold of the "+ CoM-acceleration window test" row.
+    let com_offset_max_mm = match value("--com-offset-max-mm").map(|v| (v.parse::<f64>(), v)) {
+        None => 10.0,
+        Some((Ok(x), _)) if x > 0.0 => x,
+        Some((_, v)) => {
+            eprintln!("accuracy_heldout: --com-offset-max-mm {v}: expected a number > 0");
+            std::process::exit(2);
+        }
+    };
 
     // scores[count][method][subject]
     let counts = [40usize, 20, 12];
     let mut scores: Vec<Vec<Vec<Option<Score>>>> =
         vec![vec![Vec::new(); METHODS.len()]; counts.len()];
     for &subject in subjects {
-        let s = sessions(subject, &noise, &settings);
+        let s = sessions(subject, &noise, &settings, com_offset_max_mm);
         eprintln!(
-            "subject {subject}: {} calibration postures, {} validation postures",
-            s.calibration.len(),
-            s.validation.len()
+            "subject {subject}: {} calibration postures, {} validation postures ({} and {} \
+             with the CoM test, {} and {} without window tests)",
+            s.calibration.default.len(),
+            s.validation.default.len(),
+            s.calibration.com_test.len(),
+            s.validation.com_test.len(),
+            s.calibration.off.len(),
+            s.validation.off.len()
         );
         for (ci, &count) in counts.iter().enumerate() {
-            let n = count.min(s.calibration.len());
-            let calibration = &s.calibration[..n];
             for (mi, m) in METHODS.iter().enumerate() {
-                scores[ci][mi].push(score(m, &s, calibration));
+                scores[ci][mi].push(score(m, &s, count));
             }
         }
     }
@@ -316,12 +457,16 @@ fn main() {
          postures (mm), mean ± sd over subjects\n",
         subjects
     );
+    println!(
+        "The paper (González et al., Sensors 2014, real Kinect v1, as docs/simulator.md reads \
+         it): SESC 15–35 mm, literature models 50–120 mm.\n"
+    );
     for (ci, &count) in counts.iter().enumerate() {
         println!("### {count} calibration postures\n");
         println!(
-            "| method | total vs CoP | ML | AP | total vs true CoM | measured/predicted | within 30 % | flagged (refused by --strict) | failed |"
+            "| method | total vs CoP | ML | AP | total vs true CoM | measured/predicted | within 30 % | flagged (refused by --strict) | failed | ±1.96 σ coverage |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
         for (mi, m) in METHODS.iter().enumerate() {
             let ok: Vec<Score> = scores[ci][mi].iter().flatten().copied().collect();
             let failed = scores[ci][mi].len() - ok.len();
@@ -350,8 +495,21 @@ fn main() {
                 let n = ok.iter().filter(|s| s.flagged > 0).count();
                 format!("{n}/{}", ok.len())
             };
+            let coverages: Vec<f64> = ok.iter().filter_map(|s| s.coverage).collect();
+            let coverage = if coverages.is_empty() {
+                "–".to_string()
+            } else {
+                let (a, b) = mean_sd(&coverages);
+                let lo = coverages.iter().copied().fold(f64::INFINITY, f64::min);
+                format!(
+                    "{:.1} ± {:.1} % (min {:.1})",
+                    100.0 * a,
+                    100.0 * b,
+                    100.0 * lo
+                )
+            };
             println!(
-                "| {} | {} | {} | {} | {} | {ratio} | {within} | {refused} | {failed} |",
+                "| {} | {} | {} | {} | {} | {ratio} | {within} | {refused} | {failed} | {coverage} |",
                 m.name,
                 f(|s| s.total_mm),
                 f(|s| s.ml_mm),
@@ -383,6 +541,9 @@ fn main() {
                             }
                             if let Some(q) = s.max_sd_ratio {
                                 c += &format!(" sd/prior≤{q:.2}");
+                            }
+                            if let Some(q) = s.coverage {
+                                c += &format!(" cov {:.0} %", 100.0 * q);
                             }
                             if s.flagged > 0 {
                                 c += &format!(" ({} flagged)", s.flagged);

@@ -400,6 +400,11 @@ pub struct EstimationReport {
     /// on postures unlike the calibration's.
     #[serde(default)]
     pub catalogue_rmse_mm: Option<f64>,
+    /// The parameters' covariance Σ (rows of the model's parameter order), m²: what the
+    /// per-sample CoM standard deviation is propagated from (`Estimator::com_sd_mm`). Absent
+    /// in older profiles, which then give no sd.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parameter_covariance_m2: Option<Vec<Vec<f64>>>,
 }
 
 /// The catalogue of postures a person holds (the simulator's 14 categories, three rounds, one
@@ -899,6 +904,11 @@ pub fn identify_with(
         predicted_validation_rmse_mm: predicted,
         leave_one_out_rmse_mm: loo_rmse_mm,
         catalogue_rmse_mm,
+        parameter_covariance_m2: ls.covariance.iter().all(|v| v.is_finite()).then(|| {
+            (0..ls.covariance.nrows())
+                .map(|i| ls.covariance.row(i).iter().copied().collect())
+                .collect()
+        }),
     };
     let report = QualityReport {
         model,

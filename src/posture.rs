@@ -17,6 +17,14 @@
 //!   a limb lost) or only the CoP moved (sway) when no segment moved in the gap and the static
 //!   window after it agrees: otherwise a dropout or a sway splits one held posture into two.
 //!   The gap's ticks are not part of the posture.
+//!
+//! Beyond the paper, a window that passes those tests is refused where its CoP is not its CoM
+//! (issue 13): the CoM accelerating (the inverted pendulum: CoP = CoM − (z/g)·a, so
+//! |a_xy|·z/g is the CoP–CoM offset the motion implies, with the CoM of a generic adult's
+//! literature model and a from a quadratic fit over the window) by more than
+//! `com_offset_max_mm`, or the total load still changing (stepping on, a foot still being
+//! loaded) by more than `load_trend_max_kg` over the window. Such a window counts like sway:
+//! not part of a posture, bridged for at most one window.
 
 use std::collections::VecDeque;
 
@@ -37,6 +45,12 @@ pub struct PostureSettings {
     pub angle_std_max_deg: f64,
     /// Postures with a lower mean total load are discarded (nobody, or half, on the board).
     pub min_load_kg: f64,
+    /// A window whose CoM acceleration implies a larger CoP–CoM offset is refused, mm; 0
+    /// switches the test off.
+    pub com_offset_max_mm: f64,
+    /// A window whose total load changes by more than this (its linear trend over the window)
+    /// is refused, kg; 0 switches the test off.
+    pub load_trend_max_kg: f64,
 }
 
 impl Default for PostureSettings {
@@ -46,8 +60,85 @@ impl Default for PostureSettings {
             cop_std_max_mm: 3.0,
             angle_std_max_deg: 5.0,
             min_load_kg: 10.0,
+            com_offset_max_mm: DEFAULT_COM_OFFSET_MAX_MM,
+            load_trend_max_kg: DEFAULT_LOAD_TREND_MAX_KG,
         }
     }
+}
+
+/// The default of `com_offset_max_mm`: off. The CoP std test (3 mm) already bounds what a
+/// window's acceleration can imply to about 8 mm, and below that the 15 Hz Kinect-like joints'
+/// noise refuses 10–25 % of still windows (docs/accuracy.md, "Windows where the CoP is not
+/// the CoM", measured on the tuning subjects): on the simulator the test gained nothing.
+pub const DEFAULT_COM_OFFSET_MAX_MM: f64 = 0.0;
+/// The default of `load_trend_max_kg`.
+pub const DEFAULT_LOAD_TREND_MAX_KG: f64 = 1.0;
+
+/// Standard gravity, m/s².
+const G_MPS2: f64 = 9.80665;
+
+/// The per-side SESC of Winter's table for a generic 1.75 m adult (segment lengths as
+/// fractions of the height, Winter 2009, fig. 4.1): the CoM whose acceleration the window test
+/// measures. Only its motion matters, which a subject's own parameters change by a few %.
+fn generic_com_parameters() -> &'static [f64; 11] {
+    static PARAMETERS: std::sync::OnceLock<[f64; 11]> = std::sync::OnceLock::new();
+    PARAMETERS.get_or_init(|| {
+        let h = 1.75;
+        let (upper_arm, forearm, thigh, shank) = (0.186 * h, 0.146 * h, 0.245 * h, 0.246 * h);
+        let (trunk, shoulder_half, hip_half) = (0.288 * h, 0.259 * h / 2.0, 0.191 * h / 2.0);
+        let body = crate::literature::BodyMeasurements {
+            limb_lengths_m: [
+                upper_arm, upper_arm, forearm, forearm, thigh, thigh, shank, shank,
+            ],
+            shoulder_centre_in_torso_m: [0.0, 0.0, trunk],
+            shoulders_in_torso_m: [[-shoulder_half, 0.0, trunk], [shoulder_half, 0.0, trunk]],
+            hips_in_torso_m: [[-hip_half, 0.0, 0.0], [hip_half, 0.0, 0.0]],
+            frames: 0,
+        };
+        crate::literature::literature_parameters(crate::model::Table::Winter, &body, Some(h))
+            .unwrap_or([0.0; 11])
+    })
+}
+
+/// The generic adult's CoM at this pose, board frame, m (the per-side SESC written out: no
+/// allocation, it runs on every tick).
+fn generic_com_m(pose: &BodyPose) -> Vector3<f64> {
+    let r = generic_com_parameters();
+    let mut c = pose.hip_centre_m + pose.torso_frame * Vector3::new(r[0], r[1], r[2]);
+    for l in Limb::ALL {
+        c += pose.direction(l) * r[3 + l.index()];
+    }
+    c
+}
+
+/// Why a window that is otherwise still was refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WindowRefusal {
+    /// The CoM accelerates: the CoP–CoM offset its acceleration implies, mm.
+    ComAccelerating { offset_mm: f64 },
+    /// The total load still changes: its change over the window, kg.
+    LoadSettling { change_kg: f64 },
+}
+
+impl std::fmt::Display for WindowRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            WindowRefusal::ComAccelerating { offset_mm } => write!(
+                f,
+                "CoM accelerating, implied CoP–CoM offset {offset_mm:.1} mm"
+            ),
+            WindowRefusal::LoadSettling { change_kg } => {
+                write!(f, "load still settling, {change_kg:+.2} kg over the window")
+            }
+        }
+    }
+}
+
+/// How many otherwise still windows were refused, by reason.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RefusedWindows {
+    pub com_accelerating: usize,
+    pub load_settling: usize,
 }
 
 /// One static posture: its time span and its means.
@@ -71,6 +162,8 @@ pub struct StaticPosture {
 pub struct PostureDetection {
     pub postures: Vec<StaticPosture>,
     pub discarded_unloaded: usize,
+    /// Windows refused because the CoP was not the CoM (the postures are what is left).
+    pub refused_windows: RefusedWindows,
 }
 
 fn population_std(values: impl Iterator<Item = f64> + Clone) -> f64 {
@@ -108,6 +201,8 @@ enum WindowState {
     Swaying,
     /// Complete and still: the mean direction of each segment.
     Static([Vector3<f64>; 10]),
+    /// Complete and still, but its CoP is not its CoM: treated like sway.
+    Refused(WindowRefusal),
 }
 
 /// What the detector keeps of a tick: nothing of an incomplete one (no CoP, load or pose), of a
@@ -118,6 +213,8 @@ struct Complete {
     cop_mm: [f64; 2],
     load_kg: f64,
     pose: BodyPose,
+    /// The generic adult's CoM, m (computed once per tick, not once per window).
+    com_m: Vector3<f64>,
 }
 
 impl Complete {
@@ -128,6 +225,7 @@ impl Complete {
                 cop_mm,
                 load_kg,
                 pose: *pose,
+                com_m: generic_com_m(pose),
             }),
             _ => None,
         }
@@ -141,22 +239,35 @@ struct WindowScratch {
     cops: Vec<[f64; 2]>,
     dirs: Vec<[Vector3<f64>; 10]>,
     angles: Vec<f64>,
+    coms: Vec<Vector3<f64>>,
+    loads: Vec<f64>,
 }
 
 fn window_state<'a>(
     window: impl Iterator<Item = &'a Option<Complete>>,
     settings: &PostureSettings,
+    rate_hz: f64,
     scratch: &mut WindowScratch,
 ) -> WindowState {
-    let WindowScratch { cops, dirs, angles } = scratch;
+    let WindowScratch {
+        cops,
+        dirs,
+        angles,
+        coms,
+        loads,
+    } = scratch;
     cops.clear();
     dirs.clear();
+    coms.clear();
+    loads.clear();
     for tick in window {
         let Some(c) = tick else {
             return WindowState::Incomplete;
         };
         cops.push(c.cop_mm);
         dirs.push(directions(&c.pose));
+        coms.push(c.com_m);
+        loads.push(c.load_kg);
     }
     let mut means = [Vector3::zeros(); 10];
     // Each angle computed once (`population_std` goes over its values three times).
@@ -188,7 +299,54 @@ fn window_state<'a>(
             return WindowState::Swaying;
         }
     }
+    if let Some(refusal) = unsettled(coms, loads, settings, rate_hz) {
+        return WindowState::Refused(refusal);
+    }
     WindowState::Static(means)
+}
+
+/// Whether the CoP of a still window is not its CoM: the CoM accelerating or the load still
+/// changing (see the module's note).
+fn unsettled(
+    coms: &[Vector3<f64>],
+    loads: &[f64],
+    settings: &PostureSettings,
+    rate_hz: f64,
+) -> Option<WindowRefusal> {
+    let n = coms.len();
+    if n < 3 {
+        return None;
+    }
+    // Orthogonal polynomials on the window's uniform grid, s centred: the quadratic
+    // coefficient is Σ q_i·x_i / Σ q_i² with q = s² − mean(s²), the slope Σ s_i·x_i / Σ s_i².
+    let mid = (n - 1) as f64 / 2.0;
+    let s = |i: usize| i as f64 - mid;
+    let mean_s2 = (0..n).map(|i| s(i) * s(i)).sum::<f64>() / n as f64;
+    let q = |i: usize| s(i) * s(i) - mean_s2;
+    if settings.com_offset_max_mm > 0.0 {
+        let qq: f64 = (0..n).map(|i| q(i) * q(i)).sum();
+        let c2 = coms
+            .iter()
+            .enumerate()
+            .fold(Vector3::zeros(), |acc, (i, c)| acc + c * q(i))
+            / qq;
+        // x(t) = … + c2·(t·rate)²: a = 2·c2·rate²
+        let a = c2 * (2.0 * rate_hz * rate_hz);
+        let height_m = coms.iter().map(|c| c.z).sum::<f64>() / n as f64;
+        let offset_mm = a.x.hypot(a.y) * height_m.max(0.0) / G_MPS2 * 1000.0;
+        if offset_mm > settings.com_offset_max_mm {
+            return Some(WindowRefusal::ComAccelerating { offset_mm });
+        }
+    }
+    if settings.load_trend_max_kg > 0.0 {
+        let ss: f64 = (0..n).map(|i| s(i) * s(i)).sum();
+        let slope_per_tick = loads.iter().enumerate().map(|(i, l)| s(i) * l).sum::<f64>() / ss;
+        let change_kg = slope_per_tick * (n - 1) as f64;
+        if change_kg.abs() > settings.load_trend_max_kg {
+            return Some(WindowRefusal::LoadSettling { change_kg });
+        }
+    }
+    None
 }
 
 /// The angle between two directions of any length, degrees (0 if one is zero).
@@ -250,6 +408,7 @@ impl OpenPosture {
 /// the same code), get each posture once no later window can extend it.
 pub struct StaticPostureDetector {
     settings: PostureSettings,
+    rate_hz: f64,
     w: usize,
     /// The last `w` ticks, as much of each as a window needs.
     window: VecDeque<Option<Complete>>,
@@ -262,6 +421,9 @@ pub struct StaticPostureDetector {
     claimed_end: u64,
     emitted: usize,
     discarded_unloaded: usize,
+    refused: RefusedWindows,
+    /// Whether the previous window was refused (a run of refusals is logged once).
+    refusing: bool,
 }
 
 impl StaticPostureDetector {
@@ -269,6 +431,7 @@ impl StaticPostureDetector {
         let w = window_ticks(settings, rate_hz);
         StaticPostureDetector {
             settings: settings.clone(),
+            rate_hz,
             w,
             window: VecDeque::with_capacity(w + 1),
             scratch: WindowScratch::default(),
@@ -278,12 +441,19 @@ impl StaticPostureDetector {
             claimed_end: 0,
             emitted: 0,
             discarded_unloaded: 0,
+            refused: RefusedWindows::default(),
+            refusing: false,
         }
     }
 
     /// Postures discarded so far because the board was unloaded.
     pub fn discarded_unloaded(&self) -> usize {
         self.discarded_unloaded
+    }
+
+    /// Otherwise still windows refused so far because their CoP was not their CoM.
+    pub fn refused_windows(&self) -> RefusedWindows {
+        self.refused
     }
 
     /// Whether the newest tick lies in a posture being grown.
@@ -310,14 +480,35 @@ impl StaticPostureDetector {
             return closed;
         }
         let start = index + 1 - self.w as u64;
-        let state = window_state(self.window.iter(), &self.settings, &mut self.scratch);
+        let state = window_state(
+            self.window.iter(),
+            &self.settings,
+            self.rate_hz,
+            &mut self.scratch,
+        );
+        match &state {
+            WindowState::Refused(why) => {
+                match why {
+                    WindowRefusal::ComAccelerating { .. } => self.refused.com_accelerating += 1,
+                    WindowRefusal::LoadSettling { .. } => self.refused.load_settling += 1,
+                }
+                if !self.refusing {
+                    let t = self.window[0].as_ref().map_or(f64::NAN, |c| c.t);
+                    tracing::debug!("posture window at t={t:.2} s refused: {why}");
+                }
+                self.refusing = true;
+            }
+            _ => self.refusing = false,
+        }
         if let Some(open) = &self.open {
             let ends_it = match &state {
                 // a complete window after the posture that moved: the subject left it
                 WindowState::Moving => start >= open.end,
                 // missing data or sway with the segments still: bridged for at most one
                 // window
-                WindowState::Incomplete | WindowState::Swaying => start >= open.end + self.w as u64,
+                WindowState::Incomplete | WindowState::Swaying | WindowState::Refused(_) => {
+                    start >= open.end + self.w as u64
+                }
                 // still again, but elsewhere: a new posture
                 WindowState::Static(means) => !directions_agree(
                     means,
@@ -418,6 +609,7 @@ pub fn find_static_postures(
     PostureDetection {
         postures,
         discarded_unloaded: detector.discarded_unloaded(),
+        refused_windows: detector.refused_windows(),
     }
 }
 
@@ -475,7 +667,7 @@ mod tests {
             .map(|i| {
                 let window: Vec<Option<Complete>> =
                     ticks[i..i + w].iter().map(Complete::of).collect();
-                window_state(window.iter(), s, &mut WindowScratch::default())
+                window_state(window.iter(), s, 15.0, &mut WindowScratch::default())
             })
             .collect();
         let mean_directions = |members: &[usize]| -> [Vector3<f64>; 10] {
@@ -498,7 +690,9 @@ mod tests {
             if let Some((members, end)) = &open {
                 let ends_it = match state {
                     WindowState::Moving => i >= *end,
-                    WindowState::Incomplete | WindowState::Swaying => i >= *end + w,
+                    WindowState::Incomplete | WindowState::Swaying | WindowState::Refused(_) => {
+                        i >= *end + w
+                    }
                     WindowState::Static(m) => {
                         !directions_agree(m, &mean_directions(members), s.angle_std_max_deg)
                     }
@@ -614,6 +808,56 @@ mod tests {
                 .collect::<Vec<_>>()
         );
         assert!(got.postures[0].t_end < got.postures[1].t_start);
+    }
+
+    /// A 3 s hold whose hip centre moves along board y by `y_m(t)` (a rigid shift: every
+    /// segment still), with the CoP still (so that only the CoM test can see the motion), and
+    /// the load `load_kg(t)`.
+    fn shifted_hold(y_m: impl Fn(f64) -> f64, load_kg: impl Fn(f64) -> f64) -> Vec<Tick> {
+        hold(0, 45, 0.1)
+            .into_iter()
+            .map(|mut t| {
+                let mut p = t.pose.unwrap();
+                p.hip_centre_m.y += y_m(t.t);
+                t.pose = Some(p);
+                t.cop_mm = Some([1.0, 2.0]);
+                t.load_kg = Some(load_kg(t.t));
+                t
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_window_whose_com_accelerates_is_refused_and_a_still_one_accepted() {
+        let settings = PostureSettings {
+            com_offset_max_mm: 10.0,
+            ..PostureSettings::default()
+        };
+        // still: one posture of every tick, nothing refused
+        let still = find_static_postures(&shifted_hold(|_| 0.0, |_| 70.0), 15.0, &settings);
+        assert_eq!(still.postures.len(), 1);
+        assert_eq!(still.postures[0].ticks, 45);
+        assert_eq!(still.refused_windows, RefusedWindows::default());
+        // 0.3 m/s² throughout: the CoP would be ~30 mm from the CoM
+        let ticks = shifted_hold(|t| 0.5 * 0.3 * (t - 1.5) * (t - 1.5), |_| 70.0);
+        let got = find_static_postures(&ticks, 15.0, &settings);
+        assert!(got.postures.is_empty(), "{:?}", got.postures);
+        assert_eq!(got.refused_windows.load_settling, 0);
+        assert_eq!(got.refused_windows.com_accelerating, 45 - 15 + 1);
+        let off = PostureSettings {
+            com_offset_max_mm: 0.0,
+            ..settings.clone()
+        };
+        let kept = find_static_postures(&ticks, 15.0, &off);
+        assert_eq!(kept.postures.len(), 1, "switched off, the window is static");
+        // the load still rising by 3 kg a second (stepping on): refused as settling
+        let settling =
+            find_static_postures(&shifted_hold(|_| 0.0, |t| 60.0 + 3.0 * t), 15.0, &settings);
+        assert!(settling.postures.is_empty());
+        assert_eq!(settling.refused_windows.load_settling, 45 - 15 + 1);
+        // the refusal says why, in numbers
+        let why = WindowRefusal::ComAccelerating { offset_mm: 6.23 }.to_string();
+        assert_eq!(why, "CoM accelerating, implied CoP–CoM offset 6.2 mm");
     }
 
     #[test]

@@ -302,6 +302,49 @@ pub struct Estimator {
     pub label: String,
     pub model: SescModel,
     pub parameters_m: Vec<f64>,
+    /// What the CoM's standard deviation is propagated from: a profile with the parameters'
+    /// covariance has one, older profiles and the literature tables none.
+    pub uncertainty: Option<ComUncertainty>,
+}
+
+/// The parameters' covariance Σ (m², the model's parameter order) and the per-axis sd of a
+/// posture's CoP − CoM misfit the fit left (m): the error a pose's CoM carries.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ComUncertainty {
+    pub covariance_m2: nalgebra::DMatrix<f64>,
+    pub misfit_sd_m: f64,
+}
+
+impl ComUncertainty {
+    /// From a quality report: None without a covariance of the model's size (profiles before
+    /// it), or with a non-finite one.
+    pub fn from_report(report: &QualityReport) -> Option<ComUncertainty> {
+        let rows = report.estimation.parameter_covariance_m2.as_ref()?;
+        let c = report.model.parameter_count();
+        if rows.len() != c || rows.iter().any(|r| r.len() != c) {
+            return None;
+        }
+        let covariance_m2 = nalgebra::DMatrix::from_fn(c, c, |i, j| rows[i][j]);
+        let misfit_sd_m = report.estimation.posture_sd_m.unwrap_or(0.0);
+        (covariance_m2.iter().all(|v| v.is_finite()) && misfit_sd_m.is_finite()).then_some(
+            ComUncertainty {
+                covariance_m2,
+                misfit_sd_m,
+            },
+        )
+    }
+
+    /// The standard deviation of the CoM's ground projection at this pose, per board axis, mm:
+    /// √(b Σ bᵀ + σ²) with b the pose's regressor row of that axis (the parameters' share) and
+    /// σ the posture misfit (the joints' and the model's share, docs/accuracy.md).
+    pub fn com_sd_mm(&self, model: &SescModel, pose: &BodyPose) -> [f64; 2] {
+        let b = model.regressor(pose);
+        std::array::from_fn(|axis| {
+            let row = b.row(axis);
+            let parameters_m2 = (row * &self.covariance_m2 * row.transpose())[(0, 0)].max(0.0);
+            (parameters_m2 + self.misfit_sd_m * self.misfit_sd_m).sqrt() * 1000.0
+        })
+    }
 }
 
 /// The estimator options of `method` for `model` with a subject's measured segments: the
@@ -335,6 +378,7 @@ impl Estimator {
             ),
             model: profile.model,
             parameters_m: profile.parameters_m(),
+            uncertainty: ComUncertainty::from_report(&profile.report),
         }
     }
 
@@ -350,10 +394,19 @@ impl Estimator {
             label: table.name().to_string(),
             model: SescModel::new(ModelKind::PerSide, false),
             parameters_m: p.to_vec(),
+            uncertainty: None,
         })
     }
 
     pub fn centre_of_mass(&self, pose: &BodyPose) -> Vector3<f64> {
         self.model.centre_of_mass(pose, &self.parameters_m)
+    }
+
+    /// The CoM projection's standard deviation per board axis at this pose, mm; None without
+    /// a covariance (a literature table, a profile written before it).
+    pub fn com_sd_mm(&self, pose: &BodyPose) -> Option<[f64; 2]> {
+        self.uncertainty
+            .as_ref()
+            .map(|u| u.com_sd_mm(&self.model, pose))
     }
 }

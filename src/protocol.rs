@@ -168,6 +168,10 @@ pub enum ServerMessage {
         /// True when the CoM comes from a literature table, not from the subject's SESC.
         literature: bool,
         subject: Option<String>,
+        /// The standard deviation of `com_board_mm` per axis, mm: only with a profile that
+        /// stores the parameters' covariance (absent from older daemons and profiles).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        com_sd_mm: Option<[f64; 2]>,
     },
     /// Stream `cop`.
     Cop {

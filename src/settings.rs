@@ -135,12 +135,25 @@ impl AnalysisSettings {
                 max: 1.0,
             });
         }
-        let min_load_kg = self.static_posture.min_load_kg;
-        if !(min_load_kg.is_finite() && min_load_kg >= 0.0) {
-            return Err(InvalidSetting::Negative {
-                key: "static_posture.min_load_kg",
-                value: min_load_kg,
-            });
+        // 0 switches the window tests off
+        let non_negative = [
+            (
+                "static_posture.min_load_kg",
+                self.static_posture.min_load_kg,
+            ),
+            (
+                "static_posture.com_offset_max_mm",
+                self.static_posture.com_offset_max_mm,
+            ),
+            (
+                "static_posture.load_trend_max_kg",
+                self.static_posture.load_trend_max_kg,
+            ),
+        ];
+        for (key, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(InvalidSetting::Negative { key, value });
+            }
         }
         if let Some(p) = &self.camera.pose_in_board {
             if let Some(defect) = rotation_defect(&p.rotation) {

@@ -5,9 +5,12 @@
 //! - noise-free: the MAP + Huber + offset estimator recovers the simulator's true parameters,
 //!   the prior (Winter, off the truth) notwithstanding;
 //! - Kinect-like errors, two held-out subjects never used for tuning (2001, 2002; the tuning
-//!   subjects are 1–6): it is not worse than the paper's least squares, at 16 and 12 postures.
+//!   subjects are 1–6): it is not worse than the paper's least squares, at 16 and 12 postures;
+//! - the per-sample CoM standard deviation is honest on those subjects: on a validation
+//!   session, the share of ticks whose true error lies within ±1.96 σ is near 95 %.
 
 use sesc::analysis::process_records;
+use sesc::body::BodyPose;
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{
     identify, identify_with, literature_prior, EstimationOptions, IdentificationSettings,
@@ -16,15 +19,17 @@ use sesc::identify::{
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
 use sesc::posture::{find_static_postures, StaticPosture};
-use sesc::profile::Estimator;
+use sesc::profile::{ComUncertainty, Estimator};
 use sesc::settings::AnalysisSettings;
-use sesc::simulate::{simulate, NoiseConfig, SimulationConfig, Truth};
+use sesc::simulate::{simulate, true_com_m, NoiseConfig, SimulationConfig, Truth};
 use sesc::validate::validate;
 
 struct Session {
     postures: Vec<StaticPosture>,
     body: BodyMeasurements,
     truth: Truth,
+    /// Each tick's pose and the simulator's true CoM then, m.
+    ticks: Vec<(BodyPose, [f64; 3])>,
 }
 
 fn session(seed: u64, subject: u64, postures: usize, noise: NoiseConfig) -> Session {
@@ -50,10 +55,14 @@ fn session(seed: u64, subject: u64, postures: usize, noise: NoiseConfig) -> Sess
             .map(|t| &t.joints),
     )
     .unwrap();
+    let (times, poses): (Vec<f64>, Vec<BodyPose>) =
+        p.ticks.iter().filter_map(|t| Some((t.t, t.pose?))).unzip();
+    let truth = true_com_m(&c, &times).unwrap();
     Session {
         postures: d.postures,
         body,
         truth: s.truth,
+        ticks: poses.into_iter().zip(truth).collect(),
     }
 }
 
@@ -148,4 +157,37 @@ fn map_robust_is_not_worse_than_the_paper_on_held_out_subjects() {
             "map-robust {ours:.1} mm vs paper {paper:.1} mm (sum over subjects, case {k})"
         );
     }
+}
+
+#[test]
+fn the_com_standard_deviation_covers_the_true_error_about_95_percent_of_the_time() {
+    let settings = IdentificationSettings::default();
+    let model = SescModel::new(ModelKind::Reduced, true);
+    let (mut inside, mut all) = (0usize, 0usize);
+    for subject in [2001, 2002] {
+        let cal = session(subject, subject, 16, NoiseConfig::kinect());
+        let val = session(subject + 100_000, subject, 8, NoiseConfig::kinect());
+        let id = identify_with(
+            &cal.postures,
+            model,
+            &settings,
+            None,
+            &map_robust(&cal, &model),
+        )
+        .unwrap();
+        let u = ComUncertainty::from_report(&id.report).expect("the fit stores its covariance");
+        for (pose, truth) in &val.ticks {
+            let c = model.centre_of_mass(pose, &id.parameters_m);
+            let sd = u.com_sd_mm(&model, pose);
+            for axis in 0..2 {
+                let e_mm = (c[axis] - truth[axis]) * 1000.0;
+                inside += usize::from(e_mm.abs() <= 1.96 * sd[axis]);
+                all += 1;
+            }
+        }
+    }
+    let coverage = inside as f64 / all as f64;
+    eprintln!("coverage {:.1} % of {all} tick axes", 100.0 * coverage);
+    assert!(all > 1000, "{all}");
+    assert!((0.85..=0.99).contains(&coverage), "{coverage}");
 }

@@ -142,8 +142,14 @@ fn a_whole_analysis_from_the_command_line() {
         "-o",
         &p(d, "com.jsonl"),
     ]);
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(d.join("com.jsonl"))
-        .unwrap()
+    let text = std::fs::read_to_string(d.join("com.jsonl")).unwrap();
+    // the new field is the line's last: readers of the earlier fields see them where they were
+    let first = text.lines().next().unwrap();
+    assert!(
+        first.contains(r#""model":"sesc","com_sd_mm":["#) && first.ends_with("]}"),
+        "{first}"
+    );
+    let lines: Vec<serde_json::Value> = text
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
@@ -159,6 +165,15 @@ fn a_whole_analysis_from_the_command_line() {
         assert_eq!(l["com_m"].as_array().unwrap().len(), 3);
         let com_mm = l["com_board_mm"][0].as_f64().unwrap();
         assert!((com_mm - l["com_m"][0].as_f64().unwrap() * 1000.0).abs() < 0.01);
+        // the profile stores the parameters' covariance: every line has the CoM's sd, last
+        let sd = l["com_sd_mm"]
+            .as_array()
+            .expect("com_sd_mm with this profile");
+        assert!(
+            sd.iter()
+                .all(|v| v.as_f64().is_some_and(|v| v > 0.5 && v < 100.0)),
+            "{l}"
+        );
         if l["static"].as_bool().unwrap() {
             statics += 1;
             // a still subject: the CoM projection lies near the measured CoP
@@ -188,6 +203,26 @@ fn a_whole_analysis_from_the_command_line() {
     )
     .unwrap();
     assert_eq!(first["model"], "winter");
+    assert!(first.get("com_sd_mm").is_none(), "{first}");
+
+    // a profile written before the covariance was stored: it loads, and gives no sd
+    let mut old: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("subject.json")).unwrap()).unwrap();
+    let estimation = old["report"]["estimation"].as_object_mut().unwrap();
+    assert!(estimation.remove("parameter_covariance_m2").is_some());
+    std::fs::write(d.join("old.json"), old.to_string()).unwrap();
+    ok(&[
+        "replay",
+        &p(d, "test.jsonl"),
+        "--profile",
+        &p(d, "old.json"),
+        "-o",
+        &p(d, "old.jsonl"),
+    ]);
+    let text = std::fs::read_to_string(d.join("old.jsonl")).unwrap();
+    let first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    assert_eq!(first["model"], "sesc");
+    assert!(first.get("com_sd_mm").is_none(), "{first}");
 }
 
 #[test]

@@ -207,6 +207,7 @@ pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> 
         detection: PostureDetection {
             postures,
             discarded_unloaded: detector.discarded_unloaded(),
+            refused_windows: detector.refused_windows(),
         },
         skeletons,
     })

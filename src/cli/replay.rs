@@ -13,7 +13,9 @@ use super::{analyse, CliResult, SettingsArgs};
 #[command(
     after_help = "Output, one line per tick where the skeleton is complete (board frame):\n  \
 {\"t\":12.4,\"com_m\":[x,y,z],\"com_board_mm\":[x,y],\"cop_board_mm\":[x,y] or null,\
-\"load_kg\":68.2 or null,\"static\":true,\"model\":\"sesc\"}\nSee docs/outputs.md."
+\"load_kg\":68.2 or null,\"static\":true,\"model\":\"sesc\",\"com_sd_mm\":[x,y]}\n\
+com_sd_mm (the CoM projection's standard deviation) only with a profile that stores the \
+parameters' covariance.\nSee docs/outputs.md."
 )]
 pub struct Args {
     /// The recording (.jsonl or .jsonl.zst).
@@ -39,6 +41,10 @@ struct CentreOfMassLine {
     #[serde(rename = "static")]
     is_static: bool,
     model: &'static str,
+    /// Last, and absent without a covariance (older profiles, literature tables), so that
+    /// readers of the earlier lines keep working.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    com_sd_mm: Option<[f64; 2]>,
 }
 
 fn round(v: f64, digits: i32) -> f64 {
@@ -113,6 +119,9 @@ pub fn run(args: Args) -> CliResult<()> {
             load_kg: tick.load_kg.map(|l| round(l, 3)),
             is_static,
             model: estimator.name,
+            com_sd_mm: estimator
+                .com_sd_mm(pose)
+                .map(|sd| [round(sd[0], 3), round(sd[1], 3)]),
         };
         written = serde_json::to_writer(&mut out, &line)
             .map_err(std::io::Error::from)

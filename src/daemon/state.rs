@@ -559,6 +559,7 @@ impl StateMachine {
                 model: self.effective_model(),
                 literature: self.effective_model().is_literature(),
                 subject: self.subject.clone(),
+                com_sd_mm: e.com_sd_mm(pose),
             }));
         }
     }
@@ -909,6 +910,15 @@ mod tests {
             .collect();
         assert!(coms.contains(&(Model::WINTER, true)));
         assert!(coms.contains(&(Model::Sesc, false)));
+        // a literature table has no covariance: no sd on its CoM
+        assert!(effects.iter().all(|e| !matches!(
+            e,
+            Effect::Publish(ServerMessage::Com {
+                literature: true,
+                com_sd_mm: Some(_),
+                ..
+            })
+        )));
         assert!(matches!(
             effects.first(),
             Some(Effect::Publish(ServerMessage::Cop { .. }))
@@ -961,6 +971,21 @@ mod tests {
                 ..
             })
         )));
+        // the stored profile has the parameters' covariance: every CoM carries its sd
+        let sds: Vec<Option<[f64; 2]>> = second
+            .iter()
+            .filter_map(|e| match e {
+                Effect::Publish(ServerMessage::Com { com_sd_mm, .. }) => Some(*com_sd_mm),
+                _ => None,
+            })
+            .collect();
+        assert!(!sds.is_empty());
+        assert!(
+            sds.iter()
+                .all(|sd| sd.is_some_and(|sd| sd.iter().all(|v| *v > 0.5 && *v < 100.0))),
+            "{:?}",
+            sds.iter().find(|sd| sd.is_none())
+        );
     }
 
     #[test]

@@ -292,6 +292,7 @@ mod tests {
             model: crate::protocol::Model::Sesc,
             literature: false,
             subject: None,
+            com_sd_mm: None,
         }
     }
 

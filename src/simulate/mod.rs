@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::recording::{CameraPose, Header, Joint, Record, DEFAULT_SENSOR_SPACING_MM};
 
 pub use guided::GuidedSubject;
-pub use session::simulate;
+pub use session::{simulate, true_com_m};
 pub use truth::{
     TrueCamera, TrueComFractions, TrueFeet, TrueLengths, TrueMasses, TruePosture, TrueSubject,
     TrueTracker, Truth, TRUTH_FORMAT, TRUTH_VERSION,
@@ -156,6 +156,19 @@ pub struct Sway {
     pub f_max_hz: f64,
 }
 
+/// Settling at the start of every hold (after stepping on, after each transition): the body
+/// above the ankles leans out and back once, a bump (s/2τ)²·e^(2 − s/τ) of the time s since
+/// the hold began, largest at s = 2τ. Its CoM accelerates, so the CoP is not the CoM while it
+/// lasts (the inverted pendulum of the CoP). Off in `realistic()`, on in `kinect()`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Settling {
+    /// Standard deviation of the bump's peak CoM excursion per horizontal axis (m), drawn
+    /// per hold. Kinect: 0.004.
+    pub peak_sd_m: f64,
+    /// τ (s): the peak at 2τ, 95 % of the bump's area within about 7τ. Kinect: 0.25.
+    pub time_constant_s: f64,
+}
+
 /// Every value error of the simulated session; `None` switches a source off.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NoiseConfig {
@@ -173,6 +186,9 @@ pub struct NoiseConfig {
     pub hip_bias: Option<HipBias>,
     #[serde(default)]
     pub depth_bias: Option<DepthBias>,
+    /// Off in `realistic()`, on in `kinect()`; absent from older truth files.
+    #[serde(default)]
+    pub settling: Option<Settling>,
 }
 
 impl NoiseConfig {
@@ -213,6 +229,7 @@ impl NoiseConfig {
             }),
             hip_bias: None,
             depth_bias: None,
+            settling: None,
         }
     }
 
@@ -233,6 +250,10 @@ impl NoiseConfig {
                 up_max_m: 0.06,
             }),
             depth_bias: Some(DepthBias { sd_m: 0.02 }),
+            settling: Some(Settling {
+                peak_sd_m: 0.004,
+                time_constant_s: 0.25,
+            }),
             ..NoiseConfig::realistic()
         }
     }
@@ -252,6 +273,7 @@ impl NoiseConfig {
             sway: None,
             hip_bias: None,
             depth_bias: None,
+            settling: None,
         }
     }
 }
@@ -441,6 +463,15 @@ impl SimulationConfig {
         if let Some(d) = &n.depth_bias {
             if !(d.sd_m >= 0.0 && d.sd_m.is_finite()) {
                 return bad("noise.depth_bias needs a finite sd_m ≥ 0");
+            }
+        }
+        if let Some(s) = &n.settling {
+            if !(s.peak_sd_m.is_finite()
+                && s.peak_sd_m >= 0.0
+                && s.time_constant_s.is_finite()
+                && s.time_constant_s > 0.0)
+            {
+                return bad("noise.settling needs peak_sd_m ≥ 0 and time_constant_s > 0");
             }
         }
         if let Some(s) = &n.sway {

@@ -33,4 +33,6 @@ pub(crate) mod session {
     pub const FRAME_NOISE: u64 = 19;
     pub const DROPOUTS: u64 = 20;
     pub const SWAY: u64 = 21;
+    /// The settling bumps (added later: their own stream keeps the others).
+    pub const SETTLING: u64 = 22;
 }

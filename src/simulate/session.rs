@@ -2,7 +2,6 @@
 
 use std::f64::consts::PI;
 
-use nalgebra::Matrix3;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
@@ -17,8 +16,8 @@ use super::rng::{session, stream_rng};
 use super::tracker::TrackerModel;
 use super::truth::{joint_map, true_subject, true_tracker};
 use super::{
-    SimulatedSession, SimulationConfig, SimulationError, Sway, TrueCamera, TrueFeet, TruePosture,
-    Truth, TRUTH_FORMAT, TRUTH_VERSION,
+    Settling, SimulatedSession, SimulationConfig, SimulationError, Sway, TrueCamera, TrueFeet,
+    TruePosture, Truth, TRUTH_FORMAT, TRUTH_VERSION,
 };
 
 /// Gravity used by the inverted-pendulum CoP relation and the accelerometer (m/s²).
@@ -148,16 +147,53 @@ impl SwayModel {
         SwayModel { ap, ml }
     }
 
-    fn rotation(&self, t: f64) -> Matrix3<f64> {
-        let (ap, ml) = self.angles(t);
-        rot_x(ap) * rot_y(ml)
-    }
-
     /// The sway's rotation angles about the board x and y axes at `t`, rad.
     pub(super) fn angles(&self, t: f64) -> (f64, f64) {
         let sum =
             |c: &[(f64, f64, f64)]| c.iter().map(|(a, w, p)| a * (w * t + p).sin()).sum::<f64>();
         (sum(&self.ap), sum(&self.ml))
+    }
+}
+
+/// The settling bump of each hold: its start (s) and its peak CoM excursion (m, board x and y),
+/// as rotation angles about the ankles.
+#[derive(Debug, Clone)]
+struct SettlingModel {
+    /// (start s, angle about board x rad, angle about board y rad) per hold, in time order.
+    bumps: Vec<(f64, f64, f64)>,
+    time_constant_s: f64,
+}
+
+impl SettlingModel {
+    fn generate(seed: u64, s: &Settling, starts: &[f64], lever: f64) -> SettlingModel {
+        let mut rng = stream_rng(seed, session::SETTLING);
+        let bumps = starts
+            .iter()
+            .map(|&t0| {
+                // AP excursion y comes from a rotation about x (y = −lever·angle for a small
+                // rotation), ML x from one about y; the signs are random either way.
+                let ap = normal(&mut rng) * s.peak_sd_m / lever;
+                let ml = normal(&mut rng) * s.peak_sd_m / lever;
+                (t0, ap, ml)
+            })
+            .collect();
+        SettlingModel {
+            bumps,
+            time_constant_s: s.time_constant_s,
+        }
+    }
+
+    /// The rotation angles about board x and y at `t`, rad: the bump of the hold it is in.
+    fn angles(&self, t: f64) -> (f64, f64) {
+        let k = self.bumps.partition_point(|b| b.0 <= t);
+        if k == 0 {
+            return (0.0, 0.0);
+        }
+        let (t0, ap, ml) = self.bumps[k - 1];
+        let x = (t - t0) / self.time_constant_s;
+        // (s/2τ)²·e^(2 − s/τ): 0 with zero slope at s = 0, 1 at s = 2τ
+        let bump = 0.25 * x * x * (2.0 - x).exp();
+        (ap * bump, ml * bump)
     }
 }
 
@@ -171,6 +207,7 @@ struct Track {
     poses: Vec<Pose>,
     timeline: Timeline,
     sway: Option<SwayModel>,
+    settling: Option<SettlingModel>,
 }
 
 impl Track {
@@ -193,10 +230,13 @@ impl Track {
     /// The true (swayed) body at `t`.
     fn pose(&self, t: f64) -> Result<Pose, SimulationError> {
         let (pose, lift) = self.base(t)?;
-        Ok(match &self.sway {
-            Some(s) => pose.rotated_about(&self.feet.pivot(&lift), &s.rotation(t)),
-            None => pose,
-        })
+        if self.sway.is_none() && self.settling.is_none() {
+            return Ok(pose);
+        }
+        let (sway_ap, sway_ml) = self.sway.as_ref().map_or((0.0, 0.0), |s| s.angles(t));
+        let (settle_ap, settle_ml) = self.settling.as_ref().map_or((0.0, 0.0), |s| s.angles(t));
+        let rotation = rot_x(sway_ap + settle_ap) * rot_y(sway_ml + settle_ml);
+        Ok(pose.rotated_about(&self.feet.pivot(&lift), &rotation))
     }
 
     /// The centre of pressure: CoP_xy = CoM_xy − (z_CoM / g)·a_CoM_xy, a_CoM by central difference.
@@ -208,6 +248,20 @@ impl Track {
         let k = c0.z / G;
         Ok([c0.x - k * a.x, c0.y - k * a.y])
     }
+}
+
+/// The subject's true whole-body CoM at each of `times` (s), board frame, m: the same body the
+/// session of `config` simulates (sway and settling included), for per-sample error checks.
+pub fn true_com_m(
+    config: &SimulationConfig,
+    times: &[f64],
+) -> Result<Vec<[f64; 3]>, SimulationError> {
+    config.validate()?;
+    let track = Track::build(config)?;
+    times
+        .iter()
+        .map(|&t| track.pose(t).map(|p| [p.com.x, p.com.y, p.com.z]))
+        .collect()
 }
 
 /// Produces a synthetic session with its truth. Deterministic: the same config gives identical
@@ -280,8 +334,19 @@ impl Track {
         specs.push(last);
         poses.push(poses[0].clone());
         let timeline = Timeline::build(config, count);
-        let sway = config.noise.sway.as_ref().map(|s| {
-            SwayModel::generate(config.seed, s, (poses[0].com.z - body.foot_height).max(0.3))
+        let lever = (poses[0].com.z - body.foot_height).max(0.3);
+        let sway = config
+            .noise
+            .sway
+            .as_ref()
+            .map(|s| SwayModel::generate(config.seed, s, lever));
+        // A bump where the load has just come on, and at the start of every later hold and
+        // of the final standing.
+        let settling = config.noise.settling.as_ref().map(|s| {
+            let mut starts = vec![timeline.t_on + timeline.ramp];
+            starts.extend(timeline.holds.iter().skip(1).map(|h| h.0));
+            starts.push(timeline.final_end);
+            SettlingModel::generate(config.seed, s, &starts, lever)
         });
         Ok(Track {
             body,
@@ -290,6 +355,7 @@ impl Track {
             poses,
             timeline,
             sway,
+            settling,
         })
     }
 }

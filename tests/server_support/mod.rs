@@ -28,6 +28,7 @@ pub fn com(t: f64) -> ServerMessage {
         com_board_mm: [10.0, -20.0],
         model: Model::Sesc,
         literature: false,
+        com_sd_mm: None,
         subject: Some("p017".into()),
     }
 }
