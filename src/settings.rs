@@ -188,6 +188,24 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("static_posture.window_s"));
+        // the window tests: 0 switches one off, a negative or non-finite value is refused
+        let mut s = AnalysisSettings::default();
+        s.static_posture.com_offset_max_mm = 0.0;
+        s.static_posture.load_trend_max_kg = 0.0;
+        s.check().unwrap();
+        s.static_posture.com_offset_max_mm = -2.0;
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("static_posture.com_offset_max_mm"));
+        s.static_posture.com_offset_max_mm = 5.0;
+        s.static_posture.load_trend_max_kg = f64::NAN;
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("static_posture.load_trend_max_kg"));
         let mut s = AnalysisSettings::default();
         s.camera.pose_in_board = Some(CameraPose {
             rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]],
