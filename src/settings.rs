@@ -135,12 +135,25 @@ impl AnalysisSettings {
                 max: 1.0,
             });
         }
-        let min_load_kg = self.static_posture.min_load_kg;
-        if !(min_load_kg.is_finite() && min_load_kg >= 0.0) {
-            return Err(InvalidSetting::Negative {
-                key: "static_posture.min_load_kg",
-                value: min_load_kg,
-            });
+        // 0 switches the window tests off
+        let non_negative = [
+            (
+                "static_posture.min_load_kg",
+                self.static_posture.min_load_kg,
+            ),
+            (
+                "static_posture.com_offset_max_mm",
+                self.static_posture.com_offset_max_mm,
+            ),
+            (
+                "static_posture.load_trend_max_kg",
+                self.static_posture.load_trend_max_kg,
+            ),
+        ];
+        for (key, value) in non_negative {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(InvalidSetting::Negative { key, value });
+            }
         }
         if let Some(p) = &self.camera.pose_in_board {
             if let Some(defect) = rotation_defect(&p.rotation) {
@@ -175,6 +188,24 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("static_posture.window_s"));
+        // the window tests: 0 switches one off, a negative or non-finite value is refused
+        let mut s = AnalysisSettings::default();
+        s.static_posture.com_offset_max_mm = 0.0;
+        s.static_posture.load_trend_max_kg = 0.0;
+        s.check().unwrap();
+        s.static_posture.com_offset_max_mm = -2.0;
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("static_posture.com_offset_max_mm"));
+        s.static_posture.com_offset_max_mm = 5.0;
+        s.static_posture.load_trend_max_kg = f64::NAN;
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("static_posture.load_trend_max_kg"));
         let mut s = AnalysisSettings::default();
         s.camera.pose_in_board = Some(CameraPose {
             rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]],

@@ -300,6 +300,7 @@ mod tests {
             model: crate::protocol::Model::Sesc,
             literature: false,
             subject: None,
+            com_sd_mm: None,
         }
     }
 
