@@ -421,8 +421,22 @@ pub struct SkeletonFitter {
     bends: [Option<[f64; 3]>; 4],
     /// Per limb, the One-Euro stage of a predicted mid joint (live while it is predicted).
     mid_smooth: [JointFilter; 4],
+    /// Shoulder–hand distances (m, left and right pooled) while an arm bone has no length.
+    reach_samples: Vec<f64>,
+    /// Their median once the warm-up is over: the arm's provisional length (upper arm plus
+    /// forearm) until both arm bones have their own.
+    provisional_arm_m: Option<f64>,
     counters: FitCounters,
 }
+
+/// Where an elbow is put on the shoulder–hand line while the arm has no bone lengths: the
+/// upper arm's share of the arm, shoulder–elbow against elbow–hand centre, is 0.186 against
+/// 0.146 + half of 0.108 body heights in Winter's table (0.48); the renderer's body has 0.52.
+/// The middle is taken.
+const UPPER_ARM_SHARE: f64 = 0.5;
+/// …and only while the hand is within this many provisional arm lengths of the shoulder (a
+/// hand farther off is mislabelled, and the elbow is left out).
+const PROVISIONAL_REACH_RATIO: f64 = 1.15;
 
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
@@ -496,6 +510,8 @@ impl SkeletonFitter {
             last_seen_t: None,
             bends: [None; 4],
             mid_smooth: [JointFilter::default(); 4],
+            reach_samples: Vec::new(),
+            provisional_arm_m: None,
             counters: FitCounters::default(),
         }
     }
@@ -724,16 +740,33 @@ impl SkeletonFitter {
         // the subject's front, as in the fit's knee limit
         let forward = sesc_types::vec3::cross(up, lateral);
         for (k, &(r, m, e, upper, lower, knee)) in LIMBS.iter().enumerate() {
-            let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
-            else {
-                continue;
-            };
             if present[m] || !(present[r] && present[e]) {
                 self.mid_smooth[k].euro_live = false;
                 continue;
             }
-            let bend = self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
-            let p = two_link_mid(x[r], x[e], l1, l2, bend);
+            let p = match (
+                self.lengths[upper as usize],
+                self.lengths[lower as usize],
+                self.provisional_arm_m,
+            ) {
+                (Some(l1), Some(l2), _) => {
+                    let bend =
+                        self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
+                    two_link_mid(x[r], x[e], l1, l2, bend)
+                }
+                // an arm without its bone lengths yet: on the shoulder–hand line (how far it
+                // bends is not known), if the hand is within the provisional arm's reach
+                (_, _, Some(arm))
+                    if upper == BoneClass::UpperArm
+                        && norm(sub(x[e], x[r])) <= PROVISIONAL_REACH_RATIO * arm =>
+                {
+                    add(x[r], scale(sub(x[e], x[r]), UPPER_ARM_SHARE))
+                }
+                _ => {
+                    self.mid_smooth[k].euro_live = false;
+                    continue;
+                }
+            };
             // smoothed like a measured joint; the fit then restores the exact lengths
             x[m] = self.mid_smooth[k].euro(p, dt, &self.config);
             w[m] = 0.5 * w[r].min(w[e]);
@@ -814,6 +847,24 @@ impl SkeletonFitter {
             }
         }
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
+        let arm_unfixed = self.lengths[BoneClass::UpperArm as usize].is_none()
+            || self.lengths[BoneClass::Forearm as usize].is_none();
+        if arm_unfixed && self.provisional_arm_m.is_none() {
+            for (s, h) in [
+                (Joint::LeftShoulder as usize, Joint::LeftHand as usize),
+                (Joint::RightShoulder as usize, Joint::RightHand as usize),
+            ] {
+                if let (Some((ps, cs)), Some((ph, ch))) = (pos(s), pos(h)) {
+                    if cs.min(ch) >= c.sample_min_confidence {
+                        self.reach_samples.push(norm(sub(ph, ps)));
+                    }
+                }
+            }
+            if elapsed >= c.warmup_s && self.reach_samples.len() >= c.warmup_samples {
+                self.provisional_arm_m = Some(robust_median(&self.reach_samples));
+                self.reach_samples = Vec::new();
+            }
+        }
         for k in 0..BONE_CLASSES {
             if let Some(len) = self.lengths[k] {
                 // re-checked as postures change: a window of confident samples whose median

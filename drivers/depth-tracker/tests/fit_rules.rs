@@ -206,6 +206,50 @@ fn a_missing_elbow_is_predicted_where_it_was() {
     );
 }
 
+/// Elbows the forest never gives (a small subject far away): their bones get no length in the
+/// warm-up, so once the warm-up is over the elbows are placed on the shoulder–hand line (the
+/// hand within the provisional arm's reach, the median shoulder–hand distance), not left out
+/// until the low-confidence fallback; before the warm-up ends they are absent, not guessed.
+#[test]
+fn elbows_never_seen_are_placed_from_the_arms_reach_after_the_warm_up() {
+    let pose = Pose::standing(3.3, 0.9);
+    let elbows = [Joint::LeftElbow as usize, Joint::RightElbow as usize];
+    let mut noise = Noise(31);
+    let mut f = SkeletonFitter::new(FitConfig::default());
+    let mut t = 0.0;
+    let mut last = SkeletonEstimate::EMPTY;
+    // 1.5 s: within the 2 s warm-up
+    for _ in 0..45 {
+        let mut raw = noise.raw(&pose, 0.005);
+        for e in elbows {
+            raw[e] = None;
+        }
+        last = f.update_joints(&raw, t);
+        t += DT;
+    }
+    for e in elbows {
+        assert!(last.joints[e].is_none(), "elbow {e} guessed in the warm-up");
+    }
+    // up to 3 s: after the warm-up, before the 4 s low-confidence fallback
+    for _ in 0..45 {
+        let mut raw = noise.raw(&pose, 0.005);
+        for e in elbows {
+            raw[e] = None;
+        }
+        last = f.update_joints(&raw, t);
+        t += DT;
+    }
+    let lengths = f.bone_lengths();
+    assert!(lengths[depth_tracker::fit::BoneClass::UpperArm as usize].is_none());
+    for e in elbows {
+        let p = last.joints[e].expect("elbow placed after the warm-up");
+        let err = dist(p, pose.joints[e]);
+        // on the shoulder–hand line at its middle: the standing pose's elbow lies 12 mm off
+        // the middle along the line and 31 mm behind it (33 mm)
+        assert!(err < 0.04, "elbow {e} {:.1} mm off", err * 1e3);
+    }
+}
+
 /// Mean over joints of the 3-D position std (m).
 fn jitter(h: &[[[f64; 3]; 15]]) -> f64 {
     let n = h.len() as f64;
