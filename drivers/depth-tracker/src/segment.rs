@@ -5,7 +5,7 @@
 use kinect_v1::Intrinsics;
 
 use crate::image::{DepthImage, BACKGROUND_MM};
-use crate::scene::{depth_step_m, SceneEstimate, BOARD_TOP_M};
+use crate::scene::{depth_step_m, BoardFit, SceneEstimate, BOARD_TOP_M};
 
 /// Segmentation settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,6 +137,8 @@ struct FrameGeometry {
     floor_normal: [f32; 3],
     floor_offset_m: f32,
     has_board: bool,
+    /// The board's box (in use, or seen but not in use) is removed.
+    remove_box: bool,
     board_top_m: f32,
     /// The depth window kept (mm): around the board, else the settings' range.
     z_lo_mm: f32,
@@ -162,10 +164,16 @@ struct FrameGeometry {
 }
 
 impl FrameGeometry {
-    fn new(scene: &SceneEstimate, settings: &SegmentSettings) -> FrameGeometry {
+    fn new(
+        scene: &SceneEstimate,
+        unused_board: Option<&BoardFit>,
+        settings: &SegmentSettings,
+    ) -> FrameGeometry {
         let floor = &scene.floor;
         let board = scene.board.as_ref();
-        let top = board.map_or(BOARD_TOP_M, |b| b.top_height_m) as f32;
+        // the box removed: the board in use, else one that is there but nobody stands on
+        let boxed = board.or(unused_board);
+        let top = boxed.map_or(BOARD_TOP_M, |b| b.top_height_m) as f32;
         let (z_lo_mm, z_hi_mm) = match board {
             Some(b) => (
                 ((b.center_m[2] - settings.depth_range_m) * 1000.0).max(1.0),
@@ -176,7 +184,7 @@ impl FrameGeometry {
                 settings.max_depth_m * 1000.0,
             ),
         };
-        let (board_centre, board_x, board_y) = match board {
+        let (board_centre, board_x, board_y) = match boxed {
             Some(b) => (
                 b.center_m.map(|c| c as f32),
                 b.x_axis.map(|c| c as f32),
@@ -184,7 +192,7 @@ impl FrameGeometry {
             ),
             None => ([0.0; 3], [0.0; 3], [0.0; 3]),
         };
-        let (box_half_length_m, box_half_width_m) = match board {
+        let (box_half_length_m, box_half_width_m) = match boxed {
             Some(_) => (
                 (crate::scene::BOARD_LENGTH_M / 2.0 + settings.board_margin_m) as f32,
                 (crate::scene::BOARD_WIDTH_M / 2.0 + settings.board_margin_m) as f32,
@@ -195,6 +203,7 @@ impl FrameGeometry {
             floor_normal: floor.normal.map(|c| c as f32),
             floor_offset_m: floor.offset_m as f32,
             has_board: board.is_some(),
+            remove_box: boxed.is_some(),
             board_top_m: top,
             z_lo_mm: z_lo_mm as f32,
             z_hi_mm: z_hi_mm as f32,
@@ -309,6 +318,22 @@ impl Segmenter {
         settings: &SegmentSettings,
         out: &mut PersonSegment,
     ) -> Result<(), SegmentError> {
+        self.segment_into_removing(image, intrinsics, scene, None, settings, out)
+    }
+
+    /// [`Self::segment_into`], with the box of a board that is there but not in use (nobody
+    /// stands on it; `scene.board` is `None`) removed as well: otherwise its pixels, joined to
+    /// the feet through the floor's noisy pixels between them, become the person's "feet".
+    /// Only the box goes; the person is chosen by the floor rule.
+    pub fn segment_into_removing(
+        &mut self,
+        image: &DepthImage,
+        intrinsics: &Intrinsics,
+        scene: &SceneEstimate,
+        unused_board: Option<&BoardFit>,
+        settings: &SegmentSettings,
+        out: &mut PersonSegment,
+    ) -> Result<(), SegmentError> {
         let (w, h) = (image.width, image.height);
         if image.mm.len() != w * h {
             return Err(SegmentError::SizeMismatch {
@@ -318,7 +343,7 @@ impl Segmenter {
             });
         }
         self.prepare(intrinsics, w, h);
-        let g = FrameGeometry::new(scene, settings);
+        let g = FrameGeometry::new(scene, unused_board, settings);
         self.label_kept_pixels(image, &g);
         self.component_statistics(image, &g);
         let (chosen, candidates) = self.choose_person(&g, settings, h)?;
@@ -351,7 +376,8 @@ impl Segmenter {
                 if hgt < g.floor_tol0_m + g.floor_tol2_per_m2 * z * z {
                     continue;
                 }
-                if g.has_board && hgt < g.board_top_m + g.top_margin_m + g.floor_tol2_per_m2 * z * z
+                if g.remove_box
+                    && hgt < g.board_top_m + g.top_margin_m + g.floor_tol2_per_m2 * z * z
                 {
                     let (lx, ly) = g.on_board(p);
                     if lx.abs() < g.box_half_length_m && ly.abs() < g.box_half_width_m {
@@ -840,6 +866,96 @@ mod tests {
         let j = iou(&seg, &truth);
         eprintln!("no board: IoU {j:.4}");
         assert!(!seg.on_board && j > 0.93);
+    }
+
+    /// Issue 10's hidden board: the person on the floor, the board just behind the heels, not
+    /// in use (nobody stands on it). By the floor rule alone the board's pixels join the feet;
+    /// with its box removed (`segment_into_removing`) none is left in the person.
+    #[test]
+    fn a_board_behind_the_heels_not_in_use_is_cut_off_the_person() {
+        let pose = standing(2.5, 0.8, 0.0, 0.0);
+        let o = options(0.0, 0.0, true);
+        let under = truth(&pose, &o);
+        let mut board = under.board.unwrap();
+        // the heels are 40 mm behind the foot joints; the board's front face 5 mm behind them
+        let behind = 0.04 + 0.005 + crate::scene::BOARD_WIDTH_M / 2.0;
+        board.center[2] += behind;
+        let room = RenderOptions {
+            scene: SceneChoice::Fixed(Scene {
+                floor: under.floor,
+                board: Some(board),
+            }),
+            ..o.clone()
+        };
+        let pose = pose.translated([0.0, -0.053, 0.0]);
+        let img = render(&pose, &room);
+        let scene = estimate(&img, &o);
+        // the board as the scene would give it (its fit is not what is tested here)
+        let [x_axis, y_axis, normal] = board.axes;
+        let seen = BoardFit {
+            center_m: std::array::from_fn(|k| board.center[k] + normal[k] * board.half[2]),
+            x_axis,
+            y_axis,
+            normal,
+            heading_degs: 0.0,
+            visible_length_m: crate::scene::BOARD_LENGTH_M,
+            visible_width_m: crate::scene::BOARD_WIDTH_M,
+            top_height_m: 2.0 * board.half[2],
+            points: 1000,
+            end_clipped: false,
+        };
+        let floor_only = SceneEstimate {
+            board: None,
+            ..scene
+        };
+        let board_layer = render_depth_m(
+            &pose.translated([0.0, 0.0, -100.0]),
+            &RenderOptions {
+                scene: SceneChoice::Fixed(Scene {
+                    floor: None,
+                    board: Some(board),
+                }),
+                ..o.clone()
+            },
+        );
+        let body_layer = render_depth_m(
+            &pose,
+            &RenderOptions {
+                scene: SceneChoice::BodyOnly,
+                ..o.clone()
+            },
+        );
+        let board_pixels = |seg: &PersonSegment| {
+            seg.pixels
+                .iter()
+                .filter(|&&i| {
+                    let i = i as usize;
+                    board_layer[i].is_some_and(|b| body_layer[i].is_none_or(|d| b < d))
+                })
+                .count()
+        };
+        let settings = SegmentSettings::default();
+        let mut segmenter = Segmenter::new();
+        let mut plain = PersonSegment::default();
+        segmenter
+            .segment_into(&img, &K, &floor_only, &settings, &mut plain)
+            .unwrap();
+        let mut cut = PersonSegment::default();
+        segmenter
+            .segment_into_removing(&img, &K, &floor_only, Some(&seen), &settings, &mut cut)
+            .unwrap();
+        let (before, after) = (board_pixels(&plain), board_pixels(&cut));
+        eprintln!(
+            "board pixels in the person: {before} by the floor rule, {after} with the box cut"
+        );
+        assert!(
+            before > 200,
+            "the board did not join the person ({before} px)"
+        );
+        assert_eq!(after, 0);
+        assert!(!cut.on_board);
+        // the person keeps the feet: at least 90 % of the floor rule's other pixels
+        assert!(cut.pixel_count as f64 >= 0.9 * (plain.pixel_count - before) as f64);
     }
 
     #[test]

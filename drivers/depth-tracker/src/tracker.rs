@@ -146,58 +146,78 @@ fn pose_changed(a: &CameraPoseEstimate, b: &CameraPoseEstimate) -> bool {
     dt || dr
 }
 
-/// The feet stand on the board (or the floor): a raw foot below the support surface is lifted
-/// onto it (a foot joint lies at least `FOOT_MIN_ABOVE_M` above what it stands on), and a
-/// foot low enough to stand on the board is kept within the board's footprint (grown by
-/// `FOOT_FOOTPRINT_MARGIN_M`): toe and heel clusters spilling onto the board or the floor in
-/// front of it otherwise pull it off.
+/// The feet stand on the board (or the floor). Each raw foot is first moved horizontally
+/// towards the camera by `FOOT_TOWARD_CAMERA_M` (its visible surface's centre lies behind the
+/// joint as seen from the camera, see there); a foot then lower than `FOOT_STANDING_MAX_M`
+/// above what it stands on is standing, and its joint, which lies on the foot's axis, is put
+/// `FOOT_JOINT_ABOVE_M` above the support (the labelled surface, cut 3 cm above the board
+/// by the segmentation, sits higher); a standing foot on the board is kept within the board's
+/// footprint (grown by `FOOT_FOOTPRINT_MARGIN_M`): toe and heel clusters spilling onto the
+/// board or the floor in front of it otherwise pull it off. A foot higher up (a bent knee's)
+/// keeps its height.
 fn support_feet(
     raw: &mut crate::joints::RawJoints,
     scene: &crate::scene::SceneEstimate,
     on_board: bool,
 ) {
+    use sesc_types::vec3::{add, normalize_or_keep, reject, scale};
     let board = scene.board.as_ref().filter(|_| on_board);
-    for j in [crate::Joint::LeftFoot, crate::Joint::RightFoot] {
+    let up = board.map_or(scene.floor.normal, |b| b.normal);
+    let height = |p: [f64; 3]| match board {
+        Some(b) => b.to_board(p)[2],
+        None => scene.floor.height_m(p),
+    };
+    for (j, toward_camera_m) in [
+        (crate::Joint::LeftFoot, FOOT_TOWARD_CAMERA_M[0]),
+        (crate::Joint::RightFoot, FOOT_TOWARD_CAMERA_M[1]),
+    ] {
         let Some(m) = raw.joints[j as usize].as_mut() else {
             continue;
         };
-        let p = m.position_m;
-        match board {
+        // the camera is at the origin: towards it is −p, taken in the support's plane
+        let to_camera = normalize_or_keep(scale(reject(m.position_m, up), -1.0));
+        let p = add(m.position_m, scale(to_camera, toward_camera_m));
+        let h = height(p);
+        if h.is_nan() || h >= FOOT_STANDING_MAX_M {
+            m.position_m = p; // lifted (or NaN: the fitter drops non-finite joints)
+            continue;
+        }
+        let p = add(p, scale(up, FOOT_JOINT_ABOVE_M - h));
+        m.position_m = match board {
             Some(b) => {
                 let mut q = b.to_board(p);
-                if q[2] < FOOT_LOW_M {
-                    q[0] = q[0].clamp(
-                        -crate::scene::BOARD_LENGTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
-                        crate::scene::BOARD_LENGTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M,
-                    );
-                    q[1] = q[1].clamp(
-                        -crate::scene::BOARD_WIDTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
-                        crate::scene::BOARD_WIDTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M,
-                    );
-                }
-                q[2] = q[2].max(FOOT_MIN_ABOVE_M);
-                m.position_m = [0, 1, 2].map(|i| {
+                q[0] = q[0].clamp(
+                    -crate::scene::BOARD_LENGTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
+                    crate::scene::BOARD_LENGTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M,
+                );
+                q[1] = q[1].clamp(
+                    -crate::scene::BOARD_WIDTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
+                    crate::scene::BOARD_WIDTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M,
+                );
+                [0, 1, 2].map(|i| {
                     b.center_m[i] + b.x_axis[i] * q[0] + b.y_axis[i] * q[1] + b.normal[i] * q[2]
-                });
+                })
             }
-            None => {
-                let h = scene.floor.height_m(p);
-                if h < FOOT_MIN_ABOVE_M {
-                    m.position_m =
-                        [0, 1, 2].map(|i| p[i] + scene.floor.normal[i] * (FOOT_MIN_ABOVE_M - h));
-                }
-            }
-        }
+            None => p,
+        };
     }
 }
 
-/// A foot joint is at least this far above what it stands on (m; the renderer's foot radius
-/// is 40 mm for a 1.75 m subject)…
-const FOOT_MIN_ABOVE_M: f64 = 0.025;
-/// …and a foot lower than this above the board top stands on it, within its footprint grown
-/// by this margin (m).
-const FOOT_LOW_M: f64 = 0.10;
+/// A standing foot's joint is this far above what it stands on (m): the renderer's foot
+/// capsule radius for a 1.75 m subject (34–45 mm for 1.50–1.95 m).
+const FOOT_JOINT_ABOVE_M: f64 = 0.04;
+/// A raw foot lower than this above the board top (or the floor) is standing (m). A raw
+/// standing foot sits 18–22 mm above its joint on average (held-out seeds 7000–7007); a bent
+/// knee of 20–50° lifts the foot by 1–8 cm.
+const FOOT_STANDING_MAX_M: f64 = 0.09;
+/// Margin around the board's footprint within which a standing foot is kept (m).
 const FOOT_FOOTPRINT_MARGIN_M: f64 = 0.03;
+/// How far each raw foot (left, right) is moved towards the camera, horizontally (m). The
+/// feet's forest offsets were calibrated on renders without the Kinect's artefacts; with them
+/// (flying pixels between a foot's outline and the floor behind it, the IR shadow) the raw
+/// feet were 31–38 mm (left) and 65 mm (right) too far from the camera on two sets of tuning
+/// conditions (seeds 5000–5011 and 7000–7007, per-joint tables in docs/tracker.md).
+const FOOT_TOWARD_CAMERA_M: [f64; 2] = [0.035, 0.065];
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1000.0
@@ -354,10 +374,16 @@ impl Tracker {
         });
 
         let t = Instant::now();
-        let mut seg = self.segmenter.segment_into(
+        // without a board in use, the box of one that is there all the same is cut away
+        let unused_board = match scene.board {
+            None => self.scene.unused_board().copied(),
+            Some(_) => None,
+        };
+        let mut seg = self.segmenter.segment_into_removing(
             &self.image,
             &self.intrinsics,
             &scene,
+            unused_board.as_ref(),
             &self.segment_settings,
             &mut self.person,
         );
@@ -371,10 +397,11 @@ impl Tracker {
                     board: None,
                     ..scene
                 };
-                seg = self.segmenter.segment_into(
+                seg = self.segmenter.segment_into_removing(
                     &self.image,
                     &self.intrinsics,
                     &floor_only,
+                    scene.board.as_ref(),
                     &self.segment_settings,
                     &mut self.person,
                 );
@@ -479,5 +506,121 @@ impl Tracker {
             raw_joints: [None; 15],
             times,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::joints::{JointEstimate, RawJoints};
+    use crate::scene::{BoardFit, FloorPlane, SceneEstimate};
+    use sesc_types::vec3::{dot, norm, sub};
+    use sesc_types::{CameraPose, CameraPoseEstimate};
+
+    /// The camera 0.8 m above the floor (camera +y up), the board's top centre 2.5 m ahead.
+    fn scene(with_board: bool) -> SceneEstimate {
+        let up = [0.0, 1.0, 0.0];
+        SceneEstimate {
+            floor: FloorPlane {
+                normal: up,
+                offset_m: -0.8,
+                inliers: 1000,
+                rms_m: 0.003,
+            },
+            board: with_board.then_some(BoardFit {
+                center_m: [0.0, -0.8 + 0.053, 2.5],
+                x_axis: [1.0, 0.0, 0.0],
+                y_axis: [0.0, 0.0, -1.0],
+                normal: up,
+                heading_degs: 0.0,
+                visible_length_m: 0.5,
+                visible_width_m: 0.3,
+                top_height_m: 0.053,
+                points: 500,
+                end_clipped: false,
+            }),
+            camera: CameraPoseEstimate {
+                pose: CameraPose {
+                    rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                    translation_m: [0.0; 3],
+                },
+                height_above_floor_m: 0.8,
+                pitch_degs: 0.0,
+                roll_degs: 0.0,
+                board_found: with_board,
+            },
+            accel_up: Some(up),
+            fitted_at_frame: 0,
+        }
+    }
+
+    fn feet(left: [f64; 3], right: [f64; 3]) -> RawJoints {
+        let mut joints = [None; 15];
+        for (j, p) in [
+            (crate::Joint::LeftFoot, left),
+            (crate::Joint::RightFoot, right),
+        ] {
+            joints[j as usize] = Some(JointEstimate {
+                position_m: p,
+                confidence: 1.0,
+            });
+        }
+        RawJoints {
+            joints,
+            parts: [None; crate::parts::PART_COUNT],
+        }
+    }
+
+    fn foot(raw: &RawJoints, j: crate::Joint) -> [f64; 3] {
+        raw.joints[j as usize].unwrap().position_m
+    }
+
+    #[test]
+    fn standing_feet_sit_one_foot_radius_above_their_support_nearer_the_camera() {
+        use crate::Joint::{LeftFoot, RightFoot};
+        let top = -0.8 + 0.053;
+        // both standing on the board: raw 60 and 75 mm above its top
+        let (l, r) = ([-0.1, top + 0.06, 2.55], [0.1, top + 0.075, 2.6]);
+        let mut raw = feet(l, r);
+        support_feet(&mut raw, &scene(true), true);
+        for (j, before, toward) in [
+            (LeftFoot, l, FOOT_TOWARD_CAMERA_M[0]),
+            (RightFoot, r, FOOT_TOWARD_CAMERA_M[1]),
+        ] {
+            let p = foot(&raw, j);
+            assert!(
+                (p[1] - (top + FOOT_JOINT_ABOVE_M)).abs() < 1e-9,
+                "{j:?} height {p:?}"
+            );
+            // moved horizontally, towards the camera (at the origin), by the correction
+            let d = sub(p, before);
+            assert!(
+                (norm([d[0], 0.0, d[2]]) - toward).abs() < 1e-9,
+                "{j:?} moved {d:?}"
+            );
+            assert!(dot([d[0], 0.0, d[2]], [before[0], 0.0, before[2]]) < 0.0);
+        }
+        // a lifted foot keeps its height; a standing one far off the board is put back beside it
+        let lifted = [0.1, top + 0.15, 2.5];
+        let off_board = [-0.6, top + 0.05, 2.5];
+        let mut raw = feet(off_board, lifted);
+        support_feet(&mut raw, &scene(true), true);
+        assert!((foot(&raw, RightFoot)[1] - lifted[1]).abs() < 1e-9);
+        let x = foot(&raw, LeftFoot)[0];
+        let edge = crate::scene::BOARD_LENGTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M;
+        assert!(
+            (x + edge).abs() < 1e-9,
+            "x {x} not at the footprint's edge {edge}"
+        );
+        // without a board the floor is the support
+        let mut raw = feet([-0.1, -0.8 + 0.01, 2.5], [0.1, -0.8 + 0.085, 2.5]);
+        support_feet(&mut raw, &scene(false), false);
+        for j in [LeftFoot, RightFoot] {
+            let h = foot(&raw, j)[1] + 0.8;
+            assert!((h - FOOT_JOINT_ABOVE_M).abs() < 1e-9, "{j:?} {h}");
+        }
+        // nothing panics on a NaN foot
+        let mut raw = feet([f64::NAN; 3], [0.1, f64::NAN, 2.5]);
+        support_feet(&mut raw, &scene(true), true);
     }
 }

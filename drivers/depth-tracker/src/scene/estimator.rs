@@ -57,6 +57,8 @@ pub struct SceneEstimator {
     last_error: Option<SceneError>,
     /// Centres of boards refused (nobody stood on them): a refit finding one again is ignored.
     refused: Vec<V3>,
+    /// The last refit's board at a refused place: there, but nobody stands on it.
+    unused_board: Option<BoardFit>,
     /// Consistent board fits averaged into the current board (capped).
     board_fits: u32,
 }
@@ -83,6 +85,7 @@ impl SceneEstimator {
             last_attempt: None,
             last_error: None,
             refused: Vec::new(),
+            unused_board: None,
             board_fits: 0,
         }
     }
@@ -96,6 +99,7 @@ impl SceneEstimator {
         if let Some(b) = e.board.take() {
             tracing::info!("board at {:.2?} m refused: nobody stands on it", b.center_m);
             self.refused.push(b.center_m);
+            self.unused_board = Some(b);
             self.board_fits = 0;
             e.camera = camera_pose_in_board(&e.floor, None, self.settings.fallback);
         }
@@ -104,6 +108,12 @@ impl SceneEstimator {
     /// Boards refused so far.
     pub fn refused_boards(&self) -> usize {
         self.refused.len()
+    }
+
+    /// A board the last refit found where one was refused: it is there, but nobody stands on
+    /// it (the segmentation removes its box all the same).
+    pub fn unused_board(&self) -> Option<&BoardFit> {
+        self.unused_board.as_ref()
     }
 
     /// One accelerometer sample (m/s², camera frame, pointing down).
@@ -167,13 +177,15 @@ impl SceneEstimator {
                 floor = prev.floor;
             }
         }
-        let mut board =
-            fit_board(image, &self.intrinsics, &floor, &self.settings.board).filter(|b| {
-                !self
-                    .refused
-                    .iter()
-                    .any(|r| norm(sub(*r, b.center_m)) < REFUSED_RADIUS_M)
-            });
+        let found = fit_board(image, &self.intrinsics, &floor, &self.settings.board);
+        let refused = |b: &BoardFit| {
+            self.refused
+                .iter()
+                .any(|r| norm(sub(*r, b.center_m)) < REFUSED_RADIUS_M)
+        };
+        let unused = found.filter(|b| refused(b));
+        let mut board = found.filter(|b| !refused(b));
+        self.unused_board = unused;
         let prev_board = self.estimate.as_ref().and_then(|e| e.board);
         match (&mut board, prev_board) {
             (Some(b), Some(prev)) => {
