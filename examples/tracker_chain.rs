@@ -7,8 +7,10 @@
 //!
 //! ```text
 //! cargo run --release --example tracker_chain -- [FOREST_DIR] [CALIB_POSTURES] [HELD_OUT_POSTURES] \
-//!     [--subject N] [--estimator paper|map-robust|both]
+//!     [--subject N] [--estimator paper|map-robust|both] [--forest-cache DIR]
 //! ```
+//! `--forest-cache DIR`: the parsed trees from their checked binary copies in DIR (made there
+//! on the first run; `depth_tracker::forest::TreeCache`), instead of parsing them again.
 //! `--subject N`: the simulated subject's seed (default 1, the one the tracker's rules were
 //! looked at on; any other is a subject the chain has not seen). `--estimator map-robust`: the
 //! SESC identified as `sesc identify --estimator map-robust` does (the board offset, a prior
@@ -259,9 +261,13 @@ fn main() {
     let mut args: Vec<String> = vec!["tracker_chain".into()];
     let mut subject_seed: u64 = 1;
     let mut estimators = vec![false, true];
+    let mut forest_cache: Option<std::path::PathBuf> = None;
     let mut it = std::env::args().skip(1);
     while let Some(a) = it.next() {
         match a.as_str() {
+            "--forest-cache" => {
+                forest_cache = Some(it.next().expect("--forest-cache DIR").into());
+            }
             "--subject" => {
                 subject_seed = it
                     .next()
@@ -285,7 +291,15 @@ fn main() {
         .expect("give the forest's directory");
     let calib_postures: usize = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(30);
     let held_out_postures: usize = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(15);
-    let forest = Arc::new(Forest::load_dir(&forest_dir).expect("forest"));
+    let forest = Arc::new(
+        match &forest_cache {
+            Some(c) => {
+                Forest::load_dir_cached(&forest_dir, &depth_tracker::forest::TreeCache::new(c))
+            }
+            None => Forest::load_dir(&forest_dir),
+        }
+        .expect("forest"),
+    );
     let settings = AnalysisSettings::default();
     let calib = session(11, subject_seed, calib_postures);
     let held_out = session(12, subject_seed, held_out_postures);

@@ -37,7 +37,11 @@ fn bench(c: &mut Criterion) {
     }
     let last = next(&mut tracker);
     assert!(last.skeleton.is_some(), "{:?}", last.status);
-    eprintln!("stage times of one frame (ms): {:?}", last.times);
+    // the pixel counts say whether a slower forest stage had more to label
+    eprintln!(
+        "stage times of one frame (ms): {:?}; person pixels {}, labelled {}",
+        last.times, last.person_pixels, last.labelled_pixels
+    );
     c.bench_function("tracker_track_frame_2_5m", |b| {
         b.iter(|| next(&mut tracker).labelled_pixels)
     });

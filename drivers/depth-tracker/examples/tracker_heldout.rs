@@ -6,8 +6,11 @@
 //! ```text
 //! cargo run --release -p sesc-depth-tracker --example tracker_heldout -- FOREST_DIR \
 //!     [--tuning | --seeds A..B | --seeds A,B,C] [--postures N] [--no-artefacts]
-//!     [--hidden-board | --scene-only]
+//!     [--hidden-board | --scene-only] [--forest-cache DIR]
 //! ```
+//! `--forest-cache DIR`: the parsed trees from their checked binary copies in DIR (made there
+//! on the first run; `forest::TreeCache`) instead of parsing them again (5 s quiet, 100 s and
+//! more on the loaded machine).
 //! `--hidden-board`: every condition with the board behind the person (`heldout::hide_board`);
 //! `--scene-only`: the board fit alone on the conditions' quiet posture (fast, for tuning).
 //! Without `--seeds`, the held-out seeds (`heldout::HELD_OUT_SEEDS`); `--tuning` takes the
@@ -41,8 +44,12 @@ fn main() {
     let mut settings = EvalSettings::default();
     let mut scene_only = false;
     let mut hidden_board = false;
+    let mut forest_cache: Option<PathBuf> = None;
     while let Some(a) = args.next() {
         match a.as_str() {
+            "--forest-cache" => {
+                forest_cache = Some(PathBuf::from(args.next().expect("--forest-cache DIR")))
+            }
             "--tuning" => {
                 seeds = TUNING_SEEDS.collect();
                 which = "tuning";
@@ -76,7 +83,13 @@ fn main() {
         .or_else(depth_tracker::forest::locate_shared_forest)
         .expect("usage: tracker_heldout FOREST_DIR [--tuning | --seeds A..B] [--postures N]");
     let t0 = std::time::Instant::now();
-    let forest = Arc::new(Forest::load_dir(&dir).expect("loading the forest"));
+    let forest = Arc::new(
+        match &forest_cache {
+            Some(c) => Forest::load_dir_cached(&dir, &depth_tracker::forest::TreeCache::new(c)),
+            None => Forest::load_dir(&dir),
+        }
+        .expect("loading the forest"),
+    );
     eprintln!("forest loaded in {:.1} s", t0.elapsed().as_secs_f64());
     let mut results = Vec::new();
     for seed in &seeds {
