@@ -80,11 +80,12 @@ pub struct FitConfig {
     /// A missing elbow or knee is placed from its root and end with the fixed bone lengths
     /// (two-link inverse kinematics, bent as last seen) instead of leaving the limb without it.
     pub predict_missing_mid: bool,
-    /// A knee is placed in its leg's plane (hip, foot and the body's forward): on the hip–foot
-    /// line where the fixed thigh and shank lengths put it, moved forward by the raw knee's
-    /// forward offset (at most what the lengths allow, at least `knee_behind_max_m` behind).
-    /// The forest's knee labels of heavy subjects, whose thighs touch, stray across the view
-    /// (issue 10: knee p95 over 200 mm); hips and feet do not.
+    /// A knee is put in its leg's plane (hip, foot and the body's forward): its offset across
+    /// the plane is dropped, its place along the hip–foot line and forward of it kept (at
+    /// least `knee_behind_max_m` behind). The forest's knee labels of heavy subjects, whose
+    /// thighs touch, stray across the view (issue 10: knee p95 over 200 mm); hips and feet do
+    /// not. (Until 2026-12-17 the knee was put on the line where the fixed lengths place it:
+    /// that passed the feet's depth error on to the knees, rms 55 mm against the raw 37–41.)
     pub knee_in_leg_plane: bool,
     /// How far behind the hip–foot line a knee may be (m): a hyper-extended knee.
     pub knee_behind_max_m: f64,
@@ -646,8 +647,12 @@ impl SkeletonFitter {
             }
         }
         self.last_out = out.joints;
-        for (k, &(r, m, e, ..)) in LIMBS.iter().enumerate() {
-            if present[r] && present[m] && present[e] {
+        for (k, &(r, m, e, upper, lower, _)) in LIMBS.iter().enumerate() {
+            // (a limb without its lengths has its mid joint on the line, or from the raw
+            // labels alone: no bend to remember)
+            let fixed =
+                self.lengths[upper as usize].is_some() && self.lengths[lower as usize].is_some();
+            if fixed && present[r] && present[m] && present[e] {
                 let axis = normalize_or_keep(sub(x[e], x[r]));
                 let off = sub(x[m], x[r]);
                 let across = sub(off, scale(axis, dot(off, axis)));
@@ -806,11 +811,12 @@ impl SkeletonFitter {
                 continue; // the leg points forward: its plane is not defined by forward
             }
             let front = normalize_or_keep(front);
-            // along the line where the lengths put the knee, and how far off it they allow
-            let n_in = n.min(l1 + l2);
-            let along = ((n_in * n_in + l1 * l1 - l2 * l2) / (2.0 * n_in)).clamp(0.0, l1);
-            let reach = (l1 * l1 - along * along).max(0.0).sqrt();
-            let offset = dot(sub(x[m], x[r]), front).clamp(-self.config.knee_behind_max_m, reach);
+            // the knee's own place along the leg and forward of the line (the raw knee's height
+            // and depth are better than the line's: the fit then restores the lengths); only
+            // its sideways offset from the leg's plane goes
+            let k = sub(x[m], x[r]);
+            let along = dot(k, axis);
+            let offset = dot(k, front).max(-self.config.knee_behind_max_m);
             let placed = add(add(x[r], scale(axis, along)), scale(front, offset));
             if finite(placed) {
                 x[m] = placed;

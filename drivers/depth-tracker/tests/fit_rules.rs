@@ -529,3 +529,24 @@ fn a_knee_strayed_sideways_is_put_back_in_the_leg_plane() {
         assert!(free > 0.06, "{name}: without the rule {:.0} mm", free * 1e3);
     }
 }
+
+/// A foot seen too far along the ray (the raw feet were 40–67 mm behind on held-out seeds) must
+/// not drag the knee back with it: the knee keeps its own depth and height, only its sideways
+/// offset from the leg's plane goes. (The rule before, the knee on the hip–foot line where the
+/// lengths put it, had it 55 mm off here.)
+#[test]
+fn a_foot_too_far_does_not_drag_the_knee_back() {
+    let pose = Pose::standing(2.5, 0.85);
+    let (knee, foot) = (Joint::LeftKnee as usize, Joint::LeftFoot as usize);
+    let mut noise = Noise(37);
+    let (mut f, mut t) = warmed(FitConfig::default(), &pose, &mut noise);
+    let mut worst: f64 = 0.0;
+    for _ in 0..20 {
+        let mut raw = noise.raw(&pose, 0.003);
+        raw[foot].as_mut().unwrap().position_m[2] += 0.06; // away from the camera
+        let e = f.update_joints(&raw, t);
+        t += DT;
+        worst = worst.max(dist(e.joints[knee].unwrap(), pose.joints[knee]));
+    }
+    assert!(worst < 0.015, "knee {:.0} mm off", worst * 1e3);
+}
