@@ -42,6 +42,10 @@ fn tracker(forest: &Arc<Forest>, offsets: [JointOffset; 15]) -> Tracker {
     );
     t.push_accel(options(0).gravity_mps2);
     t.set_joint_offsets(offsets);
+    // these renders have no Kinect artefacts, which the feet's shift towards the camera is
+    // for (with it the forest table's feet were 74 / 68 mm rms here): the tables are compared
+    // on their own
+    t.set_foot_toward_camera_m([0.0, 0.0]);
     t
 }
 

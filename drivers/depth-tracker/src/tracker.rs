@@ -127,6 +127,8 @@ pub struct Tracker {
     /// person, or the fitted feet were off the board.
     board_misses: u32,
     feet_off_board: u32,
+    /// See [`FOOT_TOWARD_CAMERA_M`].
+    foot_toward_camera_m: [f64; 2],
 }
 
 /// The board is refused after this many frames without the person on it (segmentation)…
@@ -159,6 +161,7 @@ fn support_feet(
     raw: &mut crate::joints::RawJoints,
     scene: &crate::scene::SceneEstimate,
     on_board: bool,
+    foot_toward_camera_m: [f64; 2],
 ) {
     use sesc_types::vec3::{add, normalize_or_keep, reject, scale};
     let board = scene.board.as_ref().filter(|_| on_board);
@@ -168,8 +171,8 @@ fn support_feet(
         None => scene.floor.height_m(p),
     };
     for (j, toward_camera_m) in [
-        (crate::Joint::LeftFoot, FOOT_TOWARD_CAMERA_M[0]),
-        (crate::Joint::RightFoot, FOOT_TOWARD_CAMERA_M[1]),
+        (crate::Joint::LeftFoot, foot_toward_camera_m[0]),
+        (crate::Joint::RightFoot, foot_toward_camera_m[1]),
     ] {
         let Some(m) = raw.joints[j as usize].as_mut() else {
             continue;
@@ -216,8 +219,10 @@ const FOOT_FOOTPRINT_MARGIN_M: f64 = 0.03;
 /// feet's forest offsets were calibrated on renders without the Kinect's artefacts; with them
 /// (flying pixels between a foot's outline and the floor behind it, the IR shadow) the raw
 /// feet were 31–38 mm (left) and 65 mm (right) too far from the camera on two sets of tuning
-/// conditions (seeds 5000–5011 and 7000–7007, per-joint tables in docs/tracker.md).
-const FOOT_TOWARD_CAMERA_M: [f64; 2] = [0.035, 0.065];
+/// conditions (seeds 5000–5011 and 7000–7007, per-joint tables in docs/tracker.md). On renders
+/// without the artefacts it is wrong: the feet 74 / 68 mm rms with it against 57 / 54 with the
+/// oracle offsets (`forest_offsets` test, which therefore runs without it).
+pub const FOOT_TOWARD_CAMERA_M: [f64; 2] = [0.035, 0.065];
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1000.0
@@ -279,6 +284,7 @@ impl Tracker {
             announced: None,
             board_misses: 0,
             feet_off_board: 0,
+            foot_toward_camera_m: FOOT_TOWARD_CAMERA_M,
         }
     }
 
@@ -295,6 +301,12 @@ impl Tracker {
     /// [`crate::joints::FOREST_OFFSETS`]).
     pub fn set_joint_offsets(&mut self, offsets: [crate::joints::JointOffset; 15]) {
         self.joint_config.offsets = offsets;
+    }
+
+    /// Replaces how far the raw feet (left, right) are moved towards the camera (m; the
+    /// default [`FOOT_TOWARD_CAMERA_M`] is for depth with the Kinect's artefacts).
+    pub fn set_foot_toward_camera_m(&mut self, left_right_m: [f64; 2]) {
+        self.foot_toward_camera_m = left_right_m;
     }
 
     /// The labelled person points of the last tracked frame (what the joint stage saw).
@@ -448,7 +460,12 @@ impl Tracker {
             }
         }
         let mut raw_joints = estimate_joints(&self.points, &self.joint_config);
-        support_feet(&mut raw_joints, &scene, self.person.on_board);
+        support_feet(
+            &mut raw_joints,
+            &scene,
+            self.person.on_board,
+            self.foot_toward_camera_m,
+        );
         let skeleton = fitter.update(&raw_joints, t_s);
         times.joints_ms = ms_since(t);
         // the board must lie under the feet
@@ -582,7 +599,7 @@ mod tests {
         // both standing on the board: raw 60 and 75 mm above its top
         let (l, r) = ([-0.1, top + 0.06, 2.55], [0.1, top + 0.075, 2.6]);
         let mut raw = feet(l, r);
-        support_feet(&mut raw, &scene(true), true);
+        support_feet(&mut raw, &scene(true), true, FOOT_TOWARD_CAMERA_M);
         for (j, before, toward) in [
             (LeftFoot, l, FOOT_TOWARD_CAMERA_M[0]),
             (RightFoot, r, FOOT_TOWARD_CAMERA_M[1]),
@@ -604,7 +621,7 @@ mod tests {
         let lifted = [0.1, top + 0.15, 2.5];
         let off_board = [-0.6, top + 0.05, 2.5];
         let mut raw = feet(off_board, lifted);
-        support_feet(&mut raw, &scene(true), true);
+        support_feet(&mut raw, &scene(true), true, FOOT_TOWARD_CAMERA_M);
         assert!((foot(&raw, RightFoot)[1] - lifted[1]).abs() < 1e-9);
         let x = foot(&raw, LeftFoot)[0];
         let edge = crate::scene::BOARD_LENGTH_M / 2.0 + FOOT_FOOTPRINT_MARGIN_M;
@@ -614,13 +631,13 @@ mod tests {
         );
         // without a board the floor is the support
         let mut raw = feet([-0.1, -0.8 + 0.01, 2.5], [0.1, -0.8 + 0.085, 2.5]);
-        support_feet(&mut raw, &scene(false), false);
+        support_feet(&mut raw, &scene(false), false, FOOT_TOWARD_CAMERA_M);
         for j in [LeftFoot, RightFoot] {
             let h = foot(&raw, j)[1] + 0.8;
             assert!((h - FOOT_JOINT_ABOVE_M).abs() < 1e-9, "{j:?} {h}");
         }
         // nothing panics on a NaN foot
         let mut raw = feet([f64::NAN; 3], [0.1, f64::NAN, 2.5]);
-        support_feet(&mut raw, &scene(true), true);
+        support_feet(&mut raw, &scene(true), true, FOOT_TOWARD_CAMERA_M);
     }
 }
