@@ -435,9 +435,11 @@ pub struct SkeletonFitter {
 /// 0.146 + half of 0.108 body heights in Winter's table (0.48); the renderer's body has 0.52.
 /// The middle is taken.
 const UPPER_ARM_SHARE: f64 = 0.5;
-/// …and only while the hand is within this many provisional arm lengths of the shoulder (a
-/// hand farther off is mislabelled, and the elbow is left out).
-const PROVISIONAL_REACH_RATIO: f64 = 1.15;
+/// …and only while the hand is this many provisional arm lengths from the shoulder: nearly
+/// straight (the elbow then lies within 0.16 arm lengths of the line), not farther than an arm
+/// reaches (a mislabelled hand). Otherwise the elbow is left out: how far a bent arm bends is
+/// not known without the lengths.
+const PROVISIONAL_REACH_RATIO: [f64; 2] = [0.95, 1.15];
 
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
@@ -647,12 +649,8 @@ impl SkeletonFitter {
             }
         }
         self.last_out = out.joints;
-        for (k, &(r, m, e, upper, lower, _)) in LIMBS.iter().enumerate() {
-            // (a limb without its lengths has its mid joint on the line, or from the raw
-            // labels alone: no bend to remember)
-            let fixed =
-                self.lengths[upper as usize].is_some() && self.lengths[lower as usize].is_some();
-            if fixed && present[r] && present[m] && present[e] {
+        for (k, &(r, m, e, ..)) in LIMBS.iter().enumerate() {
+            if present[r] && present[m] && present[e] {
                 let axis = normalize_or_keep(sub(x[e], x[r]));
                 let off = sub(x[m], x[r]);
                 let across = sub(off, scale(axis, dot(off, axis)));
@@ -759,11 +757,13 @@ impl SkeletonFitter {
                         self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
                     two_link_mid(x[r], x[e], l1, l2, bend)
                 }
-                // an arm without its bone lengths yet: on the shoulder–hand line (how far it
-                // bends is not known), if the hand is within the provisional arm's reach
+                // an arm without its bone lengths yet: on the shoulder–hand line, and only for
+                // a nearly straight arm (how far a bent one bends is not known: absent then)
                 (_, _, Some(arm))
                     if upper == BoneClass::UpperArm
-                        && norm(sub(x[e], x[r])) <= PROVISIONAL_REACH_RATIO * arm =>
+                        && (PROVISIONAL_REACH_RATIO[0] * arm
+                            ..=PROVISIONAL_REACH_RATIO[1] * arm)
+                            .contains(&norm(sub(x[e], x[r]))) =>
                 {
                     add(x[r], scale(sub(x[e], x[r]), UPPER_ARM_SHARE))
                 }

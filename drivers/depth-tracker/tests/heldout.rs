@@ -57,7 +57,7 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
         "full skeleton in {:.1} %",
         all.full_share * 100.0
     );
-    // goal: mean per-joint rms ≤ 40 mm (not reached: the bound is the level reached)
+    // goal: mean per-joint rms ≤ 40 mm (reached on this set since the fourth pass: 35 mm)
     assert!(
         all.mean_rms_m <= MEAN_RMS_M,
         "mean joint rms {:.1} mm",
@@ -98,10 +98,11 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
 
 /// Measured on this set on 2026-12-17 with `ci_settings` (docs/tracker.md, "Third pass"):
 /// full skeleton 98.9 %, mean joint rms 43 mm, worst p95 129 mm (left elbow), max hold jump
-/// 117 mm; camera worst 37 mm (seed 7100, over the 30 mm goal) and 0.44°. The bounds below are
-/// those levels with a small margin.
-/// The mean per-joint rms reached (goal 40 mm).
-const MEAN_RMS_M: f64 = 0.046;
+/// 117 mm; camera worst 37 mm (seed 7100, over the 30 mm goal) and 0.44°; after the fourth
+/// pass (feet, knee rule, provisional elbows, unused board) the same except the mean joint rms,
+/// 35 mm. The bounds below are those levels with a small margin, or the goal where it is met.
+/// The mean per-joint rms: the goal, 40 mm (35 mm reached).
+const MEAN_RMS_M: f64 = 0.040;
 /// The worst joint's p95 reached (goal 100 mm).
 const WORST_P95_M: f64 = 0.140;
 /// The camera translation error reached (goal 30 mm: seed 7100 misses it, 37 mm).
@@ -111,10 +112,11 @@ const CAMERA_DEG: f64 = 0.5;
 
 /// The board hidden by the person (`heldout::hide_board`: it lies 0.5 m behind them on the
 /// floor, its middle behind the legs) on [`HIDDEN_BOARD_SEED`], two postures:
-/// a board that is not the real one is never found, and the person is never dropped because of
-/// the scene (the torso in every measured frame). The feet are not asserted: with the board
-/// behind them they are given in only 24–33 % of the frames of the tuning conditions tried
-/// (docs/tracker.md).
+/// a board that is not the real one is never found, the person is never dropped because of
+/// the scene (the torso in every measured frame), and both feet are given in at least 90 % of
+/// the measured frames: since the box of a board not in use is cut off the person (fourth
+/// pass) the full skeleton is there in 100 % of them (60 % before, the board's pixels joined
+/// to the feet).
 #[test]
 fn a_board_hidden_by_the_person_is_never_a_wrong_board() {
     let Some(forest) = shared_forest_for_tests() else {
@@ -136,4 +138,16 @@ fn a_board_hidden_by_the_person_is_never_a_wrong_board() {
         .filter(|(_, e)| e[Joint::Torso as usize].is_none())
         .count();
     assert_eq!(torso_missing, 0, "seed {seed}: the person dropped");
+    let feet_given = r
+        .frames
+        .iter()
+        .filter(|(_, e)| {
+            e[Joint::LeftFoot as usize].is_some() && e[Joint::RightFoot as usize].is_some()
+        })
+        .count();
+    assert!(
+        feet_given as f64 >= 0.9 * r.frames.len() as f64,
+        "seed {seed}: both feet in {feet_given} of {} frames",
+        r.frames.len()
+    );
 }
