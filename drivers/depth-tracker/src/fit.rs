@@ -80,11 +80,12 @@ pub struct FitConfig {
     /// A missing elbow or knee is placed from its root and end with the fixed bone lengths
     /// (two-link inverse kinematics, bent as last seen) instead of leaving the limb without it.
     pub predict_missing_mid: bool,
-    /// A knee is placed in its leg's plane (hip, foot and the body's forward): on the hip–foot
-    /// line where the fixed thigh and shank lengths put it, moved forward by the raw knee's
-    /// forward offset (at most what the lengths allow, at least `knee_behind_max_m` behind).
-    /// The forest's knee labels of heavy subjects, whose thighs touch, stray across the view
-    /// (issue 10: knee p95 over 200 mm); hips and feet do not.
+    /// A knee is put in its leg's plane (hip, foot and the body's forward): its offset across
+    /// the plane is dropped, its place along the hip–foot line and forward of it kept (at
+    /// least `knee_behind_max_m` behind). The forest's knee labels of heavy subjects, whose
+    /// thighs touch, stray across the view (issue 10: knee p95 over 200 mm); hips and feet do
+    /// not. (Until 2026-12-17 the knee was put on the line where the fixed lengths place it:
+    /// that passed the feet's depth error on to the knees, rms 55 mm against the raw 37–41.)
     pub knee_in_leg_plane: bool,
     /// How far behind the hip–foot line a knee may be (m): a hyper-extended knee.
     pub knee_behind_max_m: f64,
@@ -421,8 +422,24 @@ pub struct SkeletonFitter {
     bends: [Option<[f64; 3]>; 4],
     /// Per limb, the One-Euro stage of a predicted mid joint (live while it is predicted).
     mid_smooth: [JointFilter; 4],
+    /// Shoulder–hand distances (m, left and right pooled) while an arm bone has no length.
+    reach_samples: Vec<f64>,
+    /// Their median once the warm-up is over: the arm's provisional length (upper arm plus
+    /// forearm) until both arm bones have their own.
+    provisional_arm_m: Option<f64>,
     counters: FitCounters,
 }
+
+/// Where an elbow is put on the shoulder–hand line while the arm has no bone lengths: the
+/// upper arm's share of the arm, shoulder–elbow against elbow–hand centre, is 0.186 against
+/// 0.146 + half of 0.108 body heights in Winter's table (0.48); the renderer's body has 0.52.
+/// The middle is taken.
+const UPPER_ARM_SHARE: f64 = 0.5;
+/// …and only while the hand is this many provisional arm lengths from the shoulder: nearly
+/// straight (the elbow then lies within 0.16 arm lengths of the line), not farther than an arm
+/// reaches (a mislabelled hand). Otherwise the elbow is left out: how far a bent arm bends is
+/// not known without the lengths.
+const PROVISIONAL_REACH_RATIO: [f64; 2] = [0.95, 1.15];
 
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
@@ -496,6 +513,8 @@ impl SkeletonFitter {
             last_seen_t: None,
             bends: [None; 4],
             mid_smooth: [JointFilter::default(); 4],
+            reach_samples: Vec::new(),
+            provisional_arm_m: None,
             counters: FitCounters::default(),
         }
     }
@@ -724,16 +743,35 @@ impl SkeletonFitter {
         // the subject's front, as in the fit's knee limit
         let forward = sesc_types::vec3::cross(up, lateral);
         for (k, &(r, m, e, upper, lower, knee)) in LIMBS.iter().enumerate() {
-            let (Some(l1), Some(l2)) = (self.lengths[upper as usize], self.lengths[lower as usize])
-            else {
-                continue;
-            };
             if present[m] || !(present[r] && present[e]) {
                 self.mid_smooth[k].euro_live = false;
                 continue;
             }
-            let bend = self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
-            let p = two_link_mid(x[r], x[e], l1, l2, bend);
+            let p = match (
+                self.lengths[upper as usize],
+                self.lengths[lower as usize],
+                self.provisional_arm_m,
+            ) {
+                (Some(l1), Some(l2), _) => {
+                    let bend =
+                        self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
+                    two_link_mid(x[r], x[e], l1, l2, bend)
+                }
+                // an arm without its bone lengths yet: on the shoulder–hand line, and only for
+                // a nearly straight arm (how far a bent one bends is not known: absent then)
+                (_, _, Some(arm))
+                    if upper == BoneClass::UpperArm
+                        && (PROVISIONAL_REACH_RATIO[0] * arm
+                            ..=PROVISIONAL_REACH_RATIO[1] * arm)
+                            .contains(&norm(sub(x[e], x[r]))) =>
+                {
+                    add(x[r], scale(sub(x[e], x[r]), UPPER_ARM_SHARE))
+                }
+                _ => {
+                    self.mid_smooth[k].euro_live = false;
+                    continue;
+                }
+            };
             // smoothed like a measured joint; the fit then restores the exact lengths
             x[m] = self.mid_smooth[k].euro(p, dt, &self.config);
             w[m] = 0.5 * w[r].min(w[e]);
@@ -773,11 +811,12 @@ impl SkeletonFitter {
                 continue; // the leg points forward: its plane is not defined by forward
             }
             let front = normalize_or_keep(front);
-            // along the line where the lengths put the knee, and how far off it they allow
-            let n_in = n.min(l1 + l2);
-            let along = ((n_in * n_in + l1 * l1 - l2 * l2) / (2.0 * n_in)).clamp(0.0, l1);
-            let reach = (l1 * l1 - along * along).max(0.0).sqrt();
-            let offset = dot(sub(x[m], x[r]), front).clamp(-self.config.knee_behind_max_m, reach);
+            // the knee's own place along the leg and forward of the line (the raw knee's height
+            // and depth are better than the line's: the fit then restores the lengths); only
+            // its sideways offset from the leg's plane goes
+            let k = sub(x[m], x[r]);
+            let along = dot(k, axis);
+            let offset = dot(k, front).max(-self.config.knee_behind_max_m);
             let placed = add(add(x[r], scale(axis, along)), scale(front, offset));
             if finite(placed) {
                 x[m] = placed;
@@ -814,6 +853,24 @@ impl SkeletonFitter {
             }
         }
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
+        let arm_unfixed = self.lengths[BoneClass::UpperArm as usize].is_none()
+            || self.lengths[BoneClass::Forearm as usize].is_none();
+        if arm_unfixed && self.provisional_arm_m.is_none() {
+            for (s, h) in [
+                (Joint::LeftShoulder as usize, Joint::LeftHand as usize),
+                (Joint::RightShoulder as usize, Joint::RightHand as usize),
+            ] {
+                if let (Some((ps, cs)), Some((ph, ch))) = (pos(s), pos(h)) {
+                    if cs.min(ch) >= c.sample_min_confidence {
+                        self.reach_samples.push(norm(sub(ph, ps)));
+                    }
+                }
+            }
+            if elapsed >= c.warmup_s && self.reach_samples.len() >= c.warmup_samples {
+                self.provisional_arm_m = Some(robust_median(&self.reach_samples));
+                self.reach_samples = Vec::new();
+            }
+        }
         for k in 0..BONE_CLASSES {
             if let Some(len) = self.lengths[k] {
                 // re-checked as postures change: a window of confident samples whose median
