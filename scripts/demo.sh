@@ -107,7 +107,15 @@ else
 fi
 TO=$((FROM + 30))
 run "$SESC" metrics "$OUT/session.jsonl.zst" --from "$FROM" --to "$TO"
-run "$SESC" metrics "$OUT/session.jsonl.zst" --from "$FROM" --to "$TO" --signal com --profile "$OUT/subject.json" --json
+echo; echo "\$ sesc metrics $OUT/session.jsonl.zst --from $FROM --to $TO --signal com --profile $OUT/subject.json --json > $OUT/metrics-com.json"
+"$SESC" metrics "$OUT/session.jsonl.zst" --from "$FROM" --to "$TO" --signal com --profile "$OUT/subject.json" --json > "$OUT/metrics-com.json"
+echo "every CoM descriptor with its unit: $OUT/metrics-com.json; for example:"
+for k in rms_ML mean_velocity_ML_AND_AP confidence_ellipse_area_ML_AND_AP cop_com_distance_rms_ML margin_of_stability_min; do
+    value=$(grep -o "\"$k\":[-0-9.e]*" "$OUT/metrics-com.json" | head -n 1 | cut -d: -f2)
+    unit=$(grep -o "\"$k\":\"[^\"]*\"" "$OUT/metrics-com.json" | head -n 1 | cut -d'"' -f4)
+    printf '  %-36s %10.3f %s\n' "$k" "$value" "$unit"
+done
+echo "(this session moves from posture to posture; the quiet-standing measures are the assessment's above)"
 run "$SESC" export "$OUT/session.jsonl.zst" --format csv --profile "$OUT/subject.json" -o "$OUT/ticks.csv" --board-csv "$OUT/board.csv"
 echo; echo "first lines of $OUT/ticks.csv (cut at 160 characters):"; head -n 3 "$OUT/ticks.csv" | cut -c1-160
 run "$SESC" export "$OUT/session.jsonl.zst" --format c3d --profile "$OUT/subject.json" -o "$OUT/session.c3d"
