@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 use serde_json::json;
 
 use server_support::daemon::{daemon_command, spawn_until_hello, Client};
-use web_support::{chromium_or_skip, free_port, wait_for_port, Browser};
+use web_support::{
+    chromium_or_skip, free_port, one_browser_at_a_time, screenshot_dir, wait_for_port, Browser,
+};
 
 const TOKEN: &str = "web-assess-token-0123456789";
 
@@ -69,16 +71,6 @@ fn start(dir: &Path, speed: f64, delay_s: f64, web: &str) -> WebDaemon {
     }
 }
 
-/// One browser test at a time (each follows a daemon in real time on a 2-core machine).
-fn one_browser_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    static BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    BROWSER.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn screenshot_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("web-screenshots")
-}
-
 /// `path` through the API with the token.
 fn api(addr: SocketAddr, path: &str) -> web_support::Response {
     let host = addr.to_string();
@@ -121,19 +113,6 @@ fn choose(browser: &Browser, kind: &str, trial_s: f64, settle_s: f64) {
          document.getElementById('assess-settle-s').value = '{settle_s}';
          return null;"
     ));
-}
-
-fn no_console_errors(browser: &Browser) {
-    let severe: Vec<_> = browser
-        .console()
-        .into_iter()
-        .filter(|(level, _)| level == "SEVERE")
-        .collect();
-    assert!(severe.is_empty(), "console errors: {severe:?}");
-    assert_eq!(
-        browser.eval("return window.sescDashboard.errors;"),
-        json!([])
-    );
 }
 
 #[test]
@@ -399,7 +378,7 @@ fn an_assessment_runs_from_the_page_in_a_real_browser() {
         .map(|a| a["kind"].as_str().unwrap().to_string())
         .collect();
     assert_eq!(kinds, ["quiet_standing", "limits_of_stability"]);
-    no_console_errors(&browser);
+    browser.assert_no_console_errors(|_| false);
 }
 
 #[test]
@@ -465,5 +444,5 @@ fn a_read_only_page_shows_the_running_assessment_and_the_empty_board() {
     assert_eq!(right[1], "%", "{right}");
     let share: f64 = right[0].as_str().unwrap().parse().unwrap();
     assert!(share > 40.0 && share < 60.0, "{share} % on the right");
-    no_console_errors(&browser);
+    browser.assert_no_console_errors(|_| false);
 }

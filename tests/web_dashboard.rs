@@ -14,7 +14,10 @@ use std::time::{Duration, Instant};
 use serde_json::{json, Value};
 
 use server_support::daemon::{daemon_command, run, signal, simulate, spawn_until_hello, Client};
-use web_support::{chromium_or_skip, free_port, get, wait_for_port, websocket, Browser};
+use web_support::{
+    chromium_or_skip, free_port, get, one_browser_at_a_time, screenshot_dir, wait_for_port,
+    websocket, Browser,
+};
 
 const TOKEN: &str = "web-test-token-0123456789";
 
@@ -298,19 +301,6 @@ fn a_non_loopback_address_without_a_token_stops_the_start() {
     );
 }
 
-/// The browser tests run one after the other, not as parallel test threads: their waits
-/// follow a replay in real time, and two Chromiums beside two daemons on a 2-core machine
-/// would compete for it.
-fn one_browser_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    static BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    BROWSER.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Screenshots of the views, for the README and for a person checking the page by eye.
-fn screenshot_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("web-screenshots")
-}
-
 #[test]
 fn the_page_follows_a_calibration_in_a_real_browser() {
     if !chromium_or_skip("the_page_follows_a_calibration_in_a_real_browser") {
@@ -561,17 +551,7 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         "no dropped notice for the page that did not read"
     );
 
-    // no console errors (Chromium logs failed loads and CSP refusals there too)
-    let severe: Vec<_> = browser
-        .console()
-        .into_iter()
-        .filter(|(level, _)| level == "SEVERE")
-        .collect();
-    assert!(severe.is_empty(), "console errors: {severe:?}");
-    assert_eq!(
-        browser.eval("return window.sescDashboard.errors;"),
-        json!([])
-    );
+    browser.assert_no_console_errors(|_| false);
 
     // the daemon restarts: the page says so and reconnects by itself
     drop(socket);
@@ -842,16 +822,7 @@ fn the_subjects_and_history_views_in_a_real_browser() {
         (m.contains("/api/v1/subjects - ") && m.contains("status of 400"))
             || (m.contains("/api/v1/subjects/p900 - ") && m.contains("status of 409"))
     };
-    let severe: Vec<_> = browser
-        .console()
-        .into_iter()
-        .filter(|(level, m)| level == "SEVERE" && !expected(m))
-        .collect();
-    assert!(severe.is_empty(), "console errors: {severe:?}");
-    assert_eq!(
-        browser.eval("return window.sescDashboard.errors;"),
-        json!([])
-    );
+    browser.assert_no_console_errors(expected);
     drop(d);
 
     // a source without a board, then one without a camera: the banner says which instead of

@@ -217,22 +217,7 @@ pub fn session_html(
     config: Option<&Path>,
     state_dir: Option<&Path>,
 ) -> Result<String, String> {
-    let args = Args {
-        input: Some(session_id.to_string()),
-        assessment: None,
-        from_s: None,
-        to_s: None,
-        model: ModelArgs::default(),
-        output: PathBuf::new(),
-        pdf: None,
-        state_dir: state_dir.map(Path::to_path_buf),
-        settings: SettingsArgs {
-            config: config.map(Path::to_path_buf),
-        },
-    };
-    render(&args)
-        .map(|(html, _)| html)
-        .map_err(|e| e.to_string())
+    stored_html(Some(session_id.to_string()), None, config, state_dir)
 }
 
 /// The report of a stored guided assessment, for the dashboard
@@ -242,9 +227,19 @@ pub fn assessment_html(
     config: Option<&Path>,
     state_dir: Option<&Path>,
 ) -> Result<String, String> {
+    stored_html(None, Some(assessment_id), config, state_dir)
+}
+
+/// The report of a stored session or assessment, as the command line would write it.
+fn stored_html(
+    input: Option<String>,
+    assessment: Option<i64>,
+    config: Option<&Path>,
+    state_dir: Option<&Path>,
+) -> Result<String, String> {
     let args = Args {
-        input: None,
-        assessment: Some(assessment_id),
+        input,
+        assessment,
         from_s: None,
         to_s: None,
         model: ModelArgs::default(),

@@ -6,10 +6,24 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
+
+/// The browser tests of one binary run one after the other, not as parallel test threads:
+/// their waits follow a daemon in real time, and two Chromiums beside two daemons on a 2-core
+/// machine would compete for it.
+pub fn one_browser_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static BROWSER: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    BROWSER.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Screenshots of the views, for the README and for a person checking the page by eye.
+pub fn screenshot_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("web-screenshots")
+}
 
 /// A port nobody listens on now (bound and released: another process may take it, rarely).
 pub fn free_port() -> u16 {
@@ -309,6 +323,18 @@ pub struct Browser {
 }
 
 impl Browser {
+    /// No console errors (Chromium logs failed loads and CSP refusals there too) but those
+    /// `expected` names, and none the page itself caught (`window.sescDashboard.errors`).
+    pub fn assert_no_console_errors(&self, expected: impl Fn(&str) -> bool) {
+        let severe: Vec<_> = self
+            .console()
+            .into_iter()
+            .filter(|(level, m)| level == "SEVERE" && !expected(m))
+            .collect();
+        assert!(severe.is_empty(), "console errors: {severe:?}");
+        assert_eq!(self.eval("return window.sescDashboard.errors;"), json!([]));
+    }
+
     pub fn start() -> Browser {
         let port = free_port();
         let addr: SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
