@@ -213,19 +213,20 @@ struct Complete {
     cop_mm: [f64; 2],
     load_kg: f64,
     pose: BodyPose,
-    /// The generic adult's CoM, m (computed once per tick, not once per window).
-    com_m: Vector3<f64>,
+    /// The generic adult's CoM, m (computed once per tick, not once per window), only when the
+    /// CoM-acceleration test is on.
+    com_m: Option<Vector3<f64>>,
 }
 
 impl Complete {
-    fn of(tick: &Tick) -> Option<Complete> {
+    fn of(tick: &Tick, settings: &PostureSettings) -> Option<Complete> {
         match (tick.cop_mm, tick.load_kg, &tick.pose) {
             (Some(cop_mm), Some(load_kg), Some(pose)) => Some(Complete {
                 t: tick.t,
                 cop_mm,
                 load_kg,
                 pose: *pose,
-                com_m: generic_com_m(pose),
+                com_m: (settings.com_offset_max_mm > 0.0).then(|| generic_com_m(pose)),
             }),
             _ => None,
         }
@@ -269,7 +270,7 @@ fn window_state<'a>(
         };
         cops.push(c.cop_mm);
         dirs.push(directions(&c.pose));
-        coms.push(c.com_m);
+        coms.extend(c.com_m);
         loads.push(c.load_kg);
     }
     let mut means = [Vector3::zeros(); 10];
@@ -333,7 +334,8 @@ fn unsettled(
     settings: &PostureSettings,
     rate_hz: f64,
 ) -> Option<WindowRefusal> {
-    let n = coms.len();
+    // `coms` is empty when the CoM test is off; `loads` has every tick of the window.
+    let n = loads.len();
     if n < 3 {
         return None;
     }
@@ -495,7 +497,7 @@ impl StaticPostureDetector {
         self.last_k = Some(tick.k);
         let index = self.next_index;
         self.next_index += 1;
-        self.window.push_back(Complete::of(tick));
+        self.window.push_back(Complete::of(tick, &self.settings));
         if self.window.len() > self.w {
             self.window.pop_front();
         }
@@ -690,7 +692,7 @@ mod tests {
         let states: Vec<WindowState> = (0..=ticks.len() - w)
             .map(|i| {
                 let window: Vec<Option<Complete>> =
-                    ticks[i..i + w].iter().map(Complete::of).collect();
+                    ticks[i..i + w].iter().map(|t| Complete::of(t, s)).collect();
                 window_state(
                     window.iter(),
                     s,
@@ -800,14 +802,17 @@ mod tests {
             let spread = rng.random_range(0.0..0.35);
             let window: Vec<Option<Complete>> = (0..15)
                 .map(|k| {
-                    Complete::of(&Tick {
-                        k,
-                        t: k as f64 / 15.0,
-                        load_kg: Some(70.0),
-                        cop_mm: Some([0.0, 0.0]),
-                        joints: [None; JOINT_COUNT] as JointPositions,
-                        pose: Some(pose(lean + rng.random_range(-spread..=spread))),
-                    })
+                    Complete::of(
+                        &Tick {
+                            k,
+                            t: k as f64 / 15.0,
+                            load_kg: Some(70.0),
+                            cop_mm: Some([0.0, 0.0]),
+                            joints: [None; JOINT_COUNT] as JointPositions,
+                            pose: Some(pose(lean + rng.random_range(-spread..=spread))),
+                        },
+                        &settings,
+                    )
                 })
                 .collect();
             let got = window_state(
