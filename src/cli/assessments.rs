@@ -76,11 +76,7 @@ fn summary(a: &AssessmentRecord) -> String {
 }
 
 pub fn run(args: Args) -> CliResult<()> {
-    let overrides = sesc::daemon::run::Overrides {
-        state_dir: args.state_dir.clone(),
-        ..Default::default()
-    };
-    let config = sesc::daemon::run::load_config(args.config.as_deref(), &overrides)?;
+    let config = super::daemon_config(args.config.as_deref(), args.state_dir.as_deref())?;
     let path = config.store_path();
     let store = Store::open_read_only(&path)?;
     if store.subject(&args.subject)?.is_none() {

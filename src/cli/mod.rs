@@ -306,6 +306,19 @@ pub fn estimators_for(
 
 /// Logs to stderr: warnings by default, the daemon's milestones (sessions, states,
 /// calibrations, shutdown) too for `sesc daemon`.
+/// The daemon's configuration as the store-reading commands see it: `--config` (or the
+/// defaults), with `--state-dir` in place of its `daemon.state_dir`.
+pub fn daemon_config(
+    config: Option<&Path>,
+    state_dir: Option<&Path>,
+) -> CliResult<sesc::daemon::config::DaemonConfig> {
+    let overrides = sesc::daemon::run::Overrides {
+        state_dir: state_dir.map(Path::to_path_buf),
+        ..Default::default()
+    };
+    Ok(sesc::daemon::run::load_config(config, &overrides)?)
+}
+
 pub fn init_logging(verbose: u8, daemon: bool) {
     let default = match verbose {
         0 if daemon => "info",

@@ -540,11 +540,7 @@ class=\"assessment-measures\"><tr><th>measure</th><th>value</th><th>unit</th></t
 /// `--assessment ID`: the assessment's recording (where the store says, relative to the
 /// state directory), refused by name when the id is unknown or the recording is gone.
 fn resolve_assessment(args: &Args, id: i64) -> CliResult<Source> {
-    let overrides = sesc::daemon::run::Overrides {
-        state_dir: args.state_dir.clone(),
-        ..Default::default()
-    };
-    let config = sesc::daemon::run::load_config(args.settings.config.as_deref(), &overrides)?;
+    let config = super::daemon_config(args.settings.config.as_deref(), args.state_dir.as_deref())?;
     let state_dir = config.daemon.state_dir.clone();
     let store_path = config.store_path();
     let store_name = store_path.display().to_string();
@@ -650,11 +646,7 @@ fn resolve(args: &Args) -> CliResult<Source> {
     if session_id.is_none() && args.state_dir.is_none() && args.settings.config.is_none() {
         return Ok(source);
     }
-    let overrides = sesc::daemon::run::Overrides {
-        state_dir: args.state_dir.clone(),
-        ..Default::default()
-    };
-    let config = sesc::daemon::run::load_config(args.settings.config.as_deref(), &overrides)?;
+    let config = super::daemon_config(args.settings.config.as_deref(), args.state_dir.as_deref())?;
     let state_dir = config.daemon.state_dir.clone();
     let store_path = config.store_path();
     source.store_name = store_path.display().to_string();

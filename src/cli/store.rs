@@ -42,11 +42,7 @@ fn state(s: &SessionRecord) -> String {
 }
 
 pub fn run_store(args: StoreArgs) -> CliResult<()> {
-    let overrides = sesc::daemon::run::Overrides {
-        state_dir: args.state_dir.clone(),
-        ..Default::default()
-    };
-    let config = sesc::daemon::run::load_config(args.config.as_deref(), &overrides)?;
+    let config = super::daemon_config(args.config.as_deref(), args.state_dir.as_deref())?;
     let store = Store::open_read_only(&config.store_path())?;
     let out = match args.list {
         StoreList::Subjects => {
