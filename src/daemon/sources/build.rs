@@ -278,14 +278,7 @@ fn skeleton_source(
             Box::new(KinectSkeletonSource::loading(settings.clone(), mono))
         }
         SkeletonSpec::Kinect(settings) => {
-            let started = std::time::Instant::now();
-            let forest = Arc::new(settings.load_forest()?);
-            tracing::info!(
-                "kinect: forest loaded from {} in {:.1} s",
-                settings.forest_dir.display(),
-                started.elapsed().as_secs_f64()
-            );
-            Box::new(KinectSkeletonSource::new(settings.clone(), forest, mono))
+            Box::new(KinectSkeletonSource::load(settings.clone(), mono)?)
         }
         SkeletonSpec::Recording { path, repeat } => {
             Box::new(RecordingSkeletonSource::new(path.clone(), mono, *repeat))

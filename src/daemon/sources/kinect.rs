@@ -10,7 +10,8 @@ use depth_tracker::forest::TreeCache;
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::{AxisMap, Event, Kinect};
 
-use super::{Source, SourceEvent};
+use super::deferred::DeferredSource;
+use super::{Delivery, Source, SourceEvent};
 use crate::daemon::clock::MonotonicClock;
 use crate::recording::{AccelSample, Joint, SkeletonFrame};
 
@@ -149,22 +150,12 @@ pub fn skeleton_frame(t: f64, e: &depth_tracker::fit::SkeletonEstimate) -> Skele
     s
 }
 
-/// Where the source's forest is.
-enum ForestSlot {
-    /// Not loaded yet: the first poll says so (`SourceEvent::Loading`), the next one loads it.
-    Unannounced,
-    Announced,
-    // the tracker is large (its buffers): boxed, the other states stay small
-    Loaded {
-        forest: Arc<Forest>,
-        tracker: Box<Tracker>,
-    },
-}
-
 /// A Kinect through libfreenect and the built-in tracker.
 pub(crate) struct KinectSkeletonSource {
     settings: KinectSettings,
-    forest: ForestSlot,
+    forest: Arc<Forest>,
+    // the tracker is large (its buffers): boxed
+    tracker: Box<Tracker>,
     clock: MonotonicClock,
     kinect: Option<Kinect>,
     ended: bool,
@@ -180,75 +171,51 @@ impl KinectSkeletonSource {
         let tracker = Box::new(Tracker::new(forest.clone(), settings.tracker.clone()));
         KinectSkeletonSource {
             settings,
-            forest: ForestSlot::Loaded { forest, tracker },
+            forest,
+            tracker,
             clock,
             kinect: None,
             ended: false,
         }
+    }
+
+    /// Loads the forest, then is the source (`sesc record`: before its device timeout starts).
+    pub fn load(
+        settings: KinectSettings,
+        clock: MonotonicClock,
+    ) -> Result<KinectSkeletonSource, KinectConfigError> {
+        let started = std::time::Instant::now();
+        let forest = Arc::new(settings.load_forest()?);
+        tracing::info!(
+            "kinect: forest loaded from {} in {:.1} s",
+            settings.forest_dir.display(),
+            started.elapsed().as_secs_f64()
+        );
+        Ok(KinectSkeletonSource::new(settings, forest, clock))
     }
 
     /// Loading its forest on its own thread (seconds from bzip2 on a fresh machine), so the
-    /// daemon listens meanwhile; `status` shows the source `loading` until then.
-    pub fn loading(settings: KinectSettings, clock: MonotonicClock) -> KinectSkeletonSource {
-        KinectSkeletonSource {
-            settings,
-            forest: ForestSlot::Unannounced,
-            clock,
-            kinect: None,
-            ended: false,
-        }
-    }
-
-    /// Announces, then loads, the forest; false when it cannot be loaded (the source ends:
-    /// the reason is in `status` and the log).
-    fn load_forest(&mut self, out: &mut Vec<SourceEvent>) -> bool {
-        match self.forest {
-            ForestSlot::Loaded { .. } => true,
-            ForestSlot::Unannounced => {
-                out.push(SourceEvent::Loading {
-                    source: NAME.into(),
-                    detail: format!(
-                        "loading the body-part forest from {}",
-                        self.settings.forest_dir.display()
-                    ),
-                });
-                self.forest = ForestSlot::Announced;
-                true
-            }
-            ForestSlot::Announced => {
-                let started = std::time::Instant::now();
-                match self.settings.load_forest() {
-                    Ok(forest) => {
-                        tracing::info!(
-                            "kinect: forest loaded from {} in {:.1} s",
-                            self.settings.forest_dir.display(),
-                            started.elapsed().as_secs_f64()
-                        );
-                        let forest = Arc::new(forest);
-                        let tracker =
-                            Box::new(Tracker::new(forest.clone(), self.settings.tracker.clone()));
-                        self.forest = ForestSlot::Loaded { forest, tracker };
-                        true
-                    }
-                    Err(e) => {
-                        tracing::error!("kinect: {e}; the Kinect source has stopped");
-                        out.push(SourceEvent::disconnected(
-                            NAME,
-                            format!("{e}; the Kinect source has stopped"),
-                        ));
-                        self.ended = true;
-                        false
-                    }
-                }
-            }
-        }
+    /// daemon listens meanwhile; `status` shows the source `loading` until then, and a forest
+    /// that does not load ends the source with the reason.
+    pub fn loading(settings: KinectSettings, clock: MonotonicClock) -> DeferredSource {
+        let detail = format!(
+            "loading the body-part forest from {}",
+            settings.forest_dir.display()
+        );
+        DeferredSource::new(
+            NAME,
+            detail,
+            Delivery::DropOldest,
+            Box::new(move || {
+                KinectSkeletonSource::load(settings, clock)
+                    .map(|s| Box::new(s) as Box<dyn Source>)
+                    .map_err(|e| e.to_string())
+            }),
+        )
     }
 
     fn handle(&mut self, event: Event, out: &mut Vec<SourceEvent>) {
-        // events come only from a driver, opened once the forest is loaded
-        let ForestSlot::Loaded { forest, tracker } = &mut self.forest else {
-            return;
-        };
+        let (forest, tracker) = (&self.forest, &mut self.tracker);
         match event {
             Event::Connected { backend, attempt } => {
                 // a new connection may be a camera moved: start the scene over
@@ -304,9 +271,6 @@ impl Source for KinectSkeletonSource {
     fn poll(&mut self, timeout: Duration, out: &mut Vec<SourceEvent>) -> bool {
         if self.ended {
             return false;
-        }
-        if !matches!(self.forest, ForestSlot::Loaded { .. }) {
-            return self.load_forest(out);
         }
         if self.kinect.is_none() {
             let config = kinect_v1::Config {
