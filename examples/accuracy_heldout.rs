@@ -22,7 +22,6 @@
 //!     [--set tuning|held-out|fresh|fresh2] [--per-subject] [--com-offset-max-mm MM]
 //! ```
 
-use sesc::analysis::process_records;
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{
     identify_with, literature_prior, EstimationOptions, IdentificationSettings, PriorSpread,
@@ -184,16 +183,8 @@ fn sessions(
         c.subject_seed = subject;
         c.noise = noise.clone();
         let s = simulate(&c).expect("simulation");
-        let p = process_records(
-            "sim",
-            s.header.clone(),
-            s.records.iter().cloned().map(Ok),
-            &settings.signal,
-            settings.camera.pose_in_board,
-        )
-        .expect("processing");
+        let (p, on) = s.analyse(settings).expect("processing");
         let rate = settings.signal.rate_hz;
-        let on = find_static_postures(&p.ticks, rate, &settings.static_posture);
         let com_settings = PostureSettings {
             com_offset_max_mm,
             ..settings.static_posture.clone()

@@ -21,14 +21,14 @@ use std::sync::Arc;
 
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::render::{render_raw, Pose, RenderOptions};
-use sesc::analysis::{process_records, ProcessedRecording};
+use sesc::analysis::ProcessedRecording;
 use sesc::body::ModelKind;
 use sesc::body::{BodyPose, Limb, SescModel};
 use sesc::daemon::sources::kinect::skeleton_frame;
 use sesc::identify::{identify_with, EstimationMethod, IdentificationSettings};
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
-use sesc::posture::{find_static_postures, PostureDetection, StaticPosture};
+use sesc::posture::{PostureDetection, StaticPosture};
 use sesc::profile::{estimation_options, Estimator};
 use sesc::recording::{Record, Sex};
 use sesc::settings::AnalysisSettings;
@@ -336,16 +336,7 @@ fn main() {
     let _ = calib_err;
 
     let analyse = |s: &SimulatedSession| -> (ProcessedRecording, PostureDetection) {
-        let p = process_records(
-            "chain",
-            s.header.clone(),
-            s.records.iter().cloned().map(Ok),
-            &settings.signal,
-            settings.camera.pose_in_board,
-        )
-        .expect("processing");
-        let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
-        (p, d)
+        s.analyse(&settings).expect("processing")
     };
     let true_calib = analyse(&calib);
     let true_held = analyse(&held_out);

@@ -9,7 +9,6 @@
 //! - the per-sample CoM standard deviation is honest on those subjects: on a validation
 //!   session, the share of ticks whose true error lies within ±1.96 σ is near 95 %.
 
-use sesc::analysis::process_records;
 use sesc::body::BodyPose;
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{
@@ -18,7 +17,7 @@ use sesc::identify::{
 };
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
-use sesc::posture::{find_static_postures, StaticPosture};
+use sesc::posture::StaticPosture;
 use sesc::profile::{ComUncertainty, Estimator};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, true_com_m, NoiseConfig, SimulationConfig, Truth};
@@ -39,15 +38,7 @@ fn session(seed: u64, subject: u64, postures: usize, noise: NoiseConfig) -> Sess
     c.postures = postures;
     c.noise = noise;
     let s = simulate(&c).unwrap();
-    let p = process_records(
-        "sim",
-        s.header.clone(),
-        s.records.iter().cloned().map(Ok),
-        &settings.signal,
-        None,
-    )
-    .unwrap();
-    let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
+    let (p, d) = s.analyse(&settings).unwrap();
     let body = BodyMeasurements::from_skeletons(
         p.ticks
             .iter()

@@ -4,12 +4,12 @@
 use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
-use sesc::analysis::{process_records, ProcessedRecording};
+use sesc::analysis::ProcessedRecording;
 use sesc::body::{BodyPose, JointPositions, ModelKind, SescModel};
 use sesc::identify::{identify, Identification, IdentificationSettings};
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
-use sesc::posture::{find_static_postures, PostureDetection};
+use sesc::posture::PostureDetection;
 use sesc::profile::Estimator;
 use sesc::recording::{Joint, Sex, JOINT_COUNT};
 use sesc::settings::AnalysisSettings;
@@ -27,16 +27,7 @@ fn analyse(
     s: &SimulatedSession,
     settings: &AnalysisSettings,
 ) -> (ProcessedRecording, PostureDetection) {
-    let p = process_records(
-        "sim",
-        s.header.clone(),
-        s.records.iter().cloned().map(Ok),
-        &settings.signal,
-        settings.camera.pose_in_board,
-    )
-    .unwrap();
-    let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
-    (p, d)
+    s.analyse(settings).unwrap()
 }
 
 /// Without sensor noise the static thresholds can be tight: the paper's 3 mm / 5° also admit the

@@ -537,6 +537,36 @@ pub struct SimulatedSession {
     pub truth: Truth,
 }
 
+impl SimulatedSession {
+    /// The session through sesc's offline signal path and static-posture detector, as a
+    /// recording of it would go (`sesc process` and `sesc identify` do the same): its ticks and
+    /// the postures found. The one sequence the examples and tests evaluate a session with.
+    pub fn analyse(
+        &self,
+        settings: &crate::settings::AnalysisSettings,
+    ) -> Result<
+        (
+            crate::analysis::ProcessedRecording,
+            crate::posture::PostureDetection,
+        ),
+        crate::analysis::ProcessError,
+    > {
+        let processed = crate::analysis::process_records(
+            "simulated session",
+            self.header.clone(),
+            self.records.iter().cloned().map(Ok),
+            &settings.signal,
+            settings.camera.pose_in_board,
+        )?;
+        let detection = crate::posture::find_static_postures(
+            &processed.ticks,
+            settings.signal.rate_hz,
+            &settings.static_posture,
+        );
+        Ok((processed, detection))
+    }
+}
+
 /// The simulator's own reference SESC: the CoM from the reduced parameters
 /// (r1x, r1y, r1z, r2, r3, r6, r7) and joints in the board frame keyed by canonical name.
 /// `None` if a needed joint is missing.
