@@ -1,35 +1,42 @@
 //! Calibration in 90 seconds (issue 13; docs/accuracy.md): a simulated subject who holds the
-//! posture `sesc::calibration_plan` suggests each time, against today's sequence (the
-//! simulator's shuffled rounds of its 14 categories), on the same subject, feet, noise and
-//! seed.
+//! posture the daemon's prompt policy asks for each time (`sesc::calibration_plan`: the
+//! catalogue order, the default, and with `--with-informative` the information-driven
+//! suggestions), against the simulator's shuffled rounds of its 14 categories, on the same
+//! subject, feet, noise and seed.
 //!
-//! For every subject: the planned calibration is simulated again at each step with the
-//! postures asked for so far (quiet standing first), through sesc's offline signal path and
+//! For every subject: a guided calibration is simulated again at each step with the postures
+//! asked for so far (quiet standing first), through sesc's offline signal path and
 //! static-posture detector, the postures found fed to `OnlineCalibration`; it stops when the
-//! stop rule holds (or at 40 postures). Today's sequence is one 40-posture session, its
-//! postures fed in order, with today's gate (20 postures, then the prior fit's flags) and with
-//! the new stop rule. Each fit is validated on a second session of the same subject (seed +
-//! 100 000, 40 postures of the library) it never saw: rms distance of the CoM projection to
-//! the mean CoP.
+//! stop rule holds from the daemon's `calibration.min_postures` on (or at 40 postures). The
+//! shuffled sequence is one 40-posture session, its postures fed in order, with the old gate
+//! (20 postures, then the prior fit's flags) and with the stop rule. Each fit is validated on
+//! a second session of the same subject (seed + 100 000, 40 postures of the library) it never
+//! saw: rms distance of the CoM projection to the mean CoP.
 //!
 //! ```text
-//! cargo run --release --example calibration_plan -- [--set tuning|fresh] [--per-subject]
+//! cargo run --release --example calibration_plan -- [--set tuning|fresh|held-out3]
+//!     [--per-subject] [--with-informative]
 //! ```
 
-use sesc::analysis::process_records;
 use sesc::body::{ModelKind, SescModel};
-use sesc::calibration_plan::{OnlineCalibration, StopRule, PROMPTS};
-use sesc::identify::{weak_parameters, EstimationMethod};
+use sesc::calibration_plan::{OnlineCalibration, PromptPolicy, StopRule, PROMPTS};
+use sesc::daemon::state::CalibrationSettings;
+use sesc::identify::{weak_parameters, EstimationMethod, IdentificationSettings};
 use sesc::literature::BodyMeasurements;
-use sesc::posture::{find_static_postures, StaticPosture};
+use sesc::posture::StaticPosture;
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, NoiseConfig, PostureRequest, SimulationConfig, Truth};
 use sesc::validate::validate;
 
 /// Every choice of the stop rule was made on these.
 const TUNING: [u64; 8] = [1, 2, 3, 4, 5, 6, 2001, 2002];
-/// Run once the rule was chosen, to report.
+/// Run once the rule was chosen, to report; looked at since (tuning data now).
 const FRESH: [u64; 10] = [3051, 3052, 3053, 3054, 3055, 3056, 3057, 3058, 3059, 3060];
+/// Never used while choosing: run once for the catalogue policy and `min_postures` = 12.
+const HELD_OUT3: [u64; 30] = [
+    3101, 3102, 3103, 3104, 3105, 3106, 3107, 3108, 3109, 3110, 3111, 3112, 3113, 3114, 3115, 3116,
+    3117, 3118, 3119, 3120, 3121, 3122, 3123, 3124, 3125, 3126, 3127, 3128, 3129, 3130,
+];
 const MAX_POSTURES: usize = 40;
 /// Today's gate: identification first tried at `calibration.min_postures`.
 const TODAY_MIN_POSTURES: usize = 20;
@@ -57,15 +64,7 @@ fn session(
         c.requests = Some(r);
     }
     let s = simulate(&c).expect("simulation");
-    let p = process_records(
-        "sim",
-        s.header.clone(),
-        s.records.iter().cloned().map(Ok),
-        &settings.signal,
-        settings.camera.pose_in_board,
-    )
-    .expect("processing");
-    let d = find_static_postures(&p.ticks, settings.signal.rate_hz, &settings.static_posture);
+    let (p, d) = s.analyse(settings).expect("processing");
     let body = BodyMeasurements::from_skeletons(
         p.ticks
             .iter()
@@ -97,7 +96,12 @@ fn online(s: &Session, settings: &AnalysisSettings) -> OnlineCalibration {
         s.body.as_ref(),
         s.height_m,
     );
-    OnlineCalibration::new(model, options, settings.identification.clone(), s.height_m)
+    // the daemon's: the stop rule is tried from calibration.min_postures on
+    let id_settings = IdentificationSettings {
+        min_postures: CalibrationSettings::default().min_postures,
+        ..settings.identification.clone()
+    };
+    OnlineCalibration::new(model, options, id_settings, s.height_m)
         .expect("a prior from the measured segments")
 }
 
@@ -132,15 +136,22 @@ fn stop_here(cal: &OnlineCalibration, truth: &Truth, validation: &[StaticPosture
     }
 }
 
+/// A calibration guided by a prompt policy: where it stopped, its validation rmse at 12
+/// postures, and the prompts asked for.
+struct Guided {
+    stop: Stop,
+    at_12_mm: Option<f64>,
+    keys: Vec<&'static str>,
+}
+
 struct SubjectResult {
     subject: u64,
     today: Stop,
     random_rule: Stop,
-    planned: Stop,
+    catalogue: Guided,
+    informative: Option<Guided>,
     random_12_mm: Option<f64>,
-    planned_12_mm: Option<f64>,
     random_40_mm: Option<f64>,
-    planned_keys: Vec<&'static str>,
 }
 
 fn run_subject(
@@ -148,6 +159,7 @@ fn run_subject(
     rule: &StopRule,
     settings: &AnalysisSettings,
     debug: bool,
+    with_informative: bool,
 ) -> SubjectResult {
     let validation = session(subject, subject + 100_000, None, settings).postures;
 
@@ -182,24 +194,62 @@ fn run_subject(
         }
     }
 
-    // planned: each step the session again with the postures asked for so far
+    let catalogue = guided(
+        subject,
+        PromptPolicy::Catalogue,
+        rule,
+        settings,
+        &validation,
+        debug,
+    );
+    let informative = with_informative.then(|| {
+        guided(
+            subject,
+            PromptPolicy::Informative,
+            rule,
+            settings,
+            &validation,
+            debug,
+        )
+    });
+    SubjectResult {
+        subject,
+        today,
+        random_rule,
+        catalogue,
+        informative,
+        random_12_mm,
+        random_40_mm,
+    }
+}
+
+/// Each step the session again with the postures asked for so far, the next one by `policy`.
+fn guided(
+    subject: u64,
+    policy: PromptPolicy,
+    rule: &StopRule,
+    settings: &AnalysisSettings,
+    validation: &[StaticPosture],
+    debug: bool,
+) -> Guided {
     let mut requests: Vec<PostureRequest> = Vec::new();
     let mut keys = Vec::new();
     let mut last_prompt = None;
-    let mut planned_12_mm = None;
+    let mut at_12_mm = None;
     let mut stop: Option<Stop> = None;
-    let planned = loop {
+    let stop = loop {
         let s = session(subject, subject, Some(requests.clone()), settings);
         let mut cal = online(&s, settings);
         cal.extend(s.postures.iter().cloned());
         let n = cal.postures().len();
-        if n >= 12 && planned_12_mm.is_none() {
-            planned_12_mm = validation_rmse(&cal, &validation);
+        if n >= 12 && at_12_mm.is_none() {
+            at_12_mm = validation_rmse(&cal, validation);
         }
         let done = cal.complete(rule);
         if debug {
             eprintln!(
-                "  {subject} step {} ({n} postures): predicted {:?} parameter share {:?}: {}",
+                "  {subject} {} step {} ({n} postures): predicted {:?} parameter share {:?}: {}",
+                policy.name(),
                 requests.len(),
                 cal.predicted_rmse_mm().map(|v| (v * 10.0).round() / 10.0),
                 cal.parameter_rmse_mm().map(|v| (v * 10.0).round() / 10.0),
@@ -208,34 +258,29 @@ fn run_subject(
         }
         // go on past the stop to 12 postures, for the fixed-count comparison only
         if done.is_ok() && stop.is_none() {
-            stop = Some(stop_here(&cal, &s.truth, &validation));
+            stop = Some(stop_here(&cal, &s.truth, validation));
         }
-        if let Some(found) = stop.filter(|_| planned_12_mm.is_some()) {
+        if let Some(found) = stop.filter(|_| at_12_mm.is_some()) {
             break found;
         }
         let unstopped = || Stop {
             stopped: false,
-            ..stop_here(&cal, &s.truth, &validation)
+            ..stop_here(&cal, &s.truth, validation)
         };
         if requests.len() + 1 >= MAX_POSTURES {
             break stop.unwrap_or_else(unstopped);
         }
-        let Some(next) = cal.best_prompt(rule, last_prompt) else {
+        let Some(next) = cal.next_prompt(policy, rule, last_prompt) else {
             break stop.unwrap_or_else(unstopped);
         };
         last_prompt = Some(next.prompt);
         requests.push(PROMPTS[next.prompt].request);
         keys.push(PROMPTS[next.prompt].key);
     };
-    SubjectResult {
-        subject,
-        today,
-        random_rule,
-        planned,
-        random_12_mm,
-        planned_12_mm,
-        random_40_mm,
-        planned_keys: keys,
+    Guided {
+        stop,
+        at_12_mm,
+        keys,
     }
 }
 
@@ -271,12 +316,14 @@ fn main() {
     let subjects: &[u64] = match set.as_str() {
         "tuning" => &TUNING,
         "fresh" => &FRESH,
+        "held-out3" => &HELD_OUT3,
         other => {
-            eprintln!("calibration_plan: --set {other}: expected tuning or fresh");
+            eprintln!("calibration_plan: --set {other}: expected tuning, fresh or held-out3");
             std::process::exit(2);
         }
     };
     let per_subject = args.iter().any(|a| a == "--per-subject");
+    let with_informative = args.iter().any(|a| a == "--with-informative");
     let debug = std::env::var_os("PLAN_DEBUG").is_some();
     let settings = AnalysisSettings::default();
     let rule = StopRule::default();
@@ -290,27 +337,32 @@ fn main() {
     );
     let mut results = Vec::new();
     for &subject in subjects {
-        let r = run_subject(subject, &rule, &settings, debug);
+        let r = run_subject(subject, &rule, &settings, debug, with_informative);
         if debug {
             eprintln!("{} done", r.subject);
         }
         if per_subject {
+            let opt = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.1}"));
             println!(
-                "| {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
                 r.subject,
                 cell(&r.today),
                 cell(&r.random_rule),
-                cell(&r.planned),
-                r.random_12_mm.map_or("–".into(), |v| format!("{v:.1}")),
-                r.planned_12_mm.map_or("–".into(), |v| format!("{v:.1}")),
-                r.random_40_mm.map_or("–".into(), |v| format!("{v:.1}")),
+                cell(&r.catalogue.stop),
+                r.informative.as_ref().map_or("–".into(), |g| cell(&g.stop)),
+                opt(r.random_12_mm),
+                opt(r.catalogue.at_12_mm),
+                opt(r.random_40_mm),
             );
-            println!("    planned: {}", r.planned_keys.join(", "));
+            println!("    catalogue: {}", r.catalogue.keys.join(", "));
+            if let Some(g) = &r.informative {
+                println!("    informative: {}", g.keys.join(", "));
+            }
         }
         results.push(r);
     }
-    let column = |f: &dyn Fn(&SubjectResult) -> Stop| {
-        let stops: Vec<Stop> = results.iter().map(f).collect();
+    let column = |f: &dyn Fn(&SubjectResult) -> Option<Stop>| {
+        let stops: Vec<Stop> = results.iter().filter_map(f).collect();
         let postures: Vec<f64> = stops.iter().map(|s| s.postures as f64).collect();
         let seconds: Vec<f64> = stops.iter().map(|s| s.seconds).collect();
         let rmse: Vec<f64> = stops.iter().filter_map(|s| s.rmse_mm).collect();
@@ -327,18 +379,21 @@ fn main() {
     };
     println!("\n| | postures | seconds | validation rmse mm | stopped | ≤ 15 / ≤ 12 mm |");
     println!("|---|---|---|---|---|---|");
-    for (name, f) in [
-        (
-            "today: random sequence, gate at ≥ 20",
-            &(|r: &SubjectResult| r.today) as &dyn Fn(&SubjectResult) -> Stop,
-        ),
-        ("random sequence, new stop rule", &|r: &SubjectResult| {
-            r.random_rule
+    type Column<'a> = &'a dyn Fn(&SubjectResult) -> Option<Stop>;
+    let rows: [(&str, Column); 4] = [
+        ("shuffled sequence, old gate at ≥ 20", &|r| Some(r.today)),
+        ("shuffled sequence, stop rule", &|r| Some(r.random_rule)),
+        ("catalogue order, stop rule (daemon default)", &|r| {
+            Some(r.catalogue.stop)
         }),
-        ("suggested postures, new stop rule", &|r: &SubjectResult| {
-            r.planned
+        ("informative suggestions, stop rule", &|r| {
+            r.informative.as_ref().map(|g| g.stop)
         }),
-    ] {
+    ];
+    for (name, f) in rows {
+        if results.iter().all(|r| f(r).is_none()) {
+            continue;
+        }
         let (p, s, e, st, u) = column(f);
         println!("| {name} | {p} | {s} | {e} | {st} | {u} |");
     }
@@ -348,9 +403,10 @@ fn main() {
         format!("{} ({under}/{} ≤ 15 mm)", mean_sd(&v), v.len())
     };
     println!(
-        "\nat 12 postures: random {}; suggested {}; random at 40: {}",
+        "\nat 12 postures: shuffled {}; catalogue {}; informative {}; shuffled at 40: {}",
         fixed(&|r| r.random_12_mm),
-        fixed(&|r| r.planned_12_mm),
+        fixed(&|r| r.catalogue.at_12_mm),
+        fixed(&|r| r.informative.as_ref().and_then(|g| g.at_12_mm)),
         fixed(&|r| r.random_40_mm)
     );
 }

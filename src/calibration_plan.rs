@@ -138,6 +138,62 @@ pub const PROMPTS: [Prompt; 17] = [
     ),
 ];
 
+/// How the next posture is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PromptPolicy {
+    /// [`CATALOGUE_ORDER`], round after round; after a full round, a body parameter the
+    /// postures still have not moved (sd ratio above the stop rule's) gets the prompt that
+    /// moves it most. The default: on the tuning subjects variety beat the information the
+    /// model sees (docs/accuracy.md, "Calibration in 90 seconds").
+    #[default]
+    Catalogue,
+    /// [`OnlineCalibration::best_prompt`] at every posture.
+    Informative,
+}
+
+impl PromptPolicy {
+    pub fn name(self) -> &'static str {
+        match self {
+            PromptPolicy::Catalogue => "catalogue",
+            PromptPolicy::Informative => "informative",
+        }
+    }
+}
+
+/// The order the catalogue policy asks for the prompts after quiet standing (indices into
+/// [`PROMPTS`]). Chosen by reasoning, not fitted: arms, trunk and legs alternate, so that any
+/// run of three moves every body part, each side is asked for in the first round, and the
+/// elbows bend (which tells the forearm from the upper arm) within the first ten.
+pub const CATALOGUE_ORDER: [usize; 16] = [
+    1,  // arms-forward
+    7,  // lean-forward
+    14, // stand-on-left
+    3,  // arms-up
+    12, // twist-right
+    13, // squat
+    2,  // arms-sideways
+    8,  // lean-back
+    15, // stand-on-right
+    4,  // elbows-bent
+    9,  // lean-left
+    6,  // one-arm-up
+    11, // twist-left
+    5,  // arms-different
+    10, // lean-right
+    16, // combination
+];
+
+/// The catalogue prompt after `last` (the first one when nothing, or a prompt outside the
+/// order, was asked for last).
+pub fn next_in_catalogue(last: Option<usize>) -> usize {
+    let at = last.and_then(|l| CATALOGUE_ORDER.iter().position(|&p| p == l));
+    match at {
+        Some(i) => CATALOGUE_ORDER[(i + 1) % CATALOGUE_ORDER.len()],
+        None => CATALOGUE_ORDER[0],
+    }
+}
+
 /// Draws of each prompt's posture averaged for its expected information.
 const DRAWS_PER_PROMPT: usize = 8;
 /// The generic subject and the seed the prompts' postures are drawn for (never a subject of
@@ -445,6 +501,45 @@ impl OnlineCalibration {
         let s = self.best_prompt(rule, self.last_suggested)?;
         self.last_suggested = Some(s.prompt);
         Some(s)
+    }
+
+    /// The next prompt by `policy` after `last` (the prompt asked for last), without
+    /// remembering it.
+    pub fn next_prompt(
+        &self,
+        policy: PromptPolicy,
+        rule: &StopRule,
+        last: Option<usize>,
+    ) -> Option<Suggestion> {
+        match policy {
+            PromptPolicy::Informative => self.best_prompt(rule, last),
+            PromptPolicy::Catalogue => {
+                // before a full round every segment not yet asked for is still at its prior
+                let round_done = self.postures.len() > CATALOGUE_ORDER.len();
+                let unmoved = self.sd_ratio_to_prior().is_some_and(|r| {
+                    self.model
+                        .parameters()
+                        .iter()
+                        .zip(&r)
+                        .any(|(p, v)| !is_offset(p.name) && *v > rule.max_sd_ratio)
+                });
+                if round_done && unmoved {
+                    return self.best_prompt(rule, last);
+                }
+                let prompt = next_in_catalogue(last);
+                Some(Suggestion {
+                    prompt,
+                    log_det_gain: self.log_det_gain(prompt)?,
+                })
+            }
+        }
+    }
+
+    /// The increase of log det Λ prompt `i` is expected to bring.
+    fn log_det_gain(&self, i: usize) -> Option<f64> {
+        let m = expected_information(&self.model, i)?;
+        let s2 = self.sigma_m * self.sigma_m;
+        Some(log_det(&(&self.information + m / s2))? - log_det(&self.information)?)
     }
 
     /// The best prompt except `skip`, without remembering it. While some body parameter's sd

@@ -157,7 +157,8 @@ fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profi
         ]
     );
     let postures = seen.iter().filter(|m| m["type"] == "posture").count();
-    assert!(postures >= 20, "{postures} postures");
+    // the stop rule decides from calibration.min_postures (12) on
+    assert!(postures >= 12, "{postures} postures");
     let quality = seen.iter().rfind(|m| m["type"] == "quality").unwrap();
     assert_eq!(quality["segments"].as_array().unwrap().len(), 7);
     // the map-robust fit the gate passed: complete, its predicted rmse, every body parameter's

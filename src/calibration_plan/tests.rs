@@ -213,3 +213,49 @@ fn every_prompt_has_postures_and_sided_prompts_go_the_side_they_say() {
     assert!(tilt("lean-left") < -0.1, "{}", tilt("lean-left"));
     assert!(tilt("lean-right") > 0.1, "{}", tilt("lean-right"));
 }
+
+#[test]
+fn the_catalogue_asks_for_every_prompt_but_standing_once_a_round() {
+    let mut seen = Vec::new();
+    let mut last = None;
+    for _ in 0..CATALOGUE_ORDER.len() {
+        let next = next_in_catalogue(last);
+        seen.push(next);
+        last = Some(next);
+    }
+    seen.sort_unstable();
+    assert_eq!(seen, (1..PROMPTS.len()).collect::<Vec<_>>());
+    // then the round starts again; a prompt outside the order (standing) starts it too
+    assert_eq!(next_in_catalogue(last), CATALOGUE_ORDER[0]);
+    assert_eq!(next_in_catalogue(Some(0)), CATALOGUE_ORDER[0]);
+}
+
+#[test]
+fn the_catalogue_policy_keeps_its_order_unless_a_segment_never_moved_after_a_round() {
+    let rule = StopRule::default();
+    let mut good = online();
+    good.extend(postures(2, false));
+    assert!(good.postures().len() > CATALOGUE_ORDER.len());
+    let s = good
+        .next_prompt(PromptPolicy::Catalogue, &rule, Some(CATALOGUE_ORDER[3]))
+        .unwrap();
+    assert_eq!(s.prompt, CATALOGUE_ORDER[4]);
+    assert!(s.log_det_gain > 0.0);
+    // the arms never raised in two rounds: the prompt that moves them, not the order's next
+    let mut weak = online();
+    weak.extend(postures(2, true));
+    let s = weak
+        .next_prompt(PromptPolicy::Catalogue, &rule, Some(CATALOGUE_ORDER[6]))
+        .unwrap();
+    assert_ne!(s.prompt, CATALOGUE_ORDER[7]);
+    assert_eq!(
+        Some(s.clone()),
+        weak.best_prompt(&rule, Some(CATALOGUE_ORDER[6]))
+    );
+    assert!(s.words().contains("arm"), "{}", s.words());
+    // the informative policy is best_prompt itself
+    assert_eq!(
+        good.next_prompt(PromptPolicy::Informative, &rule, None),
+        good.best_prompt(&rule, None)
+    );
+}

@@ -7,7 +7,7 @@
 
 use crate::analysis::Tick;
 use crate::body::SescModel;
-use crate::calibration_plan::{OnlineCalibration, StopRule, PROMPTS};
+use crate::calibration_plan::{OnlineCalibration, PromptPolicy, StopRule, PROMPTS};
 use crate::daemon::status::{MachineStatus, SessionTotals};
 use crate::identify::{
     configuration_matrix, identify_with, lacking_excitation, solve_least_squares, EstimationMethod,
@@ -69,6 +69,8 @@ pub struct CalibrationSettings {
     /// With "map-robust": when the calibration is complete, beyond those flags (the predicted
     /// rmse and the parameters' share of it; docs/accuracy.md, "Calibration in 90 seconds").
     pub stop_rule: StopRule,
+    /// With "map-robust": how the next posture is chosen ("catalogue" or "informative").
+    pub prompts: PromptPolicy,
 }
 
 impl Default for CalibrationSettings {
@@ -76,7 +78,8 @@ impl Default for CalibrationSettings {
         CalibrationSettings {
             auto_start: true,
             model: SescModel::REDUCED,
-            min_postures: 20,
+            // the stop rule decides from here (docs/accuracy.md, "Calibration in 90 seconds")
+            min_postures: 12,
             target_postures: 40,
             max_postures: 80,
             max_duration_s: 900.0,
@@ -84,6 +87,7 @@ impl Default for CalibrationSettings {
             gate_max_kappa: 30.0,
             estimator: EstimationMethod::MapRobust,
             stop_rule: StopRule::default(),
+            prompts: PromptPolicy::default(),
         }
     }
 }
@@ -133,6 +137,9 @@ struct Calibration {
     detector: StaticPostureDetector,
     /// The prompt suggested last (`calibration_plan::PROMPTS`), not suggested again next.
     last_prompt: Option<usize>,
+    /// The map-robust fit of `postures`, updated at each accepted one (None until a prior can
+    /// be made: no segments measured yet, or the paper's estimator).
+    online: Option<OnlineCalibration>,
 }
 
 /// The running totals of a session, for its summary.
@@ -251,25 +258,48 @@ fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings
     }
 }
 
-/// What a map-robust calibration tells the subject and its gate, from the online fit
-/// (`calibration_plan`): per body parameter the posterior std and its ratio to the prior's,
-/// the predicted rmse, the next posture chosen for what it adds, and whether the stop rule
-/// holds (then the identification to store). None without a prior (no segments measured yet,
-/// or the paper's estimator): the paper's feedback and gate apply.
-fn planned_feedback(
-    t: f64,
+/// Brings the calibration's online fit up to its postures: the newest pushed, or, the first
+/// time a prior can be made (or when the measured segments, so the prior, changed), a new fit
+/// from all of them. None without a prior (no segments measured yet, or the paper's
+/// estimator).
+fn update_online<'a>(
+    online: &'a mut Option<OnlineCalibration>,
     postures: &[StaticPosture],
     cs: &CalibrationSettings,
     id_settings: &IdentificationSettings,
     body: Option<&BodyMeasurements>,
     height_m: Option<f64>,
-    last_prompt: Option<usize>,
-) -> Option<(ServerMessage, Option<usize>, Result<Identification, String>)> {
+) -> Option<&'a OnlineCalibration> {
     let model = cs.estimator.model(cs.model);
     let options = crate::profile::estimation_options(cs.estimator, &model, body, height_m);
-    options.prior.as_ref()?;
-    let mut online = OnlineCalibration::new(model, options, id_settings.clone(), height_m).ok()?;
-    online.extend(postures.iter().cloned());
+    let prior = options.prior.as_ref()?;
+    let current = online.as_ref().is_some_and(|o| {
+        o.prior() == prior && o.model() == model && o.postures().len() + 1 == postures.len()
+    });
+    match (current, online.as_mut(), postures.last()) {
+        (true, Some(o), Some(newest)) => o.push(newest.clone()),
+        _ => {
+            let mut fresh =
+                OnlineCalibration::new(model, options, id_settings.clone(), height_m).ok()?;
+            fresh.extend(postures.iter().cloned());
+            *online = Some(fresh);
+        }
+    }
+    online.as_ref()
+}
+
+/// What a map-robust calibration tells the subject and its gate, from the online fit
+/// (`calibration_plan`): per body parameter the posterior std and its ratio to the prior's,
+/// the predicted rmse, the next posture by the configured prompt policy, and whether the stop
+/// rule holds (then the identification to store).
+fn planned_feedback(
+    t: f64,
+    online: &OnlineCalibration,
+    cs: &CalibrationSettings,
+    last_prompt: Option<usize>,
+) -> (ServerMessage, Option<usize>, Result<Identification, String>) {
+    let postures = online.postures();
+    let model = online.model();
     let gate = online.complete(&cs.stop_rule).and_then(|()| {
         online
             .identification()
@@ -298,7 +328,7 @@ fn planned_feedback(
         .collect();
     let complete = gate.is_ok();
     let next = (!complete)
-        .then(|| online.best_prompt(&cs.stop_rule, last_prompt))
+        .then(|| online.next_prompt(cs.prompts, &cs.stop_rule, last_prompt))
         .flatten();
     let suggestion = match (&next, complete) {
         (_, true) => "calibration complete".to_string(),
@@ -316,7 +346,7 @@ fn planned_feedback(
         parameter_rmse_mm: online.parameter_rmse_mm(),
         complete,
     };
-    Some((message, next.map(|s| s.prompt), gate))
+    (message, next.map(|s| s.prompt), gate)
 }
 
 /// The identification from these postures, if it passes the quality gate (with a prior:
@@ -523,6 +553,7 @@ impl StateMachine {
             postures,
             detector: StaticPostureDetector::new(&self.settings.static_posture, self.rate_hz),
             last_prompt: None,
+            online: None,
         });
         effects.push(Effect::CalibrationStarted { resumed });
         let target = self.calibration_settings.target_postures;
@@ -685,15 +716,15 @@ subject is selected",
             return;
         };
         let height_m = self.subject_info.height_m;
-        let gate = match planned_feedback(
-            tick.t,
+        let online = update_online(
+            &mut cal.online,
             &cal.postures,
             &cs,
             &id_settings,
             self.body.as_ref(),
             height_m,
-            cal.last_prompt,
-        ) {
+        );
+        let gate = match online.map(|o| planned_feedback(tick.t, o, &cs, cal.last_prompt)) {
             Some((message, prompt, gate)) => {
                 effects.push(Effect::Publish(message));
                 cal.last_prompt = prompt;
@@ -989,7 +1020,8 @@ mod tests {
                 _ => None,
             })
             .unwrap();
-        assert!(profile.report.postures.len() >= 20);
+        // the stop rule decides from calibration.min_postures (12) on
+        assert!(profile.report.postures.len() >= 12);
         assert!(profile.report.condition_number <= 30.0);
         // postures and quality were published during calibration, with suggestions
         let postures = effects
