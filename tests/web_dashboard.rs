@@ -307,7 +307,7 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    // a simulated subject who holds 70 postures (the quality gate passes after ~22), played at
+    // a simulated subject who holds 70 postures (the stop rule is tried from 12 on), played at
     // 6 times real time once the page is open: long enough that on a loaded machine the
     // subject is still on the board at the last check (with 40 the replay ran out first)
     let _one_browser = one_browser_at_a_time();

@@ -1031,6 +1031,23 @@ mod tests {
         assert_eq!(postures, profile.report.postures.len());
         assert!(effects.iter().any(|e| matches!(e,
             Effect::Publish(ServerMessage::Quality { suggestion: Some(_), segments, .. }) if segments.len() == 7)));
+        // the default prompt policy: the catalogue's order, from its first prompt
+        let prompted: Vec<&str> = effects
+            .iter()
+            .filter_map(|e| match e {
+                Effect::Publish(ServerMessage::Quality {
+                    suggestion: Some(s),
+                    ..
+                }) => PROMPTS.iter().find(|p| p.words == s).map(|p| p.words),
+                _ => None,
+            })
+            .collect();
+        let order = crate::calibration_plan::CATALOGUE_ORDER;
+        assert!(prompted.len() >= 2, "{prompted:?}");
+        assert_eq!(
+            prompted[..2],
+            [PROMPTS[order[0]].words, PROMPTS[order[1]].words]
+        );
         // CoM streamed: literature while calibrating, the SESC afterwards
         let coms: Vec<(Model, bool)> = effects
             .iter()
