@@ -154,6 +154,7 @@ impl Decimal {
     ///   multiplication or division rounds their exact product or quotient correctly (Clinger);
     /// - a negative exponent down to −22 (the writer's 16–17 significant digits): the quotient
     ///   `mantissa / 10^k` is computed in integers to 54–55 bits with its remainder, and rounded.
+    #[inline(always)]
     fn exact(self) -> Option<f64> {
         const POW10: [f64; 23] = [
             1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
@@ -181,10 +182,21 @@ impl Decimal {
     }
 }
 
+/// 10^k for k in 0..=22, exactly (computing the power per number cost a third of its conversion).
+const POW10_U128: [u128; 23] = {
+    let mut table = [1u128; 23];
+    let mut k = 1;
+    while k < 23 {
+        table[k] = table[k - 1] * 10;
+        k += 1;
+    }
+    table
+};
+
 /// `m / 10^k` correctly rounded, for m ≥ 1 and 1 ≤ k ≤ 22 (the result is a normal f64).
 fn divide_by_power_of_ten(m: u64, k: u32) -> f64 {
     debug_assert!(m >= 1 && (1..=22).contains(&k));
-    let d: u128 = 10u128.pow(k);
+    let d: u128 = POW10_U128[k as usize];
     let m_bits = 64 - m.leading_zeros() as i32;
     let d_bits = 128 - d.leading_zeros() as i32;
     // q = floor(m · 2^s / d) then has 54 or 55 bits: 53 for the f64, a rounding bit, and
@@ -253,6 +265,56 @@ fn eight_digits(bytes: &[u8]) -> Option<u64> {
     Some((fours.wrapping_mul(10_000) + (fours >> 32)) & 0xFFFF_FFFF)
 }
 
+/// `-? (0 | [1-9][0-9]*) (. [0-9]+)?` at `b[i..]`, not followed by an exponent, with at most 19
+/// significant digits: its digits and the index after it; `None` for anything else (which
+/// [`Scan::number_text`] then reads, or refuses, by the whole grammar).
+#[inline(always)]
+fn plain_decimal(b: &[u8], mut i: usize) -> Option<(Decimal, usize)> {
+    let negative = *b.get(i)? == b'-';
+    i += usize::from(negative);
+    let first = *b.get(i)?;
+    let mut mantissa = 0u64;
+    let int_start = i;
+    let zero = first == b'0';
+    if zero {
+        i += 1;
+    } else if first.wrapping_sub(b'1') < 9 {
+        i = digits(b, i, &mut mantissa);
+    } else {
+        return None;
+    }
+    let mut significant = if zero { 0 } else { i - int_start };
+    let mut exponent: i64 = 0;
+    let integer = b.get(i) != Some(&b'.');
+    if !integer {
+        i += 1;
+        let fraction_start = i;
+        if zero {
+            while b.get(i) == Some(&b'0') {
+                i += 1;
+            }
+        }
+        let significant_start = i;
+        i = digits(b, i, &mut mantissa);
+        if i == fraction_start {
+            return None;
+        }
+        significant += i - significant_start;
+        exponent = -((i - fraction_start) as i64);
+    }
+    if matches!(b.get(i), Some(b'e' | b'E')) || significant > 19 {
+        return None;
+    }
+    let d = Decimal {
+        negative,
+        mantissa,
+        exponent,
+        many: false,
+        integer,
+    };
+    Some((d, i))
+}
+
 /// A cursor over one line's bytes. Every method returns `None` on anything it does not take.
 struct Scan<'a> {
     b: &'a [u8],
@@ -281,13 +343,24 @@ impl<'a> Scan<'a> {
         }
     }
 
+    #[inline(always)]
     fn eat(&mut self, c: u8) -> Option<()> {
+        // The writer puts no whitespace between tokens: the byte itself is tried first.
+        if self.peek() == Some(c) {
+            self.i += 1;
+            return Some(());
+        }
         self.ws();
         (self.peek() == Some(c)).then(|| self.i += 1)
     }
 
     /// The next thing is `c` (after whitespace): consume it and say so.
+    #[inline(always)]
     fn next_is(&mut self, c: u8) -> bool {
+        if self.peek() == Some(c) {
+            self.i += 1;
+            return true;
+        }
         self.ws();
         let yes = self.peek() == Some(c);
         if yes {
@@ -397,8 +470,24 @@ impl<'a> Scan<'a> {
         Some((text, d))
     }
 
-    /// A finite number.
+    /// A finite number. The common shape (no exponent, at most 19 significant digits, an
+    /// exact conversion) is taken in one pass without its text; anything else goes through
+    /// [`number_text`](Self::number_text) from the same place.
+    #[inline(always)]
     fn number(&mut self) -> Option<f64> {
+        self.ws();
+        if let Some((d, end)) = plain_decimal(self.b, self.i) {
+            if let Some(v) = d.exact() {
+                self.i = end;
+                return Some(v);
+            }
+        }
+        self.number_general()
+    }
+
+    /// A finite number, any shape the JSON grammar allows.
+    #[inline(never)]
+    fn number_general(&mut self) -> Option<f64> {
         let (text, d) = self.number_text()?;
         let v = match d.exact() {
             Some(v) => v,
@@ -446,11 +535,7 @@ impl<'a> Scan<'a> {
         // The writer gives the joints in `Joint::ALL`'s order: the next one is tried first.
         let mut expected = 0;
         loop {
-            let name = self.plain_str()?;
-            let joint = match Joint::ALL.get(expected) {
-                Some(&j) if j.name().as_bytes() == name => j,
-                _ => *Joint::ALL.iter().find(|j| j.name().as_bytes() == name)?,
-            };
+            let joint = self.joint_key(expected)?;
             expected = joint.index() + 1;
             self.eat(b':')?;
             let slot = &mut out[joint.index()];
@@ -463,6 +548,31 @@ impl<'a> Scan<'a> {
             }
             self.eat(b',')?;
         }
+    }
+
+    /// A joint's name as a key (the string only, without its `:`): the joints from `expected` on
+    /// are tried first, then the others. A string that is not exactly a joint's name (an
+    /// unknown joint, an escape) gives `None`, as the precise path must then read the line.
+    #[inline(always)]
+    fn joint_key(&mut self, expected: usize) -> Option<Joint> {
+        self.ws();
+        let rest = self.b.get(self.i..)?;
+        if rest.first() != Some(&b'"') {
+            return None;
+        }
+        let is = |j: Joint| {
+            let name = j.name().as_bytes();
+            rest.get(1..name.len() + 2)
+                .is_some_and(|r| r[name.len()] == b'"' && &r[..name.len()] == name)
+        };
+        for n in 0..JOINT_COUNT {
+            let j = Joint::ALL[(expected + n) % JOINT_COUNT];
+            if is(j) {
+                self.i += j.name().len() + 2;
+                return Some(j);
+            }
+        }
+        None
     }
 
     fn record_type(&mut self) -> Option<Type> {

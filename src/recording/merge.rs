@@ -17,7 +17,8 @@ pub const DEFAULT_REORDER_WINDOW_S: f64 = 1.0;
 
 struct Pending {
     t: f64,
-    seq: u64,
+    /// `(t, seq)` as one integer in the same order (`t` by `total_cmp`): one compare a step.
+    key: u128,
     /// Where the record waits in `MergedRecords::slab`.
     slot: usize,
 }
@@ -36,10 +37,7 @@ impl PartialOrd for Pending {
 impl Ord for Pending {
     /// Reversed, so that `BinaryHeap` (a max-heap) pops the smallest `(t, seq)`.
     fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .t
-            .total_cmp(&self.t)
-            .then_with(|| other.seq.cmp(&self.seq))
+        other.key.cmp(&self.key)
     }
 }
 
@@ -133,7 +131,7 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
         };
         self.heap.push(Pending {
             t,
-            seq: self.seq,
+            key: order_key(t, self.seq),
             slot,
         });
         self.seq += 1;
@@ -144,6 +142,16 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
             .peek()
             .is_some_and(|p| self.max_t - p.t > self.window)
     }
+}
+
+/// `(t, seq)` as a u128 ordered as `t.total_cmp`, then `seq`: the bits of `t` with the
+/// transformation `total_cmp` applies (negative values' magnitude bits flipped), the sign bit
+/// flipped so that unsigned order is signed order.
+fn order_key(t: f64, seq: u64) -> u128 {
+    let mut bits = t.to_bits() as i64;
+    bits ^= (((bits >> 63) as u64) >> 1) as i64;
+    let ordered = (bits as u64) ^ (1 << 63);
+    (u128::from(ordered) << 64) | u128::from(seq)
 }
 
 fn sanitize(w: f64) -> f64 {
@@ -177,6 +185,47 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> Iterator for MergedReco
                 Some(Ok(record)) => self.push(record),
                 Some(Err(e)) => self.pending_error = Some(e),
                 None => self.inner_done = true,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The heap's one-integer key orders as `t.total_cmp` then `seq`, the order it replaces,
+    /// across signs, zeros, infinities, subnormals and NaN.
+    #[test]
+    fn the_order_key_orders_as_total_cmp_then_seq() {
+        let ts = [
+            f64::NEG_INFINITY,
+            -1e300,
+            -2.5,
+            -f64::MIN_POSITIVE,
+            -1e-310,
+            -0.0,
+            0.0,
+            1e-310,
+            f64::MIN_POSITIVE,
+            0.1,
+            1.0,
+            604.0,
+            1e300,
+            f64::INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for &a in &ts {
+            for &b in &ts {
+                for (sa, sb) in [(0, 0), (0, 1), (7, 3), (u64::MAX, 0)] {
+                    let want = a.total_cmp(&b).then(sa.cmp(&sb));
+                    assert_eq!(
+                        order_key(a, sa).cmp(&order_key(b, sb)),
+                        want,
+                        "{a:?}#{sa} against {b:?}#{sb}"
+                    );
+                }
             }
         }
     }

@@ -316,6 +316,7 @@ impl RecordingReader {
         result
     }
 
+    #[inline]
     fn next_inner(&mut self) -> Result<Option<Record>, RecordingError> {
         loop {
             // The common line goes straight into a record, parsed where it lies in the read
@@ -323,7 +324,8 @@ impl RecordingReader {
             // names file, line and key.
             if let Some(record) = self.fast_in_buffer() {
                 self.check_time(&record)?;
-                return Ok(Some(self.count(record)));
+                self.count(&record);
+                return Ok(Some(record));
             }
             let kind = self.read_line()?;
             if matches!(kind, Line::Eof) {
@@ -331,14 +333,16 @@ impl RecordingReader {
             }
             if let Some(record) = self.fast_line() {
                 self.check_time(&record)?;
-                return Ok(Some(self.count(record)));
+                self.count(&record);
+                return Ok(Some(record));
             }
             // `None`: blank, or a dropped partial line (then the next read is `Eof`).
             let Some(value) = self.line_value(kind)? else {
                 continue;
             };
             if let Some(record) = self.record(&value)? {
-                return Ok(Some(self.count(record)));
+                self.count(&record);
+                return Ok(Some(record));
             }
         }
     }
@@ -351,6 +355,7 @@ impl RecordingReader {
     /// The next line as a record by the fast path without copying it, when the read buffer
     /// holds the whole line and the fast path takes it; else `None` and nothing is consumed
     /// ([`read_line`](Self::read_line) then reads the line, and any read error, as before).
+    #[inline]
     fn fast_in_buffer(&mut self) -> Option<Record> {
         if self.eof {
             return None;
@@ -374,14 +379,14 @@ impl RecordingReader {
         Some(record)
     }
 
-    fn count(&mut self, record: Record) -> Record {
-        match &record {
+    /// Counts a record by kind (by reference: a `Record` is ~1 kB, every move a copy).
+    fn count(&mut self, record: &Record) {
+        match record {
             Record::Board(_) => self.stats.board += 1,
             Record::Skeleton(_) => self.stats.skeleton += 1,
             Record::Accel(_) => self.stats.accel += 1,
             Record::Mark(_) => self.stats.mark += 1,
         }
-        record
     }
 
     /// Refuses a record whose `t` is earlier than its source's previous one; else remembers it.
