@@ -238,20 +238,67 @@ pub fn run(args: Args) -> CliResult<()> {
         m.descriptors.iter().filter(|d| d.value.is_err()).count()
     );
     for domain in Domain::ALL {
-        let rows: Vec<Vec<String>> = m
+        let of_domain: Vec<&Descriptor> = m
             .descriptors
             .iter()
             .filter(|d| d.domain == domain)
-            .map(|d| match &d.value {
-                Ok(v) => vec![d.name.clone(), format_value(*v), d.unit.to_string()],
-                Err(e) => vec![d.name.clone(), "-".into(), format!("{} ({e})", d.unit)],
-            })
             .collect();
-        if rows.is_empty() {
+        if of_domain.is_empty() {
             continue;
         }
         println!("\n{}", domain.title());
-        print!("{}", table::render(&["descriptor", "value", "unit"], &rows));
+        print!("{}", render_domain(&of_domain));
     }
     Ok(())
+}
+
+/// One domain's table: name, value, unit; a descriptor not computed shows "-" and a note
+/// under the table says why (a reason is a sentence: in the unit column it made the table as
+/// wide as the longest one).
+fn render_domain(descriptors: &[&Descriptor]) -> String {
+    let rows: Vec<Vec<String>> = descriptors
+        .iter()
+        .map(|d| {
+            let value = d.value.as_ref().map_or("-".into(), |v| format_value(*v));
+            vec![d.name.clone(), value, d.unit.to_string()]
+        })
+        .collect();
+    let mut out = table::render(&["descriptor", "value", "unit"], &rows);
+    for d in descriptors {
+        if let Err(why) = &d.value {
+            out.push_str(&format!("  not computed: {}: {why}\n", d.name));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_reason_is_a_note_under_the_table_not_in_the_unit_column() {
+        let reason = "the window holds a tracker stall of 0.40 s (more than 0.25 s)";
+        let computed = Descriptor::new("rms_ML", Domain::Positional, "cm", 0.4321);
+        let refused = Descriptor {
+            name: "total_power_ML".into(),
+            domain: Domain::Positional,
+            unit: "cm^2",
+            value: Err(reason.into()),
+        };
+        let out = render_domain(&[&computed, &refused]);
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(lines.len(), 5, "{out}");
+        // the table's lines are as wide as the header's words need, not the reason
+        let widest = lines[..4].iter().map(|l| l.chars().count()).max().unwrap();
+        assert!(widest < 40, "{out}");
+        assert!(lines[..4].iter().all(|l| !l.contains("stall")), "{out}");
+        let row: Vec<&str> = lines[3].split_whitespace().collect();
+        assert_eq!(row, ["total_power_ML", "-", "cm^2"], "{out}");
+        assert_eq!(
+            lines[4],
+            format!("  not computed: total_power_ML: {reason}"),
+            "{out}"
+        );
+    }
 }
