@@ -23,6 +23,10 @@ pub enum AssessmentEvent {
     Phase,
     Finished,
     Cancelled,
+    /// After `finished`: the store has written the result, `id` is its row.
+    Stored,
+    /// After `finished`: the store could not write the result, `text` says why.
+    NotStored,
 }
 
 /// `protocol` field of the hello.
@@ -246,9 +250,9 @@ pub enum ServerMessage {
     },
     /// Stream `assessment`: what a guided assessment says and where it stands. `event` is
     /// `prompt` (with `audience`, `text`, `cue`), `phase` (with `phase`, `remaining_s`),
-    /// `finished` (with `result`; the stored row's id is not known yet, the store writes
-    /// later: its kind and time range find it in the subject's list) or
-    /// `cancelled` (with `text`, the reason).
+    /// `finished` (with `result`), then `stored` (with `id`, the store's row, once the store
+    /// thread has written it) or `not_stored` (with `text`, why), or `cancelled` (with `text`,
+    /// the reason).
     Assessment {
         t: f64,
         event: AssessmentEvent,
@@ -270,6 +274,9 @@ pub enum ServerMessage {
         cue: Option<Cue>,
         #[serde(skip_serializing_if = "Option::is_none")]
         result: Option<Box<AssessmentResult>>,
+        /// The stored row (`stored`).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        id: Option<i64>,
     },
     /// The answer to a request.
     Reply {

@@ -253,13 +253,38 @@ fn an_assessment_runs_from_the_page_in_a_real_browser() {
         Duration::from_secs(10),
         "return !document.getElementById('assess-report').hidden;",
     );
+    browser.wait_until(
+        "the report's address in the frame",
+        Duration::from_secs(10),
+        "return !!document.getElementById('assess-report').getAttribute('src');",
+    );
+    // the frame's address holds a single-use ticket, never the token; spent once loaded
     let src = browser.eval("return document.getElementById('assess-report').getAttribute('src');");
+    let src = src.as_str().unwrap();
     assert!(
-        src.as_str()
-            .unwrap()
-            .starts_with(&format!("/api/v1/assessments/{id}/report?token=")),
+        src.starts_with(&format!("/api/v1/assessments/{id}/report?ticket=")),
         "{src}"
     );
+    assert!(!src.contains(TOKEN), "{src}");
+    browser.wait_until(
+        "the report in the frame",
+        Duration::from_secs(30),
+        "return document.getElementById('assess-report').dataset.loaded === 'true';",
+    );
+    let again = web_support::get(d.addr, src, &[]);
+    assert_eq!(again.status, 401, "a spent ticket opened the report again");
+    assert!(
+        again.text().contains("spent or expired"),
+        "{}",
+        again.text()
+    );
+    // "open in a new tab" opens the same report, through a ticket of its own
+    browser.assert_report_opens_in_a_new_tab(
+        "#assess-report-newtab",
+        TOKEN,
+        &format!("its own: {:.2} s to", result["t_from_s"].as_f64().unwrap()),
+    );
+    browser.assert_no_address_holds(TOKEN);
     let report = api(d.addr, &format!("/api/v1/assessments/{id}/report"));
     assert_eq!(report.status, 200, "{}", report.text());
     let html = report.text();

@@ -202,6 +202,48 @@ fn the_api_checks_host_origin_and_token() {
         .expect("refused");
     assert_eq!(refused.status, 401);
 
+    // the page opens the WebSocket with a single-use ticket, asked for with the token in the
+    // header, so that the token is in no address: a ticket opens its one path once, read-only
+    let ticket_for = |path: &str, headers: &[(&str, &str)]| {
+        let mut h = vec![("Host", d.addr.to_string())];
+        h.extend(headers.iter().map(|(k, v)| (*k, v.to_string())));
+        let h: Vec<(&str, &str)> = h.iter().map(|(k, v)| (*k, v.as_str())).collect();
+        let body = json!({ "path": path }).to_string();
+        web_support::http(d.addr, "POST", "/api/v1/tickets", &h, body.as_bytes())
+    };
+    assert_eq!(ticket_for("/api/v1/stream", &[]).status, 401);
+    let refused = ticket_for("/api/v1/subjects", &authed);
+    assert_eq!(refused.status, 400, "{}", refused.text());
+    assert!(
+        refused.text().contains("/api/v1/subjects"),
+        "{}",
+        refused.text()
+    );
+    let issued = ticket_for("/api/v1/stream", &authed);
+    assert_eq!(issued.status, 200, "{}", issued.text());
+    let ticket = issued.json()["ticket"].as_str().unwrap().to_string();
+    assert_eq!(issued.json()["expires_in_s"], 60);
+    let on_status = get(d.addr, &format!("/api/v1/status?ticket={ticket}"), &[]);
+    assert_eq!(on_status.status, 401, "a stream's ticket opened the status");
+    let issued = ticket_for("/api/v1/stream", &authed);
+    let ticket = issued.json()["ticket"].as_str().unwrap().to_string();
+    let by_ticket = format!("/api/v1/stream?ticket={ticket}");
+    let mut ticketed = websocket(d.addr, &by_ticket, &[("Origin", &own_origin)]).expect("open");
+    assert_eq!(ticketed.recv().unwrap()["type"], "hello");
+    let (r, _) = ticketed.request(1, json!({"cmd": "start_calibration"}));
+    assert_eq!(
+        r["error"]["code"], "forbidden",
+        "a ticket is read-only: {r}"
+    );
+    let (r, _) = ticketed.request(2, json!({"cmd": "auth", "token": TOKEN}));
+    assert_eq!(r["result"]["role"], "control");
+    drop(ticketed);
+    let spent = websocket(d.addr, &by_ticket, &[("Origin", &own_origin)])
+        .err()
+        .expect("a spent ticket is refused");
+    assert_eq!(spent.status, 401);
+    assert!(String::from_utf8_lossy(&spent.body).contains("spent or expired"));
+
     // with the token from its own origin: the socket's protocol, and control
     let mut ws = websocket(d.addr, &stream, &[("Origin", &own_origin)]).expect("open");
     let hello = ws.recv().unwrap();
@@ -334,6 +376,14 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     // the token left the address bar
     assert_eq!(browser.eval("return location.hash;"), json!(""));
     assert_eq!(browser.text("#state"), "Idle");
+    // every word the banner says about what is missing, with the state it said it in
+    browser.eval(
+        "window.presenceLog = []; \
+         new MutationObserver(() => window.presenceLog.push([window.sescDashboard.state, \
+           document.getElementById('presence').textContent])) \
+           .observe(document.getElementById('presence'), {childList: true, characterData: true, subtree: true}); \
+         return true;",
+    );
 
     // the simulated subject steps on and calibrates; the banner follows
     let mut socket = Client::connect(&d.socket);
@@ -380,6 +430,35 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         "the support polygon while tracking",
         Duration::from_secs(10),
         "return Array.isArray(window.sescDashboard.supportPolygon);",
+    );
+    // the camera was there all along: in tracking the banner never said "no camera"
+    let log = browser.eval("return window.presenceLog;");
+    assert!(
+        !log.as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e[0] == "tracking" && e[1] == "no camera"),
+        "{log}"
+    );
+    // the page's own words in the cases a run does not reach on cue: tracking begun, no CoM
+    // since (the skeleton after the board), then the CoM gone stale, then the camera's status
+    // saying it is disconnected
+    let words = browser.eval(
+        "const w = window.sescPage.presenceWords; \
+         const p = {connected: true, sources: [], state: 'tracking', copFresh: true, loadKg: 70, \
+           copXY: [0, 0], comFresh: false, comSinceState: false}; \
+         return [w(p), w({...p, comSinceState: true}), w({...p, state: 'calibrating'}), \
+           w({...p, sources: [{source: 'kinect', connected: false}]}), w({...p, comFresh: true})];",
+    );
+    assert_eq!(
+        words,
+        json!([
+            "waiting for the first skeleton",
+            "no camera",
+            "no camera",
+            "no camera",
+            ""
+        ])
     );
     browser.screenshot(&screenshot_dir().join("live-tracking.png"));
 
@@ -724,13 +803,27 @@ fn the_subjects_and_history_views_in_a_real_browser() {
         .header("content-security-policy")
         .unwrap()
         .contains("frame-ancestors 'self'"));
+    browser.wait_until(
+        "the session's report in the frame",
+        Duration::from_secs(60),
+        "return document.getElementById('session-report').dataset.loaded === 'true';",
+    );
     let src = browser.eval("return document.getElementById('session-report').getAttribute('src');");
+    let src = src.as_str().unwrap();
     assert!(
-        src.as_str()
-            .unwrap()
-            .starts_with(&format!("/api/v1/sessions/{session}/report")),
+        src.starts_with(&format!("/api/v1/sessions/{session}/report?ticket=")),
         "{src}"
     );
+    assert!(!src.contains(TOKEN), "{src}");
+    // the frame's ticket is spent: the address the developer tools show opens nothing
+    let again = web_support::get(d.addr, src, &[]);
+    assert_eq!(again.status, 401, "a spent ticket opened the report again");
+    browser.assert_report_opens_in_a_new_tab(
+        "#session-report-newtab",
+        TOKEN,
+        &format!("Session {session} of the store"),
+    );
+    browser.assert_no_address_holds(TOKEN);
     browser.screenshot(&screenshot_dir().join("history.png"));
     let r = api(d.addr, "GET", "/api/v1/sessions/99999/series", None);
     assert_eq!(r.status, 404, "{}", r.text());

@@ -339,9 +339,13 @@ fn human(m: &ServerMessage) -> Option<String> {
             remaining_s,
             text,
             result,
+            id,
             ..
         } => {
             let what = match (event, phase, text, result) {
+                (sesc::protocol::AssessmentEvent::Stored, _, _, _) => {
+                    format!("stored: assessment {}", id.map_or("?".into(), |i| i.to_string()))
+                }
                 (_, _, _, Some(r)) => format!(
                     "finished: {} measures, {} not computed",
                     r.measures.values.len(),

@@ -23,7 +23,9 @@ use crate::daemon::status::{
     CameraStatus, MachineStatus, PipelineCounters, Reply, SessionEnd, SessionSummary, SourceState,
     SourceStatus, Status,
 };
-use crate::daemon::store_thread::{CalibrationToken, SessionToken, StoreCommand, StoreThread};
+use crate::daemon::store_thread::{
+    AssessmentStored, CalibrationToken, SessionToken, StoreCommand, StoreThread,
+};
 use crate::protocol::{
     AssessmentEvent, AssessmentKind, AssessmentOptions, Command, DaemonState, ProtocolError,
     ServerMessage, Stream,
@@ -578,7 +580,6 @@ impl DaemonPipeline {
                     done = true;
                     m.t = result.t_to_s;
                     m.event = AssessmentEvent::Finished;
-                    self.store_assessment(&result, started_at.clone());
                     m.result = Some(result);
                 }
                 assessment::Event::Cancelled { t, reason } => {
@@ -602,15 +603,31 @@ impl DaemonPipeline {
                 text: m.text,
                 cue: m.cue,
                 result: m.result,
+                id: None,
             };
             self.publisher.publish(&m);
+            if let ServerMessage::Assessment {
+                result: Some(result),
+                ..
+            } = &m
+            {
+                let started_at = started_at.clone();
+                self.store_assessment(result, started_at, &m);
+            }
             if done {
                 self.assessment = None;
             }
         }
     }
 
-    fn store_assessment(&self, result: &assessment::AssessmentResult, started_at: String) {
+    /// Stores the result off the 15 Hz path; the store thread then publishes `stored` with
+    /// the row's id (or `not_stored`), `finished` (the message just published) its template.
+    fn store_assessment(
+        &self,
+        result: &assessment::AssessmentResult,
+        started_at: String,
+        finished: &ServerMessage,
+    ) {
         let recording = self
             .recorder
             .as_ref()
@@ -622,9 +639,38 @@ impl DaemonPipeline {
             result.measures.values.len(),
             result.measures.errors.len()
         );
-        let Some(store) = &self.store else { return };
-        store.send(StoreCommand::AddAssessment(Box::new(
-            crate::store::NewAssessment {
+        let publisher = Arc::clone(&self.publisher);
+        let mut told = finished.clone();
+        let stored: AssessmentStored = Box::new(move |row| {
+            if let ServerMessage::Assessment {
+                event,
+                result,
+                id,
+                text,
+                ..
+            } = &mut told
+            {
+                *result = None;
+                match row {
+                    Ok(row) => {
+                        *event = AssessmentEvent::Stored;
+                        *id = Some(row);
+                    }
+                    Err(why) => {
+                        *event = AssessmentEvent::NotStored;
+                        *text = Some(why);
+                    }
+                }
+            }
+            publisher.publish(&told);
+        });
+        let Some(store) = &self.store else {
+            stored(Err("this daemon runs without a store".into()));
+            return;
+        };
+        store.send(StoreCommand::AddAssessment {
+            stored,
+            assessment: Box::new(crate::store::NewAssessment {
                 subject_id: result.subject.clone(),
                 started_at,
                 ended_at: now_rfc3339(),
@@ -641,8 +687,8 @@ impl DaemonPipeline {
                 recording,
                 t_from_s: result.t_from_s,
                 t_to_s: result.t_to_s,
-            },
-        )));
+            }),
+        });
     }
 
     fn assess_start(

@@ -223,6 +223,7 @@ pub fn run_with_report(
                 streams_open: Default::default(),
                 signal: signal_settings,
                 report,
+                tickets: Default::default(),
             };
             let access = if w.token.is_some() {
                 "token required"

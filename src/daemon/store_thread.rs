@@ -103,9 +103,15 @@ pub(crate) enum StoreCommand {
         id: String,
         reply: Sender<Result<Vec<IdentificationRecord>, StoreError>>,
     },
-    /// A finished guided assessment.
-    AddAssessment(Box<crate::store::NewAssessment>),
+    /// A finished guided assessment; `stored` is told its row id, or why it was not written.
+    AddAssessment {
+        assessment: Box<crate::store::NewAssessment>,
+        stored: AssessmentStored,
+    },
 }
+
+/// What the pipeline does once an assessment is written (it publishes `stored`).
+pub(crate) type AssessmentStored = Box<dyn FnOnce(Result<i64, String>) + Send>;
 
 /// A deleted subject: the rows, and the recording files deleted or left (with why).
 #[derive(Debug, Default)]
@@ -292,10 +298,22 @@ impl Writer {
                 retention,
                 keep,
             } => self.prune(&dir, retention, keep),
-            StoreCommand::AddAssessment(a) => match self.store.add_assessment(&a) {
-                Ok(id) => tracing::info!("assessment {id} ({}) of {} stored", a.kind, a.subject_id),
-                Err(e) => self.failed("the assessment could not be stored", e),
-            },
+            StoreCommand::AddAssessment { assessment, stored } => {
+                match self.store.add_assessment(&assessment) {
+                    Ok(id) => {
+                        tracing::info!(
+                            "assessment {id} ({}) of {} stored",
+                            assessment.kind,
+                            assessment.subject_id
+                        );
+                        stored(Ok(id));
+                    }
+                    Err(e) => {
+                        stored(Err(format!("the assessment could not be stored: {e}")));
+                        self.failed("the assessment could not be stored", e);
+                    }
+                }
+            }
             StoreCommand::LoadSubject { id, reply } => {
                 let _ = reply.send(self.load(&id));
             }

@@ -5,6 +5,8 @@
 //! - [`WebConfig`]: the `[web]` section, checked once here ([`WebConfig::check`]) and turned
 //!   into what the server needs ([`WebConfig::prepare`]: the listening address and the token).
 //! - [`security`]: the Host, Origin and token checks every request goes through.
+//! - [`tickets`]: single-use tickets, so that the page's WebSocket and reports are opened
+//!   without the token in their address.
 //! - [`routes`]: the router: the embedded page, `GET /api/v1/status`, the store's subjects and
 //!   sessions (read-only), and `GET /api/v1/stream`, a WebSocket that carries the socket's own
 //!   JSON messages: each WebSocket is served by the socket server's connection code
@@ -17,6 +19,7 @@
 pub mod routes;
 pub mod security;
 pub mod series_cache;
+pub mod tickets;
 
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;

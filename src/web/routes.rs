@@ -12,7 +12,7 @@ use axum::extract::{ConnectInfo, Path, Query, Request, State};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{delete, get};
+use axum::routing::{delete, get, post};
 use axum::{Json, Router};
 use crossbeam_channel::{Sender, TrySendError};
 use futures_util::{SinkExt, StreamExt};
@@ -22,6 +22,7 @@ use tokio::sync::{oneshot, watch};
 
 use super::security::{admit, check_origin, presented_token, Admission, HostPolicy, WebToken};
 use super::series_cache::{SeriesCache, SeriesKey, SERIES_CACHE};
+use super::tickets::{presented_ticket, ticket_may_open, Tickets, TICKET_LIFETIME};
 use crate::protocol::{Command, CommandName, ProtocolError, Request as ProtocolRequest};
 use crate::server::{serve_connection, CommandRequest, Hub, Role, ServeOptions};
 use crate::server::{set_send_buffer, CLIENT_SEND_BUFFER_BYTES};
@@ -80,6 +81,8 @@ pub struct WebState {
     pub signal: SignalSettings,
     /// None: `/api/v1/sessions/{id}/report` answers 501.
     pub report: Option<ReportFn>,
+    /// The single-use tickets the page opens a report or the WebSocket with (`tickets.rs`).
+    pub tickets: Arc<Tickets>,
 }
 
 /// Serves the dashboard on `listener` until `shutdown` becomes true.
@@ -126,6 +129,7 @@ pub fn router(state: WebState) -> Router {
             get(|| async { asset("text/css; charset=utf-8", STYLE_CSS) }),
         )
         .route("/api/v1/status", get(status))
+        .route("/api/v1/tickets", post(issue_ticket))
         .route("/api/v1/stream", get(stream))
         .route("/api/v1/subjects", get(subjects).post(create_subject))
         .route("/api/v1/subjects/{id}", delete(delete_subject))
@@ -179,8 +183,23 @@ async fn guard(State(state): State<WebState>, mut request: Request, next: Next) 
     }
     let api = request.uri().path().starts_with("/api/");
     let presented = presented_token(text(header::AUTHORIZATION), request.uri().query());
+    let ticket = presented_ticket(request.uri().query()).map(|t| {
+        state
+            .tickets
+            .redeem(t, request.uri().path(), std::time::Instant::now())
+    });
     let role = match admit(state.token.as_ref(), presented.as_deref()) {
         Admission::Allowed(role) => role,
+        // A ticket opens its one path, read-only (the WebSocket then sends `auth`).
+        Admission::Unauthorized if ticket == Some(true) => Role::ReadOnly,
+        Admission::Unauthorized if api && ticket == Some(false) => {
+            return error(
+                StatusCode::UNAUTHORIZED,
+                "unauthorized",
+                "this address's ticket is spent or expired (a ticket opens one address once, \
+                 within a minute): open it again from the dashboard",
+            );
+        }
         Admission::Unauthorized if api => {
             let why = if presented.is_some() {
                 "not the dashboard's token"
@@ -238,6 +257,57 @@ fn command_from_body(name: CommandName, mut body: Value) -> Result<Command, Resp
         )),
         Err(e) => Err(error(StatusCode::BAD_REQUEST, &e.code, e.message)),
     }
+}
+
+/// `POST /api/v1/tickets` with `{"path": P}`, the token in the header: a single-use ticket
+/// for P (a report or the WebSocket), so that the page opens P as `P?ticket=…` and the token
+/// never appears in an address.
+async fn issue_ticket(
+    State(state): State<WebState>,
+    axum::Extension(role): axum::Extension<Role>,
+    body: axum::body::Bytes,
+) -> Response {
+    if state.token.is_none() {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+            "tickets: this dashboard has no token, so its addresses need no ticket",
+        );
+    }
+    if role != Role::Control {
+        return error(
+            StatusCode::FORBIDDEN,
+            "forbidden",
+            "tickets: a ticket is given for the dashboard's token (Authorization: Bearer …)",
+        );
+    }
+    let path = serde_json::from_slice::<Value>(&body)
+        .ok()
+        .and_then(|v| v.get("path").and_then(Value::as_str).map(str::to_string));
+    let Some(path) = path else {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "bad_request",
+            "tickets: the body is {\"path\": \"/api/v1/…\"}",
+        );
+    };
+    if !ticket_may_open(&path) {
+        return error(
+            StatusCode::BAD_REQUEST,
+            "bad_argument",
+            format!(
+                "tickets: path {path:?}: a ticket opens /api/v1/stream, \
+                 /api/v1/sessions/{{id}}/report or /api/v1/assessments/{{id}}/report"
+            ),
+        );
+    }
+    let ticket = state.tickets.issue(&path, std::time::Instant::now());
+    Json(json!({
+        "ticket": ticket,
+        "path": path,
+        "expires_in_s": TICKET_LIFETIME.as_secs(),
+    }))
+    .into_response()
 }
 
 /// Only a request with the dashboard's token may change the store.

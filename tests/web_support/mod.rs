@@ -454,6 +454,96 @@ impl Browser {
             .unwrap_or_default()
     }
 
+    /// The handles of the open windows (tabs).
+    pub fn window_handles(&self) -> Vec<String> {
+        let r = self.call("GET", "/window/handles", &Value::Null);
+        r.as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|h| h.as_str().map(str::to_string))
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+
+    pub fn window_handle(&self) -> String {
+        let r = self.call("GET", "/window", &Value::Null);
+        r.as_str().expect("a window handle").to_string()
+    }
+
+    pub fn switch_to_window(&self, handle: &str) {
+        self.call("POST", "/window", &json!({ "handle": handle }));
+    }
+
+    /// Clicks `button_css`, which opens a report in a new tab; checks that the tab shows a
+    /// report whose text has `expect`, from an address that holds a ticket and not `token`;
+    /// closes the tab and comes back.
+    pub fn assert_report_opens_in_a_new_tab(&self, button_css: &str, token: &str, expect: &str) {
+        let home = self.window_handle();
+        let before = self.window_handles();
+        self.click(button_css);
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let tab = loop {
+            let now = self.window_handles();
+            if let Some(t) = now.iter().find(|h| !before.contains(h)) {
+                break t.clone();
+            }
+            assert!(Instant::now() < deadline, "{button_css} opened no tab");
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        self.switch_to_window(&tab);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            let body = self.eval(
+                "return location.href.startsWith('http') && document.readyState === 'complete'                  ? document.body.textContent : null;",
+            );
+            if let Some(body) = body.as_str() {
+                assert!(
+                    body.contains(expect),
+                    "the new tab is not the report ({expect:?}): {body:.400}"
+                );
+                break;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the new tab did not load a report"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let href = self.eval("return location.href;");
+        let href = href.as_str().unwrap();
+        assert!(href.contains("?ticket="), "{href}");
+        assert!(
+            !href.contains(token),
+            "the token is in the tab's address: {href}"
+        );
+        self.call("DELETE", "/window", &Value::Null);
+        self.switch_to_window(&home);
+    }
+
+    /// Every address the page has loaded (its resources, the frames' documents) and the
+    /// WebSocket's: none may hold `token`.
+    pub fn assert_no_address_holds(&self, token: &str) {
+        let addresses = self.eval(
+            "return [...performance.getEntriesByType('resource').map((e) => e.name),              ...[...document.querySelectorAll('iframe')].map((f) => f.src),              window.sescDashboard.streamPath, location.href.split('#')[0]];",
+        );
+        let addresses: Vec<&str> = addresses
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(Value::as_str)
+            .collect();
+        assert!(
+            addresses
+                .iter()
+                .any(|a| a.contains("/api/v1/stream?ticket=")),
+            "the WebSocket opened without a ticket: {addresses:?}"
+        );
+        for a in &addresses {
+            assert!(!a.contains(token), "the token is in an address: {a}");
+        }
+    }
+
     /// A PNG of the window, saved at `path`.
     pub fn screenshot(&self, path: &std::path::Path) {
         let r = self.call("GET", "/screenshot", &Value::Null);

@@ -56,6 +56,10 @@ const dash = {
   feet: null,
   feetReceivedAt: 0,
   sources: [],
+  // the WebSocket's path (with its ticket, never the token)
+  streamPath: null,
+  // when the state last changed (performance.now(), ms)
+  stateSince: 0,
 };
 window.sescDashboard = dash;
 window.addEventListener("error", (e) => dash.errors.push(String(e.message)));
@@ -90,10 +94,44 @@ let nextId = 1;
 const pending = new Map();
 let reconnectDelayMs = 500;
 
+// An address the browser fetches by itself (the WebSocket, a report in a frame or a new tab)
+// cannot carry the Authorization header, and the token must not appear in an address: the
+// daemon gives a single-use ticket for it (POST /api/v1/tickets, the token in the header).
+function withTicket(path) {
+  const t = token();
+  if (!t) return Promise.resolve(path);
+  return fetch("/api/v1/tickets", {
+    method: "POST",
+    headers: { Authorization: `Bearer ${t}`, "Content-Type": "application/json" },
+    body: JSON.stringify({ path }),
+  }).then((r) =>
+    r.json().then((body) => {
+      if (!r.ok) throw body.error || { code: String(r.status), message: r.statusText };
+      return `${path}?ticket=${encodeURIComponent(body.ticket)}`;
+    }),
+  );
+}
+
+function reconnectLater() {
+  setTimeout(connect, reconnectDelayMs);
+  reconnectDelayMs = Math.min(reconnectDelayMs * 2, 5000);
+}
+
 function connect() {
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-  const t = token();
-  const url = `${scheme}//${location.host}/api/v1/stream` + (t ? `?token=${encodeURIComponent(t)}` : "");
+  withTicket("/api/v1/stream").then(
+    (path) => {
+      dash.streamPath = path;
+      openStream(`${scheme}//${location.host}${path}`);
+    },
+    () => {
+      setConnected(false);
+      reconnectLater();
+    },
+  );
+}
+
+function openStream(url) {
   ws = new WebSocket(url);
   ws.onopen = () => {
     reconnectDelayMs = 500;
@@ -112,8 +150,7 @@ function connect() {
     setConnected(false);
     for (const [, p] of pending) p.reject(new Error("connection lost"));
     pending.clear();
-    setTimeout(connect, reconnectDelayMs);
-    reconnectDelayMs = Math.min(reconnectDelayMs * 2, 5000);
+    reconnectLater();
   };
 }
 
@@ -261,6 +298,7 @@ function onStatus(s) {
 
 function showState(msg) {
   const changed = dash.state !== msg.state;
+  if (changed) dash.stateSince = performance.now();
   dash.state = msg.state;
   if (!dash.connected) return;
   if (msg.detail !== undefined) $("state-detail").textContent = msg.detail || "";
@@ -573,17 +611,31 @@ function showNumbers(now) {
   $("load").textContent = copFresh && cop.load_kg !== null ? fmt(cop.load_kg) : "–";
   $("distance").textContent =
     comFresh && copXY ? fmt(Math.hypot(com.com_board_mm[0] - copXY[0], com.com_board_mm[1] - copXY[1])) : "–";
-  // A source status says it is disconnected: named at once, before its stream goes stale.
-  const down = (re) => dash.sources.some((x) => re.test(x.source) && x.connected === false);
-  let presence = "";
-  if (!dash.connected) presence = "";
-  else if (down(/board/)) presence = "no board";
-  else if (down(/kinect|bridge|skeleton|camera/)) presence = "no camera";
-  else if (!copFresh) presence = "no board";
-  else if (cop.load_kg === null) presence = "no board";
-  else if (!copXY) presence = "nobody on the board";
-  else if (!comFresh) presence = "no camera";
-  $("presence").textContent = presence;
+  $("presence").textContent = presenceWords({
+    connected: dash.connected,
+    sources: dash.sources,
+    state: dash.state,
+    copFresh,
+    loadKg: cop ? cop.load_kg : null,
+    copXY,
+    comFresh,
+    comSinceState: dash.comReceivedAt >= dash.stateSince && dash.lastCom !== null,
+  });
+}
+
+// What the banner says is missing, from what the page knows: a source status that says it
+// is disconnected is named at once, before its stream goes stale; in tracking, before the
+// first CoM since it began (the skeleton comes after the board), the page waits for it, the
+// camera being there as far as anyone knows.
+function presenceWords(p) {
+  const down = (re) => p.sources.some((x) => re.test(x.source) && x.connected === false);
+  if (!p.connected) return "";
+  if (down(/board/)) return "no board";
+  if (down(/kinect|bridge|skeleton|camera/)) return "no camera";
+  if (!p.copFresh || p.loadKg === null) return "no board";
+  if (!p.copXY) return "nobody on the board";
+  if (!p.comFresh) return p.state === "tracking" && !p.comSinceState ? "waiting for the first skeleton" : "no camera";
+  return "";
 }
 
 // Drawn when a CoM or CoP arrived (at most once per display frame: ~15 frames a second at
@@ -1015,9 +1067,50 @@ function openSession(id) {
       drawSessionSeries("session-ml", 0, r);
     })
     .catch((e) => showResult("session-view-note", `session ${id}: ${e.code}: ${e.message}`, true));
-  // the report is a page of its own; the frame's address carries the token (never shown)
-  const t = token();
-  $("session-report").src = `/api/v1/sessions/${id}/report` + (t ? `?token=${encodeURIComponent(t)}` : "");
+  openReport(`/api/v1/sessions/${id}/report`, $("session-report"), $("session-report-newtab"));
+}
+
+// A report is a page of its own (its own CSP, no script), framed here through a single-use
+// ticket; its button opens it again in a new tab with a fresh ticket. The window is opened at
+// the click (a popup blocker allows that), and sent to the report once the ticket is there.
+const reportTabs = new WeakMap();
+function openReport(path, frame, newTabButton) {
+  frame.hidden = false;
+  frame.dataset.loaded = "false";
+  if (!frame.dataset.watched) {
+    frame.dataset.watched = "true";
+    frame.addEventListener("load", () => {
+      if (frame.getAttribute("src")) frame.dataset.loaded = "true";
+    });
+  }
+  withTicket(path)
+    .then((url) => {
+      frame.removeAttribute("srcdoc");
+      frame.src = url;
+    })
+    .catch((e) => {
+      const why = `the report: ${e.code || ""} ${e.message || e}`;
+      frame.srcdoc = why.replace(/[<>&]/g, (c) => ({ "<": "&lt;", ">": "&gt;", "&": "&amp;" })[c]);
+    });
+  if (newTabButton) offerReportTab(newTabButton, path);
+}
+
+// The button opens the report at `path` in a new tab.
+function offerReportTab(newTabButton, path) {
+  newTabButton.hidden = false;
+  newTabButton.dataset.path = path;
+  if (reportTabs.has(newTabButton)) return;
+  reportTabs.set(newTabButton, true);
+  newTabButton.addEventListener("click", () => {
+    const tab = window.open("about:blank", "_blank");
+    if (!tab) return;
+    tab.opener = null;
+    withTicket(newTabButton.dataset.path)
+      .then((url) => tab.location.replace(url))
+      .catch((e) => {
+        tab.document.body.textContent = `the report: ${e.code || ""} ${e.message || e}`;
+      });
+  });
 }
 
 function drawSessionSeries(id, axis, r) {
@@ -1078,7 +1171,7 @@ setInterval(() => {
 }, 2000);
 
 // assess.js (loaded after this file) works through these.
-window.sescPage = { request, api, token, fmt, on: (kind, f) => hooks[kind].push(f) };
+window.sescPage = { request, api, token, fmt, openReport, offerReportTab, presenceWords, on: (kind, f) => hooks[kind].push(f) };
 
 setConnected(false);
 $("state").textContent = "Connecting…";

@@ -176,6 +176,7 @@
     assess.phaseLengthS = null;
     $("assess-result").hidden = true;
     $("assess-report").hidden = true;
+    $("assess-report-newtab").hidden = true;
     showPrompts();
   }
 
@@ -233,6 +234,12 @@
         assess.result = m.result;
         showProgress(null);
         showResult(m.result);
+        break;
+      case "stored":
+        if (assess.result && m.subject === assess.result.subject) showStored(m.id, m.subject);
+        break;
+      case "not_stored":
+        say(`the result was not stored: ${m.text}`, true);
         break;
       case "cancelled":
         assess.cancelled = m.text;
@@ -455,44 +462,28 @@
       drawLos();
     }
     $("assess-report-link").hidden = true;
-    say("finished: the result is stored", false);
-    findStored(result, 0);
+    $("assess-report-newtab").hidden = true;
+    say("finished: storing the result…", false);
   }
 
-  // The store's id of this result: the store writes off the 15 Hz path, so it is looked for
-  // a few times.
-  function findStored(result, attempt) {
-    page
-      .api(`/api/v1/subjects/${encodeURIComponent(result.subject)}/assessments`)
-      .then((r) => {
-        const row = r.assessments
-          .slice()
-          .reverse()
-          .find((a) => a.kind === result.kind && Math.abs(a.t_from_s - result.t_from_s) < 1e-6 && Math.abs(a.t_to_s - result.t_to_s) < 1e-6);
-        if (!row) {
-          if (attempt < 30) setTimeout(() => findStored(result, attempt + 1), 300);
-          return;
-        }
-        assess.resultId = row.id;
-        assess.reportUrl = `/api/v1/assessments/${row.id}/report`;
-        const a = $("assess-report-link");
-        a.href = assess.reportUrl;
-        a.textContent = `Open the report of assessment ${row.id}`;
-        a.hidden = false;
-        if ($("history-subject").value === result.subject) loadHistory();
-      })
-      .catch((e) => say(`assessments: ${e.code}: ${e.message}`, true));
+  // The store's row of this result: the daemon's `stored` message, after `finished` (the
+  // store writes off the 15 Hz path).
+  function showStored(id, subject) {
+    assess.resultId = id;
+    assess.reportUrl = `/api/v1/assessments/${id}/report`;
+    const a = $("assess-report-link");
+    a.textContent = `Open the report of assessment ${id}`;
+    a.hidden = false;
+    page.offerReportTab($("assess-report-newtab"), assess.reportUrl);
+    say(`finished: stored as assessment ${id}`, false);
+    if ($("history-subject").value === subject) loadHistory();
   }
 
-  // The report is a page of its own, framed here; the frame's address carries the token.
-  function openReport(url, frame) {
-    const t = page.token();
-    frame.hidden = false;
-    frame.src = url + (t ? `?token=${encodeURIComponent(t)}` : "");
-  }
+  // The report is a page of its own, framed here (app.js's openReport: a single-use ticket,
+  // never the token, in the frame's address), and its button opens it in a new tab.
   $("assess-report-link").addEventListener("click", (ev) => {
     ev.preventDefault();
-    openReport(assess.reportUrl, $("assess-report"));
+    page.openReport(assess.reportUrl, $("assess-report"), $("assess-report-newtab"));
   });
 
   // ---- the subject's past assessments (History view) ----
@@ -540,7 +531,9 @@
           b.className = "open-assessment-report";
           b.textContent = "Report";
           b.disabled = !a.recording;
-          b.addEventListener("click", () => openReport(`/api/v1/assessments/${a.id}/report`, $("assessment-history-report")));
+          b.addEventListener("click", () =>
+            page.openReport(`/api/v1/assessments/${a.id}/report`, $("assessment-history-report"), $("assessment-history-report-newtab")),
+          );
           td.appendChild(b);
           tr.appendChild(td);
           body.appendChild(tr);
