@@ -6,9 +6,12 @@
 //! growth) and no more. A replay that held its ticks (~2.5 kB each, as before issue 12) would
 //! grow by about 40 MB. No timing is asserted.
 
-use std::io::Read;
+mod server_support;
+
 use std::path::Path;
 use std::process::{Command, Stdio};
+
+use server_support::daemon::StderrDrain;
 
 use sesc::recording::RecordingWriter;
 use sesc::simulate::{simulate, SimulationConfig};
@@ -30,6 +33,8 @@ fn sesc_peak_kb(args: &[&str]) -> u64 {
         .stderr(Stdio::piped())
         .spawn()
         .expect("run sesc");
+    // read all along: a chatty child must not block on a full pipe while it is measured
+    let stderr = StderrDrain::start(&mut child).expect("stderr is piped");
     let mut peak = 0;
     let status = loop {
         if let Some(kb) = peak_rss_kb(child.id()) {
@@ -40,10 +45,7 @@ fn sesc_peak_kb(args: &[&str]) -> u64 {
         }
         std::thread::sleep(std::time::Duration::from_millis(5));
     };
-    let mut err = String::new();
-    if let Some(mut e) = child.stderr.take() {
-        let _ = e.read_to_string(&mut err);
-    }
+    let err = stderr.finish();
     assert!(status.success(), "sesc {args:?}: {err}");
     peak
 }

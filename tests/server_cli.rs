@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use server_support::daemon::StderrDrain;
 use server_support::{com, TestServer};
 use sesc::protocol::{DaemonState, ServerMessage};
 use sesc::server::Publisher;
@@ -77,6 +78,8 @@ fn watch_json_prints_the_daemons_lines_and_exits_on_bye() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // stderr read all along (a full pipe would block a chatty child), shown on a failure
+    let stderr = StderrDrain::start(&mut child).expect("stderr is piped");
     let rx = lines_of(&mut child);
     let mut lines: Vec<Value> = Vec::new();
     while lines.iter().filter(|l| l["type"] == "com").count() < 5 {
@@ -93,7 +96,8 @@ fn watch_json_prints_the_daemons_lines_and_exits_on_bye() {
         rx.iter()
             .map(|l| serde_json::from_str::<Value>(&l).unwrap()),
     );
-    assert!(status.success(), "{status:?}");
+    let err = stderr.finish();
+    assert!(status.success(), "{status:?}: {err}");
 
     assert_eq!(lines[0]["type"], "hello");
     assert_eq!(lines[0]["version"], 1);
