@@ -51,6 +51,10 @@ echo "   on the simulated subject that follows the prompts (config/demo-assess.t
 DAEMON=$!
 trap 'kill "$DAEMON" 2>/dev/null || true' EXIT
 for _ in $(seq 100); do [ -S "$OUT/sescd.sock" ] && break; sleep 0.1; done
+for _ in $(seq 50); do grep -q "listening on" "$OUT/daemon-assess.log" && break; sleep 0.1; done
+if grep -q "dashboard on" "$OUT/daemon-assess.log"; then
+    echo "== the same dashboard again (the open page reconnects): its Assessments view shows the prompts and the result"
+fi
 for _ in $(seq 300); do
     "$SESC" ctl --socket "$OUT/sescd.sock" status 2>/dev/null | grep -q '"tracking"' && break
     sleep 0.1
@@ -62,7 +66,8 @@ sleep 0.5
 run "$SESC" ctl --socket "$OUT/sescd.sock" assess_start quiet_standing
 while IFS= read -r line <&3; do
     echo "$line"
-    case "$line" in *finished*|*cancelled*) break ;; esac
+    # after "finished", the store's row: "stored: assessment ID" (or why not)
+    case "$line" in *stored*|*cancelled*) break ;; esac
 done
 kill "$WATCH" 2>/dev/null || true
 exec 3<&-
@@ -99,7 +104,10 @@ for f in $(seq 10 10 190); do
     fi
 done
 if [ -n "$FROM" ]; then
-    echo "window $FROM-$((FROM + 30)) s: the first 30 s window without a tracker stall, so every descriptor is computed"
+    echo "window $FROM-$((FROM + 30)) s: the first 30 s window without a tracker stall, so every descriptor is computed."
+    echo "This simulated session moves from posture to posture every few seconds, and so does this"
+    echo "window: its descriptors measure those movements (amplitudes of tens of cm), not quiet"
+    echo "standing; the quiet-standing measures are the guided assessment's above."
 else
     FROM=100
     echo "window 100-130 s: every 30 s window has a tracker stall longer than 0.25 s, so the CoM's"
@@ -115,7 +123,7 @@ for k in rms_ML mean_velocity_ML_AND_AP confidence_ellipse_area_ML_AND_AP cop_co
     unit=$(grep -o "\"$k\":\"[^\"]*\"" "$OUT/metrics-com.json" | head -n 1 | cut -d'"' -f4)
     printf '  %-36s %10.3f %s\n' "$k" "$value" "$unit"
 done
-echo "(this session moves from posture to posture; the quiet-standing measures are the assessment's above)"
+echo "(the window holds posture changes: these are not quiet-standing measures; the assessment's above are)"
 run "$SESC" export "$OUT/session.jsonl.zst" --format csv --profile "$OUT/subject.json" -o "$OUT/ticks.csv" --board-csv "$OUT/board.csv"
 echo; echo "first lines of $OUT/ticks.csv (cut at 160 characters):"; head -n 3 "$OUT/ticks.csv" | cut -c1-160
 run "$SESC" export "$OUT/session.jsonl.zst" --format c3d --profile "$OUT/subject.json" -o "$OUT/session.c3d"
