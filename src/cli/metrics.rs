@@ -266,7 +266,13 @@ fn render_domain(descriptors: &[&Descriptor]) -> String {
     let mut out = table::render(&["descriptor", "value", "unit"], &rows);
     for d in descriptors {
         if let Err(why) = &d.value {
-            out.push_str(&format!("  not computed: {}: {why}\n", d.name));
+            // most reasons already begin with the descriptor's name
+            let named = if why.starts_with(d.name.as_str()) {
+                why.clone()
+            } else {
+                format!("{}: {why}", d.name)
+            };
+            out.push_str(&format!("  not computed: {named}\n"));
         }
     }
     out
@@ -286,17 +292,28 @@ mod tests {
             unit: "cm^2",
             value: Err(reason.into()),
         };
-        let out = render_domain(&[&computed, &refused]);
+        let named = Descriptor {
+            name: "frequency_mode_ML".into(),
+            domain: Domain::Positional,
+            unit: "Hz",
+            value: Err("frequency_mode_ML: the window has 4.88 s".into()),
+        };
+        let out = render_domain(&[&computed, &refused, &named]);
         let lines: Vec<&str> = out.lines().collect();
-        assert_eq!(lines.len(), 5, "{out}");
+        assert_eq!(lines.len(), 7, "{out}");
+        // a reason that names its descriptor is not named twice
+        assert_eq!(
+            lines[6], "  not computed: frequency_mode_ML: the window has 4.88 s",
+            "{out}"
+        );
         // the table's lines are as wide as the header's words need, not the reason
-        let widest = lines[..4].iter().map(|l| l.chars().count()).max().unwrap();
+        let widest = lines[..5].iter().map(|l| l.chars().count()).max().unwrap();
         assert!(widest < 40, "{out}");
-        assert!(lines[..4].iter().all(|l| !l.contains("stall")), "{out}");
+        assert!(lines[..5].iter().all(|l| !l.contains("stall")), "{out}");
         let row: Vec<&str> = lines[3].split_whitespace().collect();
         assert_eq!(row, ["total_power_ML", "-", "cm^2"], "{out}");
         assert_eq!(
-            lines[4],
+            lines[5],
             format!("  not computed: total_power_ML: {reason}"),
             "{out}"
         );
