@@ -59,7 +59,12 @@ fn start(dir: &Path) -> Daemon {
     }
 }
 
-/// Runs `kind` to its end, confirming each condition when asked; the `finished` message.
+/// The store's row ids the daemon's `stored` messages gave, in order (checked against the
+/// store's list at the end).
+static STORED_IDS: std::sync::Mutex<Vec<i64>> = std::sync::Mutex::new(Vec::new());
+
+/// Runs `kind` to its end, confirming each condition when asked; the `finished` message's
+/// result, after the `stored` message that follows it (its id kept in [`STORED_IDS`]).
 fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
     let (r, before) =
         client.request(json!({"cmd": "assess_start", "kind": kind, "options": options}));
@@ -78,7 +83,26 @@ fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
         }
         seen.push(m.clone());
         match m["event"].as_str().unwrap() {
-            "finished" => return (m["result"].clone(), seen),
+            "finished" => {
+                let result = m["result"].clone();
+                // then the store's row, from the store's thread once written
+                loop {
+                    let m = match pending.pop_front() {
+                        Some(m) => m,
+                        None => client.recv().expect("the daemon closed the connection"),
+                    };
+                    if m["type"] != "assessment" {
+                        continue;
+                    }
+                    assert_eq!(m["event"], "stored", "after finished: {m}");
+                    assert_eq!(m["kind"], kind, "{m}");
+                    assert!(m.get("result").is_none(), "{m}");
+                    let id = m["id"].as_i64().unwrap_or_else(|| panic!("no id: {m}"));
+                    STORED_IDS.lock().unwrap().push(id);
+                    seen.push(m);
+                    return (result, seen);
+                }
+            }
             "cancelled" => panic!("{kind} cancelled: {m}"),
             "prompt" if m["audience"] == "therapist" => {
                 // confirming is refused while a trial runs, accepted when asked for
@@ -254,6 +278,14 @@ fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
     assert!(r["result"]["assessment"].is_null(), "{r}");
 
     let list = stored(&d.state_dir, 4);
+    // the ids the daemon's `stored` messages gave are the store's rows
+    let ids: Vec<i64> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["id"].as_i64().unwrap())
+        .collect();
+    assert_eq!(*STORED_IDS.lock().unwrap(), ids);
     let kinds: Vec<&str> = list
         .as_array()
         .unwrap()
