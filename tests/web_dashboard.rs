@@ -916,6 +916,15 @@ fn the_subjects_and_history_views_in_a_real_browser() {
             || (m.contains("/api/v1/subjects/p900 - ") && m.contains("status of 409"))
     };
     browser.assert_no_console_errors(expected);
+    // a wrong token in the address: the page says so, instead of "reconnecting…" as if the
+    // daemon were down (a page loaded anew: a changed fragment alone does not reload it)
+    browser.goto("about:blank");
+    browser.goto(&d.url("/#token=not-the-dashboards-token-0123"));
+    browser.wait_until(
+        "the page to say its token is wrong",
+        Duration::from_secs(20),
+        "return document.getElementById('connection').textContent.includes(\"is not the dashboard's\");",
+    );
     drop(d);
 
     // a source without a board, then one without a camera: the banner says which instead of

@@ -402,17 +402,27 @@ impl Browser {
             .to_string()
     }
 
+    /// Clicks the element `css` names; found again when the page redrew it between the find
+    /// and the click (a list refreshed by a message: "stale element reference").
     pub fn click(&self, css: &str) {
-        let e = self.call(
-            "POST",
-            "/element",
-            &json!({ "using": "css selector", "value": css }),
-        );
-        let id = e["element-6066-11e4-a52e-4f735466cecf"]
-            .as_str()
-            .unwrap_or_else(|| panic!("no element {css}: {e}"))
-            .to_string();
-        self.call("POST", &format!("/element/{id}/click"), &json!({}));
+        for attempt in 0.. {
+            let e = self.call(
+                "POST",
+                "/element",
+                &json!({ "using": "css selector", "value": css }),
+            );
+            let id = e["element-6066-11e4-a52e-4f735466cecf"]
+                .as_str()
+                .unwrap_or_else(|| panic!("no element {css}: {e}"))
+                .to_string();
+            let path = format!("/session/{}/element/{id}/click", self.session);
+            let r = webdriver(self.addr, "POST", &path, &json!({}));
+            match r.get("error").and_then(Value::as_str) {
+                None => return,
+                Some("stale element reference") if attempt < 3 => continue,
+                Some(_) => panic!("WebDriver click on {css}: {r}"),
+            }
+        }
     }
 
     /// Waits until `script` returns true (or panics after `timeout` with `what`).

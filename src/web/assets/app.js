@@ -124,8 +124,13 @@ function connect() {
       dash.streamPath = path;
       openStream(`${scheme}//${location.host}${path}`);
     },
-    () => {
+    (e) => {
       setConnected(false);
+      // a wrong token would otherwise look like a daemon that is down ("reconnecting…")
+      if (e && e.code === "unauthorized") {
+        $("connection").textContent =
+          "the token in this page's address is not the dashboard's: open the address the daemon printed (…/#token=…)";
+      }
       reconnectLater();
     },
   );
