@@ -216,6 +216,11 @@ pub enum ServerMessage {
         /// Postures accepted so far and the number aimed at.
         accepted: usize,
         target: usize,
+        /// With the stop rule (`map-robust`): the calibration may end from this many postures
+        /// on, as soon as the fit is good; `target` is then not a number the subject must
+        /// reach. Absent with the paper's gate and from daemons before it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        min_postures: Option<usize>,
         /// The posture's mean pose (what the store keeps of it), for a thumbnail. Absent from
         /// daemons before it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -226,6 +231,9 @@ pub enum ServerMessage {
         t: f64,
         accepted: usize,
         target: usize,
+        /// As in `posture`: where the stop rule starts to decide.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        min_postures: Option<usize>,
         condition_number: Option<f64>,
         segments: Vec<SegmentQuality>,
         /// What the subject should do next ("raise both arms forward").

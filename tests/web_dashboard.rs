@@ -403,6 +403,8 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         Duration::from_secs(60),
         "return Number(document.getElementById('postures-accepted').textContent) >= 2;",
     );
+    // with the stop rule the count shown is its floor, not the 40 postures of the old gate
+    assert_eq!(browser.text("#postures-target"), "at least 12");
     // each accepted posture a thumbnail from the pose the message carries
     browser.wait_until(
         "the postures' thumbnails",

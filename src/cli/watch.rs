@@ -299,9 +299,7 @@ fn human(m: &ServerMessage) -> Option<String> {
             com_board_mm[0],
             com_board_mm[1],
             if *literature { "  [literature]" } else { "" },
-            subject
-                .as_ref()
-                .map_or(String::new(), |s| format!("  {s}")),
+            subject.as_ref().map_or(String::new(), |s| format!("  {s}")),
         ),
         ServerMessage::Cop {
             t,
@@ -344,7 +342,10 @@ fn human(m: &ServerMessage) -> Option<String> {
         } => {
             let what = match (event, phase, text, result) {
                 (sesc::protocol::AssessmentEvent::Stored, _, _, _) => {
-                    format!("stored: assessment {}", id.map_or("?".into(), |i| i.to_string()))
+                    format!(
+                        "stored: assessment {}",
+                        id.map_or("?".into(), |i| i.to_string())
+                    )
                 }
                 (_, _, _, Some(r)) => format!(
                     "finished: {} measures, {} not computed",
@@ -373,21 +374,27 @@ fn human(m: &ServerMessage) -> Option<String> {
             mean_load_kg,
             accepted,
             target,
+            min_postures,
             ..
         } => format!(
-            "posture t={t:.3} s  #{index} accepted ({accepted}/{target})  CoP x={:+.1} y={:+.1} mm, \
+            "posture t={t:.3} s  #{index} accepted: {}  CoP x={:+.1} y={:+.1} mm, \
              load {mean_load_kg:.1} kg",
-            mean_cop_mm[0], mean_cop_mm[1]
+            posture_progress(*accepted, *target, *min_postures, None),
+            mean_cop_mm[0],
+            mean_cop_mm[1]
         ),
         ServerMessage::Quality {
             t,
             accepted,
             target,
+            min_postures,
             condition_number,
             suggestion,
+            predicted_rmse_mm,
             ..
         } => format!(
-            "quality t={t:.3} s  {accepted}/{target} postures, cond {}{}",
+            "quality t={t:.3} s  {}, cond {}{}",
+            posture_progress(*accepted, *target, *min_postures, *predicted_rmse_mm),
             condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
             suggestion
                 .as_ref()
@@ -474,12 +481,15 @@ impl Status {
             ServerMessage::Quality {
                 accepted,
                 target,
+                min_postures,
                 condition_number,
                 suggestion,
+                predicted_rmse_mm,
                 ..
             } => {
                 self.progress = Some(format!(
-                    "{accepted}/{target} postures, cond {}{}",
+                    "{}, cond {}{}",
+                    posture_progress(*accepted, *target, *min_postures, *predicted_rmse_mm),
                     condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
                     suggestion
                         .as_ref()
@@ -715,4 +725,44 @@ pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
         path.display()
     )
     .into())
+}
+
+/// Calibration progress in words: against the target with the paper's gate; with the stop
+/// rule, the floor it decides from and the error it predicts so far.
+fn posture_progress(
+    accepted: usize,
+    target: usize,
+    min_postures: Option<usize>,
+    predicted_rmse_mm: Option<f64>,
+) -> String {
+    match min_postures {
+        None => format!("{accepted}/{target} postures"),
+        Some(min) => {
+            let predicted =
+                predicted_rmse_mm.map_or(String::new(), |p| format!(", predicted {p:.1} mm"));
+            if accepted < min {
+                format!("{accepted} postures (at least {min}{predicted})")
+            } else {
+                format!("{accepted} postures (until the fit is good{predicted})")
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::posture_progress;
+
+    #[test]
+    fn progress_names_the_floor_with_the_stop_rule_and_the_target_without() {
+        assert_eq!(posture_progress(3, 40, None, None), "3/40 postures");
+        assert_eq!(
+            posture_progress(3, 40, Some(12), None),
+            "3 postures (at least 12)"
+        );
+        assert_eq!(
+            posture_progress(14, 40, Some(12), Some(16.04)),
+            "14 postures (until the fit is good, predicted 16.0 mm)"
+        );
+    }
 }

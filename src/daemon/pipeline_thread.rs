@@ -1248,12 +1248,19 @@ fn log_milestone(m: &ServerMessage) {
         ServerMessage::Posture {
             accepted,
             target,
+            min_postures,
             t_start,
             t_end,
             ..
-        } => tracing::info!(
-            "calibration: posture {accepted}/{target} accepted ({t_start:.1}–{t_end:.1} s)"
-        ),
+        } => match min_postures {
+            Some(min) => tracing::info!(
+                "calibration: posture {accepted} accepted ({t_start:.1}–{t_end:.1} s; the stop \
+                 rule decides from {min})"
+            ),
+            None => tracing::info!(
+                "calibration: posture {accepted}/{target} accepted ({t_start:.1}–{t_end:.1} s)"
+            ),
+        },
         _ => {}
     }
 }

@@ -92,6 +92,14 @@ impl Default for CalibrationSettings {
     }
 }
 
+impl CalibrationSettings {
+    /// With the stop rule (`map-robust`), the posture count from which the calibration ends
+    /// as soon as the fit is good; `None` with the paper's gate.
+    pub fn stop_rule_from(&self) -> Option<usize> {
+        (self.estimator == EstimationMethod::MapRobust).then_some(self.min_postures)
+    }
+}
+
 /// What the state machine asks the daemon to do.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Effect {
@@ -246,6 +254,7 @@ fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings
         t,
         accepted: postures.len(),
         target: cs.target_postures,
+        min_postures: cs.stop_rule_from(),
         condition_number: ls
             .as_ref()
             .map(|l| l.condition_number)
@@ -339,6 +348,7 @@ fn planned_feedback(
         t,
         accepted: postures.len(),
         target: cs.target_postures,
+        min_postures: cs.stop_rule_from(),
         condition_number: report.map(|r| r.condition_number).filter(|c| c.is_finite()),
         segments,
         suggestion: Some(suggestion),
@@ -556,15 +566,26 @@ impl StateMachine {
             online: None,
         });
         effects.push(Effect::CalibrationStarted { resumed });
-        let target = self.calibration_settings.target_postures;
+        let cs = &self.calibration_settings;
+        // with the stop rule the count aimed at is a floor, not a number to reach
+        let (aim, until) = match cs.stop_rule_from() {
+            Some(min) => (
+                min,
+                format!(
+                    ", then more until the fit is good (at most {})",
+                    cs.max_postures
+                ),
+            ),
+            None => (cs.target_postures, String::new()),
+        };
         let detail = if resumed > 0 {
             format!(
                 "resuming the calibration cut short: {resumed} postures kept, hold {} more \
-                 different postures still",
-                target.saturating_sub(resumed).max(1)
+                 different postures still{until}",
+                aim.saturating_sub(resumed).max(1)
             )
         } else {
-            format!("hold {target} different postures still, a few seconds each")
+            format!("hold at least {aim} different postures still, a few seconds each{until}")
         };
         self.set_state(t, DaemonState::Calibrating, Some(detail), effects);
     }
@@ -805,6 +826,7 @@ subject is selected",
             mean_load_kg: p.mean_load_kg,
             accepted,
             target: cs.target_postures,
+            min_postures: cs.stop_rule_from(),
             pose: Some(Box::new(posture_figure(&p.mean_pose))),
         }));
         Some(accepted)
@@ -1029,6 +1051,17 @@ mod tests {
             .filter(|e| matches!(e, Effect::Publish(ServerMessage::Posture { .. })))
             .count();
         assert_eq!(postures, profile.report.postures.len());
+        // the stop rule's floor reaches the subject and the clients, not the old target
+        assert!(effects.iter().any(|e| matches!(
+            e,
+            Effect::Publish(ServerMessage::Posture {
+                min_postures: Some(12),
+                ..
+            })
+        )));
+        assert!(effects.iter().any(|e| matches!(e,
+            Effect::Publish(ServerMessage::State { detail: Some(d), .. })
+                if d.starts_with("hold at least 12 different postures"))));
         assert!(effects.iter().any(|e| matches!(e,
             Effect::Publish(ServerMessage::Quality { suggestion: Some(_), segments, .. }) if segments.len() == 7)));
         // the default prompt policy: the catalogue's order, from its first prompt

@@ -48,6 +48,8 @@ const dash = {
   trail: [], // {t, com:[x,y]|null, cop:[x,y]|null} by arrival, the daemon's t
   accepted: 0,
   target: null,
+  // with the stop rule: the posture count it decides from (the target is then no goal)
+  minPostures: null,
   postures: [],
   quality: null,
   report: null,
@@ -232,12 +234,14 @@ function onMessage(msg) {
       dash.postures.push(msg);
       dash.accepted = msg.accepted;
       dash.target = msg.target;
+      dash.minPostures = msg.min_postures ?? null;
       showCalibration();
       break;
     case "quality":
       dash.quality = msg;
       dash.accepted = msg.accepted;
       dash.target = msg.target;
+      dash.minPostures = msg.min_postures ?? null;
       showCalibration();
       break;
     case "raw":
@@ -381,11 +385,22 @@ function pushTrail(t, kind, xy) {
   while (dash.trail.length && dash.trail[0].t < oldest) dash.trail.shift();
 }
 
+// What the accepted count is measured against, in words: the target with the paper's gate;
+// with the stop rule its floor, then the error the fit predicts so far.
+function calibrationAim(d) {
+  if (d.minPostures === null) return d.target === null ? "–" : String(d.target);
+  if (d.accepted < d.minPostures) return `at least ${d.minPostures}`;
+  const q = d.quality;
+  if (q && q.complete) return "enough: the fit is good";
+  const predicted = q && q.predicted_rmse_mm != null ? `, predicted ${fmt(q.predicted_rmse_mm, 1)} mm` : "";
+  return `more until the fit is good${predicted}`;
+}
+
 function showCalibration() {
   $("postures-accepted").textContent = String(dash.accepted);
-  $("postures-target").textContent = dash.target === null ? "–" : String(dash.target);
+  $("postures-target").textContent = calibrationAim(dash);
   const p = $("postures-progress");
-  p.max = dash.target || 1;
+  p.max = dash.minPostures ?? (dash.target || 1);
   p.value = Math.min(dash.accepted, p.max);
   const list = $("posture-list");
   list.replaceChildren(
