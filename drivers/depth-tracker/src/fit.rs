@@ -89,6 +89,23 @@ pub struct FitConfig {
     pub knee_in_leg_plane: bool,
     /// How far behind the hip–foot line a knee may be (m): a hyper-extended knee.
     pub knee_behind_max_m: f64,
+    /// Thigh and shank lengths as shares of the leg (hip to foot joint, sampled while the leg
+    /// is straight: hip–knee + knee–foot within `straight_leg_ratio` of hip–foot) instead of
+    /// from the raw knees, and the knee put where those lengths place it along the hip–foot
+    /// line (its forward offset stays its own). The forest's knee labels of heavy subjects sit
+    /// 42–47 mm too low (issue 10, fourth pass), which the raw-knee lengths carried into every
+    /// frame; hips and the feet's height (standing on their support) do not share that bias.
+    /// The share is Winter's (2009, table 4.1): thigh 0.245 H against knee to ankle 0.246 H
+    /// plus the ankle's 0.039 H less the foot joint's 0.023 H (40 mm at 1.75 m: the foot joint
+    /// lies on the foot's axis), 0.245 / 0.507 = 0.483. `None`: lengths from the raw knees.
+    pub thigh_share_of_leg: Option<f64>,
+    pub straight_leg_ratio: f64,
+    /// Left/right consistency over time: a pair of raw elbows, hands, knees or feet that lies
+    /// nearer the last frame's opposite joints (the sum of the two distances at most half of
+    /// that to their own, and their own at least `swap_min_m`) is taken as the forest's
+    /// left/right labels swapped, and swapped back before the filters see it.
+    pub swap_test: bool,
+    pub swap_min_m: f64,
     /// Adaptive (One-Euro) smoothing after the Kalman filter: cut-off (Hz) of a still joint…
     pub smooth_min_cutoff_hz: f64,
     /// …raised by this much per m/s of the joint's speed (Hz·s/m), so that motion is not
@@ -128,6 +145,10 @@ impl Default for FitConfig {
             predict_missing_mid: true,
             knee_in_leg_plane: true,
             knee_behind_max_m: 0.02,
+            thigh_share_of_leg: Some(THIGH_SHARE_OF_LEG_WINTER),
+            straight_leg_ratio: 1.02,
+            swap_test: true,
+            swap_min_m: 0.15,
             smooth_min_cutoff_hz: 0.5,
             smooth_beta: 4.0,
             smooth_speed_cutoff_hz: 1.0,
@@ -242,6 +263,9 @@ pub struct FitCounters {
     pub predicted: [u64; 15],
     /// Frames a joint was held to [`FitConfig::max_speed_mps`].
     pub speed_limited: [u64; 15],
+    /// Frames a left/right pair of raw estimates was swapped back ([`FitConfig::swap_test`]),
+    /// counted at the left joint.
+    pub swapped: [u64; 15],
 }
 
 /// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
@@ -435,6 +459,8 @@ pub struct SkeletonFitter {
 /// 0.146 + half of 0.108 body heights in Winter's table (0.48); the renderer's body has 0.52.
 /// The middle is taken.
 const UPPER_ARM_SHARE: f64 = 0.5;
+/// See [`FitConfig::thigh_share_of_leg`].
+pub const THIGH_SHARE_OF_LEG_WINTER: f64 = 0.483;
 /// …and only while the hand is this many provisional arm lengths from the shoulder: nearly
 /// straight (the elbow then lies within 0.16 arm lengths of the line), not farther than an arm
 /// reaches (a mislabelled hand). Otherwise the elbow is left out: how far a bent arm bends is
@@ -589,6 +615,7 @@ impl SkeletonFitter {
         let is_mid = |j: usize| LIMBS.iter().any(|l| l.1 == j);
         let is_end = |j: usize| LIMBS.iter().any(|l| l.2 == j);
         let mut measured = [false; 15];
+        let raw = &self.unswapped(raw);
         let raw = &self.consistent_limbs(raw);
         let order = (0..15)
             .filter(|&j| !is_mid(j) && !is_end(j))
@@ -657,6 +684,37 @@ impl SkeletonFitter {
                 if norm(across) > 1e-3 {
                     self.bends[k] = Some(normalize_or_keep(across));
                 }
+            }
+        }
+        out
+    }
+
+    /// See [`FitConfig::swap_test`]: the raw pairs whose labels are swapped against the last
+    /// output, swapped back.
+    fn unswapped(&mut self, raw: &[Option<JointEstimate>; 15]) -> [Option<JointEstimate>; 15] {
+        let mut out = *raw;
+        if !self.config.swap_test {
+            return out;
+        }
+        use Joint::*;
+        for (l, r) in [
+            (LeftElbow, RightElbow),
+            (LeftHand, RightHand),
+            (LeftKnee, RightKnee),
+            (LeftFoot, RightFoot),
+        ] {
+            let (l, r) = (l as usize, r as usize);
+            let (Some(ml), Some(mr), Some(pl), Some(pr)) =
+                (out[l], out[r], self.last_out[l], self.last_out[r])
+            else {
+                continue;
+            };
+            let own = norm(sub(ml.position_m, pl)) + norm(sub(mr.position_m, pr));
+            let crossed = norm(sub(ml.position_m, pr)) + norm(sub(mr.position_m, pl));
+            // (NaN compares false: no swap)
+            if own >= self.config.swap_min_m && crossed <= 0.5 * own {
+                out.swap(l, r);
+                self.counters.swapped[l] += 1;
             }
         }
         out
@@ -811,11 +869,18 @@ impl SkeletonFitter {
                 continue; // the leg points forward: its plane is not defined by forward
             }
             let front = normalize_or_keep(front);
-            // the knee's own place along the leg and forward of the line (the raw knee's height
-            // and depth are better than the line's: the fit then restores the lengths); only
-            // its sideways offset from the leg's plane goes
+            // the knee's own depth forward of the line (better than the line's: the fit then
+            // restores the lengths), its place along the line its own too unless the lengths
+            // are the leg's shares; its sideways offset from the leg's plane goes
             let k = sub(x[m], x[r]);
-            let along = dot(k, axis);
+            let along = if self.config.thigh_share_of_leg.is_some() {
+                // where the leg-split lengths put it (a straight leg's too-low raw knee is
+                // raised, a bent one's height follows hip and foot)
+                let nc = n.clamp((l1 - l2).abs(), l1 + l2);
+                (nc * nc + l1 * l1 - l2 * l2) / (2.0 * nc) * (n / nc)
+            } else {
+                dot(k, axis)
+            };
             let offset = dot(k, front).max(-self.config.knee_behind_max_m);
             let placed = add(add(x[r], scale(axis, along)), scale(front, offset));
             if finite(placed) {
@@ -843,12 +908,42 @@ impl SkeletonFitter {
                 pos(n)
             }
         };
+        let leg_split = c.thigh_share_of_leg.filter(|s| *s > 0.0 && *s < 1.0);
         for (a, b, class) in BONES {
             let k = class as usize;
+            if leg_split.is_some() && matches!(class, BoneClass::Thigh | BoneClass::Shank) {
+                continue; // sampled from the whole leg below
+            }
             if let (Some((pa, ca)), Some((pb, cb))) = (node(a), node(b)) {
                 // once fixed, only confident samples, for the re-check
                 if self.lengths[k].is_none() || ca.min(cb) >= c.sample_min_confidence {
                     self.samples[k].push((norm(sub(pb, pa)), ca.min(cb)));
+                }
+            }
+        }
+        if let Some(share) = leg_split {
+            for (h, k, f) in [
+                (Joint::LeftHip, Joint::LeftKnee, Joint::LeftFoot),
+                (Joint::RightHip, Joint::RightKnee, Joint::RightFoot),
+            ] {
+                let (Some((ph, ch)), Some((pk, ck)), Some((pf, cf))) =
+                    (pos(h as usize), pos(k as usize), pos(f as usize))
+                else {
+                    continue;
+                };
+                let leg = norm(sub(pf, ph));
+                let through_knee = norm(sub(pk, ph)) + norm(sub(pf, pk));
+                // a bent knee shortens hip–foot: only straight legs measure the leg
+                if !(leg > 0.0 && through_knee <= c.straight_leg_ratio * leg) {
+                    continue;
+                }
+                let conf = ch.min(ck).min(cf);
+                let (thigh, shank) = (BoneClass::Thigh as usize, BoneClass::Shank as usize);
+                if self.lengths[thigh].is_none() || conf >= c.sample_min_confidence {
+                    self.samples[thigh].push((share * leg, conf));
+                }
+                if self.lengths[shank].is_none() || conf >= c.sample_min_confidence {
+                    self.samples[shank].push(((1.0 - share) * leg, conf));
                 }
             }
         }

@@ -417,6 +417,7 @@ fn a_shank_fixed_wrong_at_warm_up_is_corrected_as_postures_change() {
     let pose = pose();
     let mut noise = Noise(23);
     // warm-up with the feet found 25 cm too low (toe and board clusters): the shank fixed long
+    // (the thigh too: both are shares of hip–foot, `FitConfig::thigh_share_of_leg`)
     let mut wrong = pose;
     for j in [Joint::LeftFoot, Joint::RightFoot] {
         wrong[j][1] -= 0.25;
@@ -424,7 +425,7 @@ fn a_shank_fixed_wrong_at_warm_up_is_corrected_as_postures_change() {
     let (mut f, mut t) = warmed(FitConfig::default(), &wrong, &mut noise);
     let true_shank = dist(pose[Joint::LeftKnee], pose[Joint::LeftFoot]);
     let fixed = f.bone_lengths()[BoneClass::Shank as usize].unwrap();
-    assert!(fixed > true_shank + 0.2, "fixed {fixed}, true {true_shank}");
+    assert!(fixed > true_shank + 0.1, "fixed {fixed}, true {true_shank}");
     // then the feet right: within two re-check windows the length follows
     for _ in 0..200 {
         f.update_joints(&noise.raw(&pose, 0.005), t);
@@ -437,7 +438,7 @@ fn a_shank_fixed_wrong_at_warm_up_is_corrected_as_postures_change() {
         now * 1e3,
         true_shank * 1e3
     );
-    // a length that was right stays put (no drift from noise)
+    // the thigh, fixed long with it, follows too (to the share's 5 mm)
     let thigh = f.bone_lengths()[BoneClass::Thigh as usize].unwrap();
     assert!((thigh - dist(pose[Joint::LeftHip], pose[Joint::LeftKnee])).abs() < 0.01);
 }
@@ -549,4 +550,83 @@ fn a_foot_too_far_does_not_drag_the_knee_back() {
         worst = worst.max(dist(e.joints[knee].unwrap(), pose.joints[knee]));
     }
     assert!(worst < 0.015, "knee {:.0} mm off", worst * 1e3);
+}
+
+#[test]
+fn knees_found_too_low_are_put_at_the_legs_share_of_hip_to_foot() {
+    // the forest's knees of heavy subjects: 45 mm too low in every frame, warm-up included
+    let pose = Pose::standing(2.5, 0.85);
+    let knees = [Joint::LeftKnee as usize, Joint::RightKnee as usize];
+    let run = |config: FitConfig| {
+        let mut noise = Noise(41);
+        let mut f = SkeletonFitter::new(config);
+        let mut worst: f64 = 0.0;
+        for k in 0..120 {
+            let mut raw = noise.raw(&pose, 0.003);
+            for j in knees {
+                raw[j].as_mut().unwrap().position_m[1] -= 0.045;
+            }
+            let e = f.update_joints(&raw, k as f64 * DT);
+            if k >= 90 {
+                for j in knees {
+                    worst = worst.max(dist(e.joints[j].unwrap(), pose.joints[j]));
+                }
+            }
+        }
+        worst
+    };
+    let split = run(FitConfig::default());
+    let from_raw = run(FitConfig {
+        thigh_share_of_leg: None,
+        ..FitConfig::default()
+    });
+    // the renderer's leg is 0.477 thigh, Winter's share 0.483: 5 mm apart on this leg
+    assert!(split < 0.015, "knee {:.0} mm off", split * 1e3);
+    assert!(
+        from_raw > 0.03,
+        "from the raw knees {:.0} mm",
+        from_raw * 1e3
+    );
+}
+
+#[test]
+fn left_and_right_labels_swapped_are_swapped_back() {
+    let pose = pose();
+    let pairs = [
+        (Joint::LeftFoot as usize, Joint::RightFoot as usize),
+        (Joint::LeftHand as usize, Joint::RightHand as usize),
+    ];
+    let run = |config: FitConfig| {
+        let mut noise = Noise(43);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        let mut worst: f64 = 0.0;
+        for _ in 0..20 {
+            let mut raw = noise.raw(&pose, 0.003);
+            for (l, r) in pairs {
+                raw.swap(l, r);
+            }
+            let e = f.update_joints(&raw, t);
+            t += DT;
+            for (l, r) in pairs {
+                for j in [l, r] {
+                    // a joint left out counts as wrong
+                    let off = e.joints[j].map_or(f64::INFINITY, |p| dist(p, pose.joints[j]));
+                    worst = worst.max(off);
+                }
+            }
+        }
+        (worst, f.counters().swapped)
+    };
+    let (worst, swapped) = run(FitConfig::default());
+    assert!(worst < 0.02, "{:.0} mm off", worst * 1e3);
+    assert_eq!(swapped[Joint::LeftFoot as usize], 20);
+    let (worst_off, _) = run(FitConfig {
+        swap_test: false,
+        ..FitConfig::default()
+    });
+    assert!(
+        worst_off > 0.1,
+        "without the test {:.0} mm",
+        worst_off * 1e3
+    );
 }
