@@ -57,7 +57,7 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
         "full skeleton in {:.1} %",
         all.full_share * 100.0
     );
-    // goal: mean per-joint rms ≤ 40 mm (reached on this set since the fourth pass: 35 mm)
+    // goal: mean per-joint rms ≤ 40 mm (reached on this set since the fourth pass: 31 mm now)
     assert!(
         all.mean_rms_m <= MEAN_RMS_M,
         "mean joint rms {:.1} mm",
@@ -100,9 +100,10 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
 /// full skeleton 98.9 %, mean joint rms 43 mm, worst p95 129 mm (left elbow), max hold jump
 /// 117 mm; camera worst 37 mm (seed 7100, over the 30 mm goal) and 0.44°; after the fourth
 /// pass (feet, knee rule, provisional elbows, unused board) the same except the mean joint rms,
-/// 35 mm. The bounds below are those levels with a small margin, or the goal where it is met.
-/// The mean per-joint rms: the goal, 40 mm (35 mm reached).
-const MEAN_RMS_M: f64 = 0.040;
+/// 35 mm; after the fifth pass (thigh and shank as shares of the leg) 31 mm, the rest the same.
+/// The bounds below are those levels with a small margin, or the goal where it is met.
+/// The mean per-joint rms: 35 mm (31 mm reached; the goal is 40 mm).
+const MEAN_RMS_M: f64 = 0.035;
 /// The worst joint's p95 reached (goal 100 mm).
 const WORST_P95_M: f64 = 0.140;
 /// The camera translation error reached (goal 30 mm: seed 7100 misses it, 37 mm).
