@@ -112,3 +112,54 @@ fn board_heading_from_the_front_face_or_the_back_and_ends() {
         assert!(heading_deg < 0.5, "seed {seed}: heading {heading_deg}° off");
     }
 }
+
+/// The board's front below the image's bottom row, one frame each, from the fourth pass's
+/// fresh seeds (docs/tracker.md, "Fifth pass"): the legs' gaps, whose per-bin back-most point
+/// is a foot or the image's bottom row, and flying pixels behind the back edge pulled the
+/// least-squares back-edge line, and each refinement turned the heading further (seed 7304
+/// frames 0 and 7: 35° and 37° off, the camera 1.8 m off; seed 7311 frame 2: 4.8°, its left
+/// end's line bent by the back corner's coarse rows). The edges are now the lines most bins
+/// agree on, and an end is fitted between its corners only.
+#[test]
+fn board_heading_with_its_front_below_the_image_and_the_legs_cutting_the_back_edge() {
+    use depth_tracker::heldout::{camera_pose, draw_condition, render_options, EvalSettings};
+    use depth_tracker::scene::up_from_gravity;
+    let k = Intrinsics::BURRUS_DEPTH;
+    for (seed, frame) in [(7304, 0), (7304, 7), (7311, 2)] {
+        // the tracked run's condition (six postures drawn), its quiet posture
+        let c = draw_condition(seed, 6);
+        let o = render_options(&c, &EvalSettings::default());
+        let raw = render_raw(&camera_pose(&c, &c.postures[0].1), &o, frame * 30);
+        let img = DepthImage::from_raw(&raw, &raw_to_mm_table());
+        let floor = fit_floor(
+            &img,
+            &k,
+            up_from_gravity(o.gravity_mps2),
+            &FloorSettings::default(),
+        )
+        .unwrap();
+        let b = fit_board(&img, &k, &floor, &BoardSettings::default()).expect("the board");
+        // the true board: its top centre and long axis in the camera frame
+        let r = &c.rotation;
+        let t = c.translation_m;
+        let centre: Vec<f64> = (0..3)
+            .map(|j| -(r[0][j] * t[0] + r[1][j] * t[1] + r[2][j] * t[2]))
+            .collect();
+        let centre_mm = 1e3
+            * (0..3)
+                .map(|i| (b.center_m[i] - centre[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+        let cos: f64 = (0..3).map(|i| b.x_axis[i] * r[0][i]).sum();
+        let heading_deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
+        eprintln!("seed {seed} frame {frame}: centre {centre_mm:.0} mm, heading {heading_deg:.2}°");
+        assert!(
+            heading_deg < 1.0,
+            "seed {seed} frame {frame}: heading {heading_deg}° off"
+        );
+        assert!(
+            centre_mm < 25.0,
+            "seed {seed} frame {frame}: centre {centre_mm} mm off"
+        );
+    }
+}

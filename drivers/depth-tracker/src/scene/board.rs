@@ -455,15 +455,14 @@ pub(super) fn fit_rectangle(
         if front.len() < 5 {
             break;
         }
-        let mut line = line_fit(&front)?;
-        // drop bins off the line (toes over the edge, the shadow's edge) and refit
-        let kept: Vec<(f64, f64)> = front
-            .iter()
-            .copied()
-            .filter(|(k, w)| (w - (line.0 + line.1 * k)).abs() < 0.02)
-            .collect();
-        if kept.len() >= 5 {
-            line = line_fit(&kept)?;
+        // the line most bins agree on: the bins in the legs' gaps (their extreme is a foot or
+        // the image's bottom row), toes over the edge and flying pixels behind it are off it,
+        // and a least-squares start would be pulled by them (seeds 7304, 7311: 26° and 8° off)
+        let Some((line, inliers)) = consensus_line_fit(&front, EDGE_TOLERANCE_M) else {
+            break;
+        };
+        if inliers < 5 || 3 * inliers < front.len() {
+            break;
         }
         theta += line.1.atan();
     }
@@ -537,19 +536,28 @@ pub(super) fn fit_rectangle(
         // the heading from the back edge and the two ends, each a robust line through the
         // per-bin extremes, weighted by the inverse variance of their slopes
         let back_bins = bin_extremes(&sw, s.edge_bin_m, false, 2);
-        let left_bins = bin_extremes(&ws, s.edge_bin_m, false, 2);
-        let right_bins = bin_extremes(&ws, s.edge_bin_m, true, 2);
+        // an end is a line only between the corners: bins beyond the back edge are flying
+        // pixels and feet seen past it, and the bins at the back corner are cut by the back
+        // edge's coarse rows (1.6 cm of the top per image row at 3 m: seed 7311's left end
+        // was 2–3 cm short there, its line 3–7° off)
+        let between_corners = |bins: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+            bins.into_iter()
+                .filter(|&(w, _)| w > w_back + 2.0 * s.edge_bin_m && w < w_front_top - s.edge_bin_m)
+                .collect()
+        };
+        let left_bins = between_corners(bin_extremes(&ws, s.edge_bin_m, false, 2));
+        let right_bins = between_corners(bin_extremes(&ws, s.edge_bin_m, true, 2));
         let mut acc = (0.0, 0.0);
         let floor_px = 0.005;
         if back_bins.len() >= 5 {
-            if let Some((_, b, se)) = robust_line_fit_se(&back_bins, floor_px) {
+            if let Some((_, b, se)) = edge_line_fit_se(&back_bins, floor_px) {
                 acc.0 += b.atan() / (se * se);
                 acc.1 += 1.0 / (se * se);
             }
         }
         for (bins, cut) in [(&left_bins, left_cut), (&right_bins, right_cut)] {
             if bins.len() >= 4 && !cut {
-                if let Some((_, b, se)) = robust_line_fit_se(bins, floor_px) {
+                if let Some((_, b, se)) = edge_line_fit_se(bins, floor_px) {
                     // an end edge s = α + β·w is perpendicular to the long axis
                     acc.0 += -b.atan() / (se * se);
                     acc.1 += 1.0 / (se * se);
@@ -604,6 +612,55 @@ pub(super) fn fit_rectangle(
     })
 }
 
+/// Per-bin edge points farther than this (m) from an edge line are not on it (the old
+/// least-squares-then-cut rule's 2 cm; a row of the image spans about 1.6 cm of the top at 3 m).
+pub(super) const EDGE_TOLERANCE_M: f64 = 0.02;
+
+/// The line `w = α + β·k` through the most points of `p` within `tol_m` (every pair of points
+/// at least a tenth of the span apart tried; ties to the smaller summed residual), refitted by
+/// least squares on those points; with their count. The per-bin extremes of an edge are few
+/// (one per 2 cm) and up to half of them may be off it, so no least-squares start.
+pub(super) fn consensus_line_fit(p: &[(f64, f64)], tol_m: f64) -> Option<((f64, f64), usize)> {
+    if p.len() < 2 {
+        return None;
+    }
+    let lo = p.iter().map(|q| q.0).fold(f64::INFINITY, f64::min);
+    let hi = p.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max);
+    let min_gap = 0.1 * (hi - lo);
+    // a long candidate (a refused one is up to a few metres) is sampled, not paired in full
+    let step = (p.len() / 64).max(1);
+    let mut best: Option<(usize, f64, (f64, f64))> = None;
+    for i in (0..p.len()).step_by(step) {
+        for j in (i + 1..p.len()).step_by(step) {
+            let (a, b) = (p[i], p[j]);
+            if (b.0 - a.0).abs() < min_gap.max(1e-9) {
+                continue;
+            }
+            let slope = (b.1 - a.1) / (b.0 - a.0);
+            let icpt = a.1 - slope * a.0;
+            let (mut n, mut sum) = (0usize, 0.0);
+            for q in p {
+                let r = (q.1 - (icpt + slope * q.0)).abs();
+                if r < tol_m {
+                    n += 1;
+                    sum += r;
+                }
+            }
+            if best.is_none_or(|(bn, bs, _)| n > bn || (n == bn && sum < bs)) {
+                best = Some((n, sum, (icpt, slope)));
+            }
+        }
+    }
+    let (_, _, (icpt, slope)) = best?;
+    let on: Vec<(f64, f64)> = p
+        .iter()
+        .copied()
+        .filter(|q| (q.1 - (icpt + slope * q.0)).abs() < tol_m)
+        .collect();
+    let line = line_fit(&on).unwrap_or((icpt, slope));
+    Some((line, on.len()))
+}
+
 /// Robust line `w = α + β·k` through `(k, w)`: least squares, then iteratively reweighted with
 /// Tukey's biweight (scale 4.685 × the larger of 1.4826 × the residuals' MAD and `min_sigma_m`),
 /// so the floor's noisy points in front of the face and the feet's points above it do not tilt
@@ -614,7 +671,23 @@ pub(super) fn robust_line_fit(p: &[(f64, f64)], min_sigma_m: f64) -> Option<(f64
 
 /// [`robust_line_fit`] with the slope's standard error (from the weighted residuals).
 pub(super) fn robust_line_fit_se(p: &[(f64, f64)], min_sigma_m: f64) -> Option<(f64, f64, f64)> {
-    let mut line = line_fit(p)?;
+    robust_line_fit_se_from(p, line_fit(p)?, min_sigma_m)
+}
+
+/// An edge's robust line through its per-bin extremes, started from the line most of them
+/// agree on ([`consensus_line_fit`]) rather than least squares.
+fn edge_line_fit_se(p: &[(f64, f64)], min_sigma_m: f64) -> Option<(f64, f64, f64)> {
+    let (start, _) = consensus_line_fit(p, EDGE_TOLERANCE_M)?;
+    robust_line_fit_se_from(p, start, min_sigma_m)
+}
+
+/// [`robust_line_fit_se`] from the line `start`.
+fn robust_line_fit_se_from(
+    p: &[(f64, f64)],
+    start: (f64, f64),
+    min_sigma_m: f64,
+) -> Option<(f64, f64, f64)> {
+    let mut line = start;
     let mut w = vec![1.0; p.len()];
     for _ in 0..6 {
         let mut r: Vec<f64> = p

@@ -440,3 +440,38 @@ fn junk_frames_do_not_panic() {
         let _ = fit_board(img, &K, &level, &BoardSettings::default());
     }
 }
+
+/// A back edge's per-bin extremes as the legs cut it: 2 cm bins along a line 3° off the
+/// current heading, a third of them far off it (the gaps' extremes near the image's bottom
+/// row, flying pixels behind the edge). The consensus line is the edge; least squares is not.
+#[test]
+fn an_edge_line_is_the_one_most_bins_agree_on() {
+    let slope = 3f64.to_radians().tan();
+    let bins: Vec<(f64, f64)> = (0..26)
+        .map(|i| {
+            let k = -0.25 + 0.02 * i as f64;
+            let on = -3.0 + slope * k + if i % 2 == 0 { 0.004 } else { -0.004 };
+            let w = match i {
+                7..=10 => -2.78, // a leg's gap: the bottom row's points
+                16..=18 => -2.82 + 0.005 * (i - 16) as f64,
+                2 => -3.4, // flying pixels behind the edge
+                _ => on,
+            };
+            (k, w)
+        })
+        .collect();
+    let ((_, b), inliers) = consensus_line_fit(&bins, EDGE_TOLERANCE_M).unwrap();
+    assert_eq!(inliers, 18);
+    assert!(
+        (b.atan().to_degrees() - 3.0).abs() < 0.2,
+        "{}",
+        b.atan().to_degrees()
+    );
+    let (_, ls) = line_fit(&bins).unwrap();
+    assert!(
+        (ls.atan().to_degrees() - 3.0).abs() > 5.0,
+        "least squares is not pulled"
+    );
+    // too few points: no line
+    assert!(consensus_line_fit(&bins[..1], EDGE_TOLERANCE_M).is_none());
+}
