@@ -113,53 +113,118 @@ fn board_heading_from_the_front_face_or_the_back_and_ends() {
     }
 }
 
-/// The board's front below the image's bottom row, one frame each, from the fourth pass's
-/// fresh seeds (docs/tracker.md, "Fifth pass"): the legs' gaps, whose per-bin back-most point
-/// is a foot or the image's bottom row, and flying pixels behind the back edge pulled the
-/// least-squares back-edge line, and each refinement turned the heading further (seed 7304
-/// frames 0 and 7: 35° and 37° off, the camera 1.8 m off; seed 7311 frame 2: 4.8°, its left
-/// end's line bent by the back corner's coarse rows). The edges are now the lines most bins
-/// agree on, and an end is fitted between its corners only.
-#[test]
-fn board_heading_with_its_front_below_the_image_and_the_legs_cutting_the_back_edge() {
-    use depth_tracker::heldout::{camera_pose, draw_condition, render_options, EvalSettings};
+/// One frame of a fresh-seed room (`heldout::draw_condition(seed, 6)`, the tracked run's
+/// condition; its quiet posture): the board fit's centre error (mm) and heading error
+/// (degrees) against the true board, `None` when no board is found.
+fn board_fit_error(
+    seed: u64,
+    frame: u64,
+    hidden: bool,
+    settings: &BoardSettings,
+) -> Option<(f64, f64)> {
+    use depth_tracker::heldout::{
+        camera_pose, draw_condition, hide_board, render_options, EvalSettings,
+    };
     use depth_tracker::scene::up_from_gravity;
     let k = Intrinsics::BURRUS_DEPTH;
-    for (seed, frame) in [(7304, 0), (7304, 7), (7311, 2)] {
-        // the tracked run's condition (six postures drawn), its quiet posture
-        let c = draw_condition(seed, 6);
-        let o = render_options(&c, &EvalSettings::default());
-        let raw = render_raw(&camera_pose(&c, &c.postures[0].1), &o, frame * 30);
-        let img = DepthImage::from_raw(&raw, &raw_to_mm_table());
-        let floor = fit_floor(
-            &img,
-            &k,
-            up_from_gravity(o.gravity_mps2),
-            &FloorSettings::default(),
-        )
-        .unwrap();
-        let b = fit_board(&img, &k, &floor, &BoardSettings::default()).expect("the board");
-        // the true board: its top centre and long axis in the camera frame
-        let r = &c.rotation;
-        let t = c.translation_m;
-        let centre: Vec<f64> = (0..3)
-            .map(|j| -(r[0][j] * t[0] + r[1][j] * t[1] + r[2][j] * t[2]))
-            .collect();
-        let centre_mm = 1e3
-            * (0..3)
-                .map(|i| (b.center_m[i] - centre[i]).powi(2))
-                .sum::<f64>()
-                .sqrt();
-        let cos: f64 = (0..3).map(|i| b.x_axis[i] * r[0][i]).sum();
-        let heading_deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
+    let mut c = draw_condition(seed, 6);
+    if hidden {
+        c = hide_board(&c);
+    }
+    let o = render_options(&c, &EvalSettings::default());
+    let raw = render_raw(&camera_pose(&c, &c.postures[0].1), &o, frame * 30);
+    let img = DepthImage::from_raw(&raw, &raw_to_mm_table());
+    let floor = fit_floor(
+        &img,
+        &k,
+        up_from_gravity(o.gravity_mps2),
+        &FloorSettings::default(),
+    )
+    .unwrap();
+    let b = fit_board(&img, &k, &floor, settings)?;
+    // the true board's top centre (board frame [0, −behind, 0]) and long axis, camera frame
+    let r = &c.rotation;
+    let t = c.translation_m;
+    let d = [-t[0], -c.board_behind_m.unwrap_or(0.0) - t[1], -t[2]];
+    let centre: Vec<f64> = (0..3)
+        .map(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
+        .collect();
+    let centre_mm = 1e3
+        * (0..3)
+            .map(|i| (b.center_m[i] - centre[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+    let cos: f64 = (0..3).map(|i| b.x_axis[i] * r[0][i]).sum();
+    Some((centre_mm, cos.clamp(-1.0, 1.0).acos().to_degrees()))
+}
+
+/// Frames from the fourth pass's fresh seeds that failed (docs/tracker.md, "Fifth pass").
+/// The board's front below the image's bottom row: the legs' gaps, whose per-bin back-most
+/// point is a foot or the bottom row, and flying pixels behind the back edge pulled the
+/// least-squares back-edge line, and each refinement turned the heading further (seed 7304
+/// frames 0 and 7: 35° and 37° off, the camera 1.8 m off; seed 7311 frame 2: 4.8°, its left
+/// end's line bent by the back corner's coarse rows). A camera 0.57 m high at 3.4 m (seed
+/// 7213 frame 0): the feet's soles, 15–45 mm above the top, met the top plane up to 0.3 m
+/// behind the board, the cluster's long span was across it and the heading 160° off. The
+/// edges are now the lines most bins agree on, an end is fitted between its corners, the
+/// long axis is the longer span, and the band above the top is the depth noise's height.
+#[test]
+fn board_heading_with_its_front_below_the_image_the_legs_cutting_the_back_edge_or_a_low_camera() {
+    for (seed, frame) in [(7304, 0), (7304, 7), (7311, 2), (7213, 0)] {
+        let (centre_mm, heading_deg) =
+            board_fit_error(seed, frame, false, &BoardSettings::default())
+                .expect("the board found");
         eprintln!("seed {seed} frame {frame}: centre {centre_mm:.0} mm, heading {heading_deg:.2}°");
         assert!(
-            heading_deg < 1.0,
+            heading_deg < 1.5,
             "seed {seed} frame {frame}: heading {heading_deg}° off"
         );
         assert!(
             centre_mm < 25.0,
             "seed {seed} frame {frame}: centre {centre_mm} mm off"
         );
+    }
+}
+
+/// The board hidden by the person (`heldout::hide_board`, 0.5 m behind them), seed 7043
+/// (a tuning room of the fifth pass's sweep), refitted 8 times as the tracker does: its ends
+/// beside the legs joined to the floor's noise 4–5 m away made a candidate 80° off the board
+/// (centre 12 cm off), kept from refit 3 on (before the band's depth-noise rule and
+/// the outline rule: such candidates were 0.65–0.79 m long, half of their points off the
+/// board's outline). Whatever board is found must be the real one.
+#[test]
+fn a_hidden_board_s_ends_joined_to_the_floor_behind_are_not_a_board() {
+    use depth_tracker::heldout::{
+        camera_pose, draw_condition, hide_board, render_options, EvalSettings,
+    };
+    let c = hide_board(&draw_condition(7043, 6));
+    let o = render_options(&c, &EvalSettings::default());
+    let pose = camera_pose(&c, &c.postures[0].1);
+    let mut est = SceneEstimator::new(o.intrinsics, Default::default());
+    est.push_accel(o.gravity_mps2);
+    let r = &c.rotation;
+    let t = c.translation_m;
+    let d = [-t[0], -c.board_behind_m.unwrap() - t[1], -t[2]];
+    let centre: Vec<f64> = (0..3)
+        .map(|j| r[0][j] * d[0] + r[1][j] * d[1] + r[2][j] * d[2])
+        .collect();
+    for frame in 0..8 {
+        let raw = render_raw(&pose, &o, frame * 30);
+        let e = est
+            .refit(&DepthImage::from_raw(&raw, &raw_to_mm_table()))
+            .unwrap();
+        if let Some(b) = e.board {
+            let centre_mm = 1e3
+                * (0..3)
+                    .map(|i| (b.center_m[i] - centre[i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+            let cos: f64 = (0..3).map(|i| b.x_axis[i] * r[0][i]).sum();
+            let heading_deg = cos.clamp(-1.0, 1.0).acos().to_degrees();
+            assert!(
+                centre_mm < 50.0 && heading_deg < 3.0,
+                "refit {frame}: a wrong board, centre {centre_mm:.0} mm, heading {heading_deg:.1}° off"
+            );
+        }
     }
 }

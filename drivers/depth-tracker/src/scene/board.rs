@@ -9,9 +9,10 @@ pub struct BoardSettings {
     pub top_height_m: f64,
     pub length_m: f64,
     pub width_m: f64,
-    /// Points from `band_below_m` below to `band_m + band_per_m2 · z²` above the top height
-    /// are top candidates (tight below: the front face's upper rows would pull the front edge
-    /// toward the camera).
+    /// Points from `band_below_m + band_per_m2 · z² · |n·r̂|` below to `band_m + band_per_m2 ·
+    /// z² · |n·r̂|` above the top height (r̂ the pixel's ray) are top candidates (tight below: the front face's upper
+    /// rows would pull the front edge toward the camera; tight above: the feet standing on
+    /// it; the top's own points lie within ±10 mm of it at 2.5–3.5 m).
     pub band_m: f64,
     pub band_below_m: f64,
     pub band_per_m2: f64,
@@ -40,6 +41,12 @@ pub struct BoardSettings {
     pub max_floor_inside: f64,
     pub floor_check_max_m: f64,
     pub floor_check_margin_m: f64,
+    /// A candidate is refused when fewer than `min_on_top` of its top points lie inside the
+    /// fitted board's outline grown by `on_top_margin_m` (boards seen on the fifth pass's
+    /// tuning rooms: 81–100 %; the board's ends beside the legs joined to the floor's noise
+    /// behind, hidden-board rooms 7034 and 7043: 46–55 %).
+    pub min_on_top: f64,
+    pub on_top_margin_m: f64,
     /// The heading from a robust line through the front face's points (else from the top's
     /// front edge alone).
     pub heading_from_face: bool,
@@ -51,7 +58,7 @@ impl Default for BoardSettings {
             top_height_m: BOARD_TOP_M,
             length_m: BOARD_LENGTH_M,
             width_m: BOARD_WIDTH_M,
-            band_m: 0.02,
+            band_m: 0.012,
             band_below_m: 0.008,
             band_per_m2: 0.002,
             face_min_m: 0.008,
@@ -67,6 +74,8 @@ impl Default for BoardSettings {
             max_floor_inside: 0.15,
             floor_check_max_m: 0.25,
             floor_check_margin_m: 0.04,
+            min_on_top: 0.7,
+            on_top_margin_m: 0.04,
             heading_from_face: true,
         }
     }
@@ -221,13 +230,19 @@ pub fn fit_board(
                 faces.push((dot(p, e1), dot(p, e2)));
                 continue;
             }
-            if above > settings.band_m + settings.band_per_m2 * z * z
-                || above < -(settings.band_below_m + settings.band_per_m2 * z * z)
+            let r = intrinsics.ray(u as f64, v as f64);
+            let nr = dot(n, r);
+            // the depth noise's height component only (it lies along the ray, so |n·r̂| of
+            // it): a foot's sole 15–45 mm above the top is not the top, and its ray meets the
+            // top plane up to 0.3 m behind the board at a grazing view (seed 7213: the
+            // cluster's long span was then across, the heading 160° off); below, the floor
+            // 4–5 m away came within the band (hidden board, seed 7043: a 2.6 m floor strip)
+            let grazing = (nr.abs() / norm(r)).min(1.0);
+            if above > settings.band_m + settings.band_per_m2 * z * z * grazing
+                || above < -(settings.band_below_m + settings.band_per_m2 * z * z * grazing)
             {
                 continue;
             }
-            let r = intrinsics.ray(u as f64, v as f64);
-            let nr = dot(n, r);
             if nr.abs() < 1e-9 {
                 continue;
             }
@@ -340,6 +355,7 @@ pub fn fit_board(
             e2,
             settings,
         ) {
+            let on_top = share_on_top(&fit, &pts, e1, e2, settings);
             let too_big = fit.visible_length_m > diag + 0.1 || fit.visible_width_m > diag;
             let too_small =
                 fit.visible_length_m < if fit.end_clipped { 0.4 } else { 0.8 } * settings.length_m;
@@ -348,16 +364,20 @@ pub fn fit_board(
                 let top = median(&mut heights).unwrap_or(settings.top_height_m);
                 let floor_share = floor_inside_share(&fit, &lows, e1, e2, settings);
                 let right_height = (top - settings.top_height_m).abs() <= settings.max_top_error_m;
-                if right_height && floor_share <= settings.max_floor_inside {
+                if right_height
+                    && floor_share <= settings.max_floor_inside
+                    && on_top >= settings.min_on_top
+                {
                     return Some(BoardFit {
                         top_height_m: top,
                         ..fit
                     });
                 }
                 tracing::debug!(
-                    "board candidate refused: top {:.0} mm, floor seen inside {:.0} %",
+                    "board candidate refused: top {:.0} mm, floor seen inside {:.0} %, {:.0} % of its top on the board",
                     top * 1e3,
-                    floor_share * 100.0
+                    floor_share * 100.0,
+                    on_top * 100.0
                 );
             }
         }
@@ -397,6 +417,30 @@ pub(super) fn floor_inside_share(
     low as f64 / inside as f64
 }
 
+/// The share of the candidate's top points inside the fitted board's outline (its known size
+/// plus `on_top_margin_m`): a board's top points are on it, a cluster that joins the board's
+/// visible ends to the floor's noise or a foot's sole is not.
+pub(super) fn share_on_top(
+    fit: &BoardFit,
+    pts: &[&Cand],
+    e1: V3,
+    e2: V3,
+    s: &BoardSettings,
+) -> f64 {
+    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
+    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    let half_l = s.length_m / 2.0 + s.on_top_margin_m;
+    let half_w = s.width_m / 2.0 + s.on_top_margin_m;
+    let inside = pts
+        .iter()
+        .filter(|c| {
+            let (dx, dy) = (c.q.0 - cx, c.q.1 - cy);
+            (dx * ax + dy * ay).abs() <= half_l && (-dx * ay + dy * ax).abs() <= half_w
+        })
+        .count();
+    inside as f64 / pts.len().max(1) as f64
+}
+
 /// A board-top candidate pixel.
 pub(super) struct Cand {
     /// Its ray's intersection with the top plane, in floor coordinates (e1, e2).
@@ -429,6 +473,19 @@ pub(super) fn fit_rectangle(
     }
     // principal axis angle in (e1, e2)
     let mut theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    // the long axis is the one with the longer span (5th to 95th percentile): the variance is
+    // not, when the legs cut the top into blocks and points behind the back edge widen it
+    // (seed 7213: the principal axis was the short one, the heading ended 160° off)
+    let span = |theta: f64| {
+        let (sn, cs) = theta.sin_cos();
+        let mut v: Vec<f64> = pts.iter().map(|c| c.q.0 * cs + c.q.1 * sn).collect();
+        let n = v.len();
+        v.sort_by(f64::total_cmp);
+        v[(n * 95 / 100).min(n - 1)] - v[n * 5 / 100]
+    };
+    if span(theta + std::f64::consts::FRAC_PI_2) > span(theta) {
+        theta += std::f64::consts::FRAC_PI_2;
+    }
     // long axis toward camera +x (e1)
     if theta.cos() < 0.0 {
         theta += std::f64::consts::PI;
@@ -590,7 +647,12 @@ pub(super) fn fit_rectangle(
             }
         }
     }
-    let theta = theta_final;
+    // the long axis toward camera +x (e1) again: the refinements turn it by up to ±90°
+    let theta = if theta_final.cos() < 0.0 {
+        theta_final + std::f64::consts::PI
+    } else {
+        theta_final
+    };
     let (sn, cs) = theta.sin_cos();
     let a = add(scale(e1, cs), scale(e2, sn));
     let n = floor.normal;
