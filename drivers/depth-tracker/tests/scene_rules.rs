@@ -189,9 +189,9 @@ fn board_heading_with_its_front_below_the_image_the_legs_cutting_the_back_edge_o
 /// The board hidden by the person (`heldout::hide_board`, 0.5 m behind them), seed 7043
 /// (a tuning room of the fifth pass's sweep), refitted 8 times as the tracker does: its ends
 /// beside the legs joined to the floor's noise 4–5 m away made a candidate 80° off the board
-/// (centre 12 cm off), kept from refit 3 on (before the band's depth-noise rule and
-/// the outline rule: such candidates were 0.65–0.79 m long, half of their points off the
-/// board's outline). Whatever board is found must be the real one.
+/// (centre 12 cm off), kept from refit 3 on. Such candidates have half of their points off
+/// the board's outline and are refused by that rule (`BoardSettings::min_on_top`; without
+/// it, refit 0 already has the wrong board). Whatever board is found must be the real one.
 #[test]
 fn a_hidden_board_s_ends_joined_to_the_floor_behind_are_not_a_board() {
     use depth_tracker::heldout::{

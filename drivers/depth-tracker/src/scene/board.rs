@@ -9,10 +9,10 @@ pub struct BoardSettings {
     pub top_height_m: f64,
     pub length_m: f64,
     pub width_m: f64,
-    /// Points from `band_below_m + band_per_m2 · z² · |n·r̂|` below to `band_m + band_per_m2 ·
-    /// z² · |n·r̂|` above the top height (r̂ the pixel's ray) are top candidates (tight below: the front face's upper
-    /// rows would pull the front edge toward the camera; tight above: the feet standing on
-    /// it; the top's own points lie within ±10 mm of it at 2.5–3.5 m).
+    /// Points from `band_below_m + band_per_m2 · z²` below to `band_m + band_per_m2 · z² ·
+    /// |n·r̂|` above the top height (r̂ the pixel's ray) are top candidates (tight below: the
+    /// front face's upper rows would pull the front edge toward the camera; above, the depth
+    /// noise's height component: the feet standing on the top are not the top).
     pub band_m: f64,
     pub band_below_m: f64,
     pub band_per_m2: f64,
@@ -58,7 +58,7 @@ impl Default for BoardSettings {
             top_height_m: BOARD_TOP_M,
             length_m: BOARD_LENGTH_M,
             width_m: BOARD_WIDTH_M,
-            band_m: 0.012,
+            band_m: 0.02,
             band_below_m: 0.008,
             band_per_m2: 0.002,
             face_min_m: 0.008,
@@ -232,14 +232,13 @@ pub fn fit_board(
             }
             let r = intrinsics.ray(u as f64, v as f64);
             let nr = dot(n, r);
-            // the depth noise's height component only (it lies along the ray, so |n·r̂| of
-            // it): a foot's sole 15–45 mm above the top is not the top, and its ray meets the
-            // top plane up to 0.3 m behind the board at a grazing view (seed 7213: the
-            // cluster's long span was then across, the heading 160° off); below, the floor
-            // 4–5 m away came within the band (hidden board, seed 7043: a 2.6 m floor strip)
+            // above the top, the depth noise's height component only (it lies along the ray,
+            // so |n·r̂| of it): a foot's sole 20–45 mm above the top is not the top, and its
+            // ray meets the top plane up to 0.3 m behind the board at a grazing view (seed
+            // 7213: the cluster's long span was then across, the heading 160° off)
             let grazing = (nr.abs() / norm(r)).min(1.0);
             if above > settings.band_m + settings.band_per_m2 * z * z * grazing
-                || above < -(settings.band_below_m + settings.band_per_m2 * z * z * grazing)
+                || above < -(settings.band_below_m + settings.band_per_m2 * z * z)
             {
                 continue;
             }
