@@ -173,11 +173,13 @@ pub(super) fn bin_extremes(
 /// Finds the board on `floor`. How the centre is placed (the feet hide the middle of the top
 /// and the legs' shadow its back edge, so a centroid is biased toward the camera):
 /// 1. top candidates: points whose height is within a band of the board top, clustered on the
-///    floor (grid cells linked across foot-sized gaps), the largest board-sized cluster kept;
+///    floor (grid cells linked across foot-sized gaps), the largest board-sized cluster kept
+///    whose points lie on the fitted board's outline;
 /// 2. each candidate pixel's ray is intersected with the top plane (floor + top height), which
 ///    removes the depth noise (it is mostly along the ray) and keeps only the pixel's size;
-/// 3. heading: PCA of those points on the floor, refined by a line through the top's front
-///    edge (per-bin front-most points), then taken from a robust line (Tukey, residual scale
+/// 3. heading: PCA of those points on the floor (the long axis: the longer 5–95 % span),
+///    refined by the line most of the top's per-bin front-most points agree on (the back-most
+///    when the front is below the image), then taken from a robust line (Tukey, residual scale
 ///    at least the depth step) through the front face's points, which are not contaminated by
 ///    toes over the edge and are many (the top's edge is a few rows of a grazing view); when
 ///    the front edge lies below the image's bottom row, from the back edge and the two ends
