@@ -9,9 +9,10 @@ pub struct BoardSettings {
     pub top_height_m: f64,
     pub length_m: f64,
     pub width_m: f64,
-    /// Points from `band_below_m` below to `band_m + band_per_m2 · z²` above the top height
-    /// are top candidates (tight below: the front face's upper rows would pull the front edge
-    /// toward the camera).
+    /// Points from `band_below_m + band_per_m2 · z²` below to `band_m + band_per_m2 · z² ·
+    /// |n·r̂|` above the top height (r̂ the pixel's ray) are top candidates (tight below: the
+    /// front face's upper rows would pull the front edge toward the camera; above, the depth
+    /// noise's height component: the feet standing on the top are not the top).
     pub band_m: f64,
     pub band_below_m: f64,
     pub band_per_m2: f64,
@@ -40,6 +41,12 @@ pub struct BoardSettings {
     pub max_floor_inside: f64,
     pub floor_check_max_m: f64,
     pub floor_check_margin_m: f64,
+    /// A candidate is refused when fewer than `min_on_top` of its top points lie inside the
+    /// fitted board's outline grown by `on_top_margin_m` (boards seen on the fifth pass's
+    /// tuning rooms: 81–100 %; the board's ends beside the legs joined to the floor's noise
+    /// behind, hidden-board rooms 7034 and 7043: 46–55 %).
+    pub min_on_top: f64,
+    pub on_top_margin_m: f64,
     /// The heading from a robust line through the front face's points (else from the top's
     /// front edge alone).
     pub heading_from_face: bool,
@@ -67,6 +74,8 @@ impl Default for BoardSettings {
             max_floor_inside: 0.15,
             floor_check_max_m: 0.25,
             floor_check_margin_m: 0.04,
+            min_on_top: 0.7,
+            on_top_margin_m: 0.04,
             heading_from_face: true,
         }
     }
@@ -164,11 +173,13 @@ pub(super) fn bin_extremes(
 /// Finds the board on `floor`. How the centre is placed (the feet hide the middle of the top
 /// and the legs' shadow its back edge, so a centroid is biased toward the camera):
 /// 1. top candidates: points whose height is within a band of the board top, clustered on the
-///    floor (grid cells linked across foot-sized gaps), the largest board-sized cluster kept;
+///    floor (grid cells linked across foot-sized gaps), the largest board-sized cluster kept
+///    whose points lie on the fitted board's outline;
 /// 2. each candidate pixel's ray is intersected with the top plane (floor + top height), which
 ///    removes the depth noise (it is mostly along the ray) and keeps only the pixel's size;
-/// 3. heading: PCA of those points on the floor, refined by a line through the top's front
-///    edge (per-bin front-most points), then taken from a robust line (Tukey, residual scale
+/// 3. heading: PCA of those points on the floor (the long axis: the longer 5–95 % span),
+///    refined by the line most of the top's per-bin front-most points agree on (the back-most
+///    when the front is below the image), then taken from a robust line (Tukey, residual scale
 ///    at least the depth step) through the front face's points, which are not contaminated by
 ///    toes over the edge and are many (the top's edge is a few rows of a grazing view); when
 ///    the front edge lies below the image's bottom row, from the back edge and the two ends
@@ -221,13 +232,18 @@ pub fn fit_board(
                 faces.push((dot(p, e1), dot(p, e2)));
                 continue;
             }
-            if above > settings.band_m + settings.band_per_m2 * z * z
+            let r = intrinsics.ray(u as f64, v as f64);
+            let nr = dot(n, r);
+            // above the top, the depth noise's height component only (it lies along the ray,
+            // so |n·r̂| of it): a foot's sole 20–45 mm above the top is not the top, and its
+            // ray meets the top plane up to 0.3 m behind the board at a grazing view (seed
+            // 7213: the cluster's long span was then across, the heading 160° off)
+            let grazing = (nr.abs() / norm(r)).min(1.0);
+            if above > settings.band_m + settings.band_per_m2 * z * z * grazing
                 || above < -(settings.band_below_m + settings.band_per_m2 * z * z)
             {
                 continue;
             }
-            let r = intrinsics.ray(u as f64, v as f64);
-            let nr = dot(n, r);
             if nr.abs() < 1e-9 {
                 continue;
             }
@@ -340,6 +356,7 @@ pub fn fit_board(
             e2,
             settings,
         ) {
+            let on_top = share_on_top(&fit, &pts, e1, e2, settings);
             let too_big = fit.visible_length_m > diag + 0.1 || fit.visible_width_m > diag;
             let too_small =
                 fit.visible_length_m < if fit.end_clipped { 0.4 } else { 0.8 } * settings.length_m;
@@ -348,16 +365,20 @@ pub fn fit_board(
                 let top = median(&mut heights).unwrap_or(settings.top_height_m);
                 let floor_share = floor_inside_share(&fit, &lows, e1, e2, settings);
                 let right_height = (top - settings.top_height_m).abs() <= settings.max_top_error_m;
-                if right_height && floor_share <= settings.max_floor_inside {
+                if right_height
+                    && floor_share <= settings.max_floor_inside
+                    && on_top >= settings.min_on_top
+                {
                     return Some(BoardFit {
                         top_height_m: top,
                         ..fit
                     });
                 }
                 tracing::debug!(
-                    "board candidate refused: top {:.0} mm, floor seen inside {:.0} %",
+                    "board candidate refused: top {:.0} mm, floor seen inside {:.0} %, {:.0} % of its top on the board",
                     top * 1e3,
-                    floor_share * 100.0
+                    floor_share * 100.0,
+                    on_top * 100.0
                 );
             }
         }
@@ -397,6 +418,30 @@ pub(super) fn floor_inside_share(
     low as f64 / inside as f64
 }
 
+/// The share of the candidate's top points inside the fitted board's outline (its known size
+/// plus `on_top_margin_m`): a board's top points are on it, a cluster that joins the board's
+/// visible ends to the floor's noise or a foot's sole is not.
+pub(super) fn share_on_top(
+    fit: &BoardFit,
+    pts: &[&Cand],
+    e1: V3,
+    e2: V3,
+    s: &BoardSettings,
+) -> f64 {
+    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
+    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    let half_l = s.length_m / 2.0 + s.on_top_margin_m;
+    let half_w = s.width_m / 2.0 + s.on_top_margin_m;
+    let inside = pts
+        .iter()
+        .filter(|c| {
+            let (dx, dy) = (c.q.0 - cx, c.q.1 - cy);
+            (dx * ax + dy * ay).abs() <= half_l && (-dx * ay + dy * ax).abs() <= half_w
+        })
+        .count();
+    inside as f64 / pts.len().max(1) as f64
+}
+
 /// A board-top candidate pixel.
 pub(super) struct Cand {
     /// Its ray's intersection with the top plane, in floor coordinates (e1, e2).
@@ -429,6 +474,19 @@ pub(super) fn fit_rectangle(
     }
     // principal axis angle in (e1, e2)
     let mut theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    // the long axis is the one with the longer span (5th to 95th percentile): the variance is
+    // not, when the legs cut the top into blocks and points behind the back edge widen it
+    // (seed 7213: the principal axis was the short one, the heading ended 160° off)
+    let span = |theta: f64| {
+        let (sn, cs) = theta.sin_cos();
+        let mut v: Vec<f64> = pts.iter().map(|c| c.q.0 * cs + c.q.1 * sn).collect();
+        let n = v.len();
+        v.sort_by(f64::total_cmp);
+        v[(n * 95 / 100).min(n - 1)] - v[n * 5 / 100]
+    };
+    if span(theta + std::f64::consts::FRAC_PI_2) > span(theta) {
+        theta += std::f64::consts::FRAC_PI_2;
+    }
     // long axis toward camera +x (e1)
     if theta.cos() < 0.0 {
         theta += std::f64::consts::PI;
@@ -455,15 +513,14 @@ pub(super) fn fit_rectangle(
         if front.len() < 5 {
             break;
         }
-        let mut line = line_fit(&front)?;
-        // drop bins off the line (toes over the edge, the shadow's edge) and refit
-        let kept: Vec<(f64, f64)> = front
-            .iter()
-            .copied()
-            .filter(|(k, w)| (w - (line.0 + line.1 * k)).abs() < 0.02)
-            .collect();
-        if kept.len() >= 5 {
-            line = line_fit(&kept)?;
+        // the line most bins agree on: the bins in the legs' gaps (their extreme is a foot or
+        // the image's bottom row), toes over the edge and flying pixels behind it are off it,
+        // and a least-squares start would be pulled by them (seeds 7304, 7311: 26° and 8° off)
+        let Some((line, inliers)) = consensus_line_fit(&front, EDGE_TOLERANCE_M) else {
+            break;
+        };
+        if inliers < 5 || 3 * inliers < front.len() {
+            break;
         }
         theta += line.1.atan();
     }
@@ -537,19 +594,28 @@ pub(super) fn fit_rectangle(
         // the heading from the back edge and the two ends, each a robust line through the
         // per-bin extremes, weighted by the inverse variance of their slopes
         let back_bins = bin_extremes(&sw, s.edge_bin_m, false, 2);
-        let left_bins = bin_extremes(&ws, s.edge_bin_m, false, 2);
-        let right_bins = bin_extremes(&ws, s.edge_bin_m, true, 2);
+        // an end is a line only between the corners: bins beyond the back edge are flying
+        // pixels and feet seen past it, and the bins at the back corner are cut by the back
+        // edge's coarse rows (1.6 cm of the top per image row at 3 m: seed 7311's left end
+        // was 2–3 cm short there, its line 3–7° off)
+        let between_corners = |bins: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+            bins.into_iter()
+                .filter(|&(w, _)| w > w_back + 2.0 * s.edge_bin_m && w < w_front_top - s.edge_bin_m)
+                .collect()
+        };
+        let left_bins = between_corners(bin_extremes(&ws, s.edge_bin_m, false, 2));
+        let right_bins = between_corners(bin_extremes(&ws, s.edge_bin_m, true, 2));
         let mut acc = (0.0, 0.0);
         let floor_px = 0.005;
         if back_bins.len() >= 5 {
-            if let Some((_, b, se)) = robust_line_fit_se(&back_bins, floor_px) {
+            if let Some((_, b, se)) = edge_line_fit_se(&back_bins, floor_px) {
                 acc.0 += b.atan() / (se * se);
                 acc.1 += 1.0 / (se * se);
             }
         }
         for (bins, cut) in [(&left_bins, left_cut), (&right_bins, right_cut)] {
             if bins.len() >= 4 && !cut {
-                if let Some((_, b, se)) = robust_line_fit_se(bins, floor_px) {
+                if let Some((_, b, se)) = edge_line_fit_se(bins, floor_px) {
                     // an end edge s = α + β·w is perpendicular to the long axis
                     acc.0 += -b.atan() / (se * se);
                     acc.1 += 1.0 / (se * se);
@@ -582,7 +648,12 @@ pub(super) fn fit_rectangle(
             }
         }
     }
-    let theta = theta_final;
+    // the long axis toward camera +x (e1) again: the refinements turn it by up to ±90°
+    let theta = if theta_final.cos() < 0.0 {
+        theta_final + std::f64::consts::PI
+    } else {
+        theta_final
+    };
     let (sn, cs) = theta.sin_cos();
     let a = add(scale(e1, cs), scale(e2, sn));
     let n = floor.normal;
@@ -604,6 +675,55 @@ pub(super) fn fit_rectangle(
     })
 }
 
+/// Per-bin edge points farther than this (m) from an edge line are not on it (the old
+/// least-squares-then-cut rule's 2 cm; a row of the image spans about 1.6 cm of the top at 3 m).
+pub(super) const EDGE_TOLERANCE_M: f64 = 0.02;
+
+/// The line `w = α + β·k` through the most points of `p` within `tol_m` (every pair of points
+/// at least a tenth of the span apart tried; ties to the smaller summed residual), refitted by
+/// least squares on those points; with their count. The per-bin extremes of an edge are few
+/// (one per 2 cm) and up to half of them may be off it, so no least-squares start.
+pub(super) fn consensus_line_fit(p: &[(f64, f64)], tol_m: f64) -> Option<((f64, f64), usize)> {
+    if p.len() < 2 {
+        return None;
+    }
+    let lo = p.iter().map(|q| q.0).fold(f64::INFINITY, f64::min);
+    let hi = p.iter().map(|q| q.0).fold(f64::NEG_INFINITY, f64::max);
+    let min_gap = 0.1 * (hi - lo);
+    // a long candidate (a refused one is up to a few metres) is sampled, not paired in full
+    let step = (p.len() / 64).max(1);
+    let mut best: Option<(usize, f64, (f64, f64))> = None;
+    for i in (0..p.len()).step_by(step) {
+        for j in (i + 1..p.len()).step_by(step) {
+            let (a, b) = (p[i], p[j]);
+            if (b.0 - a.0).abs() < min_gap.max(1e-9) {
+                continue;
+            }
+            let slope = (b.1 - a.1) / (b.0 - a.0);
+            let icpt = a.1 - slope * a.0;
+            let (mut n, mut sum) = (0usize, 0.0);
+            for q in p {
+                let r = (q.1 - (icpt + slope * q.0)).abs();
+                if r < tol_m {
+                    n += 1;
+                    sum += r;
+                }
+            }
+            if best.is_none_or(|(bn, bs, _)| n > bn || (n == bn && sum < bs)) {
+                best = Some((n, sum, (icpt, slope)));
+            }
+        }
+    }
+    let (_, _, (icpt, slope)) = best?;
+    let on: Vec<(f64, f64)> = p
+        .iter()
+        .copied()
+        .filter(|q| (q.1 - (icpt + slope * q.0)).abs() < tol_m)
+        .collect();
+    let line = line_fit(&on).unwrap_or((icpt, slope));
+    Some((line, on.len()))
+}
+
 /// Robust line `w = α + β·k` through `(k, w)`: least squares, then iteratively reweighted with
 /// Tukey's biweight (scale 4.685 × the larger of 1.4826 × the residuals' MAD and `min_sigma_m`),
 /// so the floor's noisy points in front of the face and the feet's points above it do not tilt
@@ -614,7 +734,23 @@ pub(super) fn robust_line_fit(p: &[(f64, f64)], min_sigma_m: f64) -> Option<(f64
 
 /// [`robust_line_fit`] with the slope's standard error (from the weighted residuals).
 pub(super) fn robust_line_fit_se(p: &[(f64, f64)], min_sigma_m: f64) -> Option<(f64, f64, f64)> {
-    let mut line = line_fit(p)?;
+    robust_line_fit_se_from(p, line_fit(p)?, min_sigma_m)
+}
+
+/// An edge's robust line through its per-bin extremes, started from the line most of them
+/// agree on ([`consensus_line_fit`]) rather than least squares.
+fn edge_line_fit_se(p: &[(f64, f64)], min_sigma_m: f64) -> Option<(f64, f64, f64)> {
+    let (start, _) = consensus_line_fit(p, EDGE_TOLERANCE_M)?;
+    robust_line_fit_se_from(p, start, min_sigma_m)
+}
+
+/// [`robust_line_fit_se`] from the line `start`.
+fn robust_line_fit_se_from(
+    p: &[(f64, f64)],
+    start: (f64, f64),
+    min_sigma_m: f64,
+) -> Option<(f64, f64, f64)> {
+    let mut line = start;
     let mut w = vec![1.0; p.len()];
     for _ in 0..6 {
         let mut r: Vec<f64> = p
