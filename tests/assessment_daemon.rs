@@ -74,34 +74,20 @@ fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
     let mut pending: std::collections::VecDeque<Value> = before.into();
     let mut seen = Vec::new();
     loop {
-        let m = match pending.pop_front() {
-            Some(m) => m,
-            None => client.recv().expect("the daemon closed the connection"),
-        };
-        if m["type"] != "assessment" {
-            continue;
-        }
+        let m = next_assessment_message(client, &mut pending);
         seen.push(m.clone());
         match m["event"].as_str().unwrap() {
             "finished" => {
                 let result = m["result"].clone();
                 // then the store's row, from the store's thread once written
-                loop {
-                    let m = match pending.pop_front() {
-                        Some(m) => m,
-                        None => client.recv().expect("the daemon closed the connection"),
-                    };
-                    if m["type"] != "assessment" {
-                        continue;
-                    }
-                    assert_eq!(m["event"], "stored", "after finished: {m}");
-                    assert_eq!(m["kind"], kind, "{m}");
-                    assert!(m.get("result").is_none(), "{m}");
-                    let id = m["id"].as_i64().unwrap_or_else(|| panic!("no id: {m}"));
-                    STORED_IDS.lock().unwrap().push(id);
-                    seen.push(m);
-                    return (result, seen);
-                }
+                let m = next_assessment_message(client, &mut pending);
+                assert_eq!(m["event"], "stored", "after finished: {m}");
+                assert_eq!(m["kind"], kind, "{m}");
+                assert!(m.get("result").is_none(), "{m}");
+                let id = m["id"].as_i64().unwrap_or_else(|| panic!("no id: {m}"));
+                STORED_IDS.lock().unwrap().push(id);
+                seen.push(m);
+                return (result, seen);
             }
             "cancelled" => panic!("{kind} cancelled: {m}"),
             "prompt" if m["audience"] == "therapist" => {
@@ -114,6 +100,22 @@ fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
                 pending.extend(more);
             }
             _ => {}
+        }
+    }
+}
+
+/// The next `assessment` message: from those that came with a reply first, then the socket.
+fn next_assessment_message(
+    client: &mut Client,
+    pending: &mut std::collections::VecDeque<Value>,
+) -> Value {
+    loop {
+        let m = match pending.pop_front() {
+            Some(m) => m,
+            None => client.recv().expect("the daemon closed the connection"),
+        };
+        if m["type"] == "assessment" {
+            return m;
         }
     }
 }

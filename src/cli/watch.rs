@@ -379,7 +379,7 @@ fn human(m: &ServerMessage) -> Option<String> {
         } => format!(
             "posture t={t:.3} s  #{index} accepted: {}  CoP x={:+.1} y={:+.1} mm, \
              load {mean_load_kg:.1} kg",
-            posture_progress(*accepted, *target, *min_postures, None),
+            posture_progress(*accepted, *target, *min_postures, None, false),
             mean_cop_mm[0],
             mean_cop_mm[1]
         ),
@@ -391,10 +391,17 @@ fn human(m: &ServerMessage) -> Option<String> {
             condition_number,
             suggestion,
             predicted_rmse_mm,
+            complete,
             ..
         } => format!(
             "quality t={t:.3} s  {}, cond {}{}",
-            posture_progress(*accepted, *target, *min_postures, *predicted_rmse_mm),
+            posture_progress(
+                *accepted,
+                *target,
+                *min_postures,
+                *predicted_rmse_mm,
+                *complete,
+            ),
             condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
             suggestion
                 .as_ref()
@@ -485,11 +492,18 @@ impl Status {
                 condition_number,
                 suggestion,
                 predicted_rmse_mm,
+                complete,
                 ..
             } => {
                 self.progress = Some(format!(
                     "{}, cond {}{}",
-                    posture_progress(*accepted, *target, *min_postures, *predicted_rmse_mm),
+                    posture_progress(
+                        *accepted,
+                        *target,
+                        *min_postures,
+                        *predicted_rmse_mm,
+                        *complete,
+                    ),
                     condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
                     suggestion
                         .as_ref()
@@ -734,16 +748,20 @@ fn posture_progress(
     target: usize,
     min_postures: Option<usize>,
     predicted_rmse_mm: Option<f64>,
+    complete: bool,
 ) -> String {
+    let noun = if accepted == 1 { "posture" } else { "postures" };
     match min_postures {
-        None => format!("{accepted}/{target} postures"),
+        None => format!("{accepted}/{target} {noun}"),
         Some(min) => {
             let predicted =
                 predicted_rmse_mm.map_or(String::new(), |p| format!(", predicted {p:.1} mm"));
-            if accepted < min {
-                format!("{accepted} postures (at least {min}{predicted})")
+            if complete {
+                format!("{accepted} {noun} (the fit is good{predicted})")
+            } else if accepted < min {
+                format!("{accepted} {noun} (at least {min}{predicted})")
             } else {
-                format!("{accepted} postures (until the fit is good{predicted})")
+                format!("{accepted} {noun} (more until the fit is good{predicted})")
             }
         }
     }
@@ -755,14 +773,18 @@ mod tests {
 
     #[test]
     fn progress_names_the_floor_with_the_stop_rule_and_the_target_without() {
-        assert_eq!(posture_progress(3, 40, None, None), "3/40 postures");
+        assert_eq!(posture_progress(3, 40, None, None, false), "3/40 postures");
         assert_eq!(
-            posture_progress(3, 40, Some(12), None),
-            "3 postures (at least 12)"
+            posture_progress(1, 40, Some(12), None, false),
+            "1 posture (at least 12)"
         );
         assert_eq!(
-            posture_progress(14, 40, Some(12), Some(16.04)),
-            "14 postures (until the fit is good, predicted 16.0 mm)"
+            posture_progress(14, 40, Some(12), Some(16.04), false),
+            "14 postures (more until the fit is good, predicted 16.0 mm)"
+        );
+        assert_eq!(
+            posture_progress(12, 40, Some(12), Some(6.6), true),
+            "12 postures (the fit is good, predicted 6.6 mm)"
         );
     }
 }

@@ -395,16 +395,12 @@ pub(super) fn floor_inside_share(
     e2: V3,
     s: &BoardSettings,
 ) -> f64 {
-    // the board's axes and centre in floor coordinates
-    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
-    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    let to_board = board_frame(fit, e1, e2);
     let half_l = s.length_m / 2.0 - s.floor_check_margin_m;
     let half_w = s.width_m / 2.0 - s.floor_check_margin_m;
     let (mut inside, mut low) = (0usize, 0usize);
     for &(x, y, h) in lows {
-        let (dx, dy) = (x - cx, y - cy);
-        let along = dx * ax + dy * ay;
-        let across = -dx * ay + dy * ax;
+        let (along, across) = to_board(x, y);
         if along.abs() < half_l && across.abs() < half_w {
             inside += 1;
             if h < 0.5 * s.top_height_m {
@@ -428,18 +424,28 @@ pub(super) fn share_on_top(
     e2: V3,
     s: &BoardSettings,
 ) -> f64 {
-    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
-    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    let to_board = board_frame(fit, e1, e2);
     let half_l = s.length_m / 2.0 + s.on_top_margin_m;
     let half_w = s.width_m / 2.0 + s.on_top_margin_m;
     let inside = pts
         .iter()
         .filter(|c| {
-            let (dx, dy) = (c.q.0 - cx, c.q.1 - cy);
-            (dx * ax + dy * ay).abs() <= half_l && (-dx * ay + dy * ax).abs() <= half_w
+            let (along, across) = to_board(c.q.0, c.q.1);
+            along.abs() <= half_l && across.abs() <= half_w
         })
         .count();
     inside as f64 / pts.len().max(1) as f64
+}
+
+/// A point in floor coordinates (e1, e2) to the fitted board's (along its long axis, across
+/// it), m, from its centre.
+fn board_frame(fit: &BoardFit, e1: V3, e2: V3) -> impl Fn(f64, f64) -> (f64, f64) {
+    let (ax, ay) = (dot(fit.x_axis, e1), dot(fit.x_axis, e2));
+    let (cx, cy) = (dot(fit.center_m, e1), dot(fit.center_m, e2));
+    move |x, y| {
+        let (dx, dy) = (x - cx, y - cy);
+        (dx * ax + dy * ay, -dx * ay + dy * ax)
+    }
 }
 
 /// A board-top candidate pixel.
