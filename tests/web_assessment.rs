@@ -245,7 +245,12 @@ fn an_assessment_runs_from_the_page_in_a_real_browser() {
     let stored = stored["assessments"].as_array().unwrap().clone();
     assert_eq!(stored.len(), 1, "{stored:?}");
     assert_eq!(stored[0]["id"], json!(id));
-    assert_eq!(stored[0]["t_from_s"], result["t_from_s"]);
+    // as numbers: the page's JSON gives 5 where the store's gives 5.0
+    assert_eq!(
+        stored[0]["t_from_s"].as_f64(),
+        result["t_from_s"].as_f64(),
+        "{stored:?} against {result}"
+    );
     browser.screenshot(&screenshot_dir().join("assessment-result.png"));
     browser.click("#assess-report-link");
     browser.wait_until(
