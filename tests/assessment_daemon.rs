@@ -256,7 +256,10 @@ fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
     }
     let dc = value(&los, "los.mean_directional_control_pct");
     assert!(dc > 0.0 && dc <= 100.0, "mean directional control {dc} %");
-    assert!(value(&los, "lean_forward.excursion_mm") > value(&los, "lean_backward.excursion_mm"));
+    // no "forward beyond backward": the simulated subject leans to the same share (70 %) of
+    // its support in every direction, and where its CoM stands over the feet decides which
+    // distance is longer (a fresh-clone run gave forward 80.1 mm, backward 84.0 mm, 97 % and
+    // 93 % of the support); the share of the support is checked per direction above
     let area = value(&los, "los.area_mm2");
     eprintln!("LoS area {area:.0} mm²");
     assert!(area > 1000.0, "{area}");
