@@ -26,8 +26,6 @@
 //! loaded) by more than `load_trend_max_kg` over the window. Such a window counts like sway:
 //! not part of a posture, bridged for at most one window.
 
-use std::collections::VecDeque;
-
 use nalgebra::Vector3;
 
 use crate::analysis::Tick;
@@ -207,18 +205,45 @@ enum WindowState {
 
 /// What the detector keeps of a tick: nothing of an incomplete one (no CoP, load or pose), of a
 /// complete one its time, CoP, load and pose (a third of a [`Tick`], which also holds the joints).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy)]
 struct Complete {
     t: f64,
     cop_mm: [f64; 2],
     load_kg: f64,
     pose: BodyPose,
+    /// The pose's 10 segment directions ([`directions`]), computed once per tick, not once per
+    /// window it is in.
+    dirs: [Vector3<f64>; 10],
     /// The generic adult's CoM, m (computed once per tick, not once per window), only when the
     /// CoM-acceleration test is on.
     com_m: Option<Vector3<f64>>,
 }
 
 impl Complete {
+    /// What fills the detector's ring before ticks do (never part of a window).
+    const PLACEHOLDER: Complete = Complete {
+        t: f64::NAN,
+        cop_mm: [f64::NAN; 2],
+        load_kg: f64::NAN,
+        pose: BodyPose {
+            hip_centre_m: Vector3::new(f64::NAN, f64::NAN, f64::NAN),
+            torso_frame: nalgebra::Matrix3::new(
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+                f64::NAN,
+            ),
+            limb_directions: [Vector3::new(f64::NAN, f64::NAN, f64::NAN); 8],
+        },
+        dirs: [Vector3::new(f64::NAN, f64::NAN, f64::NAN); 10],
+        com_m: None,
+    };
+
     fn of(tick: &Tick, settings: &PostureSettings) -> Option<Complete> {
         match (tick.cop_mm, tick.load_kg, &tick.pose) {
             (Some(cop_mm), Some(load_kg), Some(pose)) => Some(Complete {
@@ -226,6 +251,7 @@ impl Complete {
                 cop_mm,
                 load_kg,
                 pose: *pose,
+                dirs: directions(pose),
                 com_m: (settings.com_offset_max_mm > 0.0).then(|| generic_com_m(pose)),
             }),
             _ => None,
@@ -237,81 +263,148 @@ impl Complete {
 /// allocates nothing.
 #[derive(Debug, Default)]
 struct WindowScratch {
-    cops: Vec<[f64; 2]>,
-    dirs: Vec<[Vector3<f64>; 10]>,
     angles: Vec<f64>,
     coms: Vec<Vector3<f64>>,
     loads: Vec<f64>,
 }
 
-/// What a window shows. `still_cos` is [`certainly_still_cos`] of the settings' angle limit
-/// (or `+∞`, to take every angle's `acos`: the same state).
-fn window_state<'a>(
-    window: impl Iterator<Item = &'a Option<Complete>>,
-    settings: &PostureSettings,
+/// The angle limit and what decides most comparisons with it without an `acos`.
+#[derive(Debug, Clone, Copy)]
+struct AngleLimits {
+    /// The settings' `angle_std_max_deg`.
+    limit_deg: f64,
+    /// [`certainly_still_cos`] of the limit (`+∞`: every angle's `acos` is taken).
     still_cos: f64,
+    /// A cosine between two directions above which their angle is certainly below the limit,
+    /// and one below which it is certainly at least the limit (`+∞` and `−∞`: the `acos`
+    /// decides every comparison).
+    below_cos: f64,
+    at_least_cos: f64,
+}
+
+impl AngleLimits {
+    /// With the shortcuts: the same decisions as [`AngleLimits::exact`].
+    fn new(limit_deg: f64) -> AngleLimits {
+        // A millionth of the limit either side: far above the rounding of the cosine, of
+        // `acos` and of the degrees (~1e-16 relative), and still a band of cosines ~1e-8 wide
+        // at 5°, so nearly every comparison is decided without an `acos`. Outside these limits
+        // that band would be near the cosine's own rounding.
+        let (below_cos, at_least_cos) = if (0.01..=170.0).contains(&limit_deg) {
+            (
+                (limit_deg * (1.0 - 1e-6)).to_radians().cos(),
+                (limit_deg * (1.0 + 1e-6)).to_radians().cos(),
+            )
+        } else {
+            (f64::INFINITY, f64::NEG_INFINITY)
+        };
+        AngleLimits {
+            limit_deg,
+            still_cos: certainly_still_cos(limit_deg),
+            below_cos,
+            at_least_cos,
+        }
+    }
+
+    /// Every comparison by the `acos` of each angle: the definition, for the tests.
+    #[cfg(test)]
+    fn exact(limit_deg: f64) -> AngleLimits {
+        AngleLimits {
+            limit_deg,
+            still_cos: f64::INFINITY,
+            below_cos: f64::INFINITY,
+            at_least_cos: f64::NEG_INFINITY,
+        }
+    }
+
+    /// `angle_deg(a, b) >= limit_deg`, with the `acos` only where the cosine is within a
+    /// millionth of the limit.
+    fn at_least(&self, a: &Vector3<f64>, b: &Vector3<f64>) -> bool {
+        let n = a.norm() * b.norm();
+        if n < 1e-12 {
+            return 0.0 >= self.limit_deg;
+        }
+        let c = (a.dot(b) / n).clamp(-1.0, 1.0);
+        if c > self.below_cos {
+            false
+        } else if c < self.at_least_cos {
+            true
+        } else {
+            c.acos().to_degrees() >= self.limit_deg
+        }
+    }
+}
+
+/// What a complete window shows, given the sums of each segment's direction over its first and
+/// last `window.len() / 2` ticks (a fold from zero in tick order, as `Iterator::sum` does: the
+/// detector computes each once, for the two windows it is a half of). With
+/// [`AngleLimits::new`] or [`AngleLimits::exact`], the same state.
+fn window_state(
+    window: &[Complete],
+    first_half: &[Vector3<f64>; 10],
+    second_half: &[Vector3<f64>; 10],
+    settings: &PostureSettings,
+    limits: &AngleLimits,
     rate_hz: f64,
     scratch: &mut WindowScratch,
 ) -> WindowState {
-    let WindowScratch {
-        cops,
-        dirs,
-        angles,
-        coms,
-        loads,
-    } = scratch;
-    cops.clear();
-    dirs.clear();
-    coms.clear();
-    loads.clear();
-    for tick in window {
-        let Some(c) = tick else {
-            return WindowState::Incomplete;
-        };
-        cops.push(c.cop_mm);
-        dirs.push(directions(&c.pose));
-        coms.extend(c.com_m);
-        loads.push(c.load_kg);
+    // A segment that fails any test makes the window Moving, whichever segment and test it
+    // is, and the tests change nothing: so the cheap one goes first, for every segment. The
+    // std of unsigned angles from the mean misses a steady sweep through the mean (a 26° sweep
+    // has a std below 5°): the halves of a still window point the same way.
+    for (first, second) in first_half.iter().zip(second_half) {
+        if limits.at_least(first, second) {
+            return WindowState::Moving;
+        }
     }
+    let half = window.len() / 2;
     let mut means = [Vector3::zeros(); 10];
-    // Each angle computed once (`population_std` goes over its values three times).
+    let angles = &mut scratch.angles;
     for (seg, mean_out) in means.iter_mut().enumerate() {
-        let sum: Vector3<f64> = dirs.iter().map(|d| d[seg]).sum();
+        // The whole window's sum: the first half's, continued in the same order.
+        let sum = window[half..]
+            .iter()
+            .fold(first_half[seg], |acc, c| acc + c.dirs[seg]);
         let Some(mean) = sum.try_normalize(1e-12) else {
             return WindowState::Moving;
         };
         // Every angle within 2·limit of the mean bounds their std below the limit (the std of
         // values in [0, m] is at most m / 2): the check is passed without the acos of each.
-        let certainly_still = dirs.iter().all(|d| d[seg].dot(&mean) >= still_cos);
+        let certainly_still = window
+            .iter()
+            .all(|c| c.dirs[seg].dot(&mean) >= limits.still_cos);
         if !certainly_still {
+            // Each angle computed once (`population_std` goes over its values three times).
             angles.clear();
             angles.extend(
-                dirs.iter()
-                    .map(|d| d[seg].dot(&mean).clamp(-1.0, 1.0).acos().to_degrees()),
+                window
+                    .iter()
+                    .map(|c| c.dirs[seg].dot(&mean).clamp(-1.0, 1.0).acos().to_degrees()),
             );
             if population_std(angles.iter().copied()) >= settings.angle_std_max_deg {
                 return WindowState::Moving;
             }
         }
-        // The std of unsigned angles from the mean misses a steady sweep through the mean
-        // (a 26° sweep has a std below 5°): the halves of a still window point the same way.
-        let half = dirs.len() / 2;
-        let first: Vector3<f64> = dirs[..half].iter().map(|d| d[seg]).sum();
-        let second: Vector3<f64> = dirs[dirs.len() - half..].iter().map(|d| d[seg]).sum();
-        if angle_deg(&first, &second) >= settings.angle_std_max_deg {
-            return WindowState::Moving;
-        }
         *mean_out = mean;
     }
     for axis in 0..2 {
-        if population_std(cops.iter().map(|c| c[axis])) >= settings.cop_std_max_mm {
+        if population_std(window.iter().map(|c| c.cop_mm[axis])) >= settings.cop_std_max_mm {
             return WindowState::Swaying;
         }
     }
+    let WindowScratch { coms, loads, .. } = scratch;
+    coms.clear();
+    coms.extend(window.iter().filter_map(|c| c.com_m));
+    loads.clear();
+    loads.extend(window.iter().map(|c| c.load_kg));
     if let Some(refusal) = unsettled(coms, loads, settings, rate_hz) {
         return WindowState::Refused(refusal);
     }
     WindowState::Static(means)
+}
+
+/// Each segment's direction summed over `ticks` (from zero, in order).
+fn direction_sums(ticks: &[Complete]) -> [Vector3<f64>; 10] {
+    std::array::from_fn(|seg| ticks.iter().map(|c| c.dirs[seg]).sum())
 }
 
 /// A cosine above which an angle (`acos` of it, in degrees) is certainly below `2·limit` with a
@@ -371,7 +464,9 @@ fn unsettled(
     None
 }
 
-/// The angle between two directions of any length, degrees (0 if one is zero).
+/// The angle between two directions of any length, degrees (0 if one is zero): the definition
+/// [`AngleLimits::at_least`] decides against.
+#[cfg(test)]
 fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     let n = a.norm() * b.norm();
     if n < 1e-12 {
@@ -380,9 +475,9 @@ fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     (a.dot(b) / n).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
-/// Whether every segment's direction agrees within `limit_deg`.
-fn directions_agree(a: &[Vector3<f64>; 10], b: &[Vector3<f64>; 10], limit_deg: f64) -> bool {
-    a.iter().zip(b).all(|(x, y)| angle_deg(x, y) < limit_deg)
+/// Whether every segment's direction agrees within the limit.
+fn directions_agree(a: &[Vector3<f64>; 10], b: &[Vector3<f64>; 10], limits: &AngleLimits) -> bool {
+    a.iter().zip(b).all(|(x, y)| !limits.at_least(x, y))
 }
 
 /// A posture being grown from overlapping static windows: tick indices `[start, end)`, the
@@ -403,10 +498,7 @@ impl OpenPosture {
         directions(&self.pose_sum)
     }
 
-    fn add(&mut self, tick: &Option<Complete>) {
-        let Some(tick) = tick else {
-            return; // cannot happen: every tick of a static window is complete
-        };
+    fn add(&mut self, tick: &Complete) {
         let (c, l, p) = (tick.cop_mm, tick.load_kg, &tick.pose);
         self.ticks += 1;
         self.t_end = tick.t;
@@ -432,11 +524,21 @@ pub struct StaticPostureDetector {
     settings: PostureSettings,
     rate_hz: f64,
     w: usize,
-    /// The last `w` ticks, as much of each as a window needs.
-    window: VecDeque<Option<Complete>>,
+    /// The last `w` complete ticks, as much of each as a window needs: tick `i` is written at
+    /// `i % w` and `i % w + w`, so that the window ending at tick `i` is always the one slice
+    /// `ring[i % w + 1..][..w]`.
+    ring: Vec<Complete>,
+    /// Ticks pushed since the start or since a jump in k, up to `w`.
+    filled: usize,
+    /// The index after the newest incomplete tick: a window starting before it is incomplete.
+    complete_from: u64,
+    /// [`direction_sums`] of the `w / 2` ticks from tick `i`, at `i % (w + 1)`: the first half
+    /// of the window from `i` and the second half of the window from `i + w / 2 − w`, each
+    /// summed once.
+    half_sums: Vec<[Vector3<f64>; 10]>,
     scratch: WindowScratch,
-    /// [`certainly_still_cos`] of the angle limit.
-    still_cos: f64,
+    /// The angle limit's shortcuts.
+    limits: AngleLimits,
     /// Index the next pushed tick gets.
     next_index: u64,
     last_k: Option<i64>,
@@ -457,9 +559,12 @@ impl StaticPostureDetector {
             settings: settings.clone(),
             rate_hz,
             w,
-            window: VecDeque::with_capacity(w + 1),
+            ring: vec![Complete::PLACEHOLDER; 2 * w],
+            filled: 0,
+            complete_from: 0,
+            half_sums: vec![[Vector3::zeros(); 10]; w + 1],
             scratch: WindowScratch::default(),
-            still_cos: certainly_still_cos(settings.angle_std_max_deg),
+            limits: AngleLimits::new(settings.angle_std_max_deg),
             next_index: 0,
             last_k: None,
             open: None,
@@ -492,26 +597,47 @@ impl StaticPostureDetector {
         let mut closed = None;
         if self.last_k.is_some_and(|k| tick.k != k + 1) {
             closed = self.finish();
-            self.window.clear();
+            self.filled = 0;
         }
         self.last_k = Some(tick.k);
         let index = self.next_index;
         self.next_index += 1;
-        self.window.push_back(Complete::of(tick, &self.settings));
-        if self.window.len() > self.w {
-            self.window.pop_front();
+        let w = self.w;
+        let at = (index % w as u64) as usize;
+        match Complete::of(tick, &self.settings) {
+            Some(c) => {
+                self.ring[at] = c;
+                self.ring[at + w] = c;
+            }
+            None => self.complete_from = index + 1,
         }
-        if self.window.len() < self.w {
+        self.filled = (self.filled + 1).min(w);
+        // The newest `half` ticks' sums, when they are all complete and after any jump.
+        let half = w / 2;
+        if self.filled >= half && index + 1 >= self.complete_from + half as u64 {
+            let newest = &self.ring[at + w + 1 - half..=at + w];
+            self.half_sums[((index + 1 - half as u64) % (w as u64 + 1)) as usize] =
+                direction_sums(newest);
+        }
+        if self.filled < w {
             return closed;
         }
-        let start = index + 1 - self.w as u64;
-        let state = window_state(
-            self.window.iter(),
-            &self.settings,
-            self.still_cos,
-            self.rate_hz,
-            &mut self.scratch,
-        );
+        let start = index + 1 - w as u64;
+        let window = &self.ring[at + 1..=at + w];
+        let state = if start < self.complete_from {
+            WindowState::Incomplete
+        } else {
+            let sums = |i: u64| &self.half_sums[(i % (w as u64 + 1)) as usize];
+            window_state(
+                window,
+                sums(start),
+                sums(start + (w - half) as u64),
+                &self.settings,
+                &self.limits,
+                self.rate_hz,
+                &mut self.scratch,
+            )
+        };
         match &state {
             WindowState::Refused(why) => {
                 match why {
@@ -519,7 +645,7 @@ impl StaticPostureDetector {
                     WindowRefusal::LoadSettling { .. } => self.refused.load_settling += 1,
                 }
                 if !self.refusing {
-                    let t = self.window[0].as_ref().map_or(f64::NAN, |c| c.t);
+                    let t = window[0].t;
                     tracing::debug!("posture window at t={t:.2} s refused: {why}");
                 }
                 self.refusing = true;
@@ -536,11 +662,9 @@ impl StaticPostureDetector {
                     start >= open.end + self.w as u64
                 }
                 // still again, but elsewhere: a new posture
-                WindowState::Static(means) => !directions_agree(
-                    means,
-                    &open.mean_directions(),
-                    self.settings.angle_std_max_deg,
-                ),
+                WindowState::Static(means) => {
+                    !directions_agree(means, &open.mean_directions(), &self.limits)
+                }
             };
             if ends_it {
                 self.claimed_end = open.end;
@@ -550,6 +674,7 @@ impl StaticPostureDetector {
         // A window sharing ticks with the posture just closed cannot start the next one: those
         // ticks are the end of the last posture or the start of a movement, not a new posture.
         let claimed = self.open.is_none() && start < self.claimed_end;
+        let window = &self.ring[at + 1..=at + w];
         if let (WindowState::Static(_), false) = (&state, claimed) {
             let end = start + self.w as u64;
             match self.open.as_mut() {
@@ -557,13 +682,13 @@ impl StaticPostureDetector {
                 // window's new ticks
                 Some(open) => {
                     for i in open.end.max(start)..end {
-                        open.add(&self.window[(i - start) as usize]);
+                        open.add(&window[(i - start) as usize]);
                     }
                     open.end = end;
                 }
                 None => {
                     // every tick of a static window is complete
-                    let t_start = self.window[0].as_ref().map_or(f64::NAN, |c| c.t);
+                    let t_start = window[0].t;
                     let zero = BodyPose {
                         hip_centre_m: nalgebra::Vector3::zeros(),
                         torso_frame: nalgebra::Matrix3::zeros(),
@@ -578,7 +703,7 @@ impl StaticPostureDetector {
                         load_sum: 0.0,
                         pose_sum: zero,
                     };
-                    for t in &self.window {
+                    for t in window {
                         open.add(t);
                     }
                     self.open = Some(open);
@@ -682,6 +807,27 @@ mod tests {
             .collect()
     }
 
+    /// A window's state from its ticks alone (the halves summed here).
+    fn state_of(
+        window: &[Option<Complete>],
+        s: &PostureSettings,
+        limits: &AngleLimits,
+    ) -> WindowState {
+        let Some(ticks) = window.iter().copied().collect::<Option<Vec<Complete>>>() else {
+            return WindowState::Incomplete;
+        };
+        let half = ticks.len() / 2;
+        window_state(
+            &ticks,
+            &direction_sums(&ticks[..half]),
+            &direction_sums(&ticks[ticks.len() - half..]),
+            s,
+            limits,
+            15.0,
+            &mut WindowScratch::default(),
+        )
+    }
+
     /// The definition, literally: every window evaluated, then overlapping (or gap-bridged)
     /// static windows that agree united.
     /// (t_start, t_end, ticks, mean CoP) of each posture.
@@ -693,13 +839,7 @@ mod tests {
             .map(|i| {
                 let window: Vec<Option<Complete>> =
                     ticks[i..i + w].iter().map(|t| Complete::of(t, s)).collect();
-                window_state(
-                    window.iter(),
-                    s,
-                    f64::INFINITY,
-                    15.0,
-                    &mut WindowScratch::default(),
-                )
+                state_of(&window, s, &AngleLimits::exact(s.angle_std_max_deg))
             })
             .collect();
         let mean_directions = |members: &[usize]| -> [Vector3<f64>; 10] {
@@ -725,9 +865,11 @@ mod tests {
                     WindowState::Incomplete | WindowState::Swaying | WindowState::Refused(_) => {
                         i >= *end + w
                     }
-                    WindowState::Static(m) => {
-                        !directions_agree(m, &mean_directions(members), s.angle_std_max_deg)
-                    }
+                    WindowState::Static(m) => !directions_agree(
+                        m,
+                        &mean_directions(members),
+                        &AngleLimits::exact(s.angle_std_max_deg),
+                    ),
                 };
                 if ends_it {
                     claimed_end = *end;
@@ -815,19 +957,15 @@ mod tests {
                     )
                 })
                 .collect();
-            let got = window_state(
-                window.iter(),
+            let got = state_of(
+                &window,
                 &settings,
-                still_cos,
-                15.0,
-                &mut WindowScratch::default(),
+                &AngleLimits::new(settings.angle_std_max_deg),
             );
-            let want = window_state(
-                window.iter(),
+            let want = state_of(
+                &window,
                 &settings,
-                f64::INFINITY,
-                15.0,
-                &mut WindowScratch::default(),
+                &AngleLimits::exact(settings.angle_std_max_deg),
             );
             assert_eq!(got, want, "lean {lean}, spread {spread}");
             let dirs: Vec<Vector3<f64>> = window
@@ -853,6 +991,54 @@ mod tests {
         );
         assert!(moving > 100 && static_ > 100, "{moving} {static_}");
     }
+    /// [`AngleLimits::at_least`] decides as `angle_deg(a, b) >= limit` does, on pairs of
+    /// directions of any length at angles spread across the limit and within a millionth of
+    /// it, for limits inside and outside the range of its shortcuts.
+    #[test]
+    fn the_angle_shortcuts_decide_as_the_acos() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let unit = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize()
+        };
+        for limit_deg in [0.001, 0.5, 5.0, 30.0, 175.0] {
+            let limits = AngleLimits::new(limit_deg);
+            let (mut at_least, mut below) = (0, 0);
+            for i in 0..20_000 {
+                let a = unit(&mut rng);
+                let u = a.cross(&unit(&mut rng)).normalize();
+                let angle_deg_wanted = if i % 2 == 0 {
+                    limit_deg * (1.0 + rng.random_range(-3e-6..3e-6))
+                } else {
+                    limit_deg * rng.random_range(0.0..2.0)
+                };
+                let theta = angle_deg_wanted.to_radians();
+                let b = (a * theta.cos() + u * theta.sin()) * rng.random_range(0.1..3.0);
+                let a = a * rng.random_range(0.1..3.0);
+                let want = angle_deg(&a, &b) >= limit_deg;
+                assert_eq!(
+                    limits.at_least(&a, &b),
+                    want,
+                    "{limit_deg}° at {angle_deg_wanted}°"
+                );
+                if want {
+                    at_least += 1;
+                } else {
+                    below += 1;
+                }
+            }
+            assert!(at_least > 5_000 && below > 5_000, "{at_least} {below}");
+        }
+        // A zero direction has the angle 0.
+        let zero = Vector3::zeros();
+        assert!(!AngleLimits::new(5.0).at_least(&zero, &Vector3::x()));
+        assert!(AngleLimits::new(0.0).at_least(&zero, &Vector3::x()));
+    }
+
     #[test]
     fn a_jump_in_k_closes_the_posture() {
         let settings = PostureSettings::default();

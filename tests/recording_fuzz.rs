@@ -84,7 +84,7 @@ fn valid_file() -> Vec<u8> {
         s.set_joint(Joint::Head, [0.01, 0.62, 2.71]);
         s.set_joint(Joint::RightFoot, [0.1, -0.9, 2.6]);
         s.confidence[Joint::Head.index()] = Some(0.75);
-        w.write(&Record::Skeleton(s)).unwrap();
+        w.write(&Record::Skeleton(Box::new(s))).unwrap();
         w.write(&Record::Accel(AccelSample {
             t,
             mps2: [0.08, -9.79, -0.61],

@@ -9,7 +9,7 @@ fn board(t: f64, tag: f64) -> Record {
 }
 
 fn skel(t: f64) -> Record {
-    Record::Skeleton(SkeletonFrame::empty(t))
+    Record::Skeleton(Box::new(SkeletonFrame::empty(t)))
 }
 
 fn accel(t: f64) -> Record {

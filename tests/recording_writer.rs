@@ -69,7 +69,7 @@ fn writes_the_documented_lines() {
     s.set_joint(Joint::Neck, [0.01, 0.45, 2.73]);
     s.set_joint(Joint::Head, [0.01, 0.62, 2.71]);
     s.confidence[Joint::Head.index()] = Some(0.9);
-    w.write(&Record::Skeleton(s)).unwrap();
+    w.write(&Record::Skeleton(Box::new(s))).unwrap();
     w.write(&Record::Accel(AccelSample {
         t: 12.4,
         mps2: [0.08, -9.79, -0.61],
@@ -159,7 +159,7 @@ fn refuses_non_finite_numbers_and_time_going_back() {
             Record::Skeleton({
                 let mut s = SkeletonFrame::empty(2.0);
                 s.set_joint(Joint::LeftKnee, [0.0, 0.0, f64::NAN]);
-                s
+                Box::new(s)
             }),
             ErrorKind::NonFinite,
             "joints.left_knee",
@@ -168,7 +168,7 @@ fn refuses_non_finite_numbers_and_time_going_back() {
             Record::Skeleton({
                 let mut s = SkeletonFrame::empty(2.0);
                 s.confidence[Joint::Torso.index()] = Some(1.5);
-                s
+                Box::new(s)
             }),
             ErrorKind::BadValue,
             "confidence.torso",
@@ -406,7 +406,7 @@ fn record() -> BoxedStrategy<Record> {
             s.joints.copy_from_slice(&joints);
             s.confidence.copy_from_slice(&confidence);
             s.device_t = device_t;
-            Record::Skeleton(s)
+            Record::Skeleton(Box::new(s))
         });
     let accel = (
         finite(),
@@ -477,7 +477,7 @@ fn sample(i: usize) -> Record {
         1 => {
             let mut s = SkeletonFrame::empty(i as f64 * 0.01);
             s.set_joint(Joint::Head, [0.0, 0.6, i as f64]);
-            Record::Skeleton(s)
+            Record::Skeleton(Box::new(s))
         }
         _ => Record::Mark(Mark {
             t: i as f64,

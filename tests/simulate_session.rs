@@ -27,7 +27,7 @@ fn cop(kg: &[f64; 4], spacing_mm: [f64; 2]) -> [f64; 2] {
 
 fn skeletons(s: &SimulatedSession) -> impl Iterator<Item = &SkeletonFrame> {
     s.records.iter().filter_map(|r| match r {
-        Record::Skeleton(k) => Some(k),
+        Record::Skeleton(k) => Some(&**k),
         _ => None,
     })
 }

@@ -25,17 +25,23 @@ impl<const N: usize> GridChannel<N> {
         })
     }
 
-    fn push(&mut self, t: f64, v: [f64; N]) {
+    /// True when the sample gave ticks or was the channel's first.
+    fn push(&mut self, t: f64, v: [f64; N]) -> bool {
         let before = self.out.len();
         self.resampler.push(t, v, &mut self.out);
+        let given = self.out.len() - before;
         if self.first_tick.is_none() {
-            let given = (self.out.len() - before) as i64;
-            self.first_tick = self.resampler.next_tick().map(|n| n - given);
+            self.first_tick = self.resampler.next_tick().map(|n| n - given as i64);
+            return self.first_tick.is_some();
         }
+        given > 0
     }
 
-    fn expire(&mut self, now_s: f64) {
+    /// True when ticks were declared invalid.
+    fn expire(&mut self, now_s: f64) -> bool {
+        let before = self.out.len();
         self.resampler.expire(now_s, &mut self.out);
+        self.out.len() > before
     }
 
     pub(crate) fn first_tick(&self) -> Option<i64> {
@@ -61,6 +67,12 @@ impl<const N: usize> GridChannel<N> {
     }
 }
 
+/// The channels' numbers in [`Assembler::take_touched`]'s mask: the load, the CoP, then the
+/// joints from [`JOINT_CHANNEL_0`].
+pub(crate) const LOAD_CHANNEL: usize = 0;
+pub(crate) const COP_CHANNEL: usize = 1;
+pub(crate) const JOINT_CHANNEL_0: usize = 2;
+
 /// CoP, load and joints into the board frame, resampled: the 2 + [`JOINT_COUNT`] channels.
 pub(crate) struct Assembler {
     min_load_kg: f64,
@@ -71,6 +83,10 @@ pub(crate) struct Assembler {
     pub(crate) load: GridChannel<1>,
     pub(crate) cop: GridChannel<2>,
     pub(crate) joints: Vec<GridChannel<3>>,
+    /// Bit `i` set: channel `i` gave ticks or its first sample since the last
+    /// [`Assembler::take_touched`]. A record touches one to 21 of the 23 channels, and most
+    /// records give no tick at all: the paths look only at these.
+    touched: u32,
 }
 
 impl Assembler {
@@ -89,7 +105,13 @@ impl Assembler {
             joints: (0..JOINT_COUNT)
                 .map(|_| GridChannel::new(signal))
                 .collect::<Result<_, _>>()?,
+            touched: 0,
         })
+    }
+
+    /// The channels touched since the last call (see `touched`), and a fresh start.
+    pub(crate) fn take_touched(&mut self) -> u32 {
+        std::mem::take(&mut self.touched)
     }
 
     pub(crate) fn set_camera_pose(&mut self, pose: CameraPose) {
@@ -110,9 +132,13 @@ impl Assembler {
 
     pub(crate) fn push_board(&mut self, b: &BoardSample) {
         self.latest_t = self.latest_t.max(b.t);
-        self.load.push(b.t, [total_load_kg(b.kg)]);
+        if self.load.push(b.t, [total_load_kg(b.kg)]) {
+            self.touched |= 1 << LOAD_CHANNEL;
+        }
         if let Some(c) = centre_of_pressure(b.kg, self.spacing_mm, self.min_load_kg) {
-            self.cop.push(b.t, [c.x_mm, c.y_mm]);
+            if self.cop.push(b.t, [c.x_mm, c.y_mm]) {
+                self.touched |= 1 << COP_CHANNEL;
+            }
         }
     }
 
@@ -125,7 +151,9 @@ impl Assembler {
         self.latest_t = self.latest_t.max(s.t);
         for (j, p) in s.joints.iter().enumerate() {
             if let Some(p) = p {
-                self.joints[j].push(s.t, pose.camera_to_board(*p));
+                if self.joints[j].push(s.t, pose.camera_to_board(*p)) {
+                    self.touched |= 1 << (JOINT_CHANNEL_0 + j);
+                }
             }
         }
         true
@@ -133,10 +161,16 @@ impl Assembler {
 
     /// Declares every channel silent for longer than the gap invalid up to `now_s`.
     pub(crate) fn expire(&mut self, now_s: f64) {
-        self.load.expire(now_s);
-        self.cop.expire(now_s);
-        for j in self.joints.iter_mut() {
-            j.expire(now_s);
+        if self.load.expire(now_s) {
+            self.touched |= 1 << LOAD_CHANNEL;
+        }
+        if self.cop.expire(now_s) {
+            self.touched |= 1 << COP_CHANNEL;
+        }
+        for (j, g) in self.joints.iter_mut().enumerate() {
+            if g.expire(now_s) {
+                self.touched |= 1 << (JOINT_CHANNEL_0 + j);
+            }
         }
     }
 

@@ -7,7 +7,7 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
-use super::assembler::{Assembler, GridChannel};
+use super::assembler::{Assembler, GridChannel, COP_CHANNEL, JOINT_CHANNEL_0, LOAD_CHANNEL};
 use super::Tick;
 use crate::recording::{
     CameraPose, Header, Mark, Record, RecordingError, RecordingReader, JOINT_COUNT,
@@ -393,7 +393,6 @@ pub fn stream_records(
 struct FilteredChannel<const N: usize> {
     filter: StreamingZeroPhase<N>,
     ready: VecDeque<(i64, Option<[f64; N]>)>,
-    scratch: Vec<(i64, Option<[f64; N]>)>,
 }
 
 impl<const N: usize> FilteredChannel<N> {
@@ -401,39 +400,27 @@ impl<const N: usize> FilteredChannel<N> {
         FilteredChannel {
             filter: StreamingZeroPhase::new(filter),
             ready: VecDeque::new(),
-            scratch: Vec::new(),
         }
     }
 
     /// Moves the resampler's ticks through the filter.
     fn feed(&mut self, grid: &mut GridChannel<N>) {
         if grid.out.is_empty() {
-            return; // most records touch one or two of the 23 channels
+            return;
         }
         for (k, v) in grid.out.drain(..) {
-            self.filter.push(k, v, &mut self.scratch);
+            self.filter.push(k, v, &mut self.ready);
         }
-        self.take_scratch();
     }
 
     fn flush(&mut self) {
-        self.filter.flush(&mut self.scratch);
-        self.take_scratch();
-    }
-
-    /// Moves the filter's output to `ready` (from a slice: one copy, not one push per item).
-    fn take_scratch(&mut self) {
-        self.ready.extend(self.scratch.iter().copied());
-        self.scratch.clear();
+        self.filter.flush(&mut self.ready);
     }
 
     /// Every value before this tick is final: filtered, or the channel cannot give it (before
-    /// its first tick, or `unstarted` for a channel without a sample yet).
-    fn frontier(&self, grid: &GridChannel<N>, unstarted: i64) -> i64 {
-        self.filter
-            .frontier()
-            .or(grid.first_tick())
-            .unwrap_or(unstarted)
+    /// its first tick); `None` for a channel without a sample yet.
+    fn frontier(&self, grid: &GridChannel<N>) -> Option<i64> {
+        self.filter.frontier().or(grid.first_tick())
     }
 
     /// The filtered value of tick `k`; ticks are taken in order.
@@ -460,6 +447,22 @@ fn out_range<const N: usize>(g: &GridChannel<N>) -> Option<(i64, i64)> {
     Some((g.out.first()?.0, g.out.last()?.0))
 }
 
+/// The channels, numbered as in [`Assembler::take_touched`]'s mask.
+const CHANNELS: usize = JOINT_CHANNEL_0 + JOINT_COUNT;
+const _: () = assert!(CHANNELS <= 32, "a channel's bit must fit the u32 mask");
+
+/// The channel numbers whose bits are set in `mask`, lowest first.
+fn channels_in(mask: u32) -> impl Iterator<Item = usize> {
+    let mut rest = mask;
+    std::iter::from_fn(move || {
+        (rest != 0).then(|| {
+            let i = rest.trailing_zeros() as usize;
+            rest &= rest - 1;
+            i
+        })
+    })
+}
+
 /// The assembler, a filter per channel group, and the ticks' bookkeeping.
 struct StreamedPath {
     input: Assembler,
@@ -476,6 +479,12 @@ struct StreamedPath {
     held_empty_from: Option<i64>,
     /// Channels were expired up to here.
     expired_to_s: f64,
+    /// Each channel's [`FilteredChannel::frontier`], `None` while it has no sample: it changes
+    /// only when its channel is touched, so it is kept rather than asked of all 23 per record.
+    frontiers: [Option<i64>; CHANNELS],
+    /// The least of `frontiers`, and whether one of them is `None`.
+    started_frontier: Option<i64>,
+    any_unstarted: bool,
 }
 
 impl StreamedPath {
@@ -492,51 +501,84 @@ impl StreamedPath {
             next_k: None,
             held_empty_from: None,
             expired_to_s: f64::NEG_INFINITY,
+            frontiers: [None; CHANNELS],
+            started_frontier: None,
+            any_unstarted: true,
         }
     }
 
     /// After a sample: notes the ticks it gave, filters them, expires silent channels, and
-    /// gives every tick now final.
+    /// gives every tick now final. Only the channels the sample (or the expiry) touched are
+    /// looked at: the others' ticks, filters and frontiers have not changed.
     fn advance(&mut self, on_tick: &mut impl FnMut(Tick)) {
-        let given = std::iter::once(out_range(&self.input.load))
-            .chain(std::iter::once(out_range(&self.input.cop)))
-            .chain(self.input.joints.iter().map(out_range))
-            .flatten();
-        for (lo, hi) in given {
-            self.pushed = Some(match self.pushed {
-                Some((a, b)) => (a.min(lo), b.max(hi)),
-                None => (lo, hi),
-            });
+        let given = self.input.take_touched();
+        for i in channels_in(given) {
+            if let Some((lo, hi)) = self.out_range(i) {
+                self.pushed = Some(match self.pushed {
+                    Some((a, b)) => (a.min(lo), b.max(hi)),
+                    None => (lo, hi),
+                });
+            }
+            self.feed(i);
         }
-        self.feed();
+        let mut touched = given;
         let now_s = self.input.latest_t() - EXPIRY_LAG_S;
         if now_s - self.expired_to_s >= 1.0 / self.rate_hz {
             self.input.expire(now_s);
             self.expired_to_s = now_s;
-            self.feed();
+            let expired = self.input.take_touched();
+            for i in channels_in(expired) {
+                self.feed(i);
+            }
+            touched |= expired;
+        }
+        if touched != 0 {
+            for i in channels_in(touched) {
+                self.frontiers[i] = self.frontier(i);
+            }
+            self.started_frontier = self.frontiers.iter().flatten().copied().min();
+            self.any_unstarted = self.frontiers.iter().any(Option::is_none);
         }
         // A channel without a sample yet can only give ticks at or after `now_s`.
         let unstarted = (now_s * self.rate_hz).floor() as i64 - 1;
-        let frontier = std::iter::once(self.load.frontier(&self.input.load, unstarted))
-            .chain(std::iter::once(
-                self.cop.frontier(&self.input.cop, unstarted),
-            ))
-            .chain(
-                self.joints
-                    .iter()
-                    .zip(&self.input.joints)
-                    .map(|(f, g)| f.frontier(g, unstarted)),
-            )
-            .min()
-            .unwrap_or(unstarted);
+        let frontier = match (self.started_frontier, self.any_unstarted) {
+            (Some(f), false) => f,
+            (Some(f), true) => f.min(unstarted),
+            (None, _) => unstarted,
+        };
         self.take_ticks(frontier, on_tick);
     }
 
-    fn feed(&mut self) {
-        self.load.feed(&mut self.input.load);
-        self.cop.feed(&mut self.input.cop);
-        for (f, g) in self.joints.iter_mut().zip(self.input.joints.iter_mut()) {
-            f.feed(g);
+    /// Channel `i`'s resampled ticks, before they are fed.
+    fn out_range(&self, i: usize) -> Option<(i64, i64)> {
+        match i {
+            LOAD_CHANNEL => out_range(&self.input.load),
+            COP_CHANNEL => out_range(&self.input.cop),
+            _ => out_range(&self.input.joints[i - JOINT_CHANNEL_0]),
+        }
+    }
+
+    /// Channel `i`'s resampled ticks through its filter.
+    fn feed(&mut self, i: usize) {
+        match i {
+            LOAD_CHANNEL => self.load.feed(&mut self.input.load),
+            COP_CHANNEL => self.cop.feed(&mut self.input.cop),
+            _ => {
+                let j = i - JOINT_CHANNEL_0;
+                self.joints[j].feed(&mut self.input.joints[j]);
+            }
+        }
+    }
+
+    /// Channel `i`'s frontier, `None` while it has no sample.
+    fn frontier(&self, i: usize) -> Option<i64> {
+        match i {
+            LOAD_CHANNEL => self.load.frontier(&self.input.load),
+            COP_CHANNEL => self.cop.frontier(&self.input.cop),
+            _ => {
+                let j = i - JOINT_CHANNEL_0;
+                self.joints[j].frontier(&self.input.joints[j])
+            }
         }
     }
 

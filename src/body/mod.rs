@@ -370,34 +370,62 @@ impl SescModel {
 
     /// `B` of `C = d1 + B·R` (3 × parameter_count), from a pose.
     pub fn regressor(&self, pose: &BodyPose) -> DMatrix<f64> {
-        let c = self.parameter_count();
-        let mut b = DMatrix::zeros(3, c);
+        let mut b = DMatrix::zeros(3, self.parameter_count());
+        self.for_each_column(pose, |col, v| b.set_column(col, &v));
+        b
+    }
+
+    /// The regressor's columns in order, each with its index: the torso frame's three, the
+    /// limbs' (summed over the sides in the reduced model), then the board offset's x and y.
+    /// The one place the column layout is written; [`SescModel::regressor`] and
+    /// [`SescModel::centre_of_mass`] both walk it.
+    fn for_each_column(&self, pose: &BodyPose, mut f: impl FnMut(usize, Vector3<f64>)) {
+        let mut next = 0;
+        let mut emit = |v: Vector3<f64>| {
+            f(next, v);
+            next += 1;
+        };
         for col in 0..3 {
-            b.set_column(col, &pose.torso_frame.column(col));
+            emit(pose.torso_frame.column(col).into_owned());
         }
         let u = |l: Limb| pose.direction(l);
-        let limb_columns: Vec<Vector3<f64>> = match self.kind {
-            ModelKind::Reduced => vec![
-                u(Limb::UpperArmLeft) + u(Limb::UpperArmRight),
-                u(Limb::ForearmLeft) + u(Limb::ForearmRight),
-                u(Limb::ThighLeft) + u(Limb::ThighRight),
-                u(Limb::ShankLeft) + u(Limb::ShankRight),
-            ],
-            ModelKind::PerSide => Limb::ALL.iter().map(|&l| u(l)).collect(),
-        };
-        for (i, v) in limb_columns.iter().enumerate() {
-            b.set_column(3 + i, v);
+        match self.kind {
+            ModelKind::Reduced => {
+                emit(u(Limb::UpperArmLeft) + u(Limb::UpperArmRight));
+                emit(u(Limb::ForearmLeft) + u(Limb::ForearmRight));
+                emit(u(Limb::ThighLeft) + u(Limb::ThighRight));
+                emit(u(Limb::ShankLeft) + u(Limb::ShankRight));
+            }
+            ModelKind::PerSide => Limb::ALL.iter().for_each(|&l| emit(u(l))),
         }
         if self.board_offset {
-            let o = 3 + limb_columns.len();
-            b[(0, o)] = 1.0;
-            b[(1, o + 1)] = 1.0;
+            emit(Vector3::x());
+            emit(Vector3::y());
         }
-        b
     }
 
     /// The whole-body centre of mass, board frame, metres.
     pub fn centre_of_mass(&self, pose: &BodyPose, parameters_m: &[f64]) -> Vector3<f64> {
+        if parameters_m.len() != self.parameter_count() {
+            // The product's own dimension check says what is wrong.
+            return self.centre_of_mass_by_regressor(pose, parameters_m);
+        }
+        // `B·R` column by column in the order nalgebra's product with the regressor takes
+        // (`y = b₀·r₀`, then `y = b_j·r_j + y`): the same f64s without the regressor's
+        // allocations, since this runs on every tick (`centre_of_mass_is_the_regressors_product`).
+        let mut bc = Vector3::zeros();
+        self.for_each_column(pose, |j, column| {
+            bc = if j == 0 {
+                column * parameters_m[0]
+            } else {
+                column * parameters_m[j] + bc
+            };
+        });
+        pose.hip_centre_m + bc
+    }
+
+    /// [`SescModel::centre_of_mass`] as `d1 + B·R` with the regressor.
+    fn centre_of_mass_by_regressor(&self, pose: &BodyPose, parameters_m: &[f64]) -> Vector3<f64> {
         let r = DVector::from_column_slice(parameters_m);
         let bc = self.regressor(pose) * r;
         pose.hip_centre_m + Vector3::new(bc[0], bc[1], bc[2])
@@ -424,6 +452,38 @@ mod tests {
         set(Joint::LeftFoot, -0.1, 0.0, 0.08);
         set(Joint::RightFoot, 0.1, 0.0, 0.08);
         j
+    }
+
+    /// The centre of mass without the regressor is its product, to the bit, for every model.
+    #[test]
+    fn centre_of_mass_is_the_regressors_product() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut value = || {
+            // xorshift: values of both signs and several sizes
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+        };
+        for _ in 0..500 {
+            let mut v = || Vector3::new(value(), value(), value());
+            let pose = BodyPose {
+                hip_centre_m: v(),
+                torso_frame: Matrix3::from_columns(&[v(), v(), v()]),
+                limb_directions: std::array::from_fn(|_| v()),
+            };
+            for kind in ModelKind::ALL {
+                for board_offset in [false, true] {
+                    let model = SescModel::new(kind, board_offset);
+                    let r: Vec<f64> = (0..model.parameter_count()).map(|_| value()).collect();
+                    assert_eq!(
+                        model.centre_of_mass(&pose, &r),
+                        model.centre_of_mass_by_regressor(&pose, &r),
+                        "{kind:?}, offset {board_offset}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -175,7 +175,7 @@ fn recording_poses(path: &Path, args: &RenderArgs) -> CliResult<(Vec<Pose>, Opti
     for r in reader.merged() {
         if let Record::Skeleton(s) = r? {
             if s.joints[..15].iter().all(Option::is_some) {
-                frames.push(s);
+                frames.push(*s);
             }
         }
     }
@@ -406,7 +406,7 @@ pub fn run_track(args: TrackArgs) -> CliResult<()> {
                             }
                         }
                     }
-                    records.push(Record::Skeleton(f));
+                    records.push(Record::Skeleton(Box::new(f)));
                     tracked += 1;
                 }
                 frames += 1;

@@ -15,6 +15,8 @@
 //! text gives the same f64 on both paths. A number out of the f64 range fails here (serde_json
 //! refuses it too, with the key path).
 
+use std::sync::LazyLock;
+
 use sesc_types::{AccelSample, BoardSample, Joint, Mark, Record, SkeletonFrame, JOINT_COUNT};
 
 /// The record on `line` (without its `\n`), or `None` to use the precise path. The line need
@@ -53,8 +55,12 @@ struct Fields {
     temp: Given<f64>,
     battery: Given<f64>,
     device_t: Given<f64>,
-    joints: Given<[Option<[f64; 3]>; JOINT_COUNT]>,
-    confidence: Given<[Option<f64>; JOINT_COUNT]>,
+    /// `joints` and `confidence` were given (`Some(())`) or `null`: their values are in `frame`.
+    joints: Given<()>,
+    confidence: Given<()>,
+    /// The skeleton the joints and confidences are read into where they lie: boxed from the
+    /// start, so the ~1 kB frame is never moved.
+    frame: Option<Box<SkeletonFrame>>,
     mps2: Given<[f64; 3]>,
     label: Given<String>,
 }
@@ -113,11 +119,10 @@ impl Fields {
                 Record::Board(b)
             }
             Type::Skeleton => {
-                let mut s = SkeletonFrame::empty(t);
-                s.joints = self.joints.flatten()?;
-                if let Some(c) = self.confidence.flatten() {
-                    s.confidence = c;
-                }
+                self.joints.flatten()?;
+                // Given joints made the frame; a `null` confidence left its values `None`.
+                let mut s = self.frame?;
+                s.t = t;
                 s.device_t = self.device_t.flatten();
                 Record::Skeleton(s)
             }
@@ -174,7 +179,10 @@ impl Decimal {
                 m * p
             }
         } else if self.exponent < 0 {
-            divide_by_power_of_ten(self.mantissa, self.exponent.unsigned_abs() as u32)
+            let k = self.exponent.unsigned_abs() as u32;
+            // The exact division only where the 128-bit reciprocal cannot decide.
+            divide_by_reciprocal(self.mantissa, k)
+                .unwrap_or_else(|| divide_by_power_of_ten(self.mantissa, k))
         } else {
             return None;
         };
@@ -192,6 +200,76 @@ const POW10_U128: [u128; 23] = {
     }
     table
 };
+
+/// 5^-k for k in 0..=22 as a 128-bit fraction with its top bit set, truncated, and the power
+/// of two it is scaled by: `(floor(2^(127 + c) / 5^k), c)`, c the bit length of 5^k (so the
+/// quotient lies in [2^127, 2^128)). Built by bitwise long division at compile time.
+const RECIPROCALS_OF_5: [(u128, u32); 23] = {
+    let mut table = [(0u128, 0u32); 23];
+    let mut k = 1;
+    while k < 23 {
+        let d = 5u128.pow(k as u32);
+        let c = 128 - d.leading_zeros();
+        // The numerator 2^(127 + c), one bit at a time from the top; the remainder stays below
+        // 2d < 2^54 and the quotient below 2^128.
+        let mut remainder = 0u128;
+        let mut quotient = 0u128;
+        let mut bit = 127 + c as i32;
+        while bit >= 0 {
+            remainder = remainder * 2 + if bit == 127 + c as i32 { 1 } else { 0 };
+            quotient = quotient.wrapping_shl(1);
+            if remainder >= d {
+                remainder -= d;
+                quotient |= 1;
+            }
+            bit -= 1;
+        }
+        table[k] = (quotient, c);
+        k += 1;
+    }
+    table
+};
+
+/// `m / 10^k` correctly rounded, for m ≥ 1 and 1 ≤ k ≤ 22, by one multiplication with the
+/// truncated reciprocal of 5^k (the method of Eisel and Lemire, for these exponents only): `None`
+/// where the product cannot decide the rounding, which [`divide_by_power_of_ten`] then settles:
+/// some of the quotients that are dyadic (5^k divides m, so one mantissa in 5^k: common for
+/// k ≤ 3, which the writer's 17-digit numbers above 2^53 do not have) and otherwise about 2^-73
+/// of inputs.
+///
+/// Why it is exact: with w = m·2^l (top bit set) and T the table's reciprocal, the true product
+/// E = w·2^(127+c)/5^k exceeds Z = w·T by less than w < 2^64, and by more than 0. Unless Z's
+/// bits from 2^64 to just below its rounding bit are all ones, E and Z agree on every bit from
+/// the rounding bit up, and E's bits below it are not all zero (E > Z), so E is never a tie:
+/// a rounding bit of 1 rounds up, 0 down. An exact tie (5^k divides m) makes Z's bits there all
+/// ones, so it is always left to the division.
+#[inline(always)]
+fn divide_by_reciprocal(m: u64, k: u32) -> Option<f64> {
+    debug_assert!(m >= 1 && (1..=22).contains(&k));
+    let (reciprocal, c) = RECIPROCALS_OF_5[k as usize];
+    let l = m.leading_zeros();
+    let w = u128::from(m << l);
+    // Z = w · reciprocal, 192 bits: `upper` its top 64, `middle` the next 64 (the lowest 64
+    // are within the error and not needed).
+    let high = w * (reciprocal >> 64);
+    let low = w * (reciprocal & u128::from(u64::MAX));
+    let middle_sum = (high & u128::from(u64::MAX)) + (low >> 64);
+    let upper = ((high >> 64) + (middle_sum >> 64)) as u64;
+    let middle = middle_sum as u64;
+    // Z ≥ 2^190: its top bit is bit 191 or 190, and 54 bits from it (the 53 of the f64 and
+    // the rounding bit) end `below` bits into `upper`.
+    let top_zero = upper.leading_zeros();
+    let below = 10 - top_zero;
+    let below_mask = (1u64 << below) - 1;
+    if middle == u64::MAX && upper & below_mask == below_mask {
+        return None;
+    }
+    let with_rounding_bit = upper >> below;
+    let mantissa = (with_rounding_bit >> 1) + (with_rounding_bit & 1); // at most 2^53: exact
+                                                                       // m / 10^k = E · 2^-(127 + c + k + l), and E ≈ mantissa · 2^(top - 52), top = 191 − top_zero.
+    let exponent = 191 - top_zero as i32 - 52 - (127 + c as i32 + k as i32 + l as i32);
+    Some(mantissa as f64 * f64::from_bits(((1023 + exponent) as u64) << 52))
+}
 
 /// `m / 10^k` correctly rounded, for m ≥ 1 and 1 ≤ k ≤ 22 (the result is a normal f64).
 fn divide_by_power_of_ten(m: u64, k: u32) -> f64 {
@@ -265,11 +343,11 @@ fn eight_digits(bytes: &[u8]) -> Option<u64> {
     Some((fours.wrapping_mul(10_000) + (fours >> 32)) & 0xFFFF_FFFF)
 }
 
-/// `-? (0 | [1-9][0-9]*) (. [0-9]+)?` at `b[i..]`, not followed by an exponent, with at most 19
-/// significant digits: its digits and the index after it; `None` for anything else (which
-/// [`Scan::number_text`] then reads, or refuses, by the whole grammar).
+/// `-? (0 | [1-9][0-9]*) (. [0-9]+)?` at `b[i..]`: its digits (`many` past 19 significant
+/// ones) and the index after it; `None` for anything else. An exponent after it is the caller's
+/// ([`Scan::number`] leaves such a number to [`Scan::number_text`], which reads it on from here).
 #[inline(always)]
-fn plain_decimal(b: &[u8], mut i: usize) -> Option<(Decimal, usize)> {
+fn significand(b: &[u8], mut i: usize) -> Option<(Decimal, usize)> {
     let negative = *b.get(i)? == b'-';
     i += usize::from(negative);
     let first = *b.get(i)?;
@@ -283,6 +361,7 @@ fn plain_decimal(b: &[u8], mut i: usize) -> Option<(Decimal, usize)> {
     } else {
         return None;
     }
+    // Digits from the first that is not zero: more than 19 do not fit the mantissa.
     let mut significant = if zero { 0 } else { i - int_start };
     let mut exponent: i64 = 0;
     let integer = b.get(i) != Some(&b'.');
@@ -302,17 +381,33 @@ fn plain_decimal(b: &[u8], mut i: usize) -> Option<(Decimal, usize)> {
         significant += i - significant_start;
         exponent = -((i - fraction_start) as i64);
     }
-    if matches!(b.get(i), Some(b'e' | b'E')) || significant > 19 {
-        return None;
-    }
     let d = Decimal {
         negative,
         mantissa,
         exponent,
-        many: false,
+        many: significant > 19,
         integer,
     };
     Some((d, i))
+}
+
+/// Each joint of `Joint::ALL` as a key after its opening quote: the name and the closing quote
+/// as the low bytes of a little-endian u128, the mask of those bytes, and the name's length.
+/// Every name is at most 15 bytes (`JOINT_KEYS_FIT` checks), so name and quote fit 16.
+static JOINT_KEYS: LazyLock<[(u128, u128, usize); JOINT_COUNT]> = LazyLock::new(|| {
+    std::array::from_fn(|k| {
+        let name = Joint::ALL[k].name().as_bytes();
+        let mut bytes = [0u8; 16];
+        bytes[..name.len()].copy_from_slice(name);
+        bytes[name.len()] = b'"';
+        let mask = u128::MAX >> (8 * (15 - name.len()));
+        (u128::from_le_bytes(bytes), mask, name.len())
+    })
+});
+
+/// A frame with no joints, on the heap (its `t` is set once the line is read).
+fn empty_frame() -> Box<SkeletonFrame> {
+    Box::new(SkeletonFrame::empty(0.0))
 }
 
 /// A cursor over one line's bytes. Every method returns `None` on anything it does not take.
@@ -403,56 +498,25 @@ impl<'a> Scan<'a> {
         self.ws();
         let b = self.b;
         let start = self.i;
-        let mut i = start;
-        let negative = b.get(i) == Some(&b'-');
-        i += usize::from(negative);
-        let mut mantissa = 0u64;
-        let int_start = i;
-        match b.get(i) {
-            Some(b'0') => i += 1,
-            Some(b'1'..=b'9') => i = digits(b, i, &mut mantissa),
-            _ => return None,
-        }
-        // Digits from the first that is not zero: more than 19 do not fit the mantissa.
-        let zero = b[int_start] == b'0';
-        let mut significant = if zero { 0 } else { i - int_start };
-        let mut exponent: i64 = 0;
-        let mut integer = true;
-        if b.get(i) == Some(&b'.') {
-            i += 1;
-            integer = false;
-            let fraction_start = i;
-            if zero {
-                while b.get(i) == Some(&b'0') {
-                    i += 1;
-                }
-            }
-            let significant_start = i;
-            i = digits(b, i, &mut mantissa);
-            if i == fraction_start {
-                return None;
-            }
-            significant += i - significant_start;
-            exponent -= (i - fraction_start) as i64;
-        }
+        let (mut d, mut i) = significand(b, start)?;
         if let Some(b'e' | b'E') = b.get(i) {
             i += 1;
-            integer = false;
+            d.integer = false;
             let negative_exponent = b.get(i) == Some(&b'-');
             if let Some(b'+' | b'-') = b.get(i) {
                 i += 1;
             }
             let exponent_start = i;
             let mut e: i64 = 0;
-            while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+            while let Some(digit) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
                 // Saturated far beyond any f64 exponent; the digits are still taken.
-                e = (e * 10 + i64::from(d)).min(1 << 40);
+                e = (e * 10 + i64::from(digit)).min(1 << 40);
                 i += 1;
             }
             if i == exponent_start {
                 return None;
             }
-            exponent += if negative_exponent { -e } else { e };
+            d.exponent += if negative_exponent { -e } else { e };
         }
         self.i = i;
         let bytes = &b[start..i];
@@ -460,13 +524,6 @@ impl<'a> Scan<'a> {
         // SAFETY: every byte taken above is an ASCII digit, sign, '.' or 'e'/'E', so the slice
         // is valid UTF-8. (The checked conversion cost 14 % of reading a recording.)
         let text = unsafe { std::str::from_utf8_unchecked(bytes) };
-        let d = Decimal {
-            negative,
-            mantissa,
-            exponent,
-            many: significant > 19,
-            integer,
-        };
         Some((text, d))
     }
 
@@ -476,8 +533,12 @@ impl<'a> Scan<'a> {
     #[inline(always)]
     fn number(&mut self) -> Option<f64> {
         self.ws();
-        if let Some((d, end)) = plain_decimal(self.b, self.i) {
-            if let Some(v) = d.exact() {
+        if let Some((d, end)) = significand(self.b, self.i) {
+            // `exact` refuses more than 19 digits; an exponent is the general scan's.
+            if let Some(v) = d
+                .exact()
+                .filter(|_| !matches!(self.b.get(end), Some(b'e' | b'E')))
+            {
                 self.i = end;
                 return Some(v);
             }
@@ -522,15 +583,15 @@ impl<'a> Scan<'a> {
         Some(out)
     }
 
-    /// `{"joint": v, ...}`: known joint names only, each once.
+    /// `{"joint": v, ...}` into `out` (all `None` before): known joint names only, each once.
     fn per_joint<T: Copy>(
         &mut self,
+        out: &mut [Option<T>; JOINT_COUNT],
         item: impl Fn(&mut Self) -> Option<T>,
-    ) -> Option<[Option<T>; JOINT_COUNT]> {
+    ) -> Option<()> {
         self.eat(b'{')?;
-        let mut out = [None; JOINT_COUNT];
         if self.next_is(b'}') {
-            return Some(out);
+            return Some(());
         }
         // The writer gives the joints in `Joint::ALL`'s order: the next one is tried first.
         let mut expected = 0;
@@ -544,7 +605,7 @@ impl<'a> Scan<'a> {
             }
             *slot = Some(item(self)?);
             if self.next_is(b'}') {
-                return Some(out);
+                return Some(());
             }
             self.eat(b',')?;
         }
@@ -559,6 +620,22 @@ impl<'a> Scan<'a> {
         let rest = self.b.get(self.i..)?;
         if rest.first() != Some(&b'"') {
             return None;
+        }
+        // Sixteen bytes after the quote as one word (a line has them but at its very end):
+        // each name is tried with one masked compare instead of a `memcmp` call.
+        if let Some(word) = rest.get(1..17).and_then(|w| <[u8; 16]>::try_from(w).ok()) {
+            let word = u128::from_le_bytes(word);
+            let keys = &*JOINT_KEYS;
+            let is = |k: usize| word & keys[k].1 == keys[k].0;
+            // At most one name matches (the quote fixes the length), so the order of the
+            // others does not matter.
+            let k = if expected < JOINT_COUNT && is(expected) {
+                expected
+            } else {
+                (0..JOINT_COUNT).find(|&k| is(k))?
+            };
+            self.i += keys[k].2 + 2;
+            return Some(Joint::ALL[k]);
         }
         let is = |j: Joint| {
             let name = j.name().as_bytes();
@@ -609,11 +686,17 @@ impl<'a> Scan<'a> {
                 b"battery" => once(&mut f.battery, || self.nullable(Self::number))?,
                 b"device_t" => once(&mut f.device_t, || self.nullable(Self::number))?,
                 b"joints" => once(&mut f.joints, || {
-                    self.nullable(|s| s.per_joint(|s| s.array(Self::number)))
+                    self.nullable(|s| {
+                        let frame = f.frame.get_or_insert_with(empty_frame);
+                        s.per_joint(&mut frame.joints, |s| s.array(Self::number))
+                    })
                 })?,
                 b"confidence" => once(&mut f.confidence, || {
                     self.nullable(|s| {
-                        s.per_joint(|s| s.number().filter(|c| (0.0..=1.0).contains(c)))
+                        let frame = f.frame.get_or_insert_with(empty_frame);
+                        s.per_joint(&mut frame.confidence, |s| {
+                            s.number().filter(|c| (0.0..=1.0).contains(c))
+                        })
                     })
                 })?,
                 b"mps2" => once(&mut f.mps2, || self.nullable(|s| s.array(Self::number)))?,
@@ -660,6 +743,44 @@ mod tests {
                 label: "posture 1: arms".into()
             }))
         );
+    }
+
+    /// The word compare of joint keys takes exactly the strings that are a joint's name, long
+    /// line or short (the short ones take the byte compare), whichever joint is expected.
+    #[test]
+    fn joint_keys_match_exactly_the_names() {
+        assert!(
+            Joint::ALL.iter().all(|j| j.name().len() <= 15),
+            "JOINT_KEYS_FIT"
+        );
+        let mut keys: Vec<String> = Vec::new();
+        for j in Joint::ALL {
+            let name = j.name();
+            keys.push(name.to_string());
+            keys.push(name[..name.len() - 1].to_string());
+            keys.push(format!("{name}x"));
+            keys.push(format!("x{name}"));
+            keys.push(name.to_uppercase());
+            keys.push(format!("{name}\\"));
+        }
+        keys.push(String::new());
+        keys.push("right_shoulder_x".into());
+        for key in &keys {
+            for tail in ["", ":1", ":[0.125,-2.5,3.0],\"neck\":[1,2,3]}}"] {
+                let line = format!("\"{key}\"{tail}");
+                let want = Joint::ALL.into_iter().find(|j| j.name() == key);
+                for expected in 0..=JOINT_COUNT {
+                    let mut s = Scan {
+                        b: line.as_bytes(),
+                        i: 0,
+                    };
+                    assert_eq!(s.joint_key(expected), want, "{line:?} from {expected}");
+                    if want.is_some() {
+                        assert_eq!(s.i, key.len() + 2, "{line:?}");
+                    }
+                }
+            }
+        }
     }
 
     /// The scanner's own conversion against `f64::from_str` (correctly rounded, as serde_json's
@@ -746,6 +867,53 @@ mod tests {
             "only {exact} of {} converted without from_str",
             texts.len()
         );
+    }
+
+    /// The reciprocal's product gives the exact division's f64 whenever it decides, for every
+    /// exponent the division takes, on random mantissas above 2^53 (the writer's 17 digits and
+    /// up to 2^64), on exact multiples of 5^k (the ties and the exact quotients) and next to
+    /// them; and it decides on all but a few of the random ones.
+    #[test]
+    fn the_reciprocal_divides_as_the_exact_division() {
+        let mut state = 0x2e15_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut undecided, mut random) = (0usize, 0usize);
+        for k in 1..=22u32 {
+            let five = 5u64.pow(k);
+            for n in 0..40_000 {
+                let m = match n % 4 {
+                    // anywhere above 2^53
+                    0 => (1 << 53) + next() % (u64::MAX - (1 << 53)),
+                    // 17 digits, as the writer's
+                    1 => 10_000_000_000_000_000 + next() % 90_000_000_000_000_000,
+                    // a multiple of 5^k: the quotient m / 10^k is dyadic, some of them ties
+                    _ => {
+                        let q = ((1 << 53) / five + 1)
+                            + next() % (u64::MAX / five - (1 << 53) / five - 1);
+                        q * five + if n % 4 == 3 { 1 } else { 0 }
+                    }
+                };
+                let want = divide_by_power_of_ten(m, k);
+                let text: f64 = format!("{m}e-{k}").parse().unwrap();
+                assert_eq!(want.to_bits(), text.to_bits(), "{m} / 10^{k}: the division");
+                let got = divide_by_reciprocal(m, k);
+                if let Some(got) = got {
+                    assert_eq!(got.to_bits(), want.to_bits(), "{m} / 10^{k}");
+                }
+                // Random and not a multiple of 5^k: the product decides (but for ~2^-73).
+                if n % 4 < 2 && m % five != 0 {
+                    random += 1;
+                    undecided += usize::from(got.is_none());
+                }
+            }
+        }
+        assert!(random > 400_000 * 7 / 10, "{random}");
+        assert_eq!(undecided, 0, "undecided of {random} random mantissas");
     }
 
     /// Eight digits at a time give the same index and the same (wrapping) mantissa as one at a

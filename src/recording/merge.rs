@@ -1,44 +1,60 @@
 //! Ordering records by `t` across sources.
 //!
 //! A file holds records in arrival order, which across sources is only good to a few
-//! milliseconds. [`MergedRecords`] holds records in a min-heap keyed by `(t, arrival number)` and
-//! emits the smallest once the largest `t` seen is more than the reorder window past it, then
-//! drains at the end. Equal `t` keep arrival order, so each source's own order is kept (its `t`
-//! never decreases). Memory is bounded by the records inside one window. The heap orders small
-//! keys; the records (a skeleton is ~1 kB) wait in a slab and are moved once in and once out.
+//! milliseconds. [`MergedRecords`] holds records keyed by `(t, arrival number)` and emits the
+//! smallest once the largest `t` seen is more than the reorder window past it, then drains at the
+//! end. Equal `t` keep arrival order, so each source's own order is kept (its `t` never
+//! decreases). Memory is bounded by the records inside one window.
+//!
+//! Each source's records already come in order (the reader refuses a `t` that goes back within
+//! a source), so they wait in one queue per source, each sorted by key, and the smallest is the
+//! least of four queue heads: no heap to sift on every record. A record that would break its
+//! queue's order (any iterator may be merged, and marks need not be in order) waits in a heap
+//! instead. The smallest key of all is the least of the queue heads and the heap's top, so the
+//! order out is the one a single heap gives.
 
 use super::error::RecordingError;
 use sesc_types::Record;
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, VecDeque};
 
 /// Default reorder window, seconds.
 pub const DEFAULT_REORDER_WINDOW_S: f64 = 1.0;
 
-struct Pending {
-    t: f64,
+/// A record waiting to be emitted.
+struct Waiting {
     /// `(t, seq)` as one integer in the same order (`t` by `total_cmp`): one compare a step.
     key: u128,
-    /// Where the record waits in `MergedRecords::slab`.
-    slot: usize,
+    t: f64,
+    record: Record,
 }
 
-impl PartialEq for Pending {
+impl PartialEq for Waiting {
     fn eq(&self, other: &Self) -> bool {
-        self.cmp(other) == Ordering::Equal
+        self.key == other.key
     }
 }
-impl Eq for Pending {}
-impl PartialOrd for Pending {
+impl Eq for Waiting {}
+impl PartialOrd for Waiting {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
         Some(self.cmp(other))
     }
 }
-impl Ord for Pending {
+impl Ord for Waiting {
     /// Reversed, so that `BinaryHeap` (a max-heap) pops the smallest `(t, seq)`.
     fn cmp(&self, other: &Self) -> Ordering {
         other.key.cmp(&self.key)
     }
+}
+
+// One queue per `Source`, indexed by `Source as usize`.
+const _: () = assert!(sesc_types::Source::Mark as usize == 3);
+
+/// Where the smallest waiting record is.
+#[derive(Clone, Copy)]
+enum Place {
+    Queue(usize),
+    Heap,
 }
 
 /// Records of `inner` in `t` order (see the module docs). Errors pass through in position:
@@ -46,10 +62,10 @@ impl Ord for Pending {
 pub struct MergedRecords<I: Iterator<Item = Result<Record, RecordingError>>> {
     inner: I,
     window: f64,
-    heap: BinaryHeap<Pending>,
-    /// The records in the heap, by slot; `free` lists the empty slots.
-    slab: Vec<Option<Record>>,
-    free: Vec<usize>,
+    /// Per source (`Source as usize`), in key order.
+    queues: [VecDeque<Waiting>; 4],
+    /// The records that came out of their source's order.
+    heap: BinaryHeap<Waiting>,
     seq: u64,
     max_t: f64,
     last_emitted: Option<f64>,
@@ -69,9 +85,8 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
         MergedRecords {
             inner,
             window: sanitize(window_s),
+            queues: Default::default(),
             heap: BinaryHeap::new(),
-            slab: Vec::new(),
-            free: Vec::new(),
             seq: 0,
             max_t: f64::NEG_INFINITY,
             last_emitted: None,
@@ -98,7 +113,7 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
 
     /// Records held, waiting for the window to pass.
     pub fn buffered(&self) -> usize {
-        self.heap.len()
+        self.heap.len() + self.queues.iter().map(VecDeque::len).sum::<usize>()
     }
 
     /// The wrapped iterator (for a reader: its header and stats).
@@ -106,41 +121,49 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> MergedRecords<I> {
         &self.inner
     }
 
-    fn pop(&mut self) -> Option<Record> {
-        let p = self.heap.pop()?;
-        match self.last_emitted {
-            Some(last) if p.t < last => self.late += 1,
-            _ => self.last_emitted = Some(p.t),
+    /// The smallest waiting record's place and `t`.
+    #[inline]
+    fn first(&self) -> Option<(Place, f64)> {
+        let mut best = self.heap.peek().map(|w| (Place::Heap, w.key, w.t));
+        for (i, queue) in self.queues.iter().enumerate() {
+            if let Some(w) = queue.front() {
+                if best.is_none_or(|(_, key, _)| w.key < key) {
+                    best = Some((Place::Queue(i), w.key, w.t));
+                }
+            }
         }
-        self.free.push(p.slot);
-        self.slab[p.slot].take()
+        best.map(|(place, _, t)| (place, t))
+    }
+
+    fn take(&mut self, place: Place) -> Option<Record> {
+        let w = match place {
+            Place::Queue(i) => self.queues[i].pop_front(),
+            Place::Heap => self.heap.pop(),
+        }?;
+        match self.last_emitted {
+            Some(last) if w.t < last => self.late += 1,
+            _ => self.last_emitted = Some(w.t),
+        }
+        Some(w.record)
+    }
+
+    fn pop(&mut self) -> Option<Record> {
+        let (place, _) = self.first()?;
+        self.take(place)
     }
 
     fn push(&mut self, record: Record) {
         let t = record.t();
         self.max_t = self.max_t.max(t);
-        let slot = match self.free.pop() {
-            Some(slot) => {
-                self.slab[slot] = Some(record);
-                slot
-            }
-            None => {
-                self.slab.push(Some(record));
-                self.slab.len() - 1
-            }
-        };
-        self.heap.push(Pending {
-            t,
-            key: order_key(t, self.seq),
-            slot,
-        });
+        let key = order_key(t, self.seq);
         self.seq += 1;
-    }
-
-    fn ripe(&self) -> bool {
-        self.heap
-            .peek()
-            .is_some_and(|p| self.max_t - p.t > self.window)
+        let queue = &mut self.queues[record.source() as usize];
+        let w = Waiting { key, t, record };
+        if queue.back().is_none_or(|last| last.key < key) {
+            queue.push_back(w);
+        } else {
+            self.heap.push(w);
+        }
     }
 }
 
@@ -178,8 +201,10 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> Iterator for MergedReco
                     return None;
                 }
             }
-            if self.ripe() {
-                return self.pop().map(Ok);
+            if let Some((place, t)) = self.first() {
+                if self.max_t - t > self.window {
+                    return self.take(place).map(Ok);
+                }
             }
             match self.inner.next() {
                 Some(Ok(record)) => self.push(record),
@@ -193,6 +218,97 @@ impl<I: Iterator<Item = Result<Record, RecordingError>>> Iterator for MergedReco
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sesc_types::{AccelSample, BoardSample, Mark, SkeletonFrame};
+
+    /// The order one heap of every waiting record gives (the merge before its per-source
+    /// queues): the indices of `input` as emitted.
+    fn one_heap_order(input: &[Record], window: f64) -> Vec<usize> {
+        let mut waiting: Vec<(u128, f64, usize)> = Vec::new();
+        let mut out = Vec::new();
+        let mut max_t = f64::NEG_INFINITY;
+        let mut records = input.iter().enumerate();
+        loop {
+            let first = (0..waiting.len()).min_by_key(|&i| waiting[i].0);
+            if let Some(i) = first.filter(|&i| max_t - waiting[i].1 > window) {
+                out.push(waiting.remove(i).2);
+                continue;
+            }
+            let Some((n, r)) = records.next() else { break };
+            max_t = max_t.max(r.t());
+            waiting.push((order_key(r.t(), n as u64), r.t(), n));
+        }
+        waiting.sort_by_key(|w| w.0);
+        out.extend(waiting.iter().map(|w| w.2));
+        out
+    }
+
+    /// The per-source queues (with the heap for records out of their source's order) emit
+    /// exactly the one-heap order and count the same late records: random sources and times,
+    /// each source mostly in order but sometimes going back, equal times, several windows.
+    #[test]
+    fn queues_emit_the_one_heap_order() {
+        let mut state = 0x3e67_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut total_late = 0;
+        for case in 0..300 {
+            let mut last_t = [0.0f64; 4];
+            let input: Vec<Record> = (0..200)
+                .map(|n| {
+                    let source = (next() % 4) as usize;
+                    let step = match next() % 10 {
+                        0 => -((next() % 1000) as f64) / 500.0, // back in its own source
+                        1 => 0.0,                               // equal t
+                        _ => (next() % 1000) as f64 / 10_000.0,
+                    };
+                    let t = last_t[source] + step;
+                    last_t[source] = t;
+                    let tag = n as f64;
+                    match source {
+                        0 => Record::Board(BoardSample::new(t, [tag, 0.0, 0.0, 0.0])),
+                        1 => {
+                            let mut s = SkeletonFrame::empty(t);
+                            s.device_t = Some(tag);
+                            Record::Skeleton(Box::new(s))
+                        }
+                        2 => Record::Accel(AccelSample {
+                            t,
+                            mps2: [tag, 0.0, 0.0],
+                            device_t: None,
+                        }),
+                        _ => Record::Mark(Mark {
+                            t,
+                            label: format!("{n}"),
+                        }),
+                    }
+                })
+                .collect();
+            let tag = |r: &Record| match r {
+                Record::Board(b) => b.kg[0] as usize,
+                Record::Skeleton(s) => s.device_t.unwrap() as usize,
+                Record::Accel(a) => a.mps2[0] as usize,
+                Record::Mark(m) => m.label.parse().unwrap(),
+            };
+            let window = [0.0, 0.05, 0.5, 1.0, 100.0][case % 5];
+            let mut merged = MergedRecords::with_window(input.clone().into_iter().map(Ok), window);
+            let got: Vec<usize> = merged.by_ref().map(|r| tag(&r.unwrap())).collect();
+            let want = one_heap_order(&input, window);
+            assert_eq!(got, want, "case {case}, window {window}");
+            let late = (1..want.len())
+                .filter(|&i| {
+                    let t = input[want[i]].t();
+                    want[..i].iter().any(|&j| input[j].t() > t)
+                })
+                .count() as u64;
+            assert_eq!(merged.late(), late, "case {case}");
+            total_late += late;
+        }
+        assert!(total_late > 0, "no case left disorder beyond its window");
+    }
 
     /// The heap's one-integer key orders as `t.total_cmp` then `seq`, the order it replaces,
     /// across signs, zeros, infinities, subnormals and NaN.

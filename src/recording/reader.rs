@@ -379,7 +379,7 @@ impl RecordingReader {
         Some(record)
     }
 
-    /// Counts a record by kind (by reference: a `Record` is ~1 kB, every move a copy).
+    /// Counts a record by kind.
     fn count(&mut self, record: &Record) {
         match record {
             Record::Board(_) => self.stats.board += 1,
@@ -932,7 +932,7 @@ fn parse_skeleton(ctx: &Ctx, obj: &Map<String, Value>) -> Result<Parsed, Recordi
     }
     frame.device_t = opt_number(ctx, obj, "device_t")?;
     let unknown = count_unknown(obj, &["type", "t", "joints", "confidence", "device_t"]);
-    Ok((Record::Skeleton(frame), unknown, unknown_joints))
+    Ok((Record::Skeleton(Box::new(frame)), unknown, unknown_joints))
 }
 
 fn parse_accel(ctx: &Ctx, obj: &Map<String, Value>) -> Result<Parsed, RecordingError> {
@@ -1140,7 +1140,7 @@ mod tests {
         s.device_t = Some(3.0);
         let records = [
             Record::Board(b),
-            Record::Skeleton(s),
+            Record::Skeleton(Box::new(s)),
             Record::Accel(AccelSample {
                 t: 0.3,
                 mps2: [0.1, -9.8, 0.2],

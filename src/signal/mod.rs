@@ -22,7 +22,7 @@ pub use cop::{centre_of_pressure, total_load_kg, CentreOfPressure};
 pub use resample::{tick_time, GridResampler};
 pub use settings::SignalSettings;
 pub use sliding::SlidingZeroPhase;
-pub use streaming::StreamingZeroPhase;
+pub use streaming::{StreamingZeroPhase, TickSink};
 
 /// Errors of the signal path: all of them are invalid parameters, found at construction.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -59,6 +59,7 @@ impl<const N: usize> GridResampler<N> {
         self.last.map(|_| self.next_tick)
     }
 
+    #[inline]
     fn tick(&self, k: i64) -> f64 {
         tick_time(k, self.rate_hz)
     }
@@ -90,6 +91,7 @@ impl<const N: usize> GridResampler<N> {
     ///
     /// Ignored: samples with `t ≤ t_prev` (duplicates, or time going backwards) and samples
     /// whose time or any value is not finite (a broken sample is treated as a missing one).
+    #[inline]
     pub fn push(&mut self, t: f64, value: [f64; N], out: &mut Vec<(i64, Option<[f64; N]>)>) {
         if !t.is_finite() || value.iter().any(|v| !v.is_finite()) {
             return;

@@ -68,6 +68,24 @@ fn steady(zi: [f64; 2], x: f64) -> [f64; 2] {
     [zi[0] * x, zi[1] * x]
 }
 
+/// Where a [`StreamingZeroPhase`] puts the ticks it made final, in order: a `Vec`, or the
+/// `VecDeque` the offline path takes them from (no copy through a buffer).
+pub trait TickSink<const N: usize> {
+    fn put(&mut self, k: i64, v: Option<[f64; N]>);
+}
+
+impl<const N: usize> TickSink<N> for Vec<(i64, Option<[f64; N]>)> {
+    fn put(&mut self, k: i64, v: Option<[f64; N]>) {
+        self.push((k, v));
+    }
+}
+
+impl<const N: usize> TickSink<N> for VecDeque<(i64, Option<[f64; N]>)> {
+    fn put(&mut self, k: i64, v: Option<[f64; N]>) {
+        self.push_back((k, v));
+    }
+}
+
 /// A streaming [`super::filtfilt_runs`] for `N` channels on the tick grid.
 #[derive(Debug, Clone)]
 pub struct StreamingZeroPhase<const N: usize> {
@@ -82,9 +100,9 @@ pub struct StreamingZeroPhase<const N: usize> {
     /// The forward pass's state per channel, once started.
     forward: [[f64; 2]; N],
     /// (input, forward output) of the run's ticks not emitted yet, oldest first, from `first_k`.
+    /// Once the forward pass started it holds at least `DEFAULT_PADLEN + 1` (the start's, then
+    /// `settle`), so its inputs are also the run's newest for the end's odd extension.
     held: VecDeque<([f64; N], [f64; N])>,
-    /// The last input of the run's newest `DEFAULT_PADLEN + 1` ticks (for the end's extension).
-    recent: VecDeque<[f64; N]>,
     /// The next tick expected (meaningful once a tick was pushed).
     next_k: Option<i64>,
     /// Backward-pass scratch, reused.
@@ -94,6 +112,9 @@ pub struct StreamingZeroPhase<const N: usize> {
 impl<const N: usize> StreamingZeroPhase<N> {
     pub fn new(filter: Butterworth2) -> Self {
         let settle = settle_ticks(&filter);
+        // `held` keeps at least `settle` ticks after an emission: the end's extension needs
+        // `DEFAULT_PADLEN + 1` of them.
+        debug_assert!(settle > DEFAULT_PADLEN);
         StreamingZeroPhase {
             filter,
             zi: filter.lfilter_zi(),
@@ -102,7 +123,6 @@ impl<const N: usize> StreamingZeroPhase<N> {
             first_k: 0,
             forward: [[0.0; 2]; N],
             held: VecDeque::with_capacity(2 * settle + 1),
-            recent: VecDeque::with_capacity(DEFAULT_PADLEN + 2),
             next_k: None,
             scratch: Vec::new(),
         }
@@ -128,28 +148,26 @@ impl<const N: usize> StreamingZeroPhase<N> {
     /// `out` every tick now final, in order. Ticks must come in order without gaps (as the
     /// resampler gives them); a skipped tick ends the run like a `None`. Ticks not after the
     /// previous one are ignored.
-    pub fn push(&mut self, k: i64, x: Option<[f64; N]>, out: &mut Vec<(i64, Option<[f64; N]>)>) {
+    pub fn push(&mut self, k: i64, x: Option<[f64; N]>, out: &mut impl TickSink<N>) {
         if let Some(next) = self.next_k {
             if k < next {
                 return;
             }
             if k > next {
                 self.end_run(out);
-                out.extend((next..k).map(|j| (j, None)));
+                for j in next..k {
+                    out.put(j, None);
+                }
             }
         }
         self.next_k = Some(k + 1);
         let Some(x) = x.filter(|x| x.iter().all(|v| v.is_finite())) else {
             self.end_run(out);
-            out.push((k, None));
+            out.put(k, None);
             return;
         };
         if self.head.is_empty() && self.held.is_empty() {
             self.first_k = k;
-        }
-        self.recent.push_back(x);
-        if self.recent.len() > DEFAULT_PADLEN + 1 {
-            self.recent.pop_front();
         }
         if self.held.is_empty() && self.head.len() < DEFAULT_PADLEN + 1 {
             self.head.push(x);
@@ -166,7 +184,7 @@ impl<const N: usize> StreamingZeroPhase<N> {
     }
 
     /// Ends the stream: the current run's ticks are emitted, as at the end of a run.
-    pub fn flush(&mut self, out: &mut Vec<(i64, Option<[f64; N]>)>) {
+    pub fn flush(&mut self, out: &mut impl TickSink<N>) {
         self.end_run(out);
     }
 
@@ -197,7 +215,7 @@ impl<const N: usize> StreamingZeroPhase<N> {
 
     /// The backward pass from the newest held tick, started in its steady state; emits the
     /// oldest `held.len() − settle`.
-    fn emit_settled(&mut self, out: &mut Vec<(i64, Option<[f64; N]>)>) {
+    fn emit_settled(&mut self, out: &mut impl TickSink<N>) {
         let newest = self.held.back().map(|(_, y)| *y).unwrap_or([0.0; N]);
         let mut z: [[f64; 2]; N] = std::array::from_fn(|c| steady(self.zi, newest[c]));
         self.scratch.clear();
@@ -208,14 +226,14 @@ impl<const N: usize> StreamingZeroPhase<N> {
         let emit = self.held.len() - self.settle;
         // `scratch` is newest first: the oldest `emit` are its last.
         for (i, v) in self.scratch.iter().rev().take(emit).enumerate() {
-            out.push((self.first_k + i as i64, Some(*v)));
+            out.put(self.first_k + i as i64, Some(*v));
         }
         self.held.drain(..emit);
         self.first_k += emit as i64;
     }
 
     /// Emits the current run's held ticks exactly as `filtfilt` would end it, and ends the run.
-    fn end_run(&mut self, out: &mut Vec<(i64, Option<[f64; N]>)>) {
+    fn end_run(&mut self, out: &mut impl TickSink<N>) {
         if !self.head.is_empty() {
             // A run too short to have started: filtered whole, as `filtfilt` does.
             let mut filtered: Vec<[f64; N]> = vec![[0.0; N]; self.head.len()];
@@ -229,28 +247,24 @@ impl<const N: usize> StreamingZeroPhase<N> {
                     f[c] = *r;
                 }
             }
-            out.extend(
-                filtered
-                    .into_iter()
-                    .enumerate()
-                    .map(|(i, v)| (self.first_k + i as i64, Some(v))),
-            );
+            for (i, v) in filtered.into_iter().enumerate() {
+                out.put(self.first_k + i as i64, Some(v));
+            }
             self.head.clear();
         } else if !self.held.is_empty() {
             self.finish_held(out);
         }
-        self.recent.clear();
     }
 
     /// The odd extension after the run's last value, the forward pass through it, then the
     /// backward pass from its end through every held tick: `filtfilt`'s own ending.
-    fn finish_held(&mut self, out: &mut Vec<(i64, Option<[f64; N]>)>) {
+    fn finish_held(&mut self, out: &mut impl TickSink<N>) {
         let p = DEFAULT_PADLEN;
-        let n = self.recent.len(); // p + 1: the run has at least that many values
-        let last = self.recent[n - 1];
+        let n = self.held.len(); // at least p + 1 (see `held`)
+        let last = self.held[n - 1].0;
         let mut post_y: Vec<[f64; N]> = Vec::with_capacity(p);
         for i in (n - 1 - p..n - 1).rev() {
-            let v: [f64; N] = std::array::from_fn(|c| 2.0 * last[c] - self.recent[i][c]);
+            let v: [f64; N] = std::array::from_fn(|c| 2.0 * last[c] - self.held[i].0[c]);
             post_y.push(self.forward_step(v));
         }
         let end = *post_y.last().unwrap_or(&last);
@@ -266,7 +280,7 @@ impl<const N: usize> StreamingZeroPhase<N> {
             self.scratch.push(v);
         }
         for (i, v) in self.scratch.iter().rev().enumerate() {
-            out.push((self.first_k + i as i64, Some(*v)));
+            out.put(self.first_k + i as i64, Some(*v));
         }
         self.held.clear();
     }

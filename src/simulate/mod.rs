@@ -13,7 +13,7 @@
 //! source off never changes the draws of another.
 
 mod body;
-mod guided;
+pub mod guided;
 mod posture;
 mod rng;
 mod session;

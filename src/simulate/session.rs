@@ -506,7 +506,7 @@ fn skeleton_records(
                 rec.confidence[joint.index()] = Some(1.0 / scale);
             }
         }
-        records.push(Record::Skeleton(rec));
+        records.push(Record::Skeleton(Box::new(rec)));
     }
     Ok(())
 }

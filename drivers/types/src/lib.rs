@@ -381,13 +381,13 @@ impl Source {
 }
 
 /// Any record after the header.
-// A skeleton frame is ~1 kB inline; records are streamed one at a time, so the size costs
-// nothing, while boxing would add an allocation per frame.
-#[allow(clippy::large_enum_variant)]
+// A skeleton frame is ~1 kB: boxed, so that a record is ~100 bytes whatever its kind. Every
+// record is moved several times between the reader, its merge and a batch, and those moves of
+// 1 kB cost more than the one allocation per frame (docs/performance.md, sixth round).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Record {
     Board(BoardSample),
-    Skeleton(SkeletonFrame),
+    Skeleton(Box<SkeletonFrame>),
     Accel(AccelSample),
     Mark(Mark),
 }

@@ -127,7 +127,7 @@ impl Source for RecordingSkeletonSource {
                 Record::Skeleton(mut s) => {
                     s.device_t = Some(s.t);
                     s.t = t;
-                    SourceEvent::Skeleton(s)
+                    SourceEvent::Skeleton(*s)
                 }
                 Record::Accel(mut a) => {
                     a.device_t = Some(a.t);
@@ -161,7 +161,7 @@ mod tests {
                 .unwrap();
             let mut s = SkeletonFrame::empty(t);
             s.set_joint(Joint::Head, [0.0, 0.6, 2.5 + i as f64]);
-            w.write(&Record::Skeleton(s)).unwrap();
+            w.write(&Record::Skeleton(Box::new(s))).unwrap();
         }
         w.write(&Record::Accel(AccelSample {
             t: 5.35,
