@@ -105,7 +105,7 @@ fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> (SimulatedSession, Vec
                             );
                         }
                     }
-                    out.records.push(Record::Skeleton(frame));
+                    out.records.push(Record::Skeleton(Box::new(frame)));
                 }
             }
             other => out.records.push(other.clone()),

@@ -5,6 +5,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use depth_tracker::fit::{FitConfig, SkeletonFitter};
 use depth_tracker::joints::{estimate_joints, JointConfig};
 use depth_tracker::truth::{render_oracle_frame, to_labelled_points};
+use depth_tracker::Joint;
 use kinect_v1::render::{Pose, RenderOptions, SceneChoice};
 
 fn bench(c: &mut Criterion) {
@@ -38,7 +39,26 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             t += 1.0 / 30.0;
             let raw = estimate_joints(std::hint::black_box(&points), &config);
-            fitter.update(&raw, t)
+            fitter.update_with_points(&raw, &points, t)
+        })
+    });
+    // the worst case of the sixth pass's elbow rule: both elbows missing, each placed from
+    // the arm's pixels (every frame, as when the forest gives none for a whole hold)
+    let mut no_elbows = estimate_joints(&points, &config);
+    no_elbows.joints[Joint::LeftElbow as usize] = None;
+    no_elbows.joints[Joint::RightElbow as usize] = None;
+    c.bench_function("fit_update_both_elbows_from_points", |b| {
+        b.iter(|| {
+            t += 1.0 / 30.0;
+            fitter.update_with_points(std::hint::black_box(&no_elbows), &points, t)
+        })
+    });
+    // the tracker labels every 2nd pixel in u and v (`forest_stride` 2): a quarter of them
+    let quarter: Vec<_> = points.iter().copied().step_by(4).collect();
+    c.bench_function("fit_update_both_elbows_from_quarter_points", |b| {
+        b.iter(|| {
+            t += 1.0 / 30.0;
+            fitter.update_with_points(std::hint::black_box(&no_elbows), &quarter, t)
         })
     });
 }

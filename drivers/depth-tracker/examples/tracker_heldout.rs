@@ -12,7 +12,9 @@
 //! on the first run; `forest::TreeCache`) instead of parsing them again (5 s quiet, 100 s and
 //! more on the loaded machine).
 //! `--hidden-board`: every condition with the board behind the person (`heldout::hide_board`);
-//! `--scene-only`: the board fit alone on the conditions' quiet posture (fast, for tuning).
+//! `--scene-only`: the board fit alone on the conditions' quiet posture (fast, for tuning; one
+//! scene fit per condition; with `--hidden-board` the board behind the person, its centre
+//! error against where it lies, no camera error: the hidden board's frame is not the person's).
 //! Without `--seeds`, the held-out seeds (`heldout::HELD_OUT_SEEDS`); `--tuning` takes the
 //! tuning seeds instead.
 
@@ -68,13 +70,25 @@ fn main() {
     if scene_only {
         // the board fit alone (for tuning it quickly)
         for seed in &seeds {
-            let c = draw_condition(*seed, postures);
-            let e = depth_tracker::heldout::scene_only(&c, &settings, Default::default(), 8);
-            let cam =
-                depth_tracker::heldout::scene_only_camera(&c, &settings, Default::default(), 8);
+            let mut c = draw_condition(*seed, postures);
+            if hidden_board {
+                c = hide_board(&c);
+            }
+            // one scene fit for both errors (the board's centre where the board is)
+            let (e, cam) =
+                depth_tracker::heldout::scene_only_report(&c, &settings, Default::default(), 8);
             println!(
                 "seed {seed} d {:.2} cam {:.2} pitch {:+.0} yaw {:+.0} lat {:+.2} board {}: board centre, heading error {e:.3?}; camera {cam:.3?}",
-                c.distance_m, c.camera_height_m, c.pitch_up_deg, c.yaw_deg, c.lateral_m, c.board
+                c.distance_m,
+                c.camera_height_m,
+                c.pitch_up_deg,
+                c.yaw_deg,
+                c.lateral_m,
+                match (c.board, c.board_behind_m) {
+                    (false, _) => "absent",
+                    (true, Some(_)) => "hidden",
+                    (true, None) => "yes",
+                }
             );
         }
         return;

@@ -10,7 +10,8 @@
 
 use kinect_v1::render::Joint;
 
-use crate::joints::{JointEstimate, RawJoints};
+use crate::joints::{JointEstimate, LabelledPoint, RawJoints};
+use crate::parts::BodyPart;
 use sesc_types::vec3::{add, dot, finite, mid, norm, normalize_or_keep, scale, sub};
 
 /// Fitter settings. Angles in degrees.
@@ -80,6 +81,21 @@ pub struct FitConfig {
     /// A missing elbow or knee is placed from its root and end with the fixed bone lengths
     /// (two-link inverse kinematics, bent as last seen) instead of leaving the limb without it.
     pub predict_missing_mid: bool,
+    /// A missing elbow (arm lengths fixed) is put where the arm's pixels say, on the circle
+    /// of elbows that the shoulder, the hand and the two lengths allow ([`elbow_from_points`])
+    /// rather than bent as last seen; with too few pixels it is absent. Only when the fitter
+    /// is given the points ([`SkeletonFitter::update_with_points`]).
+    pub elbow_from_points: bool,
+    /// The arm's surface lies about this far from its bone (m): the arm's radius.
+    pub arm_radius_m: f64,
+    /// Fewer arm pixels than this near the arm: no evidence, the elbow is absent.
+    pub elbow_min_points: usize,
+    /// A shoulder stays within this distance (m) of its place on the trunk (its offset from
+    /// the neck in the frame of neck and hips, the median of the warm-up's frames): the
+    /// forest's shoulder labels follow a raised arm (tuning seeds 7600 and 7603: shoulders
+    /// 110–130 mm off, pulled up or down along the arm), while the shoulder girdle moves a
+    /// few centimetres. `None`: the shoulders as measured.
+    pub shoulder_max_shift_m: Option<f64>,
     /// A knee is put in its leg's plane (hip, foot and the body's forward): its offset across
     /// the plane is dropped, its place along the hip–foot line and forward of it kept (at
     /// least `knee_behind_max_m` behind). The forest's knee labels of heavy subjects, whose
@@ -143,6 +159,10 @@ impl Default for FitConfig {
             limb_gate_ratio: 1.3,
             reach_gate_ratio: 1.1,
             predict_missing_mid: true,
+            elbow_from_points: true,
+            arm_radius_m: 0.035,
+            elbow_min_points: 12,
+            shoulder_max_shift_m: Some(0.03),
             knee_in_leg_plane: true,
             knee_behind_max_m: 0.02,
             thigh_share_of_leg: Some(THIGH_SHARE_OF_LEG_WINTER),
@@ -266,6 +286,8 @@ pub struct FitCounters {
     /// Frames a left/right pair of raw estimates was swapped back ([`FitConfig::swap_test`]),
     /// counted at the left joint.
     pub swapped: [u64; 15],
+    /// Frames a shoulder was held near its place on the trunk ([`FitConfig::shoulder_max_shift_m`]).
+    pub shoulder_held: [u64; 15],
 }
 
 /// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
@@ -296,6 +318,128 @@ pub fn two_link_mid(r: [f64; 3], e: [f64; 3], l1: f64, l2: f64, bend: [f64; 3]) 
         perp = sub(t, scale(axis, dot(t, axis)));
     }
     add(add(r, scale(axis, a)), scale(normalize_or_keep(perp), h))
+}
+
+/// Distance (m) from `p` to the segment `a`–`b`.
+fn segment_distance(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
+    let ab = sub(b, a);
+    let l2 = dot(ab, ab);
+    let t = if l2 > 1e-12 {
+        (dot(sub(p, a), ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    norm(sub(p, add(a, scale(ab, t))))
+}
+
+/// Candidate elbows tried around the circle (every 10°), then refined to 1.25°.
+const ELBOW_CANDIDATES: usize = 36;
+/// A point farther than this from where the surface would be costs no more (m): the other
+/// arm, the torso, a mislabelled blob.
+const ELBOW_POINT_TRUNCATION_M: f64 = 0.05;
+/// Below this circle radius the arm is straight enough that the line's midpoint is as good (m).
+const ELBOW_STRAIGHT_RADIUS_M: f64 = 0.02;
+
+/// The elbow of the arm shoulder `s` – hand `h` (upper arm `l1`, forearm `l2`, m) from the
+/// depth pixels of the arm: the point of the circle of possible elbows (where the sphere of
+/// radius `l1` about the shoulder meets the one of radius `l2` about the hand) whose two
+/// bones best explain `points`, each point expected `radius_m` from its bone (the camera
+/// sees the arm's surface; cost truncated at [`ELBOW_POINT_TRUNCATION_M`]). Only the points
+/// within reach of both ends count. A straight arm (the circle under 2 cm) gives the elbow
+/// on the line; fewer than `min_points` points: `None` (no evidence, absent rather than
+/// wrong).
+pub fn elbow_from_points(
+    s: [f64; 3],
+    h: [f64; 3],
+    l1: f64,
+    l2: f64,
+    points: &[LabelledPoint],
+    radius_m: f64,
+    min_points: usize,
+) -> Option<[f64; 3]> {
+    let d = sub(h, s);
+    let n = norm(d);
+    if !(n > 1e-6 && l1 > 0.0 && l2 > 0.0 && finite(s) && finite(h)) {
+        return None;
+    }
+    let axis = scale(d, 1.0 / n);
+    let nc = n.clamp((l1 - l2).abs(), l1 + l2);
+    let a = (nc * nc + l1 * l1 - l2 * l2) / (2.0 * nc);
+    let radius = (l1 * l1 - a * a).max(0.0).sqrt();
+    // the pixels that could be this arm, whatever its bend
+    let margin = radius_m + ELBOW_POINT_TRUNCATION_M;
+    let near: Vec<[f64; 3]> = points
+        .iter()
+        .filter(|p| is_arm(p.part))
+        .map(|p| p.point_m.map(f64::from))
+        .filter(|&p| norm(sub(p, s)) <= l1 + margin && norm(sub(p, h)) <= l2 + margin)
+        .collect();
+    if near.len() < min_points {
+        return None;
+    }
+    if radius < ELBOW_STRAIGHT_RADIUS_M {
+        return Some(add(s, scale(axis, a)));
+    }
+    let t = if axis[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let u = normalize_or_keep(sub(t, scale(axis, dot(t, axis))));
+    let v = sesc_types::vec3::cross(axis, u);
+    let centre = add(s, scale(axis, a));
+    let at = |phi: f64| {
+        add(
+            centre,
+            add(scale(u, radius * phi.cos()), scale(v, radius * phi.sin())),
+        )
+    };
+    let tau2 = ELBOW_POINT_TRUNCATION_M * ELBOW_POINT_TRUNCATION_M;
+    let cost = |e: [f64; 3]| -> f64 {
+        near.iter()
+            .map(|&p| {
+                let dd = segment_distance(p, s, e).min(segment_distance(p, e, h)) - radius_m;
+                (dd * dd).min(tau2)
+            })
+            .sum()
+    };
+    let step = std::f64::consts::TAU / ELBOW_CANDIDATES as f64;
+    let (mut best_phi, mut best) = (0.0, f64::INFINITY);
+    for k in 0..ELBOW_CANDIDATES {
+        let phi = k as f64 * step;
+        let c = cost(at(phi));
+        if c < best {
+            (best_phi, best) = (phi, c);
+        }
+    }
+    // refine around the best candidate: halve the step three times
+    let mut h_step = step / 2.0;
+    for _ in 0..3 {
+        for phi in [best_phi - h_step, best_phi + h_step] {
+            let c = cost(at(phi));
+            if c < best {
+                (best_phi, best) = (phi, c);
+            }
+        }
+        h_step /= 2.0;
+    }
+    Some(at(best_phi))
+}
+
+/// Upper arm, elbow, forearm or hand, either side (the other arm is kept off by distance).
+fn is_arm(p: BodyPart) -> bool {
+    use BodyPart::*;
+    matches!(
+        p,
+        LeftUpperArm
+            | LeftElbow
+            | LeftForearm
+            | LeftHand
+            | RightUpperArm
+            | RightElbow
+            | RightForearm
+            | RightHand
+    )
 }
 
 /// Constant-velocity Kalman filter of one joint (the three axes share the covariance).
@@ -451,6 +595,10 @@ pub struct SkeletonFitter {
     /// Their median once the warm-up is over: the arm's provisional length (upper arm plus
     /// forearm) until both arm bones have their own.
     provisional_arm_m: Option<f64>,
+    /// Shoulder offsets from the neck in the trunk frame seen in the warm-up (left, right)…
+    shoulder_samples: [Vec<[f64; 3]>; 2],
+    /// …and their medians once it is over ([`FitConfig::shoulder_max_shift_m`]).
+    shoulder_ref: [Option<[f64; 3]>; 2],
     counters: FitCounters,
 }
 
@@ -541,6 +689,8 @@ impl SkeletonFitter {
             mid_smooth: [JointFilter::default(); 4],
             reach_samples: Vec::new(),
             provisional_arm_m: None,
+            shoulder_samples: Default::default(),
+            shoulder_ref: [None; 2],
             counters: FitCounters::default(),
         }
     }
@@ -577,10 +727,30 @@ impl SkeletonFitter {
         self.update_joints(&raw.joints, t_s)
     }
 
-    /// [`Self::update`] from the joints alone.
+    /// [`Self::update`] from the joints alone (a missing elbow is then bent as last seen).
     pub fn update_joints(
         &mut self,
         raw: &[Option<JointEstimate>; 15],
+        t_s: f64,
+    ) -> SkeletonEstimate {
+        self.update_inner(raw, None, t_s)
+    }
+
+    /// [`Self::update`] with the labelled person points the joints came from: a missing
+    /// elbow is placed from them ([`FitConfig::elbow_from_points`]).
+    pub fn update_with_points(
+        &mut self,
+        raw: &RawJoints,
+        points: &[LabelledPoint],
+        t_s: f64,
+    ) -> SkeletonEstimate {
+        self.update_inner(&raw.joints, Some(points), t_s)
+    }
+
+    fn update_inner(
+        &mut self,
+        raw: &[Option<JointEstimate>; 15],
+        points: Option<&[LabelledPoint]>,
         t_s: f64,
     ) -> SkeletonEstimate {
         if !t_s.is_finite() {
@@ -621,7 +791,13 @@ impl SkeletonFitter {
             .filter(|&j| !is_mid(j) && !is_end(j))
             .chain((0..15).filter(|&j| is_mid(j)))
             .chain((0..15).filter(|&j| is_end(j)));
+        let mut shoulders_done = false;
         for j in order {
+            if is_mid(j) && !shoulders_done {
+                // the roots are smoothed: the shoulders on the trunk before the arms' gates
+                self.shoulders_on_trunk(&mut x, &present, t_s);
+                shoulders_done = true;
+            }
             let meas = raw[j]
                 .as_ref()
                 .filter(|m| finite(m.position_m) && m.confidence.is_finite());
@@ -646,7 +822,14 @@ impl SkeletonFitter {
             }
         }
         if self.config.predict_missing_mid {
-            self.predict_mids(&mut x, &mut w, &mut present, &mut out.confidence, dt);
+            self.predict_mids(
+                &mut x,
+                &mut w,
+                &mut present,
+                &mut out.confidence,
+                dt,
+                points,
+            );
         }
         if self.config.knee_in_leg_plane {
             self.knees_in_leg_plane(&mut x, &present);
@@ -786,6 +969,7 @@ impl SkeletonFitter {
         present: &mut [bool; NODES],
         confidence: &mut [f64; 15],
         dt: f64,
+        points: Option<&[LabelledPoint]>,
     ) {
         let up = normalize_or_keep(self.config.up);
         let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
@@ -805,30 +989,58 @@ impl SkeletonFitter {
                 self.mid_smooth[k].euro_live = false;
                 continue;
             }
-            let p = match (
+            let c = &self.config;
+            let from_points = |l1: f64, l2: f64| {
+                elbow_from_points(
+                    x[r],
+                    x[e],
+                    l1,
+                    l2,
+                    points.unwrap_or(&[]),
+                    c.arm_radius_m,
+                    c.elbow_min_points,
+                )
+            };
+            let placed = match (
                 self.lengths[upper as usize],
                 self.lengths[lower as usize],
                 self.provisional_arm_m,
             ) {
+                (Some(l1), Some(l2), _) if !knee && c.elbow_from_points && points.is_some() => {
+                    from_points(l1, l2)
+                }
                 (Some(l1), Some(l2), _) => {
                     let bend =
                         self.bends[k].unwrap_or(if knee { forward } else { scale(forward, -1.0) });
-                    two_link_mid(x[r], x[e], l1, l2, bend)
+                    Some(two_link_mid(x[r], x[e], l1, l2, bend))
                 }
-                // an arm without its bone lengths yet: on the shoulder–hand line, and only for
-                // a nearly straight arm (how far a bent one bends is not known: absent then)
+                // an arm without its bone lengths yet, with its pixels: the provisional arm's
+                // shares, the elbow where the pixels put it (bent or not; a hand beyond reach
+                // is a mislabelled one)
+                (_, _, Some(arm))
+                    if upper == BoneClass::UpperArm
+                        && c.elbow_from_points
+                        && points.is_some()
+                        && norm(sub(x[e], x[r])) <= PROVISIONAL_REACH_RATIO[1] * arm =>
+                {
+                    from_points(UPPER_ARM_SHARE * arm, (1.0 - UPPER_ARM_SHARE) * arm)
+                }
+                // without the pixels: on the shoulder–hand line, and only for a nearly
+                // straight arm (how far a bent one bends is not known: absent then)
                 (_, _, Some(arm))
                     if upper == BoneClass::UpperArm
                         && (PROVISIONAL_REACH_RATIO[0] * arm
                             ..=PROVISIONAL_REACH_RATIO[1] * arm)
                             .contains(&norm(sub(x[e], x[r]))) =>
                 {
-                    add(x[r], scale(sub(x[e], x[r]), UPPER_ARM_SHARE))
+                    Some(add(x[r], scale(sub(x[e], x[r]), UPPER_ARM_SHARE)))
                 }
-                _ => {
-                    self.mid_smooth[k].euro_live = false;
-                    continue;
-                }
+                _ => None,
+            };
+            // no evidence for where the mid joint is: absent rather than wrong
+            let Some(p) = placed else {
+                self.mid_smooth[k].euro_live = false;
+                continue;
             };
             // smoothed like a measured joint; the fit then restores the exact lengths
             x[m] = self.mid_smooth[k].euro(p, dt, &self.config);
@@ -836,6 +1048,73 @@ impl SkeletonFitter {
             confidence[m] = w[m];
             present[m] = true;
             self.counters.predicted[m] += 1;
+        }
+    }
+
+    /// The trunk frame (lateral, up, forward; unit vectors) from the neck and the hips.
+    fn trunk_frame(x: &[[f64; 3]; NODES], present: &[bool; NODES]) -> Option<[[f64; 3]; 3]> {
+        use Joint::*;
+        let (n, lh, rh) = (Neck as usize, LeftHip as usize, RightHip as usize);
+        if !(present[n] && present[lh] && present[rh]) {
+            return None;
+        }
+        // up from the hips' midpoint, not the torso joint: the chest's labels follow a
+        // raised arm too, and the longer base turns less with a few centimetres of error
+        let up = sesc_types::vec3::normalize(sub(x[n], mid(x[lh], x[rh])))?;
+        let lat = sub(x[rh], x[lh]);
+        let lateral = sesc_types::vec3::normalize(sub(lat, scale(up, dot(lat, up))))?;
+        let forward = sesc_types::vec3::cross(up, lateral);
+        Some([lateral, up, forward])
+    }
+
+    /// See [`FitConfig::shoulder_max_shift_m`].
+    fn shoulders_on_trunk(&mut self, x: &mut [[f64; 3]; NODES], present: &[bool; NODES], t_s: f64) {
+        let Some(max_shift) = self.config.shoulder_max_shift_m else {
+            return;
+        };
+        let Some(frame) = Self::trunk_frame(x, present) else {
+            return;
+        };
+        let neck = x[Joint::Neck as usize];
+        let elapsed = t_s - self.first_t.unwrap_or(t_s);
+        for (k, sh) in [Joint::LeftShoulder as usize, Joint::RightShoulder as usize]
+            .into_iter()
+            .enumerate()
+        {
+            if !present[sh] {
+                continue;
+            }
+            let d = sub(x[sh], neck);
+            let o = frame.map(|a| dot(d, a));
+            let Some(r) = self.shoulder_ref[k] else {
+                self.shoulder_samples[k].push(o);
+                let n = self.shoulder_samples[k].len();
+                if elapsed >= self.config.warmup_s && n >= self.config.warmup_samples {
+                    let v = &self.shoulder_samples[k];
+                    self.shoulder_ref[k] = Some(
+                        [0, 1, 2]
+                            .map(|i| robust_median(&v.iter().map(|s| s[i]).collect::<Vec<_>>())),
+                    );
+                    self.shoulder_samples[k] = Vec::new();
+                }
+                continue;
+            };
+            let off = sub(o, r);
+            let n = norm(off);
+            if n > max_shift && n.is_finite() {
+                let o = add(r, scale(off, max_shift / n));
+                let placed = add(
+                    neck,
+                    add(
+                        add(scale(frame[0], o[0]), scale(frame[1], o[1])),
+                        scale(frame[2], o[2]),
+                    ),
+                );
+                if finite(placed) {
+                    x[sh] = placed;
+                    self.counters.shoulder_held[sh] += 1;
+                }
+            }
         }
     }
 

@@ -1,6 +1,10 @@
 //! Tests of the joint offsets on the real forest's labels: the calibration that produced
-//! [`FOREST_OFFSETS`] (ignored; it prints the table) and the held-out evaluation of the whole
-//! [`Tracker`] with it against [`DEFAULT_OFFSETS`].
+//! [`FOREST_OFFSETS`] (with `--features diagnostics`; it prints the table) and the held-out
+//! evaluation of the whole [`Tracker`] with it against [`DEFAULT_OFFSETS`].
+
+// The calibration's helpers serve the diagnostic prints, which are built only with the
+// `diagnostics` feature; without it they are unused by design.
+#![cfg_attr(not(feature = "diagnostics"), allow(dead_code, unused_imports))]
 
 use std::sync::Arc;
 
@@ -284,8 +288,8 @@ fn print_offsets(o: &[JointOffset; 15]) {
 
 /// Recomputes [`FOREST_OFFSETS`] on the calibration postures and prints it, with the raw
 /// (pre-fit) errors on the calibration and held-out renders.
+#[cfg(feature = "diagnostics")] // prints the calibration of FOREST_OFFSETS (about a minute)
 #[test]
-#[ignore = "prints the calibration of FOREST_OFFSETS (about a minute)"]
 fn print_forest_offset_calibration() {
     let Some(forest) = real_forest() else { return };
     let calib = labelled_frames(&forest, &calibration_set(), 4, 1);
@@ -474,8 +478,8 @@ fn print_by_posture(data: &[(&'static str, Pose, Vec<LabelledPoint>)], offsets: 
 
 /// The held-out frames whose raw hand is more than 10 cm off: what the forest calls the
 /// pixels around the true hand, and where the hand labels are.
+#[cfg(feature = "diagnostics")] // a diagnostic print
 #[test]
-#[ignore = "diagnostic print"]
 fn print_bad_hand_labels() {
     use crate::parts::BodyPart;
     let Some(forest) = real_forest() else { return };

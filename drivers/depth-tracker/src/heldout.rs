@@ -479,9 +479,14 @@ pub fn scene_only(
     board: crate::scene::BoardSettings,
     fits: u64,
 ) -> Option<(f64, f64)> {
-    let e = scene_fit(c, s, board, fits)?;
+    board_error(c, &scene_fit(c, s, board, fits)?)
+}
+
+/// The found board's centre error (m) against where the board is (behind the person when
+/// hidden, [`hide_board`]) and its heading error (degrees); `None` without a board.
+fn board_error(c: &Condition, e: &crate::scene::SceneEstimate) -> Option<(f64, f64)> {
     let b = e.board?;
-    let centre = board_to_camera(c, [0.0; 3]);
+    let centre = board_centre_in_camera(c);
     let x_true = [c.rotation[0][0], c.rotation[0][1], c.rotation[0][2]];
     let cosang = (0..3)
         .map(|k| b.x_axis[k] * x_true[k])
@@ -513,17 +518,40 @@ pub fn scene_only_camera(
     Some(camera_pose_error(c, &e))
 }
 
-/// Renders and tracks one condition.
-pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> ConditionResult {
-    let options = render_options(c, s);
-    let mut tracker = Tracker::new(forest.clone(), s.tracker.clone());
-    let mut accel_rng = SplitMix64(c.seed ^ 0xACCE1);
+/// [`scene_only`] and [`scene_only_camera`] from one scene fit: the board's error and the
+/// camera pose's error (the latter only for a board under the person: a hidden board's frame
+/// is not the person's).
+#[allow(clippy::type_complexity)]
+pub fn scene_only_report(
+    c: &Condition,
+    s: &EvalSettings,
+    board: crate::scene::BoardSettings,
+    fits: u64,
+) -> (Option<(f64, f64)>, Option<(f64, f64)>) {
+    let Some(e) = scene_fit(c, s, board, fits) else {
+        return (None, None);
+    };
+    let on_board = c.board_behind_m.is_none();
+    (
+        board_error(c, &e),
+        e.board
+            .filter(|_| on_board)
+            .map(|_| camera_pose_error(c, &e)),
+    )
+}
+
+/// The condition's postures in the camera frame, and its frame sequence: (pose, Some((family,
+/// hold index)) when measured).
+#[allow(clippy::type_complexity)]
+fn frame_sequence(
+    c: &Condition,
+    s: &EvalSettings,
+) -> (Vec<(Family, Pose)>, Vec<(Pose, Option<(Family, usize)>)>) {
     let poses: Vec<(Family, Pose)> = c
         .postures
         .iter()
         .map(|(f, p)| (*f, camera_pose(c, p)))
         .collect();
-    // the frame sequence: (pose, Some((family, hold index)) when measured)
     let mut seq: Vec<(Pose, Option<(Family, usize)>)> = Vec::new();
     for _ in 0..s.warmup_frames {
         seq.push((poses[0].1, None));
@@ -539,6 +567,121 @@ pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> C
             seq.push((*p, measured.then_some((*f, h))));
         }
     }
+    (poses, seq)
+}
+
+/// The joint stage's estimates of one frame and the labelled points they came from.
+pub type FitInput = (
+    [Option<crate::joints::JointEstimate>; 15],
+    Vec<crate::joints::LabelledPoint>,
+);
+
+/// One tracked frame as the fitter saw it, for re-running the fit alone
+/// ([`capture_condition`], [`replay_fit`]): tuning the fit without rendering and labelling
+/// again.
+#[derive(Debug, Clone)]
+pub struct CapturedFrame {
+    /// `None`: no scene yet (the tracker had no fitter); `Some(None)`: no person (the fitter
+    /// bridged); `Some(Some(..))`: the joint stage's estimates and the labelled points.
+    pub input: Option<Option<FitInput>>,
+    pub truth: [[f64; 3]; 15],
+    pub measured: Option<(Family, usize)>,
+}
+
+/// A condition tracked once, frame by frame, with the fitter's `up`.
+#[derive(Debug, Clone)]
+pub struct Capture {
+    pub condition: Condition,
+    pub up: [f64; 3],
+    pub frames: Vec<CapturedFrame>,
+}
+
+/// Renders and tracks `c` as [`run_condition`] does, keeping what the fitter was given.
+pub fn capture_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> Capture {
+    let options = render_options(c, s);
+    let mut tracker = Tracker::new(forest.clone(), s.tracker.clone());
+    let mut accel_rng = SplitMix64(c.seed ^ 0xACCE1);
+    let (_, seq) = frame_sequence(c, s);
+    let mut frames = Vec::with_capacity(seq.len());
+    for (i, (pose, measured)) in seq.iter().enumerate() {
+        let raw = render_raw(pose, &options, i as u64);
+        let g = options.gravity_mps2;
+        tracker.push_accel(g.map(|x| x + s.accel_noise_mps2 * accel_rng.gaussian()));
+        let out = tracker.track(&raw, i as f64 / 30.0);
+        let input = tracker.fit_config_in_use().map(|_| {
+            matches!(out.status, crate::FrameStatus::Tracked)
+                .then(|| (*tracker.last_raw_joints(), tracker.last_points().to_vec()))
+        });
+        frames.push(CapturedFrame {
+            input,
+            truth: pose.joints,
+            measured: *measured,
+        });
+    }
+    let up = tracker
+        .fit_config_in_use()
+        .map_or([0.0, 1.0, 0.0], |f| f.up);
+    Capture {
+        condition: c.clone(),
+        up,
+        frames,
+    }
+}
+
+/// The fit alone re-run on a capture with `config` (its `up` replaced by the capture's):
+/// per measured frame its family, per joint the error (m) and the raw estimate's error; and
+/// the largest joint displacement between consecutive measured frames of a hold (m).
+#[allow(clippy::type_complexity)]
+pub fn replay_fit(
+    capture: &Capture,
+    config: &crate::fit::FitConfig,
+) -> (Vec<(Family, [Option<f64>; 15], [Option<f64>; 15])>, f64) {
+    let mut max_jump: f64 = 0.0;
+    let mut last: Option<(usize, [Option<[f64; 3]>; 15])> = None;
+    let mut fitter = crate::fit::SkeletonFitter::new(crate::fit::FitConfig {
+        up: capture.up,
+        ..config.clone()
+    });
+    let mut out = Vec::new();
+    for (i, f) in capture.frames.iter().enumerate() {
+        let t = i as f64 / 30.0;
+        let (skeleton, raw) = match &f.input {
+            None => (crate::fit::SkeletonEstimate::EMPTY, [None; 15]),
+            Some(None) => (fitter.update_joints(&[None; 15], t), [None; 15]),
+            Some(Some((raw, points))) => {
+                let rj = crate::joints::RawJoints {
+                    joints: *raw,
+                    parts: [None; crate::parts::PART_COUNT],
+                };
+                (fitter.update_with_points(&rj, points, t), *raw)
+            }
+        };
+        if let Some((_, hold)) = f.measured {
+            if let Some((_, prev)) = last.filter(|(h, _)| *h == hold) {
+                let jump = (0..15)
+                    .filter_map(|j| Some(dist(prev[j]?, skeleton.joints[j]?)))
+                    .fold(0.0, f64::max);
+                max_jump = max_jump.max(jump);
+            }
+            last = Some((hold, skeleton.joints));
+        }
+        if let Some((family, _)) = f.measured {
+            out.push((
+                family,
+                std::array::from_fn(|j| skeleton.joints[j].map(|q| dist(q, f.truth[j]))),
+                std::array::from_fn(|j| raw[j].map(|q| dist(q.position_m, f.truth[j]))),
+            ));
+        }
+    }
+    (out, max_jump)
+}
+
+/// Renders and tracks one condition.
+pub fn run_condition(forest: &Arc<Forest>, c: &Condition, s: &EvalSettings) -> ConditionResult {
+    let options = render_options(c, s);
+    let mut tracker = Tracker::new(forest.clone(), s.tracker.clone());
+    let mut accel_rng = SplitMix64(c.seed ^ 0xACCE1);
+    let (poses, seq) = frame_sequence(c, s);
     let mut frames = Vec::new();
     let mut depth_errors = Vec::new();
     let mut board_frame_errors = Vec::new();

@@ -122,6 +122,8 @@ pub struct Tracker {
     kept: Vec<u32>,
     labels: Vec<BodyPart>,
     points: Vec<LabelledPoint>,
+    /// The joint stage's estimates of the last tracked frame, as the fitter got them.
+    last_raw: [Option<crate::joints::JointEstimate>; 15],
     announced: Option<CameraPoseEstimate>,
     /// Consecutive frames in which nobody stood on the board but the floor rule found a
     /// person, or the fitted feet were off the board.
@@ -278,6 +280,7 @@ impl Tracker {
             joint_config,
             fit_config: fit,
             fitter: None,
+            last_raw: [None; 15],
             kept: Vec::new(),
             labels: Vec::new(),
             points: Vec::new(),
@@ -307,6 +310,17 @@ impl Tracker {
     /// default [`FOOT_TOWARD_CAMERA_M`] is for depth with the Kinect's artefacts).
     pub fn set_foot_toward_camera_m(&mut self, left_right_m: [f64; 2]) {
         self.foot_toward_camera_m = left_right_m;
+    }
+
+    /// The joint stage's estimates of the last frame as the fitter got them (feet on their
+    /// support), with their confidences; all `None` after a frame without a person.
+    pub fn last_raw_joints(&self) -> &[Option<crate::joints::JointEstimate>; 15] {
+        &self.last_raw
+    }
+
+    /// The fitter's settings in use (its `up` from the floor), once the first scene fit made it.
+    pub fn fit_config_in_use(&self) -> Option<&FitConfig> {
+        self.fitter.as_ref().map(SkeletonFitter::config)
     }
 
     /// The labelled person points of the last tracked frame (what the joint stage saw).
@@ -466,7 +480,8 @@ impl Tracker {
             self.person.on_board,
             self.foot_toward_camera_m,
         );
-        let skeleton = fitter.update(&raw_joints, t_s);
+        self.last_raw = raw_joints.joints;
+        let skeleton = fitter.update_with_points(&raw_joints, &self.points, t_s);
         times.joints_ms = ms_since(t);
         // the board must lie under the feet
         if let (Some(b), Some(l), Some(r)) = (
@@ -505,6 +520,7 @@ impl Tracker {
         t_s: f64,
     ) -> TrackedFrame {
         self.points.clear();
+        self.last_raw = [None; 15];
         // the fitter bridges short gaps and resets after long ones
         let bridged = match self.fitter.as_mut() {
             Some(f) => f.update_joints(&[None; 15], t_s),

@@ -4,8 +4,10 @@
 
 use std::sync::Arc;
 
-use depth_tracker::fit::{two_link_mid, FitConfig, SkeletonEstimate, SkeletonFitter};
-use depth_tracker::joints::JointEstimate;
+use depth_tracker::fit::{
+    elbow_from_points, two_link_mid, FitConfig, SkeletonEstimate, SkeletonFitter,
+};
+use depth_tracker::joints::{JointEstimate, LabelledPoint, RawJoints};
 use depth_tracker::{Forest, Tracker, TrackerSettings};
 use kinect_v1::render::{render_raw, Joint, Pose, RenderOptions};
 
@@ -629,4 +631,186 @@ fn left_and_right_labels_swapped_are_swapped_back() {
         "without the test {:.0} mm",
         worst_off * 1e3
     );
+}
+
+/// Labelled points on the camera-facing half of an arm (3.5 cm radius): the upper arm from
+/// `s` to `e`, the forearm from `e` to `h` (the camera at the origin).
+fn arm_points(s: [f64; 3], e: [f64; 3], h: [f64; 3]) -> Vec<LabelledPoint> {
+    use depth_tracker::parts::BodyPart;
+    use sesc_types::vec3::{add, cross, dot, normalize_or_keep, scale};
+    let mut out = Vec::new();
+    for (a, b, part) in [
+        (s, e, BodyPart::LeftUpperArm),
+        (e, h, BodyPart::LeftForearm),
+    ] {
+        let axis = normalize_or_keep(sub(b, a));
+        for i in 0..=20 {
+            let p = add(a, scale(sub(b, a), i as f64 / 20.0));
+            let c = scale(normalize_or_keep(p), -1.0);
+            let c = normalize_or_keep(sub(c, scale(axis, dot(c, axis))));
+            let side = cross(axis, c);
+            for deg in [-60.0f64, -30.0, 0.0, 30.0, 60.0] {
+                let t = deg.to_radians();
+                let q = add(
+                    p,
+                    scale(add(scale(c, t.cos()), scale(side, t.sin())), 0.035),
+                );
+                out.push(LabelledPoint {
+                    point_m: q.map(|x| x as f32),
+                    part,
+                });
+            }
+        }
+    }
+    out
+}
+
+fn raw_joints(joints: [Option<JointEstimate>; 15]) -> RawJoints {
+    RawJoints {
+        joints,
+        parts: [None; depth_tracker::parts::PART_COUNT],
+    }
+}
+
+/// The left arm of [`pose`] turned about its shoulder–hand axis by `deg`: the same reach, the
+/// elbow elsewhere on its circle.
+fn arm_turned(deg: f64) -> Pose {
+    use sesc_types::vec3::{add, cross, dot, normalize_or_keep, scale};
+    let mut p = pose();
+    let (s, e, h) = (
+        p[Joint::LeftShoulder],
+        p[Joint::LeftElbow],
+        p[Joint::LeftHand],
+    );
+    let axis = normalize_or_keep(sub(h, s));
+    let v = sub(e, s);
+    let along = scale(axis, dot(v, axis));
+    let across = sub(v, along);
+    let t = deg.to_radians();
+    let turned = add(
+        add(along, scale(across, t.cos())),
+        scale(cross(axis, across), t.sin()),
+    );
+    p[Joint::LeftElbow] = add(s, turned);
+    p
+}
+
+/// A missing elbow is put where the arm's pixels say (on the circle the shoulder, the hand
+/// and the two lengths allow), not bent as last seen: the arm turned 90° about its
+/// shoulder–hand axis while the forest gives no elbow.
+#[test]
+fn a_missing_elbow_is_put_where_the_arms_pixels_say() {
+    let elbow = Joint::LeftElbow as usize;
+    let before = pose();
+    let after = arm_turned(90.0);
+    let moved = dist(before[Joint::LeftElbow], after[Joint::LeftElbow]);
+    assert!(moved > 0.1, "the test's elbow moves {:.0} mm", moved * 1e3);
+    let run = |config: FitConfig| {
+        let mut noise = Noise(41);
+        let mut f = SkeletonFitter::new(config);
+        let mut t = 0.0;
+        let pts = |p: &Pose| {
+            arm_points(
+                p[Joint::LeftShoulder],
+                p[Joint::LeftElbow],
+                p[Joint::LeftHand],
+            )
+        };
+        for _ in 0..75 {
+            f.update_with_points(&raw_joints(noise.raw(&before, 0.005)), &pts(&before), t);
+            t += DT;
+        }
+        assert!(f.is_calibrated());
+        let mut last = SkeletonEstimate::EMPTY;
+        for _ in 0..30 {
+            let mut raw = noise.raw(&after, 0.003);
+            raw[elbow] = None;
+            last = f.update_with_points(&raw_joints(raw), &pts(&after), t);
+            t += DT;
+        }
+        dist(
+            last.joints[elbow].expect("elbow given"),
+            after[Joint::LeftElbow],
+        )
+    };
+    let from_points = run(FitConfig::default());
+    assert!(
+        from_points < 0.025,
+        "elbow from the pixels {:.0} mm off",
+        from_points * 1e3
+    );
+    let as_last_seen = run(FitConfig {
+        elbow_from_points: false,
+        ..FitConfig::default()
+    });
+    assert!(
+        as_last_seen > 0.08,
+        "bent as last seen {:.0} mm off",
+        as_last_seen * 1e3
+    );
+}
+
+/// The circle's geometry: a straight arm's elbow on the line, no pixels no elbow, and the
+/// pixels of the other arm (out of reach) not taken as evidence.
+#[test]
+fn elbow_from_points_straight_arm_no_evidence_and_the_other_arm() {
+    let p = pose();
+    let (s, e, h) = (
+        p[Joint::LeftShoulder],
+        p[Joint::LeftElbow],
+        p[Joint::LeftHand],
+    );
+    let (l1, l2) = (dist(s, e), dist(e, h));
+    let pts = arm_points(s, e, h);
+    let found = elbow_from_points(s, h, l1, l2, &pts, 0.035, 12).expect("evidence");
+    assert!(dist(found, e) < 0.02, "{:.0} mm", dist(found, e) * 1e3);
+    assert!(elbow_from_points(s, h, l1, l2, &pts[..5], 0.035, 12).is_none());
+    // the same arm's pixels moved 60 cm sideways (the other arm): no evidence here
+    let far: Vec<LabelledPoint> = pts
+        .iter()
+        .map(|q| LabelledPoint {
+            point_m: [q.point_m[0] + 0.6, q.point_m[1], q.point_m[2]],
+            part: q.part,
+        })
+        .collect();
+    assert!(elbow_from_points(s, h, l1, l2, &far, 0.035, 12).is_none());
+    // straight: the hand at full reach, the elbow at the upper arm's length on the line
+    let axis = sesc_types::vec3::normalize_or_keep(sub(h, s));
+    let hs = sesc_types::vec3::add(s, sesc_types::vec3::scale(axis, l1 + l2));
+    let es = sesc_types::vec3::add(s, sesc_types::vec3::scale(axis, l1));
+    let found = elbow_from_points(s, hs, l1, l2, &arm_points(s, es, hs), 0.035, 12).unwrap();
+    assert!(dist(found, es) < 1e-6);
+    // nonsense in: no elbow, no panic
+    assert!(elbow_from_points(s, s, l1, l2, &pts, 0.035, 12).is_none());
+    assert!(elbow_from_points([f64::NAN; 3], h, l1, l2, &pts, 0.035, 12).is_none());
+}
+
+/// A shoulder label pulled 10 cm up by a raised arm (tuning seeds 7600, 7603) is held within
+/// `shoulder_max_shift_m` of its place on the trunk; without the rule it follows the label.
+#[test]
+fn a_shoulder_pulled_up_by_a_raised_arm_is_held_on_the_trunk() {
+    let p = pose();
+    let sh = Joint::LeftShoulder as usize;
+    let run = |config: FitConfig| {
+        let mut noise = Noise(53);
+        let (mut f, mut t) = warmed(config, &p, &mut noise);
+        let mut last = SkeletonEstimate::EMPTY;
+        for _ in 0..30 {
+            let mut raw = noise.raw(&p, 0.003);
+            if let Some(m) = raw[sh].as_mut() {
+                m.position_m[1] += 0.10;
+            }
+            last = f.update_joints(&raw, t);
+            t += DT;
+        }
+        dist(last.joints[sh].expect("shoulder"), p[Joint::LeftShoulder])
+    };
+    let held = run(FitConfig::default());
+    let max = FitConfig::default().shoulder_max_shift_m.unwrap();
+    assert!(held < max + 0.01, "held shoulder {:.0} mm off", held * 1e3);
+    let free = run(FitConfig {
+        shoulder_max_shift_m: None,
+        ..FitConfig::default()
+    });
+    assert!(free > 0.08, "free shoulder {:.0} mm off", free * 1e3);
 }

@@ -57,13 +57,14 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
         "full skeleton in {:.1} %",
         all.full_share * 100.0
     );
-    // goal: mean per-joint rms ≤ 40 mm (reached on this set since the fourth pass: 31 mm now)
+    // goal: mean per-joint rms ≤ 40 mm (reached on this set since the fourth pass: 30 mm now)
     assert!(
         all.mean_rms_m <= MEAN_RMS_M,
         "mean joint rms {:.1} mm",
         all.mean_rms_m * 1e3
     );
-    // goal: no joint's p95 over 100 mm (not reached: the bound is the level reached)
+    // goal: no joint's p95 over 100 mm (reached on this set since the sixth pass: 86 mm, the
+    // left elbow; 129 mm before it)
     assert!(
         all.worst_p95_m <= WORST_P95_M,
         "worst joint p95 {:.0} mm",
@@ -79,8 +80,7 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
     for r in &results {
         let c = &r.condition;
         if c.board {
-            // goal: the camera pose within 30 mm and 1.5° (reached with a margin: the bounds
-            // are the level reached)
+            // goal: the camera pose within 30 mm and 1.5° (reached: worst 18 mm, 0.3°)
             let (t, a) = r.camera_error.expect("the board found");
             assert!(
                 t <= CAMERA_T_M && a <= CAMERA_DEG,
@@ -101,13 +101,17 @@ fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
 /// 117 mm; camera worst 37 mm (seed 7100, over the 30 mm goal) and 0.44°; after the fourth
 /// pass (feet, knee rule, provisional elbows, unused board) the same except the mean joint rms,
 /// 35 mm; after the fifth pass (thigh and shank as shares of the leg) 31 mm, the rest the same.
+/// After the sixth pass (elbows from the arm's pixels, shoulders held on the trunk; with the
+/// merged board fit), 2026-12-17: full skeleton 100 %, mean joint rms 30 mm, worst p95 86 mm
+/// (left elbow), max hold jump 117 mm, camera worst 18 mm and 0.3°.
 /// The bounds below are those levels with a small margin, or the goal where it is met.
-/// The mean per-joint rms: 35 mm (31 mm reached; the goal is 40 mm).
-const MEAN_RMS_M: f64 = 0.035;
-/// The worst joint's p95 reached (goal 100 mm).
-const WORST_P95_M: f64 = 0.140;
-/// The camera translation error reached (goal 30 mm: seed 7100 misses it, 37 mm).
-const CAMERA_T_M: f64 = 0.040;
+/// The mean per-joint rms: 34 mm (30 mm reached; the goal is 40 mm).
+const MEAN_RMS_M: f64 = 0.034;
+/// The worst joint's p95: the goal (86 mm reached).
+const WORST_P95_M: f64 = 0.100;
+/// The camera translation error: the goal (18 mm reached; 37 mm before the fifth pass's
+/// board fit).
+const CAMERA_T_M: f64 = 0.030;
 /// The camera rotation error reached (goal 1.5°).
 const CAMERA_DEG: f64 = 0.5;
 
