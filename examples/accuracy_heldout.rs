@@ -10,7 +10,9 @@
 //! Subject sets: `tuning` = subjects 1–6 (every choice of docs/accuracy.md was made on these),
 //! `held-out` = subjects 1001–1010 (looked at only to report), `fresh` = 3001–3020 (reported on
 //! once, then looked at for the prediction and the window rejection), `fresh2` = 3021–3040
-//! (never used while tuning).
+//! (held out for the build before), `tuning-wide` = 3001–3060 (all looked at; the per-frame sd
+//! term and the prediction's range were made on these), `held-out4` = 3201–3230 (never used
+//! before the current tables of docs/accuracy.md).
 //!
 //! Beside the methods: the default with the CoM-acceleration window test on
 //! (`--com-offset-max-mm`, 10 mm unless given) and with no window tests (the load-trend test
@@ -19,12 +21,17 @@
 //!
 //! ```text
 //! cargo run --release --example accuracy_heldout -- [--noise realistic|kinect|none]
-//!     [--set tuning|held-out|fresh|fresh2] [--per-subject] [--com-offset-max-mm MM]
+//!     [--set tuning|held-out|fresh|fresh2|tuning-wide|held-out4] [--per-subject]
+//!     [--default-only] [--com-offset-max-mm MM]
 //! ```
+//!
+//! `ACCURACY_DUMP=1` prints each fit's prediction parts (leave-one-out, catalogue, σ, posture
+//! count), its coverage without the per-frame term and the term, one JSON line each (stderr).
 
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{
-    identify_with, literature_prior, EstimationOptions, IdentificationSettings, PriorSpread,
+    identify_with, literature_prior, EstimationOptions, FrameScatter, IdentificationSettings,
+    PriorSpread,
 };
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
@@ -48,6 +55,11 @@ const FRESH2: [u64; 20] = [
     3021, 3022, 3023, 3024, 3025, 3026, 3027, 3028, 3029, 3030, 3031, 3032, 3033, 3034, 3035, 3036,
     3037, 3038, 3039, 3040,
 ];
+/// 3001–3060, all looked at by now: what the small-sample prediction and the CoM sd's per-frame
+/// term were derived on (docs/accuracy.md).
+const TUNING_WIDE: std::ops::RangeInclusive<u64> = 3001..=3060;
+/// Never used before the small-sample prediction was made: the set its numbers are reported on.
+const HELD_OUT4: std::ops::RangeInclusive<u64> = 3201..=3230;
 
 /// One method: a name, whether it identifies the board offset, and its estimator options
 /// (None: the Winter literature model, nothing identified).
@@ -153,6 +165,15 @@ struct Score {
     max_sd_ratio: Option<f64>,
     /// The share of validation ticks × axes whose true CoM error is within ±1.96 σ_CoM.
     coverage: Option<f64>,
+    /// What the prediction is made of: leave-one-out rms, catalogue rms, posture misfit σ
+    /// (mm) and the calibration postures used (`ACCURACY_DUMP=1` prints them).
+    parts: Option<[f64; 4]>,
+    /// Whether the measured rmse lies in the report's 90 % range of the prediction.
+    in_range: Option<bool>,
+    /// The range's width as hi / lo.
+    range_width: Option<f64>,
+    /// Coverage without the per-frame term, and that term per axis (mm), for `ACCURACY_DUMP`.
+    frame: Option<[f64; 3]>,
 }
 
 /// The postures of one session with each set of window tests.
@@ -168,6 +189,8 @@ struct Sessions {
     validation_truth: Truth,
     /// The validation session's poses at its ticks and the true CoM there, m.
     validation_ticks: Vec<(sesc::body::BodyPose, [f64; 3])>,
+    /// The calibration session's ticks (for the per-frame term of the CoM sd).
+    calibration_ticks: Vec<sesc::analysis::Tick>,
     body: BodyMeasurements,
     height_m: Option<f64>,
 }
@@ -230,15 +253,17 @@ fn sessions(
             },
             body,
             ticks,
+            p.ticks,
         )
     };
-    let (cal, calibration, body, _) = run(subject);
-    let (val, validation, _, validation_ticks) = run(subject + 100_000);
+    let (cal, calibration, body, _, calibration_ticks) = run(subject);
+    let (val, validation, _, validation_ticks, _) = run(subject + 100_000);
     Sessions {
         calibration,
         validation,
         validation_truth: val.truth,
         validation_ticks,
+        calibration_ticks,
         body: body.expect("skeletons measured"),
         height_m: cal.header.subject.height_m,
     }
@@ -292,6 +317,10 @@ fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             flagged: 0,
             max_sd_ratio: None,
             coverage: None,
+            parts: None,
+            in_range: None,
+            range_width: None,
+            frame: None,
         });
     }
     let model = SescModel::new(ModelKind::Reduced, m.board_offset);
@@ -330,7 +359,13 @@ fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
     let r = validate("sesc", validation, |pose| {
         model.centre_of_mass(pose, &id.parameters_m)
     });
-    let coverage = ComUncertainty::from_report(&id.report).map(|u| {
+    // The per-frame term from the calibration postures' own ticks, as `sesc identify` does.
+    let id = id.with_frame_noise(&FrameScatter::from_ticks(
+        &model,
+        &s.calibration_ticks,
+        calibration,
+    ));
+    let coverage_of = |u: &ComUncertainty| {
         let mut inside = 0usize;
         let mut all = 0usize;
         for (pose, truth) in &s.validation_ticks {
@@ -343,7 +378,16 @@ fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             }
         }
         inside as f64 / all.max(1) as f64
+    };
+    let uncertainty = ComUncertainty::from_report(&id.report);
+    let coverage = uncertainty.as_ref().map(coverage_of);
+    let coverage_without_frame_term = uncertainty.map(|u| {
+        coverage_of(&ComUncertainty {
+            frame_sd_m: [0.0; 2],
+            ..u
+        })
     });
+    let frame_sd_mm = id.report.estimation.frame_sd_m.unwrap_or([f64::NAN; 2]);
     let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
         let c = model.centre_of_mass(&p.mean_pose, &id.parameters_m) * 1000.0;
         [c.x, c.y]
@@ -367,6 +411,30 @@ fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             .filter_map(|p| p.sd_ratio_to_prior)
             .reduce(f64::max),
         coverage,
+        parts: Some([
+            id.report
+                .estimation
+                .leave_one_out_rmse_mm
+                .unwrap_or(f64::NAN),
+            id.report.estimation.catalogue_rmse_mm.unwrap_or(f64::NAN),
+            id.report.estimation.posture_sd_m.unwrap_or(f64::NAN) * 1000.0,
+            calibration.len() as f64,
+        ]),
+        in_range: id
+            .report
+            .estimation
+            .predicted_validation_rmse_range_mm
+            .map(|[lo, hi]| (lo..=hi).contains(&r.rmse_mm)),
+        range_width: id
+            .report
+            .estimation
+            .predicted_validation_rmse_range_mm
+            .map(|[lo, hi]| hi / lo),
+        frame: Some([
+            coverage_without_frame_term.unwrap_or(f64::NAN),
+            frame_sd_mm[0] * 1000.0,
+            frame_sd_mm[1] * 1000.0,
+        ]),
     })
 }
 
@@ -396,18 +464,24 @@ fn main() {
         }
     };
     let set_name = value("--set").unwrap_or_else(|| "held-out".to_string());
-    let subjects: &[u64] = match set_name.as_str() {
-        "tuning" => &TUNING,
-        "held-out" => &HELD_OUT,
-        "fresh" => &FRESH,
-        "fresh2" => &FRESH2,
+    let subjects: Vec<u64> = match set_name.as_str() {
+        "tuning" => TUNING.to_vec(),
+        "held-out" => HELD_OUT.to_vec(),
+        "fresh" => FRESH.to_vec(),
+        "fresh2" => FRESH2.to_vec(),
+        "tuning-wide" => TUNING_WIDE.collect(),
+        "held-out4" => HELD_OUT4.collect(),
         other => {
             eprintln!(
-                "accuracy_heldout: --set {other}: expected tuning, held-out, fresh or fresh2"
+                "accuracy_heldout: --set {other}: expected tuning, held-out, fresh, fresh2, \
+                 tuning-wide or held-out4"
             );
             std::process::exit(2);
         }
     };
+    let subjects = &subjects[..];
+    // Only the default method (the prediction's and the sd's rows): a quicker run.
+    let default_only = args.iter().any(|a| a == "--default-only");
     let per_subject = args.iter().any(|a| a == "--per-subject");
     let settings = AnalysisSettings::default();
     // The CoM-acceleration test's threshold of the "+ CoM-acceleration window test" row.
@@ -438,7 +512,26 @@ fn main() {
         );
         for (ci, &count) in counts.iter().enumerate() {
             for (mi, m) in METHODS.iter().enumerate() {
-                scores[ci][mi].push(score(m, &s, count));
+                let skip = default_only && !m.name.ends_with("(default)");
+                let sc = if skip { None } else { score(m, &s, count) };
+                if let (true, Some(sc)) = (std::env::var_os("ACCURACY_DUMP").is_some(), &sc) {
+                    if let (Some(p), Some(r)) = (sc.parts, sc.ratio) {
+                        eprintln!(
+                            "DUMP {{\"subject\":{subject},\"count\":{count},\"method\":{mi},\
+                             \"measured\":{:.4},\"loo\":{:.4},\"cat\":{:.4},\"sigma\":{:.4},\
+                             \"n\":{},\"ratio\":{r:.4},\"coverage\":{:.4},\"frame\":{:?},\"in_range\":{}}}",
+                            sc.total_mm,
+                            p[0],
+                            p[1],
+                            p[2],
+                            p[3],
+                            sc.coverage.unwrap_or(f64::NAN),
+                            sc.frame.unwrap_or([f64::NAN; 3]),
+                            sc.in_range.unwrap_or(false)
+                        );
+                    }
+                }
+                scores[ci][mi].push(sc);
             }
         }
     }
@@ -455,10 +548,13 @@ fn main() {
     for (ci, &count) in counts.iter().enumerate() {
         println!("### {count} calibration postures\n");
         println!(
-            "| method | total vs CoP | ML | AP | total vs true CoM | measured/predicted | within 30 % | flagged (refused by --strict) | failed | ±1.96 σ coverage |"
+            "| method | total vs CoP | ML | AP | total vs true CoM | measured/predicted | within 30 % | in the 90 % range | flagged (refused by --strict) | failed | ±1.96 σ coverage |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|");
         for (mi, m) in METHODS.iter().enumerate() {
+            if default_only && !m.name.ends_with("(default)") {
+                continue;
+            }
             let ok: Vec<Score> = scores[ci][mi].iter().flatten().copied().collect();
             let failed = scores[ci][mi].len() - ok.len();
             let f = |g: fn(&Score) -> f64| {
@@ -480,6 +576,15 @@ fn main() {
                 let n = ratios.iter().filter(|r| (0.7..=1.3).contains(*r)).count();
                 format!("{n}/{}", ratios.len())
             };
+            let ranged: Vec<bool> = ok.iter().filter_map(|s| s.in_range).collect();
+            let in_range = if ranged.is_empty() {
+                "–".to_string()
+            } else {
+                let n = ranged.iter().filter(|b| **b).count();
+                let mut w: Vec<f64> = ok.iter().filter_map(|s| s.range_width).collect();
+                w.sort_by(f64::total_cmp);
+                format!("{n}/{} (hi/lo {:.2})", ranged.len(), w[w.len() / 2])
+            };
             let refused = if m.name.starts_with("Winter") {
                 "–".to_string()
             } else {
@@ -500,7 +605,7 @@ fn main() {
                 )
             };
             println!(
-                "| {} | {} | {} | {} | {} | {ratio} | {within} | {refused} | {failed} | {coverage} |",
+                "| {} | {} | {} | {} | {} | {ratio} | {within} | {in_range} | {refused} | {failed} | {coverage} |",
                 m.name,
                 f(|s| s.total_mm),
                 f(|s| s.ml_mm),
@@ -535,6 +640,9 @@ fn main() {
                             }
                             if let Some(q) = s.coverage {
                                 c += &format!(" cov {:.0} %", 100.0 * q);
+                            }
+                            if s.in_range == Some(false) {
+                                c += " (outside the 90 % range)";
                             }
                             if s.flagged > 0 {
                                 c += &format!(" ({} flagged)", s.flagged);

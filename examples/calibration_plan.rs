@@ -14,7 +14,7 @@
 //! saw: rms distance of the CoM projection to the mean CoP.
 //!
 //! ```text
-//! cargo run --release --example calibration_plan -- [--set tuning|fresh|held-out3]
+//! cargo run --release --example calibration_plan -- [--set tuning|fresh|held-out3|held-out4]
 //!     [--per-subject] [--with-informative]
 //! ```
 
@@ -36,6 +36,11 @@ const FRESH: [u64; 10] = [3051, 3052, 3053, 3054, 3055, 3056, 3057, 3058, 3059, 
 const HELD_OUT3: [u64; 30] = [
     3101, 3102, 3103, 3104, 3105, 3106, 3107, 3108, 3109, 3110, 3111, 3112, 3113, 3114, 3115, 3116,
     3117, 3118, 3119, 3120, 3121, 3122, 3123, 3124, 3125, 3126, 3127, 3128, 3129, 3130,
+];
+/// Never used before the per-frame sd term and the prediction's range (docs/accuracy.md).
+const HELD_OUT4: [u64; 30] = [
+    3201, 3202, 3203, 3204, 3205, 3206, 3207, 3208, 3209, 3210, 3211, 3212, 3213, 3214, 3215, 3216,
+    3217, 3218, 3219, 3220, 3221, 3222, 3223, 3224, 3225, 3226, 3227, 3228, 3229, 3230,
 ];
 const MAX_POSTURES: usize = 40;
 /// Today's gate: identification first tried at `calibration.min_postures`.
@@ -317,8 +322,11 @@ fn main() {
         "tuning" => &TUNING,
         "fresh" => &FRESH,
         "held-out3" => &HELD_OUT3,
+        "held-out4" => &HELD_OUT4,
         other => {
-            eprintln!("calibration_plan: --set {other}: expected tuning, fresh or held-out3");
+            eprintln!(
+                "calibration_plan: --set {other}: expected tuning, fresh, held-out3 or held-out4"
+            );
             std::process::exit(2);
         }
     };

@@ -393,6 +393,13 @@ pub struct EstimationReport {
     /// of `leave_one_out_rmse_mm` and `catalogue_rmse_mm`, mm (see docs/accuracy.md).
     #[serde(default)]
     pub predicted_validation_rmse_mm: Option<f64>,
+    /// Where the rmse measured on [`VALIDATION_POSTURES`] new postures lies with 90 %
+    /// probability, mm: the prediction times the 5 % and 95 % points of √F(ν_v, ν), the ratio
+    /// of the validation's and the calibration's mean squared misfits, with their effective
+    /// degrees of freedom (docs/accuracy.md, "How sure the prediction is"). Absent in older
+    /// profiles.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predicted_validation_rmse_range_mm: Option<[f64; 2]>,
     /// The leave-one-posture-out residuals' rms, mm (the prediction of profiles before it).
     #[serde(default)]
     pub leave_one_out_rmse_mm: Option<f64>,
@@ -410,6 +417,188 @@ pub struct EstimationReport {
     /// in older profiles, which then give no sd.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parameter_covariance_m2: Option<Vec<Vec<f64>>>,
+    /// The per-frame sd of the CoM projection within a held posture, per board axis (x, y), m:
+    /// the joints' frame-to-frame noise after the signal path, measured on the calibration's
+    /// own ticks ([`FrameScatter`]). It adds to the per-sample sd beside the posture misfit
+    /// (which is of posture means). Absent in older profiles and where no ticks were kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_sd_m: Option<[f64; 2]>,
+}
+
+/// The number of validation postures [`EstimationReport::predicted_validation_rmse_range_mm`]
+/// is for (the paper's validation and the evaluation's hold 40).
+pub const VALIDATION_POSTURES: usize = 40;
+
+/// The 90 % range of the rmse a validation of [`VALIDATION_POSTURES`] postures would measure,
+/// given the prediction `predicted_mm`, the calibration's leave-one-out squared residual
+/// distances `loo_squared_m2` (m², one per posture) and the fit's residual degrees of freedom.
+///
+/// Both the prediction and the measurement are means of squared misfits: with Gaussian
+/// misfits, ν σ̂²/σ² ~ χ²_ν, and the measured/predicted mean square ~ F(ν_v, ν). The tracker's
+/// misfits are heavier-tailed than Gaussian, which leaves fewer effective degrees of freedom:
+/// a 2-D Gaussian distance has var(q)/mean(q)² = 1 for q = |e|², so each is divided by that
+/// ratio as measured on the calibration's own residuals (at least 1; the same subject's
+/// misfits in both sessions).
+pub fn predicted_rmse_range(
+    predicted_mm: f64,
+    loo_squared_m2: &[f64],
+    residual_dof: f64,
+) -> Option<[f64; 2]> {
+    use statrs::distribution::FisherSnedecor;
+    let n = loo_squared_m2.len();
+    if n < 2 || !predicted_mm.is_finite() || predicted_mm <= 0.0 {
+        return None;
+    }
+    let mean = loo_squared_m2.iter().sum::<f64>() / n as f64;
+    let var = loo_squared_m2
+        .iter()
+        .map(|q| (q - mean).powi(2))
+        .sum::<f64>()
+        / (n - 1) as f64;
+    if mean <= 0.0 {
+        return None;
+    }
+    let dispersion = (var / (mean * mean)).max(1.0);
+    let nu = (residual_dof / dispersion).max(1.0);
+    let nu_v = (2.0 * VALIDATION_POSTURES as f64 / dispersion).max(1.0);
+    let f = FisherSnedecor::new(nu_v, nu).ok()?;
+    let lo = predicted_mm * f.inverse_cdf(0.05).sqrt();
+    let hi = predicted_mm * f.inverse_cdf(0.95).sqrt();
+    (lo.is_finite() && hi.is_finite()).then_some([lo, hi])
+}
+
+/// The within-posture scatter of the CoM projection, kept in regressor form so that it can be
+/// evaluated at any parameters: per board axis, the sum over the ticks of each held posture of
+/// (a_t − ā)(a_t − ā)ᵀ with a_t = [d1_axis, b_axis] (the hip centre and the pose's regressor
+/// row), so that the CoM's within-posture variance is [1, R]·S·[1, R]ᵀ / dof. What moves
+/// within a posture is the joints' per-frame noise and the body's sway; the sway's share over
+/// a posture of 1–3 s is small (docs/accuracy.md, "Per-sample CoM standard deviation"), and
+/// counting it errs on the side of a larger sd.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameScatter {
+    scatter: [DMatrix<f64>; 2],
+    /// Σ over the postures of (ticks − 1).
+    degrees_of_freedom: usize,
+}
+
+impl FrameScatter {
+    pub fn new(model: &SescModel) -> FrameScatter {
+        let c = model.parameter_count() + 1;
+        FrameScatter {
+            scatter: [DMatrix::zeros(c, c), DMatrix::zeros(c, c)],
+            degrees_of_freedom: 0,
+        }
+    }
+
+    /// Adds one held posture's poses (at least two; fewer add nothing).
+    pub fn add_posture<'a>(
+        &mut self,
+        model: &SescModel,
+        poses: impl IntoIterator<Item = &'a crate::body::BodyPose>,
+    ) {
+        let c = model.parameter_count() + 1;
+        let rows: Vec<[DVector<f64>; 2]> = poses
+            .into_iter()
+            .map(|pose| {
+                let b = model.regressor(pose);
+                std::array::from_fn(|axis| {
+                    DVector::from_iterator(
+                        c,
+                        std::iter::once(pose.hip_centre_m[axis]).chain(b.row(axis).iter().copied()),
+                    )
+                })
+            })
+            .collect();
+        if rows.len() < 2 {
+            return;
+        }
+        for axis in 0..2 {
+            let mean =
+                rows.iter().fold(DVector::zeros(c), |acc, r| acc + &r[axis]) / rows.len() as f64;
+            for r in &rows {
+                let d = &r[axis] - &mean;
+                self.scatter[axis] += &d * d.transpose();
+            }
+        }
+        self.degrees_of_freedom += rows.len() - 1;
+    }
+
+    /// The per-frame sd of the CoM projection per board axis at these parameters, m; None
+    /// without ticks or with parameters of another model.
+    pub fn sd_m(&self, parameters_m: &[f64]) -> Option<[f64; 2]> {
+        let c = self.scatter[0].nrows();
+        if self.degrees_of_freedom == 0 || parameters_m.len() + 1 != c {
+            return None;
+        }
+        let w = DVector::from_iterator(c, std::iter::once(1.0).chain(parameters_m.iter().copied()));
+        let sd = std::array::from_fn(|axis| {
+            ((w.transpose() * &self.scatter[axis] * &w)[(0, 0)].max(0.0)
+                / self.degrees_of_freedom as f64)
+                .sqrt()
+        });
+        sd.iter().all(|v: &f64| v.is_finite()).then_some(sd)
+    }
+
+    /// The scatter of the postures `postures` found in `ticks` (each posture's ticks from
+    /// `t_start` to `t_end` that have a pose).
+    pub fn from_ticks(
+        model: &SescModel,
+        ticks: &[crate::analysis::Tick],
+        postures: &[StaticPosture],
+    ) -> FrameScatter {
+        let mut s = FrameScatter::new(model);
+        for p in postures {
+            let lo = ticks.partition_point(|t| t.t < p.t_start - 1e-9);
+            let poses = ticks[lo..]
+                .iter()
+                .take_while(|t| t.t <= p.t_end + 1e-9)
+                .filter_map(|t| t.pose.as_ref());
+            s.add_posture(model, poses);
+        }
+        s
+    }
+}
+
+/// The poses of the last [`RecentPoses::KEEP_S`] seconds of ticks, so that a streaming
+/// detector's posture (emitted after its last tick) can be given its own ticks' poses.
+#[derive(Debug, Clone, Default)]
+pub struct RecentPoses {
+    recent: std::collections::VecDeque<(f64, crate::body::BodyPose)>,
+}
+
+impl RecentPoses {
+    /// Longer than any posture the detector closes (its holds last seconds).
+    pub const KEEP_S: f64 = 60.0;
+
+    pub fn push(&mut self, t: f64, pose: Option<&crate::body::BodyPose>) {
+        if let Some(p) = pose {
+            self.recent.push_back((t, *p));
+        }
+        while self
+            .recent
+            .front()
+            .is_some_and(|(t0, _)| *t0 < t - Self::KEEP_S)
+        {
+            self.recent.pop_front();
+        }
+    }
+
+    /// The poses of the ticks from the posture's `t_start` to its `t_end`.
+    pub fn of(&self, posture: &StaticPosture) -> Vec<crate::body::BodyPose> {
+        self.recent
+            .iter()
+            .filter(|(t, _)| posture.t_start - 1e-9 <= *t && *t <= posture.t_end + 1e-9)
+            .map(|(_, p)| *p)
+            .collect()
+    }
+}
+
+impl Identification {
+    /// Stores the per-frame term measured on the calibration's ticks (`frame_sd_m`).
+    pub fn with_frame_noise(mut self, scatter: &FrameScatter) -> Identification {
+        self.report.estimation.frame_sd_m = scatter.sd_m(&self.parameters_m);
+        self
+    }
 }
 
 /// The catalogue of postures a person holds (the simulator's 14 categories, three rounds, one
@@ -860,18 +1049,25 @@ pub fn identify_with(
     // Leave-one-posture-out: posture p's residual had it not been used, e_p = (I − H_pp)⁻¹·r_p
     // with H_pp = w_p·D_p(D̃ᵀD̃)⁻¹D_pᵀ (2 × 2; exact for the final weights and prior rows).
     // Its rms over the postures predicts the error on unseen postures (all count fully).
-    let predicted = gram.as_ref().and_then(|g| {
-        let mut sum = 0.0;
-        for i in 0..rows / 2 {
-            let dp = d.rows(2 * i, 2);
-            let h = (dp * g * dp.transpose()) * weights[i];
-            let a =
-                nalgebra::Matrix2::new(1.0 - h[(0, 0)], -h[(0, 1)], -h[(1, 0)], 1.0 - h[(1, 1)]);
-            let r = nalgebra::Vector2::new(data_residual[2 * i], data_residual[2 * i + 1]);
-            sum += (a.try_inverse()? * r).norm_squared();
-        }
-        Some((sum / (rows / 2) as f64).sqrt() * 1000.0)
+    let loo_squared_m2: Option<Vec<f64>> = gram.as_ref().and_then(|g| {
+        (0..rows / 2)
+            .map(|i| {
+                let dp = d.rows(2 * i, 2);
+                let h = (dp * g * dp.transpose()) * weights[i];
+                let a = nalgebra::Matrix2::new(
+                    1.0 - h[(0, 0)],
+                    -h[(0, 1)],
+                    -h[(1, 0)],
+                    1.0 - h[(1, 1)],
+                );
+                let r = nalgebra::Vector2::new(data_residual[2 * i], data_residual[2 * i + 1]);
+                Some((a.try_inverse()? * r).norm_squared())
+            })
+            .collect()
     });
+    let predicted = loo_squared_m2
+        .as_ref()
+        .map(|q| (q.iter().sum::<f64>() / q.len() as f64).sqrt() * 1000.0);
     // What leave-one-out misses with few postures: postures unlike the calibration's. The
     // parameters' covariance propagated over a catalogue of postures a person holds (the
     // simulator's 14 categories), tr(B_c·Σ·B_cᵀ) averaged, plus the posture misfit 2σ² (two
@@ -900,7 +1096,13 @@ pub fn identify_with(
         (Some(a), Some(b)) => Some(a.max(b)),
         (a, b) => a.or(b),
     };
+    let residual_dof = rows as f64 - edf;
+    let predicted_range = match (predicted, &loo_squared_m2) {
+        (Some(p), Some(q)) => predicted_rmse_range(p, q, residual_dof),
+        _ => None,
+    };
     let estimation = EstimationReport {
+        predicted_validation_rmse_range_mm: predicted_range,
         prior: options.prior.clone(),
         huber_k: options.huber_k,
         posture_weights: if options.huber_k.is_some() {
@@ -918,6 +1120,7 @@ pub fn identify_with(
                 .map(|i| ls.covariance.row(i).iter().copied().collect())
                 .collect()
         }),
+        frame_sd_m: None,
     };
     let report = QualityReport {
         model,
@@ -1229,6 +1432,122 @@ mod tests {
         assert!(weak.report.parameters[7..]
             .iter()
             .all(|p| !p.prior_dominated && !p.poorly_identified && !p.not_significant));
+    }
+
+    #[test]
+    fn the_frame_scatter_measures_the_com_s_jitter_within_a_posture() {
+        // each posture's poses jitter about its mean: the hip centre by 3 mm (x) and 5 mm (y),
+        // the trunk's up axis by a few mrad; the CoM's per-frame sd is then that of
+        // hip + A1·r1 (+ the limbs), which the scatter gives at the parameters
+        let model = SescModel::REDUCED;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut normal = move || {
+            // Box–Muller: a standard normal from two uniforms
+            let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        let base = postures(10, true, &TRUTH);
+        let mut scatter = FrameScatter::new(&model);
+        let (mut sum, mut count) = ([0.0; 2], 0usize);
+        for p in &base {
+            let poses: Vec<BodyPose> = (0..30)
+                .map(|_| {
+                    let mut q = p.mean_pose;
+                    q.hip_centre_m.x += 0.003 * normal();
+                    q.hip_centre_m.y += 0.005 * normal();
+                    let tilt =
+                        Rotation3::from_euler_angles(0.004 * normal(), 0.004 * normal(), 0.0);
+                    q.torso_frame = tilt.into_inner() * q.torso_frame;
+                    q
+                })
+                .collect();
+            let com: Vec<Vector3<f64>> = poses
+                .iter()
+                .map(|q| model.centre_of_mass(q, &TRUTH))
+                .collect();
+            let mean = com.iter().sum::<Vector3<f64>>() / com.len() as f64;
+            for c in &com {
+                for axis in 0..2 {
+                    sum[axis] += (c[axis] - mean[axis]).powi(2);
+                }
+            }
+            count += com.len() - 1;
+            scatter.add_posture(&model, &poses);
+        }
+        let sd = scatter.sd_m(&TRUTH).unwrap();
+        for axis in 0..2 {
+            // the same pooled within-posture sd as the CoMs computed directly
+            let want = (sum[axis] / count as f64).sqrt();
+            assert!((sd[axis] - want).abs() < 1e-9, "{sd:?} vs {want}");
+        }
+        // hip 3 / 5 mm plus the trunk's 0.23 m · 4 mrad ≈ 0.9 mm in quadrature
+        assert!((0.0028..0.0036).contains(&sd[0]), "{sd:?}");
+        assert!((0.0046..0.0058).contains(&sd[1]), "{sd:?}");
+        // parameters of another model, or no posture: no term
+        assert_eq!(scatter.sd_m(&[0.0; 9]), None);
+        assert_eq!(FrameScatter::new(&model).sd_m(&TRUTH), None);
+        // a posture of one tick adds nothing
+        let mut one = FrameScatter::new(&model);
+        one.add_posture(&model, &[base[0].mean_pose]);
+        assert_eq!(one.sd_m(&TRUTH), None);
+    }
+
+    #[test]
+    fn the_predicted_range_holds_the_measured_rmse_about_90_percent_of_the_time() {
+        // 12 calibration postures with 2-D misfits of σ per axis: the prediction is their rms
+        // over the residual dof (here 24 − 0: no parameters); a validation of 40 postures
+        // measures its rms. Gaussian misfits: the range holds the measurement 90 % of the time.
+        // Heavy-tailed ones (a 20 % share 3 times larger): the range widens, but 12 postures
+        // underrate the tails (the dispersion is estimated on them), so it holds less often.
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut mean_width = Vec::new();
+        for heavy in [false, true] {
+            let draw = |rng: &mut ChaCha8Rng| {
+                let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+                let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                let scale = if heavy && rng.random_bool(0.2) {
+                    3.0
+                } else {
+                    1.0
+                };
+                0.005 * scale * z
+            };
+            let trials = 2000;
+            let mut inside = 0;
+            let mut widths = 0.0;
+            for _ in 0..trials {
+                let q: Vec<f64> = (0..12)
+                    .map(|_| draw(&mut rng).powi(2) + draw(&mut rng).powi(2))
+                    .collect();
+                let predicted_mm = (q.iter().sum::<f64>() / 12.0).sqrt() * 1000.0;
+                let [lo, hi] = predicted_rmse_range(predicted_mm, &q, 24.0).unwrap();
+                assert!(
+                    lo < predicted_mm && predicted_mm < hi,
+                    "{lo} {predicted_mm} {hi}"
+                );
+                let measured_mm = ((0..VALIDATION_POSTURES)
+                    .map(|_| draw(&mut rng).powi(2) + draw(&mut rng).powi(2))
+                    .sum::<f64>()
+                    / VALIDATION_POSTURES as f64)
+                    .sqrt()
+                    * 1000.0;
+                inside += usize::from((lo..=hi).contains(&measured_mm));
+                widths += hi / lo;
+            }
+            let share = inside as f64 / trials as f64;
+            eprintln!(
+                "heavy {heavy}: {:.1} % inside, mean hi/lo {:.2}",
+                100.0 * share,
+                widths / trials as f64
+            );
+            let want = if heavy { 0.75..=0.92 } else { 0.87..=0.93 };
+            assert!(want.contains(&share), "heavy {heavy}: {share}");
+            mean_width.push(widths / trials as f64);
+        }
+        assert!(mean_width[1] > 1.1 * mean_width[0], "{mean_width:?}");
+        // nothing to go on: no range
+        assert_eq!(predicted_rmse_range(5.0, &[1e-5], 1.0), None);
+        assert_eq!(predicted_rmse_range(f64::NAN, &[1e-5, 2e-5], 1.0), None);
     }
 
     #[test]

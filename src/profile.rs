@@ -314,6 +314,8 @@ pub struct Estimator {
 pub struct ComUncertainty {
     pub covariance_m2: nalgebra::DMatrix<f64>,
     pub misfit_sd_m: f64,
+    /// The per-frame sd within a held posture per board axis (m; 0 in profiles before it).
+    pub frame_sd_m: [f64; 2],
 }
 
 impl ComUncertainty {
@@ -327,23 +329,31 @@ impl ComUncertainty {
         }
         let covariance_m2 = nalgebra::DMatrix::from_fn(c, c, |i, j| rows[i][j]);
         let misfit_sd_m = report.estimation.posture_sd_m.unwrap_or(0.0);
+        let frame_sd_m = report
+            .estimation
+            .frame_sd_m
+            .filter(|f| f.iter().all(|v| v.is_finite()))
+            .unwrap_or([0.0; 2]);
         (covariance_m2.iter().all(|v| v.is_finite()) && misfit_sd_m.is_finite()).then_some(
             ComUncertainty {
                 covariance_m2,
                 misfit_sd_m,
+                frame_sd_m,
             },
         )
     }
 
     /// The standard deviation of the CoM's ground projection at this pose, per board axis, mm:
-    /// √(b Σ bᵀ + σ²) with b the pose's regressor row of that axis (the parameters' share) and
-    /// σ the posture misfit (the joints' and the model's share, docs/accuracy.md).
+    /// √(b Σ bᵀ + σ² + σ_f²) with b the pose's regressor row of that axis (the parameters'
+    /// share), σ the posture misfit (the joints' posture errors and the model's share) and σ_f
+    /// the per-frame noise within a posture (docs/accuracy.md).
     pub fn com_sd_mm(&self, model: &SescModel, pose: &BodyPose) -> [f64; 2] {
         let b = model.regressor(pose);
         std::array::from_fn(|axis| {
             let row = b.row(axis);
             let parameters_m2 = (row * &self.covariance_m2 * row.transpose())[(0, 0)].max(0.0);
-            (parameters_m2 + self.misfit_sd_m * self.misfit_sd_m).sqrt() * 1000.0
+            let frame_m2 = self.frame_sd_m[axis] * self.frame_sd_m[axis];
+            (parameters_m2 + self.misfit_sd_m * self.misfit_sd_m + frame_m2).sqrt() * 1000.0
         })
     }
 }

@@ -12,8 +12,8 @@
 use sesc::body::BodyPose;
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{
-    identify, identify_with, literature_prior, EstimationOptions, IdentificationSettings,
-    PriorSpread,
+    identify, identify_with, literature_prior, EstimationOptions, FrameScatter,
+    IdentificationSettings, PriorSpread,
 };
 use sesc::literature::BodyMeasurements;
 use sesc::model::Table;
@@ -29,6 +29,8 @@ struct Session {
     truth: Truth,
     /// Each tick's pose and the simulator's true CoM then, m.
     ticks: Vec<(BodyPose, [f64; 3])>,
+    /// The signal path's ticks (the per-frame term of the CoM sd is measured on them).
+    processed: Vec<sesc::analysis::Tick>,
 }
 
 fn session(seed: u64, subject: u64, postures: usize, noise: NoiseConfig) -> Session {
@@ -54,6 +56,7 @@ fn session(seed: u64, subject: u64, postures: usize, noise: NoiseConfig) -> Sess
         body,
         truth: s.truth,
         ticks: poses.into_iter().zip(truth).collect(),
+        processed: p.ticks,
     }
 }
 
@@ -154,7 +157,7 @@ fn map_robust_is_not_worse_than_the_paper_on_held_out_subjects() {
 fn the_com_standard_deviation_covers_the_true_error_about_95_percent_of_the_time() {
     let settings = IdentificationSettings::default();
     let model = SescModel::new(ModelKind::Reduced, true);
-    let (mut inside, mut all) = (0usize, 0usize);
+    let (mut inside, mut inside_without, mut all) = (0usize, 0usize, 0usize);
     for subject in [2001, 2002] {
         let cal = session(subject, subject, 16, NoiseConfig::kinect());
         let val = session(subject + 100_000, subject, 8, NoiseConfig::kinect());
@@ -165,20 +168,43 @@ fn the_com_standard_deviation_covers_the_true_error_about_95_percent_of_the_time
             None,
             &map_robust(&cal, &model),
         )
-        .unwrap();
+        .unwrap()
+        .with_frame_noise(&FrameScatter::from_ticks(
+            &model,
+            &cal.processed,
+            &cal.postures,
+        ));
+        // the joints' per-frame noise after the signal path: mm, not tenths, not centimetres
+        let frame = id.report.estimation.frame_sd_m.expect("ticks were given");
+        assert!(
+            frame.iter().all(|f| (0.001..0.015).contains(f)),
+            "{frame:?}"
+        );
         let u = ComUncertainty::from_report(&id.report).expect("the fit stores its covariance");
+        let without = ComUncertainty {
+            frame_sd_m: [0.0; 2],
+            ..u.clone()
+        };
         for (pose, truth) in &val.ticks {
             let c = model.centre_of_mass(pose, &id.parameters_m);
             let sd = u.com_sd_mm(&model, pose);
+            let sd_without = without.com_sd_mm(&model, pose);
             for axis in 0..2 {
                 let e_mm = (c[axis] - truth[axis]) * 1000.0;
                 inside += usize::from(e_mm.abs() <= 1.96 * sd[axis]);
+                inside_without += usize::from(e_mm.abs() <= 1.96 * sd_without[axis]);
                 all += 1;
             }
         }
     }
     let coverage = inside as f64 / all as f64;
-    eprintln!("coverage {:.1} % of {all} tick axes", 100.0 * coverage);
+    let coverage_without = inside_without as f64 / all as f64;
+    eprintln!(
+        "coverage {:.1} % of {all} tick axes ({:.1} % without the per-frame term)",
+        100.0 * coverage,
+        100.0 * coverage_without
+    );
     assert!(all > 1000, "{all}");
-    assert!((0.85..=0.99).contains(&coverage), "{coverage}");
+    assert!((0.90..=0.99).contains(&coverage), "{coverage}");
+    assert!(coverage > coverage_without, "{coverage} {coverage_without}");
 }

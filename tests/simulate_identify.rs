@@ -211,10 +211,10 @@ fn realistic_noise_sesc_beats_the_literature_model() {
     );
 }
 
-/// The error budget of each source alone, for tuning the realistic sizes (run with --ignored
-/// --nocapture, in release).
+/// The error budget of each source alone, for tuning the realistic sizes (run with
+/// `--features diagnostics -- --nocapture`, in release).
+#[cfg(feature = "diagnostics")]
 #[test]
-#[ignore]
 fn error_budget() {
     let full = NoiseConfig::realistic();
     let mut cases: Vec<(&str, NoiseConfig)> =

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use sesc::body::{ModelKind, SescModel};
-use sesc::identify::{identify_with, weak_parameters, EstimationMethod, QualityReport};
+use sesc::identify::{
+    identify_with, weak_parameters, EstimationMethod, FrameScatter, QualityReport,
+};
 use sesc::literature::SkeletonSeries;
 use sesc::profile::{estimation_options, Profile, ProfileSubject};
 use sesc::recording::Subject;
@@ -107,8 +109,13 @@ pub fn run(args: Args) -> CliResult<()> {
     let mut subject: Option<Subject> = None;
     let mut discarded = 0;
     let mut skeletons = SkeletonSeries::default();
+    // The per-frame term of the CoM sd, from each recording's own ticks of its postures.
+    let mut frames = FrameScatter::new(&model);
     for path in &args.recordings {
         let a = analyse(path, &settings)?;
+        for poses in &a.posture_poses {
+            frames.add_posture(&model, poses);
+        }
         skeletons.append(a.skeletons);
         let s = &a.processed.header.subject;
         match &subject {
@@ -139,7 +146,8 @@ pub fn run(args: Args) -> CliResult<()> {
         subject.height_m,
         &options,
     )
-    .map_err(|e| format!("{}: {e}", names(&args.recordings)))?;
+    .map_err(|e| format!("{}: {e}", names(&args.recordings)))?
+    .with_frame_noise(&frames);
 
     let profile = Profile::new(
         &format!("sesc {}", env!("CARGO_PKG_VERSION")),
@@ -251,7 +259,15 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
         (Some(_), Some(k)) => format!("MAP (prior: Winter SESC), Huber-weighted (k = {k})"),
     };
     let predicted = e.predicted_validation_rmse_mm.map_or(String::new(), |p| {
-        format!("; predicted CoM rmse on new postures {p:.1} mm (leave-one-out)")
+        let range = e
+            .predicted_validation_rmse_range_mm
+            .map_or(String::new(), |[lo, hi]| {
+                format!(
+                    ", 90 % range for {} validation postures {lo:.1}–{hi:.1} mm",
+                    sesc::identify::VALIDATION_POSTURES
+                )
+            });
+        format!("; predicted CoM rmse on new postures {p:.1} mm{range}")
     });
     out.push_str(&format!("\nestimator: {estimator}{predicted}"));
     out.push_str(&format!(

@@ -182,6 +182,9 @@ pub struct Analysed {
     pub detection: PostureDetection,
     /// The skeletons' values, for [`estimators`].
     pub skeletons: SkeletonSeries,
+    /// Each posture's ticks' poses (parallel to `detection.postures`), for the per-frame term
+    /// of the CoM sd (`identify::FrameScatter`).
+    pub posture_poses: Vec<Vec<sesc::body::BodyPose>>,
 }
 
 pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> {
@@ -189,6 +192,8 @@ pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> 
     let mut detector = StaticPostureDetector::new(&settings.static_posture, rate_hz);
     let mut postures = Vec::new();
     let mut skeletons = SkeletonSeries::default();
+    let mut recent = sesc::identify::RecentPoses::default();
+    let mut posture_poses = Vec::new();
     let processed = stream_recording(
         path,
         &settings.signal,
@@ -197,10 +202,17 @@ pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> 
             if tick.pose.is_some() {
                 skeletons.push(&tick.joints);
             }
-            postures.extend(detector.push(&tick));
+            recent.push(tick.t, tick.pose.as_ref());
+            if let Some(p) = detector.push(&tick) {
+                posture_poses.push(recent.of(&p));
+                postures.push(p);
+            }
         },
     )?;
-    postures.extend(detector.finish());
+    if let Some(p) = detector.finish() {
+        posture_poses.push(recent.of(&p));
+        postures.push(p);
+    }
     Ok(Analysed {
         name: path.display().to_string(),
         processed,
@@ -210,6 +222,7 @@ pub fn analyse(path: &Path, settings: &AnalysisSettings) -> CliResult<Analysed> 
             refused_windows: detector.refused_windows(),
         },
         skeletons,
+        posture_poses,
     })
 }
 

@@ -152,6 +152,10 @@ pub struct SourceSection {
     pub channel_capacity: usize,
     /// Replay and simulation: wait this long before the first sample (lets clients connect).
     pub start_delay_s: f64,
+    /// Guided: stop the subject's time while the daemon waits for a command (no assessment
+    /// runs, or one awaits the therapist's confirmation), so that a command lands on the same
+    /// sample time whatever the wall clock did (tests; a demo leaves it off).
+    pub pause_while_waiting: bool,
 }
 
 impl Default for SourceSection {
@@ -169,6 +173,7 @@ impl Default for SourceSection {
             skeleton_recording: None,
             channel_capacity: 4096,
             start_delay_s: 0.0,
+            pause_while_waiting: false,
         }
     }
 }
@@ -243,7 +248,35 @@ impl DaemonConfig {
         let config: DaemonConfig =
             toml::from_str(text).map_err(|e| invalid(toml_error(text, &e)))?;
         config.check().map_err(|e| invalid(e.to_string()))?;
+        for key in config.ignored_keys(text) {
+            tracing::warn!("{name}: {key}");
+        }
         Ok(config)
+    }
+
+    /// Keys the file gives that this configuration does not use, each with why (old files
+    /// keep loading): `calibration.target_postures` with the stop rule (`map-robust`), which
+    /// decides from `min_postures` on.
+    pub fn ignored_keys(&self, text: &str) -> Vec<String> {
+        let given = toml::from_str::<toml::Table>(text)
+            .ok()
+            .and_then(|t| {
+                t.get("calibration")?
+                    .as_table()?
+                    .get("target_postures")
+                    .cloned()
+            })
+            .is_some();
+        let mut ignored = Vec::new();
+        if given && self.calibration.stop_rule_from().is_some() {
+            ignored.push(
+                "calibration.target_postures is ignored with calibration.estimator = \
+                 \"map-robust\": the stop rule decides from calibration.min_postures on (the \
+                 target is the paper gate's)"
+                    .to_string(),
+            );
+        }
+        ignored
     }
 
     /// The analysis part, as the offline commands use it.
@@ -419,7 +452,19 @@ impl DaemonConfig {
                 ),
             ));
         }
-        if !(c.min_postures <= c.target_postures && c.target_postures <= c.max_postures) {
+        if c.stop_rule_from().is_some() && c.min_postures > c.max_postures {
+            return Err(ConfigError::invalid(
+                "calibration.max_postures",
+                format!(
+                    "calibration.max_postures must be at least calibration.min_postures, got {} < {}",
+                    c.max_postures, c.min_postures
+                ),
+            ));
+        }
+        // the target is the paper gate's only (the stop rule ignores it)
+        if c.stop_rule_from().is_none()
+            && !(c.min_postures <= c.target_postures && c.target_postures <= c.max_postures)
+        {
             return Err(ConfigError::invalid(
                 "calibration.target_postures",
                 format!(
@@ -477,6 +522,7 @@ impl DaemonConfig {
                 seed: s.seed,
                 speed: s.speed,
                 start_delay_s: s.start_delay_s,
+                pause_while_waiting: s.pause_while_waiting,
             },
             SourceKind::Replay => SourcesSpec::Replay {
                 path: s.replay_path.clone().unwrap_or_default(),
@@ -602,10 +648,19 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("min_load") && e.contains("line 2"), "{e}");
-        let e = DaemonConfig::from_toml("[calibration]\nmin_postures = 50\n", "d.toml")
+        let e = DaemonConfig::from_toml(
+            "[calibration]\nestimator = \"paper\"\nmin_postures = 50\n",
+            "d.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("target_postures"), "{e}");
+        // with the stop rule the target is not used: min_postures is checked against the limit
+        let e = DaemonConfig::from_toml("[calibration]\nmin_postures = 90\n", "d.toml")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("target_postures"), "{e}");
+        assert!(e.contains("calibration.max_postures"), "{e}");
+        assert!(DaemonConfig::from_toml("[calibration]\nmin_postures = 50\n", "d.toml").is_ok());
         let e = DaemonConfig::from_toml("[signal]\ncutoff_hz = 9.0\n", "e.toml")
             .unwrap_err()
             .to_string();
@@ -637,6 +692,22 @@ mod tests {
         );
         // [presence] is applied: no warning for it
         assert!(running.sections_needing_restart(&running).is_empty());
+    }
+
+    #[test]
+    fn an_old_target_postures_loads_and_is_named_as_ignored_with_the_stop_rule() {
+        let text = "[calibration]\ntarget_postures = 40\n";
+        let c = DaemonConfig::from_toml(text, "old.toml").unwrap();
+        let ignored = c.ignored_keys(text);
+        assert_eq!(ignored.len(), 1, "{ignored:?}");
+        assert!(ignored[0].starts_with("calibration.target_postures is ignored"));
+        // with the paper's gate it is the count aimed at: used, no warning
+        let paper = "[calibration]\nestimator = \"paper\"\ntarget_postures = 30\n";
+        let c = DaemonConfig::from_toml(paper, "paper.toml").unwrap();
+        assert_eq!(c.calibration.target_postures, 30);
+        assert!(c.ignored_keys(paper).is_empty());
+        // not given: nothing to say
+        assert!(DaemonConfig::default().ignored_keys("").is_empty());
     }
 
     #[test]

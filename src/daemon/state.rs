@@ -11,7 +11,7 @@ use crate::calibration_plan::{OnlineCalibration, PromptPolicy, StopRule, PROMPTS
 use crate::daemon::status::{MachineStatus, SessionTotals};
 use crate::identify::{
     configuration_matrix, identify_with, lacking_excitation, solve_least_squares, EstimationMethod,
-    Identification, IdentificationError, IdentificationSettings,
+    FrameScatter, Identification, IdentificationError, IdentificationSettings, RecentPoses,
 };
 use crate::literature::BodyMeasurements;
 use crate::model::Model;
@@ -53,7 +53,9 @@ pub struct CalibrationSettings {
     pub model: SescModel,
     /// Identification is first tried at this many postures...
     pub min_postures: usize,
-    /// ...the subject is asked for this many (progress is reported against it)...
+    /// ...with `estimator = "paper"` the subject is asked for this many (progress is reported
+    /// against it); the stop rule of `map-robust` does not use it (a config that gives it is
+    /// loaded with a warning naming the key)...
     pub target_postures: usize,
     /// ...and calibration gives up at this many, or after `max_duration_s`.
     pub max_postures: usize,
@@ -148,6 +150,10 @@ struct Calibration {
     /// The map-robust fit of `postures`, updated at each accepted one (None until a prior can
     /// be made: no segments measured yet, or the paper's estimator).
     online: Option<OnlineCalibration>,
+    /// The last ticks' poses, and each accepted posture's (resumed ones have none): the
+    /// per-frame term of the profile's CoM sd (`identify::FrameScatter`).
+    recent: RecentPoses,
+    posture_poses: Vec<Vec<crate::body::BodyPose>>,
 }
 
 /// The running totals of a session, for its summary.
@@ -564,6 +570,8 @@ impl StateMachine {
             detector: StaticPostureDetector::new(&self.settings.static_posture, self.rate_hz),
             last_prompt: None,
             online: None,
+            recent: RecentPoses::default(),
+            posture_poses: Vec::new(),
         });
         effects.push(Effect::CalibrationStarted { resumed });
         let cs = &self.calibration_settings;
@@ -770,7 +778,7 @@ subject is selected",
         };
         match gate {
             None => {}
-            Some(Ok(id)) => self.identified(tick.t, &id, accepted, effects),
+            Some(Ok(id)) => self.identified(tick.t, id, accepted, effects),
             Some(Err(why)) if accepted >= cs.max_postures => self.give_up(
                 tick.t,
                 format!("{accepted} postures, the quality gate still fails: {why}"),
@@ -789,6 +797,7 @@ subject is selected",
         effects: &mut Vec<Effect>,
     ) -> Option<usize> {
         let cal = self.calibration.as_mut()?;
+        cal.recent.push(tick.t, tick.pose.as_ref());
         let Some(posture) = cal.detector.push(tick) else {
             if tick.t - cal.started_t > cs.max_duration_s {
                 let n = cal.postures.len();
@@ -803,6 +812,7 @@ subject is selected",
             }
             return None;
         };
+        cal.posture_poses.push(cal.recent.of(&posture));
         cal.postures.push(posture);
         let accepted = cal.postures.len();
         let p = &cal.postures[accepted - 1];
@@ -836,10 +846,15 @@ subject is selected",
     fn identified(
         &mut self,
         t: f64,
-        id: &Identification,
+        id: Identification,
         accepted: usize,
         effects: &mut Vec<Effect>,
     ) {
+        let mut frames = FrameScatter::new(&id.report.model);
+        for poses in self.calibration.iter().flat_map(|c| &c.posture_poses) {
+            frames.add_posture(&id.report.model, poses);
+        }
+        let id = &id.with_frame_noise(&frames);
         let profile = Profile::new(
             &format!("sescd {}", env!("CARGO_PKG_VERSION")),
             ProfileSubject {
@@ -996,13 +1011,18 @@ mod tests {
     use crate::simulate::{simulate, SimulationConfig};
 
     /// A simulated session through the live path and the machine; returns the effects.
+    /// `postures`: the session's holds (None: the simulator's default).
     pub(crate) fn run_session(
         seed: u64,
         subject_seed: u64,
+        postures: Option<usize>,
         machine: &mut StateMachine,
     ) -> Vec<Effect> {
         let mut config = SimulationConfig::new(seed);
         config.subject_seed = subject_seed;
+        if let Some(n) = postures {
+            config.postures = n;
+        }
         let s = simulate(&config).unwrap();
         let mut effects = Vec::new();
         run_live(
@@ -1024,15 +1044,24 @@ mod tests {
             .collect()
     }
 
+    /// The effects of a calibration session of simulated subject 1 (id "sim-1", no profile),
+    /// run once for every test that needs one (a session takes about 20 s in a debug build).
+    fn calibration_session() -> &'static [Effect] {
+        static EFFECTS: std::sync::OnceLock<Vec<Effect>> = std::sync::OnceLock::new();
+        EFFECTS.get_or_init(|| {
+            let mut m = machine();
+            let mut e = Vec::new();
+            m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
+            run_session(1, 1, None, &mut m)
+        })
+    }
+
     #[test]
     fn a_calibration_session_goes_from_idle_to_tracking_and_back() {
-        let mut m = machine();
-        let mut e = Vec::new();
-        m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
-        let effects = run_session(1, 1, &mut m);
+        let effects = calibration_session();
         use DaemonState::*;
         assert_eq!(
-            states(&effects),
+            states(effects),
             [SubjectPresent, Calibrating, Identified, Tracking, Idle]
         );
         let profile = effects
@@ -1045,6 +1074,16 @@ mod tests {
         // the stop rule decides from calibration.min_postures (12) on
         assert!(profile.report.postures.len() >= 12);
         assert!(profile.report.condition_number <= 30.0);
+        // the per-frame term of the CoM sd, from the accepted postures' own ticks: mm-sized
+        let frame = profile
+            .report
+            .estimation
+            .frame_sd_m
+            .expect("a per-frame term");
+        assert!(
+            frame.iter().all(|f| (0.001..0.015).contains(f)),
+            "{frame:?}"
+        );
         // postures and quality were published during calibration, with suggestions
         let postures = effects
             .iter()
@@ -1123,8 +1162,7 @@ mod tests {
 
     /// The profile a calibration session of simulated subject 1 gives.
     fn calibrated_profile() -> Profile {
-        let effects = run_session(1, 1, &mut machine());
-        effects
+        calibration_session()
             .iter()
             .find_map(|e| match e {
                 Effect::Identified { profile } => Some(*profile.clone()),
@@ -1144,7 +1182,8 @@ mod tests {
             Some(profile),
             &mut e,
         );
-        let second = run_session(2, 1, &mut m);
+        // tracking: a few holds are as good as 40 for what is checked here
+        let second = run_session(2, 1, Some(6), &mut m);
         use DaemonState::*;
         assert_eq!(states(&second), [SubjectPresent, Tracking, Idle]);
         assert!(second.iter().all(|e| !matches!(
