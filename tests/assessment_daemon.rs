@@ -3,6 +3,12 @@
 //! Each kind runs, is stored, and `sesc assessments` lists it; the values are checked against
 //! what the simulated subject does (more sway eyes closed and on foam, leans of 70 % of its
 //! support, even weight bearing).
+//!
+//! What they measure depends only on the prompts, never on the wall clock: the subject hears a
+//! prompt at the sample time it was said (it never runs further ahead of the pipeline than its
+//! reaction time), and its time stands while the daemon waits for a command
+//! (`source.pause_while_waiting`), each command sent once it stands, so every assessment starts
+//! and every trial is confirmed at the same sample time in every run.
 
 mod server_support;
 mod web_support;
@@ -41,7 +47,7 @@ fn start(dir: &Path) -> Daemon {
         format!(
             "[daemon]\nstate_dir = {state_dir:?}\n[server]\nsocket = {socket:?}\n\
              write_timeout_s = 60.0\n[web]\nlisten = \"{web}\"\n[source]\nkind = \"guided\"\nspeed = 10.0\n\
-             start_delay_s = 1.0\nsubject_seed = 1\nseed = 1\n\
+             start_delay_s = 1.0\nsubject_seed = 1\nseed = 1\npause_while_waiting = true\n\
              [calibration]\nauto_start = false\n\
              [recording]\nsessions = true\nflush_interval_s = 0.2\n"
         ),
@@ -59,6 +65,30 @@ fn start(dir: &Path) -> Daemon {
     }
 }
 
+/// Waits until the guided subject's time stands, the daemon waiting for a command (its
+/// `status` counters say so once every sample before has been processed); the stream
+/// messages read meanwhile.
+fn wait_until_the_subject_waits(client: &mut Client) -> Vec<Value> {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let mut seen = Vec::new();
+    loop {
+        let (s, more) = client.request(json!({"cmd": "status"}));
+        seen.extend(more);
+        let waits = s["result"]["sources"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .any(|src| {
+                src["source"] == "guided" && src["counters"]["waiting_for_a_command"] == true
+            });
+        if waits {
+            return seen;
+        }
+        assert!(Instant::now() < deadline, "the subject never waited: {s}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// The store's row ids the daemon's `stored` messages gave, in order (checked against the
 /// store's list at the end).
 static STORED_IDS: std::sync::Mutex<Vec<i64>> = std::sync::Mutex::new(Vec::new());
@@ -66,6 +96,7 @@ static STORED_IDS: std::sync::Mutex<Vec<i64>> = std::sync::Mutex::new(Vec::new()
 /// Runs `kind` to its end, confirming each condition when asked; the `finished` message's
 /// result, after the `stored` message that follows it (its id kept in [`STORED_IDS`]).
 fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
+    wait_until_the_subject_waits(client);
     let (r, before) =
         client.request(json!({"cmd": "assess_start", "kind": kind, "options": options}));
     assert_eq!(r["ok"], true, "{r}");
@@ -92,6 +123,8 @@ fn run(client: &mut Client, kind: &str, options: Value) -> (Value, Vec<Value>) {
             "cancelled" => panic!("{kind} cancelled: {m}"),
             "prompt" if m["audience"] == "therapist" => {
                 // confirming is refused while a trial runs, accepted when asked for
+                let more = wait_until_the_subject_waits(client);
+                pending.extend(more);
                 let (r, more) = client.request(json!({"cmd": "assess_confirm"}));
                 assert_eq!(r["ok"], true, "{r}");
                 pending.extend(more);
@@ -202,6 +235,7 @@ fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
     assert!(q > 1.1 && q < 4.0, "Romberg quotient {q}");
 
     // status shows the running assessment; mCTSIB waits for each confirmation
+    wait_until_the_subject_waits(&mut client);
     let (r, _) = client.request(json!({"cmd": "assess_start", "kind": "mctsib",
                                        "options": {"trial_s": 10, "settle_s": 3}}));
     assert_eq!(r["ok"], true, "{r}");
@@ -291,6 +325,13 @@ fn every_assessment_runs_end_to_end_through_the_daemon_and_is_stored() {
         .map(|a| a["id"].as_i64().unwrap())
         .collect();
     assert_eq!(*STORED_IDS.lock().unwrap(), ids);
+    let spans: Vec<String> = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| format!("{}–{} s", a["t_from_s"], a["t_to_s"]))
+        .collect();
+    eprintln!("stored assessments from–to: {}", spans.join(", "));
     let kinds: Vec<&str> = list
         .as_array()
         .unwrap()

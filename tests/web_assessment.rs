@@ -251,6 +251,42 @@ fn an_assessment_runs_from_the_page_in_a_real_browser() {
         result["t_from_s"].as_f64(),
         "{stored:?} against {result}"
     );
+    // the result's ticks download through real links: a ticket in the address, never the
+    // token; the file is the assessment's own time range
+    browser.wait_until(
+        "the download links",
+        Duration::from_secs(15),
+        "return document.getElementById('assess-csv').dataset.ready === 'true' && \
+         document.getElementById('assess-c3d').dataset.ready === 'true';",
+    );
+    let href = browser.eval("return document.getElementById('assess-csv').getAttribute('href');");
+    let href = href.as_str().unwrap();
+    assert!(
+        href.starts_with(&format!("/api/v1/assessments/{id}/ticks.csv?ticket=")),
+        "{href}"
+    );
+    assert!(!href.contains(TOKEN), "{href}");
+    let csv = web_support::get(d.addr, href, &[]);
+    assert_eq!(csv.status, 200, "{}", csv.text());
+    assert!(csv
+        .header("content-disposition")
+        .unwrap()
+        .contains(&format!("sesc-assessment-{id}-quiet_standing-sim-1.csv")));
+    let text = csv.text();
+    let (from, to) = (
+        result["t_from_s"].as_f64().unwrap(),
+        result["t_to_s"].as_f64().unwrap(),
+    );
+    let times: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(!times.is_empty(), "{text:.300}");
+    assert!(
+        times.iter().all(|t| *t >= from && *t <= to),
+        "ticks outside {from}–{to} s"
+    );
     browser.screenshot(&screenshot_dir().join("assessment-result.png"));
     browser.click("#assess-report-link");
     browser.wait_until(

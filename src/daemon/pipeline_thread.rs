@@ -205,7 +205,22 @@ impl DaemonPipeline {
 
     /// Lets the assessments' prompts reach a simulated subject that follows them.
     pub(crate) fn set_subject_cue(&mut self, cue: SubjectCue) {
+        // the next tick needs samples up to its live lag ahead, and the grid's next point
+        let signal = &self.config.analysis().signal;
+        cue.set_lead_s((signal.live_lag_ticks + 2) as f64 / signal.rate_hz);
         self.subject_cue = Some(cue);
+    }
+
+    /// Tells a simulated subject whether the daemon waits for a person's command: tracked and
+    /// no assessment running, or one awaiting the therapist's confirmation.
+    fn tell_subject_waiting(&self) {
+        let Some(c) = &self.subject_cue else { return };
+        let tracked = matches!(
+            self.machine.state(),
+            DaemonState::Tracking | DaemonState::Identified
+        );
+        let waiting = tracked && self.assessment.as_ref().is_none_or(|(a, _)| waits(a));
+        c.set_waiting(waiting.then(|| self.machine.status().t));
     }
 
     /// Looks the subject up in the store (profile, body data) and hands it to the machine;
@@ -483,10 +498,17 @@ impl DaemonPipeline {
                     &mut assessment_events,
                 );
             }
+            // from the tick it began (a batch's length depends on the wall clock)
+            if let Some(c) = &self.subject_cue {
+                let tracked = matches!(
+                    self.machine.state(),
+                    DaemonState::Tracking | DaemonState::Identified
+                );
+                let waiting = tracked && self.assessment.as_ref().is_none_or(|(a, _)| waits(a));
+                c.set_waiting(waiting.then_some(t.t));
+            }
         }
-        if let (Some(c), Some(t)) = (&self.subject_cue, ticks.last()) {
-            c.processed(t.t);
-        }
+        let last_t = ticks.last().map(|t| t.t);
         self.ticks = ticks;
         self.ticks.clear();
         self.effects = effects;
@@ -505,6 +527,11 @@ impl DaemonPipeline {
                     .unwrap_or_default()
             );
             self.cancel_assessment(&reason);
+        }
+        // after the prompts of these ticks were said: a subject that sees them processed has
+        // heard those prompts too
+        if let (Some(c), Some(t)) = (&self.subject_cue, last_t) {
+            c.processed(t);
         }
     }
 
@@ -954,6 +981,8 @@ model {}), mean CoM ({:.1}, {:.1}) mm, CoP path {:.0} mm",
 
     pub(crate) fn handle_command(&mut self, req: CommandRequest) {
         let result = self.command(&req.command).map(|r| r.to_value());
+        // an assessment started, confirmed or cancelled: the subject waits, or no longer
+        self.tell_subject_waiting();
         let _ = req.reply.send(result);
     }
 
@@ -1221,6 +1250,16 @@ model {}), mean CoM ({:.1}, {:.1}) mm, CoP path {:.0} mm",
     }
 }
 
+/// Whether `a` waits for a person (the therapist's confirmation), or is over.
+fn waits(a: &Assessment) -> bool {
+    matches!(
+        a.phase(),
+        assessment::Phase::AwaitingConfirm
+            | assessment::Phase::Finished
+            | assessment::Phase::Cancelled
+    )
+}
+
 /// The milestones of the published stream, at info level (never per tick): state changes (with
 /// calibration start, identification and profile refusal in their detail) and each posture
 /// accepted.
@@ -1252,15 +1291,10 @@ fn log_milestone(m: &ServerMessage) {
             t_start,
             t_end,
             ..
-        } => match min_postures {
-            Some(min) => tracing::info!(
-                "calibration: posture {accepted} accepted ({t_start:.1}–{t_end:.1} s; the stop \
-                 rule decides from {min})"
-            ),
-            None => tracing::info!(
-                "calibration: posture {accepted}/{target} accepted ({t_start:.1}–{t_end:.1} s)"
-            ),
-        },
+        } => tracing::info!(
+            "calibration: posture accepted ({t_start:.1}–{t_end:.1} s): {}",
+            crate::protocol::posture_progress(*accepted, *target, *min_postures, None, false)
+        ),
         _ => {}
     }
 }

@@ -31,8 +31,10 @@ pub const SWAY_LEANING: f64 = 0.6;
 /// How far the simulated subject leans: this fraction of the distance from its CoM to the edge
 /// of its support (the foot model of `posturography::com`) in the asked direction.
 pub const LEAN_FRACTION_OF_SUPPORT: f64 = 0.7;
-/// Before following a prompt, and the time a lean (or its return) takes.
-pub const REACTION_S: f64 = 0.4;
+/// Before following a prompt (a person's reaction to a spoken instruction; longer than the
+/// daemon's live lag and a tick, so the source never has produced past the moment a prompt
+/// is followed: src/daemon/sources/guided.rs), and the time a lean (or its return) takes.
+pub const REACTION_S: f64 = 0.6;
 pub const LEAN_MOVE_S: f64 = 1.5;
 
 /// The board's sample interval and the skeleton's (the simulator's means).
@@ -313,7 +315,7 @@ impl GuidedSubject {
                     rec.set_joint(*joint, p);
                     rec.confidence[joint.index()] = Some(1.0);
                 }
-                out.push(Record::Skeleton(rec));
+                out.push(Record::Skeleton(Box::new(rec)));
                 self.next_skeleton_t += SKELETON_INTERVAL_S;
             }
         }

@@ -74,6 +74,8 @@ pub enum SourcesSpec {
         seed: u64,
         speed: f64,
         start_delay_s: f64,
+        /// Stop the subject's time while the daemon waits for a command.
+        pause_while_waiting: bool,
     },
     Devices {
         board: Option<BoardSpec>,
@@ -162,6 +164,7 @@ pub fn from_config(
             seed,
             speed,
             start_delay_s,
+            pause_while_waiting,
         } => {
             let cue = SubjectCue::default();
             Ok(Built {
@@ -170,6 +173,7 @@ pub fn from_config(
                     *seed,
                     *speed,
                     *start_delay_s,
+                    *pause_while_waiting,
                     cue.clone(),
                 ))],
                 clock: None,

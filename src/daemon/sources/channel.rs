@@ -102,29 +102,73 @@ struct CueState {
     cue: Option<(f64, crate::assessment::Cue)>,
     /// The newest tick the pipeline has processed (a listener stays close behind what it hears).
     processed_t: Option<f64>,
+    /// How far past `processed_t` the pipeline needs samples to emit its next tick (its live
+    /// lag and a tick), s; `None` until the pipeline says.
+    lead_s: Option<f64>,
+    /// The daemon waits for a person's command (no assessment runs, or one awaits the
+    /// therapist's confirmation) since this tick.
+    waiting_from_t: Option<f64>,
+}
+
+/// What the pipeline last told the listener, read in one go.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CueProgress {
+    pub processed_t: Option<f64>,
+    pub lead_s: Option<f64>,
+    pub waiting_from_t: Option<f64>,
 }
 
 impl SubjectCue {
-    /// The pipeline has processed its ticks up to `t`.
+    fn state(&self) -> std::sync::MutexGuard<'_, CueState> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The pipeline has processed its ticks up to `t`. Called after the prompts of those ticks
+    /// are said, so a listener that sees `t` also sees every prompt said up to it.
     pub fn processed(&self, t: f64) {
-        let mut g = self.0.lock().unwrap_or_else(|e| e.into_inner());
-        g.processed_t = Some(t);
+        self.state().processed_t = Some(t);
     }
 
     pub fn processed_t(&self) -> Option<f64> {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).processed_t
+        self.state().processed_t
+    }
+
+    /// How far past its newest processed tick the pipeline needs samples, s.
+    pub fn set_lead_s(&self, lead_s: f64) {
+        self.state().lead_s = Some(lead_s);
+    }
+
+    /// The daemon waits for a command since tick `t` (kept while it goes on waiting), or no
+    /// longer waits (`None`).
+    pub fn set_waiting(&self, t: Option<f64>) {
+        let mut g = self.state();
+        g.waiting_from_t = match (g.waiting_from_t, t) {
+            (Some(since), Some(_)) => Some(since),
+            (_, t) => t,
+        };
+    }
+
+    /// The pipeline's progress. Read before [`take_new`](Self::take_new): a prompt said by
+    /// then is taken with it.
+    pub fn progress(&self) -> CueProgress {
+        let g = self.state();
+        CueProgress {
+            processed_t: g.processed_t,
+            lead_s: g.lead_s,
+            waiting_from_t: g.waiting_from_t,
+        }
     }
 
     /// The prompt said at `t` (the pipeline's timeline).
     pub fn say(&self, t: f64, cue: crate::assessment::Cue) {
-        let mut g = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        let mut g = self.state();
         g.said += 1;
         g.cue = Some((t, cue));
     }
 
     /// The latest cue if it is newer than `seen` (which is updated).
     pub fn take_new(&self, seen: &mut u64) -> Option<(f64, crate::assessment::Cue)> {
-        let g = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        let g = self.state();
         if g.said == *seen {
             return None;
         }
@@ -136,6 +180,28 @@ impl SubjectCue {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_wait_keeps_its_start_until_it_ends() {
+        let cue = SubjectCue::default();
+        assert_eq!(cue.progress().waiting_from_t, None);
+        cue.set_waiting(Some(3.0));
+        cue.set_waiting(Some(4.0));
+        assert_eq!(cue.progress().waiting_from_t, Some(3.0));
+        cue.set_waiting(None);
+        cue.set_waiting(Some(5.0));
+        assert_eq!(cue.progress().waiting_from_t, Some(5.0));
+        cue.processed(5.2);
+        cue.set_lead_s(0.4);
+        assert_eq!(
+            cue.progress(),
+            CueProgress {
+                processed_t: Some(5.2),
+                lead_s: Some(0.4),
+                waiting_from_t: Some(5.0),
+            }
+        );
+    }
 
     #[test]
     fn a_full_channel_drops_the_oldest() {
