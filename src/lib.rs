@@ -20,6 +20,7 @@ pub mod body;
 pub mod c3d;
 pub mod calibration_plan;
 pub mod daemon;
+pub mod export;
 pub mod identify;
 pub mod literature;
 pub mod model;

@@ -469,8 +469,9 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     browser.click("nav button[data-view='calibration']");
     browser.wait_until(
         "the quality report",
-        // fetched from the store once identified; 10 s was not enough beside a full test run
-        Duration::from_secs(30),
+        // fetched from the store once identified; 10 s was not enough beside a full test run,
+        // and 30 s timed out once beside other engineers' builds: patience, not a bound
+        Duration::from_secs(90),
         "return !document.getElementById('report').hidden && \
          document.querySelectorAll('#report-parameters tbody tr').length === 9;",
     );
@@ -790,6 +791,57 @@ fn the_subjects_and_history_views_in_a_real_browser() {
         "{loaded} of {} with a CoP",
         cop.len()
     );
+    // the session's ticks download through real links (a middle-click or "save link as" works
+    // too): a ticket in the address, never the token, renewed once the link is used
+    browser.wait_until(
+        "the download links",
+        Duration::from_secs(20),
+        "return document.getElementById('session-csv').dataset.ready === 'true' && \
+         document.getElementById('session-c3d').dataset.ready === 'true';",
+    );
+    let link = |id: &str| {
+        browser
+            .eval(&format!(
+                "return document.getElementById('{id}').getAttribute('href');"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    let first = link("session-csv");
+    assert!(
+        first.starts_with(&format!("/api/v1/sessions/{session}/ticks.csv?ticket=")),
+        "{first}"
+    );
+    assert!(!first.contains(TOKEN), "{first}");
+    assert_eq!(
+        browser.eval("return document.getElementById('session-csv').hasAttribute('download');"),
+        json!(true)
+    );
+    browser.click("#session-csv");
+    browser.wait_until(
+        "a fresh ticket after the download",
+        Duration::from_secs(10),
+        &format!(
+            "return document.getElementById('session-csv').getAttribute('href') !== {first:?};"
+        ),
+    );
+    let by_link = get(d.addr, &link("session-csv"), &[]);
+    assert_eq!(by_link.status, 200, "{}", by_link.text());
+    let by_token = api(
+        d.addr,
+        "GET",
+        &format!("/api/v1/sessions/{session}/ticks.csv"),
+        None,
+    );
+    assert_eq!(by_link.body, by_token.body);
+    assert!(by_link.text().starts_with("t_s,com_x_m,"));
+    let c3d = get(d.addr, &link("session-c3d"), &[]);
+    assert_eq!(c3d.status, 200, "{}", c3d.text());
+    assert_eq!(c3d.body[..2], [2, 0x50], "not a C3D");
+    // the new-tab report is a link of its own
+    assert!(link("session-report-newtab")
+        .starts_with(&format!("/api/v1/sessions/{session}/report?ticket=")));
     // the report is `sesc report SESSION_ID`'s, and the page frames it
     let report = api(
         d.addr,
@@ -926,6 +978,28 @@ fn the_subjects_and_history_views_in_a_real_browser() {
         "the page to say its token is wrong",
         Duration::from_secs(20),
         "return document.getElementById('connection').textContent.includes(\"is not the dashboard's\");",
+    );
+    // and stops: a refused token is not tried again (a page that retried would have asked
+    // again within its 0.5–5 s backoff)
+    let attempts = browser.eval("return window.sescDashboard.connectAttempts;");
+    assert_eq!(
+        browser.eval("return window.sescDashboard.refused;"),
+        json!("unauthorized")
+    );
+    std::thread::sleep(Duration::from_secs(3));
+    assert_eq!(
+        browser.eval("return window.sescDashboard.connectAttempts;"),
+        attempts,
+        "the page retried a refused token"
+    );
+    assert!(browser.text("#connection").contains("not trying again"));
+    browser.screenshot(&screenshot_dir().join("wrong-token.png"));
+    // the address the daemon printed, opened in the same page: it connects
+    browser.eval(&format!("location.hash = '#token={TOKEN}'; return null;"));
+    browser.wait_until(
+        "the page to connect with the right token",
+        Duration::from_secs(20),
+        "return window.sescDashboard.connected && window.sescDashboard.role === 'control';",
     );
     drop(d);
 

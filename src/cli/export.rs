@@ -1,9 +1,11 @@
-//! `sesc export`: a recording's 15 Hz ticks as CSV (and its raw board stream beside it).
+//! `sesc export`: a recording's 15 Hz ticks as CSV or C3D (the library's writers,
+//! `sesc::export`, which the dashboard's downloads use too) and its raw board stream beside it.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use sesc::recording::{Joint, Record, RecordingReader};
+use sesc::export::{tick_c3d, write_tick_csv, ExportError, ExportSource};
+use sesc::recording::{Record, RecordingReader};
 use sesc::signal::centre_of_pressure;
 
 use super::model_args::{ModelArgs, FORCE_WITHOUT_PROFILE};
@@ -17,11 +19,6 @@ pub enum Format {
     /// as analog channels (kg) at 90 Hz.
     C3d,
 }
-
-/// Analog samples per 15 Hz frame in the C3D (90 Hz, near the board's ~100 Hz).
-pub const C3D_ANALOG_PER_FRAME: u16 = 6;
-/// The longest interval between board records bridged by the C3D's linear interpolation.
-pub const C3D_MAX_ANALOG_GAP_S: f64 = 0.1;
 
 #[derive(clap::Args, Debug)]
 #[command(
@@ -64,19 +61,6 @@ fn cell(out: &mut String, v: Option<f64>) {
     }
 }
 
-/// The tick CSV's header line.
-pub fn tick_header() -> String {
-    let mut h = String::from(
-        "t_s,com_x_m,com_y_m,com_z_m,com_ground_x_m,com_ground_y_m,cop_x_mm,cop_y_mm,load_kg",
-    );
-    for j in Joint::CANONICAL {
-        for axis in ["x", "y", "z"] {
-            h.push_str(&format!(",{}_{axis}_m", j.name()));
-        }
-    }
-    h
-}
-
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let name = args.recording.display().to_string();
@@ -92,52 +76,35 @@ pub fn run(args: Args) -> CliResult<()> {
         );
         None
     };
+    let source = ExportSource {
+        recording: &args.recording,
+        signal: &settings.signal,
+        camera: settings.camera.pose_in_board,
+        estimator: estimator.as_ref(),
+        range_s: None,
+    };
+    let output = args.output.display().to_string();
+    // a write error names the output file; the recording's errors name the recording
+    let named = |e: ExportError| -> Box<dyn std::error::Error> {
+        match e {
+            ExportError::Write(e) => format!("{output}: {e}").into(),
+            e => e.into(),
+        }
+    };
     if args.format == Format::C3d {
-        return write_c3d(&args, &settings, estimator.as_ref());
+        let data = tick_c3d(&source).map_err(named)?;
+        let bytes = sesc::c3d::write(&data).map_err(|e| format!("{name}: {e}"))?;
+        std::fs::write(&args.output, bytes).map_err(|e| format!("{output}: {e}"))?;
+        eprintln!(
+            "{name}: {} frames of {} points and 4 analog channels written to {output}",
+            data.points.len(),
+            data.point_labels.len()
+        );
+        return Ok(());
     }
     let mut out = create(&args.output)?;
-    writeln!(out, "{}", tick_header())?;
-    let mut rows = 0u64;
-    let mut written: std::io::Result<()> = Ok(());
-    sesc::analysis::stream_recording(
-        &args.recording,
-        &settings.signal,
-        settings.camera.pose_in_board,
-        |tick| {
-            if written.is_err() {
-                return;
-            }
-            let com = match (&estimator, &tick.pose) {
-                (Some(e), Some(pose)) => Some(e.centre_of_mass(pose)),
-                _ => None,
-            };
-            let mut line = tick.t.to_string();
-            for v in [
-                com.map(|c| c.x),
-                com.map(|c| c.y),
-                com.map(|c| c.z),
-                com.map(|c| c.x),
-                com.map(|c| c.y),
-                tick.cop_mm.map(|c| c[0]),
-                tick.cop_mm.map(|c| c[1]),
-                tick.load_kg,
-            ] {
-                cell(&mut line, v);
-            }
-            for j in Joint::CANONICAL {
-                let p = tick.joints[j as usize];
-                for i in 0..3 {
-                    cell(&mut line, p.map(|p| p[i]));
-                }
-            }
-            line.push('\n');
-            written = out.write_all(line.as_bytes());
-            rows += 1;
-        },
-    )?;
-    written.map_err(|e| format!("{}: {e}", args.output.display()))?;
-    out.flush()?;
-    eprintln!("{name}: {rows} ticks written to {}", args.output.display());
+    let rows = write_tick_csv(&source, &mut out).map_err(named)?;
+    eprintln!("{name}: {rows} ticks written to {output}");
     if let Some(path) = &args.board_csv {
         let mut reader = RecordingReader::open(&args.recording)?;
         let spacing = reader.header().board.sensor_spacing_mm;
@@ -161,119 +128,5 @@ pub fn run(args: Args) -> CliResult<()> {
         out.flush()?;
         eprintln!("{name}: {n} board records written to {}", path.display());
     }
-    Ok(())
-}
-
-/// The board's four loads at `t`, linearly interpolated between the records around it; NaN
-/// outside the records or across a gap longer than [`C3D_MAX_ANALOG_GAP_S`].
-fn loads_at(board: &[(f64, [f64; 4])], t: f64) -> [f32; 4] {
-    let i = board.partition_point(|(bt, _)| *bt <= t);
-    if i == 0 || i == board.len() {
-        return if i > 0 && (board[i - 1].0 - t).abs() < 1e-9 {
-            board[i - 1].1.map(|v| v as f32)
-        } else {
-            [f32::NAN; 4]
-        };
-    }
-    let ((t0, a), (t1, b)) = (board[i - 1], board[i]);
-    if t1 - t0 > C3D_MAX_ANALOG_GAP_S {
-        return [f32::NAN; 4];
-    }
-    let f = (t - t0) / (t1 - t0);
-    std::array::from_fn(|k| (a[k] + f * (b[k] - a[k])) as f32)
-}
-
-fn write_c3d(
-    args: &Args,
-    settings: &sesc::settings::AnalysisSettings,
-    estimator: Option<&sesc::Estimator>,
-) -> CliResult<()> {
-    let rate = settings.signal.rate_hz;
-    let mut frames: Vec<(i64, Vec<Option<[f32; 3]>>)> = Vec::new();
-    sesc::analysis::stream_recording(
-        &args.recording,
-        &settings.signal,
-        settings.camera.pose_in_board,
-        |tick| {
-            let mm = |p: [f64; 3]| Some(p.map(|v| (v * 1000.0) as f32));
-            let mut points: Vec<Option<[f32; 3]>> = Joint::CANONICAL
-                .iter()
-                .map(|j| tick.joints[*j as usize].and_then(|p| mm([p.x, p.y, p.z])))
-                .collect();
-            let com = match (estimator, &tick.pose) {
-                (Some(e), Some(pose)) => {
-                    let c = e.centre_of_mass(pose);
-                    mm([c.x, c.y, c.z])
-                }
-                _ => None,
-            };
-            points.push(com);
-            points.push(tick.cop_mm.map(|c| [c[0] as f32, c[1] as f32, 0.0]));
-            frames.push((tick.k, points));
-        },
-    )?;
-    let (Some(first), Some(last)) = (frames.first(), frames.last()) else {
-        return Err(format!("{}: no tick to export", args.recording.display()).into());
-    };
-    let (k0, k1) = (first.0, last.0);
-    let n_points = Joint::CANONICAL.len() + 2;
-    let mut points = vec![vec![None; n_points]; (k1 - k0 + 1) as usize];
-    for (k, p) in frames {
-        points[(k - k0) as usize] = p;
-    }
-    let mut reader = RecordingReader::open(&args.recording)?;
-    let mut board = Vec::new();
-    while let Some(r) = reader.next_record()? {
-        if let Record::Board(b) = r {
-            board.push((b.t, b.kg));
-        }
-    }
-    let spf = C3D_ANALOG_PER_FRAME as usize;
-    let analog: Vec<Vec<f32>> = (0..points.len() * spf)
-        .map(|i| {
-            let t = (k0 as f64 + (i / spf) as f64) / rate + (i % spf) as f64 / (rate * spf as f64);
-            loads_at(&board, t).to_vec()
-        })
-        .collect();
-    let mut labels: Vec<String> = Joint::CANONICAL
-        .iter()
-        .map(|j| j.name().to_uppercase())
-        .collect();
-    labels.extend(["COM".to_string(), "COP".to_string()]);
-    let mut descriptions: Vec<String> = Joint::CANONICAL
-        .iter()
-        .map(|j| format!("{} joint", j.name()))
-        .collect();
-    descriptions.extend([
-        "whole-body centre of mass".to_string(),
-        "centre of pressure (z = 0, the board top)".to_string(),
-    ]);
-    let data = sesc::c3d::C3dData {
-        point_rate_hz: rate,
-        first_frame: u16::try_from(k0 + 1).map_err(|_| {
-            format!(
-                "{}: the first tick {k0} does not fit C3D's frame numbers",
-                args.recording.display()
-            )
-        })?,
-        point_units: "mm".into(),
-        point_labels: labels,
-        point_descriptions: descriptions,
-        points,
-        analog_labels: ["TR", "BR", "TL", "BL"].map(String::from).to_vec(),
-        analog_units: vec!["kg".into(); 4],
-        analog_per_frame: C3D_ANALOG_PER_FRAME,
-        analog,
-    };
-    let bytes =
-        sesc::c3d::write(&data).map_err(|e| format!("{}: {e}", args.recording.display()))?;
-    std::fs::write(&args.output, bytes).map_err(|e| format!("{}: {e}", args.output.display()))?;
-    eprintln!(
-        "{}: {} frames of {} points and 4 analog channels written to {}",
-        args.recording.display(),
-        data.points.len(),
-        n_points,
-        args.output.display()
-    );
     Ok(())
 }

@@ -322,7 +322,8 @@ fn render(args: &Args) -> CliResult<(String, PathBuf)> {
     let _ = write!(
         html,
         "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>Balance report: {name}</title>\
-<style>body{{font-family:sans-serif;max-width:60em;margin:1em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px}}td.v{{text-align:right}}td.err{{color:#a00}}</style></head><body>\
+<style>body{{font-family:sans-serif;max-width:60em;margin:1em auto}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 6px}}td.v{{text-align:right}}td.err{{color:#a00}}\
+@media print{{@page{{size:A4;margin:15mm}}body{{max-width:none;margin:0;font-size:10pt}}h2{{break-after:avoid}}svg,figure,tr{{break-inside:avoid}}svg{{max-width:100%;height:auto}}}}</style></head><body>\
 <h1>Balance report</h1><p>{name}, from {:.2} s to {:.2} s; sesc {}</p>",
         cop_metrics.t_from,
         cop_metrics.t_to,

@@ -16,6 +16,7 @@
 //! Every asset is embedded in the binary (`include_str!`), hand-written HTML, CSS and canvas
 //! drawing without a library or a build step.
 
+pub mod downloads;
 pub mod routes;
 pub mod security;
 pub mod series_cache;

@@ -20,6 +20,7 @@ use serde_json::{json, Value};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::sync::{oneshot, watch};
 
+use super::downloads;
 use super::security::{admit, check_origin, presented_token, Admission, HostPolicy, WebToken};
 use super::series_cache::{SeriesCache, SeriesKey, SERIES_CACHE};
 use super::tickets::{presented_ticket, ticket_may_open, Tickets, TICKET_LIFETIME};
@@ -144,6 +145,22 @@ pub fn router(state: WebState) -> Router {
         .route("/api/v1/sessions", get(sessions))
         .route("/api/v1/sessions/{id}/series", get(session_series))
         .route("/api/v1/sessions/{id}/report", get(session_report))
+        .route(
+            "/api/v1/sessions/{id}/ticks.csv",
+            get(downloads::session_csv),
+        )
+        .route(
+            "/api/v1/sessions/{id}/ticks.c3d",
+            get(downloads::session_c3d),
+        )
+        .route(
+            "/api/v1/assessments/{id}/ticks.csv",
+            get(downloads::assessment_csv),
+        )
+        .route(
+            "/api/v1/assessments/{id}/ticks.c3d",
+            get(downloads::assessment_c3d),
+        )
         .fallback(|| async { error(StatusCode::NOT_FOUND, "not_found", "no such page") })
         .layer(middleware::from_fn_with_state(state.clone(), guard))
         .with_state(state)
@@ -161,7 +178,7 @@ fn asset(content_type: &'static str, body: &'static str) -> Response {
 }
 
 /// A JSON error body, `{"error":{"code":…,"message":…}}` like a socket reply's.
-fn error(status: StatusCode, code: &str, message: impl Into<String>) -> Response {
+pub(super) fn error(status: StatusCode, code: &str, message: impl Into<String>) -> Response {
     let body = json!({ "error": ProtocolError::new(code, message) });
     (status, Json(body)).into_response()
 }
@@ -296,8 +313,9 @@ async fn issue_ticket(
             StatusCode::BAD_REQUEST,
             "bad_argument",
             format!(
-                "tickets: path {path:?}: a ticket opens /api/v1/stream, \
-                 /api/v1/sessions/{{id}}/report or /api/v1/assessments/{{id}}/report"
+                "tickets: path {path:?}: a ticket opens /api/v1/stream, or a session's or an \
+                 assessment's report or ticks (/api/v1/sessions/{{id}}/report, …/ticks.csv, \
+                 …/ticks.c3d; the same under /api/v1/assessments/{{id}}/)"
             ),
         );
     }
@@ -527,8 +545,8 @@ async fn sessions(State(state): State<WebState>, Query(q): Query<SessionsQuery>)
     .await
 }
 
-/// The session `id` as a path segment: a positive integer, or the error naming it.
-fn session_id(text: &str) -> Result<i64, Response> {
+/// An `id` path segment: a positive integer, or a 400 naming `what` and the route that lists them.
+pub(super) fn positive_id(text: &str, what: &str, listed_by: &str) -> Result<i64, Response> {
     text.parse::<i64>()
         .ok()
         .filter(|id| *id > 0)
@@ -536,16 +554,19 @@ fn session_id(text: &str) -> Result<i64, Response> {
             error(
                 StatusCode::BAD_REQUEST,
                 "bad_argument",
-                format!(
-                    "session id {text:?}: a positive integer (GET /api/v1/sessions lists them)"
-                ),
+                format!("{what} id {text:?}: a positive integer ({listed_by} lists them)"),
             )
         })
 }
 
+/// The session `id` as a path segment: a positive integer, or the error naming it.
+pub(super) fn session_id(text: &str) -> Result<i64, Response> {
+    positive_id(text, "session", "GET /api/v1/sessions")
+}
+
 /// Why a session has no series or report: unknown, no recording, pruned (404), or the
 /// recording's error.
-enum SeriesError {
+pub(super) enum SeriesError {
     NotFound(String),
     Failed(String),
 }
@@ -570,6 +591,29 @@ async fn session_series(State(state): State<WebState>, Path(id): Path<String>) -
     }
 }
 
+/// The recording of session `id` and its subject: unknown, not recorded or pruned is
+/// `NotFound` with the reason.
+pub(super) fn session_recording(
+    store: &Store,
+    id: i64,
+) -> Result<(PathBuf, Option<String>), SeriesError> {
+    let session = store
+        .sessions(None)
+        .map_err(|e| SeriesError::Failed(e.to_string()))?
+        .into_iter()
+        .find(|s| s.id == id)
+        .ok_or_else(|| SeriesError::NotFound(format!("no session {id}")))?;
+    match (&session.recording, &session.recording_pruned_at) {
+        (None, _) => Err(SeriesError::NotFound(format!(
+            "session {id} was not recorded"
+        ))),
+        (Some(r), Some(when)) => Err(SeriesError::NotFound(format!(
+            "session {id}: its recording {r} was deleted by the retention policy at {when}"
+        ))),
+        (Some(r), None) => Ok((PathBuf::from(r), session.subject_id.clone())),
+    }
+}
+
 fn series(
     store_path: &std::path::Path,
     signal: &SignalSettings,
@@ -577,26 +621,8 @@ fn series(
 ) -> Result<Value, SeriesError> {
     let failed = |e: &dyn std::fmt::Display| SeriesError::Failed(e.to_string());
     let store = Store::open_read_only(store_path).map_err(|e| failed(&e))?;
-    let session = store
-        .sessions(None)
-        .map_err(|e| failed(&e))?
-        .into_iter()
-        .find(|s| s.id == id)
-        .ok_or_else(|| SeriesError::NotFound(format!("no session {id}")))?;
-    let recording = match (&session.recording, &session.recording_pruned_at) {
-        (None, _) => {
-            return Err(SeriesError::NotFound(format!(
-                "session {id} was not recorded"
-            )))
-        }
-        (Some(r), Some(when)) => {
-            return Err(SeriesError::NotFound(format!(
-                "session {id}: its recording {r} was deleted by the retention policy at {when}"
-            )))
-        }
-        (Some(r), None) => PathBuf::from(r),
-    };
-    let stored = match &session.subject_id {
+    let (recording, subject) = session_recording(&store, id)?;
+    let stored = match &subject {
         Some(s) => store.latest_profile(s).map_err(|e| failed(&e))?,
         None => None,
     };
@@ -632,7 +658,7 @@ fn series(
     };
     let series = json!({
         "session": id,
-        "subject": session.subject_id,
+        "subject": subject,
         "recording": recording.display().to_string(),
         "ticks": n,
         "every_nth_tick": stride,

@@ -16,17 +16,24 @@ pub const TICKET_LIFETIME: Duration = Duration::from_secs(60);
 /// is only reached by a client asking in a loop; the oldest are dropped then.
 const MAX_OUTSTANDING: usize = 256;
 
-/// The paths a ticket may open: the reads a browser makes by address, never the API's writes.
+/// The paths a ticket may open: the reads a browser makes by address (the stream, the reports,
+/// the downloads), never the API's writes.
 pub fn ticket_may_open(path: &str) -> bool {
     if path == "/api/v1/stream" {
         return true;
     }
-    let report_of = |prefix: &str| {
+    let opens = |prefix: &str, suffix: &str| {
         path.strip_prefix(prefix)
-            .and_then(|rest| rest.strip_suffix("/report"))
+            .and_then(|rest| rest.strip_suffix(suffix))
             .is_some_and(|id| !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()))
     };
-    report_of("/api/v1/sessions/") || report_of("/api/v1/assessments/")
+    ["/api/v1/sessions/", "/api/v1/assessments/"]
+        .into_iter()
+        .any(|prefix| {
+            ["/report", "/ticks.csv", "/ticks.c3d"]
+                .into_iter()
+                .any(|suffix| opens(prefix, suffix))
+        })
 }
 
 /// The outstanding tickets: ticket → (the one path it opens, when it was issued).
@@ -124,6 +131,10 @@ mod tests {
         assert!(ticket_may_open("/api/v1/stream"));
         assert!(ticket_may_open("/api/v1/sessions/12/report"));
         assert!(ticket_may_open("/api/v1/assessments/7/report"));
+        assert!(ticket_may_open("/api/v1/sessions/12/ticks.csv"));
+        assert!(ticket_may_open("/api/v1/assessments/7/ticks.c3d"));
+        assert!(!ticket_may_open("/api/v1/sessions/12/ticks.json"));
+        assert!(!ticket_may_open("/api/v1/sessions/x/ticks.csv"));
         assert!(!ticket_may_open("/api/v1/subjects"));
         assert!(!ticket_may_open("/api/v1/sessions/12/series"));
         assert!(!ticket_may_open("/api/v1/sessions//report"));

@@ -62,6 +62,9 @@ const dash = {
   streamPath: null,
   // when the state last changed (performance.now(), ms)
   stateSince: 0,
+  // how often the page has tried to connect, and why it stopped (a refusal: no retry)
+  connectAttempts: 0,
+  refused: null,
 };
 window.sescDashboard = dash;
 window.addEventListener("error", (e) => dash.errors.push(String(e.message)));
@@ -79,13 +82,15 @@ const runHooks = (kind, value) => {
 };
 
 // The token: from the address (#token=…) once, then kept for this tab only.
-(function takeToken() {
+function takeToken() {
   const m = /(?:^#|&)token=([^&]*)/.exec(location.hash);
   if (m) {
     sessionStorage.setItem("sesc-token", decodeURIComponent(m[1]));
     history.replaceState(null, "", location.pathname + location.search);
   }
-})();
+  return !!m;
+}
+takeToken();
 const token = () => sessionStorage.getItem("sesc-token");
 
 const $ = (id) => document.getElementById(id);
@@ -108,7 +113,7 @@ function withTicket(path) {
     body: JSON.stringify({ path }),
   }).then((r) =>
     r.json().then((body) => {
-      if (!r.ok) throw body.error || { code: String(r.status), message: r.statusText };
+      if (!r.ok) throw { ...(body.error || { code: String(r.status), message: r.statusText }), status: r.status };
       return `${path}?ticket=${encodeURIComponent(body.ticket)}`;
     }),
   );
@@ -120,6 +125,7 @@ function reconnectLater() {
 }
 
 function connect() {
+  dash.connectAttempts += 1;
   const scheme = location.protocol === "https:" ? "wss:" : "ws:";
   withTicket("/api/v1/stream").then(
     (path) => {
@@ -128,15 +134,33 @@ function connect() {
     },
     (e) => {
       setConnected(false);
-      // a wrong token would otherwise look like a daemon that is down ("reconnecting…")
-      if (e && e.code === "unauthorized") {
+      // The daemon answered and refused (a wrong token, 401): asking again gets the same
+      // answer, so the page stops and says what to do. Only a failure to reach it (a network
+      // error, the daemon restarting, a 5xx) is tried again, ever later.
+      if (e && e.status && e.status < 500) {
+        dash.refused = e.code || String(e.status);
+        $("banner").dataset.state = "refused";
+        $("state").textContent = "Not connected";
         $("connection").textContent =
-          "the token in this page's address is not the dashboard's: open the address the daemon printed (…/#token=…)";
+          e.code === "unauthorized"
+            ? "the token in this page's address is not the dashboard's: open the address the daemon printed (…/#token=…); not trying again"
+            : `the daemon refused the connection (${e.code || e.status}: ${e.message || ""}); not trying again`;
+        return;
       }
+      dash.refused = null;
       reconnectLater();
     },
   );
 }
+
+// A new token in the address (#token=…) after a refusal: try again with it.
+window.addEventListener("hashchange", () => {
+  if (takeToken() && dash.refused) {
+    dash.refused = null;
+    reconnectDelayMs = 500;
+    connect();
+  }
+});
 
 function openStream(url) {
   ws = new WebSocket(url);
@@ -325,14 +349,20 @@ function showState(msg) {
 }
 
 // The stored profile's quality report (GET /api/v1/subjects/{id}/profile).
-function showReport(subject, verdict) {
+function showReport(subject, verdict, attempt = 0) {
   const t = token();
   fetch(`/api/v1/subjects/${encodeURIComponent(subject)}/profile`, {
     headers: t ? { Authorization: `Bearer ${t}` } : {},
   })
     .then((r) => (r.ok ? r.json() : null))
     .then((body) => {
-      if (!body || !body.profile) return;
+      if (!body || !body.profile) {
+        // the store writes the profile off the 15 Hz path, after the state says identified:
+        // a page that asks at once may be first; ask again for a while
+        const tracked = dash.state === "identified" || dash.state === "tracking";
+        if (tracked && !dash.report && attempt < 20) setTimeout(() => showReport(subject, verdict, attempt + 1), 500);
+        return;
+      }
       const rep = body.profile.report;
       dash.report = rep;
       $("report").hidden = false;
@@ -888,7 +918,7 @@ function api(path, options = {}) {
     body: options.body === undefined ? undefined : JSON.stringify(options.body),
   }).then((r) =>
     r.json().then((body) => {
-      if (!r.ok) throw body.error || { code: String(r.status), message: r.statusText };
+      if (!r.ok) throw { ...(body.error || { code: String(r.status), message: r.statusText }), status: r.status };
       return body;
     }),
   );
@@ -1088,12 +1118,11 @@ function openSession(id) {
     })
     .catch((e) => showResult("session-view-note", `session ${id}: ${e.code}: ${e.message}`, true));
   openReport(`/api/v1/sessions/${id}/report`, $("session-report"), $("session-report-newtab"));
+  offerDownloads($("session-csv"), $("session-c3d"), `/api/v1/sessions/${id}`);
 }
 
 // A report is a page of its own (its own CSP, no script), framed here through a single-use
-// ticket; its button opens it again in a new tab with a fresh ticket. The window is opened at
-// the click (a popup blocker allows that), and sent to the report once the ticket is there.
-const reportTabs = new WeakMap();
+// ticket; its link opens it again in a new tab with a ticket of its own.
 function openReport(path, frame, newTabButton) {
   frame.hidden = false;
   frame.dataset.loaded = "false";
@@ -1115,22 +1144,59 @@ function openReport(path, frame, newTabButton) {
   if (newTabButton) offerReportTab(newTabButton, path);
 }
 
-// The button opens the report at `path` in a new tab.
-function offerReportTab(newTabButton, path) {
-  newTabButton.hidden = false;
-  newTabButton.dataset.path = path;
-  if (reportTabs.has(newTabButton)) return;
-  reportTabs.set(newTabButton, true);
-  newTabButton.addEventListener("click", () => {
-    const tab = window.open("about:blank", "_blank");
-    if (!tab) return;
-    tab.opener = null;
-    withTicket(newTabButton.dataset.path)
-      .then((url) => tab.location.replace(url))
-      .catch((e) => {
-        tab.document.body.textContent = `the report: ${e.code || ""} ${e.message || e}`;
-      });
-  });
+// A link the browser opens by itself (middle-click, "open in a new tab", a download): its
+// address holds a single-use ticket, never the token. A fresh ticket replaces it after each
+// use and before it expires (a minute; a replaced one stays good until then), so the link
+// is always one that opens.
+const ticketLinks = new WeakMap();
+const TICKET_RENEW_MS = 45000;
+function ticketLink(a, path) {
+  a.hidden = false;
+  a.dataset.path = path;
+  let link = ticketLinks.get(a);
+  if (!link) {
+    link = { timer: null };
+    ticketLinks.set(a, link);
+    const renewSoon = () => setTimeout(() => renew(), 0);
+    a.addEventListener("click", renewSoon);
+    a.addEventListener("auxclick", renewSoon);
+    a.addEventListener("contextmenu", () => setTimeout(() => renew(), 1000));
+  }
+  const renew = () => {
+    clearTimeout(link.timer);
+    const asked = a.dataset.path;
+    return withTicket(asked).then(
+      (url) => {
+        if (a.dataset.path !== asked) return;
+        a.href = url;
+        a.dataset.ready = "true";
+        // only while the link is shown
+        if (a.isConnected && !a.hidden) link.timer = setTimeout(renew, TICKET_RENEW_MS);
+      },
+      (e) => {
+        a.removeAttribute("href");
+        a.dataset.ready = "false";
+        a.title = `cannot open: ${e.code || ""} ${e.message || e}`;
+      },
+    );
+  };
+  a.dataset.ready = "false";
+  a.removeAttribute("href");
+  return renew();
+}
+
+// The report at `path` in a new tab: a real link (ticket-backed), so a click, a middle-click
+// or the context menu's "open in a new tab" all open it.
+function offerReportTab(link, path) {
+  link.target = "_blank";
+  link.rel = "noopener";
+  return ticketLink(link, path);
+}
+
+// A session's or an assessment's ticks as CSV and C3D (`sesc export`'s writers).
+function offerDownloads(csvLink, c3dLink, base) {
+  ticketLink(csvLink, `${base}/ticks.csv`);
+  ticketLink(c3dLink, `${base}/ticks.c3d`);
 }
 
 function drawSessionSeries(id, axis, r) {
@@ -1191,7 +1257,7 @@ setInterval(() => {
 }, 2000);
 
 // assess.js (loaded after this file) works through these.
-window.sescPage = { request, api, token, fmt, openReport, offerReportTab, presenceWords, on: (kind, f) => hooks[kind].push(f) };
+window.sescPage = { request, api, token, fmt, openReport, offerReportTab, offerDownloads, presenceWords, on: (kind, f) => hooks[kind].push(f) };
 
 setConnected(false);
 $("state").textContent = "Connecting…";

@@ -176,7 +176,7 @@
     assess.phaseLengthS = null;
     $("assess-result").hidden = true;
     $("assess-report").hidden = true;
-    $("assess-report-newtab").hidden = true;
+    for (const id of ["assess-report-newtab", "assess-csv", "assess-c3d"]) $(id).hidden = true;
     showPrompts();
   }
 
@@ -461,8 +461,7 @@
       $("assess-los-figure").hidden = false;
       drawLos();
     }
-    $("assess-report-link").hidden = true;
-    $("assess-report-newtab").hidden = true;
+    for (const id of ["assess-report-link", "assess-report-newtab", "assess-csv", "assess-c3d"]) $(id).hidden = true;
     say("finished: storing the result…", false);
   }
 
@@ -475,6 +474,7 @@
     a.textContent = `Open the report of assessment ${id}`;
     a.hidden = false;
     page.offerReportTab($("assess-report-newtab"), assess.reportUrl);
+    page.offerDownloads($("assess-csv"), $("assess-c3d"), `/api/v1/assessments/${id}`);
     say(`finished: stored as assessment ${id}`, false);
     if ($("history-subject").value === subject) loadHistory();
   }
@@ -531,9 +531,10 @@
           b.className = "open-assessment-report";
           b.textContent = "Report";
           b.disabled = !a.recording;
-          b.addEventListener("click", () =>
-            page.openReport(`/api/v1/assessments/${a.id}/report`, $("assessment-history-report"), $("assessment-history-report-newtab")),
-          );
+          b.addEventListener("click", () => {
+            page.openReport(`/api/v1/assessments/${a.id}/report`, $("assessment-history-report"), $("assessment-history-report-newtab"));
+            page.offerDownloads($("assessment-history-csv"), $("assessment-history-c3d"), `/api/v1/assessments/${a.id}`);
+          });
           td.appendChild(b);
           tr.appendChild(td);
           body.appendChild(tr);
