@@ -8,7 +8,8 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 
 use sesc::protocol::{
-    CommandName, Request, RequestLine, ServerMessage, Stream, PROTOCOL_NAME, PROTOCOL_VERSION,
+    posture_progress, CommandName, Request, RequestLine, ServerMessage, Stream, PROTOCOL_NAME,
+    PROTOCOL_VERSION,
 };
 use sesc::server::DEFAULT_SOCKET;
 
@@ -739,52 +740,4 @@ pub fn run_ctl(args: CtlArgs) -> CliResult<()> {
         path.display()
     )
     .into())
-}
-
-/// Calibration progress in words: against the target with the paper's gate; with the stop
-/// rule, the floor it decides from and the error it predicts so far.
-fn posture_progress(
-    accepted: usize,
-    target: usize,
-    min_postures: Option<usize>,
-    predicted_rmse_mm: Option<f64>,
-    complete: bool,
-) -> String {
-    let noun = if accepted == 1 { "posture" } else { "postures" };
-    match min_postures {
-        None => format!("{accepted}/{target} {noun}"),
-        Some(min) => {
-            let predicted =
-                predicted_rmse_mm.map_or(String::new(), |p| format!(", predicted {p:.1} mm"));
-            if complete {
-                format!("{accepted} {noun} (the fit is good{predicted})")
-            } else if accepted < min {
-                format!("{accepted} {noun} (at least {min}{predicted})")
-            } else {
-                format!("{accepted} {noun} (more until the fit is good{predicted})")
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::posture_progress;
-
-    #[test]
-    fn progress_names_the_floor_with_the_stop_rule_and_the_target_without() {
-        assert_eq!(posture_progress(3, 40, None, None, false), "3/40 postures");
-        assert_eq!(
-            posture_progress(1, 40, Some(12), None, false),
-            "1 posture (at least 12)"
-        );
-        assert_eq!(
-            posture_progress(14, 40, Some(12), Some(16.04), false),
-            "14 postures (more until the fit is good, predicted 16.0 mm)"
-        );
-        assert_eq!(
-            posture_progress(12, 40, Some(12), Some(6.6), true),
-            "12 postures (the fit is good, predicted 6.6 mm)"
-        );
-    }
 }
