@@ -288,7 +288,7 @@ fn feed(
                 let mut s = s.clone();
                 s.t = stamp;
                 arrivals.skeleton(stamp, &s.joints);
-                SourceEvent::Skeleton(*s)
+                SourceEvent::Skeleton(s)
             }
             Record::Accel(a) => {
                 let mut a = a.clone();

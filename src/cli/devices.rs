@@ -386,7 +386,7 @@ impl RecordSession {
             SourceEvent::Skeleton(mut s) => {
                 s.t -= t0;
                 self.counts[1] += 1;
-                Record::Skeleton(Box::new(s))
+                Record::Skeleton(s)
             }
             SourceEvent::Accel(mut a) => {
                 a.t -= t0;

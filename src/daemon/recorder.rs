@@ -171,7 +171,7 @@ impl SessionRecorder {
     pub fn write_event(&mut self, event: &SourceEvent) {
         match event {
             SourceEvent::Board(b) => self.write(Record::Board(b.clone())),
-            SourceEvent::Skeleton(s) => self.write(Record::Skeleton(Box::new(s.clone()))),
+            SourceEvent::Skeleton(s) => self.write(Record::Skeleton(s.clone())),
             SourceEvent::Accel(a) => self.write(Record::Accel(a.clone())),
             _ => {}
         }

@@ -113,7 +113,7 @@ mod tests {
             "frames".into()
         }
         fn poll(&mut self, _timeout: Duration, out: &mut Vec<SourceEvent>) -> bool {
-            out.push(SourceEvent::Skeleton(SkeletonFrame::empty(1.0)));
+            out.push(SourceEvent::Skeleton(Box::new(SkeletonFrame::empty(1.0))));
             true
         }
         fn close(&mut self) {

@@ -176,7 +176,7 @@ impl Source for GuidedSource {
         for r in self.records.drain(..) {
             out.push(match r {
                 Record::Board(b) => SourceEvent::Board(b),
-                Record::Skeleton(s) => SourceEvent::Skeleton(*s),
+                Record::Skeleton(s) => SourceEvent::Skeleton(s),
                 Record::Accel(a) => SourceEvent::Accel(a),
                 Record::Mark(_) => continue,
             });

@@ -256,7 +256,7 @@ impl KinectSkeletonSource {
                     let mut frame = skeleton_frame(t, s);
                     // the device's frame counter ticks at 60 kHz... unverified; keep it raw
                     frame.device_t = Some(f.device_timestamp as f64);
-                    out.push(SourceEvent::Skeleton(frame));
+                    out.push(SourceEvent::Skeleton(Box::new(frame)));
                 }
             }
         }

@@ -38,13 +38,13 @@ use crate::recording::CameraPoseEstimate;
 use crate::recording::{AccelSample, BoardSample, Header, SkeletonFrame};
 
 /// What a source sends. Sample times are seconds on the pipeline's clock (stamped on arrival).
-// Skeleton frames are ~1 kB inline; events move through the channel one at a time, boxing
-// would cost an allocation per frame.
-#[allow(clippy::large_enum_variant)]
+// The skeleton is boxed as in `Record` (drivers/types/src/lib.rs): a frame is ~1 kB inline and
+// every event would be that size; boxed, an event is moved through the channel, its queue and
+// the pipeline cheaply, and a frame from a recording moves its box on without a copy.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SourceEvent {
     Board(BoardSample),
-    Skeleton(SkeletonFrame),
+    Skeleton(Box<SkeletonFrame>),
     /// The camera's accelerometer (gravity, camera frame, pointing down).
     Accel(AccelSample),
     /// The device (or recording) is streaming.
@@ -194,7 +194,9 @@ mod tests {
                 out.push(SourceEvent::ended("three"));
                 return false;
             }
-            out.push(SourceEvent::Skeleton(SkeletonFrame::empty(self.0 as f64)));
+            out.push(SourceEvent::Skeleton(Box::new(SkeletonFrame::empty(
+                self.0 as f64,
+            ))));
             self.0 += 1;
             true
         }

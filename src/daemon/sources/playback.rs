@@ -121,7 +121,7 @@ impl Player {
                 }
                 Record::Skeleton(mut s) => {
                     s.t = t;
-                    SourceEvent::Skeleton(*s)
+                    SourceEvent::Skeleton(s)
                 }
                 Record::Accel(mut a) => {
                     a.t = t;

@@ -127,7 +127,7 @@ impl Source for RecordingSkeletonSource {
                 Record::Skeleton(mut s) => {
                     s.device_t = Some(s.t);
                     s.t = t;
-                    SourceEvent::Skeleton(*s)
+                    SourceEvent::Skeleton(s)
                 }
                 Record::Accel(mut a) => {
                     a.device_t = Some(a.t);
@@ -182,7 +182,7 @@ mod tests {
         let frames: Vec<&SkeletonFrame> = out
             .iter()
             .filter_map(|e| match e {
-                SourceEvent::Skeleton(s) => Some(s),
+                SourceEvent::Skeleton(s) => Some(&**s),
                 _ => None,
             })
             .collect();

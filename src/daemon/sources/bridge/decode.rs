@@ -504,7 +504,7 @@ impl BridgeCore {
             self.connected = true;
             out.push(SourceEvent::connected(NAME, s.who()));
         }
-        out.push(SourceEvent::Skeleton(frame));
+        out.push(SourceEvent::Skeleton(Box::new(frame)));
     }
 
     /// Warns once per sender when the frames look like wrong axes (frames too far away for

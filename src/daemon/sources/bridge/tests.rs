@@ -47,7 +47,7 @@ fn frames(events: &[SourceEvent]) -> Vec<&SkeletonFrame> {
     events
         .iter()
         .filter_map(|e| match e {
-            SourceEvent::Skeleton(f) => Some(f),
+            SourceEvent::Skeleton(f) => Some(&**f),
             _ => None,
         })
         .collect()
