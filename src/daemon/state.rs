@@ -150,10 +150,15 @@ struct Calibration {
     /// The map-robust fit of `postures`, updated at each accepted one (None until a prior can
     /// be made: no segments measured yet, or the paper's estimator).
     online: Option<OnlineCalibration>,
-    /// The last ticks' poses, and each accepted posture's (resumed ones have none): the
-    /// per-frame term of the profile's CoM sd (`identify::FrameScatter`).
+    /// The last ticks' poses (at most `RecentPoses::KEEP_S`), so that an accepted posture can
+    /// be given its own ticks'.
     recent: RecentPoses,
-    posture_poses: Vec<Vec<crate::body::BodyPose>>,
+    /// The within-posture scatter of the accepted postures' ticks, in `frame_model`'s regressor
+    /// form, added to at each one (resumed postures have no ticks and add nothing): the
+    /// per-frame term of the profile's CoM sd (`identify::FrameScatter`), in constant memory.
+    frames: FrameScatter,
+    /// The model the calibration identifies (`estimator.model(model)`).
+    frame_model: SescModel,
 }
 
 /// The running totals of a session, for its summary.
@@ -564,6 +569,8 @@ impl StateMachine {
             std::mem::take(&mut self.resume)
         };
         let resumed = postures.len();
+        let cs = &self.calibration_settings;
+        let frame_model = cs.estimator.model(cs.model);
         self.calibration = Some(Calibration {
             started_t: t,
             postures,
@@ -571,10 +578,10 @@ impl StateMachine {
             last_prompt: None,
             online: None,
             recent: RecentPoses::default(),
-            posture_poses: Vec::new(),
+            frames: FrameScatter::new(&frame_model),
+            frame_model,
         });
         effects.push(Effect::CalibrationStarted { resumed });
-        let cs = &self.calibration_settings;
         // with the stop rule the count aimed at is a floor, not a number to reach
         let (aim, until) = match cs.stop_rule_from() {
             Some(min) => (
@@ -812,7 +819,8 @@ subject is selected",
             }
             return None;
         };
-        cal.posture_poses.push(cal.recent.of(&posture));
+        cal.frames
+            .add_posture(&cal.frame_model, &cal.recent.of(&posture));
         cal.postures.push(posture);
         let accepted = cal.postures.len();
         let p = &cal.postures[accepted - 1];
@@ -850,11 +858,15 @@ subject is selected",
         accepted: usize,
         effects: &mut Vec<Effect>,
     ) {
-        let mut frames = FrameScatter::new(&id.report.model);
-        for poses in self.calibration.iter().flat_map(|c| &c.posture_poses) {
-            frames.add_posture(&id.report.model, poses);
-        }
-        let id = &id.with_frame_noise(&frames);
+        // the scatter is of the model identified (the same settings chose both)
+        let id = &match self
+            .calibration
+            .as_ref()
+            .filter(|c| c.frame_model == id.report.model)
+        {
+            Some(c) => id.with_frame_noise(&c.frames),
+            None => id,
+        };
         let profile = Profile::new(
             &format!("sescd {}", env!("CARGO_PKG_VERSION")),
             ProfileSubject {
@@ -1010,28 +1022,72 @@ mod tests {
     use crate::analysis::run_live;
     use crate::simulate::{simulate, SimulationConfig};
 
-    /// A simulated session through the live path and the machine; returns the effects.
-    /// `postures`: the session's holds (None: the simulator's default).
-    pub(crate) fn run_session(
-        seed: u64,
-        subject_seed: u64,
-        postures: Option<usize>,
+    /// A simulated session through the live path and the machine; returns the effects and
+    /// the ticks it was fed.
+    fn run_session(
+        s: &crate::simulate::SimulatedSession,
         machine: &mut StateMachine,
-    ) -> Vec<Effect> {
-        let mut config = SimulationConfig::new(seed);
-        config.subject_seed = subject_seed;
-        if let Some(n) = postures {
-            config.postures = n;
-        }
-        let s = simulate(&config).unwrap();
+    ) -> (Vec<Effect>, Vec<Tick>) {
         let mut effects = Vec::new();
+        let mut ticks = Vec::new();
         run_live(
             &s.header,
             &s.records,
             &AnalysisSettings::default().signal,
-            |t| machine.on_tick(&t, &mut effects),
+            |t| {
+                machine.on_tick(&t, &mut effects);
+                ticks.push(t);
+            },
         );
+        (effects, ticks)
+    }
+
+    /// The second session of simulated subject 1: six holds, as good as 40 for tracking (a
+    /// calibration of 40 holds takes about 10 s in a debug build), simulated once.
+    fn second_session() -> &'static crate::simulate::SimulatedSession {
+        static SESSION: std::sync::OnceLock<crate::simulate::SimulatedSession> =
+            std::sync::OnceLock::new();
+        SESSION.get_or_init(|| {
+            let mut config = SimulationConfig::new(2);
+            config.subject_seed = 1;
+            config.postures = 6;
+            simulate(&config).unwrap()
+        })
+    }
+
+    /// The postures a run accepted, in order.
+    fn accepted(effects: &[Effect]) -> Vec<StaticPosture> {
         effects
+            .iter()
+            .filter_map(|e| match e {
+                Effect::PostureAccepted { posture, .. } => Some((**posture).clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// The per-frame term of a profile computed again in one batch from the ticks of
+    /// `postures` (`FrameScatter::from_ticks`), against the one the machine accumulated.
+    fn assert_frame_term_is_the_batch_one(
+        profile: &Profile,
+        ticks: &[Tick],
+        postures: &[StaticPosture],
+    ) {
+        let parameters: Vec<f64> = profile.parameters.iter().map(|p| p.value_m).collect();
+        let batch = FrameScatter::from_ticks(&profile.model, ticks, postures)
+            .sd_m(&parameters)
+            .expect("a batch per-frame term");
+        let got = profile
+            .report
+            .estimation
+            .frame_sd_m
+            .expect("a per-frame term");
+        for axis in 0..2 {
+            assert!(
+                (got[axis] - batch[axis]).abs() <= 1e-12 * batch[axis],
+                "axis {axis}: {got:?} accumulated, {batch:?} in one batch"
+            );
+        }
     }
 
     fn states(effects: &[Effect]) -> Vec<DaemonState> {
@@ -1044,16 +1100,21 @@ mod tests {
             .collect()
     }
 
-    /// The effects of a calibration session of simulated subject 1 (id "sim-1", no profile),
-    /// run once for every test that needs one (a session takes about 20 s in a debug build).
-    fn calibration_session() -> &'static [Effect] {
-        static EFFECTS: std::sync::OnceLock<Vec<Effect>> = std::sync::OnceLock::new();
-        EFFECTS.get_or_init(|| {
+    /// The effects and ticks of a calibration session of simulated subject 1 (id "sim-1", no
+    /// profile), run once for every test that needs one (a session takes about 20 s in a debug
+    /// build).
+    fn calibration_run() -> &'static (Vec<Effect>, Vec<Tick>) {
+        static RUN: std::sync::OnceLock<(Vec<Effect>, Vec<Tick>)> = std::sync::OnceLock::new();
+        RUN.get_or_init(|| {
             let mut m = machine();
             let mut e = Vec::new();
             m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
-            run_session(1, 1, None, &mut m)
+            run_session(&simulate(&SimulationConfig::new(1)).unwrap(), &mut m)
         })
+    }
+
+    fn calibration_session() -> &'static [Effect] {
+        &calibration_run().0
     }
 
     #[test]
@@ -1084,6 +1145,10 @@ mod tests {
             frame.iter().all(|f| (0.001..0.015).contains(f)),
             "{frame:?}"
         );
+        // accumulated posture by posture, it is the batch computation's over the same ticks
+        let accepted = accepted(effects);
+        assert_eq!(accepted.len(), profile.report.postures.len());
+        assert_frame_term_is_the_batch_one(&profile, &calibration_run().1, &accepted);
         // postures and quality were published during calibration, with suggestions
         let postures = effects
             .iter()
@@ -1182,8 +1247,7 @@ mod tests {
             Some(profile),
             &mut e,
         );
-        // tracking: a few holds are as good as 40 for what is checked here
-        let second = run_session(2, 1, Some(6), &mut m);
+        let (second, _) = run_session(second_session(), &mut m);
         use DaemonState::*;
         assert_eq!(states(&second), [SubjectPresent, Tracking, Idle]);
         assert!(second.iter().all(|e| !matches!(
@@ -1213,10 +1277,7 @@ mod tests {
     #[test]
     fn with_a_profile_the_skeleton_alone_is_enough_to_track() {
         let profile = calibrated_profile();
-        let mut config = SimulationConfig::new(2);
-        config.subject_seed = 1;
-        config.postures = 6;
-        let mut s = simulate(&config).unwrap();
+        let mut s = second_session().clone();
         s.records
             .retain(|r| !matches!(r, crate::recording::Record::Board(_)));
         for with_profile in [true, false] {
@@ -1248,6 +1309,32 @@ mod tests {
                 assert_eq!(coms, 0);
             }
         }
+    }
+
+    #[test]
+    fn a_resumed_calibration_s_per_frame_term_is_of_its_new_postures_only() {
+        // the first session's postures resumed (they come from the store, without ticks): the
+        // gate passes again once new ones come, and the term is of their ticks alone
+        let resumed = accepted(calibration_session());
+        let mut m = machine();
+        let mut e = Vec::new();
+        m.set_resumable_calibration(resumed.clone());
+        m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
+        let (effects, ticks) = run_session(second_session(), &mut m);
+        assert!(effects.contains(&Effect::CalibrationStarted {
+            resumed: resumed.len()
+        }));
+        let new = accepted(&effects);
+        let profile = effects
+            .iter()
+            .find_map(|e| match e {
+                Effect::Identified { profile } => Some(profile),
+                _ => None,
+            })
+            .expect("identified with the resumed postures");
+        assert_eq!(profile.report.postures.len(), resumed.len() + new.len());
+        assert!(!new.is_empty());
+        assert_frame_term_is_the_batch_one(profile, &ticks, &new);
     }
 
     #[test]
