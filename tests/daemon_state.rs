@@ -5,9 +5,11 @@
 
 mod server_support;
 
+use std::collections::BTreeMap;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 use serde_json::{json, Value};
@@ -16,6 +18,38 @@ use server_support::daemon::{
 };
 use sesc::recording::RecordingReader;
 use sesc::store::Store;
+
+/// The simulated recording of session `seed`, subject `subject_seed`, `postures` holds, made
+/// once per test process and shared by the tests (the daemons only read it): `sesc simulate`
+/// takes seconds in a debug build, and the tests made the same three sessions ten times.
+/// In `CARGO_TARGET_TMPDIR`, one directory per process; those of processes gone are removed.
+fn recording(seed: u64, subject_seed: u64, postures: usize) -> PathBuf {
+    type Cells = BTreeMap<(u64, u64, usize), Arc<OnceLock<PathBuf>>>;
+    static CELLS: Mutex<Cells> = Mutex::new(BTreeMap::new());
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    let dir = DIR.get_or_init(|| {
+        let parent = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        for old in files_in(parent) {
+            let pid = old
+                .file_name()
+                .and_then(|n| n.to_str())
+                .and_then(|n| n.strip_prefix("daemon_state-"));
+            if pid.is_some_and(|pid| !Path::new("/proc").join(pid).exists()) {
+                let _ = std::fs::remove_dir_all(&old);
+            }
+        }
+        let dir = parent.join(format!("daemon_state-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    });
+    let key = (seed, subject_seed, postures);
+    let cell = CELLS.lock().unwrap().entry(key).or_default().clone();
+    cell.get_or_init(|| {
+        let name = format!("session-{seed}-{subject_seed}-{postures}.jsonl");
+        simulate(dir, &name, seed, subject_seed, postures)
+    })
+    .clone()
+}
 
 /// A configuration file replaying `recording` into `state_dir`, served on `socket`.
 fn write_config(
@@ -136,7 +170,7 @@ fn mode(path: &Path) -> u32 {
 #[test]
 fn a_second_daemon_on_the_same_state_directory_refuses_and_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let session = simulate(dir.path(), "session.jsonl", 3, 2, 10);
+    let session = recording(3, 2, 10);
     let state = dir.path().join("state");
     let socket = dir.path().join("a.sock");
     let config = dir.path().join("a.toml");
@@ -220,7 +254,7 @@ fn start_with_umask_000(config: &Path, socket: &Path) -> Daemon {
 #[test]
 fn health_data_gets_0750_and_0640_whatever_the_umask() {
     let dir = tempfile::tempdir().unwrap();
-    let session = simulate(dir.path(), "session.jsonl", 3, 2, 6);
+    let session = recording(3, 2, 10);
     let state = dir.path().join("state");
     let socket = dir.path().join("s.sock");
     let config = dir.path().join("s.toml");
@@ -254,7 +288,7 @@ fn health_data_gets_0750_and_0640_whatever_the_umask() {
 #[test]
 fn recordings_started_in_the_same_second_get_their_own_files() {
     let dir = tempfile::tempdir().unwrap();
-    let session = simulate(dir.path(), "session.jsonl", 3, 2, 6);
+    let session = recording(3, 2, 10);
     let state = dir.path().join("state");
     let socket = dir.path().join("r.sock");
     let config = dir.path().join("r.toml");
@@ -293,7 +327,7 @@ fn recordings_started_in_the_same_second_get_their_own_files() {
 #[test]
 fn retention_deletes_old_and_excess_recordings_never_the_current_one_and_keeps_the_sessions() {
     let dir = tempfile::tempdir().unwrap();
-    let session = simulate(dir.path(), "session.jsonl", 3, 2, 6);
+    let session = recording(3, 2, 10);
     let state = dir.path().join("state");
     let recordings = state.join("recordings");
     std::fs::create_dir_all(&recordings).unwrap();
@@ -372,7 +406,7 @@ fn retention_deletes_old_and_excess_recordings_never_the_current_one_and_keeps_t
 #[test]
 fn sesc_store_reads_while_the_daemon_runs_and_leaves_its_session_open() {
     let dir = tempfile::tempdir().unwrap();
-    let session = simulate(dir.path(), "session.jsonl", 3, 2, 10);
+    let session = recording(3, 2, 10);
     let state = dir.path().join("state");
     let socket = dir.path().join("c.sock");
     let config = dir.path().join("c.toml");
@@ -432,8 +466,9 @@ fn calibrate(daemon: &Daemon) -> (Vec<Value>, Vec<Value>) {
 #[test]
 fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
     let dir = tempfile::tempdir().unwrap();
-    let first = simulate(dir.path(), "calib-1.jsonl", 1, 1, 40);
-    let second = simulate(dir.path(), "calib-2.jsonl", 2, 1, 40);
+    // the second first: the SIGTERM test, started beside this one, makes the first meanwhile
+    let second = recording(2, 1, 40);
+    let first = recording(1, 1, 40);
 
     // how many postures the second recording needs from scratch
     let fresh_state = dir.path().join("fresh");
@@ -519,8 +554,8 @@ fn a_calibration_killed_mid_way_resumes_from_its_stored_postures() {
 #[test]
 fn a_calibration_stopped_by_sigterm_keeps_every_accepted_posture_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
-    let first = simulate(dir.path(), "calib-1.jsonl", 1, 1, 40);
-    let second = simulate(dir.path(), "calib-2.jsonl", 2, 1, 40);
+    let first = recording(1, 1, 40);
+    let second = recording(2, 1, 40);
     let state = dir.path().join("state");
     let socket = dir.path().join("t.sock");
     let config = dir.path().join("t.toml");
@@ -579,7 +614,7 @@ fn retention_limits_are_checked_naming_the_key() {
 #[test]
 fn a_store_write_that_fails_is_counted_in_status_and_the_daemon_goes_on() {
     let dir = tempfile::tempdir().unwrap();
-    let calib = simulate(dir.path(), "calib.jsonl", 1, 1, 40);
+    let calib = recording(1, 1, 40);
     let state = dir.path().join("state");
     let socket = dir.path().join("e.sock");
     let config = dir.path().join("e.toml");
