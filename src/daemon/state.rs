@@ -1101,15 +1101,18 @@ mod tests {
     }
 
     /// The effects and ticks of a calibration session of simulated subject 1 (id "sim-1", no
-    /// profile), run once for every test that needs one (a session takes about 20 s in a debug
-    /// build).
+    /// profile), run once for every test that needs one. 20 holds: the stop rule identifies
+    /// the subject at 12 and the rest is tracking; the simulator's default 40 only added more
+    /// tracking, and as long again to simulate and run.
     fn calibration_run() -> &'static (Vec<Effect>, Vec<Tick>) {
         static RUN: std::sync::OnceLock<(Vec<Effect>, Vec<Tick>)> = std::sync::OnceLock::new();
         RUN.get_or_init(|| {
             let mut m = machine();
             let mut e = Vec::new();
             m.set_subject(Some("sim-1".into()), Subject::default(), None, &mut e);
-            run_session(&simulate(&SimulationConfig::new(1)).unwrap(), &mut m)
+            let mut config = SimulationConfig::new(1);
+            config.postures = 20;
+            run_session(&simulate(&config).unwrap(), &mut m)
         })
     }
 
