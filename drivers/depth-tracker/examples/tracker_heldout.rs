@@ -84,11 +84,7 @@ fn main() {
                 c.pitch_up_deg,
                 c.yaw_deg,
                 c.lateral_m,
-                match (c.board, c.board_behind_m) {
-                    (false, _) => "absent",
-                    (true, Some(_)) => "hidden",
-                    (true, None) => "yes",
-                }
+                c.board_label()
             );
         }
         return;

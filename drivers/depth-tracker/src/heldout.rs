@@ -98,6 +98,18 @@ pub struct Condition {
     pub translation_m: [f64; 3],
 }
 
+impl Condition {
+    /// Where the board is, as the table's condition lines print it: `yes` (under the person),
+    /// `hidden` (behind them, [`hide_board`]) or `absent`.
+    pub fn board_label(&self) -> &'static str {
+        match (self.board, self.board_behind_m) {
+            (true, None) => "yes",
+            (true, Some(_)) => "hidden",
+            (false, _) => "absent",
+        }
+    }
+}
+
 const fn arm(flexion_deg: f64, abduction_deg: f64, elbow_deg: f64) -> ArmAngles {
     ArmAngles {
         flexion_deg,
@@ -1068,11 +1080,7 @@ pub fn condition_line(r: &ConditionResult) -> String {
         c.pitch_up_deg,
         c.yaw_deg,
         c.lateral_m,
-        match (c.board, c.board_behind_m) {
-            (true, None) => "yes",
-            (true, Some(_)) => "HIDDEN",
-            (false, _) => "NO",
-        },
+        c.board_label(),
         s.full_share * 100.0,
         s.mean_rms_m * 1e3,
         s.worst_p95_m * 1e3,

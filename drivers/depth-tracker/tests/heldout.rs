@@ -34,6 +34,17 @@ fn ci_settings() -> EvalSettings {
     }
 }
 
+/// The board's label on a condition line (and the scene-only one): one function for both.
+#[test]
+fn a_condition_s_board_label_says_where_the_board_is() {
+    let drawn: Vec<_> = (7900..7960).map(|seed| draw_condition(seed, 1)).collect();
+    assert!(drawn.iter().any(|c| !c.board) && drawn.iter().any(|c| c.board));
+    for c in &drawn {
+        assert_eq!(c.board_label(), if c.board { "yes" } else { "absent" });
+        assert_eq!(hide_board(c).board_label(), "hidden");
+    }
+}
+
 #[test]
 fn the_tracker_holds_on_held_out_people_rooms_and_postures() {
     let Some(forest) = shared_forest_for_tests() else {
