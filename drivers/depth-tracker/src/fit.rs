@@ -91,10 +91,13 @@ pub struct FitConfig {
     /// Fewer arm pixels than this near the arm: no evidence, the elbow is absent.
     pub elbow_min_points: usize,
     /// A shoulder stays within this distance (m) of its place on the trunk (its offset from
-    /// the neck in the frame of neck and hips, the median of the warm-up's frames): the
-    /// forest's shoulder labels follow a raised arm (tuning seeds 7600 and 7603: shoulders
+    /// the hips' midpoint in the frame of neck and hips, the median of the warm-up's frames):
+    /// the forest's shoulder labels follow a raised arm (tuning seeds 7600 and 7603: shoulders
     /// 110–130 mm off, pulled up or down along the arm), while the shoulder girdle moves a
-    /// few centimetres. `None`: the shoulders as measured.
+    /// few centimetres. (Until 2026-12-18 the offset was from the neck, whose labels follow a
+    /// raised arm as well: tracker_chain subject 3302, the left shoulder 57 mm high with the
+    /// left arm forward-up, the trunk's frame tilted and the CoM 26–32 mm off medio-laterally.)
+    /// `None`: the shoulders as measured.
     pub shoulder_max_shift_m: Option<f64>,
     /// A knee is put in its leg's plane (hip, foot and the body's forward): its offset across
     /// the plane is dropped, its place along the hip–foot line and forward of it kept (at
@@ -1075,7 +1078,11 @@ impl SkeletonFitter {
         let Some(frame) = Self::trunk_frame(x, present) else {
             return;
         };
-        let neck = x[Joint::Neck as usize];
+        // the offset from the hips' midpoint, not from the neck: the neck's labels follow a
+        // raised arm too (subjects 3301, 3302 of tracker_chain: the neck 20 mm up with the left
+        // arm forward-up, and the shoulder its 30 mm more on top of that, tilting the trunk's
+        // frame that the SESC's torso term is taken in)
+        let base = mid(x[Joint::LeftHip as usize], x[Joint::RightHip as usize]);
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
         for (k, sh) in [Joint::LeftShoulder as usize, Joint::RightShoulder as usize]
             .into_iter()
@@ -1084,7 +1091,7 @@ impl SkeletonFitter {
             if !present[sh] {
                 continue;
             }
-            let d = sub(x[sh], neck);
+            let d = sub(x[sh], base);
             let o = frame.map(|a| dot(d, a));
             let Some(r) = self.shoulder_ref[k] else {
                 self.shoulder_samples[k].push(o);
@@ -1104,7 +1111,7 @@ impl SkeletonFitter {
             if n > max_shift && n.is_finite() {
                 let o = add(r, scale(off, max_shift / n));
                 let placed = add(
-                    neck,
+                    base,
                     add(
                         add(scale(frame[0], o[0]), scale(frame[1], o[1])),
                         scale(frame[2], o[2]),

@@ -814,3 +814,36 @@ fn a_shoulder_pulled_up_by_a_raised_arm_is_held_on_the_trunk() {
     });
     assert!(free > 0.08, "free shoulder {:.0} mm off", free * 1e3);
 }
+
+/// The neck's label pulled up with the raised arm too (tracker_chain subject 3302: the neck
+/// 20 mm up with the left arm forward-up): the shoulder is held on the hips' frame, so the
+/// neck's error is not added to the shoulder's (with the offset from the neck it was: the
+/// shoulder 57 mm high).
+#[test]
+fn a_shoulder_is_held_on_the_trunk_when_the_neck_follows_the_arm_too() {
+    let p = pose();
+    let (sh, neck) = (Joint::LeftShoulder as usize, Joint::Neck as usize);
+    let mut noise = Noise(59);
+    let (mut f, mut t) = warmed(FitConfig::default(), &p, &mut noise);
+    let mut last = SkeletonEstimate::EMPTY;
+    for _ in 0..30 {
+        let mut raw = noise.raw(&p, 0.003);
+        if let Some(m) = raw[sh].as_mut() {
+            m.position_m[1] += 0.10;
+        }
+        if let Some(m) = raw[neck].as_mut() {
+            m.position_m[1] += 0.05;
+        }
+        last = f.update_joints(&raw, t);
+        t += DT;
+    }
+    let held = dist(last.joints[sh].expect("shoulder"), p[Joint::LeftShoulder]);
+    // 14 mm off held on the hips, 38 mm with the offset from the neck (2026-12-18)
+    let max = FitConfig::default().shoulder_max_shift_m.unwrap();
+    assert!(
+        held < max,
+        "held shoulder {:.0} mm off (neck {:.0} mm off)",
+        held * 1e3,
+        dist(last.joints[neck].expect("neck"), p[Joint::Neck]) * 1e3
+    );
+}
