@@ -129,8 +129,50 @@ pub struct Tracker {
     /// person, or the fitted feet were off the board.
     board_misses: u32,
     feet_off_board: u32,
-    /// See [`FOOT_TOWARD_CAMERA_M`].
+    /// See [`FOOT_TOWARD_CAMERA_M`]: the shift at [`REFERENCE_STATURE_M`].
     foot_toward_camera_m: [f64; 2],
+    /// See [`FOOT_SHIFT_PER_STATURE`].
+    foot_shift_per_stature: [f64; 2],
+    stature: StatureEstimate,
+}
+
+/// The person's stature from the raw head's height above what they stand on: the 90th
+/// percentile of the last [`StatureEstimate::KEEP`] frames' heights (leaning, squatting or a
+/// bent knee lower the head, nothing raises it above standing), over the head joint's share of
+/// the stature ([`HEAD_SHARE_OF_STATURE`]).
+#[derive(Debug, Clone, Default)]
+struct StatureEstimate {
+    heights_m: std::collections::VecDeque<f64>,
+    scratch: Vec<f64>,
+}
+
+impl StatureEstimate {
+    /// About 15–30 s of frames.
+    const KEEP: usize = 450;
+    /// Fewer heights than this: no estimate yet.
+    const MIN: usize = 15;
+
+    /// A raw head this far above the support (m); heights no person's head has are dropped.
+    fn push(&mut self, head_height_m: f64) {
+        if !(0.8..2.3).contains(&head_height_m) {
+            return;
+        }
+        if self.heights_m.len() == Self::KEEP {
+            self.heights_m.pop_front();
+        }
+        self.heights_m.push_back(head_height_m);
+    }
+
+    fn stature_m(&mut self) -> Option<f64> {
+        if self.heights_m.len() < Self::MIN {
+            return None;
+        }
+        self.scratch.clear();
+        self.scratch.extend(self.heights_m.iter().copied());
+        let k = (self.scratch.len() * 9) / 10;
+        let (_, p90, _) = self.scratch.select_nth_unstable_by(k, f64::total_cmp);
+        Some(*p90 / HEAD_SHARE_OF_STATURE)
+    }
 }
 
 /// The board is refused after this many frames without the person on it (segmentation)…
@@ -168,10 +210,7 @@ fn support_feet(
     use sesc_types::vec3::{add, normalize_or_keep, reject, scale};
     let board = scene.board.as_ref().filter(|_| on_board);
     let up = board.map_or(scene.floor.normal, |b| b.normal);
-    let height = |p: [f64; 3]| match board {
-        Some(b) => b.to_board(p)[2],
-        None => scene.floor.height_m(p),
-    };
+    let height = |p: [f64; 3]| support_height(scene, on_board, p);
     for (j, toward_camera_m) in [
         (crate::Joint::LeftFoot, foot_toward_camera_m[0]),
         (crate::Joint::RightFoot, foot_toward_camera_m[1]),
@@ -208,6 +247,25 @@ fn support_feet(
     }
 }
 
+/// How high `p` is above what the person stands on (the board's top, or the floor), m.
+fn support_height(scene: &crate::scene::SceneEstimate, on_board: bool, p: [f64; 3]) -> f64 {
+    match scene.board.as_ref().filter(|_| on_board) {
+        Some(b) => b.to_board(p)[2],
+        None => scene.floor.height_m(p),
+    }
+}
+
+/// The feet's shift towards the camera for a person of `stature_m` (at
+/// [`REFERENCE_STATURE_M`] without an estimate yet), clamped to what a person's stature can be.
+fn foot_toward_camera_for(
+    at_reference_m: [f64; 2],
+    per_stature: [f64; 2],
+    stature_m: Option<f64>,
+) -> [f64; 2] {
+    let d = stature_m.map_or(0.0, |h| h.clamp(1.4, 2.1) - REFERENCE_STATURE_M);
+    [0, 1].map(|i| at_reference_m[i] + per_stature[i] * d)
+}
+
 /// A standing foot's joint is this far above what it stands on (m): the renderer's foot
 /// capsule radius for a 1.75 m subject (34–45 mm for 1.50–1.95 m).
 const FOOT_JOINT_ABOVE_M: f64 = 0.04;
@@ -224,7 +282,23 @@ const FOOT_FOOTPRINT_MARGIN_M: f64 = 0.03;
 /// conditions (seeds 5000–5011 and 7000–7007, per-joint tables in docs/tracker.md). On renders
 /// without the artefacts it is wrong: the feet 74 / 68 mm rms with it against 57 / 54 with the
 /// oracle offsets (`forest_offsets` test, which therefore runs without it).
-pub const FOOT_TOWARD_CAMERA_M: [f64; 2] = [0.035, 0.065];
+///
+/// Since 2026-12-18 the shift is for a person of [`REFERENCE_STATURE_M`] and changes with the
+/// stature ([`FOOT_SHIFT_PER_STATURE`]); the constant 35 / 65 mm before it left the feet of
+/// tall subjects 20–78 mm too near the camera and those of short ones 2–32 mm too far (tuning
+/// seeds 7700–7711 and 7800–7811, docs/tracker.md "A third fresh set"); the values here are
+/// the least-squares line through those 24 rooms' feet errors.
+pub const FOOT_TOWARD_CAMERA_M: [f64; 2] = [0.0278, 0.0429];
+/// How much the feet's shift changes per metre of stature above [`REFERENCE_STATURE_M`] (m/m,
+/// left, right): a longer foot's labelled surface lies farther ahead of its joint. The right
+/// foot's slope is twice the left's on the tuning rooms (R² 0.60 and 0.33); why the sides
+/// differ is not known (the IR shadow falls on one side).
+pub const FOOT_SHIFT_PER_STATURE: [f64; 2] = [-0.0943, -0.2059];
+/// The stature [`FOOT_TOWARD_CAMERA_M`] is for (m).
+pub const REFERENCE_STATURE_M: f64 = 1.75;
+/// The head joint's height over the stature in quiet standing (1.63 m of 1.75 in the
+/// renderer's standing pose; the centre of the head, about 0.93 of the stature in adults).
+const HEAD_SHARE_OF_STATURE: f64 = 1.63 / 1.75;
 
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1000.0
@@ -288,6 +362,8 @@ impl Tracker {
             board_misses: 0,
             feet_off_board: 0,
             foot_toward_camera_m: FOOT_TOWARD_CAMERA_M,
+            foot_shift_per_stature: FOOT_SHIFT_PER_STATURE,
+            stature: StatureEstimate::default(),
         }
     }
 
@@ -306,10 +382,18 @@ impl Tracker {
         self.joint_config.offsets = offsets;
     }
 
-    /// Replaces how far the raw feet (left, right) are moved towards the camera (m; the
-    /// default [`FOOT_TOWARD_CAMERA_M`] is for depth with the Kinect's artefacts).
+    /// Replaces how far the raw feet (left, right) are moved towards the camera (m), the same
+    /// for every stature (the default, [`FOOT_TOWARD_CAMERA_M`] with
+    /// [`FOOT_SHIFT_PER_STATURE`], is for depth with the Kinect's artefacts).
     pub fn set_foot_toward_camera_m(&mut self, left_right_m: [f64; 2]) {
         self.foot_toward_camera_m = left_right_m;
+        self.foot_shift_per_stature = [0.0; 2];
+    }
+
+    /// The person's stature as the tracker estimates it (m), `None` until it has seen the head
+    /// in enough frames.
+    pub fn stature_m(&mut self) -> Option<f64> {
+        self.stature.stature_m()
     }
 
     /// The joint stage's estimates of the last frame as the fitter got them (feet on their
@@ -474,12 +558,19 @@ impl Tracker {
             }
         }
         let mut raw_joints = estimate_joints(&self.points, &self.joint_config);
-        support_feet(
-            &mut raw_joints,
-            &scene,
-            self.person.on_board,
+        if let Some(head) = raw_joints.joints[crate::Joint::Head as usize] {
+            self.stature.push(support_height(
+                &scene,
+                self.person.on_board,
+                head.position_m,
+            ));
+        }
+        let foot_shift = foot_toward_camera_for(
             self.foot_toward_camera_m,
+            self.foot_shift_per_stature,
+            self.stature.stature_m(),
         );
+        support_feet(&mut raw_joints, &scene, self.person.on_board, foot_shift);
         self.last_raw = raw_joints.joints;
         let skeleton = fitter.update_with_points(&raw_joints, &self.points, t_s);
         times.joints_ms = ms_since(t);
@@ -606,6 +697,53 @@ mod tests {
 
     fn foot(raw: &RawJoints, j: crate::Joint) -> [f64; 3] {
         raw.joints[j as usize].unwrap().position_m
+    }
+
+    #[test]
+    fn the_stature_is_the_standing_head_over_its_share_whatever_the_lower_postures() {
+        let mut s = StatureEstimate::default();
+        // 1.75 m: the head 1.63 m up when standing, lower when leaning or squatting
+        for i in 0..StatureEstimate::MIN - 1 {
+            s.push(1.63 - 0.3 * (i % 3) as f64);
+        }
+        assert_eq!(s.stature_m(), None, "too few frames");
+        for i in 0..300 {
+            // a third of the frames standing (±5 mm), the rest lower; absurd heights dropped
+            let h = if i % 3 == 0 {
+                1.63 + 0.005 * ((i % 7) as f64 - 3.0) / 3.0
+            } else {
+                1.2
+            };
+            s.push(h);
+            s.push(f64::NAN);
+            s.push(5.0);
+        }
+        let h = s.stature_m().unwrap();
+        assert!((h - 1.75).abs() < 0.01, "{h}");
+        // the window forgets an earlier person
+        for _ in 0..StatureEstimate::KEEP {
+            s.push(1.40);
+        }
+        let h = s.stature_m().unwrap();
+        assert!((h - 1.40 / HEAD_SHARE_OF_STATURE).abs() < 1e-9, "{h}");
+    }
+
+    #[test]
+    fn the_feet_move_less_towards_the_camera_for_a_taller_person() {
+        let at = |h| foot_toward_camera_for(FOOT_TOWARD_CAMERA_M, FOOT_SHIFT_PER_STATURE, h);
+        assert_eq!(at(None), FOOT_TOWARD_CAMERA_M);
+        assert_eq!(at(Some(REFERENCE_STATURE_M)), FOOT_TOWARD_CAMERA_M);
+        let (short, tall) = (at(Some(1.55)), at(Some(1.95)));
+        for i in 0..2 {
+            assert!(short[i] > FOOT_TOWARD_CAMERA_M[i] && tall[i] < FOOT_TOWARD_CAMERA_M[i]);
+        }
+        // an impossible stature is clamped to a person's
+        assert_eq!(at(Some(9.0)), at(Some(2.1)));
+        // a constant shift, as experiments set it, ignores the stature
+        assert_eq!(
+            foot_toward_camera_for([0.01, 0.02], [0.0; 2], Some(1.9)),
+            [0.01, 0.02]
+        );
     }
 
     #[test]
