@@ -285,7 +285,8 @@ const FOOT_FOOTPRINT_MARGIN_M: f64 = 0.03;
 ///
 /// Since 2026-12-18 the shift is for a person of [`REFERENCE_STATURE_M`] and changes with the
 /// stature ([`FOOT_SHIFT_PER_STATURE`]); the constant 35 / 65 mm before it left the feet of
-/// tall subjects 20–78 mm too near the camera and those of short ones 2–32 mm too far (tuning
+/// tall subjects up to 78 mm too near the camera (the right foot 14–78 mm) and those of short
+/// ones 2–32 mm too far (tuning
 /// seeds 7700–7711 and 7800–7811, docs/tracker.md "A third fresh set"); the values here are
 /// the least-squares line through those 24 rooms' feet errors.
 pub const FOOT_TOWARD_CAMERA_M: [f64; 2] = [0.0278, 0.0429];
@@ -388,12 +389,6 @@ impl Tracker {
     pub fn set_foot_toward_camera_m(&mut self, left_right_m: [f64; 2]) {
         self.foot_toward_camera_m = left_right_m;
         self.foot_shift_per_stature = [0.0; 2];
-    }
-
-    /// The person's stature as the tracker estimates it (m), `None` until it has seen the head
-    /// in enough frames.
-    pub fn stature_m(&mut self) -> Option<f64> {
-        self.stature.stature_m()
     }
 
     /// The joint stage's estimates of the last frame as the fitter got them (feet on their
