@@ -1550,6 +1550,111 @@ mod tests {
         assert_eq!(predicted_rmse_range(f64::NAN, &[1e-5, 2e-5], 1.0), None);
     }
 
+    /// Postures of random poses whose mean CoP is the true CoM plus Gaussian misfits of
+    /// `sd_m` per axis: the ideal case the prediction's statistics assume.
+    fn gaussian_postures(rng: &mut ChaCha8Rng, n: usize, sd_m: f64) -> Vec<StaticPosture> {
+        let model = SescModel::REDUCED;
+        let gauss = |rng: &mut ChaCha8Rng| {
+            let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        };
+        (0..n)
+            .map(|i| {
+                let mut angle = |amp: f64| rng.random_range(-amp..amp);
+                let torso: Matrix3<f64> =
+                    Rotation3::from_euler_angles(angle(0.4), angle(0.3), angle(0.5)).into_inner();
+                let mut limb_directions = [Vector3::new(0.0, 0.0, -1.0); 8];
+                for l in Limb::ALL {
+                    limb_directions[l.index()] =
+                        Vector3::new(angle(1.2), angle(1.2), -1.0).normalize();
+                }
+                let pose = BodyPose {
+                    hip_centre_m: Vector3::new(angle(0.02), angle(0.02), 0.9),
+                    torso_frame: torso,
+                    limb_directions,
+                };
+                let com = model.centre_of_mass(&pose, &TRUTH);
+                let cop = [com.x + sd_m * gauss(rng), com.y + sd_m * gauss(rng)];
+                StaticPosture {
+                    index: i,
+                    t_start: i as f64 * 5.0,
+                    t_end: i as f64 * 5.0 + 2.0,
+                    ticks: 30,
+                    mean_cop_mm: [cop[0] * 1000.0, cop[1] * 1000.0],
+                    mean_load_kg: 70.0,
+                    mean_pose: pose,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn from_12_postures_no_point_prediction_is_within_30_percent_nine_times_in_ten() {
+        // The ceiling of the quality report's point prediction, in the ideal case: Gaussian
+        // misfits, the true model. The measured/predicted mean square of a 40-posture
+        // validation is then ~ F(2·40, ν) with ν the fit's residual dof, so the prediction can
+        // be within 30 % (F in [0.7², 1.3²]) only as often as that F allows: about 87 % from
+        // 12 postures (ν ≈ 17), about 99 % from 40. The predictor must reach that ceiling
+        // (it wastes nothing) and cannot pass it (docs/accuracy.md, "How sure the prediction
+        // is").
+        use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+        let settings = IdentificationSettings {
+            min_postures: 12,
+            ..IdentificationSettings::default()
+        };
+        let sd_m = 0.008;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (n, trials) in [(12, 500), (40, 300)] {
+            let options = EstimationOptions {
+                prior: None,
+                huber_k: None,
+            };
+            let (mut within, mut dof) = (0usize, 0.0);
+            for _ in 0..trials {
+                let calibration = gaussian_postures(&mut rng, n, sd_m);
+                let id = identify_with(&calibration, SescModel::REDUCED, &settings, None, &options)
+                    .unwrap();
+                let predicted_mm = id.report.estimation.predicted_validation_rmse_mm.unwrap();
+                dof += id.report.rows as f64 - SescModel::REDUCED.parameter_count() as f64;
+                let validation = gaussian_postures(&mut rng, VALIDATION_POSTURES, sd_m);
+                let ms = validation
+                    .iter()
+                    .map(|p| {
+                        let c = SescModel::REDUCED.centre_of_mass(&p.mean_pose, &id.parameters_m);
+                        (c.x * 1000.0 - p.mean_cop_mm[0]).powi(2)
+                            + (c.y * 1000.0 - p.mean_cop_mm[1]).powi(2)
+                    })
+                    .sum::<f64>()
+                    / validation.len() as f64;
+                let ratio = ms.sqrt() / predicted_mm;
+                within += usize::from((0.7..=1.3).contains(&ratio));
+            }
+            let share = within as f64 / trials as f64;
+            let nu = dof / trials as f64;
+            let f = FisherSnedecor::new(2.0 * VALIDATION_POSTURES as f64, nu).unwrap();
+            let ceiling = f.cdf(1.69) - f.cdf(0.49);
+            eprintln!(
+                "{n} postures: within 30 % {:.1} %, F ceiling {:.1} % (ν {nu:.0})",
+                100.0 * share,
+                100.0 * ceiling
+            );
+            // binomial sd at 500 trials ≈ 1.6 points
+            assert!(
+                share <= ceiling + 0.045,
+                "{n}: {share} above the ceiling {ceiling}"
+            );
+            assert!(
+                share >= ceiling - 0.06,
+                "{n}: {share} wastes the ceiling {ceiling}"
+            );
+            if n == 12 {
+                assert!(ceiling < 0.9, "{ceiling}");
+            } else {
+                assert!(share > 0.95, "{share}");
+            }
+        }
+    }
+
     #[test]
     fn a_prior_of_the_wrong_size_is_refused() {
         let p = postures(20, true, &TRUTH);
