@@ -11,7 +11,10 @@
 //! the fifth pass's rule), `no-mid` (no missing elbow or knee placed), `no-shoulder` (the
 //! shoulders as measured), `no-swap` (no left/right swap test), `fifth` (the fifth pass's fit:
 //! the sixth pass's two changes off);
-//! `shoulder=M`, `radius=M`, `min-points=N`, `speed=MPS`: one setting changed.
+//! `shoulder=M`, `radius=M`, `min-points=N`, `speed=MPS`, `hand-jumps=N` (0: the hands'
+//! jump rule off), `hand-window=FRAMES`, `hand-speed=MPS`: one setting changed.
+//! `--hands`: instead of the tables, one line per measured frame and hand (the raw hand's
+//! confidence, pixels, footprint, errors, distance from the elbow, step), for tuning the rule.
 //! The cache is a plain little-endian file per seed and posture count, written by this
 //! example alone (hand-written: nothing else reads it, and no format crate is needed).
 
@@ -182,6 +185,18 @@ fn variant(name: &str) -> FitConfig {
                 max_speed_mps: x,
                 ..d
             },
+            "hand-jumps" => FitConfig {
+                hand_jumps_max: x as u32,
+                ..d
+            },
+            "hand-window" => FitConfig {
+                hand_jump_window: x as u32,
+                ..d
+            },
+            "hand-speed" => FitConfig {
+                hand_jump_speed_mps: x,
+                ..d
+            },
             other => panic!("unknown setting {other:?}"),
         };
     }
@@ -220,6 +235,7 @@ fn main() {
     let mut seeds: Vec<u64> = Vec::new();
     let mut postures = 4;
     let mut variants = vec!["default".to_string(), "ik-bend".to_string()];
+    let mut hands = false;
     while let Some(a) = args.next() {
         match a.as_str() {
             "--seeds" => {
@@ -228,6 +244,7 @@ fn main() {
                 seeds = (a.parse().expect("seed")..b.parse().expect("seed")).collect();
             }
             "--postures" => postures = args.next().expect("N").parse().expect("N"),
+            "--hands" => hands = true,
             "--variants" => {
                 variants = args
                     .next()
@@ -271,6 +288,14 @@ fn main() {
         captures.push(cap);
     }
     let names: Vec<&str> = Joint::CANONICAL.iter().map(|j| j.name()).collect();
+    if hands {
+        for v in &variants {
+            for c in &captures {
+                hand_lines(c, &variant(v), v);
+            }
+        }
+        return;
+    }
     for v in &variants {
         let cfg = variant(v);
         let t0 = std::time::Instant::now();
@@ -284,9 +309,10 @@ fn main() {
         let fit_s = t0.elapsed().as_secs_f64();
         let all = summarise(rows.iter().map(|r| &r.1), std::iter::empty());
         println!(
-            "\n== {v}: {} frames, full {:.1} %, mean rms {:.1} mm, worst p95 {:.0} mm ({}), max hold jump {:.0} mm; fit {:.2} ms/frame",
+            "\n== {v}: {} frames, full {:.1} % (or hands absent {:.1} %), mean rms {:.1} mm, worst p95 {:.0} mm ({}), max hold jump {:.0} mm; fit {:.2} ms/frame",
             all.frames,
             all.full_share * 100.0,
+            all.full_or_hands_share * 100.0,
             all.mean_rms_m * 1e3,
             all.worst_p95_m * 1e3,
             names[all.worst_p95_joint],
@@ -346,5 +372,74 @@ fn main() {
                 rms(&mut rows.iter().filter(|r| r.2[j].is_none()).filter_map(|r| r.1[j])),
             );
         }
+    }
+}
+
+/// `--hands`: one line per measured frame and hand (tuning the hands' evidence rule): the
+/// raw hand's confidence, its hand-labelled pixels and their footprint (cm², z²/(fx·fy) with
+/// the Burrus focal lengths), its error and the fitted one (mm), its distance from the fitted
+/// elbow in forearm lengths, and its step from the last output hand (mm).
+fn hand_lines(c: &Capture, cfg: &FitConfig, name: &str) {
+    let i = depth_tracker::Intrinsics::BURRUS_DEPTH;
+    let mut fitter = depth_tracker::fit::SkeletonFitter::new(FitConfig {
+        up: c.up,
+        ..cfg.clone()
+    });
+    let mut last: [Option<[f64; 3]>; 15] = [None; 15];
+    let d = |a: [f64; 3], b: [f64; 3]| {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    };
+    for (n, f) in c.frames.iter().enumerate() {
+        let t = n as f64 / 30.0;
+        let (sk, raw, pts) = match &f.input {
+            None => continue,
+            Some(None) => (fitter.update_joints(&[None; 15], t), [None; 15], &[][..]),
+            Some(Some((raw, points))) => {
+                let rj = depth_tracker::joints::RawJoints {
+                    joints: *raw,
+                    parts: [None; depth_tracker::parts::PART_COUNT],
+                };
+                (fitter.update_with_points(&rj, points, t), *raw, &points[..])
+            }
+        };
+        if let Some((fam, _)) = f.measured {
+            let forearm = fitter.bone_lengths()[4].unwrap_or(f64::NAN);
+            for (h, e, part, side) in [
+                (Joint::LeftHand, Joint::LeftElbow, BodyPart::LeftHand, "L"),
+                (
+                    Joint::RightHand,
+                    Joint::RightElbow,
+                    BodyPart::RightHand,
+                    "R",
+                ),
+            ] {
+                let (h, e) = (h as usize, e as usize);
+                let sel: Vec<&LabelledPoint> = pts.iter().filter(|p| p.part == part).collect();
+                let area: f64 = sel
+                    .iter()
+                    .map(|p| (p.point_m[2] as f64).powi(2) / (i.fx * i.fy))
+                    .sum();
+                let r = raw[h];
+                println!(
+                    "hand {name} seed {} frame {n} {} {side} conf {:.2} px {} area {:.1} raw {:.0} fit {:.0} elbow {:.2} step {:.0}",
+                    c.condition.seed,
+                    fam.name(),
+                    r.map_or(-1.0, |r| r.confidence),
+                    sel.len(),
+                    area * 1e4,
+                    r.map_or(f64::NAN, |r| d(r.position_m, f.truth[h]) * 1e3),
+                    sk.joints[h].map_or(f64::NAN, |p| d(p, f.truth[h]) * 1e3),
+                    match (r, sk.joints[e]) {
+                        (Some(r), Some(el)) => d(r.position_m, el) / forearm,
+                        _ => f64::NAN,
+                    },
+                    match (r, last[h]) {
+                        (Some(r), Some(l)) => d(r.position_m, l) * 1e3,
+                        _ => f64::NAN,
+                    },
+                );
+            }
+        }
+        last = sk.joints;
     }
 }

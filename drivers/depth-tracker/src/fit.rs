@@ -132,6 +132,18 @@ pub struct FitConfig {
     pub smooth_beta: f64,
     /// Cut-off (Hz) of the speed estimate that drives the adaptive cut-off.
     pub smooth_speed_cutoff_hz: f64,
+    /// A hand's evidence is contradictory, and the hand absent rather than wrong, when its raw
+    /// estimate jumped faster than `hand_jump_speed_mps` between consecutive frames at least
+    /// `hand_jumps_max` times within the last `hand_jump_window` frames (the forest's hand
+    /// labels split between two places, the centre flipping between them: tuning seeds 7801 and
+    /// 7911, hand p95 541 and 321 mm). A single mislabelled frame jumps twice (out and back);
+    /// a hand moves at most 3.5 m/s. 4.5 m/s, 4 jumps in 15 frames (0.5 s): chosen on tuning
+    /// seeds 7800–7811 and 7900–7911 against 3 jumps, 2, windows of 10 and 24 frames and 3.5
+    /// and 6 m/s (docs/tracker.md, "The hands"). `hand_jumps_max` 0 turns the rule off. See
+    /// [`SkeletonFitter::hand_contradicts`].
+    pub hand_jump_speed_mps: f64,
+    pub hand_jump_window: u32,
+    pub hand_jumps_max: u32,
 }
 
 impl Default for FitConfig {
@@ -175,6 +187,9 @@ impl Default for FitConfig {
             smooth_min_cutoff_hz: 0.5,
             smooth_beta: 4.0,
             smooth_speed_cutoff_hz: 1.0,
+            hand_jump_speed_mps: 4.5,
+            hand_jump_window: 15,
+            hand_jumps_max: 4,
         }
     }
 }
@@ -291,6 +306,9 @@ pub struct FitCounters {
     pub swapped: [u64; 15],
     /// Frames a shoulder was held near its place on the trunk ([`FitConfig::shoulder_max_shift_m`]).
     pub shoulder_held: [u64; 15],
+    /// Frames a hand was made absent because its raw estimates contradict each other
+    /// ([`FitConfig::hand_jumps_max`]).
+    pub hand_contradictory: [u64; 15],
 }
 
 /// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
@@ -602,6 +620,10 @@ pub struct SkeletonFitter {
     shoulder_samples: [Vec<[f64; 3]>; 2],
     /// …and their medians once it is over ([`FitConfig::shoulder_max_shift_m`]).
     shoulder_ref: [Option<[f64; 3]>; 2],
+    /// Per hand (left, right): the last frame's raw estimate and, one bit per frame (newest
+    /// lowest), whether it jumped ([`FitConfig::hand_jump_speed_mps`]).
+    hand_last_raw: [Option<[f64; 3]>; 2],
+    hand_jump_bits: [u32; 2],
     counters: FitCounters,
 }
 
@@ -694,6 +716,8 @@ impl SkeletonFitter {
             provisional_arm_m: None,
             shoulder_samples: Default::default(),
             shoulder_ref: [None; 2],
+            hand_last_raw: [None; 2],
+            hand_jump_bits: [0; 2],
             counters: FitCounters::default(),
         }
     }
@@ -804,6 +828,12 @@ impl SkeletonFitter {
             let meas = raw[j]
                 .as_ref()
                 .filter(|m| finite(m.position_m) && m.confidence.is_finite());
+            if self.hand_contradicts(j, meas.map(|m| m.position_m), dt) {
+                // absent rather than wrong: the filter forgets the hand
+                self.filters[j].live = false;
+                self.counters.hand_contradictory[j] += 1;
+                continue;
+            }
             let meas = match meas {
                 Some(m) if !self.plausible(j, m.position_m, &x, &present, &measured) => {
                     self.counters.implausible[j] += 1;
@@ -1068,6 +1098,31 @@ impl SkeletonFitter {
         let lateral = sesc_types::vec3::normalize(sub(lat, scale(up, dot(lat, up))))?;
         let forward = sesc_types::vec3::cross(up, lateral);
         Some([lateral, up, forward])
+    }
+
+    /// See [`FitConfig::hand_jumps_max`]: records whether hand `j`'s raw estimate `raw`
+    /// jumped from the last frame's and says whether the hand's recent estimates contradict
+    /// each other (false for the other joints).
+    fn hand_contradicts(&mut self, j: usize, raw: Option<[f64; 3]>, dt: f64) -> bool {
+        let k = match j {
+            j if j == Joint::LeftHand as usize => 0,
+            j if j == Joint::RightHand as usize => 1,
+            _ => return false,
+        };
+        let c = &self.config;
+        let window = c.hand_jump_window.clamp(1, 32);
+        let jumped = match (raw, self.hand_last_raw[k]) {
+            (Some(p), Some(q)) if dt > 0.0 => norm(sub(p, q)) > c.hand_jump_speed_mps * dt,
+            _ => false,
+        };
+        self.hand_last_raw[k] = raw;
+        let mask = if window >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << window) - 1
+        };
+        self.hand_jump_bits[k] = ((self.hand_jump_bits[k] << 1) | u32::from(jumped)) & mask;
+        c.hand_jumps_max > 0 && self.hand_jump_bits[k].count_ones() >= c.hand_jumps_max
     }
 
     /// See [`FitConfig::shoulder_max_shift_m`].

@@ -801,6 +801,9 @@ pub struct Summary {
     pub frames: usize,
     /// Share of frames with all 15 joints.
     pub full_share: f64,
+    /// Share of frames with all joints but, perhaps, the hands: an absent hand is a rule of
+    /// the fit (`FitConfig::hand_jumps_max`), and the body model infers its forearm.
+    pub full_or_hands_share: f64,
     /// Mean over the joints of each joint's rms (m), over the frames where it is given.
     pub mean_rms_m: f64,
     /// The largest per-joint 95th percentile (m) and its joint.
@@ -815,11 +818,15 @@ pub fn summarise<'a>(
     jumps: impl Iterator<Item = f64>,
 ) -> Summary {
     let mut per: Vec<Vec<f64>> = vec![Vec::new(); 15];
-    let (mut n, mut full) = (0usize, 0usize);
+    let (mut n, mut full, mut full_or_hands) = (0usize, 0usize, 0usize);
+    let hand = |j: usize| j == Joint::LeftHand as usize || j == Joint::RightHand as usize;
     for f in frames {
         n += 1;
         if f.iter().all(Option::is_some) {
             full += 1;
+        }
+        if f.iter().enumerate().all(|(j, e)| e.is_some() || hand(j)) {
+            full_or_hands += 1;
         }
         for (j, e) in f.iter().enumerate() {
             if let Some(e) = e {
@@ -846,6 +853,11 @@ pub fn summarise<'a>(
     Summary {
         frames: n,
         full_share: if n > 0 { full as f64 / n as f64 } else { 0.0 },
+        full_or_hands_share: if n > 0 {
+            full_or_hands as f64 / n as f64
+        } else {
+            0.0
+        },
         mean_rms_m: if rms_n > 0 {
             rms_sum / rms_n as f64
         } else {
@@ -869,9 +881,10 @@ pub fn summarise_all(results: &[ConditionResult]) -> Summary {
 
 fn row(name: &str, s: &Summary, conditions: usize) -> String {
     format!(
-        "| {name} | {conditions} | {} | {:.1} | {:.0} | {:.0} ({}) | {:.0} |",
+        "| {name} | {conditions} | {} | {:.1} | {:.1} | {:.0} | {:.0} ({}) | {:.0} |",
         s.frames,
         s.full_share * 100.0,
+        s.full_or_hands_share * 100.0,
         s.mean_rms_m * 1e3,
         s.worst_p95_m * 1e3,
         Joint::CANONICAL[s.worst_p95_joint].name(),
@@ -883,7 +896,7 @@ fn row(name: &str, s: &Summary, conditions: usize) -> String {
 pub fn table(results: &[ConditionResult]) -> String {
     let mut out = String::new();
     out.push_str(
-        "| condition | conditions | frames | full skeleton % | mean joint rms mm | worst joint p95 mm | max hold jump mm |\n|---|---|---|---|---|---|---|\n",
+        "| condition | conditions | frames | full skeleton % | full or hands absent % | mean joint rms mm | worst joint p95 mm | max hold jump mm |\n|---|---|---|---|---|---|---|---|\n",
     );
     let group = |out: &mut String, name: &str, pick: &dyn Fn(&Condition) -> bool| {
         let sel: Vec<&ConditionResult> = results.iter().filter(|r| pick(&r.condition)).collect();
@@ -1071,7 +1084,7 @@ pub fn condition_line(r: &ConditionResult) -> String {
         r.max_jump_m.iter().map(|(_, j)| *j),
     );
     format!(
-        "seed {} h {:.2} BMI {:.0} d {:.2} cam {:.2} pitch {:+.0} yaw {:+.0} lat {:+.2} board {} | full {:.0}% rms {:.0} p95 {:.0} ({}) jump {:.0} cam {} board {} floor {}",
+        "seed {} h {:.2} BMI {:.0} d {:.2} cam {:.2} pitch {:+.0} yaw {:+.0} lat {:+.2} board {} | full {:.0}% (or hands absent {:.0}%) rms {:.0} p95 {:.0} ({}) jump {:.0} cam {} board {} floor {}",
         c.seed,
         c.height_m,
         c.bmi,
@@ -1082,6 +1095,7 @@ pub fn condition_line(r: &ConditionResult) -> String {
         c.lateral_m,
         c.board_label(),
         s.full_share * 100.0,
+        s.full_or_hands_share * 100.0,
         s.mean_rms_m * 1e3,
         s.worst_p95_m * 1e3,
         Joint::CANONICAL[s.worst_p95_joint].name(),

@@ -633,6 +633,79 @@ fn left_and_right_labels_swapped_are_swapped_back() {
     );
 }
 
+/// The hands' jump rule (`FitConfig::hand_jumps_max`): the forest's hand labels split between
+/// the hand and a second place within the arm's reach (tuning seeds 7801, 7911), the raw hand
+/// there for 3 frames (the Kalman gate then restarts the filter there) and then flipping
+/// between the two every frame. With the rule the hand is absent, or right, from the 6th
+/// frame on; without it the filter stays on the wrong place. A hand reaching at 3 m/s and a
+/// single mislabelled frame are never made absent.
+#[test]
+fn a_hand_whose_labels_flip_between_two_places_is_absent_not_wrong() {
+    let pose = pose();
+    let lh = Joint::LeftHand as usize;
+    let wrong = {
+        let h = pose.joints[lh];
+        [h[0] + 0.05, h[1] - 0.15, h[2] + 0.15]
+    };
+    let run = |config: FitConfig| {
+        let mut noise = Noise(47);
+        let (mut f, mut t) = warmed(config, &pose, &mut noise);
+        let (mut worst, mut absent): (f64, usize) = (0.0, 0);
+        for i in 0..40 {
+            let mut raw = noise.raw(&pose, 0.003);
+            if i < 3 || i % 2 == 1 {
+                raw[lh] = Some(JointEstimate {
+                    position_m: wrong,
+                    confidence: 1.0,
+                });
+            }
+            let e = f.update_joints(&raw, t);
+            t += DT;
+            if i >= 6 {
+                match e.joints[lh] {
+                    Some(p) => worst = worst.max(dist(p, pose.joints[lh])),
+                    None => absent += 1,
+                }
+            }
+        }
+        (worst, absent, f.counters().hand_contradictory[lh])
+    };
+    let (worst, absent, counted) = run(FitConfig::default());
+    assert!(worst < 0.05, "{:.0} mm off", worst * 1e3);
+    assert!(absent >= 17, "absent in {absent} of 34 frames");
+    assert!(counted >= absent as u64);
+    let (worst_off, absent_off, _) = run(FitConfig {
+        hand_jumps_max: 0,
+        ..FitConfig::default()
+    });
+    assert!(
+        worst_off > 0.1 && absent_off == 0,
+        "without the rule {:.0} mm, absent {absent_off}",
+        worst_off * 1e3
+    );
+
+    // a reach at 3 m/s (0.1 m a frame) and one mislabelled frame: present throughout
+    let mut noise = Noise(53);
+    let (mut f, mut t) = warmed(FitConfig::default(), &pose, &mut noise);
+    for i in 0..30 {
+        let mut raw = noise.raw(&pose, 0.003);
+        let h = pose.joints[lh];
+        let reach = 0.1 * (i.min(2) as f64);
+        raw[lh] = Some(JointEstimate {
+            position_m: if i == 20 {
+                wrong
+            } else {
+                [h[0], h[1] + reach, h[2]]
+            },
+            confidence: 1.0,
+        });
+        let e = f.update_joints(&raw, t);
+        t += DT;
+        assert!(e.joints[lh].is_some(), "frame {i}: the hand absent");
+    }
+    assert_eq!(f.counters().hand_contradictory[lh], 0);
+}
+
 /// Labelled points on the camera-facing half of an arm (3.5 cm radius): the upper arm from
 /// `s` to `e`, the forearm from `e` to `h` (the camera at the origin).
 fn arm_points(s: [f64; 3], e: [f64; 3], h: [f64; 3]) -> Vec<LabelledPoint> {
