@@ -552,7 +552,8 @@ impl FrameScatter {
             let poses = ticks[lo..]
                 .iter()
                 .take_while(|t| t.t <= p.t_end + 1e-9)
-                .filter_map(|t| t.pose.as_ref());
+                .filter_map(|t| t.pose.as_ref())
+                .filter(|p| !p.is_inferred());
             s.add_posture(model, poses);
         }
         s
@@ -571,7 +572,8 @@ impl RecentPoses {
     pub const KEEP_S: f64 = 60.0;
 
     pub fn push(&mut self, t: f64, pose: Option<&crate::body::BodyPose>) {
-        if let Some(p) = pose {
+        // measured skeletons only, as the posture detector's (an inferred forearm is a guess)
+        if let Some(p) = pose.filter(|p| !p.is_inferred()) {
             self.recent.push_back((t, *p));
         }
         while self
@@ -1176,6 +1178,7 @@ mod tests {
                     hip_centre_m: Vector3::new(0.01 * a.sin(), 0.02 * a.cos(), 0.9),
                     torso_frame: torso,
                     limb_directions,
+                    inferred_direction_sd: [0.0; 8],
                 };
                 let com = model.centre_of_mass(&pose, truth);
                 StaticPosture {

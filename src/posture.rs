@@ -239,6 +239,7 @@ impl Complete {
                 f64::NAN,
             ),
             limb_directions: [Vector3::new(f64::NAN, f64::NAN, f64::NAN); 8],
+            inferred_direction_sd: [0.0; 8],
         },
         dirs: [Vector3::new(f64::NAN, f64::NAN, f64::NAN); 10],
         com_m: None,
@@ -246,7 +247,9 @@ impl Complete {
 
     fn of(tick: &Tick, settings: &PostureSettings) -> Option<Complete> {
         match (tick.cop_mm, tick.load_kg, &tick.pose) {
-            (Some(cop_mm), Some(load_kg), Some(pose)) => Some(Complete {
+            // a calibration posture is made of measured skeletons only: an inferred forearm
+            // (a hand absent) would hand the identification a guessed direction
+            (Some(cop_mm), Some(load_kg), Some(pose)) if !pose.is_inferred() => Some(Complete {
                 t: tick.t,
                 cop_mm,
                 load_kg,
@@ -693,6 +696,7 @@ impl StaticPostureDetector {
                         hip_centre_m: nalgebra::Vector3::zeros(),
                         torso_frame: nalgebra::Matrix3::zeros(),
                         limb_directions: [nalgebra::Vector3::zeros(); 8],
+                        inferred_direction_sd: [0.0; 8],
                     };
                     let mut open = OpenPosture {
                         end,
@@ -778,6 +782,7 @@ mod tests {
             hip_centre_m: Vector3::new(0.0, 0.0, 0.9),
             torso_frame: nalgebra::Matrix3::identity(),
             limb_directions: d,
+            inferred_direction_sd: [0.0; 8],
         }
     }
 

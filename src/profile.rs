@@ -415,9 +415,13 @@ impl Estimator {
 
     /// The CoM projection's standard deviation per board axis at this pose, mm; None without
     /// a covariance (a literature table, a profile written before it).
+    /// A pose with an inferred limb (a hand absent, its forearm put along the upper arm) adds
+    /// that limb's share ([`SescModel::inferred_com_sd_m`]) in quadrature.
     pub fn com_sd_mm(&self, pose: &BodyPose) -> Option<[f64; 2]> {
-        self.uncertainty
-            .as_ref()
-            .map(|u| u.com_sd_mm(&self.model, pose))
+        let inferred_mm = self.model.inferred_com_sd_m(pose, &self.parameters_m) * 1000.0;
+        self.uncertainty.as_ref().map(|u| {
+            u.com_sd_mm(&self.model, pose)
+                .map(|sd| (sd * sd + inferred_mm * inferred_mm).sqrt())
+        })
     }
 }

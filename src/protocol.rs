@@ -189,6 +189,11 @@ pub enum ServerMessage {
         /// stores the parameters' covariance (absent from older daemons and profiles).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         com_sd_mm: Option<[f64; 2]>,
+        /// True when a hand was absent and its forearm inferred along the upper arm
+        /// (`BodyPose::from_joints_inferring_hands`); `com_sd_mm` then includes the inference's
+        /// share. Absent (false) otherwise and from older daemons.
+        #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+        inferred: bool,
     },
     /// Stream `cop`.
     Cop {

@@ -46,7 +46,9 @@ pub struct Tick {
     pub cop_mm: Option<[f64; 2]>,
     /// Filtered joint centres in the board frame, metres.
     pub joints: JointPositions,
-    /// The SESC pose, where every joint it needs is valid.
+    /// The SESC pose, where every joint it needs is valid; an absent hand's forearm is
+    /// inferred and the pose says so ([`BodyPose::from_joints_inferring_hands`],
+    /// [`BodyPose::is_inferred`]).
     pub pose: Option<BodyPose>,
 }
 
@@ -65,7 +67,7 @@ impl Tick {
             t: k as f64 / rate_hz,
             load_kg,
             cop_mm,
-            pose: BodyPose::from_joints(&joints).ok(),
+            pose: BodyPose::from_joints_inferring_hands(&joints).ok(),
             joints,
         }
     }

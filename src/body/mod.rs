@@ -122,7 +122,21 @@ pub struct BodyPose {
     pub torso_frame: Matrix3<f64>,
     /// Unit direction of each limb, indexed by [`Limb::index`].
     pub limb_directions: [Vector3<f64>; 8],
+    /// Per limb ([`Limb::index`]), the standard deviation of each component of its direction
+    /// beyond the tracker's own error: 0 for a limb whose joints were measured,
+    /// [`INFERRED_FOREARM_DIRECTION_SD`] for a forearm whose hand was absent and whose
+    /// direction was inferred ([`BodyPose::from_joints_inferring_hands`]). It widens the CoM's
+    /// sd (`profile::Estimator::com_sd_mm`) by the limb's parameter times this.
+    pub inferred_direction_sd: [f64; 8],
 }
+
+/// The sd of each component of an inferred forearm's unit direction (the forearm put along
+/// the upper arm, the elbow's flexion unknown). The elbow flexes 0–150°; a forearm at flexion
+/// θ lies |Δu| = 2·sin(θ/2) from the straight arm's direction, and with θ uniform over that
+/// range E|Δu|² = 2·(1 − E cos θ) = 2·(1 − sin 150° / 150°(rad)) = 1.62: an rms of 1.27 over
+/// three components, 0.73 each. Deliberately the "nothing known about the elbow" figure: a
+/// quiet stance bends it 10–30°, where the straight-arm guess is within 0.2–0.5.
+pub const INFERRED_FOREARM_DIRECTION_SD: f64 = 0.73;
 
 fn joint(joints: &JointPositions, j: Joint) -> Result<Vector3<f64>, PoseError> {
     joints[j.index()].ok_or(PoseError::MissingJoint(j.name()))
@@ -174,7 +188,56 @@ impl BodyPose {
             hip_centre_m: hip_centre,
             torso_frame,
             limb_directions,
+            inferred_direction_sd: [0.0; 8],
         })
+    }
+
+    /// [`BodyPose::from_joints`], but a forearm whose hand (and wrist) is absent while its
+    /// shoulder and elbow are given is inferred rather than the whole pose lost: it is put
+    /// along its upper arm (the straight arm) and its direction's sd set to
+    /// [`INFERRED_FOREARM_DIRECTION_SD`]. The hand's and forearm's share of the body's mass is
+    /// about 2 % (the SESC's forearm parameter, 4–7 mm), so the inferred CoM is off by at most
+    /// twice that and its sd says by how much; dropping the CoM sample (and, at 15 Hz, every
+    /// tick of a long absence) for so small a share is what a user would not want. Any other
+    /// missing joint still gives no pose. The one place the signal path makes its poses
+    /// ([`crate::analysis::Tick`], live and offline alike).
+    pub fn from_joints_inferring_hands(joints: &JointPositions) -> Result<BodyPose, PoseError> {
+        let mut filled = *joints;
+        let mut inferred = [false; 8];
+        for (forearm, upper) in [
+            (Limb::ForearmLeft, Limb::UpperArmLeft),
+            (Limb::ForearmRight, Limb::UpperArmRight),
+        ] {
+            if distal_joint(joints, forearm).is_ok() {
+                continue;
+            }
+            let (Some(s), Some(e)) = (
+                joints[upper.proximal().index()],
+                joints[forearm.proximal().index()],
+            ) else {
+                continue;
+            };
+            // the hand one upper arm's length along the upper arm (only its direction counts)
+            let hand = *forearm
+                .distal_candidates()
+                .last()
+                .unwrap_or(&Joint::LeftHand);
+            filled[hand.index()] = Some(e + (e - s));
+            inferred[forearm.index()] = true;
+        }
+        let mut pose = BodyPose::from_joints(&filled)?;
+        for (sd, inferred) in pose.inferred_direction_sd.iter_mut().zip(inferred) {
+            if inferred {
+                *sd = INFERRED_FOREARM_DIRECTION_SD;
+            }
+        }
+        Ok(pose)
+    }
+
+    /// True when a limb's direction was inferred, not measured
+    /// ([`BodyPose::from_joints_inferring_hands`]).
+    pub fn is_inferred(&self) -> bool {
+        self.inferred_direction_sd.iter().any(|&sd| sd != 0.0)
     }
 
     pub fn direction(&self, limb: Limb) -> Vector3<f64> {
@@ -188,12 +251,21 @@ impl BodyPose {
             hip_centre_m: Vector3::zeros(),
             torso_frame: Matrix3::zeros(),
             limb_directions: [Vector3::zeros(); 8],
+            inferred_direction_sd: [0.0; 8],
         };
         for p in poses {
             n += 1;
             acc.hip_centre_m += p.hip_centre_m;
             acc.torso_frame += p.torso_frame;
             for (a, d) in acc.limb_directions.iter_mut().zip(p.limb_directions.iter()) {
+                *a += d;
+            }
+            // the same guess in every pose: its errors add up, the mean keeps the mean sd
+            for (a, d) in acc
+                .inferred_direction_sd
+                .iter_mut()
+                .zip(p.inferred_direction_sd.iter())
+            {
                 *a += d;
             }
         }
@@ -204,6 +276,9 @@ impl BodyPose {
         acc.hip_centre_m *= k;
         acc.torso_frame *= k;
         for a in acc.limb_directions.iter_mut() {
+            *a *= k;
+        }
+        for a in acc.inferred_direction_sd.iter_mut() {
             *a *= k;
         }
         Some(acc)
@@ -368,6 +443,37 @@ impl SescModel {
         base + if self.board_offset { 2 } else { 0 }
     }
 
+    /// The index in R of the parameter that multiplies `limb`'s direction (in the reduced
+    /// model the two sides share one).
+    pub fn limb_parameter(&self, limb: Limb) -> usize {
+        match self.kind {
+            ModelKind::Reduced => 3 + limb.index() / 2,
+            ModelKind::PerSide => 3 + limb.index(),
+        }
+    }
+
+    /// The sd (m, each axis) the pose's inferred limbs add to its CoM: a limb's direction
+    /// error moves the CoM by its parameter times that error, so
+    /// √Σ (r_limb · [`BodyPose::inferred_direction_sd`])². 0 for a measured pose.
+    pub fn inferred_com_sd_m(&self, pose: &BodyPose, parameters_m: &[f64]) -> f64 {
+        Limb::ALL
+            .iter()
+            .map(|&l| {
+                let r = parameters_m
+                    .get(self.limb_parameter(l))
+                    .copied()
+                    .unwrap_or(0.0);
+                let sd = pose.inferred_direction_sd[l.index()];
+                if r.is_finite() && sd.is_finite() {
+                    (r * sd).powi(2)
+                } else {
+                    0.0
+                }
+            })
+            .sum::<f64>()
+            .sqrt()
+    }
+
     /// `B` of `C = d1 + B·R` (3 × parameter_count), from a pose.
     pub fn regressor(&self, pose: &BodyPose) -> DMatrix<f64> {
         let mut b = DMatrix::zeros(3, self.parameter_count());
@@ -471,6 +577,7 @@ mod tests {
                 hip_centre_m: v(),
                 torso_frame: Matrix3::from_columns(&[v(), v(), v()]),
                 limb_directions: std::array::from_fn(|_| v()),
+                inferred_direction_sd: [0.0; 8],
             };
             for kind in ModelKind::ALL {
                 for board_offset in [false, true] {

@@ -15,7 +15,8 @@ use super::{analyse, CliResult, SettingsArgs};
 {\"t\":12.4,\"com_m\":[x,y,z],\"com_board_mm\":[x,y],\"cop_board_mm\":[x,y] or null,\
 \"load_kg\":68.2 or null,\"static\":true,\"model\":\"sesc\",\"com_sd_mm\":[x,y]}\n\
 com_sd_mm (the CoM projection's standard deviation) only with a profile that stores the \
-parameters' covariance.\nSee docs/outputs.md."
+parameters' covariance; \"inferred\":true after it where a hand was absent and its forearm \
+inferred (the skeleton otherwise complete).\nSee docs/outputs.md."
 )]
 pub struct Args {
     /// The recording (.jsonl or .jsonl.zst).
@@ -45,6 +46,9 @@ struct CentreOfMassLine {
     /// readers of the earlier lines keep working.
     #[serde(skip_serializing_if = "Option::is_none")]
     com_sd_mm: Option<[f64; 2]>,
+    /// After it, and only when true: a hand was absent and its forearm inferred.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    inferred: bool,
 }
 
 fn round(v: f64, digits: i32) -> f64 {
@@ -122,6 +126,7 @@ pub fn run(args: Args) -> CliResult<()> {
             com_sd_mm: estimator
                 .com_sd_mm(pose)
                 .map(|sd| [round(sd[0], 3), round(sd[1], 3)]),
+            inferred: pose.is_inferred(),
         };
         written = serde_json::to_writer(&mut out, &line)
             .map_err(std::io::Error::from)

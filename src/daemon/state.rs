@@ -709,6 +709,7 @@ impl StateMachine {
                 literature: self.effective_model().is_literature(),
                 subject: self.subject.clone(),
                 com_sd_mm: e.com_sd_mm(pose),
+                inferred: pose.is_inferred(),
             }));
         }
     }

@@ -301,6 +301,7 @@ mod tests {
             literature: false,
             subject: None,
             com_sd_mm: None,
+            inferred: false,
         }
     }
 

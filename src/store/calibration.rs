@@ -76,6 +76,7 @@ impl StoredPosture {
                 hip_centre_m: Vector3::from(self.hip_centre_m),
                 torso_frame: Matrix3::from_column_slice(&self.torso_frame),
                 limb_directions: self.limb_directions_m.map(Vector3::from),
+                inferred_direction_sd: [0.0; 8],
             },
         }
     }
@@ -213,6 +214,7 @@ mod tests {
                 hip_centre_m: Vector3::new(0.1, -0.2, 0.95 + seed),
                 torso_frame: Matrix3::new(1.0, 0.1, 0.2, 0.3, 0.9, 0.4, 0.5, 0.6, 0.7),
                 limb_directions: std::array::from_fn(|i| Vector3::new(i as f64 / 7.0, 0.5, -seed)),
+                inferred_direction_sd: [0.0; 8],
             },
         }
     }
