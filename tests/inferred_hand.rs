@@ -50,7 +50,8 @@ fn an_absent_hand_keeps_the_com_with_a_wider_sd() {
     let skeleton_t: Vec<f64> = session
         .records
         .iter()
-        .filter_map(|r| matches!(r, Record::Skeleton(_)).then(|| r.t()))
+        .filter(|r| matches!(r, Record::Skeleton(_)))
+        .map(|r| r.t())
         .collect();
     assert!(skeleton_t.len() > 300, "a real session");
     let t0 = skeleton_t[skeleton_t.len() / 2];

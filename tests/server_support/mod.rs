@@ -30,6 +30,7 @@ pub fn com(t: f64) -> ServerMessage {
         literature: false,
         com_sd_mm: None,
         subject: Some("p017".into()),
+        inferred: false,
     }
 }
 
