@@ -1834,7 +1834,12 @@ pub(crate) mod tests {
     fn bone_lengths_are_fixed_after_warm_up() {
         let pose = standing(2.5);
         let mut seed = 7;
-        let mut f = SkeletonFitter::new(FitConfig::default());
+        // the right hand below flips 15 cm every frame, which the hands' jump rule makes
+        // absent (`hand_jumps_max`, tested in tests/fit_rules.rs); here only the lengths count
+        let mut f = SkeletonFitter::new(FitConfig {
+            hand_jumps_max: 0,
+            ..FitConfig::default()
+        });
         for k in 0..59 {
             f.update_joints(&raw_from_pose(&pose, 0.01, &mut seed), k as f64 * DT);
             assert!(!f.is_calibrated(), "calibrated before 2 s at frame {k}");
