@@ -14,6 +14,7 @@
 //! rest; the daemon, its server and its store are the `sesc daemon` command's parts, public so
 //! that the binary, the tests and the benches drive the real thing.
 
+pub mod accuracy;
 pub mod analysis;
 pub mod assessment;
 pub mod body;
