@@ -30,12 +30,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 use depth_tracker::Forest;
-use sesc::accuracy::chain::{
-    cache_name, config, tracked_cached, CALIBRATION_SEED, VALIDATION_SEED,
-};
 use sesc::accuracy::{chain, AccuracyTable, Joints, Sessions, SubjectScores};
 use sesc::settings::AnalysisSettings;
-use sesc::simulate::{simulate, NoiseConfig};
+use sesc::simulate::NoiseConfig;
 
 struct Options {
     subjects: Vec<u64>,
@@ -192,26 +189,16 @@ fn main() {
     for &subject in &o.chain_subjects {
         let t0 = std::time::Instant::now();
         let run = || -> Result<SubjectScores, String> {
-            let cc = config(CALIBRATION_SEED, subject, o.chain_postures);
-            let vc = config(VALIDATION_SEED, subject, o.chain_validation_postures);
-            let cal = simulate(&cc).map_err(|e| format!("simulation: {e}"))?;
-            let val = simulate(&vc).map_err(|e| format!("simulation: {e}"))?;
-            let cache = o.tracked_cache.as_deref();
-            let cal_tracked = tracked_cached(
-                &cal,
+            let [cal, val] = chain::sessions(
+                subject,
+                o.chain_postures,
+                o.chain_validation_postures,
                 &forest,
-                cache,
-                &cache_name(subject, CALIBRATION_SEED, o.chain_postures),
-            )?;
-            let val_tracked = tracked_cached(
-                &val,
-                &forest,
-                cache,
-                &cache_name(subject, VALIDATION_SEED, o.chain_validation_postures),
+                o.tracked_cache.as_deref(),
             )?;
             let s = Sessions::of(
-                (&cc, &cal_tracked),
-                (&vc, &val_tracked),
+                (&cal.config, &cal.tracked),
+                (&val.config, &val.tracked),
                 &settings,
                 o.com_offset_max_mm,
             )?;

@@ -31,7 +31,6 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 use depth_tracker::Forest;
-use sesc::accuracy::chain::{cache_name, tracked_cached, CALIBRATION_SEED, VALIDATION_SEED};
 use sesc::analysis::ProcessedRecording;
 use sesc::body::ModelKind;
 use sesc::body::{BodyPose, Limb, SescModel};
@@ -257,27 +256,17 @@ fn main() {
             .clone())
     };
     let settings = AnalysisSettings::default();
-    let session = |seed, postures| {
-        sesc::accuracy::chain::session(seed, subject_seed, postures).expect("simulation")
-    };
-    let calib = session(CALIBRATION_SEED, calib_postures);
-    let held_out = session(VALIDATION_SEED, held_out_postures);
     let started = std::time::Instant::now();
-    let cache = tracked_cache.as_deref();
-    let calib_tracked = tracked_cached(
-        &calib,
+    let [c, h] = sesc::accuracy::chain::sessions(
+        subject_seed,
+        calib_postures,
+        held_out_postures,
         &forest,
-        cache,
-        &cache_name(subject_seed, CALIBRATION_SEED, calib_postures),
+        tracked_cache.as_deref(),
     )
-    .expect("tracking");
-    let held_tracked = tracked_cached(
-        &held_out,
-        &forest,
-        cache,
-        &cache_name(subject_seed, VALIDATION_SEED, held_out_postures),
-    )
-    .expect("tracking");
+    .expect("the chain's sessions");
+    let (calib, calib_tracked) = (c.truth, c.tracked);
+    let (held_out, held_tracked) = (h.truth, h.tracked);
     let held_err = joint_errors(&held_out, &held_tracked);
     eprintln!(
         "rendered and tracked in {:.0} s",

@@ -47,11 +47,6 @@ pub fn config(seed: u64, subject_seed: u64, postures: usize) -> SimulationConfig
     c
 }
 
-/// [`config`]'s session simulated.
-pub fn session(seed: u64, subject_seed: u64, postures: usize) -> Result<SimulatedSession, String> {
-    simulate(&config(seed, subject_seed, postures)).map_err(|e| format!("simulation: {e}"))
-}
-
 /// The cache file name of a session's tracked frames (`tracked_cached`'s `name`).
 pub fn cache_name(subject_seed: u64, seed: u64, postures: usize) -> String {
     format!("subject{subject_seed}_session{seed}_{postures}")
@@ -252,4 +247,39 @@ pub fn tracked_cached(
         }
     }
     Ok(out)
+}
+
+/// One of the chain's sessions: its configuration, the simulated session (true joints) and
+/// its tracked copy.
+pub struct ChainSession {
+    pub config: SimulationConfig,
+    pub truth: SimulatedSession,
+    pub tracked: SimulatedSession,
+}
+
+/// The chain's calibration ([`CALIBRATION_SEED`], `calibration_postures`) and validation
+/// ([`VALIDATION_SEED`], `validation_postures`) sessions of `subject_seed`, simulated and
+/// tracked (or read back from `cache`).
+pub fn sessions(
+    subject_seed: u64,
+    calibration_postures: usize,
+    validation_postures: usize,
+    forest: &dyn Fn() -> Result<Arc<Forest>, String>,
+    cache: Option<&Path>,
+) -> Result<[ChainSession; 2], String> {
+    let one = |seed: u64, postures: usize| -> Result<ChainSession, String> {
+        let config = config(seed, subject_seed, postures);
+        let truth = simulate(&config).map_err(|e| format!("simulation: {e}"))?;
+        let name = cache_name(subject_seed, seed, postures);
+        let tracked = tracked_cached(&truth, forest, cache, &name)?;
+        Ok(ChainSession {
+            config,
+            truth,
+            tracked,
+        })
+    };
+    Ok([
+        one(CALIBRATION_SEED, calibration_postures)?,
+        one(VALIDATION_SEED, validation_postures)?,
+    ])
 }
