@@ -1575,6 +1575,7 @@ mod tests {
                     hip_centre_m: Vector3::new(angle(0.02), angle(0.02), 0.9),
                     torso_frame: torso,
                     limb_directions,
+                    inferred_direction_sd: [0.0; 8],
                 };
                 let com = model.centre_of_mass(&pose, &TRUTH);
                 let cop = [com.x + sd_m * gauss(rng), com.y + sd_m * gauss(rng)];
