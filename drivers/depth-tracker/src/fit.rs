@@ -99,6 +99,17 @@ pub struct FitConfig {
     /// left arm forward-up, the trunk's frame tilted and the CoM 26–32 mm off medio-laterally.)
     /// `None`: the shoulders as measured.
     pub shoulder_max_shift_m: Option<f64>,
+    /// The hips' line held against the trunk: the height of the right hip above the left one,
+    /// along the trunk's up (hips' midpoint to neck), stays within this (m) of its median over
+    /// the warm-up; beyond it both hips are turned about their midpoint (width and midpoint
+    /// kept). The forest's hip labels follow a raised thigh or a twisted pelvis (tracker_chain
+    /// 3301, 3302: the tracked left hip minus the right one, against the truth, 3 mm in quiet
+    /// standing but 17–51 mm in single-leg, twist, squat and arm-up postures), which tilts the
+    /// SESC's torso frame. A real pelvic obliquity against the trunk (the swing side's drop in
+    /// single-leg stance, a few degrees) stays within it: 20 mm over a 0.19 m wide pelvis is
+    /// 6°. The trunk's own lateral lean moves the neck and the hips' line with it, so it is
+    /// not held. `None`: the hips as measured.
+    pub hip_max_tilt_m: Option<f64>,
     /// A knee is put in its leg's plane (hip, foot and the body's forward): its offset across
     /// the plane is dropped, its place along the hip–foot line and forward of it kept (at
     /// least `knee_behind_max_m` behind). The forest's knee labels of heavy subjects, whose
@@ -166,6 +177,7 @@ impl Default for FitConfig {
             arm_radius_m: 0.035,
             elbow_min_points: 12,
             shoulder_max_shift_m: Some(0.03),
+            hip_max_tilt_m: Some(0.02),
             knee_in_leg_plane: true,
             knee_behind_max_m: 0.02,
             thigh_share_of_leg: Some(THIGH_SHARE_OF_LEG_WINTER),
@@ -291,6 +303,9 @@ pub struct FitCounters {
     pub swapped: [u64; 15],
     /// Frames a shoulder was held near its place on the trunk ([`FitConfig::shoulder_max_shift_m`]).
     pub shoulder_held: [u64; 15],
+    /// Frames the hips' line was held against the trunk ([`FitConfig::hip_max_tilt_m`]),
+    /// counted at both hips.
+    pub hip_held: [u64; 15],
 }
 
 /// Where the mid joint of a two-link limb is: root `r`, end `e`, bone lengths `l1`, `l2`,
@@ -602,6 +617,10 @@ pub struct SkeletonFitter {
     shoulder_samples: [Vec<[f64; 3]>; 2],
     /// …and their medians once it is over ([`FitConfig::shoulder_max_shift_m`]).
     shoulder_ref: [Option<[f64; 3]>; 2],
+    /// The hips' tilt (right minus left hip along the trunk's up) seen in the warm-up…
+    hip_tilt_samples: Vec<f64>,
+    /// …and its median once it is over ([`FitConfig::hip_max_tilt_m`]).
+    hip_tilt_ref: Option<f64>,
     counters: FitCounters,
 }
 
@@ -694,6 +713,8 @@ impl SkeletonFitter {
             provisional_arm_m: None,
             shoulder_samples: Default::default(),
             shoulder_ref: [None; 2],
+            hip_tilt_samples: Vec::new(),
+            hip_tilt_ref: None,
             counters: FitCounters::default(),
         }
     }
@@ -797,7 +818,9 @@ impl SkeletonFitter {
         let mut shoulders_done = false;
         for j in order {
             if is_mid(j) && !shoulders_done {
-                // the roots are smoothed: the shoulders on the trunk before the arms' gates
+                // the roots are smoothed: the hips' line, then the shoulders (in the frame the
+                // hips give) on the trunk before the arms' gates
+                self.hips_on_trunk(&mut x, &present, t_s);
                 self.shoulders_on_trunk(&mut x, &present, t_s);
                 shoulders_done = true;
             }
@@ -1068,6 +1091,56 @@ impl SkeletonFitter {
         let lateral = sesc_types::vec3::normalize(sub(lat, scale(up, dot(lat, up))))?;
         let forward = sesc_types::vec3::cross(up, lateral);
         Some([lateral, up, forward])
+    }
+
+    /// See [`FitConfig::hip_max_tilt_m`]. The trunk frame does not change: its up is from the
+    /// hips' midpoint (kept) and its lateral is the hips' line less its up component.
+    fn hips_on_trunk(&mut self, x: &mut [[f64; 3]; NODES], present: &[bool; NODES], t_s: f64) {
+        let Some(max_tilt) = self.config.hip_max_tilt_m else {
+            return;
+        };
+        let Some([_, up, _]) = Self::trunk_frame(x, present) else {
+            return;
+        };
+        let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
+        let h = sub(x[rh], x[lh]);
+        let tilt = dot(h, up);
+        if !tilt.is_finite() {
+            return;
+        }
+        let Some(r) = self.hip_tilt_ref else {
+            self.hip_tilt_samples.push(tilt);
+            let elapsed = t_s - self.first_t.unwrap_or(t_s);
+            if elapsed >= self.config.warmup_s
+                && self.hip_tilt_samples.len() >= self.config.warmup_samples
+            {
+                self.hip_tilt_ref = Some(robust_median(&self.hip_tilt_samples));
+                self.hip_tilt_samples = Vec::new();
+            }
+            return;
+        };
+        let held = tilt.clamp(r - max_tilt, r + max_tilt);
+        if held == tilt {
+            return;
+        }
+        // the width kept: the line's part across the up scaled to make up for the change
+        let across = sub(h, scale(up, tilt));
+        let (width, a) = (norm(h), norm(across));
+        if a < 1e-9 || held.abs() >= width {
+            return;
+        }
+        let h = add(
+            scale(across, (width * width - held * held).sqrt() / a),
+            scale(up, held),
+        );
+        let m = mid(x[lh], x[rh]);
+        let (l, r) = (sub(m, scale(h, 0.5)), add(m, scale(h, 0.5)));
+        if finite(l) && finite(r) {
+            x[lh] = l;
+            x[rh] = r;
+            self.counters.hip_held[lh] += 1;
+            self.counters.hip_held[rh] += 1;
+        }
     }
 
     /// See [`FitConfig::shoulder_max_shift_m`].

@@ -847,3 +847,107 @@ fn a_shoulder_is_held_on_the_trunk_when_the_neck_follows_the_arm_too() {
         dist(last.joints[neck].expect("neck"), p[Joint::Neck]) * 1e3
     );
 }
+
+/// The right hip's height above the left one (m, along the camera's up).
+fn hip_tilt(e: &SkeletonEstimate) -> f64 {
+    let l = e.joints[Joint::LeftHip as usize].expect("left hip");
+    let r = e.joints[Joint::RightHip as usize].expect("right hip");
+    r[1] - l[1]
+}
+
+/// `p` turned by `deg` about the camera's forward axis through `centre` (a lean sideways of
+/// the whole body in the image plane).
+fn rolled(p: &Pose, centre: [f64; 3], deg: f64) -> Pose {
+    let (s, c) = deg.to_radians().sin_cos();
+    let mut q = *p;
+    for j in &mut q.joints {
+        let (x, y) = (j[0] - centre[0], j[1] - centre[1]);
+        *j = [centre[0] + c * x - s * y, centre[1] + s * x + c * y, j[2]];
+    }
+    q
+}
+
+/// Runs a warmed fitter 45 frames on `pose` with `edit` applied to each frame's raw joints.
+fn held_run(
+    config: FitConfig,
+    warm: &Pose,
+    pose: &Pose,
+    edit: &dyn Fn(&mut [Option<JointEstimate>; 15]),
+) -> SkeletonEstimate {
+    let mut noise = Noise(61);
+    let (mut f, mut t) = warmed(config, warm, &mut noise);
+    let mut last = SkeletonEstimate::EMPTY;
+    for _ in 0..45 {
+        let mut raw = noise.raw(pose, 0.003);
+        edit(&mut raw);
+        last = f.update_joints(&raw, t);
+        t += DT;
+    }
+    last
+}
+
+/// A left hip label pulled 5 cm up (tracker_chain 3301: the raised thigh's or the raised
+/// arm's side, 54–62 mm high against the other hip's 8–29): the hips' line is held within
+/// `hip_max_tilt_m` of its tilt against the trunk; without the rule it follows the label
+/// (the fit's bones take part of it: 24 mm of tilt, 10 mm held, 2026-12-18).
+#[test]
+fn a_hip_pulled_up_is_held_on_the_trunk() {
+    let p = pose();
+    let lh = Joint::LeftHip as usize;
+    let up = |raw: &mut [Option<JointEstimate>; 15]| {
+        if let Some(m) = raw[lh].as_mut() {
+            m.position_m[1] += 0.05;
+        }
+    };
+    let truth = p[Joint::RightHip][1] - p[Joint::LeftHip][1];
+    let max = FitConfig::default().hip_max_tilt_m.unwrap();
+    let held = held_run(FitConfig::default(), &p, &p, &up);
+    let held_err = (hip_tilt(&held) - truth).abs();
+    let free = held_run(
+        FitConfig {
+            hip_max_tilt_m: None,
+            ..FitConfig::default()
+        },
+        &p,
+        &p,
+        &up,
+    );
+    let free_err = (hip_tilt(&free) - truth).abs();
+    assert!(
+        held_err < max.min(0.5 * free_err) && free_err > 0.015,
+        "tilt {:.0} mm off held, {:.0} free",
+        held_err * 1e3,
+        free_err * 1e3
+    );
+}
+
+/// What the hold must not take away: a pelvic obliquity within `hip_max_tilt_m` (the swing
+/// side dropped 7 mm, the stance side up 7: 14 mm, 4° over this pelvis), and the tilt of a
+/// whole body leaning 15° sideways (the trunk's up turns with it): the hips' line as without
+/// the hold.
+#[test]
+fn a_real_pelvic_obliquity_and_a_sideways_lean_survive_the_hip_hold() {
+    let p = pose();
+    let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
+    let mut oblique = p;
+    oblique.joints[lh][1] -= 0.007;
+    oblique.joints[rh][1] += 0.007;
+    let feet = sesc_types::vec3::mid(p[Joint::LeftFoot], p[Joint::RightFoot]);
+    let leaned = rolled(&p, feet, 15.0);
+    let free = FitConfig {
+        hip_max_tilt_m: None,
+        ..FitConfig::default()
+    };
+    for (name, q) in [("oblique pelvis", &oblique), ("leaning 15°", &leaned)] {
+        let truth = q[Joint::RightHip][1] - q[Joint::LeftHip][1];
+        let held = hip_tilt(&held_run(FitConfig::default(), &p, q, &|_| {}));
+        let free = hip_tilt(&held_run(free.clone(), &p, q, &|_| {}));
+        assert!(
+            (held - free).abs() < 0.001,
+            "{name}: tilt {:.1} mm held, {:.1} free, true {:.1}",
+            held * 1e3,
+            free * 1e3,
+            truth * 1e3
+        );
+    }
+}
