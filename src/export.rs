@@ -63,6 +63,9 @@ pub fn tick_csv_header() -> String {
             h.push_str(&format!(",{}_{axis}_m", j.name()));
         }
     }
+    // after the joints, so that the columns before keep their places (files of before 0.1 read
+    // by position); the CoM's sd and whether a forearm was inferred (docs/outputs.md)
+    h.push_str(",com_sd_x_mm,com_sd_y_mm,com_inferred");
     h
 }
 
@@ -98,6 +101,18 @@ pub fn write_tick_csv(source: &ExportSource, out: &mut impl Write) -> Result<u64
                 cell(&mut line, p.map(|p| p[i]));
             }
         }
+        let sd_mm = match (source.estimator, &tick.pose) {
+            (Some(e), Some(pose)) => e.com_sd_mm(pose),
+            _ => None,
+        };
+        cell(&mut line, sd_mm.map(|s| s[0]));
+        cell(&mut line, sd_mm.map(|s| s[1]));
+        // 1: the CoM used an inferred forearm (its hand absent); empty where there is no CoM
+        cell(
+            &mut line,
+            com.and(tick.pose.as_ref())
+                .map(|p| f64::from(u8::from(p.is_inferred()))),
+        );
         line.push('\n');
         written = out.write_all(line.as_bytes());
         rows += 1;

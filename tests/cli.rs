@@ -185,6 +185,42 @@ fn a_whole_analysis_from_the_command_line() {
     }
     assert!(statics > 1000, "{statics} static ticks");
 
+    // the CSV export with the same profile: its sd and inferred columns are the replay's
+    ok(&[
+        "export",
+        &p(d, "test.jsonl"),
+        "--profile",
+        &p(d, "subject.json"),
+        "-o",
+        &p(d, "ticks.csv"),
+    ]);
+    let csv = std::fs::read_to_string(d.join("ticks.csv")).unwrap();
+    let mut rows = csv.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (sx, sy, inf) = (col("com_sd_x_mm"), col("com_sd_y_mm"), col("com_inferred"));
+    let by_t: std::collections::HashMap<i64, Vec<String>> = rows
+        .map(|r| {
+            let cells: Vec<String> = r.split(',').map(str::to_string).collect();
+            let k = (cells[0].parse::<f64>().unwrap() * 15.0).round() as i64;
+            (k, cells)
+        })
+        .collect();
+    for l in &lines {
+        let k = (l["t"].as_f64().unwrap() * 15.0).round() as i64;
+        let row = &by_t[&k];
+        for (c, axis) in [(sx, 0), (sy, 1)] {
+            let v: f64 = row[c].parse().unwrap();
+            // the replay's line rounds to the µm
+            assert!(
+                (v - l["com_sd_mm"][axis].as_f64().unwrap()).abs() < 1e-3,
+                "{l}"
+            );
+        }
+        let inferred = l["inferred"].as_bool().unwrap_or(false);
+        assert_eq!(row[inf], if inferred { "1" } else { "0" }, "{l}");
+    }
+
     // a literature model instead of a profile
     ok(&[
         "replay",

@@ -37,10 +37,14 @@ fn csv_rows_are_the_ticks_and_match_replay() {
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    assert_eq!(header.len(), 9 + 15 * 3);
+    assert_eq!(header.len(), 9 + 15 * 3 + 3);
     assert_eq!(&header[..4], &["t_s", "com_x_m", "com_y_m", "com_z_m"]);
     assert_eq!(header[9], "head_x_m");
-    assert_eq!(header[header.len() - 1], "right_foot_z_m");
+    assert_eq!(header[9 + 15 * 3 - 1], "right_foot_z_m");
+    assert_eq!(
+        &header[9 + 15 * 3..],
+        &["com_sd_x_mm", "com_sd_y_mm", "com_inferred"]
+    );
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert!(rows.len() > 100);
     let mut by_t = HashMap::new();
@@ -68,6 +72,11 @@ fn csv_rows_are_the_ticks_and_match_replay() {
         }
         let ground: f64 = row[4].parse().unwrap();
         assert!((ground - v["com_m"][0].as_f64().unwrap()).abs() < 1e-6);
+        // a literature table gives no sd; the inferred column follows the replay's field
+        let n = row.len();
+        assert!(row[n - 3].is_empty() && row[n - 2].is_empty(), "{row:?}");
+        let inferred = v["inferred"].as_bool().unwrap_or(false);
+        assert_eq!(row[n - 1], if inferred { "1" } else { "0" });
         if let Some(cop) = v["cop_board_mm"].as_array() {
             let x: f64 = row[6].parse().unwrap();
             assert!((x - cop[0].as_f64().unwrap()).abs() < 1e-3);

@@ -24,7 +24,8 @@ pub enum Format {
 #[command(
     after_help = "CSV columns (board frame, empty where a value is missing):\n  \
 t_s, com_x_m, com_y_m, com_z_m, com_ground_x_m, com_ground_y_m, cop_x_mm, cop_y_mm, load_kg,\n  \
-then x_m, y_m, z_m of the 15 joints (head_x_m, ..., right_foot_z_m).\n\
+then x_m, y_m, z_m of the 15 joints (head_x_m, ..., right_foot_z_m),\n  \
+then com_sd_x_mm, com_sd_y_mm (a profile's per-sample sd) and com_inferred (1: an absent hand's forearm inferred).\n\
 --board-csv: t_s, tr_kg, br_kg, tl_kg, bl_kg, cop_x_mm, cop_y_mm per board record.\n\
 C3D: points HEAD..RIGHT_FOOT, COM, COP (mm, 15 Hz, frame = tick + 1), analog TR, BR, TL, BL (kg, 90 Hz).\n\
 See docs/posturography.md."
