@@ -626,23 +626,20 @@ pub struct SkeletonFitter {
     bends: [Option<[f64; 3]>; 4],
     /// Per limb, the One-Euro stage of a predicted mid joint (live while it is predicted).
     mid_smooth: [JointFilter; 4],
-    /// Shoulder–hand distances (m, left and right pooled) while an arm bone has no length.
-    reach_samples: Vec<f64>,
-    /// Their median once the warm-up is over: the arm's provisional length (upper arm plus
+    /// Shoulder–hand distances (m, left and right pooled) while an arm bone has no length;
+    /// their median once the warm-up is over is the arm's provisional length (upper arm plus
     /// forearm) until both arm bones have their own.
-    provisional_arm_m: Option<f64>,
-    /// Shoulder offsets from the neck in the trunk frame seen in the warm-up (left, right)…
-    shoulder_samples: [Vec<[f64; 3]>; 2],
-    /// …and their medians once it is over ([`FitConfig::shoulder_max_shift_m`]).
-    shoulder_ref: [Option<[f64; 3]>; 2],
+    reach: WarmupMedian<1>,
+    /// Shoulder offsets from the hips' midpoint in the trunk frame (left, right), their
+    /// warm-up medians the places the shoulders are held near ([`FitConfig::shoulder_max_shift_m`]).
+    shoulder_places: [WarmupMedian<3>; 2],
     /// Per hand (left, right): the last frame's raw estimate and, one bit per frame (newest
     /// lowest), whether it jumped ([`FitConfig::hand_jump_speed_mps`]).
     hand_last_raw: [Option<[f64; 3]>; 2],
     hand_jump_bits: [u32; 2],
-    /// The hips' tilt (right minus left hip along the trunk's up) seen in the warm-up…
-    hip_tilt_samples: Vec<f64>,
-    /// …and its median once it is over ([`FitConfig::hip_max_tilt_m`]).
-    hip_tilt_ref: Option<f64>,
+    /// The hips' tilt (right minus left hip along the trunk's up), its warm-up median the
+    /// tilt the hips' line is held near ([`FitConfig::hip_max_tilt_m`]).
+    hip_tilt: WarmupMedian<1>,
     counters: FitCounters,
 }
 
@@ -685,6 +682,45 @@ fn robust_median(v: &[f64]) -> f64 {
         m
     } else {
         median(&kept)
+    }
+}
+
+/// Values of a quantity seen during the warm-up, and their robust median per component once
+/// the warm-up is over: the reference a rule holds the quantity to afterwards (the hips' tilt,
+/// each shoulder's place on the trunk, the arm's reach).
+#[derive(Debug, Clone)]
+struct WarmupMedian<const N: usize> {
+    samples: Vec<[f64; N]>,
+    reference: Option<[f64; N]>,
+}
+
+impl<const N: usize> Default for WarmupMedian<N> {
+    fn default() -> Self {
+        WarmupMedian {
+            samples: Vec::new(),
+            reference: None,
+        }
+    }
+}
+
+impl<const N: usize> WarmupMedian<N> {
+    fn push(&mut self, v: [f64; N]) {
+        self.samples.push(v);
+    }
+
+    /// Sets the reference once `elapsed_s` is past the warm-up and enough values were seen
+    /// (`FitConfig::warmup_s`, `warmup_samples`); the values are then let go.
+    fn settle(&mut self, elapsed_s: f64, c: &FitConfig) {
+        if self.reference.is_none()
+            && elapsed_s >= c.warmup_s
+            && self.samples.len() >= c.warmup_samples
+        {
+            let v = &self.samples;
+            self.reference = Some(std::array::from_fn(|i| {
+                robust_median(&v.iter().map(|s| s[i]).collect::<Vec<_>>())
+            }));
+            self.samples = Vec::new();
+        }
     }
 }
 
@@ -731,14 +767,11 @@ impl SkeletonFitter {
             last_seen_t: None,
             bends: [None; 4],
             mid_smooth: [JointFilter::default(); 4],
-            reach_samples: Vec::new(),
-            provisional_arm_m: None,
-            shoulder_samples: Default::default(),
-            shoulder_ref: [None; 2],
+            reach: WarmupMedian::default(),
+            shoulder_places: Default::default(),
             hand_last_raw: [None; 2],
             hand_jump_bits: [0; 2],
-            hip_tilt_samples: Vec::new(),
-            hip_tilt_ref: None,
+            hip_tilt: WarmupMedian::default(),
             counters: FitCounters::default(),
         }
     }
@@ -1060,7 +1093,7 @@ impl SkeletonFitter {
             let placed = match (
                 self.lengths[upper as usize],
                 self.lengths[lower as usize],
-                self.provisional_arm_m,
+                self.reach.reference.map(|[r]| r),
             ) {
                 (Some(l1), Some(l2), _) if !knee && c.elbow_from_points && points.is_some() => {
                     from_points(l1, l2)
@@ -1163,15 +1196,10 @@ impl SkeletonFitter {
         if !tilt.is_finite() {
             return;
         }
-        let Some(r) = self.hip_tilt_ref else {
-            self.hip_tilt_samples.push(tilt);
-            let elapsed = t_s - self.first_t.unwrap_or(t_s);
-            if elapsed >= self.config.warmup_s
-                && self.hip_tilt_samples.len() >= self.config.warmup_samples
-            {
-                self.hip_tilt_ref = Some(robust_median(&self.hip_tilt_samples));
-                self.hip_tilt_samples = Vec::new();
-            }
+        let Some([r]) = self.hip_tilt.reference else {
+            self.hip_tilt.push([tilt]);
+            self.hip_tilt
+                .settle(t_s - self.first_t.unwrap_or(t_s), &self.config);
             return;
         };
         let held = tilt.clamp(r - max_tilt, r + max_tilt);
@@ -1221,17 +1249,10 @@ impl SkeletonFitter {
             }
             let d = sub(x[sh], base);
             let o = frame.map(|a| dot(d, a));
-            let Some(r) = self.shoulder_ref[k] else {
-                self.shoulder_samples[k].push(o);
-                let n = self.shoulder_samples[k].len();
-                if elapsed >= self.config.warmup_s && n >= self.config.warmup_samples {
-                    let v = &self.shoulder_samples[k];
-                    self.shoulder_ref[k] = Some(
-                        [0, 1, 2]
-                            .map(|i| robust_median(&v.iter().map(|s| s[i]).collect::<Vec<_>>())),
-                    );
-                    self.shoulder_samples[k] = Vec::new();
-                }
+            let place = &mut self.shoulder_places[k];
+            let Some(r) = place.reference else {
+                place.push(o);
+                place.settle(elapsed, &self.config);
                 continue;
             };
             let off = sub(o, r);
@@ -1364,21 +1385,18 @@ impl SkeletonFitter {
         let elapsed = t_s - self.first_t.unwrap_or(t_s);
         let arm_unfixed = self.lengths[BoneClass::UpperArm as usize].is_none()
             || self.lengths[BoneClass::Forearm as usize].is_none();
-        if arm_unfixed && self.provisional_arm_m.is_none() {
+        if arm_unfixed && self.reach.reference.is_none() {
             for (s, h) in [
                 (Joint::LeftShoulder as usize, Joint::LeftHand as usize),
                 (Joint::RightShoulder as usize, Joint::RightHand as usize),
             ] {
                 if let (Some((ps, cs)), Some((ph, ch))) = (pos(s), pos(h)) {
                     if cs.min(ch) >= c.sample_min_confidence {
-                        self.reach_samples.push(norm(sub(ph, ps)));
+                        self.reach.push([norm(sub(ph, ps))]);
                     }
                 }
             }
-            if elapsed >= c.warmup_s && self.reach_samples.len() >= c.warmup_samples {
-                self.provisional_arm_m = Some(robust_median(&self.reach_samples));
-                self.reach_samples = Vec::new();
-            }
+            self.reach.settle(elapsed, c);
         }
         for k in 0..BONE_CLASSES {
             if let Some(len) = self.lengths[k] {
