@@ -444,7 +444,7 @@ impl SescModel {
     }
 
     /// The index in R of the parameter that multiplies `limb`'s direction (in the reduced
-    /// model the two sides share one).
+    /// model the two sides share one). The regressor's limb columns are laid out by it.
     pub fn limb_parameter(&self, limb: Limb) -> usize {
         match self.kind {
             ModelKind::Reduced => 3 + limb.index() / 2,
@@ -494,16 +494,15 @@ impl SescModel {
         for col in 0..3 {
             emit(pose.torso_frame.column(col).into_owned());
         }
-        let u = |l: Limb| pose.direction(l);
-        match self.kind {
-            ModelKind::Reduced => {
-                emit(u(Limb::UpperArmLeft) + u(Limb::UpperArmRight));
-                emit(u(Limb::ForearmLeft) + u(Limb::ForearmRight));
-                emit(u(Limb::ThighLeft) + u(Limb::ThighRight));
-                emit(u(Limb::ShankLeft) + u(Limb::ShankRight));
-            }
-            ModelKind::PerSide => Limb::ALL.iter().for_each(|&l| emit(u(l))),
+        // The limbs' columns come from `limb_parameter`, so the two cannot disagree: in the
+        // reduced model both sides add into their shared column (0 + u_L + u_R is u_L + u_R
+        // exactly).
+        let limb_columns = self.parameter_count() - 3 - if self.board_offset { 2 } else { 0 };
+        let mut limbs = [Vector3::zeros(); 8];
+        for l in Limb::ALL {
+            limbs[self.limb_parameter(l) - 3] += pose.direction(l);
         }
+        limbs[..limb_columns].iter().for_each(|&v| emit(v));
         if self.board_offset {
             emit(Vector3::x());
             emit(Vector3::y());
@@ -588,6 +587,51 @@ mod tests {
                         model.centre_of_mass_by_regressor(&pose, &r),
                         "{kind:?}, offset {board_offset}"
                     );
+                }
+            }
+        }
+    }
+
+    /// The regressor's columns are what the parameter table says: the torso frame's axes, each
+    /// limb's direction (both sides' sum in the reduced model), the board offset's unit axes.
+    #[test]
+    fn each_parameter_multiplies_the_column_its_name_says() {
+        let pose = BodyPose::from_joints(&standing()).unwrap();
+        let u = |l: Limb| pose.direction(l);
+        for kind in ModelKind::ALL {
+            for board_offset in [false, true] {
+                let model = SescModel::new(kind, board_offset);
+                let b = model.regressor(&pose);
+                let names: Vec<&str> = model.parameters().iter().map(|p| p.name).collect();
+                assert_eq!(names.len(), b.ncols());
+                for l in Limb::ALL {
+                    let j = model.limb_parameter(l);
+                    let expected = match kind {
+                        ModelKind::Reduced => {
+                            let pair = Limb::ALL[l.index() ^ 1];
+                            assert_eq!(model.limb_parameter(pair), j, "{kind:?} {l:?}");
+                            u(l) + u(pair)
+                        }
+                        ModelKind::PerSide => u(l),
+                    };
+                    assert_eq!(b.column(j).into_owned(), expected, "{kind:?} {l:?}");
+                    // the name is the limb's segment: r2/r3/r6/r7 for upper arm, forearm,
+                    // thigh, shank, with its side in the per-side model
+                    let number = ["r2", "r3", "r6", "r7"][l.index() / 2];
+                    assert!(names[j].starts_with(number), "{kind:?} {l:?}: {}", names[j]);
+                    if kind == ModelKind::PerSide {
+                        let side = ["L", "R"][l.index() % 2];
+                        assert!(names[j].ends_with(side), "{l:?}: {}", names[j]);
+                    }
+                }
+                for axis in 0..3 {
+                    assert_eq!(b.column(axis), pose.torso_frame.column(axis));
+                }
+                if board_offset {
+                    let n = b.ncols();
+                    assert_eq!((names[n - 2], names[n - 1]), ("ox", "oy"));
+                    assert_eq!(b.column(n - 2).into_owned(), Vector3::x());
+                    assert_eq!(b.column(n - 1).into_owned(), Vector3::y());
                 }
             }
         }
