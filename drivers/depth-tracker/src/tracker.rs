@@ -208,9 +208,8 @@ fn support_feet(
     foot_toward_camera_m: [f64; 2],
 ) {
     use sesc_types::vec3::{add, normalize_or_keep, reject, scale};
-    let board = scene.board.as_ref().filter(|_| on_board);
-    let up = board.map_or(scene.floor.normal, |b| b.normal);
-    let height = |p: [f64; 3]| support_height(scene, on_board, p);
+    let support = Support::of(scene, on_board);
+    let up = support.up();
     for (j, toward_camera_m) in [
         (crate::Joint::LeftFoot, foot_toward_camera_m[0]),
         (crate::Joint::RightFoot, foot_toward_camera_m[1]),
@@ -221,14 +220,14 @@ fn support_feet(
         // the camera is at the origin: towards it is −p, taken in the support's plane
         let to_camera = normalize_or_keep(scale(reject(m.position_m, up), -1.0));
         let p = add(m.position_m, scale(to_camera, toward_camera_m));
-        let h = height(p);
+        let h = support.height_m(p);
         if h.is_nan() || h >= FOOT_STANDING_MAX_M {
             m.position_m = p; // lifted (or NaN: the fitter drops non-finite joints)
             continue;
         }
         let p = add(p, scale(up, FOOT_JOINT_ABOVE_M - h));
-        m.position_m = match board {
-            Some(b) => {
+        m.position_m = match support {
+            Support::Board(b) => {
                 let mut q = b.to_board(p);
                 q[0] = q[0].clamp(
                     -crate::scene::BOARD_LENGTH_M / 2.0 - FOOT_FOOTPRINT_MARGIN_M,
@@ -242,16 +241,40 @@ fn support_feet(
                     b.center_m[i] + b.x_axis[i] * q[0] + b.y_axis[i] * q[1] + b.normal[i] * q[2]
                 })
             }
-            None => p,
+            Support::Floor(_) => p,
         };
     }
 }
 
-/// How high `p` is above what the person stands on (the board's top, or the floor), m.
-fn support_height(scene: &crate::scene::SceneEstimate, on_board: bool, p: [f64; 3]) -> f64 {
-    match scene.board.as_ref().filter(|_| on_board) {
-        Some(b) => b.to_board(p)[2],
-        None => scene.floor.height_m(p),
+/// What the person stands on: the board's top when they are on it, else the floor.
+#[derive(Clone, Copy)]
+enum Support<'a> {
+    Board(&'a crate::scene::BoardFit),
+    Floor(&'a crate::scene::FloorPlane),
+}
+
+impl<'a> Support<'a> {
+    fn of(scene: &'a crate::scene::SceneEstimate, on_board: bool) -> Support<'a> {
+        match scene.board.as_ref().filter(|_| on_board) {
+            Some(b) => Support::Board(b),
+            None => Support::Floor(&scene.floor),
+        }
+    }
+
+    /// Its upward unit normal.
+    fn up(self) -> [f64; 3] {
+        match self {
+            Support::Board(b) => b.normal,
+            Support::Floor(f) => f.normal,
+        }
+    }
+
+    /// How high `p` is above it, m.
+    fn height_m(self, p: [f64; 3]) -> f64 {
+        match self {
+            Support::Board(b) => b.to_board(p)[2],
+            Support::Floor(f) => f.height_m(p),
+        }
     }
 }
 
@@ -554,11 +577,8 @@ impl Tracker {
         }
         let mut raw_joints = estimate_joints(&self.points, &self.joint_config);
         if let Some(head) = raw_joints.joints[crate::Joint::Head as usize] {
-            self.stature.push(support_height(
-                &scene,
-                self.person.on_board,
-                head.position_m,
-            ));
+            self.stature
+                .push(Support::of(&scene, self.person.on_board).height_m(head.position_m));
         }
         let foot_shift = foot_toward_camera_for(
             self.foot_toward_camera_m,
