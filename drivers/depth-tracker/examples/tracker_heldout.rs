@@ -112,9 +112,11 @@ fn main() {
         results.push(r);
     }
     println!(
-        "\n{which} seeds {:?}..={:?}, {postures} postures each, artefacts {}, {:.0} s\n",
-        seeds.first(),
-        seeds.last(),
+        "\n{which} seeds {}, {postures} postures each, artefacts {}, {:.0} s\n",
+        match (seeds.first(), seeds.last()) {
+            (Some(a), Some(b)) => format!("{a}..={b}"),
+            _ => "none".to_string(),
+        },
         if settings.artefacts == Artefacts::NONE {
             "off"
         } else {
