@@ -19,8 +19,8 @@
 //!   calibration session (seed 11, `--chain-postures` = 40) and validation session (seed 12,
 //!   `--chain-validation-postures` = 15) of each subject rendered to depth and tracked by the
 //!   built-in tracker (3–10 min per subject on one core), or read back from `--tracked-cache
-//!   DIR` (the files `examples/tracker_chain.rs --tracked-cache` writes; delete DIR after
-//!   changing the tracker);
+//!   DIR` (the files `examples/tracker_chain.rs --tracked-cache` writes; a file from
+//!   another build of the tracker or renderer is tracked again);
 //! - a method at n postures identifies on the first n postures found in the calibration
 //!   session (fewer if fewer were found: the appendix gives the counts).
 //!

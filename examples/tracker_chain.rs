@@ -12,8 +12,8 @@
 //! ```
 //! `--tracked-cache DIR`: the tracked skeleton frames of each session saved in DIR (file named
 //! by subject, session seed and postures) on the first run and read back on the next instead of
-//! rendering and tracking again: only for looking at the chain after the tracker, so delete DIR
-//! after changing the tracker. `--diagnose`: after the tables, the oracle substitution (the
+//! rendering and tracking again (a file saved by another build of the tracker or renderer, or
+//! from another simulation of the session, is tracked again: its first line names both). `--diagnose`: after the tables, the oracle substitution (the
 //! true joints of one joint group put into both tracked sessions, the SESC identified and
 //! validated again: how much of the chain's error goes away) and the held-out postures one by
 //! one (the posture simulated, its stance, the error split into the part of the tracked pose,

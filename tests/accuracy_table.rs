@@ -5,8 +5,9 @@
 //! chain's are empty, the CSV has a line per figure; the SESC beats the Winter literature model
 //! at every posture count; and the tracked-frames cache gives back the session it saved.
 
-use sesc::accuracy::chain::{depth_chain_noise, load_tracked, save_tracked};
+use sesc::accuracy::chain::{depth_chain_noise, load_tracked, save_tracked, TRACKER_DIGEST};
 use sesc::accuracy::{AccuracyTable, Joints, Sessions, SubjectScores, COUNTS, METHODS};
+use sesc::recording::Record;
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::{simulate, NoiseConfig, SimulationConfig};
 
@@ -127,10 +128,29 @@ fn the_tracked_frames_cache_gives_back_what_it_saved() {
     let (cal, val) = (simulate(&cc).unwrap(), simulate(&vc).unwrap());
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("cal.txt");
-    save_tracked(&path, &cal).unwrap();
+    save_tracked(&path, &cal, &cal).unwrap();
     let back = load_tracked(&path, &cal).expect("the saved frames fit their session");
     // another session's frames do not fit
     assert!(load_tracked(&path, &val).is_none());
+    // nor the same times with one true joint moved (another simulation of the session)
+    let mut moved = cal.clone();
+    if let Some(Record::Skeleton(f)) = moved
+        .records
+        .iter_mut()
+        .find(|r| matches!(r, Record::Skeleton(_)))
+    {
+        f.joints[0].as_mut().unwrap()[0] += 1e-9;
+    }
+    assert!(load_tracked(&path, &moved).is_none());
+    // nor a file saved by another build of the tracker, nor one without the header (older)
+    let text = std::fs::read_to_string(&path).unwrap();
+    let (header, frames) = text.split_once('\n').unwrap();
+    assert!(header.contains(TRACKER_DIGEST), "{header}");
+    let other = dir.path().join("other.txt");
+    std::fs::write(&other, text.replace(TRACKER_DIGEST, "0123456789abcdef")).unwrap();
+    assert!(load_tracked(&other, &cal).is_none());
+    std::fs::write(&other, frames).unwrap();
+    assert!(load_tracked(&other, &cal).is_none());
     let a = SubjectScores::of(
         2001,
         &Sessions::of((&cc, &cal), (&vc, &val), &settings, 10.0).unwrap(),

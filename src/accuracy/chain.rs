@@ -153,10 +153,38 @@ pub fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> Result<SimulatedSe
     Ok(out)
 }
 
-/// The tracked skeleton frames of a session, one line each: `t`, then per canonical joint
-/// `x y z confidence` or `-` (f64 written to round-trip exactly).
-pub fn save_tracked(path: &Path, tracked: &SimulatedSession) -> std::io::Result<()> {
-    let mut text = String::new();
+/// The digest of the tracker's and the renderer's sources this build was made from (`build.rs`).
+pub const TRACKER_DIGEST: &str = env!("SESC_CHAIN_TRACKER_DIGEST");
+
+/// The first line of a tracked-frames file: what tracked them (the tracker's digest) and from
+/// what (a digest of the true skeleton frames), so a file from another build of the tracker
+/// or another simulation is tracked again instead of read back.
+fn cache_header(truth: &SimulatedSession) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: f64| {
+        for b in x.to_bits().to_le_bytes() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for r in &truth.records {
+        if let Record::Skeleton(f) = r {
+            eat(f.t);
+            f.joints.iter().flatten().flatten().for_each(|&c| eat(c));
+        }
+    }
+    format!("# sesc tracked frames; tracker {TRACKER_DIGEST}; truth {h:016x}")
+}
+
+/// The tracked skeleton frames of a session: [`cache_header`]'s line of `truth`, then one line
+/// per frame: `t`, then per canonical joint `x y z confidence` or `-` (f64 written to
+/// round-trip exactly).
+pub fn save_tracked(
+    path: &Path,
+    truth: &SimulatedSession,
+    tracked: &SimulatedSession,
+) -> std::io::Result<()> {
+    let mut text = cache_header(truth);
+    text.push('\n');
     for r in &tracked.records {
         let Record::Skeleton(f) = r else { continue };
         text.push_str(&format!("{:?}", f.t));
@@ -180,11 +208,16 @@ pub fn save_tracked(path: &Path, tracked: &SimulatedSession) -> std::io::Result<
 }
 
 /// [`save_tracked`]'s file put in place of the session's skeleton frames; `None` if it cannot
-/// be read or does not fit the session.
+/// be read, was tracked by another build of the tracker or from other true frames, or does not
+/// fit the session.
 pub fn load_tracked(path: &Path, s: &SimulatedSession) -> Option<SimulatedSession> {
     let text = std::fs::read_to_string(path).ok()?;
+    let mut lines = text.lines();
+    if lines.next()? != cache_header(s) {
+        return None;
+    }
     let mut frames: HashMap<u64, SkeletonFrame> = HashMap::new();
-    for line in text.lines() {
+    for line in lines {
         let mut it = line.split_whitespace();
         let t: f64 = it.next()?.parse().ok()?;
         let mut f = SkeletonFrame::empty(t);
@@ -223,8 +256,9 @@ pub fn load_tracked(path: &Path, s: &SimulatedSession) -> Option<SimulatedSessio
 }
 
 /// [`tracked`], or its saved frames from `cache` (saved there after tracking). `forest` is
-/// called only when the session has to be tracked (loading the trees takes seconds). The cache
-/// knows nothing of the tracker's version: delete it after changing the tracker.
+/// called only when the session has to be tracked (loading the trees takes seconds). A file
+/// saved by another build of the tracker or renderer, or from other true frames, is tracked
+/// again and overwritten.
 pub fn tracked_cached(
     s: &SimulatedSession,
     forest: &dyn Fn() -> Result<Arc<Forest>, String>,
@@ -237,11 +271,17 @@ pub fn tracked_cached(
             eprintln!("tracked frames of {name} read from {}", p.display());
             return Ok(out);
         }
+        if p.exists() {
+            eprintln!(
+                "{} is of another tracker build or simulation (this tracker: {TRACKER_DIGEST}): tracking again",
+                p.display()
+            );
+        }
     }
     let out = tracked(s, &forest()?)?;
     if let Some(p) = &path {
         if let Err(e) = std::fs::create_dir_all(p.parent().unwrap_or(Path::new(".")))
-            .and_then(|()| save_tracked(p, &out))
+            .and_then(|()| save_tracked(p, s, &out))
         {
             eprintln!("could not save the tracked frames to {}: {e}", p.display());
         }
