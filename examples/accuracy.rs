@@ -7,8 +7,12 @@
 //! cargo run --release --example accuracy -- [--subjects A..B] [--chain-subjects A..B|none]
 //!     [--postures N] [--chain-postures N] [--chain-validation-postures N]
 //!     [--forest DIR] [--forest-cache DIR] [--tracked-cache DIR] [--per-subject]
-//!     [--csv FILE] [--com-offset-max-mm MM]
+//!     [--csv FILE] [--com-offset-max-mm MM] [--sway-cop-std-max-mm MM]
+//!     [--cop-drift-max-mm MM]
 //! ```
+//!
+//! - `--sway-cop-std-max-mm` / `--cop-drift-max-mm`: the detector's sway settings instead of
+//!   their defaults (`static_posture.sway_cop_std_max_mm`, 0 for the paper's CoP test alone);
 //!
 //! - exact and Kinect-like joints (`--subjects`, default 3540..3549): per subject a calibration
 //!   session (seed = subject) and a validation session (seed = subject + 100 000) of
@@ -46,6 +50,9 @@ struct Options {
     per_subject: bool,
     csv: Option<PathBuf>,
     com_offset_max_mm: f64,
+    /// Overrides of the detector's sway settings (tuning; the defaults otherwise).
+    sway_cop_std_max_mm: Option<f64>,
+    cop_drift_max_mm: Option<f64>,
 }
 
 /// `A..B` (inclusive), `A` or `none`.
@@ -79,6 +86,8 @@ fn parse(args: &[String]) -> Result<Options, String> {
         per_subject: false,
         csv: None,
         com_offset_max_mm: 10.0,
+        sway_cop_std_max_mm: None,
+        cop_drift_max_mm: None,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -107,6 +116,19 @@ fn parse(args: &[String]) -> Result<Options, String> {
                     .ok()
                     .filter(|x| *x > 0.0 && x.is_finite())
                     .ok_or_else(|| format!("{a} {v}: expected a number > 0"))?;
+            }
+            "--sway-cop-std-max-mm" | "--cop-drift-max-mm" => {
+                let v = value()?;
+                let x = v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| *x >= 0.0 && x.is_finite())
+                    .ok_or_else(|| format!("{a} {v}: expected a number ≥ 0"))?;
+                if a == "--sway-cop-std-max-mm" {
+                    o.sway_cop_std_max_mm = Some(x);
+                } else {
+                    o.cop_drift_max_mm = Some(x);
+                }
             }
             other => return Err(format!("unknown argument {other}")),
         }
@@ -144,7 +166,13 @@ fn main() {
         }
     };
     let started = std::time::Instant::now();
-    let settings = AnalysisSettings::default();
+    let mut settings = AnalysisSettings::default();
+    if let Some(x) = o.sway_cop_std_max_mm {
+        settings.static_posture.sway_cop_std_max_mm = x;
+    }
+    if let Some(x) = o.cop_drift_max_mm {
+        settings.static_posture.cop_drift_max_mm = x;
+    }
     let mut table = AccuracyTable::default();
     for (joints, noise) in [
         (Joints::Exact, chain::depth_chain_noise()),

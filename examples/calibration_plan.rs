@@ -15,8 +15,12 @@
 //!
 //! ```text
 //! cargo run --release --example calibration_plan -- [--set tuning|fresh|held-out3|held-out4]
-//!     [--per-subject] [--with-informative]
+//!     [--subjects A..B] [--per-subject] [--with-informative]
+//!     [--sway-cop-std-max-mm MM] [--cop-drift-max-mm MM]
 //! ```
+//!
+//! `--subjects A..B` (inclusive) instead of a set; the sway flags set the detector's
+//! `static_posture.sway_cop_std_max_mm` (0: the paper's CoP test alone) and `cop_drift_max_mm`.
 
 use sesc::body::{ModelKind, SescModel};
 use sesc::calibration_plan::{OnlineCalibration, PromptPolicy, StopRule, PROMPTS};
@@ -318,7 +322,26 @@ fn main() {
             .cloned()
     };
     let set = value("--set").unwrap_or_else(|| "fresh".to_string());
+    let range: Option<Vec<u64>> = value("--subjects").map(|v| {
+        let parsed = v
+            .split_once("..")
+            .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
+            .filter(|(a, b)| a <= b && b - a <= 10_000);
+        match parsed {
+            Some((a, b)) => (a..=b).collect(),
+            None => {
+                eprintln!("calibration_plan: --subjects {v}: expected A..B (inclusive)");
+                std::process::exit(2);
+            }
+        }
+    });
+    let set = if range.is_some() {
+        format!("subjects {}", value("--subjects").unwrap_or_default())
+    } else {
+        set
+    };
     let subjects: &[u64] = match set.as_str() {
+        _ if range.is_some() => range.as_deref().unwrap_or(&[]),
         "tuning" => &TUNING,
         "fresh" => &FRESH,
         "held-out3" => &HELD_OUT3,
@@ -333,7 +356,28 @@ fn main() {
     let per_subject = args.iter().any(|a| a == "--per-subject");
     let with_informative = args.iter().any(|a| a == "--with-informative");
     let debug = std::env::var_os("PLAN_DEBUG").is_some();
-    let settings = AnalysisSettings::default();
+    let mut settings = AnalysisSettings::default();
+    // The detector's sway settings instead of their defaults (0: the paper's CoP test alone).
+    for (flag, slot) in [
+        (
+            "--sway-cop-std-max-mm",
+            &mut settings.static_posture.sway_cop_std_max_mm,
+        ),
+        (
+            "--cop-drift-max-mm",
+            &mut settings.static_posture.cop_drift_max_mm,
+        ),
+    ] {
+        if let Some(v) = value(flag) {
+            match v.parse::<f64>() {
+                Ok(x) if x >= 0.0 && x.is_finite() => *slot = x,
+                _ => {
+                    eprintln!("calibration_plan: {flag} {v}: expected a number ≥ 0");
+                    std::process::exit(2);
+                }
+            }
+        }
+    }
     let rule = StopRule::default();
     println!(
         "set {set} ({} subjects), kinect() errors; stop rule: sd ratio ≤ {}, predicted rmse ≤ {} mm with the parameters' share ≤ {} mm, or that share ≤ {} of it",

@@ -3,7 +3,7 @@
 //!
 //! A window of `window_s` (1 s = 15 ticks) is static when every tick is valid (CoP, load and the
 //! pose), the population standard deviation of the CoP is strictly below `cop_std_max_mm` on each
-//! axis, and for every segment the population standard deviation of the angle between its
+//! axis (or, beyond the paper, the window sways in place: below), and for every segment the population standard deviation of the angle between its
 //! direction and the window's mean direction is strictly below `angle_std_max_deg`. The torso
 //! counts as two directions (its frame's x and z axes), the 8 limbs as one each. Overlapping static
 //! windows that follow one another form one posture; a posture whose mean load is below
@@ -17,6 +17,14 @@
 //!   a limb lost) or only the CoP moved (sway) when no segment moved in the gap and the static
 //!   window after it agrees: otherwise a dropout or a sway splits one held posture into two.
 //!   The gap's ticks are not part of the posture.
+//!
+//! Beyond the paper (issue 13), sway is kept: a window whose CoP std reaches `cop_std_max_mm` is
+//! static all the same when its CoP std is strictly below `sway_cop_std_max_mm` and the change
+//! of its CoP's linear trend over the window strictly below `cop_drift_max_mm`, on each axis. A
+//! posture's value is its mean CoP, and sway about a still posture leaves that mean the CoM's
+//! (the inverted pendulum's CoP − CoM, −(z/g)·a, averages to (z/g)·Δv/T over a span T); the
+//! segments' tests say that the body is still, the drift test that the CoM is not on its way
+//! elsewhere. Older adults sway more than the paper's 3 mm allow.
 //!
 //! Beyond the paper, a window that passes those tests is refused where its CoP is not its CoM
 //! (issue 13): the CoM accelerating (the inverted pendulum: CoP = CoM − (z/g)·a, so
@@ -49,6 +57,14 @@ pub struct PostureSettings {
     /// A window whose total load changes by more than this (its linear trend over the window)
     /// is refused, kg; 0 switches the test off.
     pub load_trend_max_kg: f64,
+    /// Sway kept (issue 13): a window whose CoP std reaches `cop_std_max_mm` on an axis is
+    /// still static when its CoP std is strictly below this on each axis and its CoP does not
+    /// drift (`cop_drift_max_mm`), mm; 0 keeps the paper's test alone.
+    pub sway_cop_std_max_mm: f64,
+    /// The CoP's change over a swaying window (its linear trend, per axis) must be strictly
+    /// below this for the window to be kept as sway, mm. Only windows the paper's CoP test
+    /// refuses are tested.
+    pub cop_drift_max_mm: f64,
 }
 
 impl Default for PostureSettings {
@@ -60,6 +76,8 @@ impl Default for PostureSettings {
             min_load_kg: 10.0,
             com_offset_max_mm: DEFAULT_COM_OFFSET_MAX_MM,
             load_trend_max_kg: DEFAULT_LOAD_TREND_MAX_KG,
+            sway_cop_std_max_mm: DEFAULT_SWAY_COP_STD_MAX_MM,
+            cop_drift_max_mm: DEFAULT_COP_DRIFT_MAX_MM,
         }
     }
 }
@@ -71,6 +89,10 @@ impl Default for PostureSettings {
 pub const DEFAULT_COM_OFFSET_MAX_MM: f64 = 0.0;
 /// The default of `load_trend_max_kg`.
 pub const DEFAULT_LOAD_TREND_MAX_KG: f64 = 1.0;
+/// The default of `sway_cop_std_max_mm` (docs/accuracy.md, "Sway kept").
+pub const DEFAULT_SWAY_COP_STD_MAX_MM: f64 = 8.0;
+/// The default of `cop_drift_max_mm` (docs/accuracy.md, "Sway kept").
+pub const DEFAULT_COP_DRIFT_MAX_MM: f64 = 12.0;
 
 /// Standard gravity, m/s².
 const G_MPS2: f64 = 9.80665;
@@ -389,10 +411,12 @@ fn window_state(
         }
         *mean_out = mean;
     }
-    for axis in 0..2 {
-        if population_std(window.iter().map(|c| c.cop_mm[axis])) >= settings.cop_std_max_mm {
-            return WindowState::Swaying;
-        }
+    let cop_std = |axis: usize| population_std(window.iter().map(|c| c.cop_mm[axis]));
+    let stds = [cop_std(0), cop_std(1)];
+    if stds.iter().any(|&s| s >= settings.cop_std_max_mm)
+        && !swaying_in_place(window, &stds, settings)
+    {
+        return WindowState::Swaying;
     }
     let WindowScratch { coms, loads, .. } = scratch;
     coms.clear();
@@ -403,6 +427,30 @@ fn window_state(
         return WindowState::Refused(refusal);
     }
     WindowState::Static(means)
+}
+
+/// Whether a still window whose CoP the paper's test refuses sways about a fixed posture: its
+/// CoP std below `sway_cop_std_max_mm` and its CoP's linear trend over the window below
+/// `cop_drift_max_mm`, on each axis. The posture's value is its mean CoP, which sway about a
+/// fixed CoM leaves unbiased (the inverted pendulum's CoP − CoM is −(z/g)·a, whose mean over a
+/// span is (z/g)·Δv/T); a CoM on its way somewhere drifts.
+fn swaying_in_place(window: &[Complete], stds: &[f64; 2], settings: &PostureSettings) -> bool {
+    // A std is never negative: a limit of 0 (or NaN) keeps no window.
+    if !stds.iter().all(|&s| s < settings.sway_cop_std_max_mm) {
+        return false;
+    }
+    let n = window.len();
+    let mid = (n - 1) as f64 / 2.0;
+    let ss: f64 = (0..n).map(|i| (i as f64 - mid).powi(2)).sum();
+    (0..2).all(|axis| {
+        let slope = window
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (i as f64 - mid) * c.cop_mm[axis])
+            .sum::<f64>()
+            / ss;
+        (slope * (n - 1) as f64).abs() < settings.cop_drift_max_mm
+    })
 }
 
 /// Each segment's direction summed over `ticks` (from zero, in order).
@@ -1147,6 +1195,78 @@ mod tests {
         // the refusal says why, in numbers
         let why = WindowRefusal::ComAccelerating { offset_mm: 6.23 }.to_string();
         assert_eq!(why, "CoM accelerating, implied CoP–CoM offset 6.2 mm");
+    }
+
+    /// A 5 s hold at torso angle `angle(t)` whose CoP (board y) is `cop_y(t)` and whose hip
+    /// centre (a rigid shift: the segments still) follows the CoM `com_y(t)`, mm.
+    fn swaying_hold(
+        angle: impl Fn(f64) -> f64,
+        cop_y: impl Fn(f64) -> f64,
+        com_y: impl Fn(f64) -> f64,
+    ) -> Vec<Tick> {
+        hold(0, 75, 0.0)
+            .into_iter()
+            .map(|mut t| {
+                let mut p = pose(angle(t.t));
+                p.hip_centre_m.y += com_y(t.t) / 1000.0;
+                t.pose = Some(p);
+                t.cop_mm = Some([1.0, cop_y(t.t)]);
+                t
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_swaying_hold_is_kept_and_a_slow_movement_refused() {
+        let settings = PostureSettings::default();
+        let paper = PostureSettings {
+            sway_cop_std_max_mm: 0.0,
+            ..settings.clone()
+        };
+        // Sway at 0.9 Hz, the CoP 4 mm rms; the CoM (hip height 0.9 m) follows the inverted
+        // pendulum, CoP = CoM − (z/g)·a: its amplitude is the CoP's / (1 + ω²z/g).
+        let w = 2.0 * std::f64::consts::PI * 0.9;
+        let cop_amp = 4.0 * 2f64.sqrt();
+        let com_amp = cop_amp / (1.0 + w * w * 0.9 / G_MPS2);
+        let sway = swaying_hold(
+            |_| 0.1,
+            |t| 2.0 + cop_amp * (w * t).sin(),
+            |t| com_amp * (w * t).sin(),
+        );
+        let kept = find_static_postures(&sway, 15.0, &settings);
+        assert_eq!(kept.postures.len(), 1, "{:?}", kept.postures);
+        assert_eq!(kept.postures[0].ticks, 75);
+        // Its mean CoP is the hold's: the sway averages out.
+        assert!((kept.postures[0].mean_cop_mm[1] - 2.0).abs() < 1.0);
+        // The paper's 3 mm test refuses most of it.
+        let strict = find_static_postures(&sway, 15.0, &paper);
+        let strict_ticks: usize = strict.postures.iter().map(|p| p.ticks).sum();
+        assert!(strict_ticks < 40, "{strict_ticks}");
+
+        // The CoM drifting at 20 mm/s, every segment still, the CoP with it: no sway, a
+        // movement (its CoP std, 5.4 mm, is below the sway limit: the drift test refuses it).
+        let drift = swaying_hold(|_| 0.1, |t| 20.0 * t, |t| 20.0 * t);
+        let got = find_static_postures(&drift, 15.0, &settings);
+        assert!(got.postures.is_empty(), "{:?}", got.postures);
+        // A 12 °/s turn of the torso, with the same sway: the segment tests refuse it.
+        let turning = swaying_hold(
+            |t| 0.1 + (12.0 * t).to_radians(),
+            |t| 2.0 + cop_amp * (w * t).sin(),
+            |t| com_amp * (w * t).sin(),
+        );
+        let got = find_static_postures(&turning, 15.0, &settings);
+        assert!(got.postures.is_empty(), "{:?}", got.postures);
+        // Switched off, the same drift passes (the test, not the std limit, refused it).
+        let no_drift_test = PostureSettings {
+            cop_drift_max_mm: f64::INFINITY,
+            ..settings.clone()
+        };
+        assert_eq!(
+            find_static_postures(&drift, 15.0, &no_drift_test)
+                .postures
+                .len(),
+            1
+        );
     }
 
     #[test]

@@ -149,6 +149,15 @@ impl AnalysisSettings {
                 "static_posture.load_trend_max_kg",
                 self.static_posture.load_trend_max_kg,
             ),
+            // 0: the paper's CoP test alone
+            (
+                "static_posture.sway_cop_std_max_mm",
+                self.static_posture.sway_cop_std_max_mm,
+            ),
+            (
+                "static_posture.cop_drift_max_mm",
+                self.static_posture.cop_drift_max_mm,
+            ),
         ];
         for (key, value) in non_negative {
             if !(value.is_finite() && value >= 0.0) {
@@ -206,6 +215,16 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("static_posture.load_trend_max_kg"));
+        // sway kept: 0 is the paper's test, a negative limit is refused
+        let mut s = AnalysisSettings::default();
+        s.static_posture.sway_cop_std_max_mm = 0.0;
+        s.check().unwrap();
+        s.static_posture.cop_drift_max_mm = -1.0;
+        assert!(s
+            .check()
+            .unwrap_err()
+            .to_string()
+            .contains("static_posture.cop_drift_max_mm"));
         let mut s = AnalysisSettings::default();
         s.camera.pose_in_board = Some(CameraPose {
             rotation: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 2.0]],
