@@ -32,11 +32,13 @@ fn analyse(
 
 /// Without sensor noise the static thresholds can be tight: the paper's 3 mm / 5° also admit the
 /// slow tails of transitions, where the CoP differs from the CoM by the inverted-pendulum term
-/// (with them the noise-free residual is ~0.5 mm; with 0.1 mm / 0.1° it is ~1 µm).
+/// (with them the noise-free residual is ~0.5 mm; with 0.1 mm / 0.1° it is ~1 µm). Sway kept
+/// (`sway_cop_std_max_mm`) would admit those tails again, up to 8 mm: off, there is no sway.
 fn noise_free_settings() -> AnalysisSettings {
     let mut s = AnalysisSettings::default();
     s.static_posture.cop_std_max_mm = 0.1;
     s.static_posture.angle_std_max_deg = 0.1;
+    s.static_posture.sway_cop_std_max_mm = 0.0;
     s
 }
 
