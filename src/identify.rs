@@ -722,15 +722,51 @@ pub struct PriorSpread {
     pub offset_sd_m: f64,
 }
 
-impl Default for PriorSpread {
-    /// The values of docs/accuracy.md ("Prior"): segment masses and CoM positions vary by
-    /// about 10–20 % between adults, the trunk's CoM by a few cm.
-    fn default() -> Self {
+/// How much wider than the population's spread ([`PriorSpread::population`]) a prior for a
+/// tracker's joints may be made ([`PriorSpread::for_tracker`]): the SESC a tracker's joints
+/// identify is not the body's alone, it also absorbs the tracker's joint offsets (a hip placed
+/// on the pelvis moves r1z, a bias toward the camera the offset), so it lies farther from the
+/// literature SESC than bodies differ. On the tuning subjects (Kinect-like joints, LS + offset
+/// from 40 postures against the literature SESC) the parameters lay 0.8–3.9 population sds from
+/// the prior's mean (rms per parameter); 2 was the best of 1, 1.5, 2, 2.5 and 3 there. **Not the
+/// default**: with it the calibration's gate and stop rule, chosen with the population's
+/// spread, ask for more postures (docs/accuracy.md, "The prior's weight").
+pub const TRACKER_PRIOR_FACTOR: f64 = 2.0;
+
+impl PriorSpread {
+    /// The population's spread (docs/accuracy.md, "Prior"): segment masses and CoM positions
+    /// vary by about 10–20 % between adults, the trunk's CoM by a few cm: 20 mm on r1, 25 % on
+    /// the limbs, 50 mm on the offset. The default.
+    pub fn population() -> PriorSpread {
         PriorSpread {
             r1_sd_m: 0.02,
             limb_relative_sd: 0.25,
             offset_sd_m: 0.05,
         }
+    }
+
+    /// Every standard deviation times `factor`.
+    pub fn scaled(&self, factor: f64) -> PriorSpread {
+        PriorSpread {
+            r1_sd_m: self.r1_sd_m * factor,
+            limb_relative_sd: self.limb_relative_sd * factor,
+            offset_sd_m: self.offset_sd_m * factor,
+        }
+    }
+}
+
+impl PriorSpread {
+    /// The population's spread widened by [`TRACKER_PRIOR_FACTOR`]: 40 mm on r1, 50 % on the
+    /// limbs, 100 mm on the offset.
+    pub fn for_tracker() -> PriorSpread {
+        PriorSpread::population().scaled(TRACKER_PRIOR_FACTOR)
+    }
+}
+
+impl Default for PriorSpread {
+    /// The population's spread ([`PriorSpread::population`]).
+    fn default() -> Self {
+        PriorSpread::population()
     }
 }
 
@@ -1435,6 +1471,70 @@ mod tests {
         assert!(weak.report.parameters[7..]
             .iter()
             .all(|p| !p.prior_dominated && !p.poorly_identified && !p.not_significant));
+    }
+
+    #[test]
+    fn the_tracker_spread_pulls_an_atypical_fit_less_at_40_and_still_pulls_at_12() {
+        // The limbs' literature values 70 % above the truth (2.8 population sds: an atypical
+        // subject, or a tracker's effective SESC), 40 postures of 12 mm misfits: the tracker's
+        // spread (×2) leaves the estimate nearer the data's own (no prior), and says the data
+        // taught more. From 12 postures of a typical subject (literature 10 % off) the wider
+        // prior still pulls: every posterior std below its prior's, the limbs' at least half.
+        let model = EstimationMethod::MapRobust.model(SescModel::REDUCED);
+        let s = IdentificationSettings::default();
+        let wide = PriorSpread::for_tracker();
+        let population = PriorSpread::population();
+        assert!((wide.r1_sd_m - TRACKER_PRIOR_FACTOR * population.r1_sd_m).abs() < 1e-12);
+        let per_side = |k: f64| {
+            let t = TRUTH;
+            [
+                t[0],
+                t[1],
+                t[2],
+                k * t[3],
+                k * t[3],
+                k * t[4],
+                k * t[4],
+                k * t[5],
+                k * t[5],
+                k * t[6],
+                k * t[6],
+            ]
+        };
+        let fit = |n: usize, k: f64, spread: Option<&PriorSpread>| {
+            let options = EstimationOptions {
+                prior: spread.map(|sp| literature_prior(&per_side(k), &model, sp)),
+                huber_k: Some(MAP_ROBUST_HUBER_K),
+            };
+            let mut p = postures(n, true, &TRUTH);
+            for (i, q) in p.iter_mut().enumerate() {
+                q.mean_cop_mm[0] += 12.0 * (i as f64 * 1.7).sin();
+                q.mean_cop_mm[1] += 12.0 * (i as f64 * 0.9).cos();
+            }
+            identify_with(&p, model, &s, None, &options).unwrap()
+        };
+        let data = fit(40, 1.7, None);
+        let pull = |id: &Identification| {
+            (3..7)
+                .map(|j| ((id.parameters_m[j] - data.parameters_m[j]) / TRUTH[j]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let narrow = fit(40, 1.7, Some(&population));
+        let wider = fit(40, 1.7, Some(&wide));
+        let (pn, pw) = (pull(&narrow), pull(&wider));
+        assert!(pw < 0.6 * pn, "pull: wide {pw} population {pn}");
+        let ratio =
+            |id: &Identification, j: usize| id.report.parameters[j].sd_ratio_to_prior.unwrap();
+        assert!((3..7).all(|j| ratio(&wider, j) < ratio(&narrow, j)));
+        // 12 postures of a typical subject: still a prior
+        let typical = fit(12, 1.1, Some(&wide));
+        for p in &typical.report.parameters {
+            let r = p.sd_ratio_to_prior.unwrap();
+            assert!(r > 0.0 && r < 1.0, "{p:?}");
+        }
+        let weakest = (3..7).map(|j| ratio(&typical, j)).fold(0.0, f64::max);
+        assert!(weakest > 0.5, "{weakest}");
     }
 
     #[test]

@@ -15,7 +15,7 @@ use crate::analysis::Tick;
 use crate::body::{BodyPose, ModelKind, SescModel};
 use crate::identify::{
     identify_with, literature_prior, weak_parameters, EstimationOptions, FrameScatter,
-    IdentificationSettings, PriorSpread,
+    IdentificationSettings, PriorSpread, TRACKER_PRIOR_FACTOR,
 };
 use crate::literature::BodyMeasurements;
 use crate::model::Table;
@@ -39,6 +39,9 @@ pub struct Method {
     pub board_offset: bool,
     pub prior: bool,
     pub huber_k: Option<f64>,
+    /// The prior's spread: the population's times this (1: the default spread;
+    /// `identify::TRACKER_PRIOR_FACTOR`: the spread widened for a tracker's joints).
+    pub prior_spread_factor: f64,
     /// Which posture windows are refused where the CoP is not the CoM.
     pub windows: Windows,
 }
@@ -54,13 +57,14 @@ pub enum Windows {
     Off,
 }
 
-pub const METHODS: [Method; 9] = [
+pub const METHODS: [Method; 10] = [
     Method {
         name: "Winter (literature)",
         literature: true,
         board_offset: false,
         prior: false,
         huber_k: None,
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -69,6 +73,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: false,
         prior: false,
         huber_k: None,
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -77,6 +82,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: true,
         prior: false,
         huber_k: None,
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -85,6 +91,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: false,
         prior: true,
         huber_k: None,
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -93,6 +100,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: true,
         prior: true,
         huber_k: None,
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -101,6 +109,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: true,
         prior: false,
         huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -109,6 +118,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: true,
         prior: true,
         huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
         windows: Windows::Default,
     },
     Method {
@@ -117,6 +127,7 @@ pub const METHODS: [Method; 9] = [
         board_offset: true,
         prior: true,
         huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
         windows: Windows::ComTest,
     },
     Method {
@@ -125,7 +136,17 @@ pub const METHODS: [Method; 9] = [
         board_offset: true,
         prior: true,
         huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
         windows: Windows::Off,
+    },
+    Method {
+        name: "default, prior spread ×2 (PriorSpread::for_tracker)",
+        literature: false,
+        board_offset: true,
+        prior: true,
+        huber_k: Some(2.0),
+        prior_spread_factor: TRACKER_PRIOR_FACTOR,
+        windows: Windows::Default,
     },
 ];
 
@@ -351,9 +372,13 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
     let model = SescModel::new(ModelKind::Reduced, m.board_offset);
     let literature: [f64; 11] = winter.parameters_m.clone().try_into().ok()?;
     let options = EstimationOptions {
-        prior: m
-            .prior
-            .then(|| literature_prior(&literature, &model, &PriorSpread::default())),
+        prior: m.prior.then(|| {
+            literature_prior(
+                &literature,
+                &model,
+                &PriorSpread::population().scaled(m.prior_spread_factor),
+            )
+        }),
         huber_k: m.huber_k,
     };
     let id = identify_with(
