@@ -753,9 +753,7 @@ impl PriorSpread {
             offset_sd_m: self.offset_sd_m * factor,
         }
     }
-}
 
-impl PriorSpread {
     /// The population's spread widened by [`TRACKER_PRIOR_FACTOR`]: 40 mm on r1, 50 % on the
     /// limbs, 100 mm on the offset.
     pub fn for_tracker() -> PriorSpread {
