@@ -53,11 +53,13 @@ pub enum Windows {
     Default,
     /// The default plus the CoM-acceleration test at `--com-offset-max-mm` (default 10 mm).
     ComTest,
-    /// Neither test (the detector before issue 13's window rejection).
+    /// Neither refusal test (the detector before issue 13's window rejection); sway is kept.
     Off,
+    /// The default with the paper's CoP test alone: no sway band (`sway_cop_std_max_mm` 0).
+    PaperCopTest,
 }
 
-pub const METHODS: [Method; 10] = [
+pub const METHODS: [Method; 11] = [
     Method {
         name: "Winter (literature)",
         literature: true,
@@ -140,6 +142,15 @@ pub const METHODS: [Method; 10] = [
         windows: Windows::Off,
     },
     Method {
+        name: "default, the paper's CoP test (sway not kept)",
+        literature: false,
+        board_offset: true,
+        prior: true,
+        huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
+        windows: Windows::PaperCopTest,
+    },
+    Method {
         name: "default, prior spread ×2 (PriorSpread::for_tracker)",
         literature: false,
         board_offset: true,
@@ -182,6 +193,7 @@ pub struct Detected {
     pub default: Vec<StaticPosture>,
     pub com_test: Vec<StaticPosture>,
     pub off: Vec<StaticPosture>,
+    pub paper_cop_test: Vec<StaticPosture>,
 }
 
 pub struct Sessions {
@@ -228,16 +240,22 @@ fn analysed(
         ..settings.static_posture.clone()
     };
     let off = find_static_postures(&p.ticks, rate, &off_settings);
+    let paper_cop_settings = PostureSettings {
+        sway_cop_std_max_mm: 0.0,
+        ..settings.static_posture.clone()
+    };
+    let paper_cop_test = find_static_postures(&p.ticks, rate, &paper_cop_settings);
     if std::env::var_os("ACCURACY_DEBUG").is_some() {
         eprintln!(
             "seed {}: {} postures by default ({:?}), {} with the CoM test ({:?}), {} without \
-             window tests",
+             window tests, {} with the paper's CoP test",
             c.seed,
             on.postures.len(),
             on.refused_windows,
             com_test.postures.len(),
             com_test.refused_windows,
             off.postures.len(),
+            paper_cop_test.postures.len(),
         );
     }
     let body = BodyMeasurements::from_skeletons(
@@ -259,6 +277,7 @@ fn analysed(
             default: on.postures,
             com_test: com_test.postures,
             off: off.postures,
+            paper_cop_test: paper_cop_test.postures,
         },
         body,
         ticks,
@@ -345,6 +364,7 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
         Windows::Default => (&s.calibration.default, &s.validation.default),
         Windows::ComTest => (&s.calibration.com_test, &s.validation.com_test),
         Windows::Off => (&s.calibration.off, &s.validation.off),
+        Windows::PaperCopTest => (&s.calibration.paper_cop_test, &s.validation.paper_cop_test),
     };
     let calibration = &calibration[..count.min(calibration.len())];
     let winter = Estimator::literature(Table::Winter, &s.body, s.height_m).ok()?;
