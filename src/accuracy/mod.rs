@@ -8,6 +8,7 @@
 //! columns; `chain` renders and tracks the depth chain's sessions.
 
 pub mod chain;
+pub mod trunk;
 
 use std::fmt::Write as _;
 
@@ -44,6 +45,8 @@ pub struct Method {
     pub prior_spread_factor: f64,
     /// Which posture windows are refused where the CoP is not the CoM.
     pub windows: Windows,
+    /// The trunk-orientation terms beside R ([`trunk`]; the harness only, experimental).
+    pub trunk_terms: bool,
 }
 
 /// The window tests of the static-posture detector a method's postures were found with.
@@ -59,7 +62,7 @@ pub enum Windows {
     PaperCopTest,
 }
 
-pub const METHODS: [Method; 11] = [
+pub const METHODS: [Method; 12] = [
     Method {
         name: "Winter (literature)",
         literature: true,
@@ -68,6 +71,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: None,
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "LS (paper; --estimator paper)",
@@ -77,6 +81,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: None,
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "LS + offset (--board-offset)",
@@ -86,6 +91,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: None,
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "MAP prior",
@@ -95,6 +101,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: None,
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "MAP prior + offset",
@@ -104,6 +111,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: None,
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "Huber + offset",
@@ -113,6 +121,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "MAP + Huber + offset (default)",
@@ -122,6 +131,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::Default,
+        trunk_terms: false,
     },
     Method {
         name: "default + CoM-acceleration window test",
@@ -131,6 +141,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::ComTest,
+        trunk_terms: false,
     },
     Method {
         name: "default, no window tests",
@@ -140,6 +151,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::Off,
+        trunk_terms: false,
     },
     Method {
         name: "default, the paper's CoP test (sway not kept)",
@@ -149,6 +161,7 @@ pub const METHODS: [Method; 11] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::PaperCopTest,
+        trunk_terms: false,
     },
     Method {
         name: "default, prior spread ×2 (PriorSpread::for_tracker)",
@@ -158,6 +171,17 @@ pub const METHODS: [Method; 11] = [
         huber_k: Some(2.0),
         prior_spread_factor: TRACKER_PRIOR_FACTOR,
         windows: Windows::Default,
+        trunk_terms: false,
+    },
+    Method {
+        name: "default + trunk-orientation terms (experimental)",
+        literature: false,
+        board_offset: true,
+        prior: true,
+        huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
+        windows: Windows::Default,
+        trunk_terms: true,
     },
 ];
 
@@ -391,6 +415,9 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
     }
     let model = SescModel::new(ModelKind::Reduced, m.board_offset);
     let literature: [f64; 11] = winter.parameters_m.clone().try_into().ok()?;
+    if m.trunk_terms {
+        return trunk_score(m, s, model, &literature, calibration, validation);
+    }
     let options = EstimationOptions {
         prior: m.prior.then(|| {
             literature_prior(
@@ -505,6 +532,44 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             frame_sd_mm[0] * 1000.0,
             frame_sd_mm[1] * 1000.0,
         ]),
+    })
+}
+
+/// The score of a method with trunk terms: the validation's rmse (vs CoP and vs the true
+/// CoM); no quality report, prediction or CoM sd (the harness's experimental estimator).
+fn trunk_score(
+    m: &Method,
+    s: &Sessions,
+    model: SescModel,
+    literature: &[f64; 11],
+    calibration: &[StaticPosture],
+    validation: &[StaticPosture],
+) -> Option<Score> {
+    let prior = literature_prior(
+        literature,
+        &model,
+        &PriorSpread::population().scaled(m.prior_spread_factor),
+    );
+    let f = trunk::fit(
+        calibration,
+        model,
+        &prior,
+        trunk::TRUNK_TERM_SD_M,
+        m.huber_k,
+    )?;
+    let r = validate("sesc + trunk terms", validation, |pose| {
+        f.centre_of_mass(pose)
+    });
+    let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
+        let c = f.centre_of_mass(&p.mean_pose) * 1000.0;
+        [c.x, c.y]
+    });
+    Some(Score {
+        total_mm: r.rmse_mm,
+        ml_mm: r.ml_rmse_mm,
+        ap_mm: r.ap_rmse_mm,
+        truth_mm: truth,
+        ..Score::default()
     })
 }
 
