@@ -197,7 +197,8 @@ fn main() {
                 w.sort_by(f64::total_cmp);
                 format!("{n}/{} (hi/lo {:.2})", ranged.len(), w[w.len() / 2])
             };
-            let refused = if m.literature {
+            // the literature model and the trunk terms have no quality flags
+            let refused = if m.literature || m.trunk_terms {
                 "–".to_string()
             } else {
                 let n = ok.iter().filter(|s| s.flagged > 0).count();
