@@ -10,9 +10,10 @@
 //! Variants: `default` (the fitter's defaults), `ik-bend` (a missing elbow bent as last seen,
 //! the fifth pass's rule), `no-mid` (no missing elbow or knee placed), `no-shoulder` (the
 //! shoulders as measured), `no-swap` (no left/right swap test), `fifth` (the fifth pass's fit:
-//! the sixth pass's two changes off);
+//! the sixth pass's two changes off), `arm-raw` (upper arm and forearm from the raw elbows,
+//! not as shares of the straight arm: the fit before 2026-12-18);
 //! `shoulder=M`, `radius=M`, `min-points=N`, `speed=MPS`, `hand-jumps=N` (0: the hands'
-//! jump rule off), `hand-window=FRAMES`, `hand-speed=MPS`: one setting changed.
+//! jump rule off), `hand-window=FRAMES`, `hand-speed=MPS`, `arm-share=S`: one setting changed.
 //! `--hands`: instead of the tables, one line per measured frame and hand (the raw hand's
 //! confidence, pixels, footprint, errors, distance from the elbow, step), for tuning the rule.
 //! The cache is a plain little-endian file per seed and posture count, written by this
@@ -197,6 +198,10 @@ fn variant(name: &str) -> FitConfig {
                 hand_jump_speed_mps: x,
                 ..d
             },
+            "arm-share" => FitConfig {
+                upper_arm_share_of_arm: Some(x),
+                ..d
+            },
             other => panic!("unknown setting {other:?}"),
         };
     }
@@ -223,8 +228,13 @@ fn variant(name: &str) -> FitConfig {
             elbow_from_points: false,
             ..d
         },
+        "arm-raw" => FitConfig {
+            upper_arm_share_of_arm: None,
+            ..d
+        },
         other => panic!(
-            "unknown variant {other:?} (default, ik-bend, no-mid, no-shoulder, no-swap, fifth)"
+            "unknown variant {other:?} (default, ik-bend, no-mid, no-shoulder, no-swap, fifth, \
+             arm-raw)"
         ),
     }
 }

@@ -130,6 +130,20 @@ pub struct FitConfig {
     /// lies on the foot's axis), 0.245 / 0.507 = 0.483. `None`: lengths from the raw knees.
     pub thigh_share_of_leg: Option<f64>,
     pub straight_leg_ratio: f64,
+    /// Upper arm and forearm lengths as shares of the arm (shoulder to hand joint, sampled
+    /// while the arm is straight: shoulder–elbow + elbow–hand within `straight_arm_ratio` of
+    /// shoulder–hand) instead of from the raw elbows, as the legs' are
+    /// ([`Self::thigh_share_of_leg`]). The forest's elbow labels sit too close to the
+    /// shoulder (issue 13, item 4: tracker_chain fitted upper arms 282–285 mm against true
+    /// 325–349, forearms 309–352 against 283–320), and lengths from them carried the error
+    /// into every frame while the straight arm's reach is nearly right. The share: see
+    /// [`UPPER_ARM_SHARE_OF_ARM`]. The elbow is then put by the fit's projection onto the
+    /// fixed lengths, as any joint is (putting it on the circle of elbows the two lengths
+    /// allow between shoulder and hand, as the knee's rule does, was tried on 2026-12-18 and
+    /// measured worse: tuning seeds 7800–7811, 7900–7911, 8300–8311 and tracker_chain 3302,
+    /// elbows 1–4 mm rms worse, one hand 11 mm). `None`: lengths from the raw elbows.
+    pub upper_arm_share_of_arm: Option<f64>,
+    pub straight_arm_ratio: f64,
     /// Left/right consistency over time: a pair of raw elbows, hands, knees or feet that lies
     /// nearer the last frame's opposite joints (the sum of the two distances at most half of
     /// that to their own, and their own at least `swap_min_m`) is taken as the forest's
@@ -194,6 +208,8 @@ impl Default for FitConfig {
             knee_behind_max_m: 0.02,
             thigh_share_of_leg: Some(THIGH_SHARE_OF_LEG_WINTER),
             straight_leg_ratio: 1.02,
+            upper_arm_share_of_arm: Some(UPPER_ARM_SHARE_OF_ARM),
+            straight_arm_ratio: 1.02,
             swap_test: true,
             swap_min_m: 0.15,
             smooth_min_cutoff_hz: 0.5,
@@ -614,6 +630,10 @@ pub struct SkeletonFitter {
     filters: [JointFilter; 15],
     /// Bone length samples and the lower confidence of their two ends.
     samples: [Vec<(f64, f64)>; BONE_CLASSES],
+    /// With [`FitConfig::upper_arm_share_of_arm`], the arm bones' samples from the raw elbows
+    /// (upper arm, forearm) while their lengths are not fixed: an arm never seen straight by
+    /// the fallback deadline takes its lengths from these.
+    arm_raw_samples: [Vec<(f64, f64)>; 2],
     lengths: [Option<f64>; BONE_CLASSES],
     /// Per bone class, re-check windows in a row whose median disagreed with the fixed length.
     disagreements: [u32; BONE_CLASSES],
@@ -650,6 +670,15 @@ pub struct SkeletonFitter {
 const UPPER_ARM_SHARE: f64 = 0.5;
 /// See [`FitConfig::thigh_share_of_leg`].
 pub const THIGH_SHARE_OF_LEG_WINTER: f64 = 0.483;
+/// See [`FitConfig::upper_arm_share_of_arm`]: shoulder–elbow over shoulder–hand joint of a
+/// straight arm. Where the hand joint lies decides it: Winter's (2009, table 4.1) upper arm
+/// 0.186 H against the forearm's 0.146 H gives 0.56 with the joint at the wrist, 0.48 at the
+/// hand's middle (half of its 0.108 H). The bodies the tracker is measured on have it between:
+/// the renderer's standing pose 0.517, `sesc simulate`'s subjects 0.186 / (0.186 + 0.160) =
+/// 0.538 on average (each length × U(0.95, 1.05)). 0.53 is taken from those two synthetic
+/// bodies, not from an independent anthropometric source: on a real Kinect the hand joint's
+/// place is not verified.
+pub const UPPER_ARM_SHARE_OF_ARM: f64 = 0.53;
 /// …and only while the hand is this many provisional arm lengths from the shoulder: nearly
 /// straight (the elbow then lies within 0.16 arm lengths of the line), not farther than an arm
 /// reaches (a mislabelled hand). Otherwise the elbow is left out: how far a bent arm bends is
@@ -759,6 +788,7 @@ impl SkeletonFitter {
             config,
             filters: [JointFilter::default(); 15],
             samples: Default::default(),
+            arm_raw_samples: Default::default(),
             lengths: [None; BONE_CLASSES],
             disagreements: [0; BONE_CLASSES],
             last_out: [None; 15],
@@ -1112,7 +1142,8 @@ impl SkeletonFitter {
                         && points.is_some()
                         && norm(sub(x[e], x[r])) <= PROVISIONAL_REACH_RATIO[1] * arm =>
                 {
-                    from_points(UPPER_ARM_SHARE * arm, (1.0 - UPPER_ARM_SHARE) * arm)
+                    let share = c.upper_arm_share_of_arm.unwrap_or(UPPER_ARM_SHARE);
+                    from_points(share * arm, (1.0 - share) * arm)
                 }
                 // without the pixels: on the shoulder–hand line, and only for a nearly
                 // straight arm (how far a bent one bends is not known: absent then)
@@ -1122,7 +1153,8 @@ impl SkeletonFitter {
                             ..=PROVISIONAL_REACH_RATIO[1] * arm)
                             .contains(&norm(sub(x[e], x[r]))) =>
                 {
-                    Some(add(x[r], scale(sub(x[e], x[r]), UPPER_ARM_SHARE)))
+                    let share = c.upper_arm_share_of_arm.unwrap_or(UPPER_ARM_SHARE);
+                    Some(add(x[r], scale(sub(x[e], x[r]), share)))
                 }
                 _ => None,
             };
@@ -1344,10 +1376,24 @@ impl SkeletonFitter {
             }
         };
         let leg_split = c.thigh_share_of_leg.filter(|s| *s > 0.0 && *s < 1.0);
+        let arm_split = c.upper_arm_share_of_arm.filter(|s| *s > 0.0 && *s < 1.0);
         for (a, b, class) in BONES {
             let k = class as usize;
             if leg_split.is_some() && matches!(class, BoneClass::Thigh | BoneClass::Shank) {
                 continue; // sampled from the whole leg below
+            }
+            let arm_bone = match class {
+                BoneClass::UpperArm => Some(0),
+                BoneClass::Forearm => Some(1),
+                _ => None,
+            };
+            if let (Some(i), Some(_)) = (arm_bone, arm_split) {
+                // sampled from the whole arm below; the raw elbow's kept for the fallback
+                if let (None, Some((pa, ca)), Some((pb, cb))) = (self.lengths[k], node(a), node(b))
+                {
+                    self.arm_raw_samples[i].push((norm(sub(pb, pa)), ca.min(cb)));
+                }
+                continue;
             }
             if let (Some((pa, ca)), Some((pb, cb))) = (node(a), node(b)) {
                 // once fixed, only confident samples, for the re-check
@@ -1356,29 +1402,45 @@ impl SkeletonFitter {
                 }
             }
         }
+        let mut splits = Vec::with_capacity(2);
         if let Some(share) = leg_split {
-            for (h, k, f) in [
-                (Joint::LeftHip, Joint::LeftKnee, Joint::LeftFoot),
-                (Joint::RightHip, Joint::RightKnee, Joint::RightFoot),
-            ] {
-                let (Some((ph, ch)), Some((pk, ck)), Some((pf, cf))) =
-                    (pos(h as usize), pos(k as usize), pos(f as usize))
+            splits.push((
+                share,
+                BoneClass::Thigh,
+                BoneClass::Shank,
+                c.straight_leg_ratio,
+            ));
+        }
+        if let Some(share) = arm_split {
+            splits.push((
+                share,
+                BoneClass::UpperArm,
+                BoneClass::Forearm,
+                c.straight_arm_ratio,
+            ));
+        }
+        for (share, upper, lower, straight_ratio) in splits {
+            for &(r, m, e, limb_upper, ..) in &LIMBS {
+                if limb_upper != upper {
+                    continue;
+                }
+                let (Some((pr, cr)), Some((pm, cm)), Some((pe, ce))) = (pos(r), pos(m), pos(e))
                 else {
                     continue;
                 };
-                let leg = norm(sub(pf, ph));
-                let through_knee = norm(sub(pk, ph)) + norm(sub(pf, pk));
-                // a bent knee shortens hip–foot: only straight legs measure the leg
-                if !(leg > 0.0 && through_knee <= c.straight_leg_ratio * leg) {
+                let limb = norm(sub(pe, pr));
+                let through_mid = norm(sub(pm, pr)) + norm(sub(pe, pm));
+                // a bent knee or elbow shortens root–end: only straight limbs measure the limb
+                if !(limb > 0.0 && through_mid <= straight_ratio * limb) {
                     continue;
                 }
-                let conf = ch.min(ck).min(cf);
-                let (thigh, shank) = (BoneClass::Thigh as usize, BoneClass::Shank as usize);
-                if self.lengths[thigh].is_none() || conf >= c.sample_min_confidence {
-                    self.samples[thigh].push((share * leg, conf));
+                let conf = cr.min(cm).min(ce);
+                let (ku, kl) = (upper as usize, lower as usize);
+                if self.lengths[ku].is_none() || conf >= c.sample_min_confidence {
+                    self.samples[ku].push((share * limb, conf));
                 }
-                if self.lengths[shank].is_none() || conf >= c.sample_min_confidence {
-                    self.samples[shank].push(((1.0 - share) * leg, conf));
+                if self.lengths[kl].is_none() || conf >= c.sample_min_confidence {
+                    self.samples[kl].push(((1.0 - share) * limb, conf));
                 }
             }
         }
@@ -1431,17 +1493,44 @@ impl SkeletonFitter {
                 .filter(|s| s.1 >= c.sample_fallback_min_confidence)
                 .map(|s| s.0)
                 .collect();
+            let late = elapsed >= c.warmup_fallback_factor * c.warmup_s;
             let chosen = if confident.len() >= c.warmup_samples {
                 confident
-            } else if elapsed >= c.warmup_fallback_factor * c.warmup_s
-                && fallback.len() >= c.warmup_samples
-            {
+            } else if late && fallback.len() >= c.warmup_samples {
                 fallback
+            } else if let Some(raw) = arm_split.and_then(|_| match k {
+                // an arm never seen straight by the fallback deadline (mislabelled elbows or
+                // shoulders, arms held bent): its lengths from the raw elbows, as before the
+                // shares; the re-checks then run on straight-arm samples
+                k if k == BoneClass::UpperArm as usize => Some(&self.arm_raw_samples[0]),
+                k if k == BoneClass::Forearm as usize => Some(&self.arm_raw_samples[1]),
+                _ => None,
+            }) {
+                let pick = |min: f64| -> Vec<f64> {
+                    raw.iter().filter(|s| s.1 >= min).map(|s| s.0).collect()
+                };
+                let (confident, fallback) = (
+                    pick(c.sample_min_confidence),
+                    pick(c.sample_fallback_min_confidence),
+                );
+                if late && confident.len() >= c.warmup_samples {
+                    confident
+                } else if late && fallback.len() >= c.warmup_samples {
+                    fallback
+                } else {
+                    continue;
+                }
             } else {
                 continue;
             };
             self.lengths[k] = Some(robust_median(&chosen));
             self.samples[k].clear();
+            if let Some(i) = [BoneClass::UpperArm as usize, BoneClass::Forearm as usize]
+                .iter()
+                .position(|&a| a == k)
+            {
+                self.arm_raw_samples[i] = Vec::new();
+            }
         }
     }
 
@@ -1677,7 +1766,9 @@ pub(crate) mod tests {
             }
         }
         let mut last = SkeletonEstimate::EMPTY;
-        for k in 0..75 {
+        // 4.5 s: past the fallback deadline (2 × the 2 s warm-up), which a blob-corrupted arm
+        // that never looks straight waits for (`FitConfig::upper_arm_share_of_arm`)
+        for k in 0..135 {
             last = fitter.update(&raws[k % raws.len()], k as f64 * DT);
         }
         assert!(

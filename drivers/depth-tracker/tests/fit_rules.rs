@@ -1024,3 +1024,70 @@ fn a_real_pelvic_obliquity_and_a_sideways_lean_survive_the_hip_hold() {
         );
     }
 }
+
+/// The forest's elbows sit too close to the shoulder (issue 13, item 4): raw elbows 50 mm up
+/// the upper arm in every frame, warm-up included. With the arm's lengths as shares of the
+/// straight arm (`FitConfig::upper_arm_share_of_arm`) the elbows of the straight warm-up
+/// stance and of a bent arm afterwards are within 25 mm (13 and 21 mm when written); the
+/// lengths from the raw elbows leave them more than 45 mm off (50–56 mm). The price: the
+/// fit's projection shares the length correction between elbow and hand, so the hands,
+/// within 20 mm from the raw elbows' lengths, are within 30 mm (20 mm when written).
+#[test]
+fn elbows_found_too_near_the_shoulder_are_put_at_the_arms_share_of_shoulder_to_hand() {
+    let stance = Pose::standing(2.5, 0.85);
+    let bent = pose(); // the left arm bent, the right one straight
+    let arms = [
+        (
+            Joint::LeftShoulder as usize,
+            Joint::LeftElbow as usize,
+            Joint::LeftHand as usize,
+        ),
+        (
+            Joint::RightShoulder as usize,
+            Joint::RightElbow as usize,
+            Joint::RightHand as usize,
+        ),
+    ];
+    let run = |config: FitConfig| {
+        let mut noise = Noise(47);
+        let mut f = SkeletonFitter::new(config);
+        let (mut elbow, mut hand): (f64, f64) = (0.0, 0.0);
+        for k in 0..180 {
+            let p = if k < 120 { &stance } else { &bent };
+            let mut raw = noise.raw(p, 0.003);
+            for (s, e, _) in arms {
+                let (ps, pe) = (p.joints[s], p.joints[e]);
+                let up_arm = sesc_types::vec3::normalize_or_keep(sub(ps, pe));
+                let m = raw[e].as_mut().unwrap();
+                m.position_m =
+                    sesc_types::vec3::add(m.position_m, sesc_types::vec3::scale(up_arm, 0.05));
+            }
+            let out = f.update_joints(&raw, k as f64 * DT);
+            if (90..120).contains(&k) || k >= 160 {
+                for (_, e, h) in arms {
+                    elbow = elbow.max(dist(out.joints[e].unwrap(), p.joints[e]));
+                    hand = hand.max(dist(out.joints[h].unwrap(), p.joints[h]));
+                }
+            }
+        }
+        (elbow, hand)
+    };
+    let (split, split_hand) = run(FitConfig::default());
+    let (from_raw, raw_hand) = run(FitConfig {
+        upper_arm_share_of_arm: None,
+        ..FitConfig::default()
+    });
+    // the renderer's standing arm is 0.517 upper arm, the share 0.53: 7 mm apart on this arm
+    assert!(split < 0.025, "elbow {:.0} mm off", split * 1e3);
+    assert!(
+        from_raw > 0.045,
+        "from the raw elbows {:.0} mm",
+        from_raw * 1e3
+    );
+    assert!(
+        split_hand < 0.03 && raw_hand < 0.02,
+        "hands {:.0} / {:.0} mm off",
+        split_hand * 1e3,
+        raw_hand * 1e3
+    );
+}
