@@ -666,7 +666,8 @@ pub struct SkeletonFitter {
 /// Where an elbow is put on the shoulder–hand line while the arm has no bone lengths: the
 /// upper arm's share of the arm, shoulder–elbow against elbow–hand centre, is 0.186 against
 /// 0.146 + half of 0.108 body heights in Winter's table (0.48); the renderer's body has 0.52.
-/// The middle is taken.
+/// The middle is taken. Only without [`FitConfig::upper_arm_share_of_arm`], whose share is
+/// used instead.
 const UPPER_ARM_SHARE: f64 = 0.5;
 /// See [`FitConfig::thigh_share_of_leg`].
 pub const THIGH_SHARE_OF_LEG_WINTER: f64 = 0.483;
