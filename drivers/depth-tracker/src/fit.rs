@@ -1403,24 +1403,19 @@ impl SkeletonFitter {
                 }
             }
         }
-        let mut splits = Vec::with_capacity(2);
-        if let Some(share) = leg_split {
-            splits.push((
-                share,
-                BoneClass::Thigh,
-                BoneClass::Shank,
-                c.straight_leg_ratio,
-            ));
-        }
-        if let Some(share) = arm_split {
-            splits.push((
-                share,
-                BoneClass::UpperArm,
-                BoneClass::Forearm,
-                c.straight_arm_ratio,
-            ));
-        }
-        for (share, upper, lower, straight_ratio) in splits {
+        // (an array, not a Vec: no allocation per frame)
+        let splits = [
+            leg_split.map(|s| (s, BoneClass::Thigh, BoneClass::Shank, c.straight_leg_ratio)),
+            arm_split.map(|s| {
+                (
+                    s,
+                    BoneClass::UpperArm,
+                    BoneClass::Forearm,
+                    c.straight_arm_ratio,
+                )
+            }),
+        ];
+        for (share, upper, lower, straight_ratio) in splits.into_iter().flatten() {
             for &(r, m, e, limb_upper, ..) in &LIMBS {
                 if limb_upper != upper {
                     continue;
