@@ -230,11 +230,20 @@ fn variant(name: &str) -> FitConfig {
         },
         "arm-raw" => FitConfig {
             upper_arm_share_of_arm: None,
+            arm_conflict_drops_hand: false,
+            ..d
+        },
+        "shares-only" => FitConfig {
+            arm_conflict_drops_hand: false,
+            ..d
+        },
+        "raw-drop-hand" => FitConfig {
+            upper_arm_share_of_arm: None,
             ..d
         },
         other => panic!(
             "unknown variant {other:?} (default, ik-bend, no-mid, no-shoulder, no-swap, fifth, \
-             arm-raw)"
+             arm-raw, shares-only, raw-drop-hand)"
         ),
     }
 }

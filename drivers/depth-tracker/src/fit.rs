@@ -144,6 +144,14 @@ pub struct FitConfig {
     /// elbows 1–4 mm rms worse, one hand 11 mm). `None`: lengths from the raw elbows.
     pub upper_arm_share_of_arm: Option<f64>,
     pub straight_arm_ratio: f64,
+    /// A raw elbow and hand of one arm farther apart than the limb gate allows cannot both be
+    /// right ([`FitConfig::limb_gate_ratio`]); with this set the hand is dropped (absent: the
+    /// body model infers its forearm) whenever the elbow is within the upper arm's gate of
+    /// the raw shoulder, instead of the less confident of the two. Otherwise a wrong hand
+    /// (tracker_chain 3641, 3643: the left hand 260–310 mm rms with either elbow rule) that
+    /// is the more confident one drops the elbow, which is then placed from the shoulder and
+    /// that hand, towards it. `false`: the less confident one is dropped, as for the legs.
+    pub arm_conflict_drops_hand: bool,
     /// Left/right consistency over time: a pair of raw elbows, hands, knees or feet that lies
     /// nearer the last frame's opposite joints (the sum of the two distances at most half of
     /// that to their own, and their own at least `swap_min_m`) is taken as the forest's
@@ -210,6 +218,7 @@ impl Default for FitConfig {
             straight_leg_ratio: 1.02,
             upper_arm_share_of_arm: Some(UPPER_ARM_SHARE_OF_ARM),
             straight_arm_ratio: 1.02,
+            arm_conflict_drops_hand: true,
             swap_test: true,
             swap_min_m: 0.15,
             smooth_min_cutoff_hz: 0.5,
@@ -897,8 +906,9 @@ impl SkeletonFitter {
         let is_mid = |j: usize| LIMBS.iter().any(|l| l.1 == j);
         let is_end = |j: usize| LIMBS.iter().any(|l| l.2 == j);
         let mut measured = [false; 15];
-        let raw = &self.unswapped(raw);
-        let raw = &self.consistent_limbs(raw);
+        let unswapped = self.unswapped(raw);
+        let (consistent, hand_dropped) = self.consistent_limbs(&unswapped);
+        let raw = &consistent;
         let order = (0..15)
             .filter(|&j| !is_mid(j) && !is_end(j))
             .chain((0..15).filter(|&j| is_mid(j)))
@@ -915,7 +925,16 @@ impl SkeletonFitter {
             let meas = raw[j]
                 .as_ref()
                 .filter(|m| finite(m.position_m) && m.confidence.is_finite());
-            if self.hand_contradicts(j, meas.map(|m| m.position_m), dt) {
+            // a hand dropped for its elbow still counts for the jump rule: its estimate
+            // was there (`FitConfig::arm_conflict_drops_hand`)
+            let seen = if hand_dropped[j] {
+                unswapped[j]
+                    .as_ref()
+                    .filter(|m| finite(m.position_m) && m.confidence.is_finite())
+            } else {
+                meas
+            };
+            if self.hand_contradicts(j, seen.map(|m| m.position_m), dt) {
                 // absent rather than wrong: the filter forgets the hand
                 self.filters[j].live = false;
                 self.counters.hand_contradictory[j] += 1;
@@ -1026,12 +1045,15 @@ impl SkeletonFitter {
     /// Label consistency within each limb: a raw mid joint and end farther apart than the
     /// limb gate allows cannot both be right; the less confident one is dropped (usually the
     /// forest's elbow, which is then placed from shoulder and hand).
+    /// Also says which hands were dropped for their elbow ([`FitConfig::arm_conflict_drops_hand`]).
     fn consistent_limbs(
         &mut self,
         raw: &[Option<JointEstimate>; 15],
-    ) -> [Option<JointEstimate>; 15] {
+    ) -> ([Option<JointEstimate>; 15], [bool; 15]) {
         let mut out = *raw;
-        for &(_, m, e, _, lower, _) in &LIMBS {
+        let mut hand_dropped = [false; 15];
+        let c = &self.config;
+        for &(r, m, e, upper, lower, knee) in &LIMBS {
             let Some(l2) = self.lengths[lower as usize] else {
                 continue;
             };
@@ -1041,13 +1063,27 @@ impl SkeletonFitter {
             if !(finite(mm.position_m) && finite(me.position_m)) {
                 continue;
             }
-            if norm(sub(me.position_m, mm.position_m)) > self.config.limb_gate_ratio * l2 {
-                let drop = if mm.confidence <= me.confidence { m } else { e };
+            if norm(sub(me.position_m, mm.position_m)) > c.limb_gate_ratio * l2 {
+                // see `FitConfig::arm_conflict_drops_hand`
+                let elbow_on_arm = !knee
+                    && c.arm_conflict_drops_hand
+                    && match (out[r], self.lengths[upper as usize]) {
+                        (Some(mr), Some(l1)) => {
+                            norm(sub(mm.position_m, mr.position_m)) <= c.limb_gate_ratio * l1
+                        }
+                        _ => false,
+                    };
+                let drop = if !elbow_on_arm && mm.confidence <= me.confidence {
+                    m
+                } else {
+                    e
+                };
                 out[drop] = None;
+                hand_dropped[drop] = elbow_on_arm;
                 self.counters.implausible[drop] += 1;
             }
         }
-        out
+        (out, hand_dropped)
     }
 
     /// The limb gates for the raw estimate `p` of joint `j` (see [`FitConfig::limb_gate_ratio`]).
