@@ -137,21 +137,36 @@ fn a_hand_and_elbow_too_far_apart_lose_the_less_confident() {
     assert_eq!(f.counters().implausible[elbow], 0);
     assert!(dist(out.joints[hand].unwrap(), h) < 0.02);
 
-    // a wrong elbow, less confident than the hand: the elbow goes, and is placed from
-    // shoulder and hand where it was
+    // a wrong elbow, less confident than the hand: without `arm_conflict_drops_hand` the
+    // elbow goes, and is placed from shoulder and hand where it was…
     let wrong = [s[0], s[1] - 0.05, s[2] - 0.3];
     assert!(dist(wrong, s) < 1.3 * upper && dist(wrong, h) > 1.3 * forearm);
-    let mut f = f0.clone();
     let mut raw = noise.raw(&pose, 0.0);
     raw[elbow] = Some(JointEstimate {
         position_m: wrong,
         confidence: 0.3,
     });
+    let (f_old, _) = warmed(
+        FitConfig {
+            arm_conflict_drops_hand: false,
+            ..FitConfig::default()
+        },
+        &pose,
+        &mut Noise(5),
+    );
+    let mut f = f_old.clone();
     let out = f.update_joints(&raw, t);
     assert_eq!(f.counters().implausible[elbow], 1);
     assert_eq!(f.counters().implausible[hand], 0);
     let p = out.joints[elbow].unwrap();
     assert!(dist(p, e) < 0.03, "elbow {:.0} mm off", dist(p, e) * 1e3);
+    // …with it (the default) the elbow, within the upper arm's gate of the shoulder, is kept
+    // and the hand dropped: the price of the rule (a_confident_wrong_hand_does_not_drag_a_
+    // plausible_elbow), a wrong elbow that the shoulder allows is believed for the frame
+    let mut f = f0.clone();
+    f.update_joints(&raw, t);
+    assert_eq!(f.counters().implausible[elbow], 0);
+    assert_eq!(f.counters().implausible[hand], 1);
 
     // a consistent hand moved 5 cm is kept
     let mut f = f0.clone();
@@ -452,7 +467,8 @@ fn no_joint_jumps_farther_than_a_body_can_move_in_a_frame() {
     let run = |config: FitConfig| {
         let mut noise = Noise(31);
         let (mut f, mut t) = warmed(config, &pose, &mut noise);
-        // the hand relabelled 60 cm away for good (the gates accept it after a few frames)
+        // the hand relabelled 60 cm away for good (the gates accept it after a few frames;
+        // `arm_conflict_drops_hand` would drop it for good, its elbow having stayed)
         let mut moved = pose;
         moved[Joint::LeftHand][1] += 0.6;
         let mut prev = f.update_joints(&noise.raw(&pose, 0.0), t).joints[hand].unwrap();
@@ -468,8 +484,12 @@ fn no_joint_jumps_farther_than_a_body_can_move_in_a_frame() {
         }
         worst
     };
-    let limited = run(FitConfig::default());
-    let max = FitConfig::default().max_speed_mps * DT;
+    let base = FitConfig {
+        arm_conflict_drops_hand: false,
+        ..FitConfig::default()
+    };
+    let limited = run(base.clone());
+    let max = base.max_speed_mps * DT;
     assert!(
         limited <= max + 1e-9,
         "largest step {:.0} mm",
@@ -477,7 +497,7 @@ fn no_joint_jumps_farther_than_a_body_can_move_in_a_frame() {
     );
     let free = run(FitConfig {
         max_speed_mps: f64::INFINITY,
-        ..FitConfig::default()
+        ..base
     });
     assert!(
         free > 2.0 * max,
@@ -1090,4 +1110,53 @@ fn elbows_found_too_near_the_shoulder_are_put_at_the_arms_share_of_shoulder_to_h
         split_hand * 1e3,
         raw_hand * 1e3
     );
+}
+
+/// A wrong hand that the forest is surer of than of the elbow (tracker_chain 3641, 3643: the
+/// left hand 260–310 mm rms): the raw elbow and hand disagree, and the less confident elbow was
+/// dropped and then placed from the shoulder and that hand, towards it. With
+/// `FitConfig::arm_conflict_drops_hand` the hand is dropped instead while the elbow is where
+/// the upper arm allows, and the elbow stays within 30 mm of the truth; with the rule off it is
+/// more than 100 mm off (3 and 430 mm when written).
+#[test]
+fn a_confident_wrong_hand_does_not_drag_a_plausible_elbow() {
+    let p = pose();
+    let (s, e, h) = (
+        Joint::LeftShoulder as usize,
+        Joint::LeftElbow as usize,
+        Joint::LeftHand as usize,
+    );
+    // the wrong hand: before the shoulder and up, within the arm's reach but half a metre
+    // from the elbow
+    let wrong = sesc_types::vec3::add(p.joints[s], [0.05, 0.25, -0.35]);
+    assert!(dist(wrong, p.joints[e]) > 0.45 && dist(wrong, p.joints[s]) < 0.5);
+    let run = |config: FitConfig| {
+        let mut noise = Noise(53);
+        let (mut f, mut t) = warmed(config, &p, &mut noise);
+        let mut worst: f64 = 0.0;
+        for k in 0..40 {
+            let mut raw = noise.raw(&p, 0.005);
+            raw[h] = Some(JointEstimate {
+                position_m: wrong,
+                confidence: 1.0,
+            });
+            if let Some(m) = raw[e].as_mut() {
+                m.confidence = 0.6;
+            }
+            let out = f.update_joints(&raw, t);
+            t += DT;
+            if k >= 20 {
+                let el = out.joints[e].map_or(f64::INFINITY, |q| dist(q, p.joints[e]));
+                worst = worst.max(el);
+            }
+        }
+        worst
+    };
+    let on = run(FitConfig::default());
+    let off = run(FitConfig {
+        arm_conflict_drops_hand: false,
+        ..FitConfig::default()
+    });
+    assert!(on < 0.03, "elbow {:.0} mm off with the rule", on * 1e3);
+    assert!(off > 0.10, "elbow {:.0} mm off without it", off * 1e3);
 }
