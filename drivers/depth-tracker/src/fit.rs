@@ -1044,8 +1044,9 @@ impl SkeletonFitter {
 
     /// Label consistency within each limb: a raw mid joint and end farther apart than the
     /// limb gate allows cannot both be right; the less confident one is dropped (usually the
-    /// forest's elbow, which is then placed from shoulder and hand).
-    /// Also says which hands were dropped for their elbow ([`FitConfig::arm_conflict_drops_hand`]).
+    /// forest's elbow, which is then placed from shoulder and hand), except that an arm's hand
+    /// is dropped while its elbow is within the upper arm's gate of the shoulder
+    /// ([`FitConfig::arm_conflict_drops_hand`]). Also says which hands were dropped that way.
     fn consistent_limbs(
         &mut self,
         raw: &[Option<JointEstimate>; 15],
