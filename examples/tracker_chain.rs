@@ -168,12 +168,7 @@ fn fit(
     } else {
         EstimationMethod::Paper
     };
-    let body = BodyMeasurements::from_skeletons(
-        pc.ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints),
-    );
+    let body = BodyMeasurements::from_posed_ticks(&pc.ticks);
     let options = estimation_options(method, &model, body.as_ref(), c.header.subject.height_m);
     identify_with(
         &dc.postures,
@@ -387,12 +382,7 @@ fn main() {
                 }
             }
         }
-        if let Some(body) = BodyMeasurements::from_skeletons(
-            ph.ticks
-                .iter()
-                .filter(|t| t.pose.is_some())
-                .map(|t| &t.joints),
-        ) {
+        if let Some(body) = BodyMeasurements::from_posed_ticks(&ph.ticks) {
             for table in [Table::Winter, Table::DeLeva(Some(Sex::Male))] {
                 let e = Estimator::literature(table, &body, held_out.header.subject.height_m)
                     .expect("literature model");

@@ -865,7 +865,8 @@ fn is_offset(name: &str) -> bool {
     name == "ox" || name == "oy"
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median (of an even count, the mean of the middle two; 0 for none).
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n == 0 {

@@ -135,6 +135,19 @@ impl BodyMeasurements {
         series.measurements()
     }
 
+    /// [`BodyMeasurements::from_skeletons`] of the ticks that have a pose: the skeletons the
+    /// SESC is posed from.
+    pub fn from_posed_ticks<'a>(
+        ticks: impl IntoIterator<Item = &'a crate::analysis::Tick>,
+    ) -> Option<BodyMeasurements> {
+        BodyMeasurements::from_skeletons(
+            ticks
+                .into_iter()
+                .filter(|t| t.pose.is_some())
+                .map(|t| &t.joints),
+        )
+    }
+
     fn length(&self, limb: Limb) -> f64 {
         self.limb_lengths_m[limb.index()]
     }

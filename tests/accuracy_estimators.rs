@@ -41,13 +41,7 @@ fn session(seed: u64, subject: u64, postures: usize, noise: NoiseConfig) -> Sess
     c.noise = noise;
     let s = simulate(&c).unwrap();
     let (p, d) = s.analyse(&settings).unwrap();
-    let body = BodyMeasurements::from_skeletons(
-        p.ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints),
-    )
-    .unwrap();
+    let body = BodyMeasurements::from_posed_ticks(&p.ticks).unwrap();
     let (times, poses): (Vec<f64>, Vec<BodyPose>) =
         p.ticks.iter().filter_map(|t| Some((t.t, t.pose?))).unzip();
     let truth = true_com_m(&c, &times).unwrap();

@@ -30,13 +30,7 @@ fn session(seed: u64, subject: u64, postures: usize) -> Session {
     c.noise = NoiseConfig::none();
     let s = simulate(&c).unwrap();
     let (p, d) = s.analyse(&AnalysisSettings::default()).unwrap();
-    let body = BodyMeasurements::from_skeletons(
-        p.ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints),
-    )
-    .unwrap();
+    let body = BodyMeasurements::from_posed_ticks(&p.ticks).unwrap();
     Session {
         postures: d.postures,
         body,

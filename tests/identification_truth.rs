@@ -144,13 +144,7 @@ fn with_realistic_noise_the_sesc_beats_the_literature_on_held_out_postures() {
         let sesc = validate("sesc", &d.postures, |pose| {
             SescModel::REDUCED.centre_of_mass(pose, &id.parameters_m)
         });
-        let body = BodyMeasurements::from_skeletons(
-            p.ticks
-                .iter()
-                .filter(|t| t.pose.is_some())
-                .map(|t| &t.joints),
-        )
-        .unwrap();
+        let body = BodyMeasurements::from_posed_ticks(&p.ticks).unwrap();
         let height = held_out.header.subject.height_m;
         for table in [
             Table::Winter,

@@ -282,12 +282,7 @@ fn analysed(
             paper_cop_test.postures.len(),
         );
     }
-    let body = BodyMeasurements::from_skeletons(
-        p.ticks
-            .iter()
-            .filter(|t| t.pose.is_some())
-            .map(|t| &t.joints),
-    );
+    let body = BodyMeasurements::from_posed_ticks(&p.ticks);
     let posed: Vec<(f64, BodyPose)> = p
         .ticks
         .iter()

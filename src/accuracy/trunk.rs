@@ -69,19 +69,6 @@ impl TrunkFit {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        return 0.0;
-    }
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// The MAP fit of `model`'s R (prior `prior`, one mean and sd per parameter of `model`) and the
 /// trunk terms (prior N(0, `term_sd_m`)), Huber weights with `huber_k` (none: all 1), σ
 /// re-estimated from the weighted residuals over the residual degrees of freedom until it
@@ -163,7 +150,7 @@ pub fn fit(
         let new_weights: Vec<f64> = match huber_k {
             Some(k) => {
                 // the median distance of a 2-D normal misfit is 1.1774 σ per axis
-                let s = (median(e.clone()) / 1.1774).max(1e-9);
+                let s = (crate::identify::median(e.clone()) / 1.1774).max(1e-9);
                 e.iter()
                     .map(|&ei| if ei <= k * s { 1.0 } else { k * s / ei })
                     .collect()
