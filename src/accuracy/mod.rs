@@ -12,6 +12,8 @@ pub mod trunk;
 
 use std::fmt::Write as _;
 
+use nalgebra::Vector3;
+
 use crate::analysis::Tick;
 use crate::body::{BodyPose, ModelKind, SescModel};
 use crate::identify::{
@@ -388,25 +390,9 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
     let calibration = &calibration[..count.min(calibration.len())];
     let winter = Estimator::literature(Table::Winter, &s.body, s.height_m).ok()?;
     if m.literature {
-        let r = validate("winter", validation, |pose| winter.centre_of_mass(pose));
-        let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
-            let c = winter.centre_of_mass(&p.mean_pose) * 1000.0;
-            [c.x, c.y]
-        });
-        return Some(Score {
-            total_mm: r.rmse_mm,
-            ml_mm: r.ml_rmse_mm,
-            ap_mm: r.ap_rmse_mm,
-            truth_mm: truth,
-            ratio: None,
-            flagged: 0,
-            max_sd_ratio: None,
-            coverage: None,
-            parts: None,
-            in_range: None,
-            range_width: None,
-            frame: None,
-        });
+        return Some(validation_score(s, validation, "winter", |pose| {
+            winter.centre_of_mass(pose)
+        }));
     }
     let model = SescModel::new(ModelKind::Reduced, m.board_offset);
     let literature: [f64; 11] = winter.parameters_m.clone().try_into().ok()?;
@@ -448,7 +434,7 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             .collect();
         eprintln!("{} postures: {}", calibration.len(), cells.join(" | "));
     }
-    let r = validate("sesc", validation, |pose| {
+    let base = validation_score(s, validation, "sesc", |pose| {
         model.centre_of_mass(pose, &id.parameters_m)
     });
     // The per-frame term from the calibration postures' own ticks, as `sesc identify` does.
@@ -480,20 +466,12 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
         })
     });
     let frame_sd_mm = id.report.estimation.frame_sd_m.unwrap_or([f64::NAN; 2]);
-    let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
-        let c = model.centre_of_mass(&p.mean_pose, &id.parameters_m) * 1000.0;
-        [c.x, c.y]
-    });
     Some(Score {
-        total_mm: r.rmse_mm,
-        ml_mm: r.ml_rmse_mm,
-        ap_mm: r.ap_rmse_mm,
-        truth_mm: truth,
         ratio: id
             .report
             .estimation
             .predicted_validation_rmse_mm
-            .map(|p| r.rmse_mm / p),
+            .map(|p| base.total_mm / p),
         flagged: weak_parameters(&id.report).len(),
         max_sd_ratio: id
             .report
@@ -516,7 +494,7 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             .report
             .estimation
             .predicted_validation_rmse_range_mm
-            .map(|[lo, hi]| (lo..=hi).contains(&r.rmse_mm)),
+            .map(|[lo, hi]| (lo..=hi).contains(&base.total_mm)),
         range_width: id
             .report
             .estimation
@@ -527,7 +505,31 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             frame_sd_mm[0] * 1000.0,
             frame_sd_mm[1] * 1000.0,
         ]),
+        ..base
     })
+}
+
+/// A method's validation figures of the CoM `com` gives (board frame, m): against the CoP of
+/// each validation posture and against the true CoM of its hold; the quality report's columns
+/// left empty (the literature models and the trunk terms have none).
+fn validation_score(
+    s: &Sessions,
+    validation: &[StaticPosture],
+    name: &str,
+    com: impl Fn(&BodyPose) -> Vector3<f64>,
+) -> Score {
+    let r = validate(name, validation, &com);
+    let truth_mm = truth_rmse_mm(&s.validation_truth, validation, |p| {
+        let c = com(&p.mean_pose) * 1000.0;
+        [c.x, c.y]
+    });
+    Score {
+        total_mm: r.rmse_mm,
+        ml_mm: r.ml_rmse_mm,
+        ap_mm: r.ap_rmse_mm,
+        truth_mm,
+        ..Score::default()
+    }
 }
 
 /// The score of a method with trunk terms: the validation's rmse (vs CoP and vs the true
@@ -552,20 +554,12 @@ fn trunk_score(
         trunk::TRUNK_TERM_SD_M,
         m.huber_k,
     )?;
-    let r = validate("sesc + trunk terms", validation, |pose| {
-        f.centre_of_mass(pose)
-    });
-    let truth = truth_rmse_mm(&s.validation_truth, validation, |p| {
-        let c = f.centre_of_mass(&p.mean_pose) * 1000.0;
-        [c.x, c.y]
-    });
-    Some(Score {
-        total_mm: r.rmse_mm,
-        ml_mm: r.ml_rmse_mm,
-        ap_mm: r.ap_rmse_mm,
-        truth_mm: truth,
-        ..Score::default()
-    })
+    Some(validation_score(
+        s,
+        validation,
+        "sesc + trunk terms",
+        |pose| f.centre_of_mass(pose),
+    ))
 }
 
 pub fn mean_sd(v: &[f64]) -> (f64, f64) {
