@@ -34,7 +34,7 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 use depth_tracker::Forest;
-use sesc::accuracy::{chain, AccuracyTable, Joints, Sessions, SubjectScores};
+use sesc::accuracy::{chain, subject_range, AccuracyTable, Joints, Sessions, SubjectScores};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::NoiseConfig;
 
@@ -53,24 +53,6 @@ struct Options {
     /// Overrides of the detector's sway settings (tuning; the defaults otherwise).
     sway_cop_std_max_mm: Option<f64>,
     cop_drift_max_mm: Option<f64>,
-}
-
-/// `A..B` (inclusive), `A` or `none`.
-fn range(flag: &str, v: &str) -> Result<Vec<u64>, String> {
-    if v == "none" {
-        return Ok(Vec::new());
-    }
-    let bad = || format!("{flag} {v}: expected A..B (inclusive), A or none");
-    let (a, b) = match v.split_once("..") {
-        Some((a, b)) => (a, b.strip_prefix('=').unwrap_or(b)),
-        None => (v, v),
-    };
-    let a: u64 = a.parse().map_err(|_| bad())?;
-    let b: u64 = b.parse().map_err(|_| bad())?;
-    if b < a || b - a > 10_000 {
-        return Err(bad());
-    }
-    Ok((a..=b).collect())
 }
 
 fn parse(args: &[String]) -> Result<Options, String> {
@@ -99,8 +81,8 @@ fn parse(args: &[String]) -> Result<Options, String> {
                 .ok_or_else(|| format!("{a} {v}: expected a posture count 1–500"))
         };
         match a.as_str() {
-            "--subjects" => o.subjects = range(a, value()?)?,
-            "--chain-subjects" => o.chain_subjects = range(a, value()?)?,
+            "--subjects" => o.subjects = subject_range(a, value()?)?,
+            "--chain-subjects" => o.chain_subjects = subject_range(a, value()?)?,
             "--postures" => o.postures = count(value()?)?,
             "--chain-postures" => o.chain_postures = count(value()?)?,
             "--chain-validation-postures" => o.chain_validation_postures = count(value()?)?,

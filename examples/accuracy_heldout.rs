@@ -22,13 +22,13 @@
 //! ```text
 //! cargo run --release --example accuracy_heldout -- [--noise realistic|kinect|none]
 //!     [--set tuning|held-out|fresh|fresh2|tuning-wide|held-out4] [--per-subject]
-//!     [--default-only] [--com-offset-max-mm MM]
+//!     [--subjects A..B] [--default-only] [--com-offset-max-mm MM]
 //! ```
 //!
 //! `ACCURACY_DUMP=1` prints each fit's prediction parts (leave-one-out, catalogue, σ, posture
 //! count), its coverage without the per-frame term and the term, one JSON line each (stderr).
 
-use sesc::accuracy::{mean_sd, score, Score, Sessions, METHODS};
+use sesc::accuracy::{mean_sd, score, subject_range, Score, Sessions, METHODS};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::NoiseConfig;
 
@@ -70,20 +70,16 @@ fn main() {
         }
     };
     let set_name = value("--set").unwrap_or_else(|| "held-out".to_string());
-    let subjects: Vec<u64> = match set_name.as_str() {
-        "tuning" => TUNING.to_vec(),
-        "held-out" => HELD_OUT.to_vec(),
-        "fresh" => FRESH.to_vec(),
-        "fresh2" => FRESH2.to_vec(),
-        "tuning-wide" => TUNING_WIDE.collect(),
-        "held-out4" => HELD_OUT4.collect(),
-        other => {
-            eprintln!(
-                "accuracy_heldout: --set {other}: expected tuning, held-out, fresh, fresh2, \
-                 tuning-wide or held-out4"
-            );
+    let range = value("--subjects").map(|v| match subject_range("--subjects", &v) {
+        Ok(r) => (v, r),
+        Err(e) => {
+            eprintln!("accuracy_heldout: {e}");
             std::process::exit(2);
         }
+    });
+    let (set_name, subjects): (String, Vec<u64>) = match range {
+        Some((v, r)) => (v, r),
+        None => (set_name.clone(), subject_set(&set_name)),
     };
     let subjects = &subjects[..];
     // Only the default method (the prediction's and the sd's rows): a quicker run.
@@ -197,8 +193,8 @@ fn main() {
                 w.sort_by(f64::total_cmp);
                 format!("{n}/{} (hi/lo {:.2})", ranged.len(), w[w.len() / 2])
             };
-            // the literature model and the trunk terms have no quality flags
-            let refused = if m.literature || m.trunk_terms {
+            // the literature model has no quality flags
+            let refused = if m.literature {
                 "–".to_string()
             } else {
                 let n = ok.iter().filter(|s| s.flagged > 0).count();
@@ -268,6 +264,25 @@ fn main() {
                 println!("| {subject} | {} |", cells.join(" | "));
             }
             println!();
+        }
+    }
+}
+
+/// The named subject sets (`--set`).
+fn subject_set(name: &str) -> Vec<u64> {
+    match name {
+        "tuning" => TUNING.to_vec(),
+        "held-out" => HELD_OUT.to_vec(),
+        "fresh" => FRESH.to_vec(),
+        "fresh2" => FRESH2.to_vec(),
+        "tuning-wide" => TUNING_WIDE.collect(),
+        "held-out4" => HELD_OUT4.collect(),
+        other => {
+            eprintln!(
+                "accuracy_heldout: --set {other}: expected tuning, held-out, fresh, fresh2, \
+                 tuning-wide or held-out4"
+            );
+            std::process::exit(2);
         }
     }
 }

@@ -16,13 +16,15 @@
 //! ```text
 //! cargo run --release --example calibration_plan -- [--set tuning|fresh|held-out3|held-out4]
 //!     [--subjects A..B] [--per-subject] [--with-informative]
-//!     [--sway-cop-std-max-mm MM] [--cop-drift-max-mm MM]
+//!     [--sway-cop-std-max-mm MM] [--cop-drift-max-mm MM] [--no-trunk-terms]
 //! ```
 //!
 //! `--subjects A..B` (inclusive) instead of a set; the sway flags set the detector's
-//! `static_posture.sway_cop_std_max_mm` (0: the paper's CoP test alone) and `cop_drift_max_mm`.
+//! `static_posture.sway_cop_std_max_mm` (0: the paper's CoP test alone) and `cop_drift_max_mm`;
+//! `--no-trunk-terms` identifies without the trunk-orientation terms (the daemon's
+//! `calibration.trunk_terms = false`).
 
-use sesc::body::{ModelKind, SescModel};
+use sesc::accuracy::subject_range;
 use sesc::calibration_plan::{OnlineCalibration, PromptPolicy, StopRule, PROMPTS};
 use sesc::daemon::state::CalibrationSettings;
 use sesc::identify::{weak_parameters, EstimationMethod, IdentificationSettings};
@@ -97,8 +99,16 @@ fn session(
     }
 }
 
+/// `--no-trunk-terms`: the daemon's `calibration.trunk_terms = false`.
+static NO_TRUNK_TERMS: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+
 fn online(s: &Session, settings: &AnalysisSettings) -> OnlineCalibration {
-    let model = EstimationMethod::MapRobust.model(SescModel::new(ModelKind::Reduced, false));
+    // the daemon's model: calibration.model (reduced) as `identified_model` makes it
+    let calibration = CalibrationSettings {
+        trunk_terms: !NO_TRUNK_TERMS.get().copied().unwrap_or(false),
+        ..CalibrationSettings::default()
+    };
+    let model = calibration.identified_model();
     let options = sesc::profile::estimation_options(
         EstimationMethod::MapRobust,
         &model,
@@ -322,19 +332,15 @@ fn main() {
             .cloned()
     };
     let set = value("--set").unwrap_or_else(|| "fresh".to_string());
-    let range: Option<Vec<u64>> = value("--subjects").map(|v| {
-        let parsed = v
-            .split_once("..")
-            .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
-            .filter(|(a, b)| a <= b && b - a <= 10_000);
-        match parsed {
-            Some((a, b)) => (a..=b).collect(),
-            None => {
-                eprintln!("calibration_plan: --subjects {v}: expected A..B (inclusive)");
+    let range: Option<Vec<u64>> =
+        value("--subjects").map(|v| match subject_range("--subjects", &v) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("calibration_plan: {e}");
                 std::process::exit(2);
             }
-        }
-    });
+        });
+    let _ = NO_TRUNK_TERMS.set(args.iter().any(|a| a == "--no-trunk-terms"));
     let set = if range.is_some() {
         format!("subjects {}", value("--subjects").unwrap_or_default())
     } else {

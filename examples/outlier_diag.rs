@@ -17,10 +17,10 @@
 //!   (a constant a board offset would take) and the rms about it;
 //! - `postures`: each validation posture's label and ML / AP error (mm) of the usual fit;
 //! - `extended A..B SD...`: the default against the default + trunk terms
-//!   (`sesc::accuracy::trunk`) at each prior sd given (m), 12 / 20 / 40 postures;
+//!   (the model's `trunk_terms`) at each prior sd given (m), 12 / 20 / 40 postures;
 //!   `OUTLIER_EXACT=1` for exact joints.
 
-use sesc::accuracy::{score, trunk, Sessions, METHODS};
+use sesc::accuracy::{score, Sessions, METHODS};
 use sesc::body::{ModelKind, SescModel};
 use sesc::identify::{
     identify_with, literature_prior, EstimationOptions, Identification, IdentificationSettings,
@@ -316,8 +316,9 @@ fn postures_mode(subject: u64) {
     }
 }
 
-/// The default against the default + trunk terms ([`sesc::accuracy::trunk`]) at each prior sd
-/// in `taus`, at 12 / 20 / 40 postures (mm vs CoP); `OUTLIER_EXACT=1`: exact joints.
+/// The default against the default + trunk terms (the model's `trunk_terms`, fitted as
+/// `sesc identify` does) at each prior sd in `taus` (m), at 12 / 20 / 40 postures (mm vs CoP);
+/// `OUTLIER_EXACT=1`: exact joints.
 fn extended(list: &[u64], taus: &[f64]) {
     let model = SescModel::new(ModelKind::Reduced, true);
     let mut sums = vec![[0.0f64; 3]; 1 + taus.len()];
@@ -336,17 +337,31 @@ fn extended(list: &[u64], taus: &[f64]) {
             continue;
         };
         let lit: [f64; 11] = winter.parameters_m.clone().try_into().expect("11");
-        let prior = literature_prior(&lit, &model, &PriorSpread::population());
         let v = &s.validation.default;
         let mut row = vec![[f64::NAN; 3]; 1 + taus.len()];
         for (ci, c) in [12usize, 20, 40].into_iter().enumerate() {
             let cal = &s.calibration.default[..c.min(s.calibration.default.len())];
             row[0][ci] = score(&METHODS[DEFAULT], &s, c).map_or(f64::NAN, |x| x.total_mm);
             for (ti, &t) in taus.iter().enumerate() {
-                row[1 + ti][ci] = trunk::fit(cal, model, &prior, t, Some(2.0))
-                    .map_or(f64::NAN, |f| {
-                        validate("t", v, |p| f.centre_of_mass(p)).rmse_mm
-                    });
+                let with = model.with_trunk_terms(true);
+                let spread = PriorSpread {
+                    trunk_term_sd_m: t,
+                    ..PriorSpread::population()
+                };
+                let options = EstimationOptions {
+                    prior: Some(literature_prior(&lit, &with, &spread)),
+                    huber_k: Some(2.0),
+                };
+                row[1 + ti][ci] = identify_with(
+                    cal,
+                    with,
+                    &IdentificationSettings::default(),
+                    s.height_m,
+                    &options,
+                )
+                .map_or(f64::NAN, |id| {
+                    validate("t", v, |p| with.centre_of_mass(p, &id.parameters_m)).rmse_mm
+                });
             }
         }
         if row.iter().flatten().all(|x| x.is_finite()) {

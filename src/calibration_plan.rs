@@ -20,7 +20,7 @@ use std::sync::OnceLock;
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::body::{BodyPose, SescModel};
+use crate::body::{is_device_correction, BodyPose, SescModel};
 use crate::identify::{
     configuration_matrix, identify_with, typical_poses, weak_parameters, EstimationOptions,
     Identification, IdentificationSettings, ParameterPrior,
@@ -521,7 +521,7 @@ impl OnlineCalibration {
                         .parameters()
                         .iter()
                         .zip(&r)
-                        .any(|(p, v)| !is_offset(p.name) && *v > rule.max_sd_ratio)
+                        .any(|(p, v)| !is_device_correction(p.name) && *v > rule.max_sd_ratio)
                 });
                 if round_done && unmoved {
                     return self.best_prompt(rule, last);
@@ -555,7 +555,7 @@ impl OnlineCalibration {
             .parameters()
             .iter()
             .enumerate()
-            .filter(|(_, p)| !is_offset(p.name))
+            .filter(|(_, p)| !is_device_correction(p.name))
             .map(|(j, _)| j)
             .collect();
         let ratios = self.sd_ratio_to_prior()?;
@@ -611,7 +611,7 @@ impl OnlineCalibration {
         let mut lacking = weak_parameters(&id.report);
         for p in &id.report.parameters {
             if let Some(r) = p.sd_ratio_to_prior {
-                if !p.prior_dominated && r > rule.max_sd_ratio && !is_offset(&p.name) {
+                if !p.prior_dominated && r > rule.max_sd_ratio && !is_device_correction(&p.name) {
                     lacking.push(format!(
                         "{} ({}): std {:.0} % of the prior's, above {:.0} %",
                         p.segment,
@@ -657,10 +657,6 @@ fn parameter_rmse_mm(model: &SescModel, cov: &DMatrix<f64>) -> Option<f64> {
         })
         .sum();
     Some((sum / poses.len() as f64).max(0.0).sqrt() * 1000.0)
-}
-
-fn is_offset(name: &str) -> bool {
-    name == "ox" || name == "oy"
 }
 
 fn log_det(m: &DMatrix<f64>) -> Option<f64> {

@@ -8,7 +8,7 @@
 use nalgebra::{DMatrix, DVector};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-use crate::body::{ParameterInfo, SescModel};
+use crate::body::{is_device_correction, ParameterInfo, SescModel};
 use crate::posture::StaticPosture;
 
 /// Limits of the identification; settings.
@@ -29,8 +29,8 @@ pub struct IdentificationSettings {
     pub prior_max_sd_ratio: f64,
     /// A fit with a prior also flags a parameter whose relative std is above this, where its
     /// value is not near 0 (|value| at least [`NEAR_ZERO_PRIOR_SDS`] prior stds: a value the
-    /// population's spread could put at 0 has a meaningless relative std; offsets are never
-    /// flagged).
+    /// population's spread could put at 0 has a meaningless relative std; the offset and trunk
+    /// terms are never flagged, nor, with the trunk terms, r1: `SescModel::is_split_by_prior`).
     pub prior_max_relative_std_percent: f64,
 }
 
@@ -621,8 +621,9 @@ pub fn typical_poses() -> &'static [crate::body::BodyPose] {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum EstimationMethod {
-    /// The board offset identified too, a prior towards the Winter SESC of the subject's
-    /// measured segments, Huber weights on the postures (docs/accuracy.md): the default.
+    /// The board offset and the trunk-orientation terms identified too, a prior towards the
+    /// Winter SESC of the subject's measured segments (and 0 for the corrections), Huber
+    /// weights on the postures (docs/accuracy.md): the default.
     #[default]
     MapRobust,
     /// The paper's plain least squares.
@@ -634,11 +635,14 @@ pub enum EstimationMethod {
 pub const MAP_ROBUST_HUBER_K: f64 = 2.0;
 
 impl EstimationMethod {
-    /// The model this method identifies: map-robust always adds the board offset.
+    /// The model this method identifies: map-robust always adds the board offset and the
+    /// trunk-orientation terms (a caller may take the terms off again with
+    /// [`SescModel::with_trunk_terms`]); the paper's least squares cannot hold the trunk terms
+    /// (they need the prior), so it never has them.
     pub fn model(self, model: SescModel) -> SescModel {
         match self {
-            EstimationMethod::MapRobust => SescModel::new(model.kind, true),
-            EstimationMethod::Paper => model,
+            EstimationMethod::MapRobust => SescModel::new(model.kind, true).with_trunk_terms(true),
+            EstimationMethod::Paper => model.with_trunk_terms(false),
         }
     }
 
@@ -720,6 +724,18 @@ pub struct PriorSpread {
     pub limb_relative_sd: f64,
     /// The board offset terms ox, oy (mean 0), m.
     pub offset_sd_m: f64,
+    /// The trunk-orientation terms W (mean 0), m per unit of an entry of A1.
+    #[serde(default = "default_trunk_term_sd_m")]
+    pub trunk_term_sd_m: f64,
+}
+
+/// The prior sd of each trunk-orientation term (m per unit of an entry of A1): the order of a
+/// tracker's posture-dependent trunk-joint offsets, a few cm over the trunk's range. Chosen
+/// on the tuning subjects (20, 30 and 50 mm run; docs/accuracy.md, "The outliers").
+pub const TRUNK_TERM_SD_M: f64 = 0.03;
+
+fn default_trunk_term_sd_m() -> f64 {
+    TRUNK_TERM_SD_M
 }
 
 /// How much wider than the population's spread ([`PriorSpread::population`]) a prior for a
@@ -736,12 +752,14 @@ pub const TRACKER_PRIOR_FACTOR: f64 = 2.0;
 impl PriorSpread {
     /// The population's spread (docs/accuracy.md, "Prior"): segment masses and CoM positions
     /// vary by about 10–20 % between adults, the trunk's CoM by a few cm: 20 mm on r1, 25 % on
-    /// the limbs, 50 mm on the offset. The default.
+    /// the limbs, 50 mm on the offset; 30 mm per unit on the trunk terms (not a population's
+    /// spread: the tracker's, [`TRUNK_TERM_SD_M`]). The default.
     pub fn population() -> PriorSpread {
         PriorSpread {
             r1_sd_m: 0.02,
             limb_relative_sd: 0.25,
             offset_sd_m: 0.05,
+            trunk_term_sd_m: TRUNK_TERM_SD_M,
         }
     }
 
@@ -751,6 +769,7 @@ impl PriorSpread {
             r1_sd_m: self.r1_sd_m * factor,
             limb_relative_sd: self.limb_relative_sd * factor,
             offset_sd_m: self.offset_sd_m * factor,
+            trunk_term_sd_m: self.trunk_term_sd_m * factor,
         }
     }
 
@@ -770,7 +789,7 @@ impl Default for PriorSpread {
 
 /// The prior of `model` centred on a literature SESC given per side (r1x r1y r1z r2L r2R r3L
 /// r3R r6L r6R r7L r7R, as `profile::Estimator::literature` gives them); the reduced model
-/// takes the mean of the two sides, the offset terms 0.
+/// takes the mean of the two sides, the offset and trunk terms 0.
 pub fn literature_prior(
     literature_per_side_m: &[f64; 11],
     model: &SescModel,
@@ -803,6 +822,10 @@ pub fn literature_prior(
     if model.board_offset {
         mean_m.extend([0.0, 0.0]);
         sd_m.extend([spread.offset_sd_m, spread.offset_sd_m]);
+    }
+    if model.trunk_terms {
+        mean_m.extend([0.0; crate::body::TRUNK_TERMS]);
+        sd_m.extend([spread.trunk_term_sd_m; crate::body::TRUNK_TERMS]);
     }
     ParameterPrior { mean_m, sd_m }
 }
@@ -859,10 +882,6 @@ pub fn augmented_system(
         }
     }
     SolvedSystem { d: da, y: ya }
-}
-
-fn is_offset(name: &str) -> bool {
-    name == "ox" || name == "oy"
 }
 
 /// The median (of an even count, the mean of the middle two; 0 for none).
@@ -967,7 +986,15 @@ pub fn identify_with(
     height_m: Option<f64>,
     options: &EstimationOptions,
 ) -> Result<Identification, IdentificationError> {
-    let needed = settings.min_postures.max(model.parameter_count() / 2 + 1);
+    // Two rows per posture must outnumber the parameters the data alone determine: all of
+    // them without a prior; with one, all but the trunk terms, which only a prior can hold
+    // (on the horizontal rows they overlap r1's, docs/spec/sesc-model.md).
+    let determined = if options.prior.is_some() {
+        model.with_trunk_terms(false).parameter_count()
+    } else {
+        model.parameter_count()
+    };
+    let needed = settings.min_postures.max(determined / 2 + 1);
     if postures.len() < needed {
         return Err(IdentificationError::TooFewPostures {
             found: postures.len(),
@@ -1033,7 +1060,8 @@ pub fn identify_with(
             // An offset of 0 is an answer (the board needs none), not a weak parameter: the
             // offset terms are never flagged; their std is in the report. With a prior, κ and
             // p are not the test (see `prior_flags`).
-            poorly_identified: !is_offset(info.name)
+            poorly_identified: !is_device_correction(info.name)
+                && !model.is_split_by_prior(info.name)
                 && match prior {
                     None => ls.kappa[j].is_nan() || ls.kappa[j] > settings.kappa_flag,
                     Some(pr) => {
@@ -1042,12 +1070,12 @@ pub fn identify_with(
                             && (rel.is_nan() || rel > settings.prior_max_relative_std_percent)
                     }
                 },
-            not_significant: !is_offset(info.name)
+            not_significant: !is_device_correction(info.name)
                 && prior.is_none()
                 && (ls.p[j].is_nan() || ls.p[j] > settings.p_value_flag),
             prior_sd_m: prior.map(|pr| pr.sd_m[j]),
             sd_ratio_to_prior: prior.map(|_| information_ratio[j]),
-            prior_dominated: !is_offset(info.name)
+            prior_dominated: !is_device_correction(info.name)
                 && prior.is_some()
                 && (information_ratio[j].is_nan()
                     || information_ratio[j] > settings.prior_max_sd_ratio),
@@ -1479,7 +1507,10 @@ mod tests {
         // spread (×2) leaves the estimate nearer the data's own (no prior), and says the data
         // taught more. From 12 postures of a typical subject (literature 10 % off) the wider
         // prior still pulls: every posterior std below its prior's, the limbs' at least half.
-        let model = EstimationMethod::MapRobust.model(SescModel::REDUCED);
+        // the prior's spread on R; the trunk terms cannot be fitted without a prior
+        let model = EstimationMethod::MapRobust
+            .model(SescModel::REDUCED)
+            .with_trunk_terms(false);
         let s = IdentificationSettings::default();
         let wide = PriorSpread::for_tracker();
         let population = PriorSpread::population();

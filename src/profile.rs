@@ -16,8 +16,10 @@ use crate::settings::AnalysisSettings;
 /// The `format` of a profile file.
 pub const PROFILE_FORMAT: &str = "sesc-profile";
 /// The profile format version this code writes and reads. Version 2 added `body` (the
-/// subject's measured segment lengths); version 1 profiles still load, without it.
-pub const PROFILE_VERSION: u64 = 2;
+/// subject's measured segment lengths), version 3 the model's `trunk_terms` (18 more
+/// parameters, so a reader before it must refuse the file by its version rather than by a
+/// parameter count it cannot explain); version 1 and 2 profiles still load, without them.
+pub const PROFILE_VERSION: u64 = 3;
 
 /// The subject as the profile records it.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -279,7 +281,7 @@ impl Profile {
         if profile.parameters.len() != expected {
             return Err(invalid(format!(
                 "model {} needs {expected} parameters, the file has {}",
-                profile.model.kind.name(),
+                profile.model.label(),
                 profile.parameters.len()
             )));
         }
@@ -378,15 +380,7 @@ impl Estimator {
     pub fn from_profile(profile: &Profile) -> Estimator {
         Estimator {
             name: Model::Sesc.name(),
-            label: format!(
-                "sesc ({}{})",
-                profile.model.kind.name(),
-                if profile.model.board_offset {
-                    " + offset"
-                } else {
-                    ""
-                }
-            ),
+            label: format!("sesc ({})", profile.model.label()),
             model: profile.model,
             parameters_m: profile.parameters_m(),
             uncertainty: ComUncertainty::from_report(&profile.report),

@@ -78,7 +78,7 @@ fn the_table_has_its_rows_and_columns_and_the_sesc_beats_winter() {
             let (w, wf) = t.totals(j, ci, winter);
             assert_eq!(wf, 0);
             for name in [
-                "MAP + Huber + offset (default)",
+                "MAP + Huber + offset + trunk-orientation terms (default)",
                 "LS (paper; --estimator paper)",
             ] {
                 let (s, failed) = t.totals(j, ci, index(name));
@@ -90,8 +90,16 @@ fn the_table_has_its_rows_and_columns_and_the_sesc_beats_winter() {
         }
         // more postures are not worse for the default, on the mean (12 → 40; 40 here means
         // every posture of the short session)
-        let (d12, _) = t.totals(j, 0, index("MAP + Huber + offset (default)"));
-        let (d40, _) = t.totals(j, 2, index("MAP + Huber + offset (default)"));
+        let (d12, _) = t.totals(
+            j,
+            0,
+            index("MAP + Huber + offset + trunk-orientation terms (default)"),
+        );
+        let (d40, _) = t.totals(
+            j,
+            2,
+            index("MAP + Huber + offset + trunk-orientation terms (default)"),
+        );
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         assert!(mean(&d40) <= mean(&d12) * 1.1, "{d40:?} vs {d12:?}");
     }
@@ -160,7 +168,7 @@ fn the_tracked_frames_cache_gives_back_what_it_saved() {
         &Sessions::of((&cc, &back), (&vc, &val), &settings, 10.0).unwrap(),
     );
     assert_eq!(a.found, b.found);
-    let default = index("MAP + Huber + offset (default)");
+    let default = index("MAP + Huber + offset + trunk-orientation terms (default)");
     for ci in 0..COUNTS.len() {
         let (x, y) = (
             a.scores[ci][default].unwrap(),

@@ -62,8 +62,8 @@ fn a_whole_analysis_from_the_command_line() {
     assert_eq!(profile["parameters"].as_array().unwrap().len(), 7);
     assert!(profile["report"]["postures"].as_array().unwrap().len() >= 30);
 
-    // issue 13's estimator, the default (no flag): offset, prior and Huber weights; in the
-    // profile's report, with the prior fit's flags
+    // issue 13's estimator, the default (no flag): offset, trunk terms, prior and Huber
+    // weights; in the profile's report, with the prior fit's flags
     let table = ok(&[
         "identify",
         &p(d, "calib.jsonl.zst"),
@@ -71,12 +71,34 @@ fn a_whole_analysis_from_the_command_line() {
         &p(d, "map.json"),
     ]);
     assert!(table.contains("std/prior"), "{table}");
+    // the 12 trunk terms in one line, not 12 rows of the table
+    assert!(
+        table.contains("12 trunk-orientation terms (device corrections)"),
+        "{table}"
+    );
+    assert!(!table.contains("wy33 "), "{table}");
     let map: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("map.json")).unwrap()).unwrap();
-    assert_eq!(map["parameters"].as_array().unwrap().len(), 9);
+    assert_eq!(map["version"], 3);
+    assert_eq!(map["parameters"].as_array().unwrap().len(), 21);
+    assert_eq!(map["parameters"][20]["name"], "wy33");
     assert_eq!(map["model"]["board_offset"], true);
+    assert_eq!(map["model"]["trunk_terms"], true);
     let est = &map["report"]["estimation"];
-    assert_eq!(est["prior"]["mean_m"].as_array().unwrap().len(), 9);
+    assert_eq!(est["prior"]["mean_m"].as_array().unwrap().len(), 21);
+    // --no-trunk-terms: the estimator before them, 9 parameters
+    ok(&[
+        "identify",
+        &p(d, "calib.jsonl.zst"),
+        "-o",
+        &p(d, "map-no-trunk.json"),
+        "--no-trunk-terms",
+    ]);
+    let plain: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("map-no-trunk.json")).unwrap())
+            .unwrap();
+    assert_eq!(plain["parameters"].as_array().unwrap().len(), 9);
+    assert_eq!(plain["model"]["trunk_terms"], false);
     assert_eq!(est["huber_k"], 2.0);
     assert!(est["predicted_validation_rmse_mm"].as_f64().unwrap() > 0.0);
     let ratio = map["report"]["parameters"][6]["sd_ratio_to_prior"]

@@ -173,9 +173,30 @@ fn a_version_1_profile_still_loads_with_a_warning() {
         "-o",
         &p(d, "calib.jsonl"),
     ]);
-    ok(&["identify", &p(d, "calib.jsonl"), "-o", &p(d, "v2.json")]);
-    let mut v = json(&d.join("v2.json"));
-    assert_eq!(v["version"], 2);
+    // a profile as versions 1 and 2 wrote them: no trunk terms (version 3 added them)
+    ok(&[
+        "identify",
+        &p(d, "calib.jsonl"),
+        "-o",
+        &p(d, "v3.json"),
+        "--no-trunk-terms",
+    ]);
+    let mut v = json(&d.join("v3.json"));
+    assert_eq!(v["version"], 3);
+    v["model"].as_object_mut().unwrap().remove("trunk_terms");
+    v["version"] = 2.into();
+    std::fs::write(d.join("v2.json"), v.to_string()).unwrap();
+    let out = run(&[
+        "validate",
+        &p(d, "calib.jsonl"),
+        "--profile",
+        &p(d, "v2.json"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     v["version"] = 1.into();
     v.as_object_mut().unwrap().remove("body");
     std::fs::write(d.join("v1.json"), v.to_string()).unwrap();

@@ -186,9 +186,10 @@ fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profi
         .latest_profile("sim-1")
         .unwrap()
         .expect("a stored profile");
-    // the default estimator, map-robust: the reduced SESC and the board offset, with a prior
-    assert_eq!(profile.parameters.len(), 9);
-    assert!(profile.model.board_offset);
+    // the default estimator, map-robust: the reduced SESC, the board offset and the 12
+    // trunk-orientation terms, with a prior
+    assert_eq!(profile.parameters.len(), 21);
+    assert!(profile.model.board_offset && profile.model.trunk_terms);
     assert!(profile.report.estimation.prior.is_some());
     let sessions = store.sessions(Some("sim-1")).unwrap();
     assert_eq!(sessions.len(), 1);

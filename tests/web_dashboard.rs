@@ -465,7 +465,8 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     browser.screenshot(&screenshot_dir().join("live-tracking.png"));
 
     // identified: the calibration view shows the stored profile's quality report (the default
-    // map-robust fit: the 7 body parameters and the board's offset ox, oy)
+    // map-robust fit: the 7 body parameters and the board's offset ox, oy in the table, the 12
+    // trunk-orientation terms in one line below it)
     browser.click("nav button[data-view='calibration']");
     browser.wait_until(
         "the quality report",
@@ -475,6 +476,8 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
         "return !document.getElementById('report').hidden && \
          document.querySelectorAll('#report-parameters tbody tr').length === 9;",
     );
+    let trunk = browser.text("#report-trunk-terms");
+    assert!(trunk.starts_with("12 trunk-orientation terms"), "{trunk}");
     let verdict = browser.text("#report-verdict");
     assert!(verdict.contains("passed"), "{verdict}");
     let cond: f64 = browser.text("#report-cond").parse().expect("cond(D)");

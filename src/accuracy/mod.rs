@@ -8,14 +8,13 @@
 //! columns; `chain` renders and tracks the depth chain's sessions.
 
 pub mod chain;
-pub mod trunk;
 
 use std::fmt::Write as _;
 
 use nalgebra::Vector3;
 
 use crate::analysis::Tick;
-use crate::body::{BodyPose, ModelKind, SescModel};
+use crate::body::{is_device_correction, BodyPose, ModelKind, SescModel};
 use crate::identify::{
     identify_with, literature_prior, weak_parameters, EstimationOptions, FrameScatter,
     IdentificationSettings, PriorSpread, TRACKER_PRIOR_FACTOR,
@@ -47,7 +46,7 @@ pub struct Method {
     pub prior_spread_factor: f64,
     /// Which posture windows are refused where the CoP is not the CoM.
     pub windows: Windows,
-    /// The trunk-orientation terms beside R ([`trunk`]; the harness only, experimental).
+    /// The trunk-orientation terms beside R (`SescModel::trunk_terms`; map-robust's default).
     pub trunk_terms: bool,
 }
 
@@ -126,7 +125,7 @@ pub const METHODS: [Method; 12] = [
         trunk_terms: false,
     },
     Method {
-        name: "MAP + Huber + offset (default)",
+        name: "MAP + Huber + offset (before the trunk terms; --no-trunk-terms)",
         literature: false,
         board_offset: true,
         prior: true,
@@ -134,6 +133,16 @@ pub const METHODS: [Method; 12] = [
         prior_spread_factor: 1.0,
         windows: Windows::Default,
         trunk_terms: false,
+    },
+    Method {
+        name: "MAP + Huber + offset + trunk-orientation terms (default)",
+        literature: false,
+        board_offset: true,
+        prior: true,
+        huber_k: Some(2.0),
+        prior_spread_factor: 1.0,
+        windows: Windows::Default,
+        trunk_terms: true,
     },
     Method {
         name: "default + CoM-acceleration window test",
@@ -143,7 +152,7 @@ pub const METHODS: [Method; 12] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::ComTest,
-        trunk_terms: false,
+        trunk_terms: true,
     },
     Method {
         name: "default, no window tests",
@@ -153,7 +162,7 @@ pub const METHODS: [Method; 12] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::Off,
-        trunk_terms: false,
+        trunk_terms: true,
     },
     Method {
         name: "default, the paper's CoP test (sway not kept)",
@@ -163,7 +172,7 @@ pub const METHODS: [Method; 12] = [
         huber_k: Some(2.0),
         prior_spread_factor: 1.0,
         windows: Windows::PaperCopTest,
-        trunk_terms: false,
+        trunk_terms: true,
     },
     Method {
         name: "default, prior spread ×2 (PriorSpread::for_tracker)",
@@ -172,16 +181,6 @@ pub const METHODS: [Method; 12] = [
         prior: true,
         huber_k: Some(2.0),
         prior_spread_factor: TRACKER_PRIOR_FACTOR,
-        windows: Windows::Default,
-        trunk_terms: false,
-    },
-    Method {
-        name: "default + trunk-orientation terms (experimental)",
-        literature: false,
-        board_offset: true,
-        prior: true,
-        huber_k: Some(2.0),
-        prior_spread_factor: 1.0,
         windows: Windows::Default,
         trunk_terms: true,
     },
@@ -394,11 +393,8 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             winter.centre_of_mass(pose)
         }));
     }
-    let model = SescModel::new(ModelKind::Reduced, m.board_offset);
+    let model = SescModel::new(ModelKind::Reduced, m.board_offset).with_trunk_terms(m.trunk_terms);
     let literature: [f64; 11] = winter.parameters_m.clone().try_into().ok()?;
-    if m.trunk_terms {
-        return trunk_score(m, s, model, &literature, calibration, validation);
-    }
     let options = EstimationOptions {
         prior: m.prior.then(|| {
             literature_prior(
@@ -433,6 +429,9 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             })
             .collect();
         eprintln!("{} postures: {}", calibration.len(), cells.join(" | "));
+        for w in weak_parameters(&id.report) {
+            eprintln!("  weak: {w}");
+        }
     }
     let base = validation_score(s, validation, "sesc", |pose| {
         model.centre_of_mass(pose, &id.parameters_m)
@@ -477,7 +476,7 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
             .report
             .parameters
             .iter()
-            .filter(|p| p.name != "ox" && p.name != "oy")
+            .filter(|p| !is_device_correction(&p.name))
             .filter_map(|p| p.sd_ratio_to_prior)
             .reduce(f64::max),
         coverage,
@@ -511,7 +510,7 @@ pub fn score(m: &Method, s: &Sessions, count: usize) -> Option<Score> {
 
 /// A method's validation figures of the CoM `com` gives (board frame, m): against the CoP of
 /// each validation posture and against the true CoM of its hold; the quality report's columns
-/// left empty (the literature models and the trunk terms have none).
+/// left empty (the literature models have none).
 fn validation_score(
     s: &Sessions,
     validation: &[StaticPosture],
@@ -532,34 +531,23 @@ fn validation_score(
     }
 }
 
-/// The score of a method with trunk terms: the validation's rmse (vs CoP and vs the true
-/// CoM); no quality report, prediction or CoM sd (the harness's experimental estimator).
-fn trunk_score(
-    m: &Method,
-    s: &Sessions,
-    model: SescModel,
-    literature: &[f64; 11],
-    calibration: &[StaticPosture],
-    validation: &[StaticPosture],
-) -> Option<Score> {
-    let prior = literature_prior(
-        literature,
-        &model,
-        &PriorSpread::population().scaled(m.prior_spread_factor),
-    );
-    let f = trunk::fit(
-        calibration,
-        model,
-        &prior,
-        trunk::TRUNK_TERM_SD_M,
-        m.huber_k,
-    )?;
-    Some(validation_score(
-        s,
-        validation,
-        "sesc + trunk terms",
-        |pose| f.centre_of_mass(pose),
-    ))
+/// A subject set on an example's command line: `A..B` (inclusive), `A` or `none`; the error
+/// names the flag.
+pub fn subject_range(flag: &str, v: &str) -> Result<Vec<u64>, String> {
+    if v == "none" {
+        return Ok(Vec::new());
+    }
+    let bad = || format!("{flag} {v}: expected A..B (inclusive), A or none");
+    let (a, b) = match v.split_once("..") {
+        Some((a, b)) => (a, b.strip_prefix('=').unwrap_or(b)),
+        None => (v, v),
+    };
+    let a: u64 = a.parse().map_err(|_| bad())?;
+    let b: u64 = b.parse().map_err(|_| bad())?;
+    if b < a || b - a > 10_000 {
+        return Err(bad());
+    }
+    Ok((a..=b).collect())
 }
 
 pub fn mean_sd(v: &[f64]) -> (f64, f64) {

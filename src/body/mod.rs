@@ -307,12 +307,56 @@ impl ModelKind {
     }
 }
 
-/// A SESC structure: the parametrisation and whether the board-offset terms are included.
+/// A SESC structure: the parametrisation and which device-correction terms are included.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct SescModel {
     pub kind: ModelKind,
     /// Two extra parameters `(ox, oy)` added to the CoM's ground projection.
     pub board_offset: bool,
+    /// Twelve extra parameters W ([`TRUNK_TERMS`]): the ground projection moved by a linear
+    /// function of A1's entries, W·vec(A1), the part of a tracker's trunk-joint error that follows the trunk's
+    /// orientation (docs/spec/sesc-model.md, "Trunk-orientation terms"). Absent (false) in
+    /// profiles written before it.
+    #[serde(default)]
+    pub trunk_terms: bool,
+}
+
+/// The number of trunk-orientation terms: W is 2 (the CoM's x, y) × 9 (A1's entries) less the
+/// six that would duplicate r1 (see `TRUNK_PARAMETERS`).
+pub const TRUNK_TERMS: usize = 12;
+
+/// Whether the parameter named `name` corrects the devices (the board offset, the trunk
+/// terms) rather than describing the body: 0 is an answer for it (the devices need no
+/// correction), so it is never flagged as weak and its relative std means nothing.
+pub fn is_device_correction(name: &str) -> bool {
+    OFFSET_PARAMETERS
+        .iter()
+        .chain(&TRUNK_PARAMETERS)
+        .any(|p| p.name == name)
+}
+
+/// Whether the parameter named `name` is a trunk-orientation term (reports list them apart:
+/// 12 device corrections are not what a therapist reads a profile for).
+pub fn is_trunk_term(name: &str) -> bool {
+    TRUNK_PARAMETERS.iter().any(|p| p.name == name)
+}
+
+/// The trunk-orientation terms of a report in one line: "12 trunk-orientation terms (device
+/// corrections), the largest wx23 = 0.0412 m"; None when there are none. `named` are the
+/// report's (name, value m) pairs.
+pub fn trunk_terms_summary<'a>(named: impl IntoIterator<Item = (&'a str, f64)>) -> Option<String> {
+    let terms: Vec<(&str, f64)> = named
+        .into_iter()
+        .filter(|(n, _)| is_trunk_term(n))
+        .collect();
+    let (name, value) = terms
+        .iter()
+        .copied()
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))?;
+    Some(format!(
+        "{} trunk-orientation terms (device corrections), the largest {name} = {value:.4} m",
+        terms.len()
+    ))
 }
 
 /// What one parameter stands for, for reports and for naming segments that lack excitation.
@@ -402,6 +446,62 @@ const PER_SIDE_PARAMETERS: [ParameterInfo; 11] = [
     },
 ];
 
+/// The trunk-orientation terms in W's order: for the CoM's x, A1[c, k] with c = 2, 3, then for
+/// its y, A1[c, k] with c = 1, 3 (k = 1..3, c fastest); named `w{axis}{c}{k}` (1-based). A1's
+/// own row on each axis is left out: `A1[x, k]` on x and `A1[y, k]` on y are r1k's columns
+/// there, so with all 18 entries r1 would be split from W by the prior alone (its std stuck at
+/// ~75 % of the prior's however many postures are held; with 15, r1x still is, through wy21).
+const TRUNK_PARAMETERS: [ParameterInfo; TRUNK_TERMS] = [
+    ParameterInfo {
+        name: "wx21",
+        segment: "trunk orientation: CoM x per A1[2,1]",
+    },
+    ParameterInfo {
+        name: "wx31",
+        segment: "trunk orientation: CoM x per A1[3,1]",
+    },
+    ParameterInfo {
+        name: "wx22",
+        segment: "trunk orientation: CoM x per A1[2,2]",
+    },
+    ParameterInfo {
+        name: "wx32",
+        segment: "trunk orientation: CoM x per A1[3,2]",
+    },
+    ParameterInfo {
+        name: "wx23",
+        segment: "trunk orientation: CoM x per A1[2,3]",
+    },
+    ParameterInfo {
+        name: "wx33",
+        segment: "trunk orientation: CoM x per A1[3,3]",
+    },
+    ParameterInfo {
+        name: "wy11",
+        segment: "trunk orientation: CoM y per A1[1,1]",
+    },
+    ParameterInfo {
+        name: "wy31",
+        segment: "trunk orientation: CoM y per A1[3,1]",
+    },
+    ParameterInfo {
+        name: "wy12",
+        segment: "trunk orientation: CoM y per A1[1,2]",
+    },
+    ParameterInfo {
+        name: "wy32",
+        segment: "trunk orientation: CoM y per A1[3,2]",
+    },
+    ParameterInfo {
+        name: "wy13",
+        segment: "trunk orientation: CoM y per A1[1,3]",
+    },
+    ParameterInfo {
+        name: "wy33",
+        segment: "trunk orientation: CoM y per A1[3,3]",
+    },
+];
+
 const OFFSET_PARAMETERS: [ParameterInfo; 2] = [
     ParameterInfo {
         name: "ox",
@@ -417,10 +517,49 @@ impl SescModel {
     pub const REDUCED: SescModel = SescModel {
         kind: ModelKind::Reduced,
         board_offset: false,
+        trunk_terms: false,
     };
 
+    /// A model without the trunk-orientation terms.
     pub fn new(kind: ModelKind, board_offset: bool) -> SescModel {
-        SescModel { kind, board_offset }
+        SescModel {
+            kind,
+            board_offset,
+            trunk_terms: false,
+        }
+    }
+
+    /// This model with the trunk-orientation terms on or off.
+    pub fn with_trunk_terms(self, trunk_terms: bool) -> SescModel {
+        SescModel {
+            trunk_terms,
+            ..self
+        }
+    }
+
+    /// Whether the parameter named `name` is, in this model, told from the corrections by the
+    /// prior alone: with the trunk terms, r1's three. Near upright A1 ≈ I + [ω]×, so to first
+    /// order r1's ground columns (1, −ω_z, ω_y on x; ω_z, 1, −ω_x on y) are the offset's and
+    /// the trunk terms' own; only second-order terms tell them apart, and r1's std stays near
+    /// its prior's however many postures are held. The ground projection depends on the sum,
+    /// which the data do determine (its share of the CoM's error is what the stop rule
+    /// judges); r1's relative std is no test of it.
+    pub fn is_split_by_prior(&self, name: &str) -> bool {
+        self.trunk_terms && matches!(name, "r1x" | "r1y" | "r1z")
+    }
+
+    /// The model's name in reports: `reduced`, `per-side + offset + trunk terms`.
+    pub fn label(&self) -> String {
+        format!(
+            "{}{}{}",
+            self.kind.name(),
+            if self.board_offset { " + offset" } else { "" },
+            if self.trunk_terms {
+                " + trunk terms"
+            } else {
+                ""
+            }
+        )
     }
 
     /// The parameters in the order of the vector R.
@@ -432,15 +571,28 @@ impl SescModel {
         if self.board_offset {
             v.extend_from_slice(&OFFSET_PARAMETERS);
         }
+        if self.trunk_terms {
+            v.extend_from_slice(&TRUNK_PARAMETERS);
+        }
         v
     }
 
     pub fn parameter_count(&self) -> usize {
-        let base = match self.kind {
+        self.body_parameter_count() + self.correction_count()
+    }
+
+    /// The parameters of the body's mass distribution: r1 and the limbs'.
+    pub fn body_parameter_count(&self) -> usize {
+        match self.kind {
             ModelKind::Reduced => 7,
             ModelKind::PerSide => 11,
-        };
-        base + if self.board_offset { 2 } else { 0 }
+        }
+    }
+
+    /// The device-correction parameters after the body's: the board offset's, then the trunk
+    /// terms'.
+    fn correction_count(&self) -> usize {
+        (if self.board_offset { 2 } else { 0 }) + if self.trunk_terms { TRUNK_TERMS } else { 0 }
     }
 
     /// The index in R of the parameter that multiplies `limb`'s direction (in the reduced
@@ -482,7 +634,8 @@ impl SescModel {
     }
 
     /// The regressor's columns in order, each with its index: the torso frame's three, the
-    /// limbs' (summed over the sides in the reduced model), then the board offset's x and y.
+    /// limbs' (summed over the sides in the reduced model), then the board offset's x and y,
+    /// then the trunk terms' (A1's entries on the x row, then on the y row).
     /// The one place the column layout is written; [`SescModel::regressor`] and
     /// [`SescModel::centre_of_mass`] both walk it.
     fn for_each_column(&self, pose: &BodyPose, mut f: impl FnMut(usize, Vector3<f64>)) {
@@ -497,7 +650,7 @@ impl SescModel {
         // The limbs' columns come from `limb_parameter`, so the two cannot disagree: in the
         // reduced model both sides add into their shared column (0 + u_L + u_R is u_L + u_R
         // exactly).
-        let limb_columns = self.parameter_count() - 3 - if self.board_offset { 2 } else { 0 };
+        let limb_columns = self.body_parameter_count() - 3;
         let mut limbs = [Vector3::zeros(); 8];
         for l in Limb::ALL {
             limbs[self.limb_parameter(l) - 3] += pose.direction(l);
@@ -506,6 +659,19 @@ impl SescModel {
         if self.board_offset {
             emit(Vector3::x());
             emit(Vector3::y());
+        }
+        if self.trunk_terms {
+            let a = &pose.torso_frame;
+            for axis in 0..2 {
+                for k in 0..3 {
+                    // A1[axis, k] on `axis` is r1k's own column there (`TRUNK_PARAMETERS`)
+                    for c in (0..3).filter(|&c| c != axis) {
+                        let mut v = Vector3::zeros();
+                        v[axis] = a[(c, k)];
+                        emit(v);
+                    }
+                }
+            }
         }
     }
 
@@ -580,13 +746,15 @@ mod tests {
             };
             for kind in ModelKind::ALL {
                 for board_offset in [false, true] {
-                    let model = SescModel::new(kind, board_offset);
-                    let r: Vec<f64> = (0..model.parameter_count()).map(|_| value()).collect();
-                    assert_eq!(
-                        model.centre_of_mass(&pose, &r),
-                        model.centre_of_mass_by_regressor(&pose, &r),
-                        "{kind:?}, offset {board_offset}"
-                    );
+                    for trunk in [false, true] {
+                        let model = SescModel::new(kind, board_offset).with_trunk_terms(trunk);
+                        let r: Vec<f64> = (0..model.parameter_count()).map(|_| value()).collect();
+                        assert_eq!(
+                            model.centre_of_mass(&pose, &r),
+                            model.centre_of_mass_by_regressor(&pose, &r),
+                            "{kind:?}, offset {board_offset}, trunk terms {trunk}"
+                        );
+                    }
                 }
             }
         }
@@ -599,8 +767,10 @@ mod tests {
         let pose = BodyPose::from_joints(&standing()).unwrap();
         let u = |l: Limb| pose.direction(l);
         for kind in ModelKind::ALL {
-            for board_offset in [false, true] {
-                let model = SescModel::new(kind, board_offset);
+            for (board_offset, trunk) in
+                [(false, false), (true, false), (false, true), (true, true)]
+            {
+                let model = SescModel::new(kind, board_offset).with_trunk_terms(trunk);
                 let b = model.regressor(&pose);
                 let names: Vec<&str> = model.parameters().iter().map(|p| p.name).collect();
                 assert_eq!(names.len(), b.ncols());
@@ -627,14 +797,51 @@ mod tests {
                 for axis in 0..3 {
                     assert_eq!(b.column(axis), pose.torso_frame.column(axis));
                 }
+                let body = model.body_parameter_count();
                 if board_offset {
-                    let n = b.ncols();
-                    assert_eq!((names[n - 2], names[n - 1]), ("ox", "oy"));
-                    assert_eq!(b.column(n - 2).into_owned(), Vector3::x());
-                    assert_eq!(b.column(n - 1).into_owned(), Vector3::y());
+                    assert_eq!((names[body], names[body + 1]), ("ox", "oy"));
+                    assert_eq!(b.column(body).into_owned(), Vector3::x());
+                    assert_eq!(b.column(body + 1).into_owned(), Vector3::y());
+                }
+                let first = body + if board_offset { 2 } else { 0 };
+                assert_eq!(b.ncols(), first + if trunk { TRUNK_TERMS } else { 0 });
+                if trunk {
+                    // w{axis}{c+1}{k+1} multiplies A1[c, k] on that axis alone; no c = axis
+                    let entries: Vec<(usize, usize, usize)> = (0..2)
+                        .flat_map(|axis| {
+                            (0..3).flat_map(move |k| {
+                                (0..3)
+                                    .filter(move |&c| c != axis)
+                                    .map(move |c| (axis, k, c))
+                            })
+                        })
+                        .collect();
+                    assert_eq!(entries.len(), TRUNK_TERMS);
+                    for (name, &(axis, k, c)) in names[first..].iter().zip(&entries) {
+                        let expected = format!("w{}{}{}", ["x", "y"][axis], c + 1, k + 1);
+                        assert_eq!(*name, expected);
+                        let mut v = Vector3::zeros();
+                        v[axis] = pose.torso_frame[(c, k)];
+                        let j = names.iter().position(|n| n == name).unwrap();
+                        assert_eq!(b.column(j).into_owned(), v, "{name}");
+                        assert!(is_device_correction(name));
+                    }
+                }
+                for name in &names[..body] {
+                    assert!(!is_device_correction(name), "{name}");
                 }
             }
         }
+    }
+
+    /// An old profile's model (no `trunk_terms` key) reads as a model without them.
+    #[test]
+    fn a_model_written_before_the_trunk_terms_reads_without_them() {
+        let m: SescModel =
+            serde_json::from_str(r#"{"kind": "reduced", "board_offset": true}"#).unwrap();
+        assert_eq!(m, SescModel::new(ModelKind::Reduced, true));
+        assert_eq!(m.parameter_count(), 9);
+        assert_eq!(m.with_trunk_terms(true).parameter_count(), 21);
     }
 
     #[test]

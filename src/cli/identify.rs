@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use sesc::body::{ModelKind, SescModel};
+use sesc::body::{is_trunk_term, trunk_terms_summary, ModelKind, SescModel};
 use sesc::identify::{
     identify_with, weak_parameters, EstimationMethod, FrameScatter, QualityReport,
 };
@@ -35,16 +35,22 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "reduced")]
     pub model: ModelChoice,
     /// How the parameters are estimated: `map-robust` (the default; smaller CoM errors on
-    /// held-out simulated subjects, docs/accuracy.md): the board offset identified too, a prior
-    /// towards the Winter SESC of the subject's measured segments, Huber weights on the
-    /// postures; its flags compare each parameter's posterior std with its prior's. `paper`:
-    /// the paper's plain least squares with its κ and p flags.
+    /// held-out simulated subjects, docs/accuracy.md): the board offset and the 12
+    /// trunk-orientation terms identified too, a prior towards the Winter SESC of the subject's
+    /// measured segments, Huber weights on the postures; its flags compare each parameter's
+    /// posterior std with its prior's. `paper`: the paper's plain least squares with its κ and
+    /// p flags.
     #[arg(long, value_enum, default_value = "map-robust")]
     pub estimator: EstimatorChoice,
     /// With `--estimator paper`: also identify a constant offset of the CoM's ground projection
     /// (absorbs camera-pose errors). `map-robust` always identifies it.
     #[arg(long)]
     pub board_offset: bool,
+    /// With `map-robust`: leave out the trunk-orientation terms (the CoM's error that follows
+    /// the trunk's orientation, a tracker's trunk joints'; docs/spec/sesc-model.md). They are
+    /// on by default; `paper` never has them (only the prior can hold them).
+    #[arg(long)]
+    pub no_trunk_terms: bool,
     /// Print the quality report as JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -104,6 +110,7 @@ pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let method = args.estimator.method();
     let model = method.model(SescModel::new(args.model.0, args.board_offset));
+    let model = model.with_trunk_terms(model.trunk_terms && !args.no_trunk_terms);
 
     let mut postures = Vec::new();
     let mut subject: Option<Subject> = None;
@@ -271,9 +278,8 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
     });
     out.push_str(&format!("\nestimator: {estimator}{predicted}"));
     out.push_str(&format!(
-        "\nmodel {}{}: {} rows, rank {}, cond(D) = {:.2}, σρ² = {:.3e} m², residual rmse = {:.2} mm\n\n",
-        r.model.kind.name(),
-        if r.model.board_offset { " with board offset" } else { "" },
+        "\nmodel {}: {} rows, rank {}, cond(D) = {:.2}, σρ² = {:.3e} m², residual rmse = {:.2} mm\n\n",
+        r.model.label(),
         r.rows,
         r.rank,
         r.condition_number,
@@ -283,6 +289,7 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
     let rows: Vec<Vec<String>> = r
         .parameters
         .iter()
+        .filter(|p| !is_trunk_term(&p.name))
         .map(|p| {
             let mut flags = Vec::new();
             let prior_fit = p.sd_ratio_to_prior.is_some();
@@ -330,5 +337,10 @@ pub fn report_table(r: &QualityReport, discarded: usize, source: &str) -> String
         ],
         &rows,
     ));
+    if let Some(line) =
+        trunk_terms_summary(r.parameters.iter().map(|p| (p.name.as_str(), p.value_m)))
+    {
+        out.push_str(&format!("{line}; every one in --json\n"));
+    }
     out
 }

@@ -5,6 +5,7 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use sesc::body::{is_trunk_term, trunk_terms_summary};
 use sesc::store::{AssessmentRecord, SessionRecord, Store};
 
 use sesc::posturography::{preprocess, Domain, PreprocessSettings, Stabilogram};
@@ -343,21 +344,20 @@ fn render(args: &Args) -> CliResult<(String, PathBuf)> {
         let r = &p.report;
         let _ = write!(
             html,
-            "<h2>Profile</h2><p id=\"profile\">{} — subject {} ({} m, {} kg), model {:?}{}, created {}</p>\
+            "<h2>Profile</h2><p id=\"profile\">{} — subject {} ({} m, {} kg), model {}, created {}</p>\
 <p id=\"quality\">Quality: {} postures, condition number {:.1}, residual rmse {:.2} mm, σρ² {:.3e} m²</p><table><tr><th>parameter</th><th>segment</th><th>value (m)</th><th>relative std (%)</th><th>flag</th></tr>",
             esc(&path.display().to_string()),
             esc(p.subject.id.as_deref().unwrap_or("?")),
             p.subject.height_m.map_or("?".into(), |v| format!("{v:.2}")),
             p.subject.mass_kg.map_or("?".into(), |v| format!("{v:.1}")),
-            p.model.kind,
-            if p.model.board_offset { " with board offset" } else { "" },
+            esc(&p.model.label()),
             esc(&p.created_at),
             r.postures.len(),
             r.condition_number,
             r.residual_rmse_mm,
             r.sigma_rho_sq_m2
         );
-        for q in &r.parameters {
+        for q in r.parameters.iter().filter(|q| !is_trunk_term(&q.name)) {
             let _ = write!(
                 html,
                 "<tr><td>{}</td><td>{}</td><td class=\"v\">{:.5}</td><td class=\"v\">{}</td><td>{}</td></tr>",
@@ -369,6 +369,11 @@ fn render(args: &Args) -> CliResult<(String, PathBuf)> {
             );
         }
         html.push_str("</table>");
+        if let Some(line) =
+            trunk_terms_summary(r.parameters.iter().map(|q| (q.name.as_str(), q.value_m)))
+        {
+            let _ = write!(html, "<p id=\"trunk-terms\">{}</p>", esc(&line));
+        }
     }
     html.push_str("<h2>Stabilogram (CoP, preprocessed: 25 Hz, 10 Hz low-pass, centred)</h2>");
     html.push_str(&line_plot(

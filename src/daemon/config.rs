@@ -442,6 +442,14 @@ impl DaemonConfig {
             }
         }
         let c = &self.calibration;
+        if c.model.trunk_terms {
+            return Err(ConfigError::invalid(
+                "calibration.model.trunk_terms",
+                "calibration.model.trunk_terms is not a setting: the trunk-orientation terms are \
+                 calibration.trunk_terms (on by default with estimator = \"map-robust\")"
+                    .to_string(),
+            ));
+        }
         let needed = c.model.parameter_count() / 2 + 1;
         if c.min_postures < needed {
             return Err(ConfigError::invalid(

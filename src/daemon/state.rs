@@ -73,6 +73,10 @@ pub struct CalibrationSettings {
     pub stop_rule: StopRule,
     /// With "map-robust": how the next posture is chosen ("catalogue" or "informative").
     pub prompts: PromptPolicy,
+    /// With "map-robust": identify the 12 trunk-orientation terms too (the default; the CoM's
+    /// error that follows the trunk's orientation, a tracker's trunk joints';
+    /// docs/spec/sesc-model.md). "paper" never has them.
+    pub trunk_terms: bool,
 }
 
 impl Default for CalibrationSettings {
@@ -90,11 +94,19 @@ impl Default for CalibrationSettings {
             estimator: EstimationMethod::MapRobust,
             stop_rule: StopRule::default(),
             prompts: PromptPolicy::default(),
+            trunk_terms: true,
         }
     }
 }
 
 impl CalibrationSettings {
+    /// The model the calibration identifies: the estimator's (`EstimationMethod::model`),
+    /// without the trunk terms when `trunk_terms` is off.
+    pub fn identified_model(&self) -> SescModel {
+        let m = self.estimator.model(self.model);
+        m.with_trunk_terms(m.trunk_terms && self.trunk_terms)
+    }
+
     /// With the stop rule (`map-robust`), the posture count from which the calibration ends
     /// as soon as the fit is good; `None` with the paper's gate.
     pub fn stop_rule_from(&self) -> Option<usize> {
@@ -157,7 +169,7 @@ struct Calibration {
     /// form, added to at each one (resumed postures have no ticks and add nothing): the
     /// per-frame term of the profile's CoM sd (`identify::FrameScatter`), in constant memory.
     frames: FrameScatter,
-    /// The model the calibration identifies (`estimator.model(model)`).
+    /// The model the calibration identifies (`CalibrationSettings::identified_model`).
     frame_model: SescModel,
 }
 
@@ -290,7 +302,7 @@ fn update_online<'a>(
     body: Option<&BodyMeasurements>,
     height_m: Option<f64>,
 ) -> Option<&'a OnlineCalibration> {
-    let model = cs.estimator.model(cs.model);
+    let model = cs.identified_model();
     let options = crate::profile::estimation_options(cs.estimator, &model, body, height_m);
     let prior = options.prior.as_ref()?;
     let current = online.as_ref().is_some_and(|o| {
@@ -330,12 +342,12 @@ fn planned_feedback(
     let sd = online.posterior_sd_m();
     let ratios = online.sd_ratio_to_prior();
     let report = online.identification().map(|id| &id.report);
-    // the board's offsets are not segments: the subject cannot move them
+    // the board's offsets and the trunk terms are not segments: the subject cannot move them
     let segments = model
         .parameters()
         .iter()
         .enumerate()
-        .filter(|(_, p)| p.name != "ox" && p.name != "oy")
+        .filter(|(_, p)| !crate::body::is_device_correction(p.name))
         .map(|(j, info)| SegmentQuality {
             parameter: info.name.to_string(),
             segment: info.segment.to_string(),
@@ -380,7 +392,7 @@ fn quality_gate(
     body: Option<&BodyMeasurements>,
     height_m: Option<f64>,
 ) -> Result<Identification, String> {
-    let model = cs.estimator.model(cs.model);
+    let model = cs.identified_model();
     let options = crate::profile::estimation_options(cs.estimator, &model, body, height_m);
     match identify_with(postures, model, id_settings, height_m, &options) {
         Ok(id) if id.report.estimation.prior.is_some() => {
@@ -570,7 +582,7 @@ impl StateMachine {
         };
         let resumed = postures.len();
         let cs = &self.calibration_settings;
-        let frame_model = cs.estimator.model(cs.model);
+        let frame_model = cs.identified_model();
         self.calibration = Some(Calibration {
             started_t: t,
             postures,
@@ -1138,7 +1150,10 @@ mod tests {
             .unwrap();
         // the stop rule decides from calibration.min_postures (12) on
         assert!(profile.report.postures.len() >= 12);
-        assert!(profile.report.condition_number <= 30.0);
+        // with the prior cond(D) is no gate; with the trunk terms (near upright their columns
+        // are nearly the offset's and r1's) it is about 100, finite all the same
+        assert!(profile.model.trunk_terms);
+        assert!(profile.report.condition_number.is_finite());
         // the per-frame term of the CoM sd, from the accepted postures' own ticks: mm-sized
         let frame = profile
             .report

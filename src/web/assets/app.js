@@ -383,8 +383,14 @@ function showReport(subject, verdict, attempt = 0) {
         [p.p < 0.001 ? "< 0.001" : fmt(p.p, 3), true],
         [[p.poorly_identified ? "poorly identified" : "", p.not_significant ? "not significant" : ""].filter(Boolean).join(", ") || "ok"],
       ];
+      // the trunk-orientation terms (wx21 … wy33) correct the tracker, not the body: one line
+      const trunk = rep.parameters.filter((p) => TRUNK_TERM.test(p.name));
+      const largest = trunk.reduce((a, p) => (a && Math.abs(a.value_m) >= Math.abs(p.value_m) ? a : p), null);
+      $("report-trunk-terms").textContent = largest
+        ? `${trunk.length} trunk-orientation terms (device corrections), the largest ${largest.name} = ${fmt(1000 * largest.value_m, 1)} mm`
+        : "";
       $("report-parameters").tBodies[0].replaceChildren(
-        ...rep.parameters.map((p) => {
+        ...rep.parameters.filter((p) => !TRUNK_TERM.test(p.name)).map((p) => {
           const tr = document.createElement("tr");
           for (const [v, num] of cells(p)) {
             const td = document.createElement("td");
@@ -797,6 +803,8 @@ const LIMBS = [
   ["left_hip", "left_knee", "r6L"], ["right_hip", "right_knee", "r6R"],
   ["left_knee", "left_foot", "r7L"], ["right_knee", "right_foot", "r7R"],
 ];
+// the names of the trunk-orientation terms (docs/spec/sesc-model.md §4.5)
+const TRUNK_TERM = /^w[xy][1-3][1-3]$/;
 // κ above identification.kappa_flag (10 by default) is flagged "poorly identified"
 const KAPPA_IDENTIFIED = 10;
 // identification.prior_max_sd_ratio's default
