@@ -110,6 +110,21 @@ pub struct FitConfig {
     /// 6°. The trunk's own lateral lean moves the neck and the hips' line with it, so it is
     /// not held. `None`: the hips as measured.
     pub hip_max_tilt_m: Option<f64>,
+    /// The hips' line levelled from the warm-up on: a person standing still in the warm-up
+    /// has a nearly level pelvis (a real obliquity is a few millimetres over a ~0.19 m
+    /// pelvis), so the warm-up's median tilt (see [`FitConfig::hip_max_tilt_m`]), up to this
+    /// (m) in size, is taken for a bias of the hips' labels and taken off every later frame's
+    /// tilt; the hold then keeps the tilt within `hip_max_tilt_m` of what remains (of level,
+    /// when the warm-up's tilt is within this). The forest labels one hip higher than the
+    /// other in quiet standing on some subjects, for the whole session: tracker_chain 3502,
+    /// the right hip's labels' centre 55 mm too high and the left's 19 mm too low against the
+    /// oracle's labels of the same pixels in the calibration session's warm-up (the joint
+    /// step on the oracle's labels: 4 mm), the fitted line tilted 59 mm (calibration) and
+    /// 37 mm (held-out) from the start, which the hold kept (`examples/hip_labels`,
+    /// 2026-12-18). A tilt held or kept, afterwards, is a change from the warm-up's stance:
+    /// a single-leg stance's obliquity passes as before. Only with `hip_max_tilt_m`; `None`
+    /// or 0: the hold around the warm-up's tilt as measured.
+    pub hip_level_warmup_max_m: Option<f64>,
     /// A knee is put in its leg's plane (hip, foot and the body's forward): its offset across
     /// the plane is dropped, its place along the hip–foot line and forward of it kept (at
     /// least `knee_behind_max_m` behind). The forest's knee labels of heavy subjects, whose
@@ -212,6 +227,7 @@ impl Default for FitConfig {
             elbow_min_points: 12,
             shoulder_max_shift_m: Some(0.03),
             hip_max_tilt_m: Some(0.02),
+            hip_level_warmup_max_m: Some(0.08),
             knee_in_leg_plane: true,
             knee_behind_max_m: 0.02,
             thigh_share_of_leg: Some(THIGH_SHARE_OF_LEG_WINTER),
@@ -347,7 +363,8 @@ pub struct FitCounters {
     /// ([`FitConfig::hand_jumps_max`]).
     pub hand_contradictory: [u64; 15],
     /// Frames the hips' line was held against the trunk ([`FitConfig::hip_max_tilt_m`]),
-    /// counted at both hips.
+    /// counted at both hips (the warm-up's bias taken off alone,
+    /// [`FitConfig::hip_level_warmup_max_m`], is not counted).
     pub hip_held: [u64; 15],
 }
 
@@ -1272,10 +1289,18 @@ impl SkeletonFitter {
                 .settle(t_s - self.first_t.unwrap_or(t_s), &self.config);
             return;
         };
-        let held = tilt.clamp(r - max_tilt, r + max_tilt);
+        // the warm-up's tilt, up to the bound, is the labels' bias: off every frame
+        let bias = self
+            .config
+            .hip_level_warmup_max_m
+            .filter(|b| b.is_finite())
+            .map_or(0.0, |b| r.clamp(-b.abs(), b.abs()));
+        let levelled = tilt - bias;
+        let held = levelled.clamp(r - bias - max_tilt, r - bias + max_tilt);
         if held == tilt {
             return;
         }
+        let clamped = held != levelled;
         // the width kept: the line's part across the up scaled to make up for the change
         let across = sub(h, scale(up, tilt));
         let (width, a) = (norm(h), norm(across));
@@ -1291,8 +1316,10 @@ impl SkeletonFitter {
         if finite(l) && finite(r) {
             x[lh] = l;
             x[rh] = r;
-            self.counters.hip_held[lh] += 1;
-            self.counters.hip_held[rh] += 1;
+            if clamped {
+                self.counters.hip_held[lh] += 1;
+                self.counters.hip_held[rh] += 1;
+            }
         }
     }
 

@@ -1045,6 +1045,59 @@ fn a_real_pelvic_obliquity_and_a_sideways_lean_survive_the_hip_hold() {
     }
 }
 
+/// A right hip labelled 40 mm high from the first frame on, warm-up included (tracker_chain
+/// 3502: the right hip's labels 55 mm high in quiet standing for the whole session, the
+/// fitted line tilted 59 mm): with the warm-up's tilt taken for the labels' bias
+/// (`hip_level_warmup_max_m`) the line afterwards is within 6 mm of the one the fit gives
+/// without the bias and without any hold, in the quiet stance and with a real obliquity
+/// after the warm-up (14 mm, the swing side dropped 7 and the stance side up 7: it is still
+/// seen); held around the warm-up's tilt as measured, the bias stays (more than 10 mm; the
+/// fit's bones take part of the 40, as they take part of the obliquity).
+#[test]
+fn a_hip_labelled_high_from_the_start_is_levelled_and_a_later_obliquity_survives() {
+    let p = pose();
+    let (lh, rh) = (Joint::LeftHip as usize, Joint::RightHip as usize);
+    let run = |config: FitConfig, q: &Pose, bias_m: f64| {
+        let mut noise = Noise(67);
+        let mut f = SkeletonFitter::new(config);
+        let mut t = 0.0;
+        let mut last = SkeletonEstimate::EMPTY;
+        for k in 0..120 {
+            let mut raw = noise.raw(if k < 75 { &p } else { q }, 0.003);
+            if let Some(m) = raw[rh].as_mut() {
+                m.position_m[1] += bias_m;
+            }
+            last = f.update_joints(&raw, t);
+            t += DT;
+        }
+        assert!(f.is_calibrated());
+        hip_tilt(&last)
+    };
+    let mut oblique = p;
+    oblique.joints[lh][1] -= 0.007;
+    oblique.joints[rh][1] += 0.007;
+    let as_measured = FitConfig {
+        hip_level_warmup_max_m: None,
+        ..FitConfig::default()
+    };
+    let free = FitConfig {
+        hip_max_tilt_m: None,
+        ..FitConfig::default()
+    };
+    for (name, q) in [("quiet stance", &p), ("oblique pelvis", &oblique)] {
+        let unbiased = run(free.clone(), q, 0.0);
+        let levelled = run(FitConfig::default(), q, 0.04) - unbiased;
+        let kept = run(as_measured.clone(), q, 0.04) - unbiased;
+        assert!(
+            levelled.abs() < 0.006 && kept > 0.01,
+            "{name}: tilt {:.1} mm off levelled, {:.1} off as measured (unbiased, free: {:.1} mm)",
+            levelled * 1e3,
+            kept * 1e3,
+            unbiased * 1e3
+        );
+    }
+}
+
 /// The forest's elbows sit too close to the shoulder (issue 13, item 4): raw elbows 50 mm up
 /// the upper arm in every frame, warm-up included. With the arm's lengths as shares of the
 /// straight arm (`FitConfig::upper_arm_share_of_arm`) the elbows of the straight warm-up
