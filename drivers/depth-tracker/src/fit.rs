@@ -101,8 +101,9 @@ pub struct FitConfig {
     pub shoulder_max_shift_m: Option<f64>,
     /// The hips' line held against the trunk: the height of the right hip above the left one,
     /// along the trunk's up (hips' midpoint to neck), stays within this (m) of its median over
-    /// the warm-up; beyond it both hips are turned about their midpoint (width and midpoint
-    /// kept). The forest's hip labels follow a raised thigh or a twisted pelvis (tracker_chain
+    /// the warm-up (of level, once that median is taken off as the labels' bias:
+    /// [`FitConfig::hip_level_warmup_max_m`]); beyond it both hips are turned about their
+    /// midpoint (width and midpoint kept). The forest's hip labels follow a raised thigh or a twisted pelvis (tracker_chain
     /// 3301, 3302: the tracked left hip minus the right one, against the truth, 3 mm in quiet
     /// standing but 17–51 mm in single-leg, twist, squat and arm-up postures), which tilts the
     /// SESC's torso frame. A real pelvic obliquity against the trunk (the swing side's drop in
@@ -684,7 +685,8 @@ pub struct SkeletonFitter {
     hand_last_raw: [Option<[f64; 3]>; 2],
     hand_jump_bits: [u32; 2],
     /// The hips' tilt (right minus left hip along the trunk's up), its warm-up median the
-    /// tilt the hips' line is held near ([`FitConfig::hip_max_tilt_m`]).
+    /// labels' bias taken off afterwards ([`FitConfig::hip_level_warmup_max_m`]) and the tilt
+    /// the hips' line is held near ([`FitConfig::hip_max_tilt_m`]).
     hip_tilt: WarmupMedian<1>,
     counters: FitCounters,
 }
