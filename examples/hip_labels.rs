@@ -11,6 +11,9 @@
 //!   forest's hip labels alone move the centre;
 //! - `fitted`: the fitter's output;
 //!
+//! beside it the knees' height errors (the forest's raw estimate, the fitted knee), which the
+//! fit's thighs join to the hips;
+//!
 //! and what the forest's hip pixels are by the oracle (the shares of its labels), over the
 //! warm-up (the first 2 s of tracking) and then per posture hold.
 //!
@@ -178,6 +181,28 @@ fn main() {
         );
         // the hips' line against the camera's x axis, in the floor's plane
         yaw_deg.push((lat_h[2]).atan2(lat_h[0]).to_degrees());
+        // the knees too: the fit's thighs join them to the hips
+        for (j, raw_name, fit_name) in [
+            (
+                kinect_v1::render::Joint::LeftKnee as usize,
+                "L knee raw",
+                "L knee fitted",
+            ),
+            (
+                kinect_v1::render::Joint::RightKnee as usize,
+                "R knee raw",
+                "R knee fitted",
+            ),
+        ] {
+            let truth = pose.joints[j];
+            let h = |p: [f64; 3]| 1000.0 * dot(sub(p, truth), up);
+            if let Some(e) = forest_raw.joints[j] {
+                b.add(raw_name, h(e.position_m));
+            }
+            if let Some(p) = est.joints[j] {
+                b.add(fit_name, h(p));
+            }
+        }
         for (side, (&j, part)) in [lh, rh].iter().zip(hip_parts).enumerate() {
             let truth = pose.joints[j];
             let h = |p: [f64; 3]| 1000.0 * dot(sub(p, truth), up);
@@ -253,6 +278,10 @@ fn main() {
         "R oracle centre",
         "L fitted",
         "R fitted",
+        "L knee raw",
+        "R knee raw",
+        "L knee fitted",
+        "R knee fitted",
     ];
     println!(
         "| bin | frames | {} | R−L forest raw | R−L oracle raw | R−L fitted |",
