@@ -12,7 +12,9 @@
 //! - `fitted`: the fitter's output;
 //!
 //! beside it the knees' height errors (the forest's raw estimate, the fitted knee), which the
-//! fit's thighs join to the hips;
+//! fit's thighs join to the hips, the fitted hips' tilt along the trunk's up (hips' midpoint
+//! to neck, as the hips' hold measures it) against the true one's, and the fitted neck's
+//! error along the true hips' line;
 //!
 //! and what the forest's hip pixels are by the oracle (the shares of its labels), over the
 //! warm-up (the first 2 s of tracking) and then per posture hold.
@@ -170,6 +172,29 @@ fn main() {
         let oracle_raw = estimate_joints(&oracle, &oracle_config);
         let b = &mut bins[bin];
         b.n += 1;
+        // the tilt as the hips' hold measures it: along the trunk's up (hips' midpoint to
+        // neck), tracked on the fitted joints, against the same on the true ones; and the
+        // neck's lateral error (which turns the tracked trunk's up)
+        let neck = kinect_v1::render::Joint::Neck as usize;
+        let trunk_tilt = |j: &[[f64; 3]; 3]| {
+            let m = [0, 1, 2].map(|i| 0.5 * (j[0][i] + j[1][i]));
+            let u = sub(j[2], m);
+            let n = dot(u, u).sqrt();
+            1000.0 * dot(sub(j[1], j[0]), u) / n
+        };
+        let true_tilt = trunk_tilt(&[pose.joints[lh], pose.joints[rh], pose.joints[neck]]);
+        if let (Some(l), Some(r), Some(n)) = (est.joints[lh], est.joints[rh], est.joints[neck]) {
+            b.add(
+                "R−L fitted along the trunk",
+                trunk_tilt(&[l, r, n]) - true_tilt,
+            );
+            let lat = sub(pose.joints[rh], pose.joints[lh]);
+            let ln = dot(lat, lat).sqrt();
+            b.add(
+                "neck lateral",
+                1000.0 * dot(sub(n, pose.joints[neck]), lat) / ln,
+            );
+        }
         let lat = sub(pose.joints[rh], pose.joints[lh]);
         let lat_h = sub(
             lat,
@@ -282,6 +307,8 @@ fn main() {
         "R knee raw",
         "L knee fitted",
         "R knee fitted",
+        "R−L fitted along the trunk",
+        "neck lateral",
     ];
     println!(
         "| bin | frames | {} | R−L forest raw | R−L oracle raw | R−L fitted |",
