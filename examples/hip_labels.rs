@@ -30,11 +30,8 @@ use std::sync::Arc;
 use depth_tracker::joints::{estimate_joints, JointConfig, LabelledPoint};
 use depth_tracker::parts::BodyPart;
 use depth_tracker::{Forest, Tracker, TrackerSettings};
-use kinect_v1::render::{render_raw, Pose, RenderOptions};
 use sesc::recording::Record;
 use sesc::simulate::simulate;
-
-const GRAVITY_MPS2: f64 = 9.80665;
 
 #[derive(Default, Clone)]
 struct Acc {
@@ -94,13 +91,7 @@ fn main() {
     );
     let config = sesc::accuracy::chain::config(session, subject, postures);
     let s = simulate(&config).expect("simulation");
-    let camera = s.header.camera.pose_in_board.expect("camera pose");
-    let options = RenderOptions {
-        noise_sigma_raw: 0.5,
-        dropout: 0.02,
-        gravity_mps2: camera.gravity_in_camera(GRAVITY_MPS2),
-        ..RenderOptions::default()
-    };
+    let options = sesc::accuracy::chain::render_options(&s).expect("camera pose");
     let g = options.gravity_mps2;
     let gn = dot(g, g).sqrt();
     let up = [-g[0] / gn, -g[1] / gn, -g[2] / gn];
@@ -127,16 +118,9 @@ fn main() {
     for r in &s.records {
         let Record::Skeleton(f) = r else { continue };
         k += 1;
-        if k % 2 == 1 || !f.joints[..15].iter().all(Option::is_some) {
+        let Some((pose, raw)) = sesc::accuracy::chain::depth_of(k, f, &options) else {
             continue;
-        }
-        let mut pose = Pose {
-            joints: [[0.0; 3]; 15],
         };
-        for j in 0..15 {
-            pose.joints[j] = f.joints[j].unwrap_or_default();
-        }
-        let raw = render_raw(&pose, &options, k);
         let t = tracker.track(&raw, f.t);
         let Some(est) = t.skeleton.as_ref() else {
             continue;

@@ -52,20 +52,40 @@ pub fn cache_name(subject_seed: u64, seed: u64, postures: usize) -> String {
     format!("subject{subject_seed}_session{seed}_{postures}")
 }
 
-/// The session with every other skeleton frame (15 Hz, the pipeline's rate) replaced by what
-/// the tracker sees in its rendered depth image.
-pub fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> Result<SimulatedSession, String> {
+/// How the chain renders a session's depth: from its camera, with the sensor's noise and
+/// dropout.
+pub fn render_options(s: &SimulatedSession) -> Result<RenderOptions, String> {
     let camera = s
         .header
         .camera
         .pose_in_board
         .ok_or("the session has no camera pose to render from")?;
-    let options = RenderOptions {
+    Ok(RenderOptions {
         noise_sigma_raw: 0.5,
         dropout: 0.02,
         gravity_mps2: camera.gravity_in_camera(GRAVITY_MPS2),
         ..RenderOptions::default()
+    })
+}
+
+/// The depth image the chain tracks for the session's `k`-th skeleton frame (counted from 1),
+/// with the true pose it was rendered from: every other frame (15 Hz, the pipeline's rate),
+/// and only a complete one.
+pub fn depth_of(k: u64, f: &SkeletonFrame, options: &RenderOptions) -> Option<(Pose, Vec<u16>)> {
+    if k % 2 == 1 || !f.joints[..15].iter().all(Option::is_some) {
+        return None;
+    }
+    let pose = Pose {
+        joints: std::array::from_fn(|j| f.joints[j].unwrap_or_default()),
     };
+    let raw = render_raw(&pose, options, k);
+    Some((pose, raw))
+}
+
+/// The session with every other skeleton frame (15 Hz, the pipeline's rate) replaced by what
+/// the tracker sees in its rendered depth image.
+pub fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> Result<SimulatedSession, String> {
+    let options = render_options(s)?;
     let mut tracker = Tracker::new(forest.clone(), TrackerSettings::default());
     tracker.push_accel(options.gravity_mps2);
     let mut out = SimulatedSession {
@@ -78,16 +98,9 @@ pub fn tracked(s: &SimulatedSession, forest: &Arc<Forest>) -> Result<SimulatedSe
         match r {
             Record::Skeleton(f) => {
                 k += 1;
-                if k % 2 == 1 || !f.joints[..15].iter().all(Option::is_some) {
+                let Some((_, raw)) = depth_of(k, f, &options) else {
                     continue;
-                }
-                let mut pose = Pose {
-                    joints: [[0.0; 3]; 15],
                 };
-                for j in 0..15 {
-                    pose.joints[j] = f.joints[j].unwrap_or_default();
-                }
-                let raw = render_raw(&pose, &options, k);
                 let t = tracker.track(&raw, f.t);
                 if let Some(est) = &t.skeleton {
                     let frame = skeleton_frame(f.t, est);
