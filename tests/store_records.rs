@@ -6,10 +6,10 @@ mod store_support;
 use std::path::{Path, PathBuf};
 
 use rusqlite::Connection;
-use sesc::body::ModelKind;
+use sesc::body::{ModelKind, SescModel};
 use sesc::recording::Sex;
 use sesc::store::{Store, StoreError, SubjectRecord, LATEST_VERSION};
-use store_support::profile;
+use store_support::{profile, profile_of};
 
 fn temp_db() -> (tempfile::TempDir, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
@@ -291,7 +291,10 @@ fn latest_profile_is_the_newest_and_equal_to_what_was_stored() {
     let (_dir, path) = temp_db();
     let mut store = Store::open(&path).unwrap();
     let p1 = profile(1, ModelKind::Reduced, false);
-    let p2 = profile(2, ModelKind::PerSide, true);
+    let p2 = profile_of(
+        2,
+        SescModel::new(ModelKind::PerSide, true).with_trunk_terms(true),
+    );
     let p3 = profile(3, ModelKind::Reduced, true);
     let other = profile(9, ModelKind::PerSide, false);
     // Stored out of created_at order: "latest" is the last stored, not the newest created_at.
@@ -319,7 +322,8 @@ fn latest_profile_is_the_newest_and_equal_to_what_was_stored() {
     assert_eq!(r.subject_id, "ana");
     assert_eq!(r.created_at, p2.created_at);
     assert_eq!(r.model, "per-side");
-    assert!(r.board_offset);
+    assert!(r.board_offset && r.trunk_terms);
+    assert!(!list[0].trunk_terms);
     assert_eq!(r.postures, p2.report.postures.len());
     assert_eq!(r.condition_number, p2.report.condition_number);
     assert_eq!(r.residual_rmse_mm, p2.report.residual_rmse_mm);

@@ -95,6 +95,8 @@ pub struct IdentificationRecord {
     /// `reduced` or `per-side`.
     pub model: String,
     pub board_offset: bool,
+    /// The model's trunk-orientation terms (from the stored profile: false before version 3).
+    pub trunk_terms: bool,
     pub postures: usize,
     pub condition_number: f64,
     pub residual_rmse_mm: f64,
@@ -126,6 +128,7 @@ pub fn identifications_json(subject: &str, list: &[IdentificationRecord]) -> ser
                 "created_at": r.created_at,
                 "model": r.model,
                 "board_offset": r.board_offset,
+                "trunk_terms": r.trunk_terms,
                 "postures": r.postures,
                 "condition_number": r.condition_number,
                 "residual_rmse_mm": r.residual_rmse_mm,
@@ -547,7 +550,8 @@ impl Store {
     ) -> Result<Vec<IdentificationRecord>, StoreError> {
         self.collect(
             "SELECT id, subject_id, created_at, model, board_offset, postures, condition_number,
-                    residual_rmse_mm, recording
+                    residual_rmse_mm, recording,
+                    COALESCE(json_extract(profile, '$.model.trunk_terms'), 0)
              FROM identifications WHERE subject_id = ?1 ORDER BY id",
             [subject_id],
             |r| {
@@ -561,6 +565,7 @@ impl Store {
                     condition_number: r.get(6)?,
                     residual_rmse_mm: r.get(7)?,
                     recording: r.get(8)?,
+                    trunk_terms: r.get::<_, i64>(9)? != 0,
                 })
             },
         )

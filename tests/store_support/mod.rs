@@ -11,7 +11,11 @@ use sesc::settings::AnalysisSettings;
 
 /// A complete, valid profile whose numbers all depend on `seed`.
 pub fn profile(seed: u64, kind: ModelKind, board_offset: bool) -> Profile {
-    let model = SescModel::new(kind, board_offset);
+    profile_of(seed, SescModel::new(kind, board_offset))
+}
+
+/// [`profile`] of any model (the trunk terms too).
+pub fn profile_of(seed: u64, model: SescModel) -> Profile {
     let s = seed as f64;
     let values: Vec<f64> = (0..model.parameter_count())
         .map(|i| 0.01 * (i as f64 + 1.0) + s * 1e-4 + 1.0 / 3.0 * 1e-3)
