@@ -731,7 +731,8 @@ pub struct PriorSpread {
 
 /// The prior sd of each trunk-orientation term (m per unit of an entry of A1): the order of a
 /// tracker's posture-dependent trunk-joint offsets, a few cm over the trunk's range. Chosen
-/// on the tuning subjects (20, 30 and 50 mm run; docs/accuracy.md, "The outliers").
+/// on the tuning subjects with all 18 of W's entries (20, 30 and 50 mm run; docs/accuracy.md,
+/// "The outliers"), kept for the 12 of the model (not tuned again).
 pub const TRUNK_TERM_SD_M: f64 = 0.03;
 
 fn default_trunk_term_sd_m() -> f64 {
