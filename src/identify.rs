@@ -636,12 +636,19 @@ pub const MAP_ROBUST_HUBER_K: f64 = 2.0;
 
 impl EstimationMethod {
     /// The model this method identifies: map-robust always adds the board offset and the
-    /// trunk-orientation terms (a caller may take the terms off again with
-    /// [`SescModel::with_trunk_terms`]); the paper's least squares cannot hold the trunk terms
-    /// (they need the prior), so it never has them.
+    /// trunk-orientation terms; the paper's least squares cannot hold the trunk terms (they
+    /// need the prior), so it never has them.
     pub fn model(self, model: SescModel) -> SescModel {
+        self.model_with(model, true)
+    }
+
+    /// [`EstimationMethod::model`] with the trunk terms only if `trunk_terms` asks for them
+    /// (`sesc identify --no-trunk-terms`, `calibration.trunk_terms = false`).
+    pub fn model_with(self, model: SescModel, trunk_terms: bool) -> SescModel {
         match self {
-            EstimationMethod::MapRobust => SescModel::new(model.kind, true).with_trunk_terms(true),
+            EstimationMethod::MapRobust => {
+                SescModel::new(model.kind, true).with_trunk_terms(trunk_terms)
+            }
             EstimationMethod::Paper => model.with_trunk_terms(false),
         }
     }
@@ -886,7 +893,7 @@ pub fn augmented_system(
 }
 
 /// The median (of an even count, the mean of the middle two; 0 for none).
-pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n == 0 {

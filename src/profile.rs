@@ -16,7 +16,7 @@ use crate::settings::AnalysisSettings;
 /// The `format` of a profile file.
 pub const PROFILE_FORMAT: &str = "sesc-profile";
 /// The profile format version this code writes and reads. Version 2 added `body` (the
-/// subject's measured segment lengths), version 3 the model's `trunk_terms` (18 more
+/// subject's measured segment lengths), version 3 the model's `trunk_terms` (12 more
 /// parameters, so a reader before it must refuse the file by its version rather than by a
 /// parameter count it cannot explain); version 1 and 2 profiles still load, without them.
 pub const PROFILE_VERSION: u64 = 3;

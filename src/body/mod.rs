@@ -449,8 +449,9 @@ const PER_SIDE_PARAMETERS: [ParameterInfo; 11] = [
 /// The trunk-orientation terms in W's order: for the CoM's x, A1[c, k] with c = 2, 3, then for
 /// its y, A1[c, k] with c = 1, 3 (k = 1..3, c fastest); named `w{axis}{c}{k}` (1-based). A1's
 /// own row on each axis is left out: `A1[x, k]` on x and `A1[y, k]` on y are r1k's columns
-/// there, so with all 18 entries r1 would be split from W by the prior alone (its std stuck at
-/// ~75 % of the prior's however many postures are held; with 15, r1x still is, through wy21).
+/// there, so with all 18 entries three directions of (r1, W) would not be determined by the
+/// data at all. Without them they are only near upright, to first order
+/// ([`SescModel::is_split_by_prior`]).
 const TRUNK_PARAMETERS: [ParameterInfo; TRUNK_TERMS] = [
     ParameterInfo {
         name: "wx21",

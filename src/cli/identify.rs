@@ -109,8 +109,10 @@ impl clap::ValueEnum for ModelChoice {
 pub fn run(args: Args) -> CliResult<()> {
     let settings = args.settings.load()?;
     let method = args.estimator.method();
-    let model = method.model(SescModel::new(args.model.0, args.board_offset));
-    let model = model.with_trunk_terms(model.trunk_terms && !args.no_trunk_terms);
+    let model = method.model_with(
+        SescModel::new(args.model.0, args.board_offset),
+        !args.no_trunk_terms,
+    );
 
     let mut postures = Vec::new();
     let mut subject: Option<Subject> = None;

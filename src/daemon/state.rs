@@ -100,11 +100,10 @@ impl Default for CalibrationSettings {
 }
 
 impl CalibrationSettings {
-    /// The model the calibration identifies: the estimator's (`EstimationMethod::model`),
+    /// The model the calibration identifies: the estimator's (`EstimationMethod::model_with`),
     /// without the trunk terms when `trunk_terms` is off.
     pub fn identified_model(&self) -> SescModel {
-        let m = self.estimator.model(self.model);
-        m.with_trunk_terms(m.trunk_terms && self.trunk_terms)
+        self.estimator.model_with(self.model, self.trunk_terms)
     }
 
     /// With the stop rule (`map-robust`), the posture count from which the calibration ends
