@@ -22,8 +22,8 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::body::{is_device_correction, BodyPose, SescModel};
 use crate::identify::{
-    configuration_matrix, identify_with, typical_poses, weak_parameters, EstimationOptions,
-    Identification, IdentificationSettings, ParameterPrior,
+    catalogue_ground_gram, configuration_matrix, identify_with, typical_poses, weak_parameters,
+    EstimationOptions, Identification, IdentificationSettings, ParameterPrior,
 };
 use crate::posture::StaticPosture;
 use crate::simulate::{PostureRequest, Side};
@@ -645,18 +645,12 @@ impl OnlineCalibration {
 }
 
 fn parameter_rmse_mm(model: &SescModel, cov: &DMatrix<f64>) -> Option<f64> {
-    let poses = typical_poses();
-    if poses.is_empty() {
+    let m = catalogue_ground_gram(model, typical_poses())?;
+    if m.shape() != cov.shape() {
         return None;
     }
-    let sum: f64 = poses
-        .iter()
-        .map(|pose| {
-            let b = model.regressor(pose).rows(0, 2).into_owned();
-            (&b * cov * b.transpose()).trace()
-        })
-        .sum();
-    Some((sum / poses.len() as f64).max(0.0).sqrt() * 1000.0)
+    // tr(M·Σ) of two symmetric matrices: the sum of their entries' products
+    Some(m.component_mul(cov).sum().max(0.0).sqrt() * 1000.0)
 }
 
 fn log_det(m: &DMatrix<f64>) -> Option<f64> {

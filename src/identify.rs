@@ -389,18 +389,20 @@ pub struct EstimationReport {
     /// The per-axis standard deviation of a posture's CoP − CoM misfit the fit estimates, m.
     #[serde(default)]
     pub posture_sd_m: Option<f64>,
-    /// The rms horizontal CoM error this fit predicts on postures it has not seen: the larger
-    /// of `leave_one_out_rmse_mm` and `catalogue_rmse_mm`, mm (see docs/accuracy.md).
+    /// The rms horizontal CoM error this fit predicts on postures it has not seen,
+    /// `catalogue_rmse_mm` (`leave_one_out_rmse_mm` without a catalogue), mm. Older profiles
+    /// hold the larger of the two (see docs/accuracy.md).
     #[serde(default)]
     pub predicted_validation_rmse_mm: Option<f64>,
     /// Where the rmse measured on [`VALIDATION_POSTURES`] new postures lies with 90 %
     /// probability, mm: the prediction times the 5 % and 95 % points of √F(ν_v, ν), the ratio
-    /// of the validation's and the calibration's mean squared misfits, with their effective
-    /// degrees of freedom (docs/accuracy.md, "How sure the prediction is"). Absent in older
-    /// profiles.
+    /// of the validation's and the calibration's mean squares, with their effective degrees
+    /// of freedom; ν_v counts the parameters' error as one draw (`predicted_rmse_range`;
+    /// docs/accuracy.md, "How sure the prediction is"). Absent in older profiles.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predicted_validation_rmse_range_mm: Option<[f64; 2]>,
-    /// The leave-one-posture-out residuals' rms, mm (the prediction of profiles before it).
+    /// The leave-one-posture-out residuals' rms, mm (the prediction of profiles before the
+    /// catalogue's; a fit without one posture, so above the prediction from few postures).
     #[serde(default)]
     pub leave_one_out_rmse_mm: Option<f64>,
     /// √(2σ² + mean over a catalogue of held postures of tr(B·Σ·Bᵀ)), mm: the error expected
@@ -439,10 +441,18 @@ pub const VALIDATION_POSTURES: usize = 40;
 /// a 2-D Gaussian distance has var(q)/mean(q)² = 1 for q = |e|², so each is divided by that
 /// ratio as measured on the calibration's own residuals (at least 1; the same subject's
 /// misfits in both sessions).
+///
+/// The validation's mean square also holds the parameters' error, and that is one draw
+/// δR ~ N(0, Σ) for the whole validation, not one per posture: its share is δRᵀ·M·δR, M the
+/// catalogue's mean BᵀB, a sum of λ_i·χ²₁ with λ_i the eigenvalues of Σ^½·M·Σ^½
+/// (`parameter_eigen_m2`, m²; empty: none). The numerator's degrees of freedom are then the
+/// Satterthwaite match of the misfits' share (P² − Σλ, with ν_v) and that sum: a fit whose
+/// error is mostly a few parameters held by the prior gets a wider range.
 pub fn predicted_rmse_range(
     predicted_mm: f64,
     loo_squared_m2: &[f64],
     residual_dof: f64,
+    parameter_eigen_m2: &[f64],
 ) -> Option<[f64; 2]> {
     use statrs::distribution::FisherSnedecor;
     let n = loo_squared_m2.len();
@@ -461,10 +471,67 @@ pub fn predicted_rmse_range(
     let dispersion = (var / (mean * mean)).max(1.0);
     let nu = (residual_dof / dispersion).max(1.0);
     let nu_v = (2.0 * VALIDATION_POSTURES as f64 / dispersion).max(1.0);
-    let f = FisherSnedecor::new(nu_v, nu).ok()?;
+    // mm² throughout, so the fourth powers stay well inside f64's range
+    let total = predicted_mm * predicted_mm;
+    let lambda_mm2: Vec<f64> = parameter_eigen_m2
+        .iter()
+        .map(|l| (l * 1e6).max(0.0))
+        .collect();
+    let misfit = (total - lambda_mm2.iter().sum::<f64>()).max(0.0);
+    let variance =
+        misfit * misfit * 2.0 / nu_v + 2.0 * lambda_mm2.iter().map(|l| l * l).sum::<f64>();
+    let nu_numerator = if variance > 0.0 {
+        (2.0 * total * total / variance).clamp(1.0, nu_v)
+    } else {
+        nu_v
+    };
+    let f = FisherSnedecor::new(nu_numerator, nu).ok()?;
     let lo = predicted_mm * f.inverse_cdf(0.05).sqrt();
     let hi = predicted_mm * f.inverse_cdf(0.95).sqrt();
     (lo.is_finite() && hi.is_finite()).then_some([lo, hi])
+}
+
+/// M, the mean over `catalogue` of B_xyᵀ·B_xy (the regressor's ground rows): a parameter
+/// error δR adds δRᵀ·M·δR to the mean square of the CoM's ground error on such postures.
+/// None without a catalogue.
+pub(crate) fn catalogue_ground_gram(
+    model: &SescModel,
+    catalogue: &[crate::body::BodyPose],
+) -> Option<DMatrix<f64>> {
+    if catalogue.is_empty() {
+        return None;
+    }
+    let p = model.parameter_count();
+    let mut m = DMatrix::<f64>::zeros(p, p);
+    for pose in catalogue {
+        let ground = model.regressor(pose).rows(0, 2).into_owned();
+        m += ground.transpose() * ground;
+    }
+    Some(m / catalogue.len() as f64)
+}
+
+/// The eigenvalues λ_i of Σ^½·M·Σ^½ (m²), M of [`catalogue_ground_gram`]: the parameters'
+/// error δR ~ N(0, Σ) adds δRᵀ·M·δR = Σ λ_i·z_i² to a validation's mean square on such
+/// postures, tr(M·Σ) = Σ λ_i on average. None without a catalogue or with a Σ not finite or
+/// not of the model's size.
+fn catalogue_parameter_eigenvalues(
+    model: &SescModel,
+    catalogue: &[crate::body::BodyPose],
+    covariance: &DMatrix<f64>,
+) -> Option<Vec<f64>> {
+    let p = model.parameter_count();
+    if covariance.shape() != (p, p) || covariance.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let m = catalogue_ground_gram(model, catalogue)?;
+    // Σ^½ from Σ's own eigen-decomposition (Σ is symmetric positive semi-definite; rounding
+    // below zero is clipped)
+    let e = covariance.clone().symmetric_eigen();
+    let root = &e.eigenvectors
+        * DMatrix::from_diagonal(&e.eigenvalues.map(|v| v.max(0.0).sqrt()))
+        * e.eigenvectors.transpose();
+    let lambda = (&root * m * &root).symmetric_eigen().eigenvalues;
+    Some(lambda.iter().map(|v| v.max(0.0)).collect())
 }
 
 /// The within-posture scatter of the CoM projection, kept in regressor form so that it can be
@@ -1138,40 +1205,34 @@ pub fn identify_with(
             })
             .collect()
     });
-    let predicted = loo_squared_m2
+    let loo_rmse_mm = loo_squared_m2
         .as_ref()
         .map(|q| (q.iter().sum::<f64>() / q.len() as f64).sqrt() * 1000.0);
-    // What leave-one-out misses with few postures: postures unlike the calibration's. The
-    // parameters' covariance propagated over a catalogue of postures a person holds (the
-    // simulator's 14 categories), tr(B_c·Σ·B_cᵀ) averaged, plus the posture misfit 2σ² (two
-    // axes), is the expected squared error on such a posture; the prediction is the larger of
-    // the two (docs/accuracy.md, "Predicted validation rmse").
+    // The prediction: the parameters' covariance propagated over a catalogue of postures a
+    // person holds (the simulator's 14 categories), mean tr(B_c·Σ·B_cᵀ), plus the posture
+    // misfit 2σ² (two axes): the expected squared error of this fit on such a posture.
+    // Leave-one-out is kept beside it, not as a floor: it is the error of a fit without one
+    // posture, E|e_p|² ≈ σ²·tr((I − H_pp)⁻¹) against this fit's σ²·tr(I + H_pp): about 1.3
+    // times too large from 12 postures (leverages near 0.5). With the leverage corrected it
+    // exceeded the catalogue's in 12 of 243 tuning fits, by at most 12 % (docs/accuracy.md,
+    // "The prediction from the catalogue"). Without a catalogue, leave-one-out.
     let catalogue = typical_poses();
-    let parameter_term_m2 = (!catalogue.is_empty()).then(|| {
-        catalogue
-            .iter()
-            .map(|pose| {
-                let b = model.regressor(pose);
-                (0..2)
-                    .map(|axis| {
-                        let row = b.row(axis);
-                        (row * &ls.covariance * row.transpose())[(0, 0)]
-                    })
-                    .sum::<f64>()
-            })
-            .sum::<f64>()
-            / catalogue.len() as f64
+    let parameter_eigen_m2 = catalogue_parameter_eigenvalues(&model, catalogue, &ls.covariance);
+    let catalogue_rmse_mm = parameter_eigen_m2.as_ref().map(|l| {
+        (l.iter().sum::<f64>() + 2.0 * sigma_data_sq)
+            .max(0.0)
+            .sqrt()
+            * 1000.0
     });
-    let catalogue_rmse_mm =
-        parameter_term_m2.map(|v| (v + 2.0 * sigma_data_sq).max(0.0).sqrt() * 1000.0);
-    let loo_rmse_mm = predicted;
-    let predicted = match (loo_rmse_mm, catalogue_rmse_mm) {
-        (Some(a), Some(b)) => Some(a.max(b)),
-        (a, b) => a.or(b),
-    };
+    let predicted = catalogue_rmse_mm.or(loo_rmse_mm);
     let residual_dof = rows as f64 - edf;
     let predicted_range = match (predicted, &loo_squared_m2) {
-        (Some(p), Some(q)) => predicted_rmse_range(p, q, residual_dof),
+        (Some(p), Some(q)) => predicted_rmse_range(
+            p,
+            q,
+            residual_dof,
+            parameter_eigen_m2.as_deref().unwrap_or(&[]),
+        ),
         _ => None,
     };
     let estimation = EstimationReport {
@@ -1661,7 +1722,7 @@ mod tests {
                     .map(|_| draw(&mut rng).powi(2) + draw(&mut rng).powi(2))
                     .collect();
                 let predicted_mm = (q.iter().sum::<f64>() / 12.0).sqrt() * 1000.0;
-                let [lo, hi] = predicted_rmse_range(predicted_mm, &q, 24.0).unwrap();
+                let [lo, hi] = predicted_rmse_range(predicted_mm, &q, 24.0, &[]).unwrap();
                 assert!(
                     lo < predicted_mm && predicted_mm < hi,
                     "{lo} {predicted_mm} {hi}"
@@ -1687,47 +1748,160 @@ mod tests {
         }
         assert!(mean_width[1] > 1.1 * mean_width[0], "{mean_width:?}");
         // nothing to go on: no range
-        assert_eq!(predicted_rmse_range(5.0, &[1e-5], 1.0), None);
-        assert_eq!(predicted_rmse_range(f64::NAN, &[1e-5, 2e-5], 1.0), None);
+        assert_eq!(predicted_rmse_range(5.0, &[1e-5], 1.0, &[]), None);
+        assert_eq!(
+            predicted_rmse_range(f64::NAN, &[1e-5, 2e-5], 1.0, &[]),
+            None
+        );
     }
 
     /// Postures of random poses whose mean CoP is the true CoM plus Gaussian misfits of
     /// `sd_m` per axis: the ideal case the prediction's statistics assume.
-    fn gaussian_postures(rng: &mut ChaCha8Rng, n: usize, sd_m: f64) -> Vec<StaticPosture> {
-        let model = SescModel::REDUCED;
-        let gauss = |rng: &mut ChaCha8Rng| {
-            let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
-            (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    #[test]
+    fn the_range_counts_the_parameters_error_as_one_draw() {
+        // The default's model (offset and trunk terms) with its prior true: each subject's
+        // parameters drawn from the prior, 12 calibration postures with Gaussian misfits, a
+        // validation of 40 postures of the catalogue the prediction is for. Much of the
+        // validation's error is then the parameters' (the trunk terms are held by the prior),
+        // one draw per subject: the report's range must still hold the measured rmse 90 % of
+        // the time, and be wider than a range that counts only the misfits (`&[]`).
+        let model = SescModel::new(ModelKind::Reduced, true).with_trunk_terms(true);
+        let p = model.parameter_count();
+        let mut mean_m = TRUTH.to_vec();
+        mean_m.resize(p, 0.0);
+        let sd_m: Vec<f64> = (0..p)
+            .map(|j| if j < TRUTH.len() { 0.01 } else { 0.03 })
+            .collect();
+        let options = EstimationOptions {
+            prior: Some(ParameterPrior {
+                mean_m: mean_m.clone(),
+                sd_m: sd_m.clone(),
+            }),
+            huber_k: None,
         };
+        let settings = IdentificationSettings {
+            min_postures: 12,
+            ..IdentificationSettings::default()
+        };
+        let catalogue = typical_poses();
+        assert!(!catalogue.is_empty());
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let trials = 400;
+        let (mut inside, mut inside_misfits_only) = (0, 0);
+        for _ in 0..trials {
+            let truth: Vec<f64> = (0..p)
+                .map(|j| mean_m[j] + sd_m[j] * gauss(&mut rng))
+                .collect();
+            let calibration: Vec<StaticPosture> = (0..12)
+                .map(|i| {
+                    let pose = random_pose(&mut rng);
+                    posture_of(&mut rng, i, pose, model, &truth, 0.006)
+                })
+                .collect();
+            let id = identify_with(&calibration, model, &settings, None, &options).unwrap();
+            let e = &id.report.estimation;
+            let predicted_mm = e.predicted_validation_rmse_mm.unwrap();
+            let [lo, hi] = e.predicted_validation_rmse_range_mm.unwrap();
+            let measured_mm = ((0..VALIDATION_POSTURES)
+                .map(|i| {
+                    let pose = catalogue[rng.random_range(0..catalogue.len())];
+                    let v = posture_of(&mut rng, i, pose, model, &truth, 0.006);
+                    let c = model.centre_of_mass(&v.mean_pose, &id.parameters_m);
+                    (c.x * 1000.0 - v.mean_cop_mm[0]).powi(2)
+                        + (c.y * 1000.0 - v.mean_cop_mm[1]).powi(2)
+                })
+                .sum::<f64>()
+                / VALIDATION_POSTURES as f64)
+                .sqrt();
+            inside += usize::from((lo..=hi).contains(&measured_mm));
+            // The same prediction with the misfits' share alone: its leave-one-out residuals
+            // and residual dof (rows − the data rows' leverages) from the augmented system
+            // [D; diag(σ/sd)], as `identify_with` has them.
+            let (d, _) = configuration_matrix(&calibration, &model);
+            let sigma = e.prior_row_sigma_m.unwrap();
+            let mut augmented = DMatrix::zeros(d.nrows() + p, p);
+            augmented.rows_mut(0, d.nrows()).copy_from(&d);
+            for j in 0..p {
+                augmented[(d.nrows() + j, j)] = sigma / sd_m[j];
+            }
+            let g = (augmented.transpose() * &augmented).try_inverse().unwrap();
+            let leverages = &d * &g * d.transpose();
+            let q: Vec<f64> = (0..calibration.len())
+                .map(|i| {
+                    let h = leverages.fixed_view::<2, 2>(2 * i, 2 * i).into_owned();
+                    let r = nalgebra::Vector2::from(id.report.postures[i].residual_mm) * 1e-3;
+                    ((nalgebra::Matrix2::identity() - h).try_inverse().unwrap() * r).norm_squared()
+                })
+                .collect();
+            let dof = d.nrows() as f64 - leverages.trace();
+            let narrow = predicted_rmse_range(predicted_mm, &q, dof, &[]).unwrap();
+            inside_misfits_only += usize::from((narrow[0]..=narrow[1]).contains(&measured_mm));
+        }
+        let share = inside as f64 / trials as f64;
+        let share_misfits_only = inside_misfits_only as f64 / trials as f64;
+        eprintln!(
+            "inside the range {:.1} %, with the misfits alone {:.1} %",
+            100.0 * share,
+            100.0 * share_misfits_only
+        );
+        assert!((0.85..=0.96).contains(&share), "{share}");
+        assert!(
+            share_misfits_only < share - 0.05,
+            "{share_misfits_only} {share}"
+        );
+    }
+
+    fn gaussian_postures(rng: &mut ChaCha8Rng, n: usize, sd_m: f64) -> Vec<StaticPosture> {
         (0..n)
             .map(|i| {
-                let mut angle = |amp: f64| rng.random_range(-amp..amp);
-                let torso: Matrix3<f64> =
-                    Rotation3::from_euler_angles(angle(0.4), angle(0.3), angle(0.5)).into_inner();
-                let mut limb_directions = [Vector3::new(0.0, 0.0, -1.0); 8];
-                for l in Limb::ALL {
-                    limb_directions[l.index()] =
-                        Vector3::new(angle(1.2), angle(1.2), -1.0).normalize();
-                }
-                let pose = BodyPose {
-                    hip_centre_m: Vector3::new(angle(0.02), angle(0.02), 0.9),
-                    torso_frame: torso,
-                    limb_directions,
-                    inferred_direction_sd: [0.0; 8],
-                };
-                let com = model.centre_of_mass(&pose, &TRUTH);
-                let cop = [com.x + sd_m * gauss(rng), com.y + sd_m * gauss(rng)];
-                StaticPosture {
-                    index: i,
-                    t_start: i as f64 * 5.0,
-                    t_end: i as f64 * 5.0 + 2.0,
-                    ticks: 30,
-                    mean_cop_mm: [cop[0] * 1000.0, cop[1] * 1000.0],
-                    mean_load_kg: 70.0,
-                    mean_pose: pose,
-                }
+                let pose = random_pose(rng);
+                posture_of(rng, i, pose, SescModel::REDUCED, &TRUTH, sd_m)
             })
             .collect()
+    }
+
+    fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+        let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
+    /// A posture held in `pose`: its CoP the model's CoM with `parameters_m` plus a Gaussian
+    /// misfit of `sd_m` per axis.
+    fn posture_of(
+        rng: &mut ChaCha8Rng,
+        i: usize,
+        pose: BodyPose,
+        model: SescModel,
+        parameters_m: &[f64],
+        sd_m: f64,
+    ) -> StaticPosture {
+        let com = model.centre_of_mass(&pose, parameters_m);
+        let cop = [com.x + sd_m * gauss(rng), com.y + sd_m * gauss(rng)];
+        StaticPosture {
+            index: i,
+            t_start: i as f64 * 5.0,
+            t_end: i as f64 * 5.0 + 2.0,
+            ticks: 30,
+            mean_cop_mm: [cop[0] * 1000.0, cop[1] * 1000.0],
+            mean_load_kg: 70.0,
+            mean_pose: pose,
+        }
+    }
+
+    fn random_pose(rng: &mut ChaCha8Rng) -> BodyPose {
+        let mut angle = |amp: f64| rng.random_range(-amp..amp);
+        let torso: Matrix3<f64> =
+            Rotation3::from_euler_angles(angle(0.4), angle(0.3), angle(0.5)).into_inner();
+        let mut limb_directions = [Vector3::new(0.0, 0.0, -1.0); 8];
+        for l in Limb::ALL {
+            limb_directions[l.index()] = Vector3::new(angle(1.2), angle(1.2), -1.0).normalize();
+        }
+        BodyPose {
+            hip_centre_m: Vector3::new(angle(0.02), angle(0.02), 0.9),
+            torso_frame: torso,
+            limb_directions,
+            inferred_direction_sd: [0.0; 8],
+        }
     }
 
     #[test]
