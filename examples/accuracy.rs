@@ -34,7 +34,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, OnceLock};
 
 use depth_tracker::Forest;
-use sesc::accuracy::{chain, subject_range, AccuracyTable, Joints, Sessions, SubjectScores};
+use sesc::accuracy::{
+    chain, subject_range, AccuracyTable, Joints, Sessions, SubjectScores, COUNTS, METHODS,
+};
 use sesc::settings::AnalysisSettings;
 use sesc::simulate::NoiseConfig;
 
@@ -215,7 +217,10 @@ fn main() {
             Ok(SubjectScores::of(subject, &s))
         };
         match run() {
-            Ok(s) => table.depth_chain.push(s),
+            Ok(s) => {
+                print_prediction(&s);
+                table.depth_chain.push(s);
+            }
             Err(e) => table.failures.push((Joints::DepthChain, subject, e)),
         }
         eprintln!(
@@ -242,6 +247,29 @@ fn main() {
         if let Err(e) = std::fs::write(p, table.csv()) {
             eprintln!("accuracy: {}: {e}", p.display());
             std::process::exit(1);
+        }
+    }
+}
+
+/// The default's quality report against the chain's validation, per count (stderr): the
+/// prediction is made for a validation of 40 postures (`identify::VALIDATION_POSTURES`), so
+/// its range is checked with `--chain-validation-postures 40`.
+fn print_prediction(s: &SubjectScores) {
+    let Some(mi) = METHODS.iter().position(|m| m.name.ends_with("(default)")) else {
+        return;
+    };
+    for (ci, count) in COUNTS.iter().enumerate() {
+        if let Some(Some(score)) = s.scores[ci].get(mi) {
+            if let Some(ratio) = score.ratio {
+                eprintln!(
+                    "depth chain, subject {}, {count} postures: measured {:.1} mm, predicted {:.1} \
+                     mm (measured/predicted {ratio:.2}), inside the 90 % range: {}",
+                    s.subject,
+                    score.total_mm,
+                    score.total_mm / ratio,
+                    score.in_range.map_or("–", |b| if b { "yes" } else { "no" })
+                );
+            }
         }
     }
 }
