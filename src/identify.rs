@@ -341,6 +341,10 @@ pub struct QualityReport {
     pub model: SescModel,
     pub postures: Vec<PostureUsed>,
     pub rows: usize,
+    /// cond(D) = σmax / σmin: of the whole system without a prior (the paper's); with one, of
+    /// the data rows' body columns, what the postures excite (the prior rows and the device
+    /// corrections left out). Older profiles hold the augmented system's for prior fits
+    /// (about 100 with the trunk terms).
     pub condition_number: f64,
     pub rank: usize,
     pub degrees_of_freedom: usize,
@@ -489,6 +493,21 @@ pub fn predicted_rmse_range(
     let lo = predicted_mm * f.inverse_cdf(0.05).sqrt();
     let hi = predicted_mm * f.inverse_cdf(0.95).sqrt();
     (lo.is_finite() && hi.is_finite()).then_some([lo, hi])
+}
+
+/// cond of the first `columns` columns of `d` (σmax / σmin; infinite when σmin is 0).
+fn body_condition_number(d: &DMatrix<f64>, columns: usize) -> f64 {
+    if columns == 0 || columns > d.ncols() || d.nrows() < columns {
+        return f64::INFINITY;
+    }
+    let s = d.columns(0, columns).singular_values();
+    let s_max = s.iter().copied().fold(0.0, f64::max);
+    let s_min = s.iter().copied().fold(f64::INFINITY, f64::min);
+    if s_min > 0.0 {
+        s_max / s_min
+    } else {
+        f64::INFINITY
+    }
 }
 
 /// M, the mean over `catalogue` of B_xyᵀ·B_xy (the regressor's ground rows): a parameter
@@ -1260,7 +1279,14 @@ pub fn identify_with(
         model,
         postures: used,
         rows: d.nrows(),
-        condition_number: ls.condition_number,
+        // With a prior, the augmented system's cond is the prior rows' against the data's
+        // (about 100 with the trunk terms, whatever the postures); what the postures excite
+        // is the data rows' body columns, the paper's cond(D) for the body's model.
+        condition_number: if prior.is_some() {
+            body_condition_number(&d, model.body_parameter_count())
+        } else {
+            ls.condition_number
+        },
         rank: ls.rank,
         degrees_of_freedom: ls.degrees_of_freedom,
         sigma_rho_sq_m2: ls.sigma_rho_sq,
@@ -1757,6 +1783,42 @@ mod tests {
 
     /// Postures of random poses whose mean CoP is the true CoM plus Gaussian misfits of
     /// `sd_m` per axis: the ideal case the prediction's statistics assume.
+    #[test]
+    fn a_prior_fit_reports_the_cond_of_the_body_columns() {
+        // The paper's cond(D) of the body's model on the same postures, not the augmented
+        // system's (the prior rows against the data, about 100 with the trunk terms).
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let postures = gaussian_postures(&mut rng, 12, 0.004);
+        let settings = IdentificationSettings {
+            min_postures: 12,
+            ..IdentificationSettings::default()
+        };
+        let paper = identify(&postures, SescModel::REDUCED, &settings, None).unwrap();
+        let model = SescModel::new(ModelKind::Reduced, true).with_trunk_terms(true);
+        let p = model.parameter_count();
+        let mut mean_m = TRUTH.to_vec();
+        mean_m.resize(p, 0.0);
+        let options = EstimationOptions {
+            prior: Some(ParameterPrior {
+                mean_m,
+                sd_m: vec![0.02; p],
+            }),
+            huber_k: Some(2.0),
+        };
+        let map = identify_with(&postures, model, &settings, None, &options).unwrap();
+        let (want, got) = (paper.report.condition_number, map.report.condition_number);
+        assert!(want.is_finite() && want > 1.0, "{want}");
+        assert!((got - want).abs() < 1e-9 * want, "{got} against {want}");
+        // the augmented system's is another number
+        let (d, y) = configuration_matrix(&postures, &model);
+        let (_, ls, _, _) = estimate(&d, &y, &options).unwrap();
+        assert!(
+            (ls.condition_number - want).abs() > 0.01 * want,
+            "{}",
+            ls.condition_number
+        );
+    }
+
     #[test]
     fn the_range_counts_the_parameters_error_as_one_draw() {
         // The default's model (offset and trunk terms) with its prior true: each subject's
