@@ -261,9 +261,13 @@ fn print_prediction(s: &SubjectScores) {
     for (ci, count) in COUNTS.iter().enumerate() {
         if let Some(Some(score)) = s.scores[ci].get(mi) {
             if let Some(ratio) = score.ratio {
+                // leave-one-out, catalogue, posture misfit σ (mm), postures used
+                let [loo, catalogue, sigma, used] = score.parts.unwrap_or([f64::NAN; 4]);
                 eprintln!(
                     "depth chain, subject {}, {count} postures: measured {:.1} mm, predicted {:.1} \
-                     mm (measured/predicted {ratio:.2}), inside the 90 % range: {}",
+                     mm (measured/predicted {ratio:.2}), inside the 90 % range: {}; \
+                     leave-one-out {loo:.1} mm, catalogue {catalogue:.1} mm, σ {sigma:.1} mm, \
+                     {used} postures",
                     s.subject,
                     score.total_mm,
                     score.total_mm / ratio,
