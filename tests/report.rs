@@ -134,6 +134,8 @@ fn a_session_id_reports_its_recording_with_the_store_profile_and_the_trend() {
     let mut store = Store::open(&state.join("sescd.sqlite")).unwrap();
     let mut profile = store_support::profile(7, sesc::body::ModelKind::Reduced, false);
     profile.subject.id = Some("sim-7".into());
+    profile.report.estimation.predicted_validation_rmse_mm = Some(6.43);
+    profile.report.estimation.predicted_validation_rmse_range_mm = Some([4.12, 11.87]);
     assert_eq!(
         store.add_identification("sim-7", &profile, None).unwrap(),
         1
@@ -166,6 +168,16 @@ fn a_session_id_reports_its_recording_with_the_store_profile_and_the_trend() {
     assert!(dom.contains("Session 4 of the store"));
     // The subject's profile from the store gives the CoM.
     assert!(dom.contains("identification 1"), "the store's profile");
+    // and its quality report's prediction, with its range
+    let expected = dom
+        .split("id=\"expected-accuracy\">")
+        .nth(1)
+        .map(|p| &p[..p.find("</p>").unwrap()])
+        .unwrap_or_default();
+    assert!(
+        expected.contains("6.4 mm rms") && expected.contains("4.1–11.9 mm"),
+        "{expected}"
+    );
     assert!(dom.contains("data-signal=\"com\""));
     // Stabilogram, statokinesigram, CoM vs CoP, and one trend plot per key measure.
     assert_eq!(dom.matches("<svg").count(), 3 + 4);

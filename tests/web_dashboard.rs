@@ -482,6 +482,25 @@ fn the_page_follows_a_calibration_in_a_real_browser() {
     assert!(verdict.contains("passed"), "{verdict}");
     let cond: f64 = browser.text("#report-cond").parse().expect("cond(D)");
     assert!(cond > 1.0, "cond(D) {cond}");
+    // the prediction and its range, from the stored profile's quality report
+    let predicted: f64 = browser
+        .text("#report-predicted")
+        .parse()
+        .expect("the predicted rmse");
+    let range = browser.text("#report-predicted-range");
+    let bounds: Vec<f64> = range
+        .rsplit(':')
+        .next()
+        .unwrap_or_default()
+        .trim()
+        .trim_end_matches(" mm)")
+        .split('–')
+        .filter_map(|v| v.trim().parse().ok())
+        .collect();
+    assert!(
+        bounds.len() == 2 && bounds[0] < predicted && predicted < bounds[1],
+        "{predicted} {range}"
+    );
     browser.screenshot(&screenshot_dir().join("calibration-report.png"));
 
     // the Body view: the skeleton front and side, every limb coloured by the stored report

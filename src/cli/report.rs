@@ -357,6 +357,7 @@ fn render(args: &Args) -> CliResult<(String, PathBuf)> {
             r.residual_rmse_mm,
             r.sigma_rho_sq_m2
         );
+        html.push_str(&expected_accuracy(&r.estimation));
         for q in r.parameters.iter().filter(|q| !is_trunk_term(&q.name)) {
             let _ = write!(
                 html,
@@ -1010,4 +1011,24 @@ chromium package, as scripts/setup-debian.sh does, or set SESC_CHROMIUM)",
         .into());
     }
     Ok(())
+}
+
+/// The quality report's prediction in words, as a paragraph (empty for a profile without
+/// one: the paper's method before issue 13).
+fn expected_accuracy(e: &sesc::identify::EstimationReport) -> String {
+    let Some(p) = e.predicted_validation_rmse_mm.filter(|p| p.is_finite()) else {
+        return String::new();
+    };
+    let range = e
+        .predicted_validation_rmse_range_mm
+        .map_or(String::new(), |[lo, hi]| {
+            format!(
+                " (90 % range on a validation of {} postures: {lo:.1}–{hi:.1} mm)",
+                sesc::identify::VALIDATION_POSTURES
+            )
+        });
+    format!(
+        "<p id=\"expected-accuracy\">Expected CoM error on postures the calibration did not \
+         see: {p:.1} mm rms{range}.</p>"
+    )
 }

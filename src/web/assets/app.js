@@ -372,6 +372,15 @@ function showReport(subject, verdict, attempt = 0) {
       $("report-rmse").textContent = fmt(rep.residual_rmse_mm, 1);
       $("report-postures").textContent = String(rep.postures.length);
       $("report-date").textContent = body.profile.created_at;
+      // the quality report's prediction (absent from profiles of the paper's method)
+      const est = rep.estimation || {};
+      const predicted = est.predicted_validation_rmse_mm;
+      $("report-accuracy").hidden = predicted == null;
+      $("report-predicted").textContent = predicted == null ? "–" : fmt(predicted, 1);
+      const range = est.predicted_validation_rmse_range_mm;
+      $("report-predicted-range").textContent = range
+        ? ` (90 % range on a validation of 40 postures: ${fmt(range[0], 1)}–${fmt(range[1], 1)} mm)`
+        : "";
       const cells = (p) => [
         [p.name],
         [p.segment],
