@@ -495,6 +495,13 @@ impl OnlineCalibration {
             .and_then(|id| id.report.estimation.predicted_validation_rmse_mm)
     }
 
+    /// The 90 % range of [`Self::predicted_rmse_mm`] for a validation of 40 postures, mm.
+    pub fn predicted_rmse_range_mm(&self) -> Option<[f64; 2]> {
+        self.identification
+            .as_ref()
+            .and_then(|id| id.report.estimation.predicted_validation_rmse_range_mm)
+    }
+
     /// The prompt expected to help the stop rule most, never the one suggested last (the
     /// subject has just held it); remembered, so the next call skips it.
     pub fn suggest(&mut self, rule: &StopRule) -> Option<Suggestion> {

@@ -247,6 +247,11 @@ pub enum ServerMessage {
         /// (`map-robust`; absent before a fit and from daemons before it).
         #[serde(default, skip_serializing_if = "Option::is_none")]
         predicted_rmse_mm: Option<f64>,
+        /// Where the rmse a validation of 40 postures would measure lies with 90 % probability,
+        /// mm (the quality report's range; absent with the prediction and from daemons before
+        /// it).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        predicted_rmse_range_mm: Option<[f64; 2]>,
         /// The parameters' uncertainty's share of that prediction, mm: what more postures can
         /// still remove.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -329,20 +334,24 @@ impl ServerMessage {
 
 /// Calibration progress in words (a `posture` or `quality` message's counts), as `sesc watch`
 /// shows it and the daemon logs it: against the target with the paper's gate; with the stop
-/// rule, the floor it decides from and the error it predicts so far.
+/// rule, the floor it decides from and the error it predicts so far, with its 90 % range.
 pub fn posture_progress(
     accepted: usize,
     target: usize,
     min_postures: Option<usize>,
     predicted_rmse_mm: Option<f64>,
+    predicted_range_mm: Option<[f64; 2]>,
     complete: bool,
 ) -> String {
     let noun = if accepted == 1 { "posture" } else { "postures" };
     match min_postures {
         None => format!("{accepted}/{target} {noun}"),
         Some(min) => {
-            let predicted =
-                predicted_rmse_mm.map_or(String::new(), |p| format!(", predicted {p:.1} mm"));
+            let range = predicted_range_mm.map_or(String::new(), |[lo, hi]| {
+                format!(" (90 %: {lo:.1}–{hi:.1})")
+            });
+            let predicted = predicted_rmse_mm
+                .map_or(String::new(), |p| format!(", predicted {p:.1} mm{range}"));
             if complete {
                 format!("{accepted} {noun} (the fit is good{predicted})")
             } else if accepted < min {
@@ -932,18 +941,21 @@ mod tests {
 
     #[test]
     fn progress_names_the_floor_with_the_stop_rule_and_the_target_without() {
-        assert_eq!(posture_progress(3, 40, None, None, false), "3/40 postures");
         assert_eq!(
-            posture_progress(1, 40, Some(12), None, false),
+            posture_progress(3, 40, None, None, None, false),
+            "3/40 postures"
+        );
+        assert_eq!(
+            posture_progress(1, 40, Some(12), None, None, false),
             "1 posture (at least 12)"
         );
         assert_eq!(
-            posture_progress(14, 40, Some(12), Some(16.04), false),
+            posture_progress(14, 40, Some(12), Some(16.04), None, false),
             "14 postures (more until the fit is good, predicted 16.0 mm)"
         );
         assert_eq!(
-            posture_progress(12, 40, Some(12), Some(6.6), true),
-            "12 postures (the fit is good, predicted 6.6 mm)"
+            posture_progress(12, 40, Some(12), Some(6.6), Some([3.71, 10.26]), true),
+            "12 postures (the fit is good, predicted 6.6 mm (90 %: 3.7–10.3))"
         );
     }
 

@@ -165,8 +165,15 @@ fn calibration_then_a_second_run_goes_straight_to_tracking_with_the_stored_profi
     // sd against its prior's
     assert_eq!(quality["complete"], true, "{quality}");
     assert_eq!(quality["suggestion"], "calibration complete", "{quality}");
+    let predicted = quality["predicted_rmse_mm"].as_f64().unwrap();
+    assert!(predicted > 0.0, "{quality}");
+    // and its 90 % range around it
+    let range: Vec<f64> = quality["predicted_rmse_range_mm"]
+        .as_array()
+        .map(|r| r.iter().filter_map(|v| v.as_f64()).collect())
+        .unwrap_or_default();
     assert!(
-        quality["predicted_rmse_mm"].as_f64().unwrap() > 0.0,
+        range.len() == 2 && range[0] < predicted && predicted < range[1],
         "{quality}"
     );
     for s in quality["segments"].as_array().unwrap() {

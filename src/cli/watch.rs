@@ -380,7 +380,7 @@ fn human(m: &ServerMessage) -> Option<String> {
         } => format!(
             "posture t={t:.3} s  #{index} accepted: {}  CoP x={:+.1} y={:+.1} mm, \
              load {mean_load_kg:.1} kg",
-            posture_progress(*accepted, *target, *min_postures, None, false),
+            posture_progress(*accepted, *target, *min_postures, None, None, false),
             mean_cop_mm[0],
             mean_cop_mm[1]
         ),
@@ -392,6 +392,7 @@ fn human(m: &ServerMessage) -> Option<String> {
             condition_number,
             suggestion,
             predicted_rmse_mm,
+            predicted_rmse_range_mm,
             complete,
             ..
         } => format!(
@@ -401,6 +402,7 @@ fn human(m: &ServerMessage) -> Option<String> {
                 *target,
                 *min_postures,
                 *predicted_rmse_mm,
+                *predicted_rmse_range_mm,
                 *complete,
             ),
             condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),
@@ -493,6 +495,7 @@ impl Status {
                 condition_number,
                 suggestion,
                 predicted_rmse_mm,
+                predicted_rmse_range_mm,
                 complete,
                 ..
             } => {
@@ -503,6 +506,7 @@ impl Status {
                         *target,
                         *min_postures,
                         *predicted_rmse_mm,
+                        *predicted_rmse_range_mm,
                         *complete,
                     ),
                     condition_number.map_or("-".to_string(), |c| format!("{c:.1}")),

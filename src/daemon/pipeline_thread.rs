@@ -1293,7 +1293,7 @@ fn log_milestone(m: &ServerMessage) {
             ..
         } => tracing::info!(
             "calibration: posture accepted ({t_start:.1}–{t_end:.1} s): {}",
-            crate::protocol::posture_progress(*accepted, *target, *min_postures, None, false)
+            crate::protocol::posture_progress(*accepted, *target, *min_postures, None, None, false)
         ),
         _ => {}
     }

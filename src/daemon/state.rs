@@ -284,6 +284,7 @@ fn quality_feedback(t: f64, postures: &[StaticPosture], cs: &CalibrationSettings
         segments,
         suggestion: Some(suggestion),
         predicted_rmse_mm: None,
+        predicted_rmse_range_mm: None,
         parameter_rmse_mm: None,
         complete: false,
     }
@@ -375,6 +376,7 @@ fn planned_feedback(
         segments,
         suggestion: Some(suggestion),
         predicted_rmse_mm: online.predicted_rmse_mm(),
+        predicted_rmse_range_mm: online.predicted_rmse_range_mm(),
         parameter_rmse_mm: online.parameter_rmse_mm(),
         complete,
     };

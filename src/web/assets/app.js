@@ -437,7 +437,8 @@ function calibrationAim(d) {
   if (d.accepted < d.minPostures) return `at least ${d.minPostures}`;
   const q = d.quality;
   if (q && q.complete) return "enough: the fit is good";
-  const predicted = q && q.predicted_rmse_mm != null ? `, predicted ${fmt(q.predicted_rmse_mm, 1)} mm` : "";
+  const range = q && q.predicted_rmse_range_mm ? ` (90 %: ${fmt(q.predicted_rmse_range_mm[0], 1)}–${fmt(q.predicted_rmse_range_mm[1], 1)})` : "";
+  const predicted = q && q.predicted_rmse_mm != null ? `, predicted ${fmt(q.predicted_rmse_mm, 1)} mm${range}` : "";
   return `more until the fit is good${predicted}`;
 }
 
