@@ -126,14 +126,9 @@ pub fn solve_least_squares(
     };
     let s = &svd.singular_values;
     let s_max = s.iter().copied().fold(0.0, f64::max);
-    let s_min = s.iter().copied().fold(f64::INFINITY, f64::min);
     let tol = s_max * rows.max(cols) as f64 * f64::EPSILON;
     let rank = s.iter().filter(|&&v| v > tol).count();
-    let condition_number = if s_min > 0.0 {
-        s_max / s_min
-    } else {
-        f64::INFINITY
-    };
+    let condition_number = condition_number_of(s);
     let mut singular_values: Vec<f64> = s.iter().copied().collect();
     singular_values.sort_by(|a, b| b.total_cmp(a));
 
@@ -495,19 +490,26 @@ pub fn predicted_rmse_range(
     (lo.is_finite() && hi.is_finite()).then_some([lo, hi])
 }
 
-/// cond of the first `columns` columns of `d` (σmax / σmin; infinite when σmin is 0).
-fn body_condition_number(d: &DMatrix<f64>, columns: usize) -> f64 {
-    if columns == 0 || columns > d.ncols() || d.nrows() < columns {
-        return f64::INFINITY;
-    }
-    let s = d.columns(0, columns).singular_values();
-    let s_max = s.iter().copied().fold(0.0, f64::max);
-    let s_min = s.iter().copied().fold(f64::INFINITY, f64::min);
+/// σmax / σmin of these singular values (infinite when σmin is 0).
+fn condition_number_of(singular_values: &DVector<f64>) -> f64 {
+    let s_max = singular_values.iter().copied().fold(0.0, f64::max);
+    let s_min = singular_values
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
     if s_min > 0.0 {
         s_max / s_min
     } else {
         f64::INFINITY
     }
+}
+
+/// cond of the first `columns` columns of `d` (infinite with fewer rows than columns).
+fn body_condition_number(d: &DMatrix<f64>, columns: usize) -> f64 {
+    if columns == 0 || columns > d.ncols() || d.nrows() < columns {
+        return f64::INFINITY;
+    }
+    condition_number_of(&d.columns(0, columns).singular_values())
 }
 
 /// M, the mean over `catalogue` of B_xyᵀ·B_xy (the regressor's ground rows): a parameter
@@ -1879,14 +1881,11 @@ mod tests {
             // The same prediction with the misfits' share alone: its leave-one-out residuals
             // and residual dof (rows − the data rows' leverages) from the augmented system
             // [D; diag(σ/sd)], as `identify_with` has them.
-            let (d, _) = configuration_matrix(&calibration, &model);
+            let (d, y) = configuration_matrix(&calibration, &model);
             let sigma = e.prior_row_sigma_m.unwrap();
-            let mut augmented = DMatrix::zeros(d.nrows() + p, p);
-            augmented.rows_mut(0, d.nrows()).copy_from(&d);
-            for j in 0..p {
-                augmented[(d.nrows() + j, j)] = sigma / sd_m[j];
-            }
-            let g = (augmented.transpose() * &augmented).try_inverse().unwrap();
+            let prior = options.prior.as_ref().map(|pr| (pr, sigma));
+            let augmented = augmented_system(&d, &y, &[], prior);
+            let g = gram_inverse(&augmented.d).unwrap();
             let leverages = &d * &g * d.transpose();
             let q: Vec<f64> = (0..calibration.len())
                 .map(|i| {
