@@ -485,7 +485,8 @@ impl OnlineCalibration {
     /// The parameters' share of the predicted CoM error on postures a person holds,
     /// √(mean over `identify::typical_poses` of tr(B·Λ⁻¹·Bᵀ)) over the horizontal rows, mm.
     pub fn parameter_rmse_mm(&self) -> Option<f64> {
-        parameter_rmse_mm(&self.model, &self.covariance()?)
+        let gram = catalogue_ground_gram(&self.model, typical_poses())?;
+        parameter_rmse_mm(&gram, &self.covariance()?)
     }
 
     /// The predicted validation rmse of the batch fit so far, mm.
@@ -571,6 +572,8 @@ impl OnlineCalibration {
             .copied()
             .filter(|&j| ratios[j] > rule.max_sd_ratio)
             .collect();
+        // the same for every prompt: made once
+        let gram = catalogue_ground_gram(&self.model, typical_poses());
         (0..PROMPTS.len())
             .filter(|&i| Some(i) != skip)
             .filter_map(|i| {
@@ -579,7 +582,7 @@ impl OnlineCalibration {
                 let gain = log_det(&after)? - base;
                 let cov = after.cholesky()?.inverse();
                 let score = if flagged.is_empty() {
-                    parameter_rmse_mm(&self.model, &cov)?
+                    parameter_rmse_mm(gram.as_ref()?, &cov)?
                 } else {
                     flagged
                         .iter()
@@ -651,13 +654,14 @@ impl OnlineCalibration {
     }
 }
 
-fn parameter_rmse_mm(model: &SescModel, cov: &DMatrix<f64>) -> Option<f64> {
-    let m = catalogue_ground_gram(model, typical_poses())?;
-    if m.shape() != cov.shape() {
+/// √tr(M·Σ), mm: the parameters' share of the CoM error on the catalogue's postures, M of
+/// [`catalogue_ground_gram`].
+fn parameter_rmse_mm(gram: &DMatrix<f64>, cov: &DMatrix<f64>) -> Option<f64> {
+    if gram.shape() != cov.shape() {
         return None;
     }
     // tr(M·Σ) of two symmetric matrices: the sum of their entries' products
-    Some(m.component_mul(cov).sum().max(0.0).sqrt() * 1000.0)
+    Some(gram.component_mul(cov).sum().max(0.0).sqrt() * 1000.0)
 }
 
 fn log_det(m: &DMatrix<f64>) -> Option<f64> {
