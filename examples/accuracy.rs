@@ -255,7 +255,7 @@ fn main() {
 /// prediction is made for a validation of 40 postures (`identify::VALIDATION_POSTURES`), so
 /// its range is checked with `--chain-validation-postures 40`.
 fn print_prediction(s: &SubjectScores) {
-    let Some(mi) = METHODS.iter().position(|m| m.name.ends_with("(default)")) else {
+    let Some(mi) = METHODS.iter().position(|m| m.is_default()) else {
         return;
     };
     for (ci, count) in COUNTS.iter().enumerate() {

@@ -120,7 +120,7 @@ fn main() {
         );
         for (ci, &count) in counts.iter().enumerate() {
             for (mi, m) in METHODS.iter().enumerate() {
-                let skip = default_only && !m.name.ends_with("(default)");
+                let skip = default_only && !m.is_default();
                 let sc = if skip { None } else { score(m, &s, count) };
                 if let (true, Some(sc)) = (std::env::var_os("ACCURACY_DUMP").is_some(), &sc) {
                     if let (Some(p), Some(r)) = (sc.parts, sc.ratio) {
@@ -160,7 +160,7 @@ fn main() {
         );
         println!("|---|---|---|---|---|---|---|---|---|---|---|");
         for (mi, m) in METHODS.iter().enumerate() {
-            if default_only && !m.name.ends_with("(default)") {
+            if default_only && !m.is_default() {
                 continue;
             }
             let ok: Vec<Score> = scores[ci][mi].iter().flatten().copied().collect();

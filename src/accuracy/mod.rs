@@ -50,6 +50,14 @@ pub struct Method {
     pub trunk_terms: bool,
 }
 
+impl Method {
+    /// Whether this is the row of the product's default (its name says so: one row of
+    /// [`METHODS`]).
+    pub fn is_default(&self) -> bool {
+        self.name.ends_with("(default)")
+    }
+}
+
 /// The window tests of the static-posture detector a method's postures were found with.
 #[derive(Clone, Copy, PartialEq)]
 pub enum Windows {
